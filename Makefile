@@ -1,0 +1,29 @@
+# Both targets create or reuse the virtual environment in .venv/ with the pinned versions.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+
+.PHONY: run test test-fast lint venv
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install -q -c constraints.txt -e ".[dev,train,pettingzoo]"
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+# The main job: a 50-drone mission on the 300x300 default scenario.
+run: $(STAMP)
+	$(BIN)/emberswarm sim --algo heuristic --episodes 1 --ticks 600 --drones 50 --grid 300 --seed 0 --out runs/main/results.json --save-state runs/main/final.npz
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+# The whole suite (slow tests included), after the linter.
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"

@@ -1,0 +1,1 @@
+"""Drone policies (heuristic, Levy, Q-network, fusion). numpy only, no torch."""

@@ -1,0 +1,1 @@
+"""The wire: MAVLink dialect, Zenoh key space, codecs, signing, link model."""

@@ -1,0 +1,1 @@
+"""Learning the shared Q-network (PyTorch)."""

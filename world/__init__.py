@@ -1,0 +1,1 @@
+"""The world: fire, pheromones, drone bodies, rewards, metrics. Pure numpy, no I/O."""

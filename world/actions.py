@@ -1,0 +1,42 @@
+"""What a drone can do in one tick: one of 8 Moore moves or stay, and whether to drop a ball.
+
+Move k in 0..7 points at 45*k degrees counter-clockwise from east (x grows east, y grows north);
+move 8 (STAY) keeps the cell.  The RL policy chooses among the 8 moves only, as in the paper.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+MOVE_DX = np.array([1, 1, 0, -1, -1, -1, 0, 1, 0], dtype=np.int64)
+MOVE_DY = np.array([0, 1, 1, 1, 0, -1, -1, -1, 0], dtype=np.int64)
+MOVE_NAMES = ("E", "NE", "N", "NW", "W", "SW", "S", "SE", "STAY")
+N_MOVES = 8
+STAY = 8
+
+# Flight modes a drone reports (the world decides them from battery, payload and drops).
+MODE_SEARCH = 0
+MODE_SUPPRESS = 1
+MODE_RETURN = 2
+MODE_LOST = 3
+MODE_NAMES = ("search", "suppress", "return", "lost")
+
+
+@dataclass
+class Actions:
+    """The actions of all drones for one tick, indexed like the world's drone arrays."""
+
+    move: np.ndarray  # (N,) int64 in 0..8
+    drop: np.ndarray  # (N,) bool
+
+    @staticmethod
+    def stay(n: int) -> Actions:
+        return Actions(np.full(n, STAY, dtype=np.int64), np.zeros(n, dtype=bool))
+
+    def validate(self, n: int) -> None:
+        if self.move.shape != (n,) or self.drop.shape != (n,):
+            raise ValueError(f"actions must have shape ({n},), got move {self.move.shape}, drop {self.drop.shape}")
+        if self.move.size and (self.move.min() < 0 or self.move.max() > STAY):
+            raise ValueError(f"move ids must be in 0..{STAY}, got {self.move.min()}..{self.move.max()}")

@@ -1,0 +1,74 @@
+"""A drone's local observation: what one drone may know in one tick.
+
+This is exactly what crosses the wire to a drone process (protocol/ encodes it field for field),
+so the in-process simulator and the distributed run feed policies identical numbers.  That is
+why the pheromone patches and energy are quantised integers here already.
+
+Windows are square and centred on the drone; cells outside the grid read as
+rho = 0, seen = True, burning = False, drone = False.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+PATCH = 5  # rho patch side (the paper's 5x5 window)
+WINDOW = 7  # sensing window side (detection radius 3)
+RHO_QUANTUM = 1.0 / 1000.0  # pheromone units per integer step on the wire (uint16, cap 65.535)
+ENERGY_QUANTUM = 1.0 / 10000.0  # battery fraction per integer step (uint16)
+
+
+@dataclass
+class Observations:
+    """Observations of M drones (M = all drones in-process, 1 in a drone process)."""
+
+    tick: int
+    grid: int  # side N of the square grid
+    drone_id: np.ndarray  # (M,) int64, MAVLink system id = world index + 1
+    x: np.ndarray  # (M,) int64
+    y: np.ndarray  # (M,) int64
+    rho_fire: np.ndarray  # (M, 5, 5) uint16, quantised by RHO_QUANTUM, [dy, dx] with dy growing north
+    rho_cov: np.ndarray  # (M, 5, 5) uint16
+    seen: np.ndarray  # (M, 7, 7) bool
+    burning: np.ndarray  # (M, 7, 7) bool
+    drones: np.ndarray  # (M, 7, 7) bool, other drones (the centre is always False)
+    payload: np.ndarray  # (M,) int64 balls left
+    energy: np.ndarray  # (M,) int64 battery, quantised by ENERGY_QUANTUM
+    cooldown: np.ndarray  # (M,) int64 ticks until the next drop is allowed
+    mode: np.ndarray  # (M,) int64 world.actions.MODE_*
+    reward: np.ndarray  # (M,) float32 reward of the previous tick
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+    def rows(self, index: np.ndarray | slice) -> Observations:
+        """The observations of a subset of drones (same tick)."""
+        return Observations(
+            self.tick, self.grid, *(getattr(self, f)[index] for f in _ARRAY_FIELDS))
+
+    @staticmethod
+    def concat(parts: list[Observations]) -> Observations:
+        first = parts[0]
+        return Observations(first.tick, first.grid,
+                            *(np.concatenate([getattr(p, f) for p in parts]) for f in _ARRAY_FIELDS))
+
+
+_ARRAY_FIELDS = ("drone_id", "x", "y", "rho_fire", "rho_cov", "seen", "burning", "drones",
+                 "payload", "energy", "cooldown", "mode", "reward")
+
+
+def rl_features(obs: Observations, payload_capacity: int, rho_cap: float) -> np.ndarray:
+    """The paper's 54-dim state: (x, y)/N, 5x5 rho_fire/cap, 5x5 rho_cov/cap, payload/capacity, energy."""
+    m = len(obs)
+    out = np.empty((m, 54), dtype=np.float32)
+    denom = max(obs.grid - 1, 1)
+    out[:, 0] = obs.x / denom
+    out[:, 1] = obs.y / denom
+    scale = RHO_QUANTUM / rho_cap if rho_cap > 0 else 0.0
+    out[:, 2:27] = obs.rho_fire.reshape(m, 25) * scale
+    out[:, 27:52] = obs.rho_cov.reshape(m, 25) * scale
+    out[:, 52] = obs.payload / max(payload_capacity, 1)
+    out[:, 53] = obs.energy * ENERGY_QUANTUM
+    return out
