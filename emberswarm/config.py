@@ -58,7 +58,7 @@ class FireConfig:
     slope_factor: float = param(3.533, "Kphi = exp(+-slope_factor * tan(phi)^slope_exponent)", lo=0, hi=20)
     slope_exponent: float = param(1.2, "exponent on tan(phi) in Kphi", lo=0, hi=5)
     spread_scale: float = param(
-        0.12, "ticks-per-cell conversion: P(ignite from one neighbour) = 1 - exp(-spread_scale * R / dist)",
+        0.011, "ticks-per-cell conversion: P(ignite from one neighbour) = 1 - exp(-spread_scale * R / dist)",
         lo=0, hi=100)
     max_spread_prob: float = param(0.95, "upper clip of the per-neighbour ignition probability", lo=0, hi=1)
 
@@ -99,6 +99,9 @@ class DroneConfig:
     cooldown_ticks: int = param(5, "ticks between two drops", lo=0, hi=255)
     detect_radius: int = param(3, "fire detection radius r_detect (cells, square window)", lo=1, hi=3)
     suppress_radius: int = param(2, "suppression radius r_ext (cells, square window)", lo=0, hi=3)
+    seen_radius: int = param(
+        2, "radius of the square footprint a drone marks as seen each tick (2 = the paper's 5x5 window)",
+        lo=0, hi=3)
     move_cost: float = param(0.001, "battery fraction used by one move", lo=0, hi=1)
     hover_cost: float = param(0.0005, "battery fraction used by a tick without a move", lo=0, hi=1)
     return_battery: float = param(0.5, "below this battery fraction the drone returns to base", lo=0, hi=1)
@@ -117,7 +120,10 @@ class PheromoneConfig:
     evap_cov: float = param(0.995, "evaporation coefficient of rho_cov", lo=0, hi=1, lo_open=True, hi_open=True)
     cap: float = param(5.0, "upper cap of both fields (Fig. 7: rho_fire max = 5.00)", lo=0, hi=65.0)
     fire_deposit: float = param(1.0, "delta rho_fire added on every burning cell a drone detects", lo=0, hi=65)
-    cov_deposit: float = param(0.5, "delta rho_cov added on the cell a drone occupies", lo=0, hi=65)
+    cov_deposit: float = param(0.1, "delta rho_cov added per tick on every cell a drone scans", lo=0, hi=65)
+    cov_deposit_radius: int = param(
+        2, "rho_cov goes on the cells 'visited or scanned' (Fig. 9): this square radius around the drone",
+        lo=0, hi=3)
 
 
 @dataclass
@@ -132,7 +138,7 @@ class HeuristicConfig:
     cov_sign: float = param(
         -1.0, "sign of the coverage term: -1 repels (our reading), +1 is the paper's printed +W_cov",
         choices=(-1.0, 1.0))
-    tie_noise: float = param(1e-3, "amplitude of the per-drone random tie-break added to scores", lo=0, hi=1)
+    tie_noise: float = param(0.05, "amplitude of the per-drone random tie-break added to scores", lo=0, hi=1)
 
 
 @dataclass

@@ -1,0 +1,83 @@
+"""The dual-pheromone heuristic of Eq. 2-3, vectorised over drones.
+
+S(c) = cov_sign*W_cov*rho_cov(c) + W_fire*rho_fire(c) - W_sep*f_sep(c) + H_new*N_new(c) + H_old*N_old(c)
+
+The paper prints +W_cov although it calls rho_cov repulsive; we repel (cov_sign = -1) by default and
+keep the printed sign one config switch away.  N_new / N_old count never-seen / seen cells in the 5x5
+patch centred on candidate c (cells off the grid count as seen); f_sep = max(0, 1 - d_min^2/near_safe)
+with d_min the distance from c to the nearest other drone.  A tiny per-drone random term breaks ties.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from emberswarm.config import Config
+from world.actions import MOVE_DX, MOVE_DY, N_MOVES, Actions
+from world.counter_rng import drone_uniforms
+from world.observation import RHO_QUANTUM, WINDOW, Observations
+
+from .policy import STREAM_HEURISTIC, drop_decision
+
+_C = WINDOW // 2  # centre of the 7x7 sensing window
+
+
+def _patch_index() -> np.ndarray:
+    """(8, 25) flat indices into the 7x7 window of the 5x5 patch around each candidate cell."""
+    out = np.empty((N_MOVES, 25), dtype=np.int64)
+    r = np.arange(-2, 3)
+    for k in range(N_MOVES):
+        rows = _C + MOVE_DY[k] + r
+        cols = _C + MOVE_DX[k] + r
+        out[k] = (rows[:, None] * WINDOW + cols[None, :]).reshape(-1)
+    return out
+
+
+def _dist2_table() -> np.ndarray:
+    """(8, 49) squared distance from each candidate cell to each cell of the 7x7 window."""
+    r = np.arange(WINDOW) - _C
+    dy, dx = np.meshgrid(r, r, indexing="ij")
+    return ((dx.reshape(1, -1) - MOVE_DX[:N_MOVES, None]) ** 2
+            + (dy.reshape(1, -1) - MOVE_DY[:N_MOVES, None]) ** 2).astype(np.float64)
+
+
+PATCH_INDEX = _patch_index()
+DIST2 = _dist2_table()
+RHO_ROW = 2 + MOVE_DY[:N_MOVES]  # candidate cells inside the 5x5 rho patch
+RHO_COL = 2 + MOVE_DX[:N_MOVES]
+
+
+def scores(obs: Observations, cfg: Config, noise: np.ndarray | None = None) -> np.ndarray:
+    """(M, 8) heuristic scores of the 8 Moore moves; moves off the grid score -inf."""
+    h = cfg.heuristic
+    m = len(obs)
+    rho_fire = obs.rho_fire[:, RHO_ROW, RHO_COL] * RHO_QUANTUM
+    rho_cov = obs.rho_cov[:, RHO_ROW, RHO_COL] * RHO_QUANTUM
+    n_old = obs.seen.reshape(m, -1)[:, PATCH_INDEX].sum(axis=2)
+    n_new = 25 - n_old
+    others = obs.drones.reshape(m, 1, -1)
+    d2 = np.where(others, DIST2[None], np.inf).min(axis=2)
+    f_sep = np.maximum(0.0, 1.0 - d2 / h.near_safe)
+    s = (h.cov_sign * h.w_cov * rho_cov + h.w_fire * rho_fire - h.w_sep * f_sep
+         + h.h_new * n_new + h.h_old * n_old)
+    if noise is not None:
+        s = s + h.tie_noise * noise
+    tx = obs.x[:, None] + MOVE_DX[None, :N_MOVES]
+    ty = obs.y[:, None] + MOVE_DY[None, :N_MOVES]
+    off = (tx < 0) | (tx >= obs.grid) | (ty < 0) | (ty >= obs.grid)
+    return np.where(off, -np.inf, s)
+
+
+class HeuristicPolicy:
+    name = "heuristic"
+
+    def __init__(self, cfg: Config):
+        self.cfg = cfg
+
+    def act(self, obs: Observations, seed: int) -> Actions:
+        noise = drone_uniforms(seed, obs.drone_id, obs.tick, N_MOVES, STREAM_HEURISTIC)
+        move = np.argmax(scores(obs, self.cfg, noise), axis=1).astype(np.int64)
+        return Actions(move, drop_decision(obs, self.cfg.drones.suppress_radius))
+
+    def reset(self) -> None:
+        pass

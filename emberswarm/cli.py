@@ -1,0 +1,145 @@
+"""The `emberswarm` command line.  Flags, file names and JSON fields are a contract: keep them."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from . import config as config_mod
+from .config import ConfigError
+
+SIM_ALGOS = ("none", "heuristic", "levy", "rl", "hg")
+
+
+def _load_config(args: argparse.Namespace) -> config_mod.Config:
+    overrides = {
+        "world": {"ticks": getattr(args, "ticks", None), "grid": getattr(args, "grid", None),
+                  "seed": getattr(args, "seed", None)},
+        "drones": {"count": getattr(args, "drones", None)},
+    }
+    if getattr(args, "lam", None) is not None:
+        overrides["train"] = {"fusion_lambda": args.lam}
+    return config_mod.load(getattr(args, "config", None), overrides)
+
+
+def _write_json(path: str | Path, data: dict) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from agent.factory import make_policy
+    from emberswarm.simulate import config_for_algo, run, save_state
+
+    cfg = config_for_algo(_load_config(args), args.algo)
+    policy = make_policy(args.algo, cfg, policy_path=args.policy)
+    total = args.episodes * cfg.world.ticks
+    bar = tqdm(total=total, desc=f"sim {args.algo}", unit="tick", file=sys.stderr, disable=args.quiet)
+
+    def on_tick(state, events) -> None:
+        bar.update(1)
+        if events.tick % 50 == 0:
+            bar.set_postfix(burning=events.burning, burned=state.ignited_total)
+
+    results, final = run(cfg, args.algo, policy, args.episodes, cfg.world.seed, on_tick=on_tick)
+    bar.close()
+    _write_json(args.out, results)
+    if args.save_state and final is not None:
+        Path(args.save_state).parent.mkdir(parents=True, exist_ok=True)
+        save_state(args.save_state, final)
+    s = results["summary"]
+    print(json.dumps({"algo": args.algo, "episodes": args.episodes,
+                      "burned_per_interval_mean": [round(v, 1) for v in s["burned_per_interval_mean"]],
+                      "payload_per_interval_mean": [round(v, 1) for v in s["payload_per_interval_mean"]],
+                      "success_rate": s["success_rate"], "ticks_per_s": round(results["timing"]["ticks_per_s"], 1),
+                      "out": str(args.out)}))
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    if args.what == "world":
+        from world.bench import run_bench
+
+        cfg = config_mod.load(args.config, {"world": {"grid": args.grid, "ticks": args.ticks},
+                                            "drones": {"count": args.drones}})
+        print(json.dumps(run_bench(cfg)))
+    elif args.what == "protocol":
+        from protocol.bench import run_bench
+
+        print(json.dumps(run_bench()))
+    elif args.what == "trainer":
+        from trainer.bench import run_bench
+
+        print(json.dumps(run_bench(config_mod.load(args.config), device=args.device)))
+    return 0
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    if args.doc:
+        print(config_mod.reference_table(), end="")
+    else:
+        print(json.dumps(_load_config(args).to_dict(), indent=1))
+    return 0
+
+
+def _add_scenario_flags(p: argparse.ArgumentParser, defaults: bool = False) -> None:
+    p.add_argument("--config", help="scenario TOML file (see docs/CONFIG.md)")
+    p.add_argument("--ticks", type=int, help="ticks per episode (world.ticks)")
+    p.add_argument("--drones", type=int, help="number of drones (drones.count)")
+    p.add_argument("--grid", type=int, help="grid side (world.grid)")
+    p.add_argument("--seed", type=int, help="base seed (world.seed)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="emberswarm", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("sim", help="in-process simulation of E episodes, all drones vectorised")
+    p.add_argument("--algo", choices=SIM_ALGOS, default="heuristic")
+    p.add_argument("--episodes", type=int, default=1)
+    _add_scenario_flags(p)
+    p.add_argument("--policy", help="policy.safetensors for --algo rl/hg (default: the shipped model)")
+    p.add_argument("--lambda", dest="lam", type=float, help="HG-MADQN fusion lambda (train.fusion_lambda)")
+    p.add_argument("--out", required=True, help="results.json to write")
+    p.add_argument("--save-state", help="final.npz of the last episode")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("bench", help="benchmarks that print one JSON object")
+    p.add_argument("what", choices=("world", "protocol", "trainer"))
+    p.add_argument("--config")
+    p.add_argument("--grid", type=int, default=300)
+    p.add_argument("--drones", type=int, default=50)
+    p.add_argument("--ticks", type=int, default=300)
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("config", help="print the resolved configuration (or --doc: the key reference)")
+    _add_scenario_flags(p)
+    p.add_argument("--doc", action="store_true")
+    p.set_defaults(func=cmd_config)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if getattr(args, "episodes", 1) is not None and getattr(args, "episodes", 1) < 1:
+        print("emberswarm: error: --episodes must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        return args.func(args)
+    except ConfigError as err:
+        print(f"emberswarm: config error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,78 @@
+"""The in-process simulator: the pure world core and a policy in one loop, all drones vectorised."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.policy import Policy
+from world.counter_rng import episode_seed
+from world.metrics import EpisodeMetrics, summarise
+from world.sensing import observe
+from world.state import WorldState, init_state
+from world.step import StepEvents, step
+
+from .config import Config
+
+
+@dataclass
+class Episode:
+    record: dict  # the per-episode entry of results.json
+    final: WorldState
+    ticks_per_s: float
+
+
+def config_for_algo(cfg: Config, algo: str) -> Config:
+    """``none`` is the fire alone: the same scenario with zero drones."""
+    return cfg.replace(drones={"count": 0}) if algo == "none" else cfg
+
+
+def run_episode(cfg: Config, policy: Policy, seed: int,
+                on_tick: Callable[[WorldState, StepEvents], None] | None = None) -> Episode:
+    state = init_state(cfg, seed)
+    metrics = EpisodeMetrics(cfg, state)
+    policy.reset()
+    start = time.perf_counter()
+    for _ in range(cfg.world.ticks):
+        actions = policy.act(observe(state), seed)
+        state, events = step(state, actions, seed, inplace=True)
+        metrics.update(events, state)
+        if on_tick is not None:
+            on_tick(state, events)
+    elapsed = time.perf_counter() - start
+    return Episode(metrics.result(seed), state, cfg.world.ticks / max(elapsed, 1e-9))
+
+
+def run(cfg: Config, algo: str, policy: Policy, episodes: int, base_seed: int,
+        progress: Callable[[int, int, dict], None] | None = None,
+        on_tick: Callable[[WorldState, StepEvents], None] | None = None) -> tuple[dict, WorldState | None]:
+    """Run ``episodes`` episodes; episode k uses episode_seed(base_seed, k).  Returns (results, last state)."""
+    records, rates, final = [], [], None
+    for k in range(episodes):
+        ep = run_episode(cfg, policy, episode_seed(base_seed, k), on_tick)
+        records.append(ep.record)
+        rates.append(ep.ticks_per_s)
+        final = ep.final
+        if progress is not None:
+            progress(k, episodes, ep.record)
+    results = {
+        "config": cfg.to_dict(),
+        "algo": algo,
+        "episodes": records,
+        "summary": summarise(records) if records else {},
+        "timing": {"ticks_per_s": float(np.median(rates)) if rates else 0.0},
+    }
+    return results, final
+
+
+def save_state(path, state: WorldState) -> None:
+    """The final world as ``final.npz`` (the CLI contract: array names and dtypes are fixed)."""
+    np.savez_compressed(
+        path, state=state.cells.astype(np.uint8), rho_fire=state.rho_fire.astype(np.float32),
+        rho_cov=state.rho_cov.astype(np.float32), seen=state.seen.astype(bool),
+        elevation=state.static.elevation, vegetation=state.static.vegetation,
+        drone_xy=np.stack([state.x, state.y], axis=1).astype(np.int64).reshape(-1, 2),
+        tick=np.int64(state.tick))

@@ -1,0 +1,445 @@
+"""MAVLink 2 framing: :class:`Encoder` (one per source system) and :class:`Decoder` (strict, counting).
+
+Everything a receiver may get from the network goes through :meth:`Decoder.decode`, which returns the
+pymavlink message object (``get_type()``, ``to_dict()``, ``get_srcSystem()`` work) or raises
+:class:`ProtocolError` -- never another exception type.  A frame must be exactly one MAVLink 2 frame:
+
+* ``bad_type`` (not bytes), ``truncated``, ``too_long`` (trailing bytes, a second frame, or a payload
+  longer than the message), ``bad_magic`` (not 0xFD; MAVLink 1 is not accepted), ``bad_flags`` (unknown
+  incompatibility flags), ``unknown_msgid``, ``bad_crc``, ``malformed`` (anything else pymavlink rejects);
+* ``unsigned``, ``bad_signature``, ``replay`` when signing is on (see :mod:`protocol.signing`);
+* ``sysid_mismatch`` / ``compid_mismatch`` / ``unexpected_msg`` against what the caller expects;
+* ``out_of_range`` for field values outside the documented ranges (see docs/PROTOCOL.md), including a
+  source system that is not a drone id (1..250) on drone messages; ``tick_backwards`` when ``last_tick``
+  is given and the message's tick is smaller.
+
+Receivers count and carry on: ``Decoder.rejected`` is a ``collections.Counter`` by reason, and
+:meth:`Decoder.try_decode` returns None instead of raising.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import struct
+import threading
+from collections import Counter
+from collections.abc import Callable, Collection
+
+from protocol import constants as C
+from protocol import dialect
+from protocol.errors import ProtocolError
+from protocol.signing import SignatureChecker, SigningKey, as_key, timestamp_now
+
+__all__ = ["ProtocolError", "Encoder", "Decoder", "decode", "mavlink", "validate_message",
+           "MAVLINK_V2_MAGIC", "HEADER_LEN"]
+
+mavlink = dialect.load()  # the generated module: mavlink.MAVLink_ember_action_message etc.
+
+MAVLINK_V2_MAGIC = 0xFD
+HEADER_LEN = 10
+CRC_LEN = 2
+SIGNED_FLAG = 0x01
+_MAP = mavlink.mavlink_map
+_HEADER = struct.Struct("<BBBBBBBHB")
+_crc16 = mavlink.mcrf4xx if getattr(mavlink, "mcrf4xx", None) is not None else dialect.crc_x25
+
+
+class Layout:
+    """Wire layout of one message type, precomputed from the generated class (fast framing)."""
+
+    __slots__ = ("cls", "msgid", "crc_extra", "struct", "size", "plan", "wire_order")
+
+    def __init__(self, cls) -> None:
+        self.cls = cls
+        self.msgid = cls.id
+        self.crc_extra = bytes([cls.crc_extra])
+        self.struct = cls.unpacker
+        self.size = cls.unpacker.size
+        lengths = cls.lengths
+        tips = [sum(lengths[:o]) for o in range(len(lengths))]
+        # declared field i lives at struct items tips[orders[i]] .. + lengths[orders[i]]
+        self.plan = tuple((tips[o], lengths[o]) for o in cls.orders)
+        # declared-field index of each wire position (pack values in this order)
+        self.wire_order = tuple(sorted(range(len(cls.orders)), key=lambda i: cls.orders[i]))
+
+
+_LAYOUTS: dict[int, Layout] = {}
+
+
+def layout(msgid: int) -> Layout:
+    lay = _LAYOUTS.get(msgid)
+    if lay is None:
+        lay = _LAYOUTS[msgid] = Layout(_MAP[msgid])
+    return lay
+_MASK_LIMIT = 1 << C.MASK_BITS
+_DRONE_CENTRE_BIT = 1 << (3 * 7 + 3)
+
+
+def _outside_radius_mask(radius: int) -> int:
+    m = 0
+    for row in range(7):
+        for col in range(7):
+            if max(abs(row - 3), abs(col - 3)) > radius:
+                m |= 1 << (row * 7 + col)
+    return m
+
+
+_OUTSIDE = {r: _outside_radius_mask(r) for r in range(4)}
+
+
+def _bad(detail: str) -> ProtocolError:
+    return ProtocolError("out_of_range", detail)
+
+
+def _drone_source(sysid: int, name: str) -> None:
+    if not C.DRONE_ID_MIN <= sysid <= C.DRONE_ID_MAX:
+        raise _bad(f"{name} from system {sysid}: drone messages need a drone id 1..250")
+
+
+def _v_observation(m, sysid: int) -> None:
+    _drone_source(sysid, "EMBER_OBSERVATION")
+    if not C.GRID_MIN <= m.grid <= C.GRID_MAX:
+        raise _bad(f"grid {m.grid} outside {C.GRID_MIN}..{C.GRID_MAX}")
+    if m.x >= m.grid or m.y >= m.grid:
+        raise _bad(f"cell ({m.x}, {m.y}) outside the {m.grid}x{m.grid} grid")
+    if m.mode > C.MAX_MODE:
+        raise _bad(f"mode {m.mode} > {C.MAX_MODE}")
+    if m.energy > C.MAX_ENERGY:
+        raise _bad(f"energy {m.energy} > {C.MAX_ENERGY}")
+    if m.seen >= _MASK_LIMIT or m.burning >= _MASK_LIMIT or m.drones >= _MASK_LIMIT:
+        raise _bad("mask uses bits above 48")
+    if m.drones & _DRONE_CENTRE_BIT:
+        raise _bad("drones mask has the centre bit set")
+    if not math.isfinite(m.reward):
+        raise _bad("reward is not finite")
+
+
+def _v_action(m, sysid: int) -> None:
+    _drone_source(sysid, "EMBER_ACTION")
+    if m.move > C.MAX_MOVE:
+        raise _bad(f"move {m.move} > {C.MAX_MOVE}")
+    if m.drop > 1:
+        raise _bad(f"drop {m.drop} > 1")
+
+
+def _v_deposit(m, sysid: int) -> None:
+    _drone_source(sysid, "EMBER_DEPOSIT")
+    if m.field > 1:
+        raise _bad(f"pheromone field {m.field} > 1")
+    n = m.count
+    if n > C.DEPOSIT_SLOTS:
+        raise _bad(f"deposit count {n} > {C.DEPOSIT_SLOTS}")
+    if any(m.cell_x[n:]) or any(m.cell_y[n:]) or any(m.amount[n:]):
+        raise _bad("deposit entries beyond count are not zero")
+    if any(v > C.GRID_MAX - 1 for v in m.cell_x[:n]) or any(v > C.GRID_MAX - 1 for v in m.cell_y[:n]):
+        raise _bad("deposit cell outside the largest grid")
+
+
+def _v_fire(m, sysid: int) -> None:
+    _drone_source(sysid, "EMBER_FIRE_DETECTION")
+    if not 1 <= m.radius <= 3:
+        raise _bad(f"detection radius {m.radius} outside 1..3")
+    if m.burning >= _MASK_LIMIT or m.burning & _OUTSIDE[m.radius]:
+        raise _bad("burning mask has bits outside the detection radius")
+    if m.x >= C.GRID_MAX or m.y >= C.GRID_MAX:
+        raise _bad("cell outside the largest grid")
+
+
+def _v_drop(m, sysid: int) -> None:
+    _drone_source(sysid, "EMBER_PAYLOAD_DROP")
+    if m.radius > 3:
+        raise _bad(f"suppression radius {m.radius} > 3")
+    if m.x >= C.GRID_MAX or m.y >= C.GRID_MAX:
+        raise _bad("cell outside the largest grid")
+
+
+def _v_join_request(m, sysid: int) -> None:
+    if not 1 <= m.role <= 3:
+        raise _bad(f"role {m.role} outside 1..3")
+    if m.requested_id > C.DRONE_ID_MAX:
+        raise _bad(f"requested drone id {m.requested_id} > {C.DRONE_ID_MAX}")
+    name = m.name if isinstance(m.name, bytes) else str(m.name).encode("latin-1", "replace")
+    if any(b < 0x20 or b > 0x7E for b in name):
+        raise _bad("name is not printable ASCII")
+
+
+def _v_join_reply(m, sysid: int) -> None:
+    if sysid != C.SYSID_WORLD:
+        raise _bad(f"join reply from system {sysid}, not the world ({C.SYSID_WORLD})")
+    if m.status > 4:
+        raise _bad(f"join status {m.status} > 4")
+    if m.drone_id > C.DRONE_ID_MAX or (m.status != 0 and m.drone_id != 0):
+        raise _bad(f"drone id {m.drone_id} with status {m.status}")
+
+
+def _v_tick(m, sysid: int) -> None:
+    if sysid != C.SYSID_WORLD:
+        raise _bad(f"tick from system {sysid}, not the world ({C.SYSID_WORLD})")
+    if m.flags > 3:
+        raise _bad(f"tick flags {m.flags:#x} has unknown bits")
+
+
+VALIDATORS: dict[int, Callable] = {
+    C.MSG_OBSERVATION: _v_observation,
+    C.MSG_ACTION: _v_action,
+    C.MSG_DEPOSIT: _v_deposit,
+    C.MSG_FIRE_DETECTION: _v_fire,
+    C.MSG_PAYLOAD_DROP: _v_drop,
+    C.MSG_JOIN_REQUEST: _v_join_request,
+    C.MSG_JOIN_REPLY: _v_join_reply,
+    C.MSG_TICK: _v_tick,
+}
+
+
+def validate_message(msg, sysid: int) -> None:
+    """Range checks of our custom messages (no-op for common.xml messages); raises ProtocolError."""
+    check = VALIDATORS.get(msg.get_msgId())
+    if check is not None:
+        check(msg, sysid)
+
+
+class Encoder:
+    """Packs messages as one MAVLink source (system id, component id); optionally signs them.
+
+    ``enc.mav`` is the pymavlink ``MAVLink`` object: build messages with ``enc.mav.ember_action_encode(...)``
+    or the ``MAVLink_*_message`` classes, then ``enc.pack(msg)``.  Not thread safe (sequence numbers).
+    """
+
+    def __init__(self, sysid: int, compid: int = C.COMP_VEHICLE, *,
+                 signing_key: SigningKey | bytes | None = None, link_id: int = 0) -> None:
+        if not isinstance(sysid, int) or not 1 <= sysid <= 255:
+            raise ProtocolError("out_of_range", f"system id {sysid!r} outside 1..255")
+        if not isinstance(compid, int) or not 0 <= compid <= 255:
+            raise ProtocolError("out_of_range", f"component id {compid!r} outside 0..255")
+        if not isinstance(link_id, int) or not 0 <= link_id <= 255:
+            raise ProtocolError("out_of_range", f"link id {link_id!r} outside 0..255")
+        self.sysid = sysid
+        self.compid = compid
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        key = as_key(signing_key)
+        self.signed = key is not None
+        if key is not None:
+            self.mav.signing.secret_key = key.secret
+            self.mav.signing.link_id = link_id
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.timestamp = timestamp_now()
+
+    def __repr__(self) -> str:
+        return f"Encoder(sysid={self.sysid}, compid={self.compid}, signed={self.signed})"
+
+    def pack(self, msg, validate: bool = True) -> bytes:
+        """One MAVLink 2 frame.  ``validate`` applies the receiver's range checks first."""
+        if validate:
+            validate_message(msg, self.sysid)
+        if self.signed:
+            now = timestamp_now()
+            if now > self.mav.signing.timestamp:
+                self.mav.signing.timestamp = now
+        try:
+            return bytes(msg.pack(self.mav))
+        except ProtocolError:
+            raise
+        except Exception as err:  # struct.error for values that do not fit their wire type
+            raise ProtocolError("out_of_range", f"{msg.get_type()}: {err}") from None
+
+    def frame(self, lay: Layout, payload: bytes) -> bytes:
+        """Fast framing of an already packed payload (``lay.struct.pack(...)`` in wire order).
+
+        Byte for byte what pymavlink's ``msg.pack`` produces (trailing-zero truncation, header, CRC with
+        crc_extra, signature block); shares the sequence number and signing clock with ``self.mav``.
+        """
+        body = payload.rstrip(b"\0") or payload[:1]
+        mav = self.mav
+        seq = mav.seq
+        mav.seq = (seq + 1) & 0xFF
+        msgid = lay.msgid
+        head = _HEADER.pack(MAVLINK_V2_MAGIC, len(body), SIGNED_FLAG if self.signed else 0, 0, seq,
+                            self.sysid, self.compid, msgid & 0xFFFF, msgid >> 16)
+        out = head + body
+        out += _crc16(out[1:] + lay.crc_extra, 0xFFFF).to_bytes(2, "little")
+        if self.signed:
+            sg = mav.signing
+            ts = max(sg.timestamp, timestamp_now())
+            out += bytes((sg.link_id,)) + ts.to_bytes(6, "little")
+            sg.timestamp = ts + 1
+            out += hashlib.sha256(sg.secret_key + out).digest()[:6]
+        return out
+
+
+def _reason_of_mavlink_error(err: Exception) -> str:
+    text = str(err)
+    if "CRC" in text:
+        return "bad_crc"
+    if "signature" in text:
+        return "bad_signature"
+    return "malformed"
+
+
+class Decoder:
+    """Strict decoding of single MAVLink 2 frames with one reused pymavlink parser and reject counters.
+
+    ``signing_key`` switches signing on: unsigned frames, wrong signatures and replays are rejected.
+    ``expected_sysid`` / ``allowed`` set defaults for :meth:`decode` (per call arguments override them).
+    """
+
+    def __init__(self, signing_key: SigningKey | bytes | None = None, *, expected_sysid: int | None = None,
+                 allowed: Collection[int] | None = None, new_stream_max_age_s: float | None = 60.0,
+                 reference: bool = False) -> None:
+        self._mav = mavlink.MAVLink(None, srcSystem=C.SYSID_VIEWER, srcComponent=0)
+        self._mav.robust_parsing = False
+        key = as_key(signing_key)
+        self.checker = None if key is None else SignatureChecker(key, new_stream_max_age_s)
+        self.expected_sysid = expected_sysid
+        self.allowed = None if allowed is None else frozenset(allowed)
+        self.rejected: Counter[str] = Counter()
+        self.accepted = 0
+        self.reference = reference  # True: let pymavlink's MAVLink.decode do CRC and unpacking
+
+    @property
+    def signing(self) -> bool:
+        return self.checker is not None
+
+    def __repr__(self) -> str:
+        return f"Decoder(signing={self.signing}, accepted={self.accepted}, rejected={dict(self.rejected)})"
+
+    def decode(self, frame: bytes | bytearray | memoryview, *, expected_sysid: int | None = None,
+               expected_compid: int | None = None, allowed: Collection[int] | None = None,
+               last_tick: int | None = None):
+        """The message of exactly one frame, or ProtocolError (counted in ``rejected``)."""
+        try:
+            msg = self._decode(frame, self.expected_sysid if expected_sysid is None else expected_sysid,
+                               expected_compid, self.allowed if allowed is None else allowed, last_tick)
+        except ProtocolError as err:
+            self.rejected[err.reason] += 1
+            raise
+        except Exception as err:
+            self.rejected["malformed"] += 1
+            raise ProtocolError("malformed", type(err).__name__) from None
+        self.accepted += 1
+        return msg
+
+    def try_decode(self, frame, **kwargs):
+        """Like :meth:`decode` but returns None for a rejected frame (still counted)."""
+        try:
+            return self.decode(frame, **kwargs)
+        except ProtocolError:
+            return None
+
+    def _decode(self, frame, expected_sysid, expected_compid, allowed, last_tick):
+        if not isinstance(frame, (bytes, bytearray, memoryview)):
+            raise ProtocolError("bad_type", f"frame must be bytes, got {type(frame).__name__}")
+        buf = bytearray(frame)
+        n = len(buf)
+        if n < HEADER_LEN + CRC_LEN:
+            if n == 0 or buf[0] == MAVLINK_V2_MAGIC:
+                raise ProtocolError("truncated", f"{n} bytes")
+            raise ProtocolError("bad_magic", f"first byte {buf[0]:#04x}")
+        if buf[0] != MAVLINK_V2_MAGIC:
+            raise ProtocolError("bad_magic", f"first byte {buf[0]:#04x} (only MAVLink 2 is accepted)")
+        mlen = buf[1]
+        flags = buf[2]
+        if flags & ~SIGNED_FLAG:
+            raise ProtocolError("bad_flags", f"incompatibility flags {flags:#04x}")
+        signed = bool(flags & SIGNED_FLAG)
+        want = HEADER_LEN + mlen + CRC_LEN + (13 if signed else 0)
+        if n < want:
+            raise ProtocolError("truncated", f"{n} bytes, header says {want}")
+        if n > want:
+            raise ProtocolError("too_long", f"{n} bytes, header says {want}")
+        msgid = buf[7] | (buf[8] << 8) | (buf[9] << 16)
+        msgtype = _MAP.get(msgid)
+        if msgtype is None:
+            raise ProtocolError("unknown_msgid", str(msgid))
+        if mlen > msgtype.unpacker.size:
+            raise ProtocolError("too_long", f"payload {mlen} > {msgtype.unpacker.size} bytes, msgid {msgid}")
+        if self.reference:
+            try:
+                msg = self._mav.decode(buf)
+            except Exception as err:
+                raise ProtocolError(_reason_of_mavlink_error(err), str(err)[:80]) from None
+            if msg.get_msgId() != msgid or msg.get_type() == "UNKNOWN":
+                raise ProtocolError("unknown_msgid", str(msgid))
+        else:
+            msg = _fast_decode(buf, n, mlen, flags, signed, msgid)
+        if self.checker is not None:
+            # after the CRC, so a corrupted frame is reported as bad_crc, before any state is used
+            self.checker.check(buf)
+            msg._signed = True
+            msg._link_id = buf[-13]
+        sysid = buf[5]
+        if expected_sysid is not None and sysid != expected_sysid:
+            raise ProtocolError("sysid_mismatch", f"system {sysid}, expected {expected_sysid}")
+        if expected_compid is not None and buf[6] != expected_compid:
+            raise ProtocolError("compid_mismatch", f"component {buf[6]}, expected {expected_compid}")
+        if allowed is not None and msgid not in allowed:
+            raise ProtocolError("unexpected_msg", f"{msg.get_type()} not allowed here")
+        check = VALIDATORS.get(msgid)
+        if check is not None:
+            check(msg, sysid)
+        if last_tick is not None:
+            tick = getattr(msg, "tick", None)
+            if tick is not None and tick < last_tick:
+                raise ProtocolError("tick_backwards", f"tick {tick} < last tick {last_tick}")
+        return msg
+
+
+def message_from_payload(lay: Layout, payload: bytes):
+    """The message object of a full-size (zero padded) payload, fields as pymavlink's decode gives them."""
+    t = lay.struct.unpack(payload)
+    fields = []
+    for tip, length in lay.plan:
+        f = t[tip]
+        if isinstance(f, bytes):
+            fields.append(f.rstrip(b"\0"))
+        elif length == 1:
+            fields.append(f)
+        else:
+            fields.append(list(t[tip:tip + length]))
+    try:
+        return lay.cls(*fields)
+    except Exception as err:
+        raise ProtocolError("malformed", f"{lay.cls.msgname}: {type(err).__name__}") from None
+
+
+def _fast_decode(buf: bytearray, n: int, mlen: int, flags: int, signed: bool, msgid: int):
+    """What pymavlink's ``MAVLink.decode`` does for a length-checked MAVLink 2 frame, with less overhead
+    (same message object, attributes and header; the tests compare both on random frames)."""
+    lay = _LAYOUTS.get(msgid) or layout(msgid)
+    end = n - (15 if signed else 2)
+    crc = buf[end] | (buf[end + 1] << 8)
+    if _crc16(bytes(buf[1:end]) + lay.crc_extra, 0xFFFF) != crc:
+        raise ProtocolError("bad_crc", f"msgid {msgid}")
+    payload = bytes(buf[HEADER_LEN:end])
+    if mlen < lay.size:
+        payload += bytes(lay.size - mlen)
+    m = message_from_payload(lay, payload)
+    m._signed = False
+    m._msgbuf = buf
+    m._payload = buf[6:end]
+    m._crc = crc
+    m._header = _MAVHeader(msgid, flags, buf[3], mlen, buf[4], buf[5], buf[6])
+    return m
+
+
+_MAVHeader = mavlink.MAVLink_header
+_default_decoder: Decoder | None = None
+_default_lock = threading.Lock()
+
+
+def default_decoder() -> Decoder:
+    """A shared unsigned Decoder (its ``rejected`` counts every module-level :func:`decode` rejection)."""
+    global _default_decoder
+    if _default_decoder is None:
+        with _default_lock:
+            if _default_decoder is None:
+                _default_decoder = Decoder()
+    return _default_decoder
+
+
+def decode(frame: bytes | bytearray | memoryview, *, expected_sysid: int | None = None,
+           expected_compid: int | None = None, allowed: Collection[int] | None = None,
+           last_tick: int | None = None):
+    """Decode one unsigned-or-signed frame without signature checks; use a :class:`Decoder` for signing."""
+    return default_decoder().decode(frame, expected_sysid=expected_sysid, expected_compid=expected_compid,
+                                    allowed=allowed, last_tick=last_tick)

@@ -1,0 +1,277 @@
+"""EMBER_OBSERVATION <-> one row of :class:`world.observation.Observations`, EMBER_ACTION helpers.
+
+The observation frame is sent by the world on behalf of the drone's simulated autopilot, so its source
+system is the drone id and :func:`decode_observation` takes ``drone_id`` from it.  Encoding is exact: a
+decoded row equals the original row, with the dtypes world/observation.py documents (int64 scalars as
+(1,) arrays, uint16 (1, 5, 5) patches, bool (1, 7, 7) masks, float32 reward).  Values that do not fit
+the wire types (payload > 255, cooldown > 255, energy > 10000, ...) raise ProtocolError("out_of_range").
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Mapping
+from typing import NamedTuple
+
+import numpy as np
+
+from protocol import constants as C
+from protocol.codec import Encoder, layout, mavlink, message_from_payload
+from protocol.errors import ProtocolError
+from world.observation import PATCH, WINDOW, Observations
+
+_OBS_CLS = mavlink.MAVLink_ember_observation_message
+_ACT_CLS = mavlink.MAVLink_ember_action_message
+_CELLS = WINDOW * WINDOW
+_I64 = np.int64
+
+
+
+_OBS_LAY = layout(C.MSG_OBSERVATION)
+_ACT_LAY = layout(C.MSG_ACTION)
+_OBS_WIRE = ("seen", "burning", "drones", "tick", "reward", "x", "y", "grid", "rho_fire", "rho_cov", "energy",
+             "payload", "cooldown", "mode")
+_ACT_WIRE = ("tick", "policy_version", "move", "drop")
+# The fast packers below spell out MAVLink's wire order (fields sorted by type size); fail at import if
+# emberswarm.xml changes it, rather than send garbage.
+assert tuple(_OBS_CLS.fieldnames[i] for i in _OBS_LAY.wire_order) == _OBS_WIRE
+assert tuple(_ACT_CLS.fieldnames[i] for i in _ACT_LAY.wire_order) == _ACT_WIRE
+
+
+def pack_mask(mask: np.ndarray) -> int:
+    """A (7, 7) bool window as the uint64 bit field: bit row*7+col (row = dy+3, col = dx+3)."""
+    return int.from_bytes(np.packbits(np.asarray(mask, dtype=bool).reshape(_CELLS), bitorder="little")
+                          .tobytes(), "little")
+
+
+def unpack_mask(bits: int) -> np.ndarray:
+    """The (7, 7) bool window of a uint64 bit field (bits above 48 must be 0)."""
+    raw = np.frombuffer(int(bits).to_bytes(8, "little"), dtype=np.uint8)
+    return np.unpackbits(raw, count=_CELLS, bitorder="little").astype(bool).reshape(WINDOW, WINDOW)
+
+
+def _pack_masks(masks: np.ndarray) -> list[int]:
+    """(M, 7, 7) bool -> M uint64 bit fields."""
+    m = masks.shape[0]
+    bits = np.zeros((m, 8), dtype=np.uint8)
+    bits[:, :7] = np.packbits(masks.reshape(m, _CELLS), axis=1, bitorder="little")
+    return bits.view("<u8").ravel().tolist()
+
+
+def _check(name: str, arr: np.ndarray, hi: int) -> None:
+    if arr.size and (int(arr.min()) < 0 or int(arr.max()) > hi):
+        raise ProtocolError("out_of_range", f"{name} outside 0..{hi}")
+
+
+class _Rows:
+    """The wire values of some rows of an Observations, checked and converted in bulk."""
+
+    def __init__(self, obs: Observations, index) -> None:
+        try:
+            self.tick = int(obs.tick)
+            self.grid = int(obs.grid)
+            if not 0 <= self.tick <= 0xFFFFFFFF:
+                raise ProtocolError("out_of_range", f"tick {self.tick} does not fit uint32")
+            if not C.GRID_MIN <= self.grid <= C.GRID_MAX:
+                raise ProtocolError("out_of_range", f"grid {self.grid} outside {C.GRID_MIN}..{C.GRID_MAX}")
+            cols = {}
+            for name, hi in (("drone_id", C.DRONE_ID_MAX), ("x", self.grid - 1), ("y", self.grid - 1),
+                             ("payload", 255), ("energy", C.MAX_ENERGY), ("cooldown", 255),
+                             ("mode", C.MAX_MODE)):
+                a = np.asarray(getattr(obs, name)[index]).reshape(-1)
+                _check(name, a, hi)
+                cols[name] = a.tolist()
+            if int(np.min(cols["drone_id"], initial=1)) < C.DRONE_ID_MIN:
+                raise ProtocolError("out_of_range", "drone id 0")
+            m = len(cols["x"])
+            patches = []
+            for name in ("rho_fire", "rho_cov"):
+                a = np.asarray(getattr(obs, name)[index]).reshape(m, PATCH * PATCH)
+                if a.dtype != np.uint16:
+                    _check(name, a, 0xFFFF)
+                patches.append(a.astype(np.uint16, copy=False).tolist())
+            masks = []
+            for name in ("seen", "burning", "drones"):
+                a = np.asarray(getattr(obs, name)[index]).reshape(m, WINDOW, WINDOW).astype(bool, copy=False)
+                masks.append(_pack_masks(a))
+            if any(v & _CENTRE for v in masks[2]):
+                raise ProtocolError("out_of_range", "drones mask has the centre cell set")
+            reward = np.asarray(obs.reward[index], dtype=np.float32).reshape(m)
+            if not np.isfinite(reward).all():
+                raise ProtocolError("out_of_range", "reward is not finite")
+        except ProtocolError:
+            raise
+        except (IndexError, TypeError, ValueError, OverflowError, AttributeError) as err:
+            raise ProtocolError("out_of_range", f"observation rows: {type(err).__name__}: {err}") from None
+        self.cols = cols
+        self.rho_fire, self.rho_cov = patches
+        self.seen, self.burning, self.drones = masks
+        self.reward = reward.tolist()
+        self.m = m
+
+    def payload(self, k: int) -> bytes:
+        c = self.cols
+        return _OBS_LAY.struct.pack(self.seen[k], self.burning[k], self.drones[k], self.tick, self.reward[k],
+                                    c["x"][k], c["y"][k], self.grid, *self.rho_fire[k], *self.rho_cov[k],
+                                    c["energy"][k], c["payload"][k], c["cooldown"][k], c["mode"][k])
+
+    def message(self, k: int):
+        c = self.cols
+        return _OBS_CLS(self.tick, c["x"][k], c["y"][k], self.grid, self.rho_fire[k], self.rho_cov[k],
+                        self.seen[k], self.burning[k], self.drones[k], c["payload"][k], c["energy"][k],
+                        c["cooldown"][k], c["mode"][k], self.reward[k])
+
+
+_CENTRE = 1 << (3 * WINDOW + 3)
+
+
+_HEAD = struct.Struct("<QQQIfHHH")  # seen burning drones tick reward x y grid: wire bytes 0..37
+_TAIL = struct.Struct("<HBBB")  # energy payload cooldown mode: wire bytes 138..142
+assert _HEAD.size + 4 * PATCH * PATCH + _TAIL.size == _OBS_LAY.size
+_U2 = np.dtype("<u2")
+_TO_01 = bytes.maketrans(b"\x00\x01", b"01")  # bool bytes -> binary digits
+_FROM_01 = bytes.maketrans(b"01", b"\x00\x01")
+
+
+def _bits(mask: np.ndarray) -> int:
+    if mask.shape != (WINDOW, WINDOW):
+        raise ProtocolError("out_of_range", f"masks must be 7x7, got {mask.shape}")
+    if mask.dtype != np.bool_:
+        mask = mask.astype(bool)
+    return int(mask.tobytes().translate(_TO_01)[::-1], 2)
+
+
+def _patch(p: np.ndarray) -> bytes:
+    if p.shape != (PATCH, PATCH):
+        raise ProtocolError("out_of_range", f"rho patches must be 5x5, got {p.shape}")
+    if p.dtype != _U2:
+        _check("rho", p, 0xFFFF)
+        p = p.astype(_U2)
+    return p.tobytes()
+
+
+def _row_payload(obs: Observations, row: int) -> tuple[int, bytes]:
+    """(drone id, the 143-byte EMBER_OBSERVATION payload) of one row, range checked."""
+    try:
+        tick, grid = int(obs.tick), int(obs.grid)
+        drone, x, y = int(obs.drone_id[row]), int(obs.x[row]), int(obs.y[row])
+        payload, energy = int(obs.payload[row]), int(obs.energy[row])
+        cooldown, mode = int(obs.cooldown[row]), int(obs.mode[row])
+        reward = float(np.float32(obs.reward[row]))
+        if not (0 <= tick <= 0xFFFFFFFF and C.GRID_MIN <= grid <= C.GRID_MAX and 0 <= x < grid
+                and 0 <= y < grid and C.DRONE_ID_MIN <= drone <= C.DRONE_ID_MAX and 0 <= payload <= 255
+                and 0 <= energy <= C.MAX_ENERGY and 0 <= cooldown <= 255 and 0 <= mode <= C.MAX_MODE):
+            raise ProtocolError("out_of_range", f"observation row {row} has a value outside its wire range")
+        if not math.isfinite(reward):
+            raise ProtocolError("out_of_range", "reward is not finite")
+        drones = _bits(obs.drones[row])
+        if drones & _CENTRE:
+            raise ProtocolError("out_of_range", "drones mask has the centre cell set")
+        head = _HEAD.pack(_bits(obs.seen[row]), _bits(obs.burning[row]), drones, tick, reward, x, y, grid)
+        return drone, (head + _patch(obs.rho_fire[row]) + _patch(obs.rho_cov[row])
+                       + _TAIL.pack(energy, payload, cooldown, mode))
+    except ProtocolError:
+        raise
+    except (IndexError, TypeError, ValueError, OverflowError, AttributeError) as err:
+        raise ProtocolError("out_of_range", f"observation row {row}: {type(err).__name__}: {err}") from None
+
+
+def observation_message(obs: Observations, row: int):
+    """The EMBER_OBSERVATION message object of row ``row`` (not yet packed), range checked."""
+    return message_from_payload(_OBS_LAY, _row_payload(obs, row)[1])
+
+
+def _frame_with(mav, rows: _Rows, k: int, drone: int) -> bytes:
+    if isinstance(mav, Encoder):
+        if mav.sysid != drone:
+            raise ProtocolError("sysid_mismatch", f"encoder system {mav.sysid} for drone {drone}")
+        return mav.frame(_OBS_LAY, rows.payload(k))
+    if getattr(mav, "srcSystem", None) != drone:
+        raise ProtocolError("sysid_mismatch", f"MAVLink srcSystem is not drone {drone}")
+    return bytes(rows.message(k).pack(mav))
+
+
+def encode_observation(obs: Observations, row: int, mav: Encoder) -> bytes:
+    """One EMBER_OBSERVATION frame for drone ``obs.drone_id[row]``; ``mav`` is that drone's Encoder
+    (system id = drone id, component COMP_VEHICLE), or a pymavlink MAVLink object with that srcSystem."""
+    drone, payload = _row_payload(obs, row)
+    if isinstance(mav, Encoder):
+        if mav.sysid != drone:
+            raise ProtocolError("sysid_mismatch", f"encoder system {mav.sysid} for drone {drone}")
+        return mav.frame(_OBS_LAY, payload)
+    if getattr(mav, "srcSystem", None) != drone:
+        raise ProtocolError("sysid_mismatch", f"MAVLink srcSystem is not drone {drone}")
+    return bytes(observation_message(obs, row).pack(mav))
+
+
+def encode_observations(obs: Observations, encoders: Mapping[int, Encoder]) -> list[bytes]:
+    """Frames for every row of ``obs`` (checked and converted in bulk: the world's per-tick call);
+    ``encoders[drone_id]`` is the Encoder of each drone."""
+    rows = _Rows(obs, slice(None))
+    out = []
+    for k, drone in enumerate(rows.cols["drone_id"]):
+        enc = encoders.get(drone)
+        if enc is None:
+            raise ProtocolError("sysid_mismatch", f"no encoder for drone {drone}")
+        out.append(_frame_with(enc, rows, k, drone))
+    return out
+
+
+def decode_observation(msg) -> Observations:
+    """The one-row Observations of a decoded EMBER_OBSERVATION (from :meth:`Decoder.decode`)."""
+    if msg.get_msgId() != C.MSG_OBSERVATION:
+        raise ProtocolError("unexpected_msg", f"{msg.get_type()} is not EMBER_OBSERVATION")
+    digits = "".join([format(msg.seen, "049b")[::-1], format(msg.burning, "049b")[::-1],
+                      format(msg.drones, "049b")[::-1]])
+    if len(digits) != 3 * _CELLS:
+        raise ProtocolError("out_of_range", "mask uses bits above 48")
+    masks = np.frombuffer(bytearray(digits.encode().translate(_FROM_01)), dtype=bool)
+    masks = masks.reshape(3, 1, WINDOW, WINDOW)
+    rho = np.array(msg.rho_fire + msg.rho_cov, dtype=np.uint16).reshape(2, 1, PATCH, PATCH)
+    ints = np.array([msg.get_srcSystem(), msg.x, msg.y, msg.payload, msg.energy, msg.cooldown, msg.mode],
+                    dtype=_I64).reshape(7, 1)
+    return Observations(
+        tick=int(msg.tick), grid=int(msg.grid), drone_id=ints[0], x=ints[1], y=ints[2],
+        rho_fire=rho[0], rho_cov=rho[1], seen=masks[0], burning=masks[1], drones=masks[2],
+        payload=ints[3], energy=ints[4], cooldown=ints[5], mode=ints[6],
+        reward=np.array([msg.reward], dtype=np.float32))
+
+
+class Action(NamedTuple):
+    drone_id: int
+    tick: int
+    move: int
+    drop: bool
+    policy_version: int
+
+
+def action_message(tick: int, move: int, drop: bool | int, policy_version: int = 0):
+    """The EMBER_ACTION message object (checked: move 0..8, drop 0/1, uint32 tick and version)."""
+    tick, move, drop, policy_version = int(tick), int(move), int(drop), int(policy_version)
+    if not 0 <= move <= C.MAX_MOVE or drop not in (0, 1):
+        raise ProtocolError("out_of_range", f"move {move} / drop {drop}")
+    if not 0 <= tick <= 0xFFFFFFFF or not 0 <= policy_version <= 0xFFFFFFFF:
+        raise ProtocolError("out_of_range", "tick and policy_version must fit uint32")
+    return _ACT_CLS(tick, move, drop, policy_version)
+
+
+def encode_action(tick: int, move: int, drop: bool | int, policy_version: int, mav: Encoder) -> bytes:
+    """One EMBER_ACTION frame from a drone's Encoder (system id = drone id, component COMP_AGENT)."""
+    tick, move, drop, policy_version = int(tick), int(move), int(drop), int(policy_version)
+    if not 0 <= move <= C.MAX_MOVE or drop not in (0, 1):
+        raise ProtocolError("out_of_range", f"move {move} / drop {drop}")
+    if not 0 <= tick <= 0xFFFFFFFF or not 0 <= policy_version <= 0xFFFFFFFF:
+        raise ProtocolError("out_of_range", "tick and policy_version must fit uint32")
+    if isinstance(mav, Encoder):
+        if not C.DRONE_ID_MIN <= mav.sysid <= C.DRONE_ID_MAX:
+            raise ProtocolError("out_of_range", f"actions come from drone ids 1..250, not {mav.sysid}")
+        return mav.frame(_ACT_LAY, _ACT_LAY.struct.pack(tick, policy_version, move, drop))
+    return bytes(_ACT_CLS(tick, move, drop, policy_version).pack(mav))
+
+
+def decode_action(msg) -> Action:
+    """(drone_id, tick, move, drop, policy_version) of a decoded EMBER_ACTION."""
+    if msg.get_msgId() != C.MSG_ACTION:
+        raise ProtocolError("unexpected_msg", f"{msg.get_type()} is not EMBER_ACTION")
+    return Action(msg.get_srcSystem(), int(msg.tick), int(msg.move), bool(msg.drop), int(msg.policy_version))

@@ -1,0 +1,16 @@
+"""The micro benchmark runs and reports what the CLI will print (tiny network, tiny time budget)."""
+
+from __future__ import annotations
+
+from emberswarm.config import Config, TrainConfig
+from trainer.bench import run_bench
+
+
+def test_run_bench_smoke():
+    cfg = Config(train=TrainConfig(hidden=[32, 16], batch=32, replay_size=1000, learning_starts=64))
+    out = run_bench(cfg, seconds=0.05)
+    assert out["device"] == "cpu" and out["hidden"] == [32, 16] and out["batch"] == 32
+    assert out["updates"] >= 5 and out["updates_per_s"] > 0 and out["update_ms"] > 0
+    assert out["forward_drones"] == cfg.drones.count and out["forward_ms"] > 0 and out["forward_one_ms"] > 0
+    assert run_bench(TrainConfig(hidden=[8], batch=4, replay_size=100, learning_starts=0),
+                     seconds=0.01)["forward_drones"] == 50

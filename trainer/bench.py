@@ -1,0 +1,89 @@
+"""Micro benchmark of the learning core: DQN updates per second and numpy Q-network forward time.
+
+Uses the network and minibatch size of the given config (the paper's 54 -> 1024 -> 512 -> 8 at batch 512
+by default) on random data; it measures speed only, nothing is learned.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+
+import numpy as np
+import torch
+
+from emberswarm.config import Config, TrainConfig
+from trainer.dqn import DQN
+
+
+def _timed(fn, seconds: float, min_calls: int) -> tuple[int, float]:
+    """Call ``fn`` until ``seconds`` have passed and at least ``min_calls`` calls; (calls, elapsed s)."""
+    calls = 0
+    start = time.perf_counter()
+    while True:
+        fn()
+        calls += 1
+        elapsed = time.perf_counter() - start
+        if calls >= min_calls and elapsed >= seconds:
+            return calls, elapsed
+
+
+def run_bench(cfg: Config | TrainConfig, device: str = "cpu", seconds: float = 2.0, seed: int = 0) -> dict:
+    """Measure ``update`` throughput (sampling included) and the numpy forward pass for all drones.
+
+    ``cfg`` is a full :class:`Config` (drone count from ``cfg.drones.count``) or a bare
+    :class:`TrainConfig` (drone count = the default :class:`DroneConfig`'s).  ``seconds`` is the
+    measuring time of each part.
+    """
+    full = cfg if isinstance(cfg, Config) else Config(train=cfg)
+    tc = full.train
+    drones = full.drones.count
+    dqn = DQN(tc, seed=seed, device=device, deterministic=False)
+    rng = np.random.default_rng(seed)
+    fill = min(tc.replay_size, max(4 * tc.batch, tc.learning_starts, 1))
+    dqn.replay.add_batch(
+        rng.random((fill, dqn.obs_dim), dtype=np.float32), rng.integers(0, dqn.n_actions, fill),
+        rng.standard_normal(fill).astype(np.float32) * 0.1, rng.random((fill, dqn.obs_dim), dtype=np.float32),
+        rng.random(fill) < 0.01)
+
+    def step() -> None:
+        dqn.update(dqn.replay.sample(tc.batch))
+
+    for _ in range(3):  # warm-up (allocator, Adam state)
+        step()
+    calls, elapsed = _timed(step, seconds, min_calls=5)  # update() reads the loss back: each call syncs
+
+    policy = dqn.numpy_policy()
+    feats = rng.random((max(drones, 1), dqn.obs_dim), dtype=np.float32)
+    u = rng.random((2, feats.shape[0]))
+    times = []
+    for _ in range(5):
+        policy.act(feats, u[0], u[1], 0.05)
+    deadline = time.perf_counter() + seconds
+    while len(times) < 20 or time.perf_counter() < deadline:
+        t0 = time.perf_counter()
+        policy.q_values(feats)
+        times.append(time.perf_counter() - t0)
+    one = feats[:1]
+    times_one = []
+    for _ in range(200):
+        t0 = time.perf_counter()
+        policy.q_values(one)
+        times_one.append(time.perf_counter() - t0)
+
+    return {
+        "device": str(dqn.device),
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+        "cpu": platform.processor() or platform.machine(),
+        "obs_dim": dqn.obs_dim,
+        "n_actions": dqn.n_actions,
+        "hidden": list(tc.hidden),
+        "batch": tc.batch,
+        "updates": calls,
+        "updates_per_s": calls / elapsed,
+        "update_ms": 1000.0 * elapsed / calls,
+        "forward_drones": feats.shape[0],
+        "forward_ms": 1000.0 * float(np.median(times)),
+        "forward_one_ms": 1000.0 * float(np.median(times_one)),
+    }

@@ -1,0 +1,231 @@
+"""DQN for the shared Q-network (PAPER.md, MADQN; Eq. 5), CleanRL style.
+
+One online network, one target network (a copy, hard-synced every ``cfg.target_sync`` updates), Adam
+with ``cfg.lr``, the shared replay buffer of ``cfg.replay_size`` transitions.  The loss is the mean
+squared TD error (the paper's Eq. 5 "TD loss"):
+
+    y = r + gamma * (1 - done) * max_a' Q_target(s', a')
+    L = mean_B (Q_online(s, a) - y)^2
+
+No gradient clipping and no Huber loss: the paper names neither (a ``max_grad_norm`` would need a new
+TrainConfig key).  Every hyperparameter comes from :class:`emberswarm.config.TrainConfig`.
+
+The simulator's training loop is expected to call, per tick, ``dqn.replay.add_batch(...)`` and
+``dqn.train_tick()`` (or ``dqn.update(batch)`` directly), per episode ``epsilon(episode, cfg)``,
+and at the end ``dqn.save_policy(path)`` / ``dqn.checkpoint(path)``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import os
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+
+from agent.qnetwork import NumpyQNetwork
+from emberswarm.config import TrainConfig, from_dict
+from trainer.qnet import N_ACTIONS, OBS_DIM, QNetwork, policy_arrays, policy_metadata, save_policy
+from trainer.replay import Batch, ReplayBuffer
+
+CHECKPOINT_VERSION = 1
+
+
+def epsilon(episode: int, cfg: TrainConfig) -> float:
+    """Exponential decay: ``eps_start`` at episode 0, ``eps_end`` at episode ``episodes - 1``.
+
+    ``eps(k) = eps_start * (eps_end / eps_start) ** (k / (episodes - 1))``, with k clamped to
+    ``[0, episodes - 1]``.  With one episode it is ``eps_start``; with ``eps_end = 0`` it is
+    ``eps_start`` at episode 0 and 0 afterwards (an exponential cannot reach 0).
+    """
+    last = cfg.episodes - 1
+    if last <= 0 or cfg.eps_start <= 0:
+        return float(cfg.eps_start)
+    frac = min(max(episode, 0), last) / last
+    if frac == 1.0:
+        return float(cfg.eps_end)
+    return float(cfg.eps_start * (cfg.eps_end / cfg.eps_start) ** frac)
+
+
+def resolve_device(device: str) -> torch.device:
+    """``"cpu"``, ``"cuda"`` (fails if no GPU) or ``"auto"`` (cuda when available)."""
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError(f"device {device!r} was asked for but torch sees no CUDA GPU; use 'cpu' or 'auto'")
+    return dev
+
+
+def set_determinism(seed: int, device: torch.device) -> None:
+    """Seed torch and ask for deterministic kernels (global torch state; warn-only where unsupported)."""
+    if device.type == "cuda":
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    torch.manual_seed(seed)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+
+
+class DQN:
+    """Online + target Q-networks, Adam, the shared replay buffer and the counters."""
+
+    def __init__(self, cfg: TrainConfig, seed: int = 0, device: str = "cpu", obs_dim: int = OBS_DIM,
+                 n_actions: int = N_ACTIONS, deterministic: bool = True):
+        self.cfg = cfg
+        self.seed = int(seed)
+        self.device = resolve_device(device)
+        if deterministic:
+            set_determinism(self.seed, self.device)
+        else:
+            torch.manual_seed(self.seed)
+        self.online = QNetwork(obs_dim, n_actions, cfg.hidden).to(self.device)
+        self.target = copy.deepcopy(self.online)
+        self.target.requires_grad_(False)
+        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=cfg.lr)
+        self.replay = ReplayBuffer(cfg.replay_size, obs_dim, seed=self.seed)
+        self.updates = 0  # gradient steps taken
+        self.episode = 0  # free for the training loop to advance; saved in checkpoints
+        self.ticks = 0  # likewise (environment ticks seen)
+        # The loop's own resumable state: plain python values and torch tensors only (the checkpoint is
+        # read back with torch.load(weights_only=True)).
+        self.extra: dict = {}
+
+    @property
+    def obs_dim(self) -> int:
+        return self.online.obs_dim
+
+    @property
+    def n_actions(self) -> int:
+        return self.online.n_actions
+
+    # ------------------------------------------------------------------ learning
+    def _tensors(self, batch: Batch):
+        dev = self.device
+        obs = torch.as_tensor(batch.obs, dtype=torch.float32, device=dev)
+        action = torch.as_tensor(batch.action, dtype=torch.int64, device=dev)
+        reward = torch.as_tensor(batch.reward, dtype=torch.float32, device=dev)
+        next_obs = torch.as_tensor(batch.next_obs, dtype=torch.float32, device=dev)
+        done = torch.as_tensor(batch.done, dtype=torch.float32, device=dev)
+        return obs, action, reward, next_obs, done
+
+    def td_loss(self, batch: Batch) -> torch.Tensor:
+        """Mean squared TD error of ``batch`` against the target network (differentiable in ``online``)."""
+        obs, action, reward, next_obs, done = self._tensors(batch)
+        with torch.no_grad():
+            next_q = self.target(next_obs).max(dim=1).values
+            y = reward + self.cfg.gamma * (1.0 - done) * next_q
+        q = self.online(obs).gather(1, action.unsqueeze(1)).squeeze(1)
+        return F.mse_loss(q, y)
+
+    def update(self, batch: Batch) -> float:
+        """One Adam step on the TD loss of ``batch``; syncs the target every ``target_sync`` updates."""
+        loss = self.td_loss(batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        self.updates += 1
+        if self.updates % self.cfg.target_sync == 0:
+            self.sync_target()
+        return float(loss.detach())
+
+    def sync_target(self) -> None:
+        self.target.load_state_dict(self.online.state_dict())
+
+    def ready(self) -> bool:
+        """Whether the buffer holds enough transitions to learn (``learning_starts`` and one batch)."""
+        return len(self.replay) >= max(self.cfg.learning_starts, 1)
+
+    def train_tick(self) -> list[float]:
+        """``updates_per_tick`` updates on minibatches of ``batch`` sampled from the replay buffer.
+
+        Returns the losses (empty until :meth:`ready`).  Call once per simulation tick after adding
+        that tick's transitions.
+        """
+        if not self.ready():
+            return []
+        return [self.update(self.replay.sample(self.cfg.batch)) for _ in range(self.cfg.updates_per_tick)]
+
+    # ------------------------------------------------------------------ policies
+    def numpy_policy(self) -> NumpyQNetwork:
+        """The current online network as a numpy runtime (for in-process acting without a file)."""
+        return NumpyQNetwork.from_arrays(policy_arrays(self.online), policy_metadata(self.online))
+
+    def save_policy(self, path: str | Path, metadata: dict | None = None) -> Path:
+        """``policy.safetensors`` of the online network, tagged with the training counters and seed."""
+        meta = {"updates": self.updates, "episode": self.episode, "seed": self.seed, "gamma": self.cfg.gamma}
+        meta.update(metadata or {})
+        return save_policy(self.online, path, meta)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        replay = self.replay.state_dict()
+        for key in ("obs", "action", "reward", "next_obs", "done"):
+            replay[key] = torch.from_numpy(replay[key])
+        rng = {"torch": torch.get_rng_state()}
+        if self.device.type == "cuda":
+            rng["cuda"] = torch.cuda.get_rng_state(self.device)
+        return {
+            "version": CHECKPOINT_VERSION,
+            "cfg": dataclasses.asdict(self.cfg),
+            "seed": self.seed,
+            "obs_dim": self.obs_dim,
+            "n_actions": self.n_actions,
+            "online": self.online.state_dict(),
+            "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "updates": self.updates,
+            "episode": self.episode,
+            "ticks": self.ticks,
+            "extra": self.extra,
+            "replay": replay,
+            "rng": rng,
+        }
+
+    def checkpoint(self, path: str | Path) -> Path:
+        """Write ``trainer.pt``: networks, optimiser, counters, replay contents and RNG states."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save(self.state_dict(), tmp)
+        tmp.replace(path)
+        return path
+
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"checkpoint version {state.get('version')} is not {CHECKPOINT_VERSION}")
+        self.online.load_state_dict(state["online"])
+        self.target.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.cfg.lr
+        self.updates = int(state["updates"])
+        self.episode = int(state["episode"])
+        self.ticks = int(state["ticks"])
+        self.extra = dict(state["extra"])
+        replay = dict(state["replay"])
+        for key in ("obs", "action", "reward", "next_obs", "done"):
+            replay[key] = replay[key].cpu().numpy()
+        self.replay.load_state_dict(replay)
+        torch.set_rng_state(state["rng"]["torch"].cpu())
+        if self.device.type == "cuda" and "cuda" in state["rng"]:
+            torch.cuda.set_rng_state(state["rng"]["cuda"].cpu(), self.device)
+
+    @classmethod
+    def resume(cls, path: str | Path, cfg: TrainConfig | None = None, device: str = "cpu",
+               deterministic: bool = True) -> DQN:
+        """Rebuild a :class:`DQN` from :meth:`checkpoint`'s file and continue exactly where it stopped.
+
+        ``cfg`` defaults to the checkpoint's (validated again); a different one may change the schedule
+        (episodes, epsilon, target_sync, lr, ...) but not the network shape or the replay capacity.
+        """
+        state = torch.load(Path(path), map_location="cpu", weights_only=True)
+        if cfg is None:
+            cfg = from_dict({"train": state["cfg"]}).train
+        if list(cfg.hidden) != list(state["cfg"]["hidden"]) or cfg.replay_size != state["cfg"]["replay_size"]:
+            raise ValueError(f"checkpoint has hidden={state['cfg']['hidden']}, replay_size="
+                             f"{state['cfg']['replay_size']}; cfg asks for {cfg.hidden}, {cfg.replay_size}")
+        dqn = cls(cfg, seed=state["seed"], device=device, obs_dim=state["obs_dim"],
+                  n_actions=state["n_actions"], deterministic=deterministic)
+        dqn.load_state_dict(state)
+        return dqn

@@ -1,0 +1,89 @@
+"""The shared Q-network (PAPER.md, MADQN): an MLP obs_dim -> hidden... -> n_actions with ReLU.
+
+The network is an ``nn.Sequential`` stored as ``self.layers``, so the state_dict keys are stable:
+``layers.0.weight``, ``layers.0.bias``, ``layers.2.weight``, ... (odd indices are the ReLUs).
+:func:`save_policy` writes exactly those float32 tensors to ``policy.safetensors``; the numpy
+runtime in :mod:`agent.qnetwork` reads them without torch.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from world.actions import N_MOVES
+from world.observation import PATCH
+
+# The 54-dim state of world.observation.rl_features: (x, y), two PATCH x PATCH rho patches, payload, energy.
+OBS_DIM = 2 + 2 * PATCH * PATCH + 2
+N_ACTIONS = N_MOVES
+
+# Written into every policy file; bump when the file layout (key names, activation) changes.
+POLICY_FORMAT = "emberswarm-qnet"
+POLICY_VERSION = "1"
+
+
+class QNetwork(nn.Module):
+    """MLP ``obs_dim -> hidden[0] -> ... -> hidden[-1] -> n_actions``, ReLU between layers."""
+
+    def __init__(self, obs_dim: int, n_actions: int, hidden: list[int] | tuple[int, ...]):
+        super().__init__()
+        self.obs_dim = int(obs_dim)
+        self.n_actions = int(n_actions)
+        self.hidden = [int(h) for h in hidden]
+        widths = [self.obs_dim, *self.hidden, self.n_actions]
+        mods: list[nn.Module] = []
+        for i in range(len(widths) - 1):
+            mods.append(nn.Linear(widths[i], widths[i + 1]))
+            if i < len(widths) - 2:
+                mods.append(nn.ReLU())
+        self.layers = nn.Sequential(*mods)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.layers(obs)
+
+
+def policy_arrays(net: QNetwork) -> dict[str, np.ndarray]:
+    """The network's weights as contiguous float32 numpy arrays, keyed like its state_dict.
+
+    This is what :func:`save_policy` writes and what ``agent.qnetwork.NumpyQNetwork.from_arrays``
+    accepts (e.g. weights pushed to drone processes over the wire).
+    """
+    return {k: np.ascontiguousarray(v.detach().to("cpu", torch.float32).numpy())
+            for k, v in net.state_dict().items()}
+
+
+def policy_metadata(net: QNetwork, metadata: dict | None = None) -> dict[str, str]:
+    """The string metadata of a policy file: the architecture plus the caller's entries."""
+    meta = {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in (metadata or {}).items()}
+    meta |= {
+        "format": POLICY_FORMAT,
+        "version": POLICY_VERSION,
+        "obs_dim": str(net.obs_dim),
+        "n_actions": str(net.n_actions),
+        "hidden": json.dumps(net.hidden),
+        "activation": "relu",
+    }
+    return meta
+
+
+def save_policy(net: QNetwork, path: str | Path, metadata: dict | None = None) -> Path:
+    """Write the weights (float32 only) and string metadata to ``path`` (a ``policy.safetensors`` file).
+
+    Non-string metadata values are JSON-encoded; the architecture keys (``obs_dim``, ``n_actions``,
+    ``hidden``, ``format``, ``version``, ``activation``) always come from ``net`` and win over the
+    caller's entries of the same name.  The write goes to a temporary file first, so a reader never
+    sees half a file.
+    """
+    from safetensors.numpy import save_file
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    save_file(policy_arrays(net), str(tmp), metadata=policy_metadata(net, metadata))
+    tmp.replace(path)
+    return path

@@ -1,0 +1,59 @@
+"""`emberswarm bench world`: the world step against a memory-bandwidth floor measured in the same run."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from agent.heuristic import HeuristicPolicy
+from emberswarm.config import Config
+
+from .actions import Actions
+from .sensing import observe
+from .state import init_state
+from .step import step
+
+
+def _median_ms(samples: list[float]) -> float:
+    return float(np.median(samples) * 1e3)
+
+
+def run_bench(cfg: Config, seed: int = 0) -> dict:
+    """Median step time (drones, sensing, rewards, observations; no policy), heuristic ticks/s end to
+    end, and the time to copy every state array once."""
+    ticks = cfg.world.ticks
+    policy = HeuristicPolicy(cfg)
+    # Record a heuristic episode's actions first, so the timed world steps replay realistic moves.
+    state = init_state(cfg, seed)
+    recorded = []
+    start = time.perf_counter()
+    for _ in range(ticks):
+        actions = policy.act(observe(state), seed)
+        recorded.append(actions)
+        state, _ = step(state, actions, seed, inplace=True)
+    sim_ticks_per_s = ticks / (time.perf_counter() - start)
+
+    state = init_state(cfg, seed)
+    step_s, copy_s = [], []
+    for actions in recorded:
+        t0 = time.perf_counter()
+        state, _ = step(state, actions, seed, inplace=True)
+        observe(state)
+        t1 = time.perf_counter()
+        state.copy()
+        t2 = time.perf_counter()
+        step_s.append(t1 - t0)
+        copy_s.append(t2 - t1)
+    step_ms, copy_ms = _median_ms(step_s), _median_ms(copy_s)
+    return {
+        "grid": cfg.world.grid, "drones": cfg.drones.count, "ticks": ticks,
+        "ms_per_tick_median": round(step_ms, 4),
+        "ms_per_tick_p90": round(float(np.percentile(step_s, 90) * 1e3), 4),
+        "sim_ticks_per_s": round(sim_ticks_per_s, 1),
+        "copy_ms": round(copy_ms, 4),
+        "ratio_to_copy": round(step_ms / copy_ms, 2) if copy_ms > 0 else None,
+    }
+
+
+__all__ = ["run_bench", "Actions"]

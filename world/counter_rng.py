@@ -1,0 +1,62 @@
+"""Counter-based random numbers: a pure function of (key, counters), vectorised over numpy arrays.
+
+Every random decision in EmberSwarm is a hash of who decides, when, and about what: a drone's
+draws are keyed by (episode seed, drone id, tick, slot) and the fire's by (episode seed, tick,
+cell, direction).  So a drone process that only knows its own id reproduces exactly the numbers
+the in-process simulator gave that drone, and two algorithms on the same seed see the same
+weather of chance for the fire (common random numbers), whatever the other cells did.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_TO_UNIT = 2.0**-53
+
+# Stream tags keep independent uses of one key apart.
+STREAM_DRONE = 1
+STREAM_FIRE = 2
+STREAM_WORLD_INIT = 3
+STREAM_TRAINER = 4
+
+
+def _mix(z: np.ndarray) -> np.ndarray:
+    """splitmix64 finaliser (Steele et al. 2014), wrapping uint64 arithmetic."""
+    z = z + _GOLDEN
+    z = (z ^ (z >> np.uint64(30))) * _M1
+    z = (z ^ (z >> np.uint64(27))) * _M2
+    return z ^ (z >> np.uint64(31))
+
+
+def hash64(*parts: int | np.ndarray) -> np.ndarray:
+    """Hash any number of integer scalars/arrays (broadcast together) into uint64."""
+    with np.errstate(over="ignore"):
+        h = np.zeros((), dtype=np.uint64)
+        for p in parts:
+            h = _mix(h ^ np.asarray(p).astype(np.uint64))
+    return h
+
+
+def uniform(*parts: int | np.ndarray) -> np.ndarray:
+    """Uniform float64 in [0, 1), one per broadcast element of ``parts``."""
+    return (hash64(*parts) >> np.uint64(11)).astype(np.float64) * _TO_UNIT
+
+
+def episode_seed(base_seed: int, episode: int) -> int:
+    """Seed of episode k of a run started with ``--seed base_seed``: depends on (base_seed, k) only."""
+    return int(hash64(base_seed, episode) >> np.uint64(1))
+
+
+def drone_uniforms(seed: int, drone_ids: np.ndarray, tick: int, n: int, stream: int = 0) -> np.ndarray:
+    """(M, n) uniforms for drones ``drone_ids`` at ``tick``; slot ``stream`` separates users."""
+    ids = np.asarray(drone_ids, dtype=np.int64)[:, None]
+    slots = np.arange(n, dtype=np.int64)[None, :]
+    return uniform(seed, STREAM_DRONE, stream, tick, ids, slots)
+
+
+def generator(seed: int, stream: int) -> np.random.Generator:
+    """A classic numpy Generator for one-off draws (terrain, ignition placement)."""
+    return np.random.default_rng(np.random.SeedSequence([seed, stream]))

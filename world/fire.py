@@ -1,0 +1,122 @@
+"""Fire spread: the cellular automaton of Wang Xuehua et al. (improved Karafyllidis-Thanailakis rule).
+
+Rate of spread (Wang Zhengfei model, coefficients in FireConfig):
+    R0 = a*T + b*W + c*(100 - h) + d          (T deg C, W Beaufort, h relative humidity %)
+    R  = max(R0, 0) * Ks * Kw * Kphi
+    Kw   = exp(wind_factor * V * cos(theta))      theta: angle between wind and spread direction
+    Kphi = exp(+-slope_factor * |tan(phi)|^e)     + uphill, - downhill
+Mapping to the automaton: a burning cell ignites each vegetated Moore neighbour independently per tick
+with probability  p = 1 - exp(-spread_scale * R / dist),  dist = 1 or sqrt(2) for diagonals, i.e. a
+Poisson process whose rate is the spread rate in cells per tick.  Weather and terrain are static in an
+episode, so p is tabulated once per direction (8, N, N) and the step only gathers from it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from emberswarm.config import VEGETATION_TYPES, Config
+
+from .actions import MOVE_DX, MOVE_DY
+from .counter_rng import STREAM_FIRE, uniform
+
+EMPTY, VEGETATION, BURNING, BURNED = 0, 1, 2, 3
+CELL_NAMES = ("empty", "vegetation", "burning", "burned")
+DIRS = 8  # moves 0..7 of world.actions are also the 8 spread directions
+
+
+def beaufort(speed_ms: float) -> float:
+    """Wind force on the Beaufort scale (continuous), from V = 0.836 * B^1.5 m/s."""
+    return float((max(speed_ms, 0.0) / 0.836) ** (2.0 / 3.0))
+
+
+def base_rate(cfg: Config) -> float:
+    """R0 of the scenario's weather (may be <= 0: then fire does not spread)."""
+    f = cfg.fire
+    return (f.coef_temperature * f.temperature_c + f.coef_wind * beaufort(f.wind_speed_ms)
+            + f.coef_humidity * (100.0 - f.humidity_pct) + f.r0_offset)
+
+
+def wind_to_vector(wind_from_deg: float) -> tuple[float, float]:
+    """Unit (x, y) vector the wind blows toward (meteorological 'from' + 180 degrees; 0 = north)."""
+    b = np.deg2rad((wind_from_deg + 180.0) % 360.0)
+    return float(np.sin(b)), float(np.cos(b))
+
+
+def spread_table(cfg: Config, elevation: np.ndarray, veg: np.ndarray) -> np.ndarray:
+    """prob[d, y, x]: probability per tick that cell (y, x) is ignited by its burning neighbour at
+    (x - dx_d, y - dy_d), i.e. by fire travelling in direction d.  float32 (8, N, N)."""
+    f, n = cfg.fire, cfg.world.grid
+    r0 = max(base_rate(cfg), 0.0)
+    ks = np.zeros(veg.shape, dtype=np.float64)
+    for i, name in enumerate(VEGETATION_TYPES):
+        ks[veg == i] = cfg.vegetation.fuel_factor[name]
+    wx, wy = wind_to_vector(f.wind_from_deg)
+    z = elevation.astype(np.float64)
+    zpad = np.pad(z, 1, mode="edge")
+    prob = np.zeros((DIRS, n, n), dtype=np.float32)
+    for d in range(DIRS):
+        dx, dy = int(MOVE_DX[d]), int(MOVE_DY[d])
+        dist = float(np.hypot(dx, dy))
+        kw = np.exp(f.wind_factor * f.wind_speed_ms * (dx * wx + dy * wy) / dist)
+        source_z = zpad[1 - dy:1 - dy + n, 1 - dx:1 - dx + n]
+        tan_phi = (z - source_z) / (dist * cfg.terrain.cell_size_m)
+        kphi = np.exp(np.sign(tan_phi) * f.slope_factor * np.abs(tan_phi) ** f.slope_exponent)
+        rate = r0 * ks * kw * kphi
+        p = 1.0 - np.exp(-cfg.fire.spread_scale * rate / dist)
+        p = np.minimum(p, f.max_spread_prob)
+        # No source outside the grid: zero the edge row/column the source would come from.
+        if dx > 0:
+            p[:, :dx] = 0
+        if dx < 0:
+            p[:, dx:] = 0
+        if dy > 0:
+            p[:dy, :] = 0
+        if dy < 0:
+            p[dy:, :] = 0
+        prob[d] = p
+    prob[:, veg < 0] = 0
+    return prob
+
+
+def burn_ticks_map(cfg: Config, veg: np.ndarray) -> np.ndarray:
+    """Ticks each cell burns once ignited (int16; 0 where nothing can burn)."""
+    out = np.zeros(veg.shape, dtype=np.int16)
+    for i, name in enumerate(VEGETATION_TYPES):
+        out[veg == i] = cfg.vegetation.burn_ticks[name]
+    return out
+
+
+def fire_step(cells: np.ndarray, fuel_left: np.ndarray, prob_flat: np.ndarray, burn_ticks_flat: np.ndarray,
+              key: int, tick: int) -> np.ndarray:
+    """Advance the fire one tick, in place on ``cells`` and ``fuel_left`` (both [y, x]).
+
+    Spread is evaluated only from burning cells (sparse): one draw per (burning cell, direction)
+    whose target is unburnt vegetation, keyed by (key, tick, source cell, direction).  Cells burning
+    at the start of the tick then lose one tick of fuel and burn out at zero.  Returns the flat
+    indices of the newly ignited cells.
+    """
+    n = cells.shape[1]
+    flat = cells.reshape(-1)
+    fuel = fuel_left.reshape(-1)
+    burning = np.flatnonzero(flat == BURNING)
+    if burning.size == 0:
+        return burning
+    by, bx = np.divmod(burning, n)
+    tx = bx[None, :] + MOVE_DX[:DIRS, None]
+    ty = by[None, :] + MOVE_DY[:DIRS, None]
+    inside = (tx >= 0) & (tx < n) & (ty >= 0) & (ty < n)
+    d_idx, s_idx = np.nonzero(inside)
+    target = ty[d_idx, s_idx] * n + tx[d_idx, s_idx]
+    fresh = flat[target] == VEGETATION
+    d_idx, target, source = d_idx[fresh], target[fresh], burning[s_idx[fresh]]
+    u = uniform(key, STREAM_FIRE, tick, source, d_idx)
+    hit = u < prob_flat[d_idx * (n * n) + target]
+    ignited = np.unique(target[hit])
+    fuel[burning] -= 1
+    out = burning[fuel[burning] <= 0]
+    flat[out] = BURNED
+    fuel[out] = 0
+    flat[ignited] = BURNING
+    fuel[ignited] = burn_ticks_flat[ignited]
+    return ignited

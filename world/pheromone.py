@@ -1,0 +1,74 @@
+"""The pheromone update of Eq. 4, used by both fields (rho_fire and rho_cov)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def neighbour_sum(a: np.ndarray) -> np.ndarray:
+    """Sum over the 8 Moore neighbours of every cell of a C-contiguous [y, x] array; cells outside the
+    grid contribute nothing."""
+    af = a.reshape(-1)
+    rows = a.copy()
+    rf = rows.reshape(-1)
+    # East-west shifts on the flat array (contiguous, so fast), then undo the wrap across row ends.
+    rf[1:] += af[:-1]
+    rf[:-1] += af[1:]
+    rows[1:, 0] -= a[:-1, -1]
+    rows[:-1, -1] -= a[1:, 0]
+    s = rows.copy()
+    s[1:] += rows[:-1]
+    s[:-1] += rows[1:]
+    s -= a
+    return s
+
+
+def _active_box(rho: np.ndarray, cells: np.ndarray | None) -> tuple[slice, slice] | None:
+    """Rows and columns that can be non-zero after the update: the non-zero cells and the deposit
+    cells, grown by one cell for diffusion.  None when the field stays all zero."""
+    h, w = rho.shape
+    ys, xs = np.flatnonzero(rho.any(axis=1)), np.flatnonzero(rho.any(axis=0))
+    if cells is not None and cells.size:
+        cy, cx = np.divmod(cells, w)
+        ys = np.concatenate([ys, [cy.min(), cy.max()]])
+        xs = np.concatenate([xs, [cx.min(), cx.max()]])
+    if ys.size == 0:
+        return None
+    return (slice(max(int(ys.min()) - 1, 0), min(int(ys.max()) + 2, h)),
+            slice(max(int(xs.min()) - 1, 0), min(int(xs.max()) + 2, w)))
+
+
+def diffuse_evaporate(rho: np.ndarray, deposit: np.ndarray | tuple[np.ndarray, float] | None,
+                      mu: float, evap: float, cap: float | None = None) -> np.ndarray:
+    """Eq. 4:  rho' = evap * [ (1 - mu) * rho + deposit + (mu / 8) * sum_{N8} rho ].
+
+    Our reading of the extracted text: ``evap`` multiplies the whole bracket (PAPER.md).  Diffusion
+    alone never creates pheromone: interior cells pass on exactly what they give, and the share a
+    border cell sends off the grid is lost, because cells outside the grid contribute nothing.
+    ``deposit`` is a dense array like ``rho``, or sparse as (flat cell indices, amount per index;
+    repeated indices add up).  ``cap`` (if given) clips the result from above.  Returns a new array.
+    Only the bounding box of the cells that can be non-zero is computed (fields are mostly empty).
+    """
+    dtype = rho.dtype.type
+    if deposit is not None and not isinstance(deposit, tuple):
+        deposit = (np.flatnonzero(deposit), deposit.reshape(-1)[np.flatnonzero(deposit)])
+    cells = None if deposit is None else np.asarray(deposit[0])
+    result = np.zeros_like(rho)
+    box = _active_box(rho, cells)
+    if box is None:
+        return result
+    sub = np.ascontiguousarray(rho[box])
+    out = neighbour_sum(sub)
+    out *= dtype(mu / 8.0)
+    out += dtype(1.0 - mu) * sub
+    if cells is not None and cells.size:
+        w = rho.shape[1]
+        cy, cx = np.divmod(cells, w)
+        local = (cy - box[0].start) * out.shape[1] + (cx - box[1].start)
+        np.add.at(out.reshape(-1), local, np.asarray(deposit[1], dtype=rho.dtype))
+    out *= dtype(evap)
+    if cap is not None and out.max() > cap:
+        # np.minimum with a scalar is several times slower than a compare + masked copy here.
+        np.copyto(out, dtype(cap), where=out > cap)
+    result[box] = out
+    return result

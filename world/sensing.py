@@ -1,0 +1,51 @@
+"""What drones sense: the seen map, fire detection, and each drone's local observation."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import fire
+from .observation import ENERGY_QUANTUM, PATCH, RHO_QUANTUM, WINDOW, Observations
+from .state import WorldState
+from .windows import gather, inner, window_index
+
+SENSE_RADIUS = WINDOW // 2
+PATCH_RADIUS = PATCH // 2
+
+
+def other_drones_mask(x: np.ndarray, y: np.ndarray, alive: np.ndarray, radius: int) -> np.ndarray:
+    """(D, k, k) bool: other live drones within a square window around each drone."""
+    k = 2 * radius + 1
+    out = np.zeros((x.size, k, k), dtype=bool)
+    dx = x[None, :] - x[:, None]
+    dy = y[None, :] - y[:, None]
+    near = (np.abs(dx) <= radius) & (np.abs(dy) <= radius) & alive[None, :] & alive[:, None]
+    np.fill_diagonal(near, False)
+    i, j = np.nonzero(near)
+    out[i, dy[i, j] + radius, dx[i, j] + radius] = True
+    return out
+
+
+def quantise_rho(values: np.ndarray) -> np.ndarray:
+    return np.minimum(np.rint(values / RHO_QUANTUM), np.iinfo(np.uint16).max).astype(np.uint16)
+
+
+def observe(state: WorldState, drones: np.ndarray | None = None) -> Observations:
+    """Local observations of the given drones (default: all), as they would travel on the wire."""
+    idx = np.arange(state.n_drones) if drones is None else np.asarray(drones)
+    n = state.grid
+    x, y = state.x[idx], state.y[idx]
+    flat, valid = window_index(x, y, SENSE_RADIUS, n)
+    pflat, pvalid = inner(flat, PATCH_RADIUS), inner(valid, PATCH_RADIUS)
+    drones_mask = other_drones_mask(state.x, state.y, state.alive, SENSE_RADIUS)[idx]
+    return Observations(
+        tick=state.tick, grid=n, drone_id=idx.astype(np.int64) + 1, x=x.copy(), y=y.copy(),
+        rho_fire=quantise_rho(gather(state.rho_fire, pflat, pvalid, 0.0)),
+        rho_cov=quantise_rho(gather(state.rho_cov, pflat, pvalid, 0.0)),
+        seen=gather(state.seen, flat, valid, True),
+        burning=gather(state.cells, flat, valid, fire.EMPTY) == fire.BURNING,
+        drones=drones_mask,
+        payload=state.payload[idx].copy(),
+        energy=np.rint(np.clip(state.battery[idx], 0, 1) / ENERGY_QUANTUM).astype(np.int64),
+        cooldown=state.cooldown[idx].copy(), mode=state.mode[idx].copy(),
+        reward=state.reward[idx].copy())

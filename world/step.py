@@ -1,0 +1,123 @@
+"""The pure world step: ``step(state, actions, rng) -> (state, events)``.
+
+One tick, in this order (each stage sees the result of the previous one):
+  1. drops   - at the drones' current cells, i.e. where the policy looked: a drop needs payload > 0,
+               an expired cooldown and a burning cell in the suppression window; it extinguishes every
+               burning cell of that window (state 3).  A drop request without fire in range is ignored.
+  2. moves   - returning drones fly toward the base whatever the policy said; occupancy is resolved
+               by world.drones.resolve_moves; battery drains per move or per hover.
+  3. fire    - spread and burn-out (world.fire.fire_step).
+  4. sensing - the sensing window marks cells seen; every detected burning cell receives a fire
+               deposit, every drone's cell a coverage deposit.
+  5. fields  - Eq. 4 on both pheromone fields with those deposits, capped.
+  6. reward  - per drone (world.reward).
+  7. modes   - return-to-base on low battery or empty payload; refuel and reload inside the base.
+``rng`` is the episode seed, the key of the counter-based fire draws: same state, same actions and
+same rng give the same result.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import fire
+from .actions import MODE_RETURN, MODE_SEARCH, MODE_SUPPRESS, Actions
+from .drones import resolve_moves, toward, update_modes
+from .pheromone import diffuse_evaporate
+from .reward import reward as reward_fn
+from .sensing import SENSE_RADIUS, other_drones_mask
+from .state import WorldState
+from .windows import gather, inner, window_index
+
+
+@dataclass
+class StepEvents:
+    """What happened in one tick (counts for metrics, per-drone flags for logs and rewards)."""
+
+    tick: int  # the tick that was simulated
+    ignited: int  # cells that caught fire
+    extinguished: int  # burning cells put out by drops
+    drops: int  # balls used
+    burning: int  # cells burning after the tick
+    newly_seen: int  # cells seen for the first time
+    dropped: np.ndarray  # (D,) bool
+    detected: np.ndarray  # (D,) bool: fire in the sensing window after the tick
+    blocked: np.ndarray  # (D,) bool: move refused by occupancy
+    off_grid: np.ndarray  # (D,) bool: move refused at the boundary
+    serviced: np.ndarray  # (D,) bool: refuelled and reloaded at the base
+    fire_deposits: np.ndarray  # flat indices of the cells that received a fire deposit (one per detection)
+
+
+def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False) -> tuple[WorldState, StepEvents]:
+    s = state if inplace else state.copy()
+    cfg = s.static.cfg
+    dcfg, pcfg = cfg.drones, cfg.pheromone
+    n, nd = s.grid, s.n_drones
+    actions.validate(nd)
+    cells_flat = s.cells.reshape(-1)
+
+    # 1. drops
+    sflat, svalid = window_index(s.x, s.y, dcfg.suppress_radius, n)
+    burning_near = (cells_flat[sflat] == fire.BURNING) & svalid
+    can_drop = actions.drop & s.alive & (s.payload > 0) & (s.cooldown == 0) & burning_near.any(axis=(1, 2))
+    put_out = np.unique(sflat[can_drop][burning_near[can_drop]])
+    cells_flat[put_out] = fire.BURNED
+    s.fuel_left.reshape(-1)[put_out] = 0
+    s.payload[can_drop] -= 1
+    s.cooldown[can_drop] = dcfg.cooldown_ticks
+
+    # 2. moves
+    move = np.where(s.mode == MODE_RETURN, toward(s.x, s.y, dcfg.base_x, dcfg.base_y), actions.move)
+    nx, ny, off_grid, blocked = resolve_moves(s.x, s.y, move, s.alive, n)
+    moved = (nx != s.x) | (ny != s.y)
+    s.battery -= np.where(moved, dcfg.move_cost, dcfg.hover_cost) * s.alive
+    s.x, s.y = nx, ny
+
+    # 3. fire
+    ignited = fire.fire_step(s.cells, s.fuel_left, s.static.spread_prob, s.static.burn_ticks, rng, s.tick)
+    s.ignited_total += int(ignited.size)
+
+    # 4. sensing and deposits (lost drones sense nothing)
+    flat, valid = window_index(s.x, s.y, SENSE_RADIUS, n)
+    valid &= s.alive[:, None, None]
+    seen_before = gather(s.seen, flat, valid, True)
+    rr = cfg.reward.window_radius
+    newly_in_window = inner(~seen_before & valid, rr).sum(axis=(1, 2))
+    already_in_window = inner(seen_before & valid, rr).sum(axis=(1, 2))
+    seen_flat = s.seen.reshape(-1)
+    fr = dcfg.seen_radius
+    fresh_cells = np.unique(inner(flat, fr)[inner(~seen_before & valid, fr)])
+    seen_flat[fresh_cells] = True
+    burning_seen = (cells_flat[flat] == fire.BURNING) & valid
+    detected = burning_seen.any(axis=(1, 2))
+    fire_cells = flat[burning_seen]
+    cr = pcfg.cov_deposit_radius
+    cov_cells = inner(flat, cr)[inner(valid, cr)]
+
+    # 5. fields (Eq. 4)
+    s.rho_fire = diffuse_evaporate(s.rho_fire, (fire_cells, pcfg.fire_deposit), pcfg.mu_fire, pcfg.evap_fire,
+                                   pcfg.cap)
+    s.rho_cov = diffuse_evaporate(s.rho_cov, (cov_cells, pcfg.cov_deposit), pcfg.mu_cov, pcfg.evap_cov, pcfg.cap)
+
+    # 6. reward
+    rc = cfg.reward
+    near = other_drones_mask(s.x, s.y, s.alive, rc.collision_radius).any(axis=(1, 2)) if rc.collision_radius \
+        else np.zeros(nd, dtype=bool)
+    m = rc.edge_margin
+    edge = off_grid | (s.x < m) | (s.y < m) | (s.x >= n - m) | (s.y >= n - m)
+    s.reward = reward_fn(rc, newly_in_window, already_in_window, detected | can_drop, near, edge) * s.alive
+
+    # 7. modes, refuel, cooldown
+    serviced = update_modes(cfg, s.x, s.y, s.payload, s.battery, s.mode, s.alive)
+    active = s.alive & (s.mode != MODE_RETURN)
+    s.mode[active] = np.where(detected[active], MODE_SUPPRESS, MODE_SEARCH)
+    np.maximum(s.cooldown - 1, 0, out=s.cooldown)
+    events = StepEvents(
+        tick=s.tick, ignited=int(ignited.size), extinguished=int(put_out.size), drops=int(can_drop.sum()),
+        burning=int(np.count_nonzero(cells_flat == fire.BURNING)), newly_seen=int(fresh_cells.size),
+        dropped=can_drop, detected=detected, blocked=blocked, off_grid=off_grid, serviced=serviced,
+        fire_deposits=fire_cells)
+    s.tick += 1
+    return s, events

@@ -1,0 +1,60 @@
+"""Static maps of a scenario: terrain elevation and vegetation (type per cell, -1 = non-burnable)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import gaussian_filter
+
+from emberswarm.config import VEGETATION_TYPES, Config
+
+NO_VEGETATION = -1
+
+
+def elevation(cfg: Config, rng: np.random.Generator) -> np.ndarray:
+    """Elevation in metres, float32 [y, x]."""
+    t, n = cfg.terrain, cfg.world.grid
+    y, x = np.mgrid[0:n, 0:n].astype(np.float64)
+    if t.kind == "flat":
+        z = np.zeros((n, n))
+    elif t.kind == "incline":
+        # A plane rising toward compass bearing uphill_toward_deg (0 = north = +y, 90 = east = +x).
+        b = np.deg2rad(t.uphill_toward_deg)
+        along = (x * np.sin(b) + y * np.cos(b)) * t.cell_size_m
+        z = along * np.tan(np.deg2rad(t.slope_deg))
+        z -= z.min()
+    else:
+        z = np.zeros((n, n))
+        for _ in range(t.hills):
+            cx, cy = rng.uniform(0, n, size=2)
+            r = t.hill_radius_cells * rng.uniform(0.6, 1.4)
+            z += t.hill_height_m * rng.uniform(0.5, 1.0) * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * r * r))
+    return z.astype(np.float32)
+
+
+def vegetation(cfg: Config, rng: np.random.Generator) -> np.ndarray:
+    """Vegetation type index per cell (into VEGETATION_TYPES), NO_VEGETATION where nothing burns.
+
+    Cells are drawn in spatially correlated patches (smoothed noise, correlation length
+    vegetation.patch_cells) so that bare ground forms firebreak-like clearings, not salt-and-pepper.
+    """
+    v, n = cfg.vegetation, cfg.world.grid
+
+    def field() -> np.ndarray:
+        noise = rng.standard_normal((n, n))
+        if v.patch_cells > 0:
+            noise = gaussian_filter(noise, v.patch_cells / 2, mode="wrap")
+        # Rank-transform to exact uniform quantiles so `density` is the burnable share exactly.
+        ranks = np.empty(n * n)
+        ranks[np.argsort(noise, axis=None, kind="stable")] = np.arange(n * n)
+        return ((ranks + 0.5) / (n * n)).reshape(n, n)
+
+    veg = np.full((n, n), NO_VEGETATION, dtype=np.int8)
+    burnable = field() < v.density
+    if v.kind == "mixed":
+        w = np.array([v.mixed_weights[k] for k in VEGETATION_TYPES], dtype=np.float64)
+        edges = np.cumsum(w / w.sum())
+        kind = np.searchsorted(edges, field(), side="right").clip(0, len(VEGETATION_TYPES) - 1)
+        veg[burnable] = kind[burnable]
+    else:
+        veg[burnable] = VEGETATION_TYPES.index(v.kind)
+    return veg
