@@ -8,14 +8,20 @@ from .heuristic import HeuristicPolicy
 from .levy import LevyPolicy
 from .policy import NoDrones, Policy
 
-ALGOS = ("none", "heuristic", "levy")
+ALGOS = ("none", "heuristic", "levy", "rl", "hg")
 
 
 def make_policy(algo: str, cfg: Config, policy_path: str | None = None) -> Policy:
+    """``rl`` and ``hg`` load ``policy_path`` (default: the shipped models/hg-madqn.safetensors)."""
     if algo == "none":
         return NoDrones()
     if algo == "heuristic":
         return HeuristicPolicy(cfg)
     if algo == "levy":
         return LevyPolicy(cfg)
+    if algo in ("rl", "hg"):
+        from .learned import hg_policy, load_qnet, rl_policy
+
+        qnet = load_qnet(policy_path)
+        return rl_policy(cfg, qnet) if algo == "rl" else hg_policy(cfg, qnet)
     raise ValueError(f"unknown algorithm {algo!r}; choose one of {list(ALGOS)}")

@@ -64,6 +64,22 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from trainer.train import train
+
+    cfg = config_mod.load(args.config, {
+        "world": {"ticks": args.ticks, "grid": args.grid, "seed": args.seed}, "drones": {"count": args.drones},
+        "train": {"episodes": args.episodes, "collect": args.collect}})
+    out = args.resume or args.out
+    if out is None:
+        print("emberswarm: error: train needs --out DIR (or --resume DIR)", file=sys.stderr)
+        return 2
+    dqn = train(cfg, out, seed=cfg.world.seed, device=args.device, resume=args.resume is not None,
+                progress=not args.quiet)
+    print(json.dumps({"out": str(args.out or args.resume), "episodes": dqn.episode, "updates": dqn.updates}))
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "world":
         from world.bench import run_bench
@@ -112,6 +128,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-state", help="final.npz of the last episode")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("train", help="train the shared Q-network in-process (MADQN / HG-MADQN collection)")
+    p.add_argument("--episodes", type=int, help="training episodes (train.episodes, default 50)")
+    _add_scenario_flags(p)
+    p.add_argument("--collect", choices=("hg", "rl"), help="hg = Algorithm 1 (default), rl = pure MADQN")
+    p.add_argument("--device", default="cpu", help="cpu, cuda or auto")
+    p.add_argument("--out", help="output folder: policy.safetensors, trainer.pt, train_log.csv, training_curve.png")
+    p.add_argument("--resume", help="continue the run saved in this folder")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("bench", help="benchmarks that print one JSON object")
     p.add_argument("what", choices=("world", "protocol", "trainer"))

@@ -185,6 +185,8 @@ class TrainConfig:
     hidden: list = param([1024, 512], "hidden layer widths of the Q-network MLP")
     updates_per_tick: int = param(1, "gradient updates per simulation tick", lo=0, hi=1000)
     learning_starts: int = param(2048, "transitions in the buffer before the first update", lo=0, hi=10**9)
+    publish_every: int = param(100, "updates between refreshes of the weights the acting drones use", lo=1,
+                               hi=10**9)
     collect: str = param("hg", "experience collection: hg (Algorithm 1) or rl (pure MADQN)",
                          choices=("hg", "rl"))
 

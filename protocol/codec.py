@@ -159,7 +159,8 @@ def _v_join_request(m, sysid: int) -> None:
         raise _bad(f"role {m.role} outside 1..3")
     if m.requested_id > C.DRONE_ID_MAX:
         raise _bad(f"requested drone id {m.requested_id} > {C.DRONE_ID_MAX}")
-    name = m.name if isinstance(m.name, bytes) else str(m.name).encode("latin-1", "replace")
+    raw = getattr(m, "_name_raw", b"")
+    name = (raw if isinstance(raw, bytes) else str(raw).encode("utf-8")).split(b"\0", 1)[0]
     if any(b < 0x20 or b > 0x7E for b in name):
         raise _bad("name is not printable ASCII")
 

@@ -1,0 +1,68 @@
+"""Policies that use the shared Q-network: pure MADQN (``rl``) and the HG-MADQN fusion (``hg``).
+
+Algorithm 1 of the paper, per drone and tick: with probability lambda take the RL action (epsilon-greedy
+on Q), otherwise the heuristic argmax.  lambda = 1 is pure MADQN, lambda = 0 is the heuristic.  The
+Q-network runs in numpy (agent.qnetwork); torch is never imported here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from emberswarm.config import Config
+from world.actions import Actions
+from world.counter_rng import drone_uniforms
+from world.observation import Observations, rl_features
+
+from .heuristic import HeuristicPolicy
+from .policy import STREAM_FUSION, drop_decision
+from .qnetwork import NumpyQNetwork
+
+DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "hg-madqn.safetensors"
+
+
+class FusionPolicy:
+    """HG-MADQN: RL action with probability ``lam`` (epsilon-greedy), heuristic otherwise."""
+
+    def __init__(self, cfg: Config, qnet: NumpyQNetwork, lam: float, epsilon: float, name: str = "hg"):
+        if not 0.0 <= lam <= 1.0:
+            raise ValueError(f"lambda = {lam} is out of range; allowed [0, 1]")
+        self.cfg, self.qnet, self.lam, self.epsilon, self.name = cfg, qnet, lam, epsilon, name
+        self.heuristic = HeuristicPolicy(cfg)
+        self.policy_version = 0
+        self.used_rl = np.zeros(0, dtype=bool)  # per drone of the last call: True where the RL action was taken
+
+    def features(self, obs: Observations) -> np.ndarray:
+        return rl_features(obs, self.cfg.drones.payload, self.cfg.pheromone.cap)
+
+    def act(self, obs: Observations, seed: int) -> Actions:
+        u = drone_uniforms(seed, obs.drone_id, obs.tick, 3, STREAM_FUSION)
+        use_rl = u[:, 0] < self.lam
+        move = self.heuristic.act(obs, seed).move if not use_rl.all() else np.zeros(len(obs), dtype=np.int64)
+        if use_rl.any():
+            rl = self.qnet.act(self.features(obs.rows(use_rl)), u[use_rl, 1], u[use_rl, 2], self.epsilon)
+            move[use_rl] = rl
+        self.used_rl = use_rl
+        return Actions(move.astype(np.int64), drop_decision(obs, self.cfg.drones.suppress_radius))
+
+    def reset(self) -> None:
+        pass
+
+
+def load_qnet(path: str | Path | None) -> NumpyQNetwork:
+    p = Path(path) if path else DEFAULT_MODEL
+    if not p.exists():
+        raise FileNotFoundError(f"policy file {str(p)!r} does not exist; train one with `emberswarm train --out DIR` "
+                                "and pass --policy DIR/policy.safetensors")
+    return NumpyQNetwork.load(p)
+
+
+def rl_policy(cfg: Config, qnet: NumpyQNetwork) -> FusionPolicy:
+    return FusionPolicy(cfg, qnet, 1.0, cfg.train.eval_epsilon, name="rl")
+
+
+def hg_policy(cfg: Config, qnet: NumpyQNetwork, lam: float | None = None) -> FusionPolicy:
+    lam = cfg.train.fusion_lambda if lam is None else lam
+    return FusionPolicy(cfg, qnet, lam, cfg.train.eval_epsilon, name="hg")

@@ -1,0 +1,86 @@
+"""Zenoh session configuration in one place.
+
+The embedded default (no arguments) is a peer that listens on an ephemeral TCP port on loopback only
+(``tcp/127.0.0.1:0``) with multicast scouting off: a single machine, nothing exposed to the network.
+Processes of a run on one host connect to each other by explicit endpoints; across hosts, give
+``listen``/``connect`` endpoints (or ``mode="client"`` with a router's endpoint) and enable multicast
+scouting only on a trusted LAN.  Endpoints are Zenoh locators ``<proto>/<host>:<port>`` (tcp, udp,
+tls, quic), e.g. ``tcp/127.0.0.1:7447``.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+from collections.abc import Sequence
+
+import zenoh
+
+from protocol.errors import ProtocolError
+
+MODES = ("peer", "client", "router")
+LOOPBACK_LISTEN = "tcp/127.0.0.1:0"
+_ENDPOINT_RE = re.compile(r"(tcp|udp|tls|quic|ws|unixsock-stream)/[^\s#]+(#[^\s]*)?")
+
+
+def _endpoints(name: str, values: Sequence[str] | str) -> list[str]:
+    if isinstance(values, str):
+        values = [values]
+    out = []
+    for v in values:
+        if not isinstance(v, str) or not _ENDPOINT_RE.fullmatch(v):
+            raise ProtocolError("bad_config", f"{name} endpoint {v!r} is not <proto>/<address>")
+        out.append(v)
+    return out
+
+
+def make_config(mode: str = "peer", connect: Sequence[str] | str = (), listen: Sequence[str] | str = (),
+                multicast: bool = False, *, lease_ms: int | None = None,
+                shared_memory: bool | None = None) -> zenoh.Config:
+    """A ``zenoh.Config``; with no arguments: peer on loopback, ephemeral port, no multicast scouting.
+
+    ``lease_ms`` shortens the transport lease (how fast a frozen peer is declared gone; Zenoh's default
+    is 10 s); ``shared_memory`` switches Zenoh's shared-memory transport on/off (default: Zenoh's).
+    """
+    if mode not in MODES:
+        raise ProtocolError("bad_config", f"zenoh mode {mode!r} must be one of {MODES}")
+    connect_l = _endpoints("connect", connect)
+    listen_l = _endpoints("listen", listen)
+    if not listen_l and mode in ("peer", "router") and not multicast:
+        listen_l = [LOOPBACK_LISTEN]
+    cfg: dict = {
+        "mode": mode,
+        "scouting": {"multicast": {"enabled": bool(multicast)}},
+        "connect": {"endpoints": connect_l},
+    }
+    if listen_l:
+        cfg["listen"] = {"endpoints": listen_l}
+    if lease_ms is not None:
+        if not isinstance(lease_ms, int) or not 100 <= lease_ms <= 600_000:
+            raise ProtocolError("bad_config", f"lease_ms {lease_ms!r} outside 100..600000")
+        cfg["transport"] = {"link": {"tx": {"lease": lease_ms}}}
+    if shared_memory is not None:
+        cfg.setdefault("transport", {})["shared_memory"] = {"enabled": bool(shared_memory)}
+    try:
+        return zenoh.Config.from_json5(json.dumps(cfg))
+    except Exception as err:  # zenoh.ZError on values Zenoh rejects
+        raise ProtocolError("bad_config", f"zenoh rejected the config: {err}") from None
+
+
+def open_session(mode: str = "peer", connect: Sequence[str] | str = (), listen: Sequence[str] | str = (),
+                 multicast: bool = False, *, config: zenoh.Config | None = None, **kwargs) -> zenoh.Session:
+    """Open a Zenoh session (a context manager; close it).  ``config`` overrides the other arguments."""
+    cfg = config if config is not None else make_config(mode, connect, listen, multicast, **kwargs)
+    return zenoh.open(cfg)
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """An unused TCP port on ``host`` (for tests and single-host runs; racy by nature, retry on failure)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def loopback_endpoint(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
