@@ -1,0 +1,89 @@
+"""EmberSwarm through the PettingZoo Parallel API, so other MARL libraries can train on it.
+
+    from emberswarm.pettingzoo_env import parallel_env
+    env = parallel_env(grid=100, drones=10, ticks=200)      # or config=Config(...) / scenario="file.toml"
+    obs, infos = env.reset(seed=0)
+
+Agents are ``drone_0`` ... ``drone_{N-1}``; observations are the paper's 54-dim state (Box), actions the
+8 Moore moves (Discrete(8)); drops follow the paper's rule (fire within r_ext, payload and cooldown
+allow).  Episodes end by truncation at ``world.ticks``.  Requires the ``pettingzoo`` extra.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from agent.policy import drop_decision
+from world.actions import N_MOVES, Actions
+from world.counter_rng import episode_seed
+from world.observation import RHO_QUANTUM, rl_features
+from world.sensing import observe
+from world.state import init_state
+from world.step import step
+
+from . import config as config_mod
+
+OBS_DIM = 54
+
+
+class EmberSwarmParallelEnv(ParallelEnv):
+    metadata = {"name": "emberswarm_v0", "render_modes": []}
+
+    def __init__(self, cfg: config_mod.Config):
+        self.cfg = cfg
+        self.possible_agents = [f"drone_{i}" for i in range(cfg.drones.count)]
+        self.agents: list[str] = []
+        rho_hi = np.iinfo(np.uint16).max * RHO_QUANTUM / cfg.pheromone.cap
+        high = np.ones(OBS_DIM, dtype=np.float32)
+        high[2:52] = rho_hi
+        self._space = spaces.Box(low=0.0, high=high, dtype=np.float32)
+        self._state = None
+        self._seed = 0
+
+    @functools.lru_cache(maxsize=None)  # noqa: B019 - PettingZoo's own idiom; spaces never change
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._space
+
+    @functools.lru_cache(maxsize=None)  # noqa: B019
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return spaces.Discrete(N_MOVES)
+
+    def _observations(self) -> tuple[dict, object]:
+        obs = observe(self._state)
+        feats = rl_features(obs, self.cfg.drones.payload, self.cfg.pheromone.cap)
+        return {a: feats[i] for i, a in enumerate(self.agents)}, obs
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        self._seed = episode_seed(self.cfg.world.seed if seed is None else seed, 0)
+        self._state = init_state(self.cfg, self._seed)
+        self.agents = list(self.possible_agents)
+        observations, self._last_obs = self._observations()
+        return observations, {a: {} for a in self.agents}
+
+    def step(self, actions: dict):
+        move = np.array([int(actions.get(a, 0)) for a in self.possible_agents], dtype=np.int64)
+        drop = drop_decision(self._last_obs, self.cfg.drones.suppress_radius)
+        self._state, events = step(self._state, Actions(move, drop), self._seed, inplace=True)
+        observations, self._last_obs = self._observations()
+        rewards = {a: float(self._state.reward[i]) for i, a in enumerate(self.agents)}
+        done = self._state.tick >= self.cfg.world.ticks
+        terminations = {a: False for a in self.agents}
+        truncations = {a: done for a in self.agents}
+        infos = {a: {"burning": events.burning} for a in self.agents}
+        if done:
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+
+def parallel_env(config: config_mod.Config | None = None, scenario: str | None = None, grid: int | None = None,
+                 drones: int | None = None, ticks: int | None = None, seed: int | None = None
+                 ) -> EmberSwarmParallelEnv:
+    """The module-level factory, as PettingZoo's own environments have."""
+    cfg = config or config_mod.load(scenario)
+    cfg = cfg.replace(world={k: v for k, v in {"grid": grid, "ticks": ticks, "seed": seed}.items() if v is not None},
+                      drones={"count": drones} if drones is not None else {})
+    return EmberSwarmParallelEnv(cfg)

@@ -1,0 +1,269 @@
+from __future__ import annotations
+
+import random
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from protocol import constants as C
+from protocol.codec import Decoder, Encoder, ProtocolError, decode, layout, mavlink
+
+M = mavlink
+u8 = st.integers(0, 255)
+u16 = st.integers(0, 0xFFFF)
+u32 = st.integers(0, 0xFFFFFFFF)
+u64 = st.integers(0, 2**64 - 1)
+drone_ids = st.integers(C.DRONE_ID_MIN, C.DRONE_ID_MAX)
+masks = st.integers(0, 2**49 - 1)
+f32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def observations(draw):
+    grid = draw(st.integers(C.GRID_MIN, C.GRID_MAX))
+    return M.MAVLink_ember_observation_message(
+        draw(u32), draw(st.integers(0, grid - 1)), draw(st.integers(0, grid - 1)), grid,
+        draw(st.lists(u16, min_size=25, max_size=25)), draw(st.lists(u16, min_size=25, max_size=25)),
+        draw(masks), draw(masks), draw(masks) & ~(1 << 24), draw(u8), draw(st.integers(0, C.MAX_ENERGY)), draw(u8),
+        draw(st.integers(0, 3)), draw(f32))
+
+
+@st.composite
+def deposits(draw):
+    n = draw(st.integers(0, 32))
+    cells = st.lists(st.integers(0, C.GRID_MAX - 1), min_size=n, max_size=n)
+    pad = [0] * (32 - n)
+    return M.MAVLink_ember_deposit_message(draw(u32), draw(st.integers(0, 1)), n, draw(cells) + pad,
+                                           draw(cells) + pad, draw(st.lists(u16, min_size=n, max_size=n)) + pad)
+
+
+@st.composite
+def fire_detections(draw):
+    r = draw(st.integers(1, 3))
+    bits = 0
+    for row in range(3 - r, 4 + r):
+        for col in range(3 - r, 4 + r):
+            if draw(st.booleans()):
+                bits |= 1 << (row * 7 + col)
+    return M.MAVLink_ember_fire_detection_message(draw(u32), draw(st.integers(0, 4095)), draw(st.integers(0, 4095)),
+                                                  bits, r)
+
+
+def _join_reply(draw):
+    status = draw(st.integers(0, 4))
+    return M.MAVLink_ember_join_reply_message(draw(u64), draw(u32), draw(u16), draw(u16),
+                                              draw(drone_ids) if status == 0 else 0, status, draw(u8))
+
+
+drone_messages = st.one_of(
+    observations(),
+    st.builds(M.MAVLink_ember_action_message, u32, st.integers(0, 8), st.integers(0, 1), u32),
+    deposits(),
+    fire_detections(),
+    st.builds(M.MAVLink_ember_payload_drop_message, u32, st.integers(0, 4095), st.integers(0, 4095),
+              st.integers(0, 3), u8, u16),
+)
+world_messages = st.one_of(
+    st.composite(_join_reply)(),
+    st.builds(M.MAVLink_ember_tick_message, u32, u32, u32, u8, st.integers(0, 3)),
+)
+join_requests = st.builds(M.MAVLink_ember_join_request_message, u64, u16, st.integers(0, 250), st.integers(1, 3),
+                          st.text(st.characters(min_codepoint=32, max_codepoint=126), max_size=16).map(str.encode))
+
+
+def _roundtrip(msg, sysid, compid=1):
+    enc = Encoder(sysid, compid)
+    frame = enc.pack(msg)
+    for dec in (Decoder(), Decoder(reference=True)):
+        got = dec.decode(frame, expected_sysid=sysid, expected_compid=compid)
+        assert got.get_type() == msg.get_type()
+        assert got.to_dict() == msg.to_dict()
+    # the fast framing gives byte-identical frames
+    same = Encoder(sysid, compid).frame(layout(msg.get_msgId()), _payload_of(msg))
+    assert same == frame
+    return frame
+
+
+def _payload_of(msg) -> bytes:
+    lay = layout(msg.get_msgId())
+    vals = []
+    for i in lay.wire_order:
+        name = msg.fieldnames[i]
+        v = getattr(msg, f"_{name}_raw", getattr(msg, name))
+        vals.extend(v) if isinstance(v, list) else vals.append(v)
+    return lay.struct.pack(*vals)
+
+
+@settings(max_examples=300, deadline=None)
+@given(drone_messages, drone_ids)
+def test_roundtrip_drone_messages(msg, sysid):
+    _roundtrip(msg, sysid)
+
+
+@settings(max_examples=100, deadline=None)
+@given(world_messages)
+def test_roundtrip_world_messages(msg):
+    _roundtrip(msg, C.SYSID_WORLD)
+
+
+@settings(max_examples=100, deadline=None)
+@given(join_requests, st.integers(1, 255))
+def test_roundtrip_join_request(msg, sysid):
+    _roundtrip(msg, sysid)
+
+
+@pytest.mark.parametrize("msg, sysid", [
+    (M.MAVLink_ember_action_message(1, 9, 0, 0), 3),
+    (M.MAVLink_ember_action_message(1, 0, 2, 0), 3),
+    (M.MAVLink_ember_action_message(1, 0, 0, 0), C.SYSID_WORLD),  # actions come from drone ids only
+    (M.MAVLink_ember_observation_message(1, 300, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 0, 0.0), 3),
+    (M.MAVLink_ember_observation_message(1, 0, 0, 7, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 0, 0.0), 3),
+    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 1 << 24, 0, 0, 0, 0, 0.0), 3),
+    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 1 << 49, 0, 0, 0, 0, 0, 0, 0.0), 3),
+    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 10001, 0, 0, 0.0), 3),
+    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 4, 0.0), 3),
+    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 0, float("nan")), 3),
+    (M.MAVLink_ember_deposit_message(1, 2, 0, [0] * 32, [0] * 32, [0] * 32), 3),
+    (M.MAVLink_ember_deposit_message(1, 0, 33, [0] * 32, [0] * 32, [0] * 32), 3),
+    (M.MAVLink_ember_deposit_message(1, 0, 0, [1] + [0] * 31, [0] * 32, [0] * 32), 3),
+    (M.MAVLink_ember_fire_detection_message(1, 0, 0, 1, 1), 3),
+    (M.MAVLink_ember_fire_detection_message(1, 0, 0, 0, 0), 3),
+    (M.MAVLink_ember_payload_drop_message(1, 0, 0, 4, 0, 0), 3),
+    (M.MAVLink_ember_join_request_message(1, 1, 251, 1, b""), C.SYSID_UNASSIGNED),
+    (M.MAVLink_ember_join_request_message(1, 1, 0, 0, b""), C.SYSID_UNASSIGNED),
+    (M.MAVLink_ember_join_request_message(1, 1, 0, 1, b"\x01bad"), C.SYSID_UNASSIGNED),
+    (M.MAVLink_ember_join_reply_message(1, 1, 300, 1, 0, 5, 0), C.SYSID_WORLD),
+    (M.MAVLink_ember_join_reply_message(1, 1, 300, 1, 3, 1, 0), C.SYSID_WORLD),
+    (M.MAVLink_ember_join_reply_message(1, 1, 300, 1, 3, 0, 0), 3),
+    (M.MAVLink_ember_tick_message(1, 1, 1, 1, 4), C.SYSID_WORLD),
+])
+def test_out_of_range_rejected_on_both_sides(msg, sysid):
+    with pytest.raises(ProtocolError) as err:
+        Encoder(sysid).pack(msg)
+    assert err.value.reason == "out_of_range"
+    frame = Encoder(sysid).pack(msg, validate=False)
+    dec = Decoder()
+    with pytest.raises(ProtocolError) as err:
+        dec.decode(frame)
+    assert err.value.reason == "out_of_range"
+    assert dec.rejected["out_of_range"] == 1
+
+
+def test_values_not_fitting_the_wire_type():
+    with pytest.raises(ProtocolError) as err:
+        Encoder(3).pack(M.MAVLink_ember_action_message(2**32, 0, 0, 0))
+    assert err.value.reason == "out_of_range"
+
+
+def _act(sysid=3, tick=5):
+    return Encoder(sysid, C.COMP_AGENT).pack(M.MAVLink_ember_action_message(tick, 1, 0, 0))
+
+
+@pytest.mark.parametrize("frame, reason", [
+    (b"", "truncated"),
+    (b"\xfd\x05", "truncated"),
+    (_act()[:-1], "truncated"),
+    (_act() + b"\x00", "too_long"),
+    (_act() + _act(), "too_long"),
+    (b"\xfe" + _act()[1:], "bad_magic"),
+    (bytes([0xFD, 0, 2]) + _act()[3:], "bad_flags"),
+    (_act()[:-2] + bytes([_act()[-2] ^ 1, _act()[-1]]), "bad_crc"),
+    (_act()[:7] + b"\x01\x00\x00" + _act()[10:], "bad_crc"),  # msgid 1 (SYS_STATUS): CRC extra differs
+    (_act()[:7] + b"\xff\xff\xff" + _act()[10:], "unknown_msgid"),
+    (bytes([0xFD, 200]) + _act()[2:10] + bytes(202), "too_long"),  # payload longer than the message
+    ("not bytes", "bad_type"),
+])
+def test_malformed_reasons(frame, reason):
+    dec = Decoder()
+    with pytest.raises(ProtocolError) as err:
+        dec.decode(frame)
+    assert err.value.reason == reason
+    assert dec.rejected[reason] == 1
+    assert dec.try_decode(frame) is None
+    assert dec.rejected[reason] == 2
+
+
+def test_expectations():
+    dec = Decoder(expected_sysid=3)
+    assert dec.decode(_act(3)).get_srcSystem() == 3
+    with pytest.raises(ProtocolError, match="sysid_mismatch"):
+        dec.decode(_act(4))
+    assert decode(_act(4), expected_sysid=4).move == 1
+    with pytest.raises(ProtocolError, match="compid_mismatch"):
+        dec.decode(_act(3), expected_compid=C.COMP_VEHICLE)
+    with pytest.raises(ProtocolError, match="unexpected_msg"):
+        dec.decode(_act(3), allowed={C.MSG_OBSERVATION})
+    assert dec.decode(_act(3, tick=5), last_tick=5).tick == 5
+    with pytest.raises(ProtocolError) as err:
+        dec.decode(_act(3, tick=4), last_tick=5)
+    assert err.value.reason == "tick_backwards"
+    assert dec.accepted == 2
+    assert sum(dec.rejected.values()) == 4
+
+
+def _mutate(rng: random.Random, frame: bytes, pool) -> tuple[bytes, bool]:
+    """(mutated frame, must be rejected)."""
+    kind = rng.randrange(7)
+    b = bytearray(frame)
+    if kind == 0:  # one bit flip: CRC-16 detects every single-bit error
+        i = rng.randrange(len(b) * 8)
+        b[i // 8] ^= 1 << (i % 8)
+        return bytes(b), True
+    if kind == 1:  # several bit flips
+        for _ in range(rng.randrange(2, 8)):
+            i = rng.randrange(len(b) * 8)
+            b[i // 8] ^= 1 << (i % 8)
+        return bytes(b), False
+    if kind == 2:  # truncation
+        return bytes(b[: rng.randrange(len(b))]), True
+    if kind == 3:  # trailing garbage
+        return bytes(b) + bytes(rng.randrange(256) for _ in range(rng.randrange(1, 20))), True
+    if kind == 4:  # random bytes
+        return bytes(rng.randrange(256) for _ in range(rng.randrange(0, 300))), False
+    if kind == 5:  # random bytes behind a plausible header
+        return bytes(b[:10]) + bytes(rng.randrange(256) for _ in range(rng.randrange(0, 260))), False
+    return bytes(b) + rng.choice(pool), True  # two frames
+
+
+def _fuzz(pool, n: int, seed: int) -> None:
+    rng = random.Random(seed)
+    decoders = (Decoder(), Decoder(reference=True))
+    for _ in range(n):
+        frame, must_reject = _mutate(rng, rng.choice(pool), pool)
+        results = []
+        for dec in decoders:
+            try:
+                results.append(dec.decode(frame).to_dict())
+            except ProtocolError as err:
+                assert isinstance(err.reason, str) and err.reason
+                results.append(err.reason)
+        if must_reject:
+            assert all(isinstance(r, str) for r in results), (frame.hex(), results)
+        # the fast path and pymavlink's own decode agree on acceptance and content
+        assert isinstance(results[0], str) == isinstance(results[1], str), (frame.hex(), results)
+        if not isinstance(results[0], str):
+            assert results[0] == results[1]
+
+
+def test_fuzz_fast(pool):
+    _fuzz(pool, 2000, seed=11)
+
+
+@pytest.mark.slow
+def test_fuzz_100k(pool):
+    _fuzz(pool, 100_000, seed=12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=300))
+def test_random_bytes_only_protocol_errors(data):
+    try:
+        Decoder().decode(data)
+    except ProtocolError:
+        pass
+
+
+def test_heartbeat_and_standard_messages(pool):
+    types = {decode(f).get_type() for f in pool}
+    assert {"HEARTBEAT", "LOCAL_POSITION_NED", "BATTERY_STATUS", "STATUSTEXT"} <= types
