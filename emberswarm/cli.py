@@ -80,6 +80,17 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from .experiment import run_paper
+
+    cfg = _load_config(args)
+    summary = run_paper(cfg, args.out, args.episodes, cfg.world.seed, policy_path=args.policy,
+                        workers=args.workers, progress=not args.quiet)
+    print(json.dumps({"out": str(args.out), "arms": {a: v["summary"]["success_rate"]
+                                                      for a, v in summary["arms"].items()}}))
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "world":
         from world.bench import run_bench
@@ -138,6 +149,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", help="continue the run saved in this folder")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("experiment", help="the paper's evaluation protocol with figures")
+    p.add_argument("which", choices=("paper",))
+    p.add_argument("--episodes", type=int, default=20)
+    _add_scenario_flags(p)
+    p.add_argument("--policy", help="policy.safetensors for rl/hg (default: the shipped model)")
+    p.add_argument("--workers", type=int, help="parallel processes (default: all cores)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_experiment)
 
     p = sub.add_parser("bench", help="benchmarks that print one JSON object")
     p.add_argument("what", choices=("world", "protocol", "trainer"))

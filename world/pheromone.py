@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def neighbour_sum(a: np.ndarray) -> np.ndarray:
-    """Sum over the 8 Moore neighbours of every cell of a C-contiguous [y, x] array; cells outside the
-    grid contribute nothing."""
+def box_sum(a: np.ndarray) -> np.ndarray:
+    """Sum over the 3x3 box around every cell of a [y, x] array (the cell itself included); cells
+    outside the grid contribute nothing."""
     af = a.reshape(-1)
     rows = a.copy()
     rf = rows.reshape(-1)
@@ -19,8 +19,12 @@ def neighbour_sum(a: np.ndarray) -> np.ndarray:
     s = rows.copy()
     s[1:] += rows[:-1]
     s[:-1] += rows[1:]
-    s -= a
     return s
+
+
+def neighbour_sum(a: np.ndarray) -> np.ndarray:
+    """Sum over the 8 Moore neighbours of every cell; cells outside the grid contribute nothing."""
+    return box_sum(a) - a
 
 
 def _active_box(rho: np.ndarray, cells: np.ndarray | None) -> tuple[slice, slice] | None:
@@ -58,15 +62,17 @@ def diffuse_evaporate(rho: np.ndarray, deposit: np.ndarray | tuple[np.ndarray, f
     if box is None:
         return result
     sub = np.ascontiguousarray(rho[box])
-    out = neighbour_sum(sub)
-    out *= dtype(mu / 8.0)
-    out += dtype(1.0 - mu) * sub
+    # evap * [(mu/8) * (box3x3 - centre) + (1 - mu) * centre + deposit], with evap folded into the weights
+    # so that the whole update is one box sum and two scaled adds.
+    out = box_sum(sub)
+    out *= dtype(evap * mu / 8.0)
+    tmp = np.multiply(sub, dtype(evap * (1.0 - mu - mu / 8.0)))
+    out += tmp
     if cells is not None and cells.size:
         w = rho.shape[1]
         cy, cx = np.divmod(cells, w)
         local = (cy - box[0].start) * out.shape[1] + (cx - box[1].start)
-        np.add.at(out.reshape(-1), local, np.asarray(deposit[1], dtype=rho.dtype))
-    out *= dtype(evap)
+        np.add.at(out.reshape(-1), local, np.asarray(deposit[1], dtype=rho.dtype) * dtype(evap))
     if cap is not None and out.max() > cap:
         # np.minimum with a scalar is several times slower than a compare + masked copy here.
         np.copyto(out, dtype(cap), where=out > cap)

@@ -17,11 +17,11 @@ def offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
 
 def window_index(x: np.ndarray, y: np.ndarray, radius: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Flat grid indices (M, k, k) of the windows (clipped into the grid) and their in-grid mask."""
-    dy, dx = offsets(radius)
-    wy = y[:, None, None] + dy[None]
-    wx = x[:, None, None] + dx[None]
-    valid = (wx >= 0) & (wx < n) & (wy >= 0) & (wy < n)
-    flat = np.clip(wy, 0, n - 1) * n + np.clip(wx, 0, n - 1)
+    r = np.arange(-radius, radius + 1)
+    wy = y[:, None] + r  # (M, k) rows and columns separately: the window is their outer product
+    wx = x[:, None] + r
+    valid = ((wy >= 0) & (wy < n))[:, :, None] & ((wx >= 0) & (wx < n))[:, None, :]
+    flat = (np.minimum(np.maximum(wy, 0), n - 1) * n)[:, :, None] + np.minimum(np.maximum(wx, 0), n - 1)[:, None, :]
     return flat, valid
 
 

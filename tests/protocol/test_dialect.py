@@ -11,7 +11,7 @@ import pymavlink
 
 from protocol import constants as C
 from protocol import dialect
-from protocol.codec import Decoder, Encoder, mavlink
+from protocol.codec import Decoder, mavlink
 from protocol.dialect import X25Crc, crc_x25
 
 V20 = Path(pymavlink.__file__).parent / "dialects" / "v20"

@@ -8,9 +8,17 @@ from hypothesis import strategies as st
 from protocol import constants as C
 from protocol.bench import sample_observations
 from protocol.codec import Decoder, Encoder, ProtocolError
-from protocol.observation_codec import (decode_action, decode_observation, encode_action, encode_observation,
-                                        encode_observations, observation_message, pack_mask, unpack_mask)
-from world.observation import Observations, _ARRAY_FIELDS
+from protocol.observation_codec import (
+    decode_action,
+    decode_observation,
+    encode_action,
+    encode_observation,
+    encode_observations,
+    observation_message,
+    pack_mask,
+    unpack_mask,
+)
+from world.observation import _ARRAY_FIELDS, Observations
 
 DTYPES = {"drone_id": np.int64, "x": np.int64, "y": np.int64, "rho_fire": np.uint16, "rho_cov": np.uint16,
           "seen": np.bool_, "burning": np.bool_, "drones": np.bool_, "payload": np.int64, "energy": np.int64,

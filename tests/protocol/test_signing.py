@@ -10,7 +10,6 @@ from protocol.codec import Decoder, Encoder, ProtocolError
 from protocol.observation_codec import decode_action, encode_action
 from protocol.signing import ENV_KEY, ENV_KEY_FILE, SigningKey, compute_signature, timestamp_now
 
-
 KEY = SigningKey(bytes(range(32)))
 OTHER = SigningKey(bytes(range(1, 33)))
 
@@ -137,7 +136,7 @@ def test_key_parsing(tmp_path):
 def test_key_never_shown():
     k = SigningKey(bytes(range(32)))
     for text in (repr(k), str(k), repr(Encoder(3, signing_key=k)), repr(Decoder(k)), f"{k}"):
-        assert bytes(range(32)).hex() not in text and "redacted" in text or "Signing" not in text
+        assert bytes(range(32)).hex() not in text and bytes(range(32)).hex()[:16] not in text
     with pytest.raises(TypeError):
         pickle.dumps(k)
     try:

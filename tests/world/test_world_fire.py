@@ -183,3 +183,27 @@ def test_vegetation_types_are_indices_into_vegetation_types():
     veg = init_state(cfg.replace(drones={"count": 0}), 3).static.vegetation
     assert set(np.unique(veg).tolist()) <= {-1, *range(len(VEGETATION_TYPES))}
     assert np.mean(veg >= 0) == pytest.approx(0.7, abs=0.01)
+
+
+def test_explicit_ignitions_start_burning_and_bare_ones_are_dropped():
+    cfg = _fire_cfg().replace(world={"ignitions": [[3, 4], [10, 2], [0, 0]]}, vegetation={"density": 1.0})
+    s = init_state(cfg, 0)
+    assert s.ignited_total == 3
+    assert [s.cells[4, 3], s.cells[2, 10], s.cells[0, 0]] == [fire.BURNING] * 3
+    assert s.fuel_left[4, 3] == cfg.vegetation.burn_ticks["forest"]
+    assert np.count_nonzero(s.cells == fire.BURNING) == 3
+    sparse = _fire_cfg().replace(world={"ignitions": [[x, 5] for x in range(N)]}, vegetation={"density": 0.5})
+    s = init_state(sparse, 0)
+    veg_row = s.static.vegetation[5] >= 0
+    np.testing.assert_array_equal(s.cells[5] == fire.BURNING, veg_row)
+    assert s.ignited_total == np.count_nonzero(veg_row)
+
+
+@pytest.mark.xfail(strict=True, reason="world/state.py _ignition_cells does not deduplicate an explicit ignition "
+                                       "list, so ignited_total (and burned_per_interval[0]) counts a repeated "
+                                       "cell twice")
+def test_repeated_explicit_ignition_counts_once():
+    cfg = _fire_cfg().replace(world={"ignitions": [[C, C], [C, C], [C + 1, C]]})
+    s = init_state(cfg, 0)
+    assert np.count_nonzero(s.cells == fire.BURNING) == 2
+    assert s.ignited_total == 2

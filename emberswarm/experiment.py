@@ -1,0 +1,230 @@
+"""`emberswarm experiment paper`: the paper's evaluation protocol, reproduced on our simulator.
+
+Heuristic, Levy, RL and HG-MADQN on the same seeds (common random numbers: episode k of every arm uses
+episode_seed(seed, k)), the lambda study and the swarm-size study, figures in the paper's style and
+Table 2 (std of burned cells per interval) beside the paper's numbers.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from agent.factory import make_policy
+from agent.learned import hg_policy, load_qnet
+from world.counter_rng import episode_seed
+from world.metrics import summarise
+
+from .config import Config
+from .simulate import config_for_algo, run_episode
+
+PAPER_TABLE2 = {  # std of burned cells per 100 ticks, paper Table 2
+    "heuristic": [24.9, 625.1, 1014.3, 1116.4, 754.1, 621.8],
+    "hg": [22.7, 202.8, 360.6, 468.3, 466.8, 457.8],
+    "levy": [23.9, 343.3, 642.8, 675.2, 626.5, 511.5],
+    "rl": [13.8, 261.9, 665.3, 996.1, 1103.3, 629.5],
+}
+PAPER_SUCCESS = {"hg": 13, "heuristic": 10, "levy": 3, "rl": 2}  # of 20 missions (Fig. 6)
+LABELS = {"heuristic": "Heuristic", "levy": "Lévy", "rl": "RL", "hg": "HG-MADQN", "none": "no drones"}
+LAMBDAS = (0.0, 0.25, 0.5, 0.75, 1.0)
+SWARM_SIZES = (10, 20, 30, 40, 50)
+SNAPSHOT_TICKS = (100, 200, 300)
+
+
+@dataclass(frozen=True)
+class Job:
+    arm: str  # key in summary.json
+    algo: str
+    drones: int
+    lam: float | None
+    episode: int
+
+
+def _run_job(args: tuple[Config, str | None, int, Job]) -> tuple[Job, dict]:
+    cfg, policy_path, base_seed, job = args
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    cfg = config_for_algo(cfg.replace(drones={"count": job.drones}), job.algo)
+    if job.algo == "hg":
+        policy = hg_policy(cfg, load_qnet(policy_path), job.lam)
+    else:
+        policy = make_policy(job.algo, cfg, policy_path=policy_path)
+    return job, run_episode(cfg, policy, episode_seed(base_seed, job.episode)).record
+
+
+def plan(cfg: Config, episodes: int) -> list[Job]:
+    """Every arm of the protocol; lambda 0 / 1 and 50 drones reuse the main arms they equal."""
+    n = cfg.drones.count
+    jobs = [Job(a, a, n, cfg.train.fusion_lambda if a == "hg" else None, k)
+            for a in ("heuristic", "levy", "rl", "hg") for k in range(episodes)]
+    jobs += [Job(f"lambda_{lam}", "hg", n, lam, k) for lam in LAMBDAS
+             if lam not in (0.0, 1.0, cfg.train.fusion_lambda) for k in range(episodes)]
+    jobs += [Job(f"drones_{d}", "hg", d, cfg.train.fusion_lambda, k) for d in SWARM_SIZES if d != n
+             for k in range(episodes)]
+    return jobs
+
+
+def arm_of_lambda(cfg: Config, lam: float) -> str:
+    return {0.0: "heuristic", 1.0: "rl", cfg.train.fusion_lambda: "hg"}.get(lam, f"lambda_{lam}")
+
+
+def arm_of_size(cfg: Config, d: int) -> str:
+    return "hg" if d == cfg.drones.count else f"drones_{d}"
+
+
+def snapshots(cfg: Config, policy_path: str | None, seed: int) -> dict[int, dict[str, np.ndarray]]:
+    """rho_fire, rho_cov and the fire map of one HG-MADQN episode at the Fig. 9 ticks."""
+    shots: dict[int, dict[str, np.ndarray]] = {}
+
+    def grab(state, events) -> None:
+        if state.tick in SNAPSHOT_TICKS:
+            shots[state.tick] = {"rho_fire": state.rho_fire.copy(), "rho_cov": state.rho_cov.copy(),
+                                 "cells": state.cells.copy(), "x": state.x.copy(), "y": state.y.copy()}
+
+    run_episode(cfg.replace(world={"ticks": max(SNAPSHOT_TICKS)}), hg_policy(cfg, load_qnet(policy_path)),
+                seed, on_tick=grab)
+    return shots
+
+
+def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, policy_path: str | None = None,
+              workers: int | None = None, progress: bool = True) -> dict:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = plan(cfg, episodes)
+    records: dict[str, list[tuple[int, dict]]] = {}
+    workers = workers or os.cpu_count() or 1
+    bar = tqdm(total=len(jobs), desc="experiment paper", unit="episode", file=sys.stderr, disable=not progress)
+    args = [(cfg, policy_path, base_seed, j) for j in jobs]
+    if workers > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for job, rec in pool.map(_run_job, args):
+                records.setdefault(job.arm, []).append((job.episode, rec))
+                bar.update(1)
+    else:
+        for a in args:
+            job, rec = _run_job(a)
+            records.setdefault(job.arm, []).append((job.episode, rec))
+            bar.update(1)
+    bar.close()
+    arms = {arm: [r for _, r in sorted(recs, key=lambda t: t[0])] for arm, recs in records.items()}
+    summary = {
+        "config": cfg.to_dict(), "episodes": episodes, "seed": base_seed, "policy": str(policy_path or "default"),
+        "arms": {arm: {"summary": summarise(recs), "burned_total": [r["burned_total"] for r in recs],
+                       "success": [r["success"] for r in recs], "seeds": [r["seed"] for r in recs],
+                       "burned_per_interval": [r["burned_per_interval"] for r in recs],
+                       "payload_per_interval": [r["payload_per_interval"] for r in recs]}
+                 for arm, recs in arms.items()},
+        "lambda_study": {str(lam): arm_of_lambda(cfg, lam) for lam in LAMBDAS},
+        "swarm_size_study": {str(d): arm_of_size(cfg, d) for d in SWARM_SIZES},
+        "success_limit": cfg.metrics.success_burned_limit,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    (out / "table2.md").write_text(table2(summary))
+    figures(summary, snapshots(cfg, policy_path, episode_seed(base_seed, 0)), cfg, out)
+    return summary
+
+
+def table2(summary: dict) -> str:
+    lines = ["# Table 2: std of burned cells per 100-tick interval (ours / paper)", "",
+             "| interval | " + " | ".join(LABELS[a] for a in PAPER_TABLE2) + " |",
+             "|---|" + "---|" * len(PAPER_TABLE2)]
+    ours = {a: summary["arms"][a]["summary"]["burned_per_interval_std"] for a in PAPER_TABLE2 if a in summary["arms"]}
+    n = max(len(v) for v in ours.values())
+    for i in range(n):
+        cells = []
+        for a, paper in PAPER_TABLE2.items():
+            v = ours.get(a, [])
+            mine = f"{v[i]:.1f}" if i < len(v) else "–"
+            theirs = f"{paper[i]:.1f}" if i < len(paper) else "–"
+            cells.append(f"{mine} / {theirs}")
+        lines.append(f"| {i * 100}–{(i + 1) * 100} | " + " | ".join(cells) + " |")
+    lines += ["", f"Ours: population std over {summary['episodes']} episodes per algorithm, the same seeds for "
+              "every algorithm. Paper: Dutceac & Vizitiu 2026, Table 2."]
+    return "\n".join(lines) + "\n"
+
+
+def figures(summary: dict, shots: dict, cfg: Config, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    arms = summary["arms"]
+    main = [a for a in ("heuristic", "levy", "rl", "hg") if a in arms]
+
+    def per_interval(key: str, fname: str, ylabel: str, title: str) -> None:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        width = 0.8 / len(main)
+        for i, a in enumerate(main):
+            mean = np.array(arms[a]["summary"][f"{key}_mean"])
+            x = np.arange(mean.size)
+            err = np.array(arms[a][key]).std(axis=0)
+            ax.bar(x + i * width, mean, width, yerr=err, capsize=2, label=LABELS[a])
+        ax.set_xticks(np.arange(mean.size) + 0.4 - width / 2,
+                      [f"{k * 100}–{(k + 1) * 100}" for k in range(mean.size)])
+        ax.set_xlabel("ticks")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.legend()
+        ax.grid(axis="y", alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / fname, dpi=120)
+        plt.close(fig)
+
+    per_interval("burned_per_interval", "fig4_burned_per_interval.png", "mean burned cells per 100 ticks",
+                 "Burned cells per interval (cf. Fig. 4)")
+    per_interval("payload_per_interval", "fig5_payload_per_interval.png", "mean balls dropped per 100 ticks",
+                 "Payload used per interval (cf. Fig. 5)")
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ours = [sum(arms[a]["success"]) for a in main]
+    x = np.arange(len(main))
+    ax.bar(x - 0.2, ours, 0.4, label=f"ours ({summary['episodes']} missions)")
+    ax.bar(x + 0.2, [PAPER_SUCCESS[a] for a in main], 0.4, label="paper (20 missions)")
+    ax.set_xticks(x, [LABELS[a] for a in main])
+    ax.set_ylabel("missions completed")
+    ax.set_title(f"Success: fewer than {summary['success_limit']} cells burned (cf. Fig. 6)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "fig6_missions_completed.png", dpi=120)
+    plt.close(fig)
+
+    def study(mapping: dict, fname: str, label: str, title: str) -> None:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for key, arm in mapping.items():
+            if arm in arms:
+                mean = arms[arm]["summary"]["burned_per_interval_mean"]
+                ax.plot(np.arange(len(mean)) * 100 + 50, mean, marker="o", label=f"{label} = {key}")
+        ax.set_xlabel("tick (interval centre)")
+        ax.set_ylabel("mean burned cells per 100 ticks")
+        ax.set_title(title)
+        ax.legend()
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / fname, dpi=120)
+        plt.close(fig)
+
+    study(summary["swarm_size_study"], "fig8_swarm_size.png", "drones", "Swarm size, HG-MADQN (cf. Fig. 8)")
+    study(summary["lambda_study"], "lambda_study.png", "λ", "Fusion weight λ (0 = heuristic, 1 = RL)")
+
+    if shots:
+        ticks = sorted(shots)
+        fig, axes = plt.subplots(2, len(ticks), figsize=(4 * len(ticks), 7.5), squeeze=False)
+        for j, t in enumerate(ticks):
+            for i, (field, cmap) in enumerate((("rho_cov", "Blues"), ("rho_fire", "hot_r"))):
+                ax = axes[i, j]
+                im = ax.imshow(shots[t][field], origin="lower", cmap=cmap, vmin=0, vmax=cfg.pheromone.cap)
+                ax.scatter(shots[t]["x"], shots[t]["y"], s=2, c="k")
+                ax.set_title(f"{field}, t = {t}")
+                ax.set_xticks([])
+                ax.set_yticks([])
+            fig.colorbar(im, ax=axes[:, j].tolist(), shrink=0.6)
+        fig.suptitle("Pheromone fields of one HG-MADQN episode (cf. Fig. 9); dots are drones")
+        fig.savefig(out / "fig9_pheromone_snapshots.png", dpi=110)
+        plt.close(fig)

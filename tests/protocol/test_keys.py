@@ -1,0 +1,70 @@
+from __future__ import annotations
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from protocol import keys
+from protocol.errors import ProtocolError
+
+missions = st.text(st.sampled_from("abcXYZ019_-"), min_size=1, max_size=64)
+ids = st.integers(1, 250)
+
+
+def test_layout():
+    assert keys.drone_up("m1", 7) == "ember/m1/drone/7/up"
+    assert keys.drone_down("m1", 250) == "ember/m1/drone/250/down"
+    assert keys.world_tick("m1") == "ember/m1/world/tick"
+    assert keys.world_snapshot("m1") == "ember/m1/world/snapshot"
+    assert keys.world_join("m1") == "ember/m1/world/join"
+    assert keys.trainer_transitions("m1") == "ember/m1/trainer/transitions"
+    assert keys.trainer_policy("m1") == "ember/m1/trainer/policy"
+    assert keys.alive_drone("m1", 1) == "ember/m1/alive/drone/1"
+    assert keys.alive_world("m1") == "ember/m1/alive/world"
+    assert keys.alive_trainer("m1") == "ember/m1/alive/trainer"
+    assert keys.mission_all("m1") == "ember/m1/**"
+    assert keys.drones_up("m1") == "ember/m1/drone/*/up"
+    assert keys.alive_drones("m1") == "ember/m1/alive/drone/*"
+
+
+@given(missions, ids)
+def test_roundtrip(mission, drone):
+    for kind in (keys.DRONE_UP, keys.DRONE_DOWN, keys.ALIVE_DRONE, keys.ALIVE_VIEWER):
+        assert keys.parse(keys.build(mission, kind, drone)) == (mission, kind, drone)
+    for kind in (keys.WORLD_TICK, keys.WORLD_SNAPSHOT, keys.WORLD_JOIN, keys.WORLD_EVENTS,
+                 keys.TRAINER_TRANSITIONS, keys.TRAINER_POLICY, keys.ALIVE_WORLD, keys.ALIVE_TRAINER):
+        assert keys.parse(keys.build(mission, kind)) == (mission, kind, None)
+
+
+@pytest.mark.parametrize("mission", ["", "a/b", "a*", "a b", "ä", "x" * 65, None, "**", "a$"])
+def test_bad_missions(mission):
+    with pytest.raises(ProtocolError, match="bad_key"):
+        keys.drone_up(mission, 1)
+    with pytest.raises(ProtocolError):
+        keys.world_tick(mission)
+
+
+@pytest.mark.parametrize("drone", [0, 251, -1, 1000, True, 1.0, "3", None])
+def test_bad_ids(drone):
+    with pytest.raises(ProtocolError):
+        keys.drone_up("m", drone)
+    with pytest.raises(ProtocolError):
+        keys.alive_drone("m", drone)
+
+
+@pytest.mark.parametrize("key", [
+    "ember/m/drone/0/up", "ember/m/drone/251/up", "ember/m/drone/07/up", "ember/m/drone/x/up", "ember/m/drone/3",
+    "ember/m/drone/3/sideways", "ember/m/world/tock", "other/m/world/tick", "ember/m/world/tick/extra",
+    "ember/m/**", "ember//world/tick", "", "ember/m/alive/drone/+1", 42])
+def test_parse_rejects(key):
+    with pytest.raises(ProtocolError):
+        keys.parse(key)
+
+
+def test_build_rejects_unknown_kind_and_id_misuse():
+    with pytest.raises(ProtocolError):
+        keys.build("m", "nope")
+    with pytest.raises(ProtocolError):
+        keys.build("m", keys.WORLD_TICK, 3)
+    with pytest.raises(ProtocolError):
+        keys.build("m", keys.DRONE_UP)

@@ -1,0 +1,50 @@
+from __future__ import annotations
+
+import time
+
+import pytest
+import zenoh
+
+from protocol import keys
+from protocol.codec import Decoder, Encoder
+from protocol.errors import ProtocolError
+from protocol.observation_codec import decode_action, encode_action
+from protocol.session import free_port, loopback_endpoint, make_config, open_session
+
+
+def test_default_config_is_loopback_without_multicast():
+    cfg = make_config()
+    assert cfg.get_json("mode") == '"peer"'
+    assert "127.0.0.1" in cfg.get_json("listen/endpoints")
+    assert cfg.get_json("scouting/multicast/enabled") == "false"
+
+
+@pytest.mark.parametrize("kwargs", [{"mode": "server"}, {"connect": ["localhost:7447"]}, {"listen": ["tcp/ a"]},
+                                    {"lease_ms": 5}])
+def test_bad_config(kwargs):
+    with pytest.raises(ProtocolError, match="bad_config"):
+        make_config(**kwargs)
+
+
+def test_pubsub_roundtrip_over_loopback():
+    port = free_port()
+    mission = "t1"
+    key = keys.drone_up(mission, 3)
+    with open_session(listen=[loopback_endpoint(port)], lease_ms=2000) as world, \
+            open_session(connect=[loopback_endpoint(port)]) as drone:
+        sub = world.declare_subscriber(keys.drones_up(mission))
+        frame = encode_action(5, 2, 1, 9, Encoder(3, 191))
+        deadline = time.monotonic() + 10
+        got = None
+        while got is None and time.monotonic() < deadline:
+            drone.put(key, frame)
+            got = sub.try_recv()
+            if got is None:
+                time.sleep(0.02)
+        assert got is not None, "no sample within 10 s"
+        info = keys.parse(str(got.key_expr))
+        assert info == (mission, keys.DRONE_UP, 3)
+        msg = Decoder().decode(got.payload.to_bytes(), expected_sysid=info.id)
+        assert decode_action(msg) == (3, 5, 2, True, 9)
+        sub.undeclare()
+    assert isinstance(make_config(mode="client", connect=[loopback_endpoint(port)]), zenoh.Config)
