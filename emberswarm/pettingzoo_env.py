@@ -44,11 +44,11 @@ class EmberSwarmParallelEnv(ParallelEnv):
         self._state = None
         self._seed = 0
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019 - PettingZoo's own idiom; spaces never change
+    @functools.cache  # noqa: B019 - PettingZoo's own idiom; spaces never change
     def observation_space(self, agent: str) -> spaces.Box:
         return self._space
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
+    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Discrete:
         return spaces.Discrete(N_MOVES)
 

@@ -21,8 +21,12 @@ def _mean_return(cfg, qnet, seeds):
     policy = FusionPolicy(cfg, qnet, 1.0, 0.0, name="rl")
     totals = []
     for seed in seeds:
-        rewards = []
-        run_episode(cfg, policy, seed, on_tick=lambda s, e: rewards.append(float(s.reward.mean())))
+        rewards: list[float] = []
+
+        def record(state, events, rewards=rewards):
+            rewards.append(float(state.reward.mean()))
+
+        run_episode(cfg, policy, seed, on_tick=record)
         totals.append(sum(rewards))
     return float(np.mean(totals))
 
