@@ -169,6 +169,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu")
     p.set_defaults(func=cmd_bench)
 
+    try:
+        from .cli_swarm import add_swarm_commands
+    except ImportError:  # the distributed commands are optional while they are being built
+        add_swarm_commands = None
+    if add_swarm_commands is not None:
+        add_swarm_commands(sub)
+
     p = sub.add_parser("config", help="print the resolved configuration (or --doc: the key reference)")
     _add_scenario_flags(p)
     p.add_argument("--doc", action="store_true")
