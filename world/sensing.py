@@ -26,6 +26,12 @@ def other_drones_mask(x: np.ndarray, y: np.ndarray, alive: np.ndarray, radius: i
     return out
 
 
+def detect_mask(radius: int) -> np.ndarray:
+    """(7, 7) bool: the cells of the sensing window within the detection radius (Chebyshev)."""
+    r = np.abs(np.arange(WINDOW) - SENSE_RADIUS)
+    return np.maximum(r[:, None], r[None, :]) <= radius
+
+
 def quantise_rho(values: np.ndarray) -> np.ndarray:
     return np.minimum(np.rint(values / RHO_QUANTUM), np.iinfo(np.uint16).max).astype(np.uint16)
 
@@ -43,7 +49,8 @@ def observe(state: WorldState, drones: np.ndarray | None = None) -> Observations
         rho_fire=quantise_rho(gather(state.rho_fire, pflat, pvalid, 0.0)),
         rho_cov=quantise_rho(gather(state.rho_cov, pflat, pvalid, 0.0)),
         seen=gather(state.seen, flat, valid, True),
-        burning=gather(state.cells, flat, valid, fire.EMPTY) == fire.BURNING,
+        burning=(gather(state.cells, flat, valid, fire.EMPTY) == fire.BURNING)
+        & detect_mask(state.static.cfg.drones.detect_radius),
         drones=drones_mask,
         payload=state.payload[idx].copy(),
         energy=np.rint(np.clip(state.battery[idx], 0, 1) / ENERGY_QUANTUM).astype(np.int64),

@@ -90,7 +90,7 @@ def _ignition_cells(cfg: Config, veg: np.ndarray, rng: np.random.Generator) -> n
     """Flat indices of the cells burning at t = 0 (vegetated ones only: bare ground never burns)."""
     n, w = cfg.world.grid, cfg.world
     if isinstance(w.ignitions, list):
-        cells = np.array([y * n + x for x, y in w.ignitions], dtype=np.int64)
+        cells = np.unique(np.array([y * n + x for x, y in w.ignitions], dtype=np.int64))
         return cells[veg.reshape(-1)[cells] >= 0] if cells.size else cells
     yy, xx = np.mgrid[0:n, 0:n]
     far = np.hypot(xx - cfg.drones.base_x, yy - cfg.drones.base_y) >= w.ignition_min_base_distance

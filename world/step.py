@@ -27,7 +27,7 @@ from .actions import MODE_RETURN, MODE_SEARCH, MODE_SUPPRESS, Actions
 from .drones import resolve_moves, toward, update_modes
 from .pheromone import diffuse_evaporate
 from .reward import reward as reward_fn
-from .sensing import SENSE_RADIUS, other_drones_mask
+from .sensing import SENSE_RADIUS, detect_mask, other_drones_mask
 from .state import WorldState
 from .windows import gather, inner, window_index
 
@@ -90,7 +90,7 @@ def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False) -
     fr = dcfg.seen_radius
     fresh_cells = np.unique(inner(flat, fr)[inner(~seen_before & valid, fr)])
     seen_flat[fresh_cells] = True
-    burning_seen = (cells_flat[flat] == fire.BURNING) & valid
+    burning_seen = (cells_flat[flat] == fire.BURNING) & valid & detect_mask(dcfg.detect_radius)
     detected = burning_seen.any(axis=(1, 2))
     fire_cells = flat[burning_seen]
     cr = pcfg.cov_deposit_radius

@@ -199,9 +199,6 @@ def test_explicit_ignitions_start_burning_and_bare_ones_are_dropped():
     assert s.ignited_total == np.count_nonzero(veg_row)
 
 
-@pytest.mark.xfail(strict=True, reason="world/state.py _ignition_cells does not deduplicate an explicit ignition "
-                                       "list, so ignited_total (and burned_per_interval[0]) counts a repeated "
-                                       "cell twice")
 def test_repeated_explicit_ignition_counts_once():
     cfg = _fire_cfg().replace(world={"ignitions": [[C, C], [C, C], [C + 1, C]]})
     s = init_state(cfg, 0)

@@ -125,8 +125,6 @@ def test_fire_at_the_detection_radius_is_detected():
     assert ev.detected[0] and ev.fire_deposits.tolist() == [18 * 30 + 18]
 
 
-@pytest.mark.xfail(strict=True, reason="drones.detect_radius is never read: world/step.py detects fire in the "
-                                       "fixed 7x7 SENSE_RADIUS window whatever the config says")
 def test_detect_radius_limits_detection():
     s, ev = _detect_case(1)
     assert not ev.detected[0]

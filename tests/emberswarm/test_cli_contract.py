@@ -1,0 +1,30 @@
+"""The CLI pieces other programs call: benchmarks print one JSON object; the key reference is current."""
+
+import json
+from pathlib import Path
+
+from emberswarm import config
+from emberswarm.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_config_reference_in_docs_is_current():
+    doc = (ROOT / "docs" / "CONFIG.md").read_text()
+    assert config.reference_table() in doc, "docs/CONFIG.md is stale: regenerate with `emberswarm config --doc`"
+
+
+def test_bench_world_prints_the_contract_fields(capsys):
+    assert main(["bench", "world", "--grid", "40", "--drones", "5", "--ticks", "20"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("ms_per_tick_median", "sim_ticks_per_s", "copy_ms", "ratio_to_copy"):
+        assert isinstance(out[key], float) and out[key] > 0
+    # Both are rounded for printing, so the ratio of the printed numbers agrees to about 1 %.
+    assert abs(out["ratio_to_copy"] - out["ms_per_tick_median"] / out["copy_ms"]) <= 0.02 * out["ratio_to_copy"]
+
+
+def test_config_error_exits_2_and_names_the_key(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[fire]\nhumidity_pct = 150\n")
+    assert main(["sim", "--algo", "none", "--config", str(bad), "--out", str(tmp_path / "r.json")]) == 2
+    assert "fire.humidity_pct" in capsys.readouterr().err
