@@ -167,7 +167,14 @@ class RewardConfig:
 class MetricsConfig:
     interval: int = param(100, "ticks per reporting interval", lo=1, hi=1_000_000)
     success_burned_limit: int = param(
-        3000, "a mission succeeds if fewer cells than this ignited by the last tick", lo=0, hi=2**31)
+        0, "a mission succeeds if fewer cells than this ignited by the last tick; 0 = use the fraction below",
+        lo=0, hi=2**31)
+    success_burned_fraction: float = param(
+        0.05, "with success_burned_limit = 0: the limit is this share of all cells (5 % of the map)", lo=0, hi=1)
+
+    def burned_limit(self, grid: int) -> int:
+        """The success limit in cells for a grid of side ``grid``."""
+        return self.success_burned_limit or int(round(self.success_burned_fraction * grid * grid))
 
 
 @dataclass

@@ -122,7 +122,7 @@ def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, polic
                  for arm, recs in arms.items()},
         "lambda_study": {str(lam): arm_of_lambda(cfg, lam) for lam in LAMBDAS},
         "swarm_size_study": {str(d): arm_of_size(cfg, d) for d in SWARM_SIZES},
-        "success_limit": cfg.metrics.success_burned_limit,
+        "success_limit": cfg.metrics.burned_limit(cfg.world.grid),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     (out / "table2.md").write_text(table2(summary))

@@ -8,6 +8,8 @@
     ember/<mission>/world/snapshot         payloads.encode_snapshot bytes
     ember/<mission>/world/join             queryable: EMBER_JOIN_REQUEST in, EMBER_JOIN_REPLY out
     ember/<mission>/world/events           STATUSTEXT / EMBER_PAYLOAD_DROP / EMBER_FIRE_DETECTION frames
+    ember/<mission>/world/status           JSON progress of the mission (one message per tick)
+    ember/<mission>/world/config           queryable: the resolved config + episode seed (JSON)
     ember/<mission>/trainer/transitions    payloads.encode_transitions bytes
     ember/<mission>/trainer/policy         payloads.encode_policy bytes
     ember/<mission>/alive/drone/<id>       liveliness tokens
@@ -40,6 +42,8 @@ WORLD_TICK = "world_tick"
 WORLD_SNAPSHOT = "world_snapshot"
 WORLD_JOIN = "world_join"
 WORLD_EVENTS = "world_events"
+WORLD_STATUS = "world_status"
+WORLD_CONFIG = "world_config"
 TRAINER_TRANSITIONS = "trainer_transitions"
 TRAINER_POLICY = "trainer_policy"
 ALIVE_DRONE = "alive_drone"
@@ -52,6 +56,8 @@ _FIXED = {
     ("world", "snapshot"): WORLD_SNAPSHOT,
     ("world", "join"): WORLD_JOIN,
     ("world", "events"): WORLD_EVENTS,
+    ("world", "status"): WORLD_STATUS,
+    ("world", "config"): WORLD_CONFIG,
     ("trainer", "transitions"): TRAINER_TRANSITIONS,
     ("trainer", "policy"): TRAINER_POLICY,
     ("alive", "world"): ALIVE_WORLD,
@@ -118,6 +124,16 @@ def world_join(mission: str) -> str:
 
 def world_events(mission: str) -> str:
     return f"{mission_prefix(mission)}/world/events"
+
+
+def world_status(mission: str) -> str:
+    """JSON status of the world (tick, burning, burned, payload, seen, rates, rejected frames)."""
+    return f"{mission_prefix(mission)}/world/status"
+
+
+def world_config(mission: str) -> str:
+    """Queryable: the world's resolved config, algorithm and episode seed as JSON (agents, trainer)."""
+    return f"{mission_prefix(mission)}/world/config"
 
 
 def trainer_transitions(mission: str) -> str:

@@ -46,7 +46,7 @@ class EpisodeMetrics:
             "burned_total": total,
             "seen_fraction": [round(v, 6) for v in self.seen_fraction],
             "burning_per_tick": self.burning,
-            "success": bool(total < self.cfg.metrics.success_burned_limit),
+            "success": bool(total < self.cfg.metrics.burned_limit(self.cfg.world.grid)),
             "ticks": self.ticks,
         }
 
