@@ -96,23 +96,25 @@ def fire_step(cells: np.ndarray, fuel_left: np.ndarray, prob_flat: np.ndarray, b
     at the start of the tick then lose one tick of fuel and burn out at zero.  Returns the flat
     indices of the newly ignited cells.
     """
-    n = cells.shape[1]
+    nn = cells.size
     flat = cells.reshape(-1)
     fuel = fuel_left.reshape(-1)
     burning = np.flatnonzero(flat == BURNING)
     if burning.size == 0:
         return burning
-    by, bx = np.divmod(burning, n)
-    tx = bx[None, :] + MOVE_DX[:DIRS, None]
-    ty = by[None, :] + MOVE_DY[:DIRS, None]
-    inside = (tx >= 0) & (tx < n) & (ty >= 0) & (ty < n)
-    d_idx, s_idx = np.nonzero(inside)
-    target = ty[d_idx, s_idx] * n + tx[d_idx, s_idx]
-    fresh = flat[target] == VEGETATION
-    d_idx, target, source = d_idx[fresh], target[fresh], burning[s_idx[fresh]]
+    # Targets by flat offset.  A move across the east or west edge wraps into the next row, but exactly
+    # those wrapped targets have probability 0 in the table (no source beyond the edge), so they never
+    # ignite; targets beyond the north or south edge fall outside the array and are masked.
+    target = burning[None, :] + _offsets(cells.shape[1])[:, None]
+    inside = (target >= 0) & (target < nn)
+    target = np.where(inside, target, 0)
+    d_idx = np.broadcast_to(np.arange(DIRS)[:, None], target.shape)
+    p = prob_flat[d_idx * nn + target]
+    candidate = inside & (p > 0) & (flat[target] == VEGETATION)
+    d_idx, target, p = d_idx[candidate], target[candidate], p[candidate]
+    source = np.broadcast_to(burning[None, :], candidate.shape)[candidate]
     u = uniform(key, STREAM_FIRE, tick, source, d_idx)
-    hit = u < prob_flat[d_idx * (n * n) + target]
-    ignited = np.unique(target[hit])
+    ignited = np.unique(target[u < p])
     fuel[burning] -= 1
     out = burning[fuel[burning] <= 0]
     flat[out] = BURNED
@@ -120,3 +122,8 @@ def fire_step(cells: np.ndarray, fuel_left: np.ndarray, prob_flat: np.ndarray, b
     flat[ignited] = BURNING
     fuel[ignited] = burn_ticks_flat[ignited]
     return ignited
+
+
+def _offsets(n: int) -> np.ndarray:
+    """Flat index offset of the neighbour in each of the 8 directions on an n-wide grid."""
+    return MOVE_DY[:DIRS] * n + MOVE_DX[:DIRS]

@@ -31,15 +31,21 @@ def _active_box(rho: np.ndarray, cells: np.ndarray | None) -> tuple[slice, slice
     """Rows and columns that can be non-zero after the update: the non-zero cells and the deposit
     cells, grown by one cell for diffusion.  None when the field stays all zero."""
     h, w = rho.shape
-    ys, xs = np.flatnonzero(rho.any(axis=1)), np.flatnonzero(rho.any(axis=0))
+    y0, y1, x0, x1 = h, -1, w, -1
     if cells is not None and cells.size:
-        cy, cx = np.divmod(cells, w)
-        ys = np.concatenate([ys, [cy.min(), cy.max()]])
-        xs = np.concatenate([xs, [cx.min(), cx.max()]])
-    if ys.size == 0:
+        cy = cells // w
+        cx = cells - cy * w
+        y0, y1, x0, x1 = int(cy.min()), int(cy.max()), int(cx.min()), int(cx.max())
+    ys = np.flatnonzero(rho.any(axis=1))
+    if ys.size:
+        y0, y1 = min(y0, int(ys[0])), max(y1, int(ys[-1]))
+        # Columns only of the occupied rows: cheap for a sparse field, the whole grid otherwise.
+        xs = np.flatnonzero(rho[ys[0]:ys[-1] + 1].any(axis=0))
+        if xs.size:
+            x0, x1 = min(x0, int(xs[0])), max(x1, int(xs[-1]))
+    if y1 < 0:
         return None
-    return (slice(max(int(ys.min()) - 1, 0), min(int(ys.max()) + 2, h)),
-            slice(max(int(xs.min()) - 1, 0), min(int(xs.max()) + 2, w)))
+    return slice(max(y0 - 1, 0), min(y1 + 2, h)), slice(max(x0 - 1, 0), min(x1 + 2, w))
 
 
 def diffuse_evaporate(rho: np.ndarray, deposit: np.ndarray | tuple[np.ndarray, float] | None,
@@ -57,11 +63,11 @@ def diffuse_evaporate(rho: np.ndarray, deposit: np.ndarray | tuple[np.ndarray, f
     if deposit is not None and not isinstance(deposit, tuple):
         deposit = (np.flatnonzero(deposit), deposit.reshape(-1)[np.flatnonzero(deposit)])
     cells = None if deposit is None else np.asarray(deposit[0])
-    result = np.zeros_like(rho)
     box = _active_box(rho, cells)
     if box is None:
-        return result
-    sub = np.ascontiguousarray(rho[box])
+        return np.zeros_like(rho)
+    full = box[0] == slice(0, rho.shape[0]) and box[1] == slice(0, rho.shape[1])
+    sub = rho if full else np.ascontiguousarray(rho[box])
     # evap * [(mu/8) * (box3x3 - centre) + (1 - mu) * centre + deposit], with evap folded into the weights
     # so that the whole update is one box sum and two scaled adds.
     out = box_sum(sub)
@@ -69,12 +75,17 @@ def diffuse_evaporate(rho: np.ndarray, deposit: np.ndarray | tuple[np.ndarray, f
     tmp = np.multiply(sub, dtype(evap * (1.0 - mu - mu / 8.0)))
     out += tmp
     if cells is not None and cells.size:
-        w = rho.shape[1]
-        cy, cx = np.divmod(cells, w)
-        local = (cy - box[0].start) * out.shape[1] + (cx - box[1].start)
+        if full:
+            local = cells
+        else:
+            cy = cells // rho.shape[1]
+            local = (cy - box[0].start) * out.shape[1] + (cells - cy * rho.shape[1] - box[1].start)
         np.add.at(out.reshape(-1), local, np.asarray(deposit[1], dtype=rho.dtype) * dtype(evap))
     if cap is not None and out.max() > cap:
         # np.minimum with a scalar is several times slower than a compare + masked copy here.
         np.copyto(out, dtype(cap), where=out > cap)
+    if full:
+        return out
+    result = np.zeros_like(rho)
     result[box] = out
     return result

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from . import fire
@@ -26,6 +28,18 @@ def other_drones_mask(x: np.ndarray, y: np.ndarray, alive: np.ndarray, radius: i
     return out
 
 
+def drones_in_windows(state: WorldState, flat: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Like other_drones_mask, but read off an occupancy grid through already computed windows
+    (cheaper when the windows are needed anyway).  Drones hold distinct cells (occupancy)."""
+    occupied = np.zeros(state.grid * state.grid, dtype=bool)
+    occupied[(state.y * state.grid + state.x)[state.alive]] = True
+    mask = occupied[flat] & valid
+    c = flat.shape[-1] // 2
+    mask[:, c, c] = False
+    return mask
+
+
+@lru_cache(maxsize=8)
 def detect_mask(radius: int) -> np.ndarray:
     """(7, 7) bool: the cells of the sensing window within the detection radius (Chebyshev)."""
     r = np.abs(np.arange(WINDOW) - SENSE_RADIUS)
@@ -43,7 +57,7 @@ def observe(state: WorldState, drones: np.ndarray | None = None) -> Observations
     x, y = state.x[idx], state.y[idx]
     flat, valid = window_index(x, y, SENSE_RADIUS, n)
     pflat, pvalid = inner(flat, PATCH_RADIUS), inner(valid, PATCH_RADIUS)
-    drones_mask = other_drones_mask(state.x, state.y, state.alive, SENSE_RADIUS)[idx]
+    drones_mask = drones_in_windows(state, flat, valid)
     return Observations(
         tick=state.tick, grid=n, drone_id=idx.astype(np.int64) + 1, x=x.copy(), y=y.copy(),
         rho_fire=quantise_rho(gather(state.rho_fire, pflat, pvalid, 0.0)),

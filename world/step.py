@@ -27,7 +27,7 @@ from .actions import MODE_RETURN, MODE_SEARCH, MODE_SUPPRESS, Actions
 from .drones import resolve_moves, toward, update_modes
 from .pheromone import diffuse_evaporate
 from .reward import reward as reward_fn
-from .sensing import SENSE_RADIUS, detect_mask, other_drones_mask
+from .sensing import SENSE_RADIUS, detect_mask, drones_in_windows
 from .state import WorldState
 from .windows import gather, inner, window_index
 
@@ -103,8 +103,8 @@ def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False) -
 
     # 6. reward
     rc = cfg.reward
-    near = other_drones_mask(s.x, s.y, s.alive, rc.collision_radius).any(axis=(1, 2)) if rc.collision_radius \
-        else np.zeros(nd, dtype=bool)
+    cr = rc.collision_radius
+    near = drones_in_windows(s, inner(flat, cr), inner(valid, cr)).any(axis=(1, 2))
     m = rc.edge_margin
     edge = off_grid | (s.x < m) | (s.y < m) | (s.x >= n - m) | (s.y >= n - m)
     s.reward = reward_fn(rc, newly_in_window, already_in_window, detected | can_drop, near, edge) * s.alive

@@ -15,13 +15,20 @@ def offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
     return dy, dx
 
 
+@lru_cache(maxsize=16)
+def _span(radius: int) -> np.ndarray:
+    return np.arange(-radius, radius + 1)
+
+
 def window_index(x: np.ndarray, y: np.ndarray, radius: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Flat grid indices (M, k, k) of the windows (clipped into the grid) and their in-grid mask."""
-    r = np.arange(-radius, radius + 1)
-    wy = y[:, None] + r  # (M, k) rows and columns separately: the window is their outer product
+    r = _span(radius)
+    wy = y[:, None] + r  # rows and columns separately: the window is their outer product
     wx = x[:, None] + r
-    valid = ((wy >= 0) & (wy < n))[:, :, None] & ((wx >= 0) & (wx < n))[:, None, :]
-    flat = (np.minimum(np.maximum(wy, 0), n - 1) * n)[:, :, None] + np.minimum(np.maximum(wx, 0), n - 1)[:, None, :]
+    cy = np.minimum(np.maximum(wy, 0), n - 1)
+    cx = np.minimum(np.maximum(wx, 0), n - 1)
+    valid = (cy == wy)[:, :, None] & (cx == wx)[:, None, :]
+    flat = (cy * n)[:, :, None] + cx[:, None, :]
     return flat, valid
 
 

@@ -1,0 +1,450 @@
+"""The world server of a distributed mission: the pure core (init_state / observe / step) behind Zenoh.
+
+One process owns the grids, the drone bodies, occupancy and rewards.  Drone processes join through the
+``world/join`` queryable (EMBER_JOIN_REQUEST -> EMBER_JOIN_REPLY), fetch the resolved config from the
+``world/config`` queryable (JSON) and fly by EMBER_OBSERVATION (down) / EMBER_ACTION (up).  Each tick:
+
+1. apply membership changes (joins that became ready, drones whose liveliness token vanished);
+2. publish every live drone's observation on its down key;
+3. collect actions: ``lockstep`` waits for every live drone's action for this tick up to ``deadline_ms``
+   (a drone silent past the deadline holds position, counted in ``missed_actions``); ``realtime`` ticks
+   at ``hz`` and takes what arrived in time (late actions are dropped and counted);
+4. ``step(state, actions, episode_seed, inplace=True)`` and EpisodeMetrics, exactly as ``emberswarm sim``;
+5. publish EMBER_TICK, a JSON status and (every ``snapshot_every`` ticks) a grid snapshot.
+
+Every received frame goes through :class:`protocol.codec.Decoder`; rejections are counted per reason and
+never stop the mission.  A drone counts as *ready* once its first valid frame (the agent's HEARTBEAT,
+sent after it subscribed to its down key) arrives, so no observation is published into the void.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from emberswarm.config import Config
+from protocol import constants as C
+from protocol import keys, messages, payloads
+from protocol.codec import Decoder, Encoder
+from protocol.errors import ProtocolError
+from protocol.observation_codec import decode_action, encode_observations
+from protocol.session import open_session
+from world.actions import MODE_LOST, MODE_SEARCH, STAY, Actions
+from world.counter_rng import episode_seed
+from world.metrics import EpisodeMetrics, summarise
+from world.sensing import observe
+from world.state import WorldState, base_cells, init_state
+from world.step import step
+
+FLAG_EPISODE_END = 1
+FLAG_RESET = 2
+UP_ALLOWED = frozenset({C.MSG_ACTION, 0})  # EMBER_ACTION, HEARTBEAT (msgid 0)
+
+
+@dataclass
+class Slot:
+    """A joined drone id (world index = id - 1)."""
+
+    joined_at: float
+    nonce: int
+    ready: bool = False
+    applied: bool = False  # the main loop has put its body into the world
+    token_seen: bool = False
+    policy_version: int = 0
+
+
+@dataclass
+class Stats:
+    missed_actions: int = 0
+    late_actions: int = 0
+    lost_drones: int = 0
+    joins: int = 0
+    rejoins: int = 0
+    join_timeouts: int = 0
+    absent_at_start: int = 0
+    messages_out: int = 0
+    bytes_out: int = 0
+    messages_in: int = 0
+    bytes_in: int = 0
+    rejected: Counter = field(default_factory=Counter)
+
+
+class WorldServer:
+    def __init__(self, cfg: Config, algo: str, *, mission: str = "default", mode: str = "peer",
+                 connect=(), listen=(), sync: str = "lockstep", hz: float = 10.0, deadline_ms: float = 1000.0,
+                 start_timeout: float = 120.0, out: str | Path | None = None, snapshot_every: int = 10,
+                 join_timeout: float = 10.0, lease_ms: int | None = None, linger_s: float = 0.5,
+                 log=None) -> None:
+        if sync not in ("lockstep", "realtime"):
+            raise ValueError(f"sync must be lockstep or realtime, not {sync!r}")
+        keys.check_mission(mission)
+        self.cfg, self.algo, self.mission = cfg, algo, mission
+        self.mode, self.connect, self.listen, self.lease_ms = mode, list(connect), list(listen), lease_ms
+        self.sync, self.hz, self.deadline_s = sync, float(hz), float(deadline_ms) / 1000.0
+        self.start_timeout, self.join_timeout = float(start_timeout), float(join_timeout)
+        self.out = Path(out) if out else None
+        self.snapshot_every, self.linger_s = int(snapshot_every), float(linger_s)
+        self.log = log or (lambda msg: print(f"[world] {msg}", flush=True))
+        self.n = cfg.drones.count
+        self.seed = episode_seed(cfg.world.seed, 0)
+        self.lock = threading.Lock()
+        self.cv = threading.Condition(self.lock)
+        self.slots: dict[int, Slot] = {}
+        self.lost_events: list[int] = []
+        self.decoder = Decoder()
+        self.stats = Stats()
+        self.started = False
+        self.current_tick: int | None = None  # tick whose actions are being collected
+        self.expected: set[int] = set()
+        self.actions: dict[int, tuple[int, bool]] = {}
+        self.tick = 0
+        self.stop_flag = threading.Event()
+        self.enc_world = Encoder(C.SYSID_WORLD, C.COMP_SERVICE)
+        self.enc_vehicle = {i: Encoder(i, C.COMP_VEHICLE) for i in range(1, self.n + 1)}
+        self.state: WorldState | None = None
+
+    # ------------------------------------------------------------------ callbacks (Zenoh threads)
+    def _reject(self, reason: str) -> None:
+        self.stats.rejected[reason] += 1
+
+    def _on_up(self, sample) -> None:
+        data = sample.payload.to_bytes()
+        with self.cv:
+            self.stats.messages_in += 1
+            self.stats.bytes_in += len(data)
+            try:
+                info = keys.parse(str(sample.key_expr))
+            except ProtocolError:
+                self._reject("bad_key")
+                return
+            drone = info.id
+            try:
+                msg = self.decoder.decode(data, expected_sysid=drone, expected_compid=C.COMP_AGENT,
+                                          allowed=UP_ALLOWED)
+            except ProtocolError:
+                return  # counted in decoder.rejected
+            slot = self.slots.get(drone)
+            if slot is None:
+                self._reject("unknown_id")
+                return
+            if not slot.ready:
+                slot.ready = True
+                self.cv.notify_all()
+            if msg.get_msgId() != C.MSG_ACTION:
+                return
+            act = decode_action(msg)
+            if self.current_tick is None or act.tick < self.current_tick:
+                if self.sync == "realtime":
+                    self.stats.late_actions += 1
+                self._reject("stale_tick")
+                return
+            if act.tick > self.current_tick:
+                self._reject("future_tick")
+                return
+            if drone not in self.expected:
+                self._reject("unknown_id")
+                return
+            if drone in self.actions:
+                self._reject("duplicate")
+                return
+            self.actions[drone] = (act.move, act.drop)
+            slot.policy_version = act.policy_version
+            if self.expected.issubset(self.actions):
+                self.cv.notify_all()
+
+    def _on_alive(self, sample) -> None:
+        try:
+            info = keys.parse(str(sample.key_expr))
+        except ProtocolError:
+            return
+        if info.kind != keys.ALIVE_DRONE:
+            return
+        with self.cv:
+            slot = self.slots.get(info.id)
+            if slot is None:
+                return
+            if sample.kind == zenoh.SampleKind.PUT:
+                slot.token_seen = True
+                return
+            del self.slots[info.id]
+            self.expected.discard(info.id)
+            self.lost_events.append(info.id)
+            self.cv.notify_all()
+
+    def _on_join(self, query) -> None:
+        raw = query.payload.to_bytes() if query.payload is not None else b""
+        with self.lock:
+            msg = self.decoder.try_decode(raw, allowed={C.MSG_JOIN_REQUEST})
+            if msg is None:
+                return
+            drone, status = 0, 0
+            if msg.protocol_version != C.PROTOCOL_VERSION:
+                status = 2  # BAD_VERSION
+            elif msg.role != 1:
+                status = 0  # trainers and viewers are welcome, they fly nothing
+            else:
+                free = [i for i in range(1, self.n + 1) if i not in self.slots]
+                req = int(msg.requested_id)
+                if req:
+                    if req > self.n or req in self.slots:
+                        status = 3  # ID_TAKEN (or outside this mission)
+                    else:
+                        drone = req
+                elif free:
+                    drone = free[0]
+                else:
+                    status = 1  # FULL
+                if drone:
+                    self.slots[drone] = Slot(time.monotonic(), int(msg.nonce))
+                    self.stats.joins += 1
+            reply = messages.join_reply_frame(self.enc_world, msg.nonce, self.tick, self.cfg.world.grid, drone,
+                                              status, len(self.slots))
+        query.reply(query.key_expr, reply)
+        if drone:
+            name = msg.name.decode("ascii", "replace") if isinstance(msg.name, bytes) else str(msg.name)
+            self.log(f"drone {drone} joined ({name.rstrip(chr(0))})")
+
+    def config_json(self) -> bytes:
+        return json.dumps({
+            "protocol_version": C.PROTOCOL_VERSION, "mission": self.mission, "algo": self.algo,
+            "config": self.cfg.to_dict(), "seed": self.cfg.world.seed, "episode_seed": self.seed,
+            "sync": self.sync, "drones": self.n, "ticks": self.cfg.world.ticks, "tick": self.tick,
+        }).encode()
+
+    def _on_config(self, query) -> None:
+        query.reply(query.key_expr, self.config_json())
+
+    # ------------------------------------------------------------------ membership (main thread)
+    def _apply_membership(self, state: WorldState) -> None:
+        now = time.monotonic()
+        with self.lock:
+            lost, self.lost_events = self.lost_events, []
+            for drone, slot in list(self.slots.items()):
+                if not slot.ready and now - slot.joined_at > self.join_timeout:
+                    del self.slots[drone]
+                    self.stats.join_timeouts += 1
+                    self.log(f"drone {drone} joined but never sent a frame: slot freed")
+                    lost.append(drone)
+            ready = [d for d, s in self.slots.items() if s.ready and not s.applied]
+            for d in ready:
+                self.slots[d].applied = True
+        for drone in lost:
+            i = drone - 1
+            if self.started and state.alive[i]:
+                state.alive[i] = False
+                state.mode[i] = MODE_LOST
+                self.stats.lost_drones += 1
+                self.log(f"drone {drone} lost at tick {state.tick}: cell freed")
+        for drone in ready:
+            if self.started and not state.alive[drone - 1]:
+                self._reset_body(state, drone - 1)
+                self.stats.rejoins += 1
+                self.log(f"drone {drone} (re)joined at tick {state.tick}: starts at the base")
+
+    def _reset_body(self, state: WorldState, i: int) -> None:
+        bx, by = base_cells(self.cfg)
+        taken = {(int(x), int(y)) for x, y, a in zip(state.x, state.y, state.alive, strict=True) if a}
+        cell = next(((int(x), int(y)) for x, y in zip(bx, by, strict=True) if (int(x), int(y)) not in taken),
+                    (int(bx[0]), int(by[0])))
+        state.x[i], state.y[i] = cell
+        state.payload[i] = self.cfg.drones.payload
+        state.battery[i] = 1.0
+        state.cooldown[i] = 0
+        state.mode[i] = MODE_SEARCH
+        state.reward[i] = 0.0
+        state.alive[i] = True
+
+    def _live(self, state: WorldState) -> list[int]:
+        with self.lock:
+            return [d for d in range(1, self.n + 1)
+                    if state.alive[d - 1] and d in self.slots and self.slots[d].applied]
+
+    def _wait_for_start(self, state: WorldState) -> None:
+        deadline = time.monotonic() + self.start_timeout
+        last_report = 0.0
+        while not self.stop_flag.is_set():
+            with self.cv:
+                ready = sum(1 for s in self.slots.values() if s.ready)
+                if ready >= self.n:
+                    break
+                now = time.monotonic()
+                if now >= deadline:
+                    break
+                if now - last_report > 5:
+                    self.log(f"waiting for drones: {ready}/{self.n} ready")
+                    last_report = now
+                self.cv.wait(min(0.2, deadline - now))
+            self._apply_membership(state)
+        self._apply_membership(state)
+        with self.lock:
+            present = {d for d, s in self.slots.items() if s.ready}
+        for d in range(1, self.n + 1):
+            if d not in present:
+                state.alive[d - 1] = False
+                state.mode[d - 1] = MODE_LOST
+                self.stats.absent_at_start += 1
+        self.log(f"starting with {len(present)} of {self.n} drones" + ("" if len(present) == self.n else
+                                                                        " (start timeout)"))
+        self.started = True
+
+    # ------------------------------------------------------------------ the mission
+    def _put(self, pub, data: bytes) -> None:
+        pub.put(data)
+        self.stats.messages_out += 1
+        self.stats.bytes_out += len(data)
+
+    def run(self) -> dict:
+        cfg = self.cfg
+        state = self.state = init_state(cfg, self.seed)
+        metrics = EpisodeMetrics(cfg, state)
+        block = zenoh.CongestionControl.BLOCK
+        kwargs = {} if self.lease_ms is None else {"lease_ms": self.lease_ms}
+        session = open_session(self.mode, self.connect, self.listen, **kwargs)
+        m = self.mission
+        try:
+            subs = [session.declare_subscriber(keys.drones_up(m), self._on_up),
+                    session.liveliness().declare_subscriber(keys.alive_drones(m), self._on_alive, history=True)]
+            down = {i: session.declare_publisher(keys.drone_down(m, i), congestion_control=block)
+                    for i in range(1, self.n + 1)}
+            tick_pub = session.declare_publisher(keys.world_tick(m), congestion_control=block)
+            status_pub = session.declare_publisher(keys.world_status(m))
+            snap_pub = session.declare_publisher(keys.world_snapshot(m))
+            queryables = [session.declare_queryable(keys.world_join(m), self._on_join),
+                          session.declare_queryable(keys.world_config(m), self._on_config)]
+            token = session.liveliness().declare_token(keys.alive_world(m))
+            self.log(f"mission {m!r}: {self.n} drones, {cfg.world.ticks} ticks, grid {cfg.world.grid}, "
+                     f"{self.sync}, listen={self.listen} connect={self.connect}")
+            self._wait_for_start(state)
+            self._put(tick_pub, messages.tick_frame(self.enc_world, 0, 0, 0, len(self._live(state)), FLAG_RESET))
+            tick_times: list[float] = []
+            t_start = time.perf_counter()
+            period = 1.0 / self.hz if self.hz > 0 else 0.0
+            next_time = time.monotonic()
+            drops_total = 0
+            for t in range(cfg.world.ticks):
+                if self.stop_flag.is_set():
+                    break
+                t0 = time.perf_counter()
+                self._apply_membership(state)
+                live = self._live(state)
+                self.tick = state.tick
+                with self.lock:
+                    self.current_tick = state.tick
+                    self.expected = set(live)
+                    self.actions = {}
+                if live:
+                    obs = observe(state, np.asarray(live, dtype=np.int64) - 1)
+                    frames = encode_observations(obs, self.enc_vehicle)
+                    for d, fr in zip(live, frames, strict=True):
+                        self._put(down[d], fr)
+                next_time += period
+                with self.cv:
+                    if self.sync == "lockstep":
+                        deadline = time.monotonic() + self.deadline_s
+                        while not self.expected.issubset(self.actions):
+                            left = deadline - time.monotonic()
+                            if left <= 0:
+                                break
+                            self.cv.wait(left)
+                    else:
+                        while True:
+                            left = next_time - time.monotonic()
+                            if left <= 0:
+                                break
+                            self.cv.wait(left)
+                    got = dict(self.actions)
+                    expected = set(self.expected)
+                    self.current_tick = None
+                missing = expected - set(got)
+                self.stats.missed_actions += len(missing)
+                actions = Actions.stay(self.n)
+                for d, (move, drop) in got.items():
+                    if state.alive[d - 1]:
+                        actions.move[d - 1] = move if move <= STAY else STAY
+                        actions.drop[d - 1] = drop
+                state, events = step(state, actions, self.seed, inplace=True)
+                self.state = state
+                metrics.update(events, state)
+                drops_total += events.drops
+                self.tick = state.tick
+                last = t == cfg.world.ticks - 1
+                self._put(tick_pub, messages.tick_frame(
+                    self.enc_world, state.tick, 0, int((time.perf_counter() - t_start) * 1000), len(live),
+                    FLAG_EPISODE_END if last else 0))
+                elapsed = time.perf_counter() - t_start
+                status = {"tick": state.tick, "ticks": cfg.world.ticks, "burning": events.burning,
+                          "burned": int(state.ignited_total), "payload": drops_total,
+                          "seen": metrics.seen_fraction[-1], "drones": len(live),
+                          "ticks_per_s": round((t + 1) / max(elapsed, 1e-9), 2),
+                          "missed": self.stats.missed_actions, "late": self.stats.late_actions,
+                          "rejected": self.rejected_total(), "lost": self.stats.lost_drones,
+                          "policy_version": self._max_policy_version(), "end": last}
+                self._put(status_pub, json.dumps(status).encode())
+                if self.snapshot_every > 0 and (state.tick % self.snapshot_every == 0 or last):
+                    self._put(snap_pub, self._snapshot(state))
+                tick_times.append(time.perf_counter() - t0)
+            elapsed = time.perf_counter() - t_start
+            time.sleep(self.linger_s)  # let the end-of-mission frames reach everyone
+            del token, queryables, subs
+        finally:
+            session.close()
+        return self._results(metrics, state, tick_times, elapsed)
+
+    def _max_policy_version(self) -> int:
+        with self.lock:
+            return max((s.policy_version for s in self.slots.values()), default=0)
+
+    def rejected_total(self) -> int:
+        return sum(self.decoder.rejected.values()) + sum(self.stats.rejected.values())
+
+    def _snapshot(self, state: WorldState) -> bytes:
+        alive = np.flatnonzero(state.alive)
+        return payloads.encode_snapshot(payloads.Snapshot(
+            state.tick, state.grid, state.cells, state.rho_fire, state.rho_cov, state.seen,
+            (alive + 1).astype(np.int64), np.stack([state.x[alive], state.y[alive]], axis=1)))
+
+    def _results(self, metrics: EpisodeMetrics, state: WorldState, tick_times: list[float], elapsed: float) -> dict:
+        record = metrics.result(self.seed)
+        ticks = max(len(tick_times), 1)
+        rejected = Counter(self.decoder.rejected)
+        rejected.update(self.stats.rejected)
+        st = self.stats
+        results = {
+            "config": self.cfg.to_dict(),
+            "algo": self.algo,
+            "episodes": [record],
+            "summary": summarise([record]),
+            "timing": {"ticks_per_s": len(tick_times) / max(elapsed, 1e-9),
+                       "tick_ms_p50": float(np.percentile(tick_times, 50) * 1000) if tick_times else 0.0,
+                       "tick_ms_p99": float(np.percentile(tick_times, 99) * 1000) if tick_times else 0.0},
+            "distributed": {
+                "sync": self.sync, "mission": self.mission, "drones_configured": self.n,
+                "drones_alive_at_end": int(state.alive.sum()), "missed_actions": st.missed_actions,
+                "late_actions": st.late_actions, "rejected_frames": dict(sorted(rejected.items())),
+                "rejected_total": int(sum(rejected.values())), "lost_drones": st.lost_drones,
+                "joins": st.joins, "rejoins": st.rejoins, "join_timeouts": st.join_timeouts,
+                "absent_at_start": st.absent_at_start,
+                "messages": {"out": st.messages_out, "in": st.messages_in,
+                             "per_tick": (st.messages_out + st.messages_in) / ticks},
+                "bytes": {"out": st.bytes_out, "in": st.bytes_in, "per_tick": (st.bytes_out + st.bytes_in) / ticks},
+                "policy_version_max": self._max_policy_version(),
+                "cpu_s": time.process_time(),
+            },
+        }
+        if self.out is not None:
+            from emberswarm.simulate import save_state
+
+            self.out.mkdir(parents=True, exist_ok=True)
+            tmp = self.out / "summary.json.tmp"
+            tmp.write_text(json.dumps(results, indent=1))
+            os.replace(tmp, self.out / "summary.json")
+            save_state(self.out / "final.npz", state)
+        return results
