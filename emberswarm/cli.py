@@ -185,8 +185,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if getattr(args, "episodes", 1) is not None and getattr(args, "episodes", 1) < 1:
-        print("emberswarm: error: --episodes must be >= 1", file=sys.stderr)
+    episodes = getattr(args, "episodes", None)
+    if episodes is not None and episodes < 1:
+        print(f"emberswarm: error: --episodes = {episodes} must be >= 1", file=sys.stderr)
         return 2
     try:
         return args.func(args)

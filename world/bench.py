@@ -9,7 +9,6 @@ import numpy as np
 from agent.heuristic import HeuristicPolicy
 from emberswarm.config import Config
 
-from .actions import Actions
 from .sensing import observe
 from .state import init_state
 from .step import step
@@ -55,5 +54,3 @@ def run_bench(cfg: Config, seed: int = 0) -> dict:
         "ratio_to_copy": round(step_ms / copy_ms, 2) if copy_ms > 0 else None,
     }
 
-
-__all__ = ["run_bench", "Actions"]
