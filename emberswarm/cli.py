@@ -102,6 +102,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from protocol.bench import run_bench
 
         print(json.dumps(run_bench()))
+    elif args.what == "record":
+        from .cli_recording import bench_record
+
+        print(json.dumps(bench_record()))
     elif args.what == "trainer":
         from trainer.bench import run_bench
 
@@ -161,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_experiment)
 
     p = sub.add_parser("bench", help="benchmarks that print one JSON object")
-    p.add_argument("what", choices=("world", "protocol", "trainer"))
+    p.add_argument("what", choices=("world", "protocol", "trainer", "record"))
     p.add_argument("--config")
     p.add_argument("--grid", type=int, default=300)
     p.add_argument("--drones", type=int, default=50)
@@ -169,12 +173,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu")
     p.set_defaults(func=cmd_bench)
 
-    try:
-        from .cli_swarm import add_swarm_commands
-    except ImportError:  # the distributed commands are optional while they are being built
-        add_swarm_commands = None
-    if add_swarm_commands is not None:
-        add_swarm_commands(sub)
+    from .cli_recording import add_recording_commands
+    from .cli_swarm import add_swarm_commands
+
+    add_swarm_commands(sub)
+    add_recording_commands(sub)
 
     p = sub.add_parser("config", help="print the resolved configuration (or --doc: the key reference)")
     _add_scenario_flags(p)

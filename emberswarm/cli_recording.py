@@ -1,0 +1,117 @@
+"""``emberswarm record``, ``view``, ``replay`` (and ``bench record``): see docs/RECORDING.md.
+
+Wire into emberswarm/cli.py with ``add_recording_commands(subparsers)``; each parser sets ``func``
+(a function of the parsed args returning the exit code).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _connection(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mission", default="default", help="mission name (keys ember/<mission>/**)")
+    p.add_argument("--connect", action="append", default=[], metavar="E",
+                   help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    p.add_argument("--listen", action="append", default=[], metavar="E", help="Zenoh endpoint to listen on")
+    p.add_argument("--zenoh-mode", default="peer", choices=("peer", "client"), help="Zenoh session mode")
+
+
+def _viewer_out(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--web", action="store_true", help="serve the Rerun web viewer (127.0.0.1 unless --bind)")
+    g.add_argument("--save", metavar="FILE.rrd", help="write a Rerun .rrd file instead of showing a viewer")
+    p.add_argument("--port", type=int, default=9090, help="web viewer HTTP port (with --web)")
+    p.add_argument("--grpc-port", type=int, default=9876, help="Rerun gRPC port of the web viewer (with --web)")
+    p.add_argument("--bind", default="127.0.0.1", help="address the web viewer binds to (with --web)")
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from emberswarm.recording.mcap_recorder import record, recover
+
+    if args.recover:
+        stats = recover(args.recover, args.out)
+    else:
+        stats = record(args.mission, args.out, connect=args.connect, listen=args.listen, mode=args.zenoh_mode,
+                       duration=args.duration, stop_at_end=args.stop_at_end, views=not args.raw_only)
+    print(json.dumps(stats))
+    return 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from emberswarm.recording.live import view
+
+    stats = view(args.mission, connect=args.connect, listen=args.listen, mode=args.zenoh_mode, save=args.save,
+                 web=args.web, port=args.port, grpc_port=args.grpc_port, bind=args.bind, duration=args.duration,
+                 until_end=args.until_end)
+    print(json.dumps(stats))
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from emberswarm.recording.replay import replay
+
+    stats = replay(args.file, save=args.save, web=args.web, port=args.port, grpc_port=args.grpc_port,
+                   bind=args.bind, hold=args.duration)
+    print(json.dumps(stats))
+    return 0
+
+
+def bench_record(messages: int = 100_000, size: int = 40, zenoh: bool = True) -> dict:
+    """Recorder throughput (msgs/s, MB/s) for small messages and the zero-drop check; see recording.bench."""
+    from emberswarm.recording.bench import run_bench
+
+    return run_bench(messages=messages, size=size, zenoh=zenoh)
+
+
+def cmd_bench_record(args: argparse.Namespace) -> int:
+    print(json.dumps(bench_record(messages=args.messages, size=args.size, zenoh=not args.no_zenoh), indent=1))
+    return 0
+
+
+def add_bench_record_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--messages", type=int, default=100_000, help="small messages for the throughput run")
+    p.add_argument("--size", type=int, default=40, help="bytes per small message")
+    p.add_argument("--no-zenoh", action="store_true", help="skip the over-Zenoh runs")
+    p.set_defaults(func=cmd_bench_record)
+
+
+def add_recording_commands(subparsers) -> None:
+    p = subparsers.add_parser("record", help="record a mission's wire traffic into an MCAP file")
+    _connection(p)
+    p.add_argument("--out", required=True, metavar="FILE.mcap", help="MCAP file to write")
+    p.add_argument("--recover", metavar="BROKEN.mcap", help="rewrite a truncated recording into --out and exit")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--stop-at-end", action="store_true", help="stop after the mission's last tick (EPISODE_END)")
+    p.add_argument("--raw-only", action="store_true", help="record the wire only, no decoded Foxglove views")
+    p.set_defaults(func=cmd_record)
+
+    p = subparsers.add_parser("view", help="show a mission live in Rerun")
+    _connection(p)
+    _viewer_out(p)
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--until-end", action="store_true", help="stop after the mission's last tick")
+    p.set_defaults(func=cmd_view)
+
+    p = subparsers.add_parser("replay", help="show a recorded mission (MCAP) in Rerun")
+    p.add_argument("file", metavar="FILE.mcap")
+    _viewer_out(p)
+    p.add_argument("--duration", type=float, default=None, help="with --web: serve this many seconds, then exit")
+    p.set_defaults(func=cmd_replay)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry (``python -m emberswarm.cli_recording record ...``) until cli.py wires the commands."""
+    parser = argparse.ArgumentParser(prog="emberswarm")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_recording_commands(sub)
+    bench = sub.add_parser("bench-record", help="recorder benchmark")
+    add_bench_record_arguments(bench)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

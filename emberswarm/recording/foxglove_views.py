@@ -1,0 +1,209 @@
+"""Decoded views of the wire in well-known schemas (Foxglove protobuf), plus EmberSwarm's metrics message.
+
+Conventions (docs/RECORDING.md): images are north-up (image row 0 = grid row N-1), one pixel per cell;
+the foxglove.Grid copy is row-major with row = y (north), column = x (east), cell size 1 m in frame
+``world`` (cell units, not metres); drone points are at cell centres (x + 0.5, y + 0.5, 0) in ``world``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from foxglove_schemas_protobuf.Grid_pb2 import Grid
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from google.protobuf.timestamp_pb2 import Timestamp
+
+from protocol.payloads import Snapshot
+from world.actions import MODE_NAMES
+from world.fire import CELL_NAMES
+
+FRAME = "world"
+
+# colours of the fire states (index = state code) and of the drone modes (index = EMBER_MODE)
+CELL_COLORS = np.array([(40, 40, 40), (46, 139, 57), (255, 90, 0), (120, 60, 60)], dtype=np.uint8)
+MODE_COLORS = np.array([(60, 160, 255), (255, 220, 0), (200, 120, 255), (255, 40, 40)], dtype=np.uint8)
+assert len(CELL_COLORS) == len(CELL_NAMES) and len(MODE_COLORS) == len(MODE_NAMES)
+
+
+def _inferno_lut() -> np.ndarray:
+    try:
+        from matplotlib import colormaps
+
+        return (colormaps["inferno"](np.linspace(0, 1, 256))[:, :3] * 255).astype(np.uint8)
+    except Exception:  # pragma: no cover - matplotlib missing: a plain black-red-yellow ramp
+        t = np.linspace(0, 1, 256)
+        return (np.stack([np.clip(2 * t, 0, 1), np.clip(2 * t - 1, 0, 1), np.zeros_like(t)], 1) * 255).astype(
+            np.uint8)
+
+
+HEAT_LUT = _inferno_lut()
+
+
+def timestamp(ns: int) -> Timestamp:
+    return Timestamp(seconds=ns // 1_000_000_000, nanos=ns % 1_000_000_000)
+
+
+def north_up(a: np.ndarray) -> np.ndarray:
+    """[y, x] grid -> image rows (row 0 = northmost)."""
+    return np.ascontiguousarray(a[::-1])
+
+
+def heat_rgb(rho: np.ndarray, scale: float | None = None) -> np.ndarray:
+    """uint16 pheromone steps -> rgb8 heat map, 0 .. ``scale`` (default: the grid's maximum)."""
+    top = float(scale if scale else max(int(rho.max()), 1))
+    idx = np.clip(rho.astype(np.float32) * (255.0 / top), 0, 255).astype(np.uint8)
+    return HEAT_LUT[idx]
+
+
+def _raw_image(rgb_or_mono: np.ndarray, ns: int, encoding: str) -> bytes:
+    h, w = rgb_or_mono.shape[:2]
+    channels = 1 if rgb_or_mono.ndim == 2 else rgb_or_mono.shape[2]
+    return RawImage(timestamp=timestamp(ns), frame_id=FRAME, width=w, height=h, encoding=encoding,
+                    step=w * channels * rgb_or_mono.dtype.itemsize,
+                    data=np.ascontiguousarray(rgb_or_mono).tobytes()).SerializeToString()
+
+
+def snapshot_images(s: Snapshot, ns: int) -> dict[str, bytes]:
+    """foxglove.RawImage bytes of one snapshot: fire (rgb8, colour-mapped states), rho_fire and rho_cov
+    (rgb8 heat maps), seen (mono8, 255 = seen)."""
+    return {
+        "fire": _raw_image(CELL_COLORS[north_up(s.state)], ns, "rgb8"),
+        "rho_fire": _raw_image(heat_rgb(north_up(s.rho_fire)), ns, "rgb8"),
+        "rho_cov": _raw_image(heat_rgb(north_up(s.rho_cov)), ns, "rgb8"),
+        "seen": _raw_image(north_up(s.seen).astype(np.uint8) * 255, ns, "mono8"),
+    }
+
+
+_F = PackedElementField
+_GRID_DTYPE = np.dtype([("state", "u1"), ("rho_fire", "<u2"), ("rho_cov", "<u2"), ("seen", "u1")])
+_GRID_FIELDS = [_F(name="state", offset=0, type=_F.UINT8), _F(name="rho_fire", offset=1, type=_F.UINT16),
+                _F(name="rho_cov", offset=3, type=_F.UINT16), _F(name="seen", offset=5, type=_F.UINT8)]
+
+
+def snapshot_grid(s: Snapshot, ns: int) -> bytes:
+    """foxglove.Grid of one snapshot: per cell state (uint8), rho_fire, rho_cov (uint16, 0.001 steps), seen."""
+    n = s.grid
+    cells = np.empty((n, n), dtype=_GRID_DTYPE)
+    cells["state"], cells["rho_fire"], cells["rho_cov"], cells["seen"] = s.state, s.rho_fire, s.rho_cov, s.seen
+    g = Grid(timestamp=timestamp(ns), frame_id=FRAME, column_count=n, row_stride=n * _GRID_DTYPE.itemsize,
+             cell_stride=_GRID_DTYPE.itemsize, fields=_GRID_FIELDS, data=cells.tobytes())
+    g.cell_size.x = g.cell_size.y = 1.0
+    g.pose.position.SetInParent()
+    g.pose.orientation.w = 1.0
+    return g.SerializeToString()
+
+
+_POINT_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("id", "<u2"), ("mode", "u1"), ("payload", "u1"),
+                         ("red", "u1"), ("green", "u1"), ("blue", "u1"), ("alpha", "u1")])
+_POINT_FIELDS = [_F(name="x", offset=0, type=_F.FLOAT32), _F(name="y", offset=4, type=_F.FLOAT32),
+                 _F(name="z", offset=8, type=_F.FLOAT32), _F(name="id", offset=12, type=_F.UINT16),
+                 _F(name="mode", offset=14, type=_F.UINT8), _F(name="payload", offset=15, type=_F.UINT8),
+                 _F(name="red", offset=16, type=_F.UINT8), _F(name="green", offset=17, type=_F.UINT8),
+                 _F(name="blue", offset=18, type=_F.UINT8), _F(name="alpha", offset=19, type=_F.UINT8)]
+
+
+def drones_cloud(ids, xs, ys, modes, payloads, ns: int) -> bytes:
+    """foxglove.PointCloud of the drones: position (cell centre, z = 0) and fields id, mode, payload, rgba."""
+    pts = np.zeros(len(ids), dtype=_POINT_DTYPE)
+    pts["x"] = np.asarray(xs, dtype=np.float32) + 0.5
+    pts["y"] = np.asarray(ys, dtype=np.float32) + 0.5
+    pts["id"], pts["mode"] = ids, modes
+    pts["payload"] = np.clip(np.asarray(payloads), 0, 255)
+    rgb = MODE_COLORS[np.clip(np.asarray(modes, dtype=np.int64), 0, len(MODE_COLORS) - 1)]
+    pts["red"], pts["green"], pts["blue"], pts["alpha"] = rgb[:, 0], rgb[:, 1], rgb[:, 2], 255
+    pc = PointCloud(timestamp=timestamp(ns), frame_id=FRAME, point_stride=_POINT_DTYPE.itemsize,
+                    fields=_POINT_FIELDS, data=pts.tobytes())
+    pc.pose.position.SetInParent()
+    pc.pose.orientation.w = 1.0
+    return pc.SerializeToString()
+
+
+# MAVLink severity (0 emergency .. 7 debug) -> foxglove.Log level
+_LEVEL = {0: Log.FATAL, 1: Log.FATAL, 2: Log.ERROR, 3: Log.ERROR, 4: Log.WARNING, 5: Log.INFO, 6: Log.INFO,
+          7: Log.DEBUG}
+
+
+def log(ns: int, severity: int, text: str, name: str) -> bytes:
+    return Log(timestamp=timestamp(ns), level=_LEVEL.get(severity, Log.UNKNOWN), message=text,
+               name=name).SerializeToString()
+
+
+# ---------------------------------------------------------------------------------------- metrics message
+METRICS_FIELDS = (
+    ("tick", "uint32"), ("ticks", "uint32"), ("burning", "uint32"), ("burned", "uint32"), ("payload_used", "uint32"),
+    ("seen_fraction", "double"), ("drones", "uint32"), ("ticks_per_s", "double"), ("missed", "uint32"),
+    ("late", "uint32"), ("rejected", "uint32"), ("lost", "uint32"), ("policy_version", "uint64"),
+    ("recorder_messages", "uint64"), ("recorder_rejected", "uint64"), ("recorder_dropped", "uint64"),
+)
+_PB_TYPES = {"uint32": descriptor_pb2.FieldDescriptorProto.TYPE_UINT32,
+             "uint64": descriptor_pb2.FieldDescriptorProto.TYPE_UINT64,
+             "double": descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE}
+METRICS_NAME = "emberswarm.Metrics"
+
+
+def metrics_file_descriptor() -> descriptor_pb2.FileDescriptorProto:
+    """``emberswarm/metrics.proto``: one message per world tick, the world's status plus recorder counters."""
+    fd = descriptor_pb2.FileDescriptorProto(name="emberswarm/metrics.proto", package="emberswarm", syntax="proto3")
+    msg = fd.message_type.add(name="Metrics")
+    msg.field.add(name="timestamp", number=1, type=descriptor_pb2.FieldDescriptorProto.TYPE_MESSAGE,
+                  type_name=".google.protobuf.Timestamp", label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL)
+    for i, (name, typ) in enumerate(METRICS_FIELDS, start=2):
+        msg.field.add(name=name, number=i, type=_PB_TYPES[typ],
+                      label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL)
+    fd.dependency.append("google/protobuf/timestamp.proto")
+    return fd
+
+
+def _build_metrics_class():
+    pool = descriptor_pool.DescriptorPool()
+    ts_fd = descriptor_pb2.FileDescriptorProto()
+    Timestamp.DESCRIPTOR.file.CopyToProto(ts_fd)
+    pool.Add(ts_fd)
+    pool.Add(metrics_file_descriptor())
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(METRICS_NAME))
+
+
+Metrics = _build_metrics_class()
+
+
+def metrics_schema() -> bytes:
+    """The FileDescriptorSet of emberswarm.Metrics (with google/protobuf/timestamp.proto)."""
+    fds = descriptor_pb2.FileDescriptorSet()
+    Timestamp.DESCRIPTOR.file.CopyToProto(fds.file.add())
+    fds.file.add().CopyFrom(metrics_file_descriptor())
+    return fds.SerializeToString()
+
+
+def metrics(ns: int, status: dict, recorder: dict) -> bytes:
+    m = Metrics()
+    m.timestamp.seconds, m.timestamp.nanos = ns // 1_000_000_000, ns % 1_000_000_000
+    values = {**status, "payload_used": status.get("payload", 0), "seen_fraction": status.get("seen", 0.0),
+              **recorder}
+    for name, typ in METRICS_FIELDS:
+        v = values.get(name)
+        if isinstance(v, bool) or v is None or not isinstance(v, (int, float)):
+            continue
+        if typ == "double":
+            setattr(m, name, float(v))
+        elif v >= 0:
+            setattr(m, name, int(v))
+    return m.SerializeToString()
+
+
+def schema_of(message_class) -> bytes:
+    """FileDescriptorSet bytes of a generated protobuf class and its dependencies (MCAP protobuf schema)."""
+    fds = descriptor_pb2.FileDescriptorSet()
+    seen: set[str] = set()
+
+    def add(fd) -> None:
+        for dep in fd.dependencies:
+            if dep.name not in seen:
+                seen.add(dep.name)
+                add(dep)
+        fd.CopyToProto(fds.file.add())
+
+    add(message_class.DESCRIPTOR.file)
+    return fds.SerializeToString()

@@ -1,0 +1,174 @@
+"""``emberswarm view``: a mission live in Rerun, and the Rerun outputs shared with ``emberswarm replay``.
+
+Outputs: ``--save FILE.rrd`` (no viewer), ``--web`` (a ``rerun --serve-web`` child bound to 127.0.0.1 unless
+``--bind`` says otherwise; the SDK's own web server listens on every interface, so it is not used), or a
+native viewer (``rr.spawn``).  The child viewer is stopped with the command.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from protocol import keys
+
+from .rerun_sink import RerunSink, blueprint, new_recording
+
+
+def _rerun_exe() -> str:
+    exe = Path(sys.executable).with_name("rerun")
+    return str(exe) if exe.exists() else (shutil.which("rerun") or "rerun")
+
+
+def _killpg(proc: subprocess.Popen, sig: int) -> None:
+    try:
+        os.killpg(proc.pid, sig)  # started with start_new_session: pgid = pid
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def wait_port(host: str, port: int, timeout: float = 20.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection((host, port), timeout=0.5):
+                return True
+        except OSError:
+            time.sleep(0.1)
+    return False
+
+
+class RerunOutput:
+    """Where a sink's recording goes; a context manager that stops the web viewer child on exit."""
+
+    def __init__(self, *, save: str | Path | None = None, web: bool = False, port: int = 9090,
+                 grpc_port: int = 9876, bind: str = "127.0.0.1", recording_id: str | None = None) -> None:
+        self.rec = new_recording(recording_id)
+        self.save, self.web, self.port, self.grpc_port, self.bind = save, web, port, grpc_port, bind
+        self.proc: subprocess.Popen | None = None
+
+    @property
+    def url(self) -> str:
+        host = "127.0.0.1" if self.bind in ("0.0.0.0", "::") else self.bind
+        return f"http://{host}:{self.port}/?url=rerun%2Bhttp://{host}:{self.grpc_port}/proxy"
+
+    def __enter__(self) -> RerunOutput:
+        bp = blueprint()
+        if self.save is not None:
+            Path(self.save).parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(str(self.save), default_blueprint=bp)
+        elif self.web:
+            cmd = [_rerun_exe(), "--serve-web", "--bind", self.bind, "--port", str(self.grpc_port),
+                   "--web-viewer-port", str(self.port), "--server-memory-limit", "25%"]
+            self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                         stderr=subprocess.PIPE, start_new_session=True)
+            host = "127.0.0.1" if self.bind in ("0.0.0.0", "::") else self.bind
+            if not wait_port(host, self.grpc_port):
+                self.close()
+                raise RuntimeError(f"rerun --serve-web did not open port {self.grpc_port}")
+            self.rec.connect_grpc(f"rerun+http://{host}:{self.grpc_port}/proxy", default_blueprint=bp)
+            print(f"emberswarm: web viewer on {self.url}", file=sys.stderr, flush=True)
+        else:
+            self.rec.spawn(default_blueprint=bp)
+        return self
+
+    def close(self) -> None:
+        try:
+            self.rec.flush(timeout_sec=10.0)
+        except Exception:
+            pass
+        try:
+            self.rec.disconnect()
+        except Exception:
+            pass
+        if self.proc is not None:
+            # the venv's `rerun` is a Python launcher around the real binary: stop the whole group
+            _killpg(self.proc, signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                pass
+            _killpg(self.proc, signal.SIGKILL)
+            self.proc.wait(timeout=5)
+        self.proc = None
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class _Stop:
+    """SIGINT / SIGTERM set an event (main thread only)."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self._old: dict = {}
+
+    def __enter__(self) -> threading.Event:
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self._old[s] = signal.signal(s, lambda *_: self.event.set())
+        return self.event
+
+    def __exit__(self, *exc) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+
+def view(mission: str, *, connect=(), listen=(), mode: str = "peer", save=None, web: bool = False,
+         port: int = 9090, grpc_port: int = 9876, bind: str = "127.0.0.1", duration: float | None = None,
+         until_end: bool = False, max_queue: int = 200_000, on_ready=None) -> dict:
+    """Subscribe to ``ember/<mission>/**`` and feed the :class:`RerunSink` until SIGINT/SIGTERM,
+    ``duration`` seconds or (``until_end``) the mission's last tick.  The Zenoh callback only queues
+    samples (at most ``max_queue``; more are dropped and shown as metrics/dropped/viewer)."""
+    from protocol.session import open_session
+
+    q: queue.Queue = queue.Queue(maxsize=max_queue)
+    t0 = time.monotonic()
+    with _Stop() as stop, RerunOutput(save=save, web=web, port=port, grpc_port=grpc_port, bind=bind) as out:
+        sink = RerunSink(out.rec)
+
+        def on_sample(sample) -> None:
+            try:
+                q.put_nowait((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+            except queue.Full:
+                sink.dropped += 1
+
+        session = open_session(mode, connect=connect, listen=listen)
+        try:
+            sub = session.declare_subscriber(keys.mission_all(mission), on_sample)
+            if on_ready is not None:
+                on_ready(out)
+            end_at = None
+            while not stop.is_set():
+                now = time.monotonic()
+                if duration is not None and now - t0 >= duration:
+                    break
+                if end_at is not None and now >= end_at:
+                    break
+                try:
+                    key, payload, ns = q.get(timeout=0.1)
+                except queue.Empty:
+                    continue
+                sink.handle(key, payload, ns)
+                if until_end and sink.end_seen and end_at is None:
+                    end_at = time.monotonic() + 0.5  # the frames published after the last tick
+            sub.undeclare()
+            while True:  # what is already queued
+                try:
+                    sink.handle(*q.get_nowait())
+                except queue.Empty:
+                    break
+        finally:
+            session.close()
+        sink.close()
+        stats = sink.stats()
+    stats["wall_s"] = round(time.monotonic() - t0, 3)
+    return stats

@@ -1,0 +1,152 @@
+"""Over Zenoh on loopback: `record`, `record --recover` after SIGKILL, `view --save`, `view --web`."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from emberswarm.recording.synthetic import mission_frames, publish, wait_matching
+from protocol import keys
+from protocol.session import free_port, loopback_endpoint, open_session
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[2]
+MISSION = "live-test"
+
+
+@pytest.fixture
+def procs():
+    started: list[subprocess.Popen] = []
+    yield started
+    for p in started:
+        if p.poll() is None:
+            p.kill()
+        p.wait(timeout=10)
+
+
+@pytest.fixture
+def pub_session():
+    ep = loopback_endpoint(free_port())
+    s = open_session("peer", listen=[ep])
+    try:
+        yield s, ep
+    finally:
+        s.close()
+
+
+def cli(procs, *args) -> subprocess.Popen:
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    p = subprocess.Popen([sys.executable, "-m", "emberswarm.cli_recording", *args], cwd=ROOT, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    procs.append(p)
+    return p
+
+
+def channel_data(path: Path) -> dict[str, list[bytes]]:
+    out: dict[str, list[bytes]] = {}
+    with open(path, "rb") as f:
+        for _s, ch, m in make_reader(f).iter_messages(log_time_order=False):
+            if ch.topic.startswith("ember/"):
+                out.setdefault(ch.topic, []).append(m.data)
+    return out
+
+
+def test_record_counts_every_message(procs, pub_session, tmp_path):
+    s, ep = pub_session
+    out = tmp_path / "rec.mcap"
+    p = cli(procs, "record", "--mission", MISSION, "--connect", ep, "--out", str(out), "--stop-at-end",
+            "--duration", "60")
+    assert wait_matching(s, keys.world_tick(MISSION), 30), p.stderr.read() if p.poll() is not None else "no sub"
+    frames = list(mission_frames(MISSION, drones=4, ticks=20, grid=24, snapshot_every=5))
+    publish(s, frames, hz=40)
+    assert p.wait(timeout=60) == 0, p.stderr.read()
+    got = channel_data(out)
+    want: dict[str, list[bytes]] = {}
+    for k, d in frames:
+        want.setdefault(k, []).append(d)
+    assert {k: len(v) for k, v in got.items()} == {k: len(v) for k, v in want.items()}
+    assert got == want
+
+
+def test_sigkill_then_recover(procs, pub_session, tmp_path):
+    s, ep = pub_session
+    out = tmp_path / "killed.mcap"
+    p = cli(procs, "record", "--mission", MISSION, "--connect", ep, "--out", str(out), "--duration", "60")
+    assert wait_matching(s, keys.world_tick(MISSION), 30)
+    frames = list(mission_frames(MISSION, drones=4, ticks=400, grid=16, snapshot_every=20))
+    sent: list[tuple[str, bytes, float]] = []
+    pubs: dict = {}
+    t0 = time.monotonic()
+    kill_at = t0 + 3.0
+    for k, d in frames:
+        if k.endswith("/world/tick"):
+            time.sleep(0.01)  # ~60-100 ticks/s
+        publish(s, [(k, d)], publishers=pubs)
+        sent.append((k, d, time.monotonic()))
+        if time.monotonic() >= kill_at:
+            break
+    p.send_signal(signal.SIGKILL)
+    killed = time.monotonic()
+    p.wait(timeout=10)
+    fixed = tmp_path / "fixed.mcap"
+    r = subprocess.run([sys.executable, "-m", "emberswarm.cli_recording", "record", "--recover", str(out),
+                        "--out", str(fixed)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    got = channel_data(fixed)  # the seeking reader: a valid, finished file
+    must: dict[str, list[bytes]] = {}
+    for k, d, t in sent:
+        if t <= killed - 1.0:
+            must.setdefault(k, []).append(d)
+    assert sum(len(v) for v in must.values()) > 100
+    for k, v in must.items():
+        assert got.get(k, [])[:len(v)] == v, k
+    assert sum(len(v) for v in got.values()) <= len(sent)
+
+
+def test_view_save_over_zenoh(procs, pub_session, tmp_path):
+    from test_recording_rerun import check_views
+
+    s, ep = pub_session
+    out = tmp_path / "live.rrd"
+    p = cli(procs, "view", "--mission", MISSION, "--connect", ep, "--save", str(out), "--until-end", "--duration", "60")
+    assert wait_matching(s, keys.world_tick(MISSION), 30)
+    frames = list(mission_frames(MISSION, drones=3, ticks=12, grid=24, snapshot_every=4))
+    publish(s, frames, hz=40)
+    assert p.wait(timeout=60) == 0, p.stderr.read()
+    check_views(out, ticks=12, snapshots=4)
+
+
+def _get(url: str) -> int:
+    with urllib.request.urlopen(url, timeout=2) as r:
+        return r.status
+
+
+def test_view_web_answers_and_stops(procs, pub_session):
+    s, ep = pub_session
+    web, grpc = free_port(), free_port()
+    p = cli(procs, "view", "--mission", MISSION, "--connect", ep, "--web", "--port", str(web), "--grpc-port",
+            str(grpc), "--duration", "60")
+    deadline = time.monotonic() + 40
+    status = None
+    while time.monotonic() < deadline and status is None:
+        try:
+            status = _get(f"http://127.0.0.1:{web}/")
+        except OSError:
+            assert p.poll() is None, p.stderr.read()
+            time.sleep(0.2)
+    assert status == 200
+    publish(s, list(mission_frames(MISSION, drones=2, ticks=5, grid=16)), hz=50)
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(timeout=30) == 0, p.stderr.read()
+    time.sleep(0.5)
+    for port in (web, grpc):
+        with pytest.raises(OSError):
+            _get(f"http://127.0.0.1:{port}/")

@@ -1,0 +1,93 @@
+"""Rerun sink via replay: the .rrd verifies and holds the expected entities over the expected ticks."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import pytest
+from rerun.chunk import RrdReader
+
+from emberswarm.recording.mcap_recorder import McapRecorder
+from emberswarm.recording.replay import replay, wire_samples
+from emberswarm.recording.synthetic import mission_frames
+
+MISSION = "rr-test"
+RERUN = str(Path(sys.executable).with_name("rerun"))
+
+
+def rrd_ticks(path: Path) -> dict[str, set[int]]:
+    """Entity path -> the ``tick`` values it has data at (read back with Rerun's own chunk API)."""
+    out: dict[str, set[int]] = defaultdict(set)
+    for ch in RrdReader(path).stream().to_chunks():
+        if ch.is_static:
+            out[ch.entity_path]  # noqa: B018 - present
+            continue
+        rb = ch.to_record_batch()
+        if "tick" in rb.schema.names:
+            out[ch.entity_path].update(v for v in rb.column("tick").to_pylist() if v is not None)
+    return out
+
+
+def verify(path: Path) -> None:
+    r = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def check_views(path: Path, ticks: int, snapshots: int) -> None:
+    verify(path)
+    t = rrd_ticks(path)
+    assert t["/world/drones"] == set(range(ticks))
+    assert t["/world/trails"] == set(range(ticks))
+    assert len(t["/world/fire"]) == len(t["/world/rho_fire"]) == len(t["/world/rho_cov"]) == snapshots
+    for name in ("burned", "payload_used", "seen_pct", "tick_rate", "dropped/viewer"):
+        assert len(t[f"/metrics/{name}"]) >= ticks - 1, name
+    assert t["/events"]
+    store = RrdReader(path)
+    assert store.blueprints(), "the default blueprint is in the file"
+
+
+@pytest.fixture
+def recording(tmp_path) -> Path:
+    frames = list(mission_frames(MISSION, drones=3, ticks=12, grid=24, snapshot_every=4))
+    path = tmp_path / "m.mcap"
+    rec = McapRecorder(path, MISSION)
+    for i, (k, d) in enumerate(frames):
+        rec.handle(k, d, 1_700_000_000_000_000_000 + i * 10_000_000)
+    rec.close()
+    return path
+
+
+def test_replay_save_verifies_and_holds_views(recording, tmp_path):
+    assert sum(1 for _ in wire_samples(recording)) == len(list(mission_frames(MISSION, drones=3, ticks=12, grid=24,
+                                                                              snapshot_every=4)))
+    out = tmp_path / "replay.rrd"
+    stats = replay(recording, save=out)
+    assert stats["ticks"] == 12 and stats["last_tick"] == 11
+    check_views(out, ticks=12, snapshots=4)  # ticks 0, 4, 8 and the last (11)
+
+
+def test_replay_cli_save(recording, tmp_path):
+    out = tmp_path / "cli.rrd"
+    r = subprocess.run([sys.executable, "-m", "emberswarm.cli_recording", "replay", str(recording), "--save", str(out)],
+                       capture_output=True, text=True, timeout=120, cwd=Path(__file__).resolve().parents[2])
+    assert r.returncode == 0, r.stderr
+    check_views(out, ticks=12, snapshots=4)
+
+
+def test_plain_rerun_reads_foxglove_views(recording, tmp_path):
+    """What `rerun FILE.mcap` shows: Rerun's own MCAP loader decodes the Foxglove channels."""
+    out = tmp_path / "plain.rrd"
+    r = subprocess.run([RERUN, "mcap", "convert", str(recording), "-o", str(out)], capture_output=True, text=True,
+                       timeout=120, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    verify(out)
+    cols: dict[str, set[str]] = defaultdict(set)
+    for ch in RrdReader(out).stream().to_chunks():
+        cols[ch.entity_path].update(ch.to_record_batch().schema.names)
+    for topic in ("/world/fire", "/world/rho_fire", "/world/rho_cov", "/world/seen"):
+        assert "Image:buffer" in cols[topic], topic
+    assert "Points3D:positions" in cols["/drones"] and "Points3D:colors" in cols["/drones"]
+    assert "TextLog:text" in cols["/events"]
