@@ -70,10 +70,13 @@ class Stats:
     rejoins: int = 0
     join_timeouts: int = 0
     absent_at_start: int = 0
+    policy_version_max: int = 0
     messages_out: int = 0
     bytes_out: int = 0
     messages_in: int = 0
     bytes_in: int = 0
+    drone_messages: int = 0  # observations out + frames on drone up keys in
+    drone_bytes: int = 0
     rejected: Counter = field(default_factory=Counter)
 
 
@@ -120,6 +123,8 @@ class WorldServer:
         with self.cv:
             self.stats.messages_in += 1
             self.stats.bytes_in += len(data)
+            self.stats.drone_messages += 1
+            self.stats.drone_bytes += len(data)
             try:
                 info = keys.parse(str(sample.key_expr))
             except ProtocolError:
@@ -142,8 +147,7 @@ class WorldServer:
                 return
             act = decode_action(msg)
             if self.current_tick is None or act.tick < self.current_tick:
-                if self.sync == "realtime":
-                    self.stats.late_actions += 1
+                self.stats.late_actions += 1
                 self._reject("stale_tick")
                 return
             if act.tick > self.current_tick:
@@ -157,6 +161,7 @@ class WorldServer:
                 return
             self.actions[drone] = (act.move, act.drop)
             slot.policy_version = act.policy_version
+            self.stats.policy_version_max = max(self.stats.policy_version_max, act.policy_version)
             if self.expected.issubset(self.actions):
                 self.cv.notify_all()
 
@@ -345,6 +350,8 @@ class WorldServer:
                     frames = encode_observations(obs, self.enc_vehicle)
                     for d, fr in zip(live, frames, strict=True):
                         self._put(down[d], fr)
+                        self.stats.drone_messages += 1
+                        self.stats.drone_bytes += len(fr)
                 next_time += period
                 with self.cv:
                     if self.sync == "lockstep":
@@ -435,7 +442,10 @@ class WorldServer:
                 "messages": {"out": st.messages_out, "in": st.messages_in,
                              "per_tick": (st.messages_out + st.messages_in) / ticks},
                 "bytes": {"out": st.bytes_out, "in": st.bytes_in, "per_tick": (st.bytes_out + st.bytes_in) / ticks},
-                "policy_version_max": self._max_policy_version(),
+                "drone_traffic": {"messages_per_tick": st.drone_messages / ticks,
+                                  "bytes_per_tick": st.drone_bytes / ticks,
+                                  "bytes_per_drone_tick": st.drone_bytes / ticks / max(self.n, 1)},
+                "policy_version_max": st.policy_version_max,
                 "cpu_s": time.process_time(),
             },
         }
