@@ -174,13 +174,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench)
 
     from .cli_recording import add_recording_commands
+    from .cli_swarm import add_swarm_commands
 
-    try:  # TEMPORARY while the distributed commands land
-        from .cli_swarm import add_swarm_commands
-    except ImportError:
-        add_swarm_commands = None
-    if add_swarm_commands is not None:
-        add_swarm_commands(sub)
+    add_swarm_commands(sub)
     add_recording_commands(sub)
 
     p = sub.add_parser("config", help="print the resolved configuration (or --doc: the key reference)")

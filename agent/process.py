@@ -1,0 +1,400 @@
+"""A drone process: K drones (default 1), each with its own MAVLink system id, Encoder and subscription.
+
+Life of a process::
+
+    join (world/join queryable, one request per drone)  ->  fetch world/config (JSON: config, algo, seed)
+    -> per drone: subscribe drone/<id>/down, declare liveliness alive/drone/<id>, send HEARTBEAT
+    -> every tick: decode the K observations, ``policy.act`` once on the K rows, send K EMBER_ACTIONs
+    -> on EMBER_TICK with EPISODE_END: flush transitions, exit 0 (``stay=True``: wait for the next mission)
+    -> if the world's liveliness token disappears: forget the mission and join again (same ids if free).
+
+While a trainer is alive (``alive/trainer``) each drone streams its (s, a, r, s', done) transitions in
+batches (payloads.encode_transitions) to ``trainer/transitions``; the reward of tick t arrives in the
+observation of tick t+1.  New weights on ``trainer/policy`` replace the Q-network of rl/hg policies
+between ticks; every EMBER_ACTION carries the version it was chosen with.
+
+Set ``OPENBLAS_NUM_THREADS=1`` / ``OMP_NUM_THREADS=1`` in the environment before numpy is imported (the
+``emberswarm agent`` command and ``emberswarm run`` do).
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import random
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+
+from emberswarm.config import from_dict
+from protocol import constants as C
+from protocol import keys, messages, payloads
+from protocol.codec import Decoder, Encoder
+from protocol.errors import ProtocolError
+from protocol.observation_codec import decode_observation, encode_action
+from protocol.session import open_session
+from world.actions import MODE_RETURN
+from world.observation import Observations, rl_features
+
+JOIN_STATUS = {0: "OK", 1: "FULL", 2: "BAD_VERSION", 3: "ID_TAKEN", 4: "BAD_ROLE"}
+
+
+@dataclass
+class Drone:
+    id: int
+    enc: Encoder
+    decoder: Decoder
+    pub: object = None
+    sub: object = None
+    token: object = None
+    last_tick: int = -1
+    prev: tuple | None = None  # (tick, features, move, acting) of the last action
+    buf: list = field(default_factory=list)  # pending transitions
+
+
+class WorldGone(Exception):
+    pass
+
+
+class AgentProcess:
+    def __init__(self, *, mission: str = "default", mode: str = "peer", connect=(), listen=(),
+                 ids: list[int] | None = None, count: int = 1, algo: str | None = None,
+                 policy_path: str | None = None, stay: bool = False, batch: int = 32,
+                 group_timeout: float = 0.05, join_wait: float = 600.0, lease_ms: int | None = None,
+                 stats_path: str | None = None, log=None) -> None:
+        keys.check_mission(mission)
+        self.mission, self.mode, self.connect, self.listen = mission, mode, list(connect), list(listen)
+        self.requested = list(ids) if ids else [0] * count
+        self.strict_ids = bool(ids)
+        self.algo_arg, self.policy_path, self.stay = algo, policy_path, stay
+        self.batch, self.group_timeout, self.join_wait, self.lease_ms = batch, group_timeout, join_wait, lease_ms
+        self.stats_path = stats_path
+        self.log = log or (lambda msg: print(f"[agent] {msg}", flush=True))
+        self.inbox: queue.Queue = queue.Queue()
+        self.world_alive = threading.Event()
+        self.world_gone = threading.Event()
+        self.trainer_alive = threading.Event()
+        self.ended = threading.Event()
+        self.stop_flag = threading.Event()
+        self.new_policy: bytes | None = None
+        self.policy_lock = threading.Lock()
+        self.tick_decoder = Decoder()
+        self.drones: list[Drone] = []
+        self.policy = None
+        self.cfg = None
+        self.stats = {"ticks": 0, "actions": 0, "transitions_sent": 0, "policy_swaps": 0, "rejected": {},
+                      "joins": 0, "cpu_mission_s": 0.0}
+        self._cpu0: float | None = None
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_world_alive(self, sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.world_gone.clear()
+            self.world_alive.set()
+        else:
+            self.world_alive.clear()
+            self.world_gone.set()
+            self.inbox.put(None)
+
+    def _on_trainer_alive(self, sample) -> None:
+        (self.trainer_alive.set if sample.kind == zenoh.SampleKind.PUT else self.trainer_alive.clear)()
+
+    def _on_tick(self, sample) -> None:
+        msg = self.tick_decoder.try_decode(sample.payload.to_bytes(), expected_sysid=C.SYSID_WORLD,
+                                           allowed={C.MSG_TICK})
+        if msg is not None and msg.flags & 1:
+            self.ended.set()
+            self.inbox.put(None)
+
+    def _on_policy(self, sample) -> None:
+        with self.policy_lock:
+            self.new_policy = sample.payload.to_bytes()
+
+    def _down_cb(self, drone_id: int):
+        def cb(sample) -> None:
+            self.inbox.put((drone_id, sample.payload.to_bytes()))
+        return cb
+
+    # ------------------------------------------------------------------ joining
+    def _query(self, session, key: str, payload: bytes | None = None, timeout: float = 2.0) -> bytes | None:
+        kwargs = {"timeout": timeout}
+        if payload is not None:
+            kwargs["payload"] = payload
+        for reply in session.get(key, **kwargs):
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+        return None
+
+    def _join_one(self, session, requested: int) -> int:
+        enc = Encoder(C.SYSID_UNASSIGNED, C.COMP_AGENT)
+        dec = Decoder()
+        deadline = time.monotonic() + self.join_wait
+        req = requested
+        while not self.stop_flag.is_set():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no world answered on {keys.world_join(self.mission)} "
+                                   f"within {self.join_wait:.0f} s")
+            nonce = random.getrandbits(64)
+            raw = self._query(session, keys.world_join(self.mission),
+                              messages.join_request_frame(enc, nonce, 1, req, f"agent-{req or 'any'}"))
+            if raw is None:
+                time.sleep(0.2)
+                continue
+            msg = dec.try_decode(raw, expected_sysid=C.SYSID_WORLD, allowed={C.MSG_JOIN_REPLY})
+            if msg is None or msg.nonce != nonce:
+                time.sleep(0.2)
+                continue
+            if msg.status == 0 and msg.drone_id:
+                return int(msg.drone_id)
+            status = JOIN_STATUS.get(msg.status, str(msg.status))
+            if msg.status == 3 and not self.strict_ids:
+                req = 0  # our old id is gone: take any free one
+                continue
+            if msg.status in (1, 3):
+                self.log(f"join refused ({status}); retrying")
+                time.sleep(1.0)
+                continue
+            raise RuntimeError(f"join refused: {status}")
+        raise KeyboardInterrupt
+
+    def _fetch_config(self, session) -> dict:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            raw = self._query(session, keys.world_config(self.mission))
+            if raw is not None:
+                return json.loads(raw)
+            time.sleep(0.2)
+        raise TimeoutError("the world did not serve its config")
+
+    def _make_policy(self, cfg, algo: str):
+        from agent.factory import make_policy
+
+        try:
+            return make_policy(algo, cfg, policy_path=self.policy_path)
+        except FileNotFoundError:
+            if algo not in ("rl", "hg") or not self.trainer_alive.wait(5.0):
+                raise
+            self.log("no policy file: waiting for weights from the trainer")
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and not self.stop_flag.is_set():
+                with self.policy_lock:
+                    raw = self.new_policy
+                if raw is not None:
+                    from agent.learned import hg_policy, rl_policy
+                    from agent.qnetwork import NumpyQNetwork
+
+                    version, tensors = payloads.decode_policy(raw)
+                    qnet = NumpyQNetwork.from_arrays(tensors)
+                    pol = rl_policy(cfg, qnet) if algo == "rl" else hg_policy(cfg, qnet)
+                    pol.policy_version = version
+                    with self.policy_lock:
+                        if self.new_policy is raw:
+                            self.new_policy = None
+                    return pol
+                time.sleep(0.2)
+            raise
+
+    # ------------------------------------------------------------------ policy hot swap
+    def _maybe_swap(self) -> None:
+        with self.policy_lock:
+            raw, self.new_policy = self.new_policy, None
+        if raw is None or not hasattr(self.policy, "qnet"):
+            return
+        try:
+            version, tensors = payloads.decode_policy(raw)
+            from agent.qnetwork import NumpyQNetwork
+
+            qnet = NumpyQNetwork.from_arrays(tensors)
+        except (ProtocolError, ValueError) as err:
+            self.stats["rejected"]["policy"] = self.stats["rejected"].get("policy", 0) + 1
+            self.log(f"rejected policy payload: {err}")
+            return
+        if version <= getattr(self.policy, "policy_version", 0):
+            return
+        if (qnet.obs_dim, qnet.n_actions) != (self.policy.qnet.obs_dim, self.policy.qnet.n_actions):
+            self.log("rejected policy payload: shape mismatch")
+            return
+        self.policy.qnet = qnet
+        self.policy.policy_version = version
+        self.stats["policy_swaps"] += 1
+
+    # ------------------------------------------------------------------ the mission
+    def run(self) -> int:
+        kwargs = {} if self.lease_ms is None else {"lease_ms": self.lease_ms}
+        session = open_session(self.mode, self.connect, self.listen, **kwargs)
+        m = self.mission
+        try:
+            live = session.liveliness()
+            handles = [live.declare_subscriber(keys.alive_world(m), self._on_world_alive, history=True),
+                       live.declare_subscriber(keys.alive_trainer(m), self._on_trainer_alive, history=True),
+                       session.declare_subscriber(keys.world_tick(m), self._on_tick),
+                       session.declare_subscriber(keys.trainer_policy(m), self._on_policy)]
+            self.tr_pub = session.declare_publisher(keys.trainer_transitions(m))
+            while not self.stop_flag.is_set():
+                try:
+                    self._mission(session)
+                except WorldGone:
+                    self.log("the world went away: joining again")
+                    self._leave()
+                    self.world_gone.clear()
+                    continue
+                if self.ended.is_set():
+                    self._flush_all(final=True)
+                    self._leave()
+                    if not self.stay:
+                        break
+                    self.ended.clear()
+                    self.log("mission ended: waiting for the next one")
+                    time.sleep(1.0)
+            del handles
+            return 0
+        finally:
+            self._write_stats()
+            session.close()
+
+    def _leave(self) -> None:
+        for d in self.drones:
+            for h in (d.sub, d.token, d.pub):
+                if h is not None:
+                    try:
+                        h.undeclare()
+                    except Exception:  # already closed with the session
+                        pass
+        self.requested = [d.id for d in self.drones] or self.requested
+        self.drones = []
+        while True:
+            try:
+                self.inbox.get_nowait()
+            except queue.Empty:
+                break
+
+    def _mission(self, session) -> None:
+        ids = [self._join_one(session, r) for r in self.requested]
+        self.stats["joins"] += len(ids)
+        conf = self._fetch_config(session)
+        cfg = self.cfg = from_dict(conf["config"])
+        algo = self.algo_arg or conf["algo"]
+        seed = int(conf["episode_seed"])
+        if self.policy is None or getattr(self, "_algo", None) != algo:
+            self.policy = self._make_policy(cfg, algo)
+            self._algo = algo
+        self.policy.reset()
+        self.ended.clear()
+        block = zenoh.CongestionControl.BLOCK
+        self.drones = []
+        for i in ids:
+            d = Drone(i, Encoder(i, C.COMP_AGENT), Decoder())
+            d.sub = session.declare_subscriber(keys.drone_down(self.mission, i), self._down_cb(i))
+            d.token = session.liveliness().declare_token(keys.alive_drone(self.mission, i))
+            d.pub = session.declare_publisher(keys.drone_up(self.mission, i), congestion_control=block)
+            self.drones.append(d)
+        by_id = {d.id: d for d in self.drones}
+        for d in self.drones:
+            d.pub.put(messages.heartbeat_frame(d.enc))
+        self.log(f"flying drones {ids} with {algo} (mission {self.mission!r}, seed {seed})")
+        self._fly(by_id, seed)
+
+    def _fly(self, by_id: dict[int, Drone], seed: int) -> None:
+        pending: dict[int, dict[int, Observations]] = {}
+        first_seen: dict[int, float] = {}
+        last_hb = time.monotonic()
+        k = len(by_id)
+        while not self.stop_flag.is_set():
+            if self.ended.is_set():
+                break
+            if self.world_gone.is_set():
+                raise WorldGone
+            try:
+                item = self.inbox.get(timeout=self.group_timeout if pending else 0.5)
+            except queue.Empty:
+                item = None
+            if item is not None:
+                drone_id, data = item
+                d = by_id.get(drone_id)
+                if d is not None:
+                    msg = d.decoder.try_decode(data, expected_sysid=drone_id, expected_compid=C.COMP_VEHICLE,
+                                               allowed={C.MSG_OBSERVATION, 0}, last_tick=max(d.last_tick, 0))
+                    if msg is not None and msg.get_msgId() == C.MSG_OBSERVATION:
+                        if msg.tick > d.last_tick or d.last_tick < 0:
+                            d.last_tick = msg.tick
+                            pending.setdefault(msg.tick, {})[drone_id] = decode_observation(msg)
+                            first_seen.setdefault(msg.tick, time.monotonic())
+            now = time.monotonic()
+            for tick in sorted(pending):
+                group = pending[tick]
+                newer = any(t > tick for t in pending)
+                if len(group) == k or newer or now - first_seen[tick] >= self.group_timeout:
+                    self._act(tick, group, by_id, seed)
+                    del pending[tick]
+                    del first_seen[tick]
+            if now - last_hb > 1.0:
+                for d in by_id.values():
+                    d.pub.put(messages.heartbeat_frame(d.enc))
+                last_hb = now
+
+    def _act(self, tick: int, group: dict[int, Observations], by_id: dict[int, Drone], seed: int) -> None:
+        if self._cpu0 is None:
+            self._cpu0 = time.process_time()
+        self._maybe_swap()
+        ids = sorted(group)
+        obs = Observations.concat([group[i] for i in ids]) if len(ids) > 1 else group[ids[0]]
+        actions = self.policy.act(obs, seed)
+        version = int(getattr(self.policy, "policy_version", 0))
+        for row, i in enumerate(ids):
+            d = by_id[i]
+            d.pub.put(encode_action(tick, int(actions.move[row]), bool(actions.drop[row]), version, d.enc))
+        self.stats["ticks"] += 1
+        self.stats["actions"] += len(ids)
+        self.stats["policy_version"] = version
+        self.stats["cpu_mission_s"] = time.process_time() - self._cpu0
+        if self.trainer_alive.is_set():
+            cfg = self.cfg
+            feats = rl_features(obs, cfg.drones.payload, cfg.pheromone.cap)
+            for row, i in enumerate(ids):
+                d = by_id[i]
+                if d.prev is not None and d.prev[0] == tick - 1 and d.prev[3]:
+                    d.buf.append((d.prev[1], d.prev[2], float(obs.reward[row]), feats[row]))
+                d.prev = (tick, feats[row], int(actions.move[row]), int(obs.mode[row]) != MODE_RETURN)
+                if len(d.buf) >= self.batch:
+                    self._flush(d, version)
+        else:
+            for i in ids:
+                by_id[i].prev = None
+
+    def _flush(self, d: Drone, version: int) -> None:
+        if not d.buf:
+            return
+        obs = np.stack([b[0] for b in d.buf]).astype(np.float32)
+        nxt = np.stack([b[3] for b in d.buf]).astype(np.float32)
+        t = payloads.Transitions(d.id, version, obs, np.array([b[1] for b in d.buf], dtype=np.int64),
+                                 np.array([b[2] for b in d.buf], dtype=np.float32), nxt,
+                                 np.zeros(len(d.buf), dtype=bool))
+        try:
+            self.tr_pub.put(payloads.encode_transitions(t))
+            self.stats["transitions_sent"] += len(d.buf)
+        except ProtocolError as err:
+            self.log(f"dropped transitions: {err}")
+        d.buf = []
+
+    def _flush_all(self, final: bool = False) -> None:
+        version = int(getattr(self.policy, "policy_version", 0))
+        for d in self.drones:
+            if self.trainer_alive.is_set():
+                self._flush(d, version)
+            d.prev = None
+
+    def _write_stats(self) -> None:
+        if not self.stats_path:
+            return
+        rej: dict = dict(self.stats["rejected"])
+        for d in self.drones:
+            for k, v in d.decoder.rejected.items():
+                rej[k] = rej.get(k, 0) + v
+        self.stats["rejected"] = rej
+        self.stats["cpu_total_s"] = time.process_time()
+        self.stats["drones"] = len(self.requested)
+        with open(self.stats_path, "w") as f:
+            json.dump(self.stats, f)

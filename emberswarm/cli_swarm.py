@@ -1,0 +1,288 @@
+"""The distributed commands of `emberswarm`: router, world, agent, trainer, run, bench distributed.
+
+Registered by ``emberswarm.cli`` through :func:`add_swarm_commands`.  This module imports no numpy at
+import time, so the agent command can pin BLAS threads (OPENBLAS_NUM_THREADS=1) before numpy loads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import threading
+import time
+
+SYNC_MODES = ("lockstep", "realtime")
+AGENT_ALGOS = ("heuristic", "levy", "rl", "hg")
+
+
+def _die_with_parent() -> None:
+    """Children of `emberswarm run` follow their parent: SIGTERM when it dies, even by SIGKILL."""
+    ppid = os.environ.get("EMBERSWARM_PARENT_PID")
+    if not ppid or not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != int(ppid):
+        sys.exit(1)  # the parent is already gone
+
+
+def _on_stop(stop_flag: threading.Event) -> None:
+    def handler(signum, frame):
+        if stop_flag.is_set():
+            raise KeyboardInterrupt
+        stop_flag.set()
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, handler)
+
+
+def _net_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--connect", action="append", default=[], metavar="E",
+                   help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    p.add_argument("--listen", action="append", default=[], metavar="E",
+                   help="Zenoh endpoint to listen on (default: tcp/127.0.0.1:<any> in peer mode)")
+    p.add_argument("--mode", choices=("peer", "client"), default="peer", help="Zenoh session mode")
+    p.add_argument("--mission", default="default", help="mission name (key prefix ember/<mission>/)")
+    p.add_argument("--lease-ms", type=int, help="Zenoh transport lease (frozen peers detected in ~0.75x)")
+
+
+def _scenario(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="scenario TOML file (see docs/CONFIG.md)")
+    p.add_argument("--ticks", type=int, help="ticks per episode (world.ticks)")
+    p.add_argument("--drones", type=int, help="number of drones (drones.count)")
+    p.add_argument("--grid", type=int, help="grid side (world.grid)")
+    p.add_argument("--seed", type=int, help="base seed (world.seed); the mission is episode 0 of it")
+
+
+def _sync_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sync", choices=SYNC_MODES, default="lockstep")
+    p.add_argument("--hz", type=float, default=10.0, help="tick rate of --sync realtime")
+    p.add_argument("--deadline-ms", type=float, default=1000.0,
+                   help="lockstep: how long to wait for a drone's action before it holds position")
+    p.add_argument("--start-timeout", type=float, default=120.0,
+                   help="seconds to wait for all drones before starting with those present")
+
+
+# ---------------------------------------------------------------------------------------------- commands
+
+
+def cmd_router(args) -> int:
+    from protocol.session import open_session
+
+    _die_with_parent()
+    stop = threading.Event()
+    _on_stop(stop)
+    listen = args.listen or ["tcp/0.0.0.0:7447"]
+    with open_session("router", args.connect, listen):
+        print(f"[router] listening on {listen}", flush=True)
+        while not stop.wait(0.5):
+            pass
+    return 0
+
+
+def cmd_world(args) -> int:
+    from agent.factory import ALGOS
+    from emberswarm.cli import _load_config
+    from emberswarm.simulate import config_for_algo
+    from world.server import WorldServer
+
+    _die_with_parent()
+    if args.algo not in ALGOS:
+        print(f"emberswarm world: unknown --algo {args.algo!r}", file=sys.stderr)
+        return 2
+    cfg = config_for_algo(_load_config(args), args.algo)
+    srv = WorldServer(cfg, args.algo, mission=args.mission, mode=args.mode, connect=args.connect,
+                      listen=args.listen, sync=args.sync, hz=args.hz, deadline_ms=args.deadline_ms,
+                      start_timeout=args.start_timeout, out=args.out, snapshot_every=args.snapshot_every,
+                      lease_ms=args.lease_ms)
+    _on_stop(srv.stop_flag)
+    results = srv.run()
+    d = results["distributed"]
+    print(json.dumps({"ticks": results["episodes"][0]["ticks"],
+                      "ticks_per_s": round(results["timing"]["ticks_per_s"], 2),
+                      "missed_actions": d["missed_actions"], "rejected_total": d["rejected_total"],
+                      "lost_drones": d["lost_drones"]}), flush=True)
+    return 130 if srv.stop_flag.is_set() else 0
+
+
+def cmd_agent(args) -> int:
+    for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(k, "1")
+    from agent.process import AgentProcess
+
+    _die_with_parent()
+    if args.id is not None and args.count not in (None, 1):
+        print("emberswarm agent: --id and --count exclude each other", file=sys.stderr)
+        return 2
+    ids = [args.id] if args.id is not None else None
+    agent = AgentProcess(mission=args.mission, mode=args.mode, connect=args.connect, listen=args.listen, ids=ids,
+                         count=args.count or 1, algo=args.algo, policy_path=args.policy, stay=args.stay,
+                         batch=args.batch, lease_ms=args.lease_ms, stats_path=args.stats)
+    _on_stop(agent.stop_flag)
+    try:
+        return agent.run()
+    except KeyboardInterrupt:
+        return 130
+    except (FileNotFoundError, TimeoutError, RuntimeError) as err:
+        print(f"emberswarm agent: {err}", file=sys.stderr, flush=True)
+        return 1
+
+
+def cmd_trainer(args) -> int:
+    from emberswarm import config as config_mod
+    from trainer.server import TrainerServer
+
+    _die_with_parent()
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    cfg = config_mod.load(args.config) if args.config else None
+    srv = TrainerServer(args.out, cfg=cfg, mission=args.mission, mode=args.mode, connect=args.connect,
+                        listen=args.listen, init_policy=args.init_policy, device=args.device,
+                        checkpoint_s=args.checkpoint_s, lease_ms=args.lease_ms)
+    _on_stop(srv.stop_flag)
+    return srv.run()
+
+
+def cmd_run(args) -> int:
+    from emberswarm.run import run_mission
+
+    return run_mission(args)
+
+
+# ---------------------------------------------------------------------------------------------- bench
+
+
+def bench_distributed(args) -> dict:
+    """Lockstep ticks/s, p50/p99 tick time, messages/bytes per tick and CPU per drone, per layout."""
+    import tempfile
+    from pathlib import Path
+
+    from emberswarm.run import run_mission
+
+    layouts = [int(v) for v in str(args.layouts).split(",") if v.strip()]
+    out: dict = {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "algo": args.algo, "layouts": []}
+    for k in layouts:
+        with tempfile.TemporaryDirectory(prefix="ember-bench-") as tmp:
+            ns = argparse.Namespace(
+                config=args.config, drones=args.drones, ticks=args.ticks, grid=args.grid, seed=0, algo=args.algo,
+                train=False, drones_per_process=k, policy=None, out=tmp, mission="bench", sync="lockstep",
+                hz=10.0, deadline_ms=1000.0, start_timeout=300.0, stop_timeout=5.0, timeout=900.0, quiet=True,
+                bench=True)
+            t0 = time.perf_counter()
+            rc = run_mission(ns)
+            wall = time.perf_counter() - t0
+            if rc != 0:
+                out["layouts"].append({"drones_per_process": k, "error": f"run exited {rc}"})
+                continue
+            s = json.loads((Path(tmp) / "summary.json").read_text())
+            d, timing = s["distributed"], s["timing"]
+            ticks = max(s["episodes"][0]["ticks"], 1)
+            agents = d.get("agent_stats", {})
+            drones = max(agents.get("drones", args.drones), 1)
+            out["layouts"].append({
+                "drones_per_process": k, "processes": -(-args.drones // k),
+                "ticks_per_s": round(timing["ticks_per_s"], 2), "tick_ms_p50": round(timing["tick_ms_p50"], 3),
+                "tick_ms_p99": round(timing["tick_ms_p99"], 3),
+                "messages_per_tick": round(d["messages"]["per_tick"], 1),
+                "bytes_per_tick": round(d["bytes"]["per_tick"], 1),
+                "drone_messages_per_tick": round(d["drone_traffic"]["messages_per_tick"], 1),
+                "drone_bytes_per_tick": round(d["drone_traffic"]["bytes_per_tick"], 1),
+                "agent_cpu_ms_per_drone_tick": round(1000 * agents.get("cpu_mission_s", 0.0) / drones / ticks, 4),
+                "world_cpu_s": round(d.get("cpu_s", 0.0), 2), "missed_actions": d["missed_actions"],
+                "wall_s": round(wall, 1)})
+    return out
+
+
+def _patch_bench(sub) -> None:
+    """Add ``distributed`` to the existing ``emberswarm bench`` subcommand (defined in cli.py)."""
+    bench = sub.choices.get("bench")
+    if bench is None:
+        p = sub.add_parser("bench", help="benchmarks that print one JSON object")
+        p.add_argument("what", choices=("distributed",))
+        original = None
+        bench = p
+    else:
+        original = bench.get_default("func")
+        for action in bench._actions:
+            if action.dest == "what" and action.choices is not None:
+                action.choices = (*action.choices, "distributed")
+    bench.add_argument("--layouts", default="1,25",
+                       help="bench distributed: drones per process, comma separated (1 = one process per drone)")
+    bench.add_argument("--algo", default="heuristic", choices=AGENT_ALGOS, help="bench distributed: policy")
+    known = {a.dest for a in bench._actions}
+    for flag, kw in (("--config", {}), ("--grid", {"type": int, "default": 300}),
+                     ("--drones", {"type": int, "default": 50}), ("--ticks", {"type": int, "default": 300})):
+        if flag.lstrip("-") not in known:
+            bench.add_argument(flag, **kw)
+
+    def func(args) -> int:
+        if args.what == "distributed":
+            print(json.dumps(bench_distributed(args)))
+            return 0
+        return original(args)
+
+    bench.set_defaults(func=func)
+
+
+def add_swarm_commands(sub) -> None:
+    p = sub.add_parser("router", help="a Zenoh router (for multi-host missions)")
+    p.add_argument("--listen", action="append", default=[], metavar="E", help="default tcp/0.0.0.0:7447")
+    p.add_argument("--connect", action="append", default=[], metavar="E", help="other routers")
+    p.set_defaults(func=cmd_router)
+
+    p = sub.add_parser("world", help="the world server of a distributed mission")
+    _scenario(p)
+    _net_flags(p)
+    _sync_flags(p)
+    p.add_argument("--algo", default="heuristic", help="the algorithm the agents fly (served to them)")
+    p.add_argument("--out", help="folder for summary.json (the schema of sim's results.json) and final.npz")
+    p.add_argument("--snapshot-every", type=int, default=10, help="grid snapshot every N ticks (0 = never)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_world)
+
+    p = sub.add_parser("agent", help="drone process(es): one drone, or --count K drones")
+    _net_flags(p)
+    p.add_argument("--id", type=int, help="ask for this drone id (1..250); default: any free id")
+    p.add_argument("--count", type=int, help="fly K drones in this process")
+    p.add_argument("--algo", choices=AGENT_ALGOS, help="policy (default: the world's --algo)")
+    p.add_argument("--policy", help="policy.safetensors for rl/hg (default: shipped model, else trainer weights)")
+    p.add_argument("--stay", action="store_true", help="wait for the next mission instead of exiting at the end")
+    p.add_argument("--batch", type=int, default=32, help="transitions per batch sent to the trainer")
+    p.add_argument("--stats", help="write this process's counters (JSON) here on exit")
+    p.set_defaults(func=cmd_agent)
+
+    p = sub.add_parser("trainer", help="online DQN trainer: transitions in, weights out")
+    _net_flags(p)
+    p.add_argument("--config", help="scenario TOML (train section), used when no world serves its config")
+    p.add_argument("--out", required=True, help="folder of trainer.pt (resumed when present), policy.safetensors")
+    p.add_argument("--init-policy", help="start from this policy.safetensors (fresh runs only)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (0 = torch's default)")
+    p.add_argument("--checkpoint-s", type=float, default=30.0, help="seconds between checkpoints")
+    p.set_defaults(func=cmd_trainer)
+
+    p = sub.add_parser("run", help="a distributed mission on this machine: world, agents (and trainer)")
+    _scenario(p)
+    p.add_argument("--algo", choices=AGENT_ALGOS, default="hg")
+    p.add_argument("--train", action="store_true", help="also start a trainer; agents hot-swap its weights")
+    p.add_argument("--drones-per-process", type=int, default=1, help="K drones per agent process")
+    p.add_argument("--policy", help="policy.safetensors for rl/hg")
+    p.add_argument("--mission", default="run")
+    _sync_flags(p)
+    p.add_argument("--timeout", type=float, default=0.0, help="give up after this many seconds (0 = never)")
+    p.add_argument("--stop-timeout", type=float, default=5.0, help="SIGTERM -> SIGKILL grace per process")
+    p.add_argument("--out", required=True, help="folder: summary.json, final.npz, logs/")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    _patch_bench(sub)

@@ -1,0 +1,293 @@
+"""`emberswarm run`: a whole distributed mission on this machine (world, agents, trainer) under one roof.
+
+The processes talk over the embedded default: Zenoh peer mode on loopback, multicast scouting off, the
+world listening on a free ``127.0.0.1`` port and every other process connecting to it.  Every child runs
+in its own process group with its log in ``DIR/logs/<name>.log`` (pids in ``DIR/logs/pids.json``); on
+exit -- normal, error, Ctrl-C or SIGTERM -- each group gets SIGTERM, then SIGKILL after a timeout.  If a
+component dies during the mission the run names it, prints the tail of its log and exits non-zero.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+AGENT_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+class Interrupted(Exception):
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@dataclass
+class Child:
+    name: str
+    role: str
+    proc: subprocess.Popen
+    log_path: Path
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+
+def tail(path: Path, lines: int = 20) -> str:
+    try:
+        text = path.read_text(errors="replace").splitlines()
+    except OSError:
+        return "(no log)"
+    return "\n".join(text[-lines:])
+
+
+class Supervisor:
+    """Starts children in their own process groups and stops them all, whatever happens."""
+
+    def __init__(self, logs: Path, stop_timeout: float = 5.0) -> None:
+        self.logs = logs
+        self.children: list[Child] = []
+        self.stop_timeout = stop_timeout
+        logs.mkdir(parents=True, exist_ok=True)
+
+    def spawn(self, name: str, role: str, args: list[str], env_extra: dict | None = None) -> Child:
+        env = dict(os.environ)
+        env.update(AGENT_ENV)
+        env.update(env_extra or {})
+        env["EMBERSWARM_PARENT_PID"] = str(os.getpid())
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        log_path = self.logs / f"{name}.log"
+        with log_path.open("wb") as log:
+            proc = subprocess.Popen([sys.executable, "-m", "emberswarm.cli", *args], stdout=log,
+                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                    process_group=0, close_fds=True)
+        child = Child(name, role, proc, log_path)
+        self.children.append(child)
+        self._write_pids()
+        return child
+
+    def _write_pids(self) -> None:
+        data = {c.name: c.pid for c in self.children}
+        tmp = self.logs / "pids.json.tmp"
+        tmp.write_text(json.dumps(data))
+        os.replace(tmp, self.logs / "pids.json")
+
+    def _signal(self, child: Child, sig: int) -> None:
+        try:
+            os.killpg(child.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    def stop(self, children: list[Child] | None = None, timeout: float | None = None) -> None:
+        """SIGTERM every process group, wait up to ``timeout``, then SIGKILL what is left; reap all."""
+        children = self.children if children is None else children
+        timeout = self.stop_timeout if timeout is None else timeout
+        for c in children:
+            if c.proc.poll() is None:
+                self._signal(c, signal.SIGTERM)
+        deadline = time.monotonic() + timeout
+        for c in children:
+            left = max(deadline - time.monotonic(), 0.0)
+            try:
+                c.proc.wait(left)
+            except subprocess.TimeoutExpired:
+                pass
+        for c in children:
+            self._signal(c, signal.SIGKILL)  # also grandchildren left in the group
+            if c.proc.poll() is None:
+                try:
+                    c.proc.wait(5)
+                except subprocess.TimeoutExpired:
+                    pass
+
+
+def _scenario_args(args) -> list[str]:
+    out = []
+    for flag, value in (("--config", args.config), ("--drones", args.drones), ("--ticks", args.ticks),
+                        ("--grid", args.grid), ("--seed", args.seed)):
+        if value is not None:
+            out += [flag, str(value)]
+    return out
+
+
+class _Bar:
+    def __init__(self, total: int, quiet: bool) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, desc="run", unit="tick", file=sys.stderr, disable=quiet)
+        self.done = 0
+        self.status: dict | None = None
+
+    def on_status(self, sample) -> None:
+        try:
+            self.status = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            pass
+
+    def refresh(self) -> None:
+        s = self.status
+        if s is None:
+            return
+        tick = int(s.get("tick", 0))
+        if tick > self.done:
+            self.bar.update(tick - self.done)
+            self.done = tick
+            self.bar.set_postfix(burning=s.get("burning"), burned=s.get("burned"), payload=s.get("payload"),
+                                 seen=f"{100 * s.get('seen', 0):.1f}%", tps=s.get("ticks_per_s"),
+                                 dropped=s.get("missed", 0) + s.get("rejected", 0), drones=s.get("drones"),
+                                 refresh=False)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def run_mission(args) -> int:
+    """The body of `emberswarm run` (``args`` as parsed by cli_swarm); returns the exit code."""
+    from emberswarm.cli import _load_config
+    from protocol import keys
+    from protocol.session import free_port, loopback_endpoint, open_session
+
+    cfg = _load_config(args)
+    if args.algo in ("rl", "hg") and not args.train and args.policy is None:
+        from agent.learned import DEFAULT_MODEL
+
+        if not DEFAULT_MODEL.exists():
+            print(f"emberswarm run: --algo {args.algo} needs --policy PATH (no shipped model at {DEFAULT_MODEL}) "
+                  "or --train", file=sys.stderr)
+            return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").unlink(missing_ok=True)
+    endpoint = loopback_endpoint(free_port())
+    mission = args.mission
+    sup = Supervisor(out / "logs", stop_timeout=args.stop_timeout)
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def on_signal(signum, frame):
+        raise Interrupted(signum)
+
+    for s in old:
+        signal.signal(s, on_signal)
+    bar = None
+    session = None
+    quiet = getattr(args, "quiet", False)
+    try:
+        world_args = ["world", "--listen", endpoint, "--mission", mission, "--out", str(out), "--algo", args.algo,
+                      "--sync", args.sync, "--hz", str(args.hz), "--deadline-ms", str(args.deadline_ms),
+                      "--start-timeout", str(args.start_timeout), *_scenario_args(args)]
+        sup.spawn("world", "world", world_args)
+        common = ["--connect", endpoint, "--mission", mission]
+        if args.train:
+            trainer_args = ["trainer", *common, "--out", str(out), *(["--config", args.config] if args.config else [])]
+            init = args.policy
+            if init is None:
+                from agent.learned import DEFAULT_MODEL
+
+                init = str(DEFAULT_MODEL) if DEFAULT_MODEL.exists() else None
+            if init:
+                trainer_args += ["--init-policy", init]
+            sup.spawn("trainer", "trainer", trainer_args)
+        n = cfg.drones.count if args.algo != "none" else 0
+        k = max(1, args.drones_per_process)
+        agent_extra = ["--algo", args.algo] + (["--policy", args.policy] if args.policy else [])
+        for j, first in enumerate(range(0, n, k)):
+            count = min(k, n - first)
+            stats = str(out / "logs" / f"agent-{j:03d}.stats.json")
+            sup.spawn(f"agent-{j:03d}", "agent", ["agent", *common, "--count", str(count), *agent_extra,
+                                                  "--stats", stats])
+        bar = _Bar(cfg.world.ticks, quiet)
+        session = open_session("peer", [endpoint])
+        _sub = session.declare_subscriber(keys.world_status(mission), bar.on_status)
+        world = sup.children[0]
+        deadline = time.monotonic() + args.timeout if args.timeout else None
+        while True:
+            bar.refresh()
+            rc = world.proc.poll()
+            if rc is not None:
+                if rc != 0:
+                    return _died(sup, world, rc, bar)
+                break
+            for c in sup.children[1:]:
+                crc = c.proc.poll()
+                if crc is not None and crc != 0:  # agents exit 0 at the end of the mission
+                    return _died(sup, c, crc, bar)
+            if deadline is not None and time.monotonic() > deadline:
+                bar.close()
+                print(f"emberswarm run: timed out after {args.timeout} s", file=sys.stderr)
+                return 1
+            time.sleep(0.1)
+        bar.refresh()
+        bar.close()
+        agents = [c for c in sup.children if c.role == "agent"]
+        end = time.monotonic() + 15
+        for c in agents:
+            try:
+                c.proc.wait(max(end - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                pass
+        summary_path = out / "summary.json"
+        if not summary_path.exists():
+            print("emberswarm run: the world exited without writing summary.json", file=sys.stderr)
+            return 1
+        results = json.loads(summary_path.read_text())
+        results.setdefault("distributed", {})["processes"] = {c.name: c.pid for c in sup.children}
+        results["distributed"]["agent_stats"] = _agent_stats(out / "logs")
+        tmp = summary_path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(results, indent=1))
+        os.replace(tmp, summary_path)
+        d = results["distributed"]
+        if not getattr(args, "bench", False):
+            print(json.dumps({"algo": results["algo"], "ticks": results["episodes"][0]["ticks"],
+                              "burned_total": results["episodes"][0]["burned_total"],
+                              "ticks_per_s": round(results["timing"]["ticks_per_s"], 2),
+                              "missed_actions": d["missed_actions"], "rejected_total": d["rejected_total"],
+                              "lost_drones": d["lost_drones"], "out": str(summary_path)}))
+        return 0
+    except Interrupted as err:
+        if bar is not None:
+            bar.close()
+        print(f"emberswarm run: {err}: stopping {len(sup.children)} processes", file=sys.stderr)
+        return 128 + err.signum
+    finally:
+        if session is not None:
+            try:
+                session.close()
+            except Exception:
+                pass
+        # a second Ctrl-C must not interrupt the cleanup
+        for s in old:
+            signal.signal(s, signal.SIG_IGN)
+        sup.stop()
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _agent_stats(logs: Path) -> dict:
+    total = {"processes": 0, "drones": 0, "cpu_mission_s": 0.0, "actions": 0, "transitions_sent": 0,
+             "policy_version_max": 0}
+    for p in sorted(logs.glob("agent-*.stats.json")):
+        try:
+            s = json.loads(p.read_text())
+        except (OSError, ValueError):
+            continue
+        total["processes"] += 1
+        total["drones"] += int(s.get("drones", 0))
+        total["cpu_mission_s"] += float(s.get("cpu_mission_s", 0.0))
+        total["actions"] += int(s.get("actions", 0))
+        total["transitions_sent"] += int(s.get("transitions_sent", 0))
+        total["policy_version_max"] = max(total["policy_version_max"], int(s.get("policy_version", 0)))
+    return total
+
+
+def _died(sup: Supervisor, child: Child, rc: int, bar) -> int:
+    if bar is not None:
+        bar.close()
+    print(f"emberswarm run: {child.name} (pid {child.pid}) exited with code {rc} before the mission ended; "
+          f"last lines of {child.log_path}:\n{tail(child.log_path)}", file=sys.stderr)
+    return 1

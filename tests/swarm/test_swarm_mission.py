@@ -1,0 +1,407 @@
+"""Distributed missions end to end: parity with `emberswarm sim`, faults, signals, restarts, training.
+
+Every test that starts processes is marked slow; every process is killed (process group) in a fixture
+finalizer, also on failure, and every wait is bounded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from protocol.session import free_port, loopback_endpoint
+
+ROOT = Path(__file__).resolve().parents[2]
+ENV_EXTRA = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+pytestmark = pytest.mark.slow
+
+
+class Procs:
+    """Every process started through it is SIGKILLed (whole process group) at teardown."""
+
+    def __init__(self, logs: Path) -> None:
+        self.logs = logs
+        self.started: list[subprocess.Popen] = []
+        logs.mkdir(parents=True, exist_ok=True)
+
+    def start(self, name: str, *args: str) -> subprocess.Popen:
+        env = dict(os.environ)
+        env.update(ENV_EXTRA)
+        with (self.logs / f"{name}.log").open("ab") as log:
+            p = subprocess.Popen([sys.executable, "-m", "emberswarm.cli", *args], cwd=ROOT, env=env, stdout=log,
+                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, process_group=0)
+        p.name = name
+        self.started.append(p)
+        return p
+
+    def log(self, name: str) -> str:
+        return (self.logs / f"{name}.log").read_text(errors="replace")
+
+    def stop_all(self) -> None:
+        for p in self.started:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        for p in self.started:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                pass
+
+
+class Watch:
+    """The world's JSON status messages, seen from a Zenoh session of the test."""
+
+    def __init__(self, endpoint: str, mission: str) -> None:
+        from protocol import keys
+        from protocol.session import open_session
+
+        self.session = open_session("peer", [endpoint])
+        self.status: dict = {}
+        self.lock = threading.Lock()
+        self.sub = self.session.declare_subscriber(keys.world_status(mission), self._on)
+
+    def _on(self, sample) -> None:
+        with self.lock:
+            self.status = json.loads(sample.payload.to_bytes())
+
+    def get(self) -> dict:
+        with self.lock:
+            return dict(self.status)
+
+    def wait(self, pred, timeout: float, what: str) -> dict:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            s = self.get()
+            if s and pred(s):
+                return s
+            time.sleep(0.01)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}; last status {self.get()}")
+
+
+@pytest.fixture
+def procs(tmp_path):
+    pr = Procs(tmp_path / "logs")
+    try:
+        yield pr
+    finally:
+        pr.stop_all()
+
+
+@pytest.fixture
+def watch():
+    made: list[Watch] = []
+
+    def make(endpoint: str, mission: str) -> Watch:
+        made.append(Watch(endpoint, mission))
+        return made[-1]
+
+    try:
+        yield make
+    finally:
+        for w in made:
+            w.session.close()
+
+
+def wait_exit(p: subprocess.Popen, timeout: float) -> int:
+    try:
+        return p.wait(timeout)
+    except subprocess.TimeoutExpired as err:
+        raise AssertionError(f"{getattr(p, 'name', p.pid)} did not exit within {timeout} s") from err
+
+
+def endpoint() -> str:
+    return loopback_endpoint(free_port())
+
+
+def world_args(ep: str, out: Path, drones: int, ticks: int, *extra: str) -> list[str]:
+    return ["world", "--listen", ep, "--mission", "t", "--drones", str(drones), "--ticks", str(ticks), "--grid",
+            "40", "--seed", "5", "--algo", "heuristic", "--out", str(out), "--start-timeout", "60", *extra]
+
+
+def agent_args(ep: str, *extra: str) -> list[str]:
+    return ["agent", "--connect", ep, "--mission", "t", *extra]
+
+
+# ------------------------------------------------------------------------------------------- parity
+
+
+@pytest.mark.parametrize("algo,per_process", [("heuristic", 1), ("levy", 5)])
+def test_run_matches_sim_exactly(tmp_path, procs, algo, per_process):
+    from agent.factory import make_policy
+    from emberswarm import config
+    from emberswarm.simulate import run_episode
+    from world.counter_rng import episode_seed
+
+    drones, ticks, grid, seed = 10, 100, 60, 7
+    out = tmp_path / "run"
+    p = procs.start("run", "run", "--drones", str(drones), "--ticks", str(ticks), "--grid", str(grid), "--seed",
+                    str(seed), "--algo", algo, "--drones-per-process", str(per_process), "--out", str(out),
+                    "--quiet", "--timeout", "240")
+    assert wait_exit(p, 260) == 0, procs.log("run")
+    got = json.loads((out / "summary.json").read_text())
+    cfg = config.load(None, {"world": {"ticks": ticks, "grid": grid, "seed": seed}, "drones": {"count": drones}})
+    ref = run_episode(cfg, make_policy(algo, cfg), episode_seed(seed, 0))
+    e = got["episodes"][0]
+    for key in ("burned_per_interval", "payload_per_interval", "seen_fraction", "burning_per_tick", "burned_total"):
+        assert e[key] == ref.record[key], key
+    assert got["config"] == cfg.to_dict() and got["algo"] == algo
+    assert set(got) >= {"config", "algo", "episodes", "summary", "timing"}
+    assert got["distributed"]["missed_actions"] == 0
+    final = np.load(out / "final.npz")
+    assert np.array_equal(final["state"], ref.final.cells)
+    assert np.array_equal(final["rho_fire"], ref.final.rho_fire)
+    assert np.array_equal(final["rho_cov"], ref.final.rho_cov)
+    assert np.array_equal(final["seen"], ref.final.seen)
+    assert np.array_equal(final["drone_xy"], np.stack([ref.final.x, ref.final.y], axis=1))
+
+
+# ------------------------------------------------------------------------------------------- faults
+
+
+def test_killed_agent_is_lost_within_2s_and_a_restarted_one_rejoins(tmp_path, procs, watch):
+    ep = endpoint()
+    out = tmp_path / "w"
+    world = procs.start("world", *world_args(ep, out, 3, 150, "--sync", "realtime", "--hz", "20"))
+    agents = [procs.start(f"agent{i}", *agent_args(ep)) for i in range(3)]
+    w = watch(ep, "t")
+    w.wait(lambda s: s["tick"] >= 15 and s["drones"] == 3, 90, "the mission to fly with 3 drones")
+    os.kill(agents[0].pid, signal.SIGKILL)
+    t_kill = time.monotonic()
+    w.wait(lambda s: s["lost"] == 1 and s["drones"] == 2, 2.0, "the killed drone to be marked lost")
+    lost_after = time.monotonic() - t_kill
+    assert lost_after < 2.0
+    procs.start("agent0b", *agent_args(ep))
+    s = w.wait(lambda s: s["drones"] == 3, 60, "the restarted agent to rejoin")
+    assert s["tick"] < 150
+    assert wait_exit(world, 60) == 0, procs.log("world")
+    got = json.loads((out / "summary.json").read_text())
+    d = got["distributed"]
+    assert d["lost_drones"] == 1 and d["rejoins"] == 1 and d["drones_alive_at_end"] == 3
+    assert got["episodes"][0]["ticks"] == 150
+    assert "(re)joined" in procs.log("world")
+
+
+def test_malformed_and_spoofed_frames_are_rejected_and_counted(tmp_path, procs, watch):
+    from protocol import constants as C
+    from protocol import keys
+    from protocol.codec import Encoder
+    from protocol.observation_codec import encode_action
+
+    ep = endpoint()
+    out = tmp_path / "w"
+    world = procs.start("world", *world_args(ep, out, 2, 120, "--sync", "realtime", "--hz", "30"))
+    for i in range(2):
+        procs.start(f"agent{i}", *agent_args(ep))
+    w = watch(ep, "t")
+    s = w.wait(lambda s: s["tick"] >= 10 and s["drones"] == 2, 90, "the mission to start")
+    rng = random.Random(0)
+    up1 = keys.drone_up("t", 1)
+    good = encode_action(s["tick"] + 1, 0, 0, 0, Encoder(1, C.COMP_AGENT))
+    bad_crc = bytearray(good)
+    bad_crc[-1] ^= 0xFF
+    sent = {
+        "bad_magic": [bytes(rng.randrange(1, 256) | 1 for _ in range(30)) for _ in range(5)],
+        "sysid_mismatch": [encode_action(s["tick"] + 1, 0, 0, 0, Encoder(2, C.COMP_AGENT))],  # drone 2 on key 1
+        "compid_mismatch": [encode_action(s["tick"] + 1, 0, 0, 0, Encoder(1, C.COMP_VEHICLE))],
+        "bad_crc": [bytes(bad_crc)],
+        "unknown_id": [encode_action(s["tick"] + 1, 0, 0, 0, Encoder(9, C.COMP_AGENT))],
+        "stale_tick": [encode_action(0, 0, 0, 0, Encoder(1, C.COMP_AGENT))],
+        "truncated": [good[:15]],
+    }
+    for reason, frames in sent.items():
+        key = keys.drone_up("t", 9) if reason == "unknown_id" else up1
+        for f in frames:
+            if reason == "bad_magic" and f[0] == 0xFD:
+                f = b"\x00" + f[1:]
+            w.session.put(key, f)
+    w.session.put(keys.drone_up("t", 1), b"")  # empty
+    assert wait_exit(world, 60) == 0, procs.log("world")
+    got = json.loads((out / "summary.json").read_text())
+    rej = got["distributed"]["rejected_frames"]
+    for reason in sent:
+        assert rej.get(reason, 0) >= 1, (reason, rej)
+    assert got["episodes"][0]["ticks"] == 120
+    assert got["distributed"]["lost_drones"] == 0
+
+
+def test_sigint_of_run_leaves_no_process_behind(tmp_path, procs):
+    out = tmp_path / "run"
+    p = procs.start("run", "run", "--drones", "3", "--ticks", "100000", "--grid", "40", "--algo", "heuristic",
+                    "--sync", "realtime", "--hz", "5", "--out", str(out), "--quiet")
+    pids_file = out / "logs" / "pids.json"
+    deadline = time.monotonic() + 90
+    pids: dict = {}
+    while time.monotonic() < deadline:
+        if pids_file.exists():
+            pids = json.loads(pids_file.read_text())
+            world_log = out / "logs" / "world.log"
+            if len(pids) == 4 and world_log.exists() and "starting with 3" in world_log.read_text():
+                break
+        time.sleep(0.2)
+    else:
+        raise AssertionError(f"run did not start its mission: {pids}")
+    os.kill(p.pid, signal.SIGINT)
+    assert wait_exit(p, 30) == 128 + signal.SIGINT
+    for name, pid in pids.items():
+        for probe in (os.kill, os.killpg):
+            with pytest.raises(ProcessLookupError):
+                probe(pid, 0)
+                raise AssertionError(f"{name} (pid {pid}) survived")
+
+
+def test_agents_survive_a_world_restart(tmp_path, procs, watch):
+    ep = endpoint()
+    world = procs.start("world1", *world_args(ep, tmp_path / "w1", 2, 1000, "--sync", "realtime", "--hz", "20"))
+    agents = [procs.start(f"agent{i}", *agent_args(ep)) for i in range(2)]
+    w = watch(ep, "t")
+    w.wait(lambda s: s["tick"] >= 10 and s["drones"] == 2, 90, "the first mission to fly")
+    os.kill(world.pid, signal.SIGKILL)
+    wait_exit(world, 10)
+    world2 = procs.start("world2", *world_args(ep, tmp_path / "w2", 2, 60))
+    assert wait_exit(world2, 90) == 0, procs.log("world2")
+    got = json.loads((tmp_path / "w2" / "summary.json").read_text())
+    assert got["distributed"]["absent_at_start"] == 0 and got["distributed"]["missed_actions"] == 0
+    for a in agents:  # they re-joined the new world and left at its end
+        assert wait_exit(a, 30) == 0
+        assert "joining again" in procs.log(a.name)
+
+
+# ------------------------------------------------------------------------------------------- training
+
+
+SMALL_TRAIN = """
+[train]
+hidden = [32, 32]
+learning_starts = 64
+batch = 32
+publish_every = 5
+replay_size = 5000
+"""
+
+
+def test_online_training_changes_the_policy_and_the_trainer_resumes(tmp_path, procs, watch):
+    scen = tmp_path / "small.toml"
+    scen.write_text(SMALL_TRAIN)
+    ep = endpoint()
+    tdir = tmp_path / "trainer"
+    trainer = procs.start("trainer1", "trainer", "--connect", ep, "--mission", "t", "--out", str(tdir),
+                          "--config", str(scen), "--checkpoint-s", "2")
+    world = procs.start("world", *world_args(ep, tmp_path / "w", 4, 400, "--config", str(scen), "--sync",
+                                             "realtime", "--hz", "15"))
+    world_args_algo = ["--algo", "hg"]
+    for i in range(2):
+        procs.start(f"agent{i}", *agent_args(ep, "--count", "2", *world_args_algo, "--batch", "8"))
+    w = watch(ep, "t")
+    s1 = w.wait(lambda s: s["policy_version"] > 1, 120, "agents to act with trained weights")
+    # kill the trainer mid-mission: the agents keep flying, a new trainer resumes from trainer.pt
+    deadline = time.monotonic() + 60
+    while not (tdir / "trainer.pt").exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert (tdir / "trainer.pt").exists()
+    time.sleep(2.5)
+    os.kill(trainer.pid, signal.SIGKILL)
+    wait_exit(trainer, 10)
+    at_kill = w.get()
+    w.wait(lambda s: s["tick"] >= at_kill["tick"] + 10, 30, "agents to keep flying without a trainer")
+    procs.start("trainer2", "trainer", "--connect", ep, "--mission", "t", "--out", str(tdir), "--config", str(scen))
+    deadline = time.monotonic() + 60
+    while "resumed from" not in procs.log("trainer2") and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert "resumed from" in procs.log("trainer2")
+    s2 = w.wait(lambda s: s["policy_version"] > at_kill["policy_version"], 120, "the resumed trainer's weights")
+    assert s2["missed"] <= 2 * 4  # a few actions may miss a 15 Hz tick while weights are swapped
+    assert wait_exit(world, 90) == 0, procs.log("world")
+    got = json.loads((tmp_path / "w" / "summary.json").read_text())
+    assert got["distributed"]["policy_version_max"] > s1["policy_version"]
+
+
+# ------------------------------------------------------------------------------------------- multi-host
+
+
+def _tcp_peers_of(port: int) -> set[str]:
+    """Local IPv4 addresses of the established TCP connections to ``port`` (from /proc/net/tcp)."""
+    out = set()
+    try:
+        lines = Path("/proc/net/tcp").read_text().splitlines()[1:]
+    except OSError:
+        return out
+    for line in lines:
+        local, remote, st = line.split()[1:4]
+        rip, rport = remote.split(":")
+        if int(rport, 16) == port and st == "01":
+            lip = local.split(":")[0]
+            out.add(".".join(str(b) for b in reversed(bytes.fromhex(lip))))
+    return out
+
+
+def test_mission_through_a_router_with_agents_on_other_addresses(tmp_path, procs, watch):
+    port = free_port()
+    router = loopback_endpoint(port)
+    procs.start("router", "router", "--listen", router)
+    world = procs.start("world", "world", "--mode", "client", "--connect", router, "--mission", "t", "--drones", "2",
+                        "--ticks", "100", "--grid", "40", "--algo", "heuristic", "--out", str(tmp_path / "w"),
+                        "--sync", "realtime", "--hz", "20")
+    for i, host in enumerate(("127.0.0.2", "127.0.0.3")):
+        procs.start(f"agent{i}", "agent", "--mode", "client", "--connect", f"{router}#bind={host}:0",
+                    "--mission", "t")
+    w = watch(router, "t")
+    w.wait(lambda s: s["drones"] == 2 and s["tick"] >= 5, 90, "the mission to fly through the router")
+    peers = _tcp_peers_of(port)
+    if Path("/proc/net/tcp").exists():
+        assert {"127.0.0.2", "127.0.0.3"} <= peers, peers
+    assert wait_exit(world, 60) == 0, procs.log("world")
+    got = json.loads((tmp_path / "w" / "summary.json").read_text())
+    assert got["episodes"][0]["ticks"] == 100 and got["distributed"]["lost_drones"] == 0
+
+
+# ------------------------------------------------------------------------------------------- run supervision
+
+
+def test_run_names_a_dead_component_and_exits_nonzero(tmp_path, procs):
+    out = tmp_path / "run"
+    p = procs.start("run", "run", "--drones", "2", "--ticks", "100000", "--grid", "40", "--algo", "levy",
+                    "--sync", "realtime", "--hz", "5", "--out", str(out), "--quiet")
+    pids_file = out / "logs" / "pids.json"
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:
+        world_log = out / "logs" / "world.log"
+        if pids_file.exists() and world_log.exists() and "starting with 2" in world_log.read_text():
+            break
+        time.sleep(0.2)
+    else:
+        raise AssertionError("run did not start its mission")
+    pids = json.loads(pids_file.read_text())
+    os.kill(pids["agent-001"], signal.SIGKILL)
+    assert wait_exit(p, 30) == 1
+    err = procs.log("run")
+    assert "agent-001" in err and "exited with code -9" in err and "flying drones" in err  # the log's tail
+    for pid in pids.values():
+        with pytest.raises(ProcessLookupError):
+            os.killpg(pid, 0)
+
+
+def test_run_with_train_checkpoints_and_agents_use_new_weights(tmp_path, procs):
+    scen = tmp_path / "small.toml"
+    scen.write_text(SMALL_TRAIN)
+    out = tmp_path / "run"
+    p = procs.start("run", "run", "--config", str(scen), "--drones", "4", "--ticks", "150", "--grid", "40",
+                    "--algo", "hg", "--train", "--drones-per-process", "2", "--sync", "realtime", "--hz", "20",
+                    "--out", str(out), "--quiet", "--timeout", "200")
+    assert wait_exit(p, 220) == 0, procs.log("run")
+    got = json.loads((out / "summary.json").read_text())
+    assert got["distributed"]["policy_version_max"] > 1
+    assert got["distributed"]["agent_stats"]["transitions_sent"] > 0
+    assert (out / "trainer.pt").exists() and (out / "policy.safetensors").exists()
+    assert "stopped:" in (out / "logs" / "trainer.log").read_text()  # SIGTERM -> final checkpoint

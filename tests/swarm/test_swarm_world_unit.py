@@ -1,0 +1,102 @@
+"""The world server's membership and frame checks, in-process (no Zenoh session, no processes)."""
+
+from __future__ import annotations
+
+import zenoh
+
+from emberswarm import config
+from protocol import constants as C
+from protocol import keys, messages
+from protocol.codec import Decoder, Encoder
+from protocol.observation_codec import encode_action
+from world.actions import MODE_LOST
+from world.server import WorldServer
+from world.state import init_state
+
+
+class _Bytes:
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def to_bytes(self) -> bytes:
+        return self.data
+
+
+class _Query:
+    def __init__(self, data: bytes | None) -> None:
+        self.payload = None if data is None else _Bytes(data)
+        self.key_expr = "ember/t/world/join"
+        self.replies: list[bytes] = []
+
+    def reply(self, key, data: bytes) -> None:
+        self.replies.append(data)
+
+
+class _Sample:
+    def __init__(self, key: str, data: bytes = b"", kind=zenoh.SampleKind.PUT) -> None:
+        self.key_expr, self.payload, self.kind = key, _Bytes(data), kind
+
+
+def _server(drones: int = 3) -> WorldServer:
+    cfg = config.load(None, {"world": {"grid": 40, "ticks": 10}, "drones": {"count": drones}})
+    return WorldServer(cfg, "heuristic", mission="t", log=lambda m: None)
+
+
+def _join(srv: WorldServer, requested: int = 0, role: int = 1):
+    q = _Query(messages.join_request_frame(Encoder(C.SYSID_UNASSIGNED, C.COMP_AGENT), 42, role, requested, "x"))
+    srv._on_join(q)
+    return Decoder().decode(q.replies[0], expected_sysid=C.SYSID_WORLD)
+
+
+def test_joins_get_the_lowest_free_ids_then_full():
+    srv = _server(3)
+    assert [_join(srv).drone_id for _ in range(3)] == [1, 2, 3]
+    r = _join(srv)
+    assert (r.status, r.drone_id) == (1, 0)  # FULL
+    assert _join(srv, requested=2).status == 3  # ID_TAKEN
+    assert _join(srv, role=2).status == 0  # a trainer is welcome and flies nothing
+
+
+def test_a_lost_drone_frees_its_id_and_cell_and_a_rejoin_starts_at_the_base():
+    srv = _server(3)
+    for _ in range(3):
+        _join(srv)
+    state = srv.state = init_state(srv.cfg, srv.seed)
+    for d in (1, 2, 3):
+        srv._on_up(_Sample(keys.drone_up("t", d), messages.heartbeat_frame(Encoder(d, C.COMP_AGENT))))
+    srv._apply_membership(state)
+    srv.started = True
+    state.x[1], state.y[1], state.payload[1], state.battery[1] = 20, 20, 0, 0.3
+    srv._on_alive(_Sample(keys.alive_drone("t", 2), kind=zenoh.SampleKind.DELETE))
+    srv._apply_membership(state)
+    assert not state.alive[1] and state.mode[1] == MODE_LOST and srv.stats.lost_drones == 1
+    assert _join(srv).drone_id == 2
+    srv._on_up(_Sample(keys.drone_up("t", 2), messages.heartbeat_frame(Encoder(2, C.COMP_AGENT))))
+    srv._apply_membership(state)
+    assert state.alive[1] and state.payload[1] == srv.cfg.drones.payload and state.battery[1] == 1.0
+    assert (state.x[1], state.y[1]) != (20, 20)
+    taken = {(int(x), int(y)) for x, y in zip(state.x, state.y, strict=True)}
+    assert len(taken) == 3  # no two drones share a cell
+    assert srv.stats.rejoins == 1
+
+
+def test_bad_frames_are_counted_per_reason_and_never_raise():
+    srv = _server(2)
+    _join(srv)
+    srv.current_tick, srv.expected = 4, {1}
+    up = keys.drone_up("t", 1)
+    srv._on_up(_Sample(up, b"\x01garbage"))
+    srv._on_up(_Sample(up, encode_action(4, 0, 0, 0, Encoder(2, C.COMP_AGENT))))
+    srv._on_up(_Sample("ember/t/drone/01/up", b""))
+    srv._on_up(_Sample(keys.drone_up("t", 2), encode_action(4, 0, 0, 0, Encoder(2, C.COMP_AGENT))))
+    srv._on_up(_Sample(up, encode_action(3, 0, 0, 0, Encoder(1, C.COMP_AGENT))))
+    srv._on_up(_Sample(up, encode_action(5, 0, 0, 0, Encoder(1, C.COMP_AGENT))))
+    srv._on_up(_Sample(up, encode_action(4, 2, 1, 7, Encoder(1, C.COMP_AGENT))))
+    srv._on_up(_Sample(up, encode_action(4, 3, 0, 7, Encoder(1, C.COMP_AGENT))))
+    srv._on_join(_Query(b"\xfd\x00"))
+    srv._on_join(_Query(None))
+    assert srv.actions == {1: (2, True)}
+    rej = dict(srv.decoder.rejected) | dict(srv.stats.rejected)
+    for reason in ("bad_magic", "sysid_mismatch", "bad_key", "unknown_id", "stale_tick", "future_tick",
+                   "duplicate", "truncated"):
+        assert rej.get(reason, 0) >= 1, (reason, rej)

@@ -1,0 +1,159 @@
+"""The trainer process of a distributed mission: transitions in, weights out, checkpoints on disk.
+
+Drone processes publish transition batches (payloads.encode_transitions) on ``trainer/transitions``; the
+trainer adds them to the shared replay of :class:`trainer.dqn.DQN` and trains ``updates_per_tick``
+updates per tick of experience (a tick = as many transitions as distinct drones have reported).  Every
+``train.publish_every`` updates it publishes the online network (payloads.encode_policy, version =
+updates + 1) on ``trainer/policy``; it republishes the latest weights every ``republish_s`` seconds for
+drones that joined late.  It checkpoints to ``DIR/trainer.pt`` (and ``DIR/policy.safetensors``) every
+``checkpoint_s`` seconds and on exit (SIGTERM/SIGINT), and resumes from that file when it exists.
+
+The train config comes from the world's ``world/config`` queryable when a world answers within
+``config_wait_s``, else from the ``cfg`` given (the scenario file of ``--config``).
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from pathlib import Path
+
+from emberswarm.config import Config, from_dict
+from protocol import keys, payloads
+from protocol.errors import ProtocolError
+from protocol.session import open_session
+
+
+class TrainerServer:
+    def __init__(self, out: str | Path, *, cfg: Config | None = None, mission: str = "default", mode: str = "peer",
+                 connect=(), listen=(), init_policy: str | None = None, device: str = "cpu",
+                 checkpoint_s: float = 30.0, republish_s: float = 5.0, config_wait_s: float = 10.0,
+                 lease_ms: int | None = None, log=None) -> None:
+        keys.check_mission(mission)
+        self.out = Path(out)
+        self.cfg, self.mission, self.mode = cfg or Config(), mission, mode
+        self.connect, self.listen, self.lease_ms = list(connect), list(listen), lease_ms
+        self.init_policy, self.device = init_policy, device
+        self.checkpoint_s, self.republish_s, self.config_wait_s = checkpoint_s, republish_s, config_wait_s
+        self.log = log or (lambda msg: print(f"[trainer] {msg}", flush=True))
+        self.inbox: queue.Queue = queue.Queue()
+        self.stop_flag = threading.Event()
+        self.rejected: dict[str, int] = {}
+        self.received = 0
+        self.drones_seen: set[int] = set()
+        self.ticks_trained = 0.0
+
+    def _on_transitions(self, sample) -> None:
+        self.inbox.put(sample.payload.to_bytes())
+
+    def _world_config(self, session) -> Config | None:
+        deadline = time.monotonic() + self.config_wait_s
+        while time.monotonic() < deadline and not self.stop_flag.is_set():
+            for reply in session.get(keys.world_config(self.mission), timeout=1.0):
+                if reply.ok is not None:
+                    try:
+                        return from_dict(json.loads(reply.ok.payload.to_bytes())["config"])
+                    except (ValueError, KeyError) as err:
+                        self.log(f"world config unusable: {err}")
+                        return None
+            time.sleep(0.3)
+        return None
+
+    def _dqn(self, cfg: Config):
+        import torch
+
+        from trainer.dqn import DQN
+
+        ckpt = self.out / "trainer.pt"
+        if ckpt.exists():
+            dqn = DQN.resume(ckpt, cfg.train, device=self.device)
+            self.log(f"resumed from {ckpt}: {dqn.updates} updates, {len(dqn.replay)} transitions in replay")
+            return dqn
+        dqn = DQN(cfg.train, seed=cfg.world.seed, device=self.device)
+        if self.init_policy:
+            from agent.qnetwork import NumpyQNetwork
+
+            arrays = NumpyQNetwork.load(self.init_policy).arrays()
+            dqn.online.load_state_dict({k: torch.from_numpy(v) for k, v in arrays.items()})
+            dqn.sync_target()
+            self.log(f"initial weights from {self.init_policy}")
+        return dqn
+
+    def _publish(self, pub, dqn) -> int:
+        from trainer.qnet import policy_arrays
+
+        version = dqn.updates + 1
+        pub.put(payloads.encode_policy(version, policy_arrays(dqn.online)))
+        return version
+
+    def _save(self, dqn) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        dqn.extra["received"] = self.received
+        dqn.checkpoint(self.out / "trainer.pt")
+        dqn.save_policy(self.out / "policy.safetensors")
+        status = {"updates": dqn.updates, "replay": len(dqn.replay), "received": self.received,
+                  "rejected": self.rejected, "version": dqn.updates + 1}
+        (self.out / "trainer_status.json").write_text(json.dumps(status))
+
+    def run(self) -> int:
+        kwargs = {} if self.lease_ms is None else {"lease_ms": self.lease_ms}
+        session = open_session(self.mode, self.connect, self.listen, **kwargs)
+        m = self.mission
+        try:
+            token = session.liveliness().declare_token(keys.alive_trainer(m))
+            sub = session.declare_subscriber(keys.trainer_transitions(m), self._on_transitions)
+            pub = session.declare_publisher(keys.trainer_policy(m))
+            cfg = self._world_config(session) or self.cfg
+            dqn = self._dqn(cfg)
+            self.received = int(dqn.extra.get("received", 0))
+            tc = cfg.train
+            version = self._publish(pub, dqn)
+            last_pub_updates, last_pub_t, last_ckpt = dqn.updates, time.monotonic(), time.monotonic()
+            self.log(f"training: publish every {tc.publish_every} updates, version {version} published")
+            while not self.stop_flag.is_set():
+                try:
+                    raw = self.inbox.get(timeout=0.2)
+                except queue.Empty:
+                    raw = None
+                batch = 0
+                while raw is not None:
+                    try:
+                        t = payloads.decode_transitions(raw)
+                        dqn.replay.add_batch(t.obs, t.action, t.reward, t.next_obs, t.done)
+                        self.received += len(t)
+                        batch += len(t)
+                        self.drones_seen.add(t.drone_id)
+                    except ProtocolError as err:
+                        self.rejected[err.reason] = self.rejected.get(err.reason, 0) + 1
+                    try:
+                        raw = self.inbox.get_nowait()
+                    except queue.Empty:
+                        raw = None
+                if batch:
+                    ticks = batch / max(len(self.drones_seen), 1)
+                    dqn.ticks += int(round(ticks))
+                    budget = time.monotonic() + 0.5  # keep draining the inbox: never fall far behind
+                    todo = self.ticks_trained + ticks
+                    while self.ticks_trained < todo and time.monotonic() < budget and dqn.ready():
+                        dqn.train_tick()
+                        self.ticks_trained += 1
+                        if dqn.updates - last_pub_updates >= tc.publish_every:
+                            version = self._publish(pub, dqn)
+                            last_pub_updates, last_pub_t = dqn.updates, time.monotonic()
+                    self.ticks_trained = max(self.ticks_trained, todo - 1)  # drop what the budget cut off
+                now = time.monotonic()
+                if now - last_pub_t > self.republish_s:
+                    version = self._publish(pub, dqn)
+                    last_pub_updates, last_pub_t = dqn.updates, now
+                if now - last_ckpt > self.checkpoint_s:
+                    self._save(dqn)
+                    last_ckpt = now
+            self._save(dqn)
+            self.log(f"stopped: {dqn.updates} updates, {self.received} transitions received, "
+                     f"checkpoint {self.out / 'trainer.pt'}")
+            del token, sub
+            return 0
+        finally:
+            session.close()
