@@ -276,6 +276,8 @@ def add_swarm_commands(sub) -> None:
     p.add_argument("--algo", choices=AGENT_ALGOS, default="hg")
     p.add_argument("--train", action="store_true", help="also start a trainer; agents hot-swap its weights")
     p.add_argument("--drones-per-process", type=int, default=1, help="K drones per agent process")
+    p.add_argument("--no-record", action="store_true", help="do not record the mission to DIR/mission.mcap")
+    p.add_argument("--view", action="store_true", help="also serve the live Rerun web viewer on 127.0.0.1:9090")
     p.add_argument("--policy", help="policy.safetensors for rl/hg")
     p.add_argument("--mission", default="run")
     _sync_flags(p)

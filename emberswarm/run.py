@@ -183,6 +183,13 @@ def run_mission(args) -> int:
                       "--start-timeout", str(args.start_timeout), *_scenario_args(args)]
         sup.spawn("world", "world", world_args)
         common = ["--connect", endpoint, "--mission", mission]
+        session = open_session("peer", [endpoint])
+        if not args.no_record:
+            sup.spawn("recorder", "recorder", ["record", *common, "--out", str(out / "mission.mcap"), "--stop-at-end"])
+            _wait_for_recorder(session, mission, sup, timeout=30.0)
+        if args.view:
+            sup.spawn("viewer", "viewer", ["view", *common, "--web", "--until-end"])
+            print("emberswarm run: Rerun web viewer on http://127.0.0.1:9090", file=sys.stderr)
         if args.train:
             trainer_args = ["trainer", *common, "--out", str(out), *(["--config", args.config] if args.config else [])]
             init = args.policy
@@ -202,7 +209,6 @@ def run_mission(args) -> int:
             sup.spawn(f"agent-{j:03d}", "agent", ["agent", *common, "--count", str(count), *agent_extra,
                                                   "--stats", stats])
         bar = _Bar(cfg.world.ticks, quiet)
-        session = open_session("peer", [endpoint])
         _sub = session.declare_subscriber(keys.world_status(mission), bar.on_status)
         world = sup.children[0]
         deadline = time.monotonic() + args.timeout if args.timeout else None
@@ -224,7 +230,7 @@ def run_mission(args) -> int:
             time.sleep(0.1)
         bar.refresh()
         bar.close()
-        agents = [c for c in sup.children if c.role == "agent"]
+        agents = [c for c in sup.children if c.role in ("agent", "recorder")]
         end = time.monotonic() + 15
         for c in agents:
             try:
@@ -266,6 +272,21 @@ def run_mission(args) -> int:
         sup.stop()
         for s, h in old.items():
             signal.signal(s, h)
+
+
+def _wait_for_recorder(session, mission: str, sup: Supervisor, timeout: float) -> None:
+    """Block until a recorder's liveliness token is up (it is subscribed), or its process died."""
+    from protocol import keys
+
+    pattern = keys.mission_prefix(mission) + "/alive/viewer/*"
+    recorder = sup.children[-1]
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and recorder.proc.poll() is None:
+        if any(r.ok is not None for r in session.liveliness().get(pattern, timeout=0.5)):
+            return
+        time.sleep(0.1)
+    print(f"emberswarm run: the recorder did not come up within {timeout:.0f} s; see {recorder.log_path}",
+          file=sys.stderr)
 
 
 def _agent_stats(logs: Path) -> dict:

@@ -430,6 +430,9 @@ def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = 
         rec = McapRecorder(out, mission, views=views,
                            extra_metadata={"connect": ",".join(connect) if connect else "", "pid": str(os.getpid())})
         live = LiveRecorder(session, rec, stop_at_end=stop_at_end).start()
+        # Presence of a subscribed recorder: `emberswarm run` waits for it before the drones join,
+        # so the file holds the mission from its first message.
+        token = session.liveliness().declare_token(keys.alive_viewer(mission, 1 + os.getpid() % 250))
         if on_ready is not None:
             on_ready()
         try:
@@ -441,6 +444,7 @@ def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = 
                     break
         finally:
             stats = live.stop()
+            token.undeclare()
     finally:
         session.close()
         for s, h in old.items():
