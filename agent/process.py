@@ -42,6 +42,10 @@ from world.observation import Observations, rl_features
 JOIN_STATUS = {0: "OK", 1: "FULL", 2: "BAD_VERSION", 3: "ID_TAKEN", 4: "BAD_ROLE"}
 
 
+# How long a drone without a policy file waits for a trainer to appear (it may still be importing torch).
+TRAINER_WAIT_S = 60.0
+
+
 @dataclass
 class Drone:
     id: int
@@ -175,7 +179,7 @@ class AgentProcess:
         try:
             return make_policy(algo, cfg, policy_path=self.policy_path)
         except FileNotFoundError:
-            if algo not in ("rl", "hg") or not self.trainer_alive.wait(5.0):
+            if algo not in ("rl", "hg") or not self.trainer_alive.wait(TRAINER_WAIT_S):
                 raise
             self.log("no policy file: waiting for weights from the trainer")
             deadline = time.monotonic() + 120

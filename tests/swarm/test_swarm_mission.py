@@ -247,7 +247,8 @@ def test_sigint_of_run_leaves_no_process_behind(tmp_path, procs):
         if pids_file.exists():
             pids = json.loads(pids_file.read_text())
             world_log = out / "logs" / "world.log"
-            if len(pids) == 4 and world_log.exists() and "starting with 3" in world_log.read_text():
+            started = {"world", "recorder", "agent-000", "agent-001", "agent-002"}
+            if started <= set(pids) and world_log.exists() and "starting with 3" in world_log.read_text():
                 break
         time.sleep(0.2)
     else:

@@ -1,0 +1,141 @@
+# EmberSwarm on one Docker host: router, world, agents, recorder, viewer (+ trainer with --profile train).
+#
+#   deploy/build.sh                                     # the image (emberswarm:latest); --train for emberswarm:train
+#   deploy/keygen.sh                                    # deploy/secrets/signing.key (the mission's signing key)
+#   mkdir -p runs                                       # at the repository root: the mission's output folder
+#   docker-compose -f deploy/compose.yaml up --abort-on-container-exit --exit-code-from world
+#   (or, from deploy/: docker-compose up ...; Compose 1.29 and v2 both find compose.yaml by default)
+#
+# Output: runs/<MISSION>/summary.json, final.npz, mission.mcap at the repository root (RUNS_DIR), written
+# by uid EMBERSWARM_UID (default 10001): make runs/ writable for it, or export EMBERSWARM_UID=$(id -u)
+# EMBERSWARM_GID=$(id -g).  Live view: http://127.0.0.1:9090/?url=rerun%2Bhttp://127.0.0.1:9876/proxy
+#
+# Mission size: DRONES (50) = AGENTS (replicas, 2) x DRONES_PER_AGENT (25); TICKS (600), GRID (300), ALGO
+# (heuristic), SEED (0), MISSION (main), SYNC (lockstep) / HZ (10), LEASE_MS (2000).
+# Ports: ROUTER_PUBLISH (127.0.0.1:7447; 0.0.0.0:7447 for agents on other hosts), VIEWER_PUBLISH
+# (127.0.0.1:9090), VIEWER_GRPC_PUBLISH (127.0.0.1:9876); "127.0.0.1:" picks a free host port.
+# The world exits 0 after the mission's last tick; agents run with --stay (they wait for the next mission
+# and rejoin a restarted world), so the world's exit is the mission's end.
+#
+# Compatibility: only features that both docker-compose 1.29 (Compose v1, compose-spec format, no
+# `version:` key) and Compose v2 understand: depends_on conditions (service_started/service_healthy),
+# healthcheck, restart, init, profiles, file secrets (bind-mounted under /run/secrets), `scale`,
+# ${VAR:-default} interpolation, x- extension fields with YAML anchors (`deploy.replicas` would work in
+# both too; `scale` is used). Not used: depends_on `restart:`/`required:`, healthcheck start_interval
+# (Engine 25+), `develop`, `include`, `!reset`.
+
+x-emberswarm: &emberswarm
+  image: ${EMBERSWARM_IMAGE:-emberswarm:latest}
+  build: &build
+    context: ..
+    dockerfile: deploy/Dockerfile
+    args:
+      BASE_IMAGE: ${BASE_IMAGE:-python:3.11-slim}
+  init: true
+  user: "${EMBERSWARM_UID:-10001}:${EMBERSWARM_GID:-10001}"
+  environment: &env
+    EMBERSWARM_SIGNING_KEY_FILE: /run/secrets/signing_key
+    OPENBLAS_NUM_THREADS: "1"
+    OMP_NUM_THREADS: "1"
+  secrets: [signing_key]
+  networks: [swarm]
+  stop_grace_period: 15s
+
+x-client-health: &client-health
+  # connected to the router (an established TCP connection to port 7447)
+  test: ["CMD", "emberswarm-health", "connected", "7447"]
+  interval: 2s
+  timeout: 2s
+  retries: 30
+
+services:
+  router:
+    <<: *emberswarm
+    command: ["router", "--listen", "tcp/0.0.0.0:7447"]
+    ports: ["${ROUTER_PUBLISH:-127.0.0.1:7447}:7447"]
+    restart: unless-stopped
+    healthcheck:
+      test: ["CMD", "emberswarm-health", "listen", "7447"]
+      interval: 2s
+      timeout: 2s
+      retries: 30
+
+  world:
+    <<: *emberswarm
+    command: ["world", "--mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
+              "--drones", "${DRONES:-50}", "--ticks", "${TICKS:-600}", "--grid", "${GRID:-300}",
+              "--algo", "${ALGO:-heuristic}", "--seed", "${SEED:-0}", "--sync", "${SYNC:-lockstep}",
+              "--hz", "${HZ:-10}", "--start-timeout", "${START_TIMEOUT:-120}", "--lease-ms", "${LEASE_MS:-2000}",
+              "--out", "/runs/${MISSION:-main}"]
+    volumes: ["${RUNS_DIR:-../runs}:/runs"]
+    # on-failure: a crash restarts it; exit 0 (mission done) and `docker stop` do not.
+    restart: on-failure
+    healthcheck: *client-health
+    depends_on:
+      router: {condition: service_healthy}
+      recorder: {condition: service_healthy}
+
+  agent:
+    <<: *emberswarm
+    command: ["agent", "--mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
+              "--count", "${DRONES_PER_AGENT:-25}", "--lease-ms", "${LEASE_MS:-2000}", "--stay"]
+    # N agent containers; no per-container id: the world hands ids out on join.
+    scale: ${AGENTS:-2}
+    restart: on-failure
+    healthcheck: *client-health
+    depends_on:
+      router: {condition: service_healthy}
+      recorder: {condition: service_healthy}
+
+  recorder:
+    <<: *emberswarm
+    # Records until stopped (SIGTERM finishes the file); add --stop-at-end through RECORD_FLAGS to stop
+    # after the mission's last tick instead.
+    command: ["record", "--zenoh-mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
+              "--out", "/runs/${MISSION:-main}/mission.mcap"]
+    volumes: ["${RUNS_DIR:-../runs}:/runs"]
+    restart: on-failure
+    healthcheck:
+      # the file is open (header written) and the session is up: it is subscribed
+      test: ["CMD-SHELL", "emberswarm-health file /runs/${MISSION:-main}/mission.mcap && emberswarm-health connected 7447"]
+      interval: 2s
+      timeout: 2s
+      retries: 30
+    depends_on:
+      router: {condition: service_healthy}
+
+  viewer:
+    <<: *emberswarm
+    command: ["view", "--zenoh-mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
+              "--web", "--bind", "0.0.0.0", "--port", "9090", "--grpc-port", "9876"]
+    # the browser loads the viewer from 9090 and streams from the gRPC proxy on 9876
+    ports: ["${VIEWER_PUBLISH:-127.0.0.1:9090}:9090", "${VIEWER_GRPC_PUBLISH:-127.0.0.1:9876}:9876"]
+    restart: unless-stopped
+    healthcheck: *client-health
+    depends_on:
+      router: {condition: service_healthy}
+
+  trainer:
+    <<: *emberswarm
+    image: ${EMBERSWARM_TRAIN_IMAGE:-emberswarm:train}
+    build:
+      <<: *build
+      args:
+        BASE_IMAGE: ${BASE_IMAGE:-python:3.11-slim}
+        WITH_TORCH: "1"
+        TORCH_INDEX_URL: ${TORCH_INDEX_URL:-}
+    command: ["trainer", "--mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
+              "--lease-ms", "${LEASE_MS:-2000}", "--threads", "${TRAINER_THREADS:-1}", "--out", "/runs/${MISSION:-main}/trainer"]
+    volumes: ["${RUNS_DIR:-../runs}:/runs"]
+    restart: on-failure
+    healthcheck: *client-health
+    depends_on:
+      router: {condition: service_healthy}
+    profiles: ["train", "all"]
+
+networks:
+  swarm: {}
+
+secrets:
+  signing_key:
+    file: ${SIGNING_KEY_FILE:-./secrets/signing.key}

@@ -1,0 +1,313 @@
+"""deploy/: the image, the compose file and faults on a real Docker engine (issue 7).
+
+The slow tests build (or reuse) the image with ``deploy/build.sh --if-changed`` (a local Debian base image
+from ``deploy/base-image.sh`` when no registry answers; the image is tagged and rebuilt only when the files
+it is built from change), then run small missions with docker-compose under a unique project name and
+always ``down -v --remove-orphans`` in a ``finally``.  They skip only when there is no Docker engine or
+no docker-compose.  Timings (build, time to first tick) are printed; run with ``-s`` to see them.
+"""
+
+from __future__ import annotations
+
+import calendar
+import json
+import os
+import re
+import shutil
+import subprocess
+import time
+import urllib.request
+import uuid
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+DEPLOY = ROOT / "deploy"
+COMPOSE_FILE = DEPLOY / "compose.yaml"
+IMAGE = "emberswarm:latest"
+CONTAINER_UID = 10001
+
+
+def _compose_cmd() -> list[str] | None:
+    if shutil.which("docker-compose"):
+        return ["docker-compose"]
+    if shutil.which("docker") and subprocess.run(["docker", "compose", "version"], capture_output=True).returncode == 0:
+        return ["docker", "compose"]
+    return None
+
+
+def _engine_reason() -> str | None:
+    if not shutil.which("docker"):
+        return "no docker CLI on this machine"
+    r = subprocess.run(["docker", "info", "--format", "{{.ServerVersion}}"], capture_output=True, text=True)
+    if r.returncode != 0:
+        return f"no Docker engine reachable ({(r.stderr or r.stdout).strip()[:200]})"
+    if _compose_cmd() is None:
+        return "neither docker-compose nor the docker compose plugin is installed"
+    return None
+
+
+def _run(cmd: list[str], timeout: float = 120, check: bool = True, env: dict | None = None,
+         cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, cwd=cwd)
+    if check and r.returncode != 0:
+        raise AssertionError(f"{' '.join(cmd)} -> {r.returncode}\n{r.stdout[-4000:]}\n{r.stderr[-4000:]}")
+    return r
+
+
+@pytest.fixture(scope="module")
+def engine():
+    reason = _engine_reason()
+    if reason:
+        pytest.skip(reason)
+    return _compose_cmd()
+
+
+@pytest.fixture(scope="module")
+def image(engine):
+    """emberswarm:latest, built only if missing or when its files changed (label emberswarm.context-hash)."""
+    t0 = time.monotonic()
+    r = _run(["nice", "-n", "15", str(DEPLOY / "build.sh"), "--if-changed"], timeout=3000)
+    took = time.monotonic() - t0
+    cached = "up to date" in r.stderr
+    print(f"\n[deploy] image {IMAGE}: {'cached' if cached else 'built'} in {took:.1f} s")
+    return {"seconds": took, "cached": cached}
+
+
+class Project:
+    """One docker-compose project (unique name) in a temporary folder with its runs/ and signing key."""
+
+    def __init__(self, compose: list[str], tmp: Path, **env: str) -> None:
+        self.name = "estest" + uuid.uuid4().hex[:8]
+        self.compose = compose
+        self.runs = tmp / "runs"
+        self.runs.mkdir()
+        self.runs.chmod(0o777)  # the containers write as uid 10001
+        key = tmp / "signing.key"
+        _run([str(DEPLOY / "keygen.sh"), str(key)])
+        if os.geteuid() == 0:
+            os.chown(key, CONTAINER_UID, CONTAINER_UID)
+        else:
+            key.chmod(0o644)  # test key only: readable by the container user
+        self.env = {**os.environ, "RUNS_DIR": str(self.runs), "SIGNING_KEY_FILE": str(key),
+                    "ROUTER_PUBLISH": "127.0.0.1:", "VIEWER_PUBLISH": "127.0.0.1:", "VIEWER_GRPC_PUBLISH": "127.0.0.1:",
+                    "GRID": "80", "ALGO": "heuristic", "SEED": "3", **env}
+        self.mission = self.env.get("MISSION", "main")
+
+    def dc(self, *args: str, timeout: float = 180, check: bool = True) -> subprocess.CompletedProcess:
+        return _run([*self.compose, "-p", self.name, "-f", str(COMPOSE_FILE), *args], timeout=timeout, check=check,
+                    env=self.env)
+
+    def container(self, service: str, index: int = 1) -> str:
+        out = _run(["docker", "ps", "-aq", "--filter", f"label=com.docker.compose.project={self.name}",
+                    "--filter", f"label=com.docker.compose.service={service}",
+                    "--filter", f"label=com.docker.compose.container-number={index}"]).stdout.split()
+        assert out, f"no container {service}#{index} in {self.name}"
+        return out[0]
+
+    def logs(self, container: str, timestamps: bool = False) -> str:
+        r = _run(["docker", "logs", *(["-t"] if timestamps else []), container], check=False)
+        return r.stdout + r.stderr
+
+    def wait_log(self, container: str, pattern: str, count: int = 1, timeout: float = 60) -> list[str]:
+        rx = re.compile(pattern)
+        end = time.monotonic() + timeout
+        while True:
+            hits = [ln for ln in self.logs(container).splitlines() if rx.search(ln)]
+            if len(hits) >= count:
+                return hits
+            if time.monotonic() > end:
+                raise AssertionError(f"{pattern!r} x{count} not in the log of {container} within {timeout} s:\n"
+                                     + self.logs(container)[-3000:])
+            time.sleep(0.5)
+
+    def down(self) -> None:
+        self.dc("down", "-v", "--remove-orphans", "-t", "5", timeout=180, check=False)
+
+    def leftovers(self) -> tuple[list[str], list[str]]:
+        label = f"label=com.docker.compose.project={self.name}"
+        cs = _run(["docker", "ps", "-aq", "--filter", label]).stdout.split()
+        ns = _run(["docker", "network", "ls", "-q", "--filter", label]).stdout.split()
+        return cs, ns
+
+
+def _mcap_drone_frames(path: Path, mission: str) -> dict[int, int]:
+    from mcap.reader import make_reader
+
+    rx = re.compile(rf"^ember/{re.escape(mission)}/drone/(\d+)/down$")
+    counts: dict[int, int] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None, "MCAP has no summary: the recorder did not finish the file"
+        for _schema, channel, _message in reader.iter_messages():
+            m = rx.match(channel.topic)
+            if m:
+                counts[int(m.group(1))] = counts.get(int(m.group(1)), 0) + 1
+    return counts
+
+
+# ------------------------------------------------------------------------------------------ fast checks
+
+
+def test_compose_file_resolves_from_root_and_from_deploy(tmp_path):
+    compose = _compose_cmd()
+    if compose is None:
+        pytest.skip("neither docker-compose nor the docker compose plugin is installed")
+    key = tmp_path / "k"
+    key.write_text("00" * 32)
+    env = {**os.environ, "SIGNING_KEY_FILE": str(key)}
+    env.pop("RUNS_DIR", None)
+    a = _run([*compose, "-f", "deploy/compose.yaml", "config"], env=env, cwd=ROOT).stdout
+    b = _run([*compose, "config"], env=env, cwd=DEPLOY).stdout
+    assert a == b
+    assert f"{ROOT / 'runs'}:/runs" in a  # runs/ at the repository root, both ways
+    services = set(_run([*compose, "-f", "deploy/compose.yaml", "--profile", "train", "config", "--services"],
+                        env=env).stdout.split())
+    assert services == {"router", "world", "agent", "recorder", "viewer", "trainer"}
+
+
+# ------------------------------------------------------------------------------------------ slow checks
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_image_build_is_cached(image):
+    t0 = time.monotonic()
+    r = _run([str(DEPLOY / "build.sh"), "--if-changed"], timeout=600)
+    took = time.monotonic() - t0
+    print(f"\n[deploy] warm build check: {took:.1f} s ({r.stderr.strip().splitlines()[-1]})")
+    assert "up to date" in r.stderr
+    assert took < 60
+    user = _run(["docker", "image", "inspect", "-f", "{{.Config.User}} {{json .Config.Entrypoint}}", IMAGE]).stdout
+    assert user.split()[0] == f"{CONTAINER_UID}:{CONTAINER_UID}" and '"emberswarm"' in user
+    sizes = _run(["docker", "image", "ls", "--format", "{{.Repository}}:{{.Tag}} {{.Size}}", "emberswarm*"]).stdout
+    print("[deploy] images:\n" + sizes)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_compose_mission_writes_summary_and_mcap(image, engine, tmp_path):
+    p = Project(engine, tmp_path, MISSION="ci", DRONES="10", AGENTS="5", DRONES_PER_AGENT="2", TICKS="200")
+    try:
+        t0 = time.time()
+        r = p.dc("up", "--abort-on-container-exit", "--exit-code-from", "world",
+                 "router", "world", "agent", "recorder", timeout=600, check=False)
+        took = time.time() - t0
+        assert r.returncode == 0, f"world exit {r.returncode}\n{r.stdout[-5000:]}\n{r.stderr[-3000:]}"
+        world_log = p.logs(p.container("world"), timestamps=True)
+        start = [ln for ln in world_log.splitlines() if "starting with 10 of 10 drones" in ln]
+        assert start, world_log[-3000:]
+        stamp = start[0].split()[0]  # RFC 3339 with nanoseconds
+        first_tick = calendar.timegm(time.strptime(stamp[:19], "%Y-%m-%dT%H:%M:%S")) + float("0." + stamp[20:29])
+        print(f"\n[deploy] compose up -> first tick {first_tick - t0:.1f} s; whole mission {took:.1f} s")
+
+        out = p.runs / "ci"
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["episodes"][0]["ticks"] == 200
+        assert summary["distributed"]["drones_configured"] == 10
+        assert summary["distributed"]["lost_drones"] == 0
+        assert (out / "final.npz").is_file()
+        frames = _mcap_drone_frames(out / "mission.mcap", "ci")
+        assert sorted(frames) == list(range(1, 11)), frames
+        assert all(n >= 190 for n in frames.values()), frames
+    finally:
+        p.down()
+    assert p.leftovers() == ([], [])
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_compose_faults_network_loss_rejoin_and_world_restart(image, engine, tmp_path):
+    """Realtime at 10 Hz so the mission lasts long enough to break things while it runs."""
+    p = Project(engine, tmp_path, MISSION="faults", DRONES="10", AGENTS="5", DRONES_PER_AGENT="2", TICKS="450",
+                SYNC="realtime", HZ="10", LEASE_MS="2000")
+    try:
+        p.dc("up", "-d", "router", "world", "agent", "recorder", "viewer", timeout=300)
+        world = p.container("world")
+        p.wait_log(world, r"starting with 10 of 10 drones", timeout=120)
+
+        # The viewer serves the Rerun web viewer on the published port.
+        port = p.dc("port", "viewer", "9090").stdout.strip().rsplit(":", 1)[1]
+        end = time.monotonic() + 60
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=5) as resp:
+                    assert resp.status == 200
+                    break
+            except OSError:
+                if time.monotonic() > end:
+                    raise
+                time.sleep(1)
+
+        # 1. Cut one agent container off the network: the world marks its drones lost, the mission goes on.
+        agent = p.container("agent", 1)
+        ids = [int(x) for x in re.search(r"flying drones \[([\d, ]+)\]", p.logs(agent)).group(1).split(",")]
+        network = f"{p.name}_swarm"
+        joins_before = len(re.findall(r"drone \d+ joined", p.logs(world)))
+        t_cut = time.monotonic()
+        _run(["docker", "network", "disconnect", network, agent])
+        for i in ids:
+            p.wait_log(world, rf"drone {i} lost at tick \d+", timeout=15)
+        lost_after = time.monotonic() - t_cut
+        print(f"\n[deploy] network cut -> drones {ids} lost after {lost_after:.1f} s")
+        assert lost_after < 10
+        time.sleep(2)
+        assert _run(["docker", "inspect", "-f", "{{.State.Running}}", world]).stdout.strip() == "true"
+
+        # 2. Reconnect: the agent joins again (new or the same ids, at the base).
+        t_back = time.monotonic()
+        _run(["docker", "network", "connect", network, agent])
+        p.wait_log(world, r"drone \d+ joined", count=joins_before + len(ids), timeout=60)
+        print(f"[deploy] reconnect -> rejoined after {time.monotonic() - t_back:.1f} s")
+
+        # 3. Stop the world: agents stay up and wait; the restarted world starts the mission over (tick 0).
+        _run(["docker", "stop", "-t", "10", world], timeout=60)
+        time.sleep(3)
+        for k in range(1, 6):
+            c = p.container("agent", k)
+            assert _run(["docker", "inspect", "-f", "{{.State.Running}}", c]).stdout.strip() == "true", p.logs(c)
+        p.wait_log(agent, r"the world went away: joining again", timeout=30)
+        t_restart = time.monotonic()
+        _run(["docker", "start", world])
+        p.wait_log(world, r"starting with 10 of 10 drones", count=2, timeout=120)
+        print(f"[deploy] world restart -> new mission started after {time.monotonic() - t_restart:.1f} s")
+        rc = _run(["docker", "wait", world], timeout=300).stdout.strip()
+        assert rc == "0", p.logs(world)[-3000:]
+        summary = json.loads((p.runs / "faults" / "summary.json").read_text())
+        assert summary["episodes"][0]["ticks"] == 450
+        assert summary["distributed"]["drones_alive_at_end"] == 10
+    finally:
+        p.down()
+    assert p.leftovers() == ([], [])
+    # The recorder was stopped by `down` (SIGTERM finishes the file): both missions are in it.
+    frames = _mcap_drone_frames(p.runs / "faults" / "mission.mcap", "faults")
+    assert sorted(frames) == list(range(1, 11))
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_agents_yaml_joins_a_router_published_by_another_project(image, engine, tmp_path):
+    """The multi-host layout on one engine: project A (router, world, recorder, no agents) publishes the
+    router on the docker0 address; project B runs only deploy/agents.yaml with ROUTER=tcp/<that>:<port>."""
+    ipam = json.loads(_run(["docker", "network", "inspect", "bridge", "-f", "{{json .IPAM.Config}}"]).stdout)
+    gw = ipam[0].get("Gateway") or ipam[0]["Subnet"].split("/")[0].rsplit(".", 1)[0] + ".1"  # docker0
+    a = Project(engine, tmp_path, MISSION="multi", DRONES="4", AGENTS="0", TICKS="100", ROUTER_PUBLISH=f"{gw}:")
+    (tmp_path / "b").mkdir()
+    b = Project(engine, tmp_path / "b", MISSION="multi", AGENTS="2", DRONES_PER_AGENT="2")
+    b.env["SIGNING_KEY_FILE"] = a.env["SIGNING_KEY_FILE"]  # the same key on every host
+    try:
+        a.dc("up", "-d", "router", "world", "recorder", timeout=300)
+        port = a.dc("port", "router", "7447").stdout.strip().rsplit(":", 1)[1]
+        b.env.update(ROUTER=f"tcp/{gw}:{port}", ROUTER_PORT=port, CERTS_DIR=str(tmp_path / "certs"))
+        _run([*b.compose, "-p", b.name, "-f", str(DEPLOY / "agents.yaml"), "up", "-d"], env=b.env, timeout=300)
+        world = a.container("world")
+        rc = _run(["docker", "wait", world], timeout=300).stdout.strip()
+        assert rc == "0", a.logs(world)[-3000:]
+        summary = json.loads((a.runs / "multi" / "summary.json").read_text())
+        assert summary["distributed"]["drones_alive_at_end"] == 4
+    finally:
+        _run([*b.compose, "-p", b.name, "-f", str(DEPLOY / "agents.yaml"), "down", "-v", "--remove-orphans", "-t", "5"],
+             env=b.env, check=False, timeout=180)
+        a.down()
+    assert a.leftovers() == ([], []) and b.leftovers() == ([], [])
