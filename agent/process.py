@@ -20,6 +20,7 @@ Set ``OPENBLAS_NUM_THREADS=1`` / ``OMP_NUM_THREADS=1`` in the environment before
 from __future__ import annotations
 
 import json
+import os
 import queue
 import random
 import threading
@@ -36,6 +37,7 @@ from protocol.codec import Decoder, Encoder
 from protocol.errors import ProtocolError
 from protocol.observation_codec import decode_observation, encode_action
 from protocol.session import open_session
+from protocol.signing import SigningKey
 from world.actions import MODE_RETURN
 from world.observation import Observations, rl_features
 
@@ -85,7 +87,9 @@ class AgentProcess:
         self.stop_flag = threading.Event()
         self.new_policy: bytes | None = None
         self.policy_lock = threading.Lock()
-        self.tick_decoder = Decoder()
+        # Mission secret from EMBERSWARM_SIGNING_KEY / _FILE; None leaves MAVLink signing off.
+        self.signing_key = SigningKey.from_env()
+        self.tick_decoder = Decoder(signing_key=self.signing_key)
         self.drones: list[Drone] = []
         self.policy = None
         self.cfg = None
@@ -133,8 +137,10 @@ class AgentProcess:
         return None
 
     def _join_one(self, session, requested: int) -> int:
-        enc = Encoder(C.SYSID_UNASSIGNED, C.COMP_AGENT)
-        dec = Decoder()
+        # Every joining process signs as the same "unassigned" system: its own link id keeps the replay
+        # check of one requester from refusing another one's older clock.
+        enc = Encoder(C.SYSID_UNASSIGNED, C.COMP_AGENT, signing_key=self.signing_key, link_id=os.getpid() % 256)
+        dec = Decoder(signing_key=self.signing_key)
         deadline = time.monotonic() + self.join_wait
         req = requested
         while not self.stop_flag.is_set():
@@ -290,7 +296,7 @@ class AgentProcess:
         block = zenoh.CongestionControl.BLOCK
         self.drones = []
         for i in ids:
-            d = Drone(i, Encoder(i, C.COMP_AGENT), Decoder())
+            d = Drone(i, Encoder(i, C.COMP_AGENT, signing_key=self.signing_key), Decoder(signing_key=self.signing_key))
             d.sub = session.declare_subscriber(keys.drone_down(self.mission, i), self._down_cb(i))
             d.token = session.liveliness().declare_token(keys.alive_drone(self.mission, i))
             d.pub = session.declare_publisher(keys.drone_up(self.mission, i), congestion_control=block)

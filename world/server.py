@@ -37,6 +37,7 @@ from protocol.codec import Decoder, Encoder
 from protocol.errors import ProtocolError
 from protocol.observation_codec import decode_action, encode_observations
 from protocol.session import open_session
+from protocol.signing import SigningKey
 from world.actions import MODE_LOST, MODE_SEARCH, STAY, Actions
 from world.counter_rng import episode_seed
 from world.metrics import EpisodeMetrics, summarise
@@ -102,7 +103,9 @@ class WorldServer:
         self.cv = threading.Condition(self.lock)
         self.slots: dict[int, Slot] = {}
         self.lost_events: list[int] = []
-        self.decoder = Decoder()
+        # Mission secret from EMBERSWARM_SIGNING_KEY / _FILE; None leaves MAVLink signing off.
+        self.signing_key = SigningKey.from_env()
+        self.decoder = Decoder(signing_key=self.signing_key)
         self.stats = Stats()
         self.started = False
         self.current_tick: int | None = None  # tick whose actions are being collected
@@ -110,8 +113,8 @@ class WorldServer:
         self.actions: dict[int, tuple[int, bool]] = {}
         self.tick = 0
         self.stop_flag = threading.Event()
-        self.enc_world = Encoder(C.SYSID_WORLD, C.COMP_SERVICE)
-        self.enc_vehicle = {i: Encoder(i, C.COMP_VEHICLE) for i in range(1, self.n + 1)}
+        self.enc_world = Encoder(C.SYSID_WORLD, C.COMP_SERVICE, signing_key=self.signing_key)
+        self.enc_vehicle = {i: Encoder(i, C.COMP_VEHICLE, signing_key=self.signing_key) for i in range(1, self.n + 1)}
         self.state: WorldState | None = None
 
     # ------------------------------------------------------------------ callbacks (Zenoh threads)

@@ -1,0 +1,69 @@
+"""MAVLink signing end to end: a signed mission flies; a drone with the wrong mission secret cannot."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from mcap.reader import make_reader
+
+from protocol.session import free_port, loopback_endpoint
+from protocol.signing import SigningKey
+
+pytestmark = pytest.mark.slow
+ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+
+
+def _cli(*args: str, env: dict, log) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "emberswarm.cli", *args], env=env, stdout=log,
+                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, process_group=0)
+
+
+def _kill(procs) -> None:
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(10)
+
+
+def test_signed_mission_flies_and_every_drone_frame_is_signed(tmp_path):
+    env = {**ENV, "EMBERSWARM_SIGNING_KEY": SigningKey.generate().to_hex()}
+    cmd = [sys.executable, "-m", "emberswarm.cli", "run", "--algo", "heuristic", "--drones", "3", "--ticks", "20",
+           "--grid", "40", "--out", str(tmp_path), "--quiet", "--timeout", "120"]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["distributed"]["rejected_total"] == 0, summary["distributed"]["rejected_frames"]
+    assert summary["distributed"]["missed_actions"] == 0
+    frames = 0
+    with (tmp_path / "mission.mcap").open("rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            if "/drone/" in channel.topic:
+                frames += 1
+                assert message.data[2] & 0x01, channel.topic  # MAVLink 2 incompat flag: signed
+    assert frames >= 3 * 20 * 2
+
+
+def test_a_drone_with_the_wrong_key_is_rejected_and_never_flies(tmp_path):
+    ep = loopback_endpoint(free_port())
+    world_env = {**ENV, "EMBERSWARM_SIGNING_KEY": SigningKey.generate().to_hex()}
+    agent_env = {**ENV, "EMBERSWARM_SIGNING_KEY": SigningKey.generate().to_hex()}
+    out = tmp_path / "world"
+    procs = []
+    with (tmp_path / "world.log").open("ab") as wlog, (tmp_path / "agent.log").open("ab") as alog:
+        try:
+            world = _cli("world", "--listen", ep, "--mission", "s", "--drones", "1", "--ticks", "5", "--grid", "40",
+                         "--algo", "heuristic", "--out", str(out), "--start-timeout", "8", env=world_env, log=wlog)
+            procs.append(world)
+            time.sleep(1.0)
+            procs.append(_cli("agent", "--connect", ep, "--mission", "s", env=agent_env, log=alog))
+            assert world.wait(120) == 0, (tmp_path / "world.log").read_text()[-2000:]
+        finally:
+            _kill(procs)
+    summary = json.loads((out / "summary.json").read_text())
+    rejected = summary["distributed"]["rejected_frames"]
+    assert rejected.get("bad_signature", 0) >= 1, rejected
+    assert summary["distributed"]["absent_at_start"] == 1  # the impostor never joined
