@@ -90,6 +90,7 @@ def generate(output: Path, xml_path: Path = XML_PATH) -> None:
             with os.fdopen(fd, "w") as f:
                 f.write(f"{_STAMP_PREFIX}{stamp}\n")
                 f.write(code)
+            os.chmod(staged, 0o644)  # mkstemp makes it 0600; other users of a shared install import it too
             os.replace(staged, output)
         except BaseException:
             if os.path.exists(staged):
@@ -114,6 +115,7 @@ def _ensure_package_init() -> None:
     fd, staged = tempfile.mkstemp(prefix=".__init__.", suffix=".tmp", dir=GENERATED_DIR)
     with os.fdopen(fd, "w") as f:
         f.write('"""Generated from protocol/emberswarm.xml by protocol.dialect; do not edit."""\n')
+    os.chmod(staged, 0o644)
     os.replace(staged, init)
 
 

@@ -11,6 +11,7 @@ tls, quic), e.g. ``tcp/127.0.0.1:7447``.
 from __future__ import annotations
 
 import json
+import os
 import re
 import socket
 from collections.abc import Sequence
@@ -33,6 +34,10 @@ def _endpoints(name: str, values: Sequence[str] | str) -> list[str]:
             raise ProtocolError("bad_config", f"{name} endpoint {v!r} is not <proto>/<address>")
         out.append(v)
     return out
+
+
+# A Zenoh json5 config file (TLS, authentication, ...) that every EmberSwarm session starts from.
+ENV_ZENOH_CONFIG = "EMBERSWARM_ZENOH_CONFIG"
 
 
 def make_config(mode: str = "peer", connect: Sequence[str] | str = (), listen: Sequence[str] | str = (),
@@ -62,10 +67,29 @@ def make_config(mode: str = "peer", connect: Sequence[str] | str = (), listen: S
         cfg["transport"] = {"link": {"tx": {"lease": lease_ms}}}
     if shared_memory is not None:
         cfg.setdefault("transport", {})["shared_memory"] = {"enabled": bool(shared_memory)}
+    base = os.environ.get(ENV_ZENOH_CONFIG)
     try:
-        return zenoh.Config.from_json5(json.dumps(cfg))
+        if not base:
+            return zenoh.Config.from_json5(json.dumps(cfg))
+        # A site config (TLS, user/password auth, ...) with our settings laid over it leaf by leaf, so
+        # that e.g. transport/auth from the file survives our transport/link/tx/lease.
+        zcfg = zenoh.Config.from_file(base)
+        for path, value in _leaves(cfg):
+            if path in ("connect/endpoints", "listen/endpoints") and not value:
+                continue
+            zcfg.insert_json5(path, json.dumps(value))
+        return zcfg
     except Exception as err:  # zenoh.ZError on values Zenoh rejects
-        raise ProtocolError("bad_config", f"zenoh rejected the config: {err}") from None
+        raise ProtocolError("bad_config", f"zenoh rejected the config{f' (with {base})' if base else ''}: {err}") from None
+
+
+def _leaves(tree: dict, prefix: str = ""):
+    for key, value in tree.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, dict):
+            yield from _leaves(value, path + "/")
+        else:
+            yield path, value
 
 
 def open_session(mode: str = "peer", connect: Sequence[str] | str = (), listen: Sequence[str] | str = (),

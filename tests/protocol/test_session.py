@@ -48,3 +48,18 @@ def test_pubsub_roundtrip_over_loopback():
         assert decode_action(msg) == (3, 5, 2, True, 9)
         sub.undeclare()
     assert isinstance(make_config(mode="client", connect=[loopback_endpoint(port)]), zenoh.Config)
+
+
+def test_site_config_file_is_the_base_of_every_session(tmp_path, monkeypatch):
+    import json as _json
+
+    from protocol.session import ENV_ZENOH_CONFIG, make_config
+
+    site = tmp_path / "zenoh.json5"
+    site.write_text('{ transport: { auth: { usrpwd: { user: "drone", password: "secret" } } } }')
+    monkeypatch.setenv(ENV_ZENOH_CONFIG, str(site))
+    cfg = make_config("client", connect=["tcp/127.0.0.1:7447"], lease_ms=2000)
+    assert _json.loads(cfg.get_json("transport/auth/usrpwd/user")) == "drone"
+    assert _json.loads(cfg.get_json("transport/link/tx/lease")) == 2000
+    assert _json.loads(cfg.get_json("mode")) == "client"
+    assert _json.loads(cfg.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
