@@ -80,7 +80,8 @@ def make_config(mode: str = "peer", connect: Sequence[str] | str = (), listen: S
             zcfg.insert_json5(path, json.dumps(value))
         return zcfg
     except Exception as err:  # zenoh.ZError on values Zenoh rejects
-        raise ProtocolError("bad_config", f"zenoh rejected the config{f' (with {base})' if base else ''}: {err}") from None
+        where = f" (with {base})" if base else ""
+        raise ProtocolError("bad_config", f"zenoh rejected the config{where}: {err}") from None
 
 
 def _leaves(tree: dict, prefix: str = ""):
