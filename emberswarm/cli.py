@@ -105,7 +105,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     elif args.what == "record":
         from .cli_recording import bench_record
 
-        print(json.dumps(bench_record()))
+        print(json.dumps(bench_record(messages=args.messages, zenoh=not args.no_zenoh)))
     elif args.what == "trainer":
         from trainer.bench import run_bench
 
@@ -171,6 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--drones", type=int, default=50)
     p.add_argument("--ticks", type=int, default=300)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--messages", type=int, default=100_000, help="record: small messages for the throughput run")
+    p.add_argument("--no-zenoh", action="store_true", help="record: skip the over-Zenoh runs")
     p.set_defaults(func=cmd_bench)
 
     from .cli_recording import add_recording_commands
