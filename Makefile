@@ -13,9 +13,9 @@ $(STAMP): pyproject.toml constraints.txt
 
 venv: $(STAMP)
 
-# The main job: a 50-drone mission on the 300x300 default scenario.
+# The main job: a 50-drone HG-MADQN mission, distributed over Zenoh on loopback (no router, no Docker).
 run: $(STAMP)
-	$(BIN)/emberswarm sim --algo heuristic --episodes 1 --ticks 600 --drones 50 --grid 300 --seed 0 --out runs/main/results.json --save-state runs/main/final.npz
+	$(BIN)/emberswarm run --algo hg --drones 50 --ticks 600 --grid 300 --seed 0 --drones-per-process 10 --out runs/main
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
