@@ -190,6 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from .cli_swarm import die_with_parent
+
+    die_with_parent()  # children of `emberswarm run` (recorder and viewer too) must not outlive it
     episodes = getattr(args, "episodes", None)
     if episodes is not None and episodes < 1:
         print(f"emberswarm: error: --episodes = {episodes} must be >= 1", file=sys.stderr)

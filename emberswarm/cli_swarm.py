@@ -18,7 +18,7 @@ SYNC_MODES = ("lockstep", "realtime")
 AGENT_ALGOS = ("heuristic", "levy", "rl", "hg")
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """Children of `emberswarm run` follow their parent: SIGTERM when it dies, even by SIGKILL."""
     ppid = os.environ.get("EMBERSWARM_PARENT_PID")
     if not ppid or not sys.platform.startswith("linux"):
@@ -77,7 +77,6 @@ def _sync_flags(p: argparse.ArgumentParser) -> None:
 def cmd_router(args) -> int:
     from protocol.session import open_session
 
-    _die_with_parent()
     stop = threading.Event()
     _on_stop(stop)
     listen = args.listen or ["tcp/0.0.0.0:7447"]
@@ -94,7 +93,6 @@ def cmd_world(args) -> int:
     from emberswarm.simulate import config_for_algo
     from world.server import WorldServer
 
-    _die_with_parent()
     if args.algo not in ALGOS:
         print(f"emberswarm world: unknown --algo {args.algo!r}", file=sys.stderr)
         return 2
@@ -118,7 +116,6 @@ def cmd_agent(args) -> int:
         os.environ.setdefault(k, "1")
     from agent.process import AgentProcess
 
-    _die_with_parent()
     if args.id is not None and args.count not in (None, 1):
         print("emberswarm agent: --id and --count exclude each other", file=sys.stderr)
         return 2
@@ -140,7 +137,6 @@ def cmd_trainer(args) -> int:
     from emberswarm import config as config_mod
     from trainer.server import TrainerServer
 
-    _die_with_parent()
     if args.threads:
         import torch
 
@@ -170,14 +166,15 @@ def bench_distributed(args) -> dict:
     from emberswarm.run import run_mission
 
     layouts = [int(v) for v in str(args.layouts).split(",") if v.strip()]
-    out: dict = {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "algo": args.algo, "layouts": []}
+    out: dict = {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "algo": args.algo,
+                 "record": bool(args.record), "layouts": []}
     for k in layouts:
         with tempfile.TemporaryDirectory(prefix="ember-bench-") as tmp:
             ns = argparse.Namespace(
                 config=args.config, drones=args.drones, ticks=args.ticks, grid=args.grid, seed=0, algo=args.algo,
                 train=False, drones_per_process=k, policy=None, out=tmp, mission="bench", sync="lockstep",
                 hz=10.0, deadline_ms=1000.0, start_timeout=300.0, stop_timeout=5.0, timeout=900.0, quiet=True,
-                bench=True)
+                bench=True, no_record=not args.record, view=False)
             t0 = time.perf_counter()
             rc = run_mission(ns)
             wall = time.perf_counter() - t0
@@ -219,6 +216,7 @@ def _patch_bench(sub) -> None:
     bench.add_argument("--layouts", default="1,25",
                        help="bench distributed: drones per process, comma separated (1 = one process per drone)")
     bench.add_argument("--algo", default="heuristic", choices=AGENT_ALGOS, help="bench distributed: policy")
+    bench.add_argument("--record", action="store_true", help="bench distributed: record to MCAP as `run` does")
     known = {a.dest for a in bench._actions}
     for flag, kw in (("--config", {}), ("--grid", {"type": int, "default": 300}),
                      ("--drones", {"type": int, "default": 50}), ("--ticks", {"type": int, "default": 300})):

@@ -37,3 +37,42 @@ def test_no_record_skips_the_file(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert not (tmp_path / "mission.mcap").exists()
     assert (tmp_path / "summary.json").exists()
+
+
+@pytest.mark.slow
+def test_children_of_a_sigkilled_run_stop_too(tmp_path):
+    """Even a supervisor killed with SIGKILL leaves nothing behind: every child follows its parent."""
+    import os
+    import signal
+    import time
+
+    cmd = [sys.executable, "-m", "emberswarm.cli", "run", "--algo", "heuristic", "--drones", "2", "--ticks", "100000",
+           "--grid", "40", "--sync", "realtime", "--hz", "5", "--out", str(tmp_path), "--quiet"]
+    run = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, process_group=0)
+    pids_file = tmp_path / "logs" / "pids.json"
+    pids: dict = {}
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and not {"world", "recorder", "agent-000", "agent-001"} <= set(pids):
+            time.sleep(0.3)
+            if pids_file.exists():
+                pids = json.loads(pids_file.read_text())
+        assert {"world", "recorder", "agent-000", "agent-001"} <= set(pids), pids
+        os.kill(run.pid, signal.SIGKILL)
+        run.wait(10)
+        deadline = time.monotonic() + 20
+        alive = dict(pids)
+        while alive and time.monotonic() < deadline:
+            for name, pid in list(alive.items()):
+                try:
+                    os.kill(pid, 0)
+                except ProcessLookupError:
+                    del alive[name]
+            time.sleep(0.2)
+        assert not alive, f"survived their parent: {alive}"
+    finally:
+        for pid in [run.pid, *pids.values()]:
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
