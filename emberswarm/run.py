@@ -249,8 +249,11 @@ def run_mission(args) -> int:
         os.replace(tmp, summary_path)
         d = results["distributed"]
         if not getattr(args, "bench", False):
-            print(json.dumps({"algo": results["algo"], "ticks": results["episodes"][0]["ticks"],
-                              "burned_total": results["episodes"][0]["burned_total"],
+            ep = results["episodes"][0]
+            print(json.dumps({"algo": results["algo"], "ticks": ep["ticks"],
+                              "burned_per_interval": ep["burned_per_interval"],
+                              "payload_per_interval": ep["payload_per_interval"], "success": ep["success"],
+                              "burned_total": ep["burned_total"],
                               "ticks_per_s": round(results["timing"]["ticks_per_s"], 2),
                               "missed_actions": d["missed_actions"], "rejected_total": d["rejected_total"],
                               "lost_drones": d["lost_drones"], "out": str(summary_path)}))
