@@ -75,8 +75,13 @@ class TrainerServer:
         if self.init_policy:
             from agent.qnetwork import NumpyQNetwork
 
-            arrays = NumpyQNetwork.load(self.init_policy).arrays()
-            dqn.online.load_state_dict({k: torch.from_numpy(v) for k, v in arrays.items()})
+            init = NumpyQNetwork.load(self.init_policy)
+            if list(init.hidden) != list(cfg.train.hidden):
+                # e.g. the shipped paper-size model under a scenario with a smaller train.hidden
+                self.log(f"not starting from {self.init_policy}: its hidden layers {init.hidden} are not "
+                         f"train.hidden = {cfg.train.hidden}; starting from fresh weights")
+                return dqn
+            dqn.online.load_state_dict({k: torch.from_numpy(v) for k, v in init.arrays().items()})
             dqn.sync_target()
             self.log(f"initial weights from {self.init_policy}")
         return dqn
