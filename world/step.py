@@ -58,15 +58,20 @@ def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False) -
     actions.validate(nd)
     cells_flat = s.cells.reshape(-1)
 
-    # 1. drops
-    sflat, svalid = window_index(s.x, s.y, dcfg.suppress_radius, n)
-    burning_near = (cells_flat[sflat] == fire.BURNING) & svalid
-    can_drop = actions.drop & s.alive & (s.payload > 0) & (s.cooldown == 0) & burning_near.any(axis=(1, 2))
-    put_out = np.unique(sflat[can_drop][burning_near[can_drop]])
-    cells_flat[put_out] = fire.BURNED
-    s.fuel_left.reshape(-1)[put_out] = 0
-    s.payload[can_drop] -= 1
-    s.cooldown[can_drop] = dcfg.cooldown_ticks
+    # 1. drops (windows only for the drones that may drop: most ticks none asks)
+    can_drop = actions.drop & s.alive & (s.payload > 0) & (s.cooldown == 0)
+    put_out = np.zeros(0, dtype=np.int64)
+    if can_drop.any():
+        who = np.flatnonzero(can_drop)
+        sflat, svalid = window_index(s.x[who], s.y[who], dcfg.suppress_radius, n)
+        burning_near = (cells_flat[sflat] == fire.BURNING) & svalid
+        in_range = burning_near.any(axis=(1, 2))
+        can_drop[who[~in_range]] = False
+        put_out = np.unique(sflat[in_range][burning_near[in_range]])
+        cells_flat[put_out] = fire.BURNED
+        s.fuel_left.reshape(-1)[put_out] = 0
+        s.payload[can_drop] -= 1
+        s.cooldown[can_drop] = dcfg.cooldown_ticks
 
     # 2. moves
     move = np.where(s.mode == MODE_RETURN, toward(s.x, s.y, dcfg.base_x, dcfg.base_y), actions.move)
