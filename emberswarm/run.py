@@ -281,7 +281,7 @@ def _wait_for_recorder(session, mission: str, sup: Supervisor, timeout: float) -
     """Block until a recorder's liveliness token is up (it is subscribed), or its process died."""
     from protocol import keys
 
-    pattern = keys.mission_prefix(mission) + "/alive/viewer/*"
+    pattern = keys.alive_viewers(mission)
     recorder = sup.children[-1]
     end = time.monotonic() + timeout
     while time.monotonic() < end and recorder.proc.poll() is None:

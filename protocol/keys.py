@@ -165,6 +165,11 @@ def alive_viewer(mission: str, viewer_id: int) -> str:
     return f"{mission_prefix(mission)}/alive/viewer/{check_id(viewer_id)}"
 
 
+def alive_viewers(mission: str) -> str:
+    """Wildcard of the liveliness tokens of recorders and viewers."""
+    return f"{mission_prefix(mission)}/alive/viewer/*"
+
+
 def alive_all(mission: str) -> str:
     return f"{mission_prefix(mission)}/alive/**"
 

@@ -57,6 +57,15 @@ def _header(data, head: struct.Struct, magic: bytes) -> tuple:
     return fields
 
 
+def _split(data: bytes, offset: int, sizes: tuple[int, ...]) -> list[memoryview]:
+    """Consecutive views of ``sizes`` bytes each, starting at ``offset`` (lengths checked by the caller)."""
+    buf, parts = memoryview(data), []
+    for size in sizes:
+        parts.append(buf[offset:offset + size])
+        offset += size
+    return parts
+
+
 def _exact_length(data, want: int) -> None:
     if len(data) < want:
         raise ProtocolError("truncated", f"{len(data)} bytes, layout needs {want}")
@@ -149,12 +158,7 @@ def decode_transitions(data: bytes | bytearray | memoryview) -> Transitions:
     adt = _ACTION_DTYPES[code]
     sizes = (b * OBS_DIM * 4, b * adt.itemsize, b * 4, b * OBS_DIM * 4, b)
     _exact_length(data, _TR_HEAD.size + sum(sizes))
-    buf = memoryview(data)
-    off = _TR_HEAD.size
-    parts = []
-    for size in sizes:
-        parts.append(buf[off:off + size])
-        off += size
+    parts = _split(data, _TR_HEAD.size, sizes)
     obs = np.frombuffer(parts[0], dtype=_LE_F4).reshape(b, OBS_DIM).astype(np.float32)
     action = np.frombuffer(parts[1], dtype=adt).astype(adt.newbyteorder("="))
     reward = np.frombuffer(parts[2], dtype=_LE_F4).astype(np.float32)
@@ -292,12 +296,7 @@ def decode_snapshot(data: bytes | bytearray | memoryview) -> Snapshot:
     cells = n * n
     sizes = (cells, 2 * cells, 2 * cells, (cells + 7) // 8, d, 4 * d)
     _exact_length(data, _SN_HEAD.size + sum(sizes))
-    buf = memoryview(data)
-    off = _SN_HEAD.size
-    parts = []
-    for size in sizes:
-        parts.append(buf[off:off + size])
-        off += size
+    parts = _split(data, _SN_HEAD.size, sizes)
     state = np.frombuffer(parts[0], dtype=np.uint8).reshape(n, n).copy()
     if int(state.max()) > MAX_STATE:
         raise ProtocolError("out_of_range", f"state codes above {MAX_STATE}")
