@@ -16,7 +16,7 @@ import numpy as np
 
 from protocol import constants as C
 from protocol.errors import ProtocolError
-from world.observation import RHO_QUANTUM
+from world.observation import quantise_rho
 
 FORMAT_VERSION = 1
 OBS_DIM = 54
@@ -243,11 +243,6 @@ class Snapshot:
     seen: np.ndarray
     drone_id: np.ndarray
     drone_xy: np.ndarray
-
-
-def quantise_rho(rho: np.ndarray) -> np.ndarray:
-    """float pheromone -> uint16 steps of RHO_QUANTUM (rounded, clipped to 0..65535)."""
-    return np.clip(np.rint(np.asarray(rho, dtype=np.float64) / RHO_QUANTUM), 0, 0xFFFF).astype(np.uint16)
 
 
 def encode_snapshot(s: Snapshot) -> bytes:

@@ -20,6 +20,11 @@ RHO_QUANTUM = 1.0 / 1000.0  # pheromone units per integer step on the wire (uint
 ENERGY_QUANTUM = 1.0 / 10000.0  # battery fraction per integer step (uint16)
 
 
+def quantise_rho(values: np.ndarray) -> np.ndarray:
+    """Pheromone -> uint16 steps of RHO_QUANTUM (rounded, clipped to 0..65535): the wire's form."""
+    return np.clip(np.rint(np.asarray(values) / RHO_QUANTUM), 0, np.iinfo(np.uint16).max).astype(np.uint16)
+
+
 @dataclass
 class Observations:
     """Observations of M drones (M = all drones in-process, 1 in a drone process)."""

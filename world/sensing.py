@@ -7,7 +7,7 @@ from functools import lru_cache
 import numpy as np
 
 from . import fire
-from .observation import ENERGY_QUANTUM, PATCH, RHO_QUANTUM, WINDOW, Observations
+from .observation import ENERGY_QUANTUM, PATCH, WINDOW, Observations, quantise_rho
 from .state import WorldState
 from .windows import gather, inner, window_index
 
@@ -15,22 +15,9 @@ SENSE_RADIUS = WINDOW // 2
 PATCH_RADIUS = PATCH // 2
 
 
-def other_drones_mask(x: np.ndarray, y: np.ndarray, alive: np.ndarray, radius: int) -> np.ndarray:
-    """(D, k, k) bool: other live drones within a square window around each drone."""
-    k = 2 * radius + 1
-    out = np.zeros((x.size, k, k), dtype=bool)
-    dx = x[None, :] - x[:, None]
-    dy = y[None, :] - y[:, None]
-    near = (np.abs(dx) <= radius) & (np.abs(dy) <= radius) & alive[None, :] & alive[:, None]
-    np.fill_diagonal(near, False)
-    i, j = np.nonzero(near)
-    out[i, dy[i, j] + radius, dx[i, j] + radius] = True
-    return out
-
-
 def drones_in_windows(state: WorldState, flat: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Like other_drones_mask, but read off an occupancy grid through already computed windows
-    (cheaper when the windows are needed anyway).  Drones hold distinct cells (occupancy)."""
+    """(M, k, k) bool: other live drones inside each window, read off an occupancy grid through the
+    windows already computed for sensing.  Drones hold distinct cells (occupancy)."""
     occupied = np.zeros(state.grid * state.grid, dtype=bool)
     occupied[(state.y * state.grid + state.x)[state.alive]] = True
     mask = occupied[flat] & valid
@@ -44,10 +31,6 @@ def detect_mask(radius: int) -> np.ndarray:
     """(7, 7) bool: the cells of the sensing window within the detection radius (Chebyshev)."""
     r = np.abs(np.arange(WINDOW) - SENSE_RADIUS)
     return np.maximum(r[:, None], r[None, :]) <= radius
-
-
-def quantise_rho(values: np.ndarray) -> np.ndarray:
-    return np.minimum(np.rint(values / RHO_QUANTUM), np.iinfo(np.uint16).max).astype(np.uint16)
 
 
 def observe(state: WorldState, drones: np.ndarray | None = None) -> Observations:
