@@ -11,8 +11,8 @@
 #   WITH_TORCH       1 installs the `train` extra (torch) for the trainer image; 0 (default) keeps agents small
 #   TORCH_INDEX_URL  extra index for torch, e.g. https://download.pytorch.org/whl/cpu (CPU-only wheels)
 #   PIP_INDEX_URL    another package index (mirror)
-# Wheels placed in deploy/wheels/ (`deploy/build.sh --download-wheels`) are used instead of an index:
-# pip then runs with --no-index. Every install uses `-c constraints.txt`.
+# Wheels placed in deploy/wheels/ (and deploy/wheels/train/ for torch; deploy/build.sh downloads them on
+# the host) are used instead of an index: pip then runs with --no-index. Every install uses `-c constraints.txt`.
 # Works with the classic builder (Docker 20.10, docker-compose 1.29) and with BuildKit.
 
 ARG BASE_IMAGE=python:3.11-slim
@@ -35,6 +35,7 @@ RUN set -eu; \
     eval "/opt/emberswarm/bin/pip install $SRC -c constraints.txt $DEPS"; \
     if [ "$WITH_TORCH" = "1" ]; then \
         TORCH=$(/opt/emberswarm/bin/python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(' '.join(repr(d) for d in p['optional-dependencies']['train']))"); \
+        if [ -d /src/wheels/train ]; then SRC="$SRC --find-links /src/wheels/train"; fi; \
         if [ -n "$TORCH_INDEX_URL" ]; then SRC="$SRC --extra-index-url $TORCH_INDEX_URL"; fi; \
         eval "/opt/emberswarm/bin/pip install $SRC -c constraints.txt $TORCH"; \
     fi

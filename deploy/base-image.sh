@@ -9,7 +9,8 @@
 # a mirror URL) and pipes the root file system as a tar stream into `docker import`. Nothing is pulled
 # from a registry. Users with a registry never need this: the Dockerfile defaults to python:3.11-slim.
 #
-# Needs: mmdebstrap (apt-get install mmdebstrap), docker, and root (or a working `unshare` mode).
+# Needs: mmdebstrap (installed here with apt-get when missing and run as root), docker, and root (or a
+# working `unshare` mode).
 # Environment: SOURCES, SUITE (bookworm), MODE (mmdebstrap --mode, default auto).
 set -eu
 
@@ -20,7 +21,15 @@ MODE="${MODE:-auto}"
 if [ ! -e "$SOURCES" ] && [ -e /etc/apt/sources.list ]; then
     SOURCES=/etc/apt/sources.list
 fi
-command -v mmdebstrap >/dev/null || { echo "base-image.sh: mmdebstrap is not installed (apt-get install mmdebstrap)" >&2; exit 2; }
+if ! command -v mmdebstrap >/dev/null; then
+    # A fresh host: install it from Debian's packages when we may (root + apt), else say what is missing.
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        echo "base-image.sh: installing mmdebstrap (apt-get)" >&2
+        apt-get update -q >&2 && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends mmdebstrap >&2
+    else
+        echo "base-image.sh: mmdebstrap is not installed (apt-get install mmdebstrap)" >&2; exit 2
+    fi
+fi
 command -v docker >/dev/null || { echo "base-image.sh: docker is not installed" >&2; exit 2; }
 
 echo "base-image.sh: building $TAG from $SUITE ($SOURCES)" >&2

@@ -5,34 +5,58 @@
 #   deploy/build.sh                  emberswarm:latest (router, world, agent, recorder, viewer; no torch)
 #   deploy/build.sh --train          emberswarm:train  (the same + torch, for the trainer)
 #   deploy/build.sh --if-changed     skip when the image exists and was built from the same files
-#   deploy/build.sh --download-wheels  first `pip download` every wheel into deploy/wheels (hosts whose
-#                                    containers cannot reach PyPI, e.g. behind a TLS-intercepting proxy;
-#                                    the host must be Linux x86_64 with Python 3.11, like the image)
+#   deploy/build.sh --download-wheels  download the wheels again even when deploy/wheels is current
+#   deploy/build.sh --no-wheels      skip the wheels: the build container installs from the index itself
+#
+# By default the host first `pip download`s every wheel the image needs (Linux x86_64, CPython 3.11,
+# whatever the host is) into deploy/wheels, and the image installs from there with --no-index. The host's
+# pip is the one that works here (its proxy and certificates); a build container often cannot reach the
+# index (no network, or a TLS-intercepting proxy whose CA only the host trusts). deploy/wheels/.stamp-*
+# records which constraints.txt + dependency list the wheels were downloaded for, so this runs once.
 #
 # Environment:
 #   BASE_IMAGE   base image; default: emberswarm/base:bookworm if it exists, else python:3.11-slim if it
 #                exists or can be pulled, else deploy/base-image.sh builds emberswarm/base:bookworm
 #   IMAGE        tag (default emberswarm:latest, or emberswarm:train with --train)
 #   TORCH_INDEX_URL, PIP_INDEX_URL   passed on as build args
-#   PIP          pip used by --download-wheels (default: .venv/bin/pip if present, else python3 -m pip)
+#   PIP          pip that downloads the wheels (default: .venv/bin/pip if present, else python3 -m pip)
 set -eu
 cd "$(dirname "$0")/.."
-TRAIN=0; IF_CHANGED=0; DOWNLOAD=0
+TRAIN=0; IF_CHANGED=0; DOWNLOAD=auto
 for a in "$@"; do
     case "$a" in
         --train) TRAIN=1 ;;
         --if-changed) IF_CHANGED=1 ;;
         --download-wheels) DOWNLOAD=1 ;;
-        -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
+        --no-wheels) DOWNLOAD=0 ;;
+        -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
         *) echo "build.sh: unknown option $a" >&2; exit 2 ;;
     esac
 done
 if [ "$TRAIN" = 1 ]; then IMAGE="${IMAGE:-emberswarm:train}"; else IMAGE="${IMAGE:-emberswarm:latest}"; fi
 
-if [ "$DOWNLOAD" = 1 ]; then
+# download_wheels DIR EXTRA...: the wheels of the project's dependencies (or of the named extras) into DIR.
+download_wheels() {
+    dir=$1; shift
+    deps=$(python3 -c "import sys, tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; d = [x for e in sys.argv[1:] for x in p['optional-dependencies'][e]] if sys.argv[1:] else p['dependencies']; print(' '.join(repr(x) for x in d))" "$@")
+    want=$( { cat constraints.txt; echo "$deps"; } | sha256sum | cut -c1-16)
+    if [ "$DOWNLOAD" = auto ] && [ "$(cat "$dir/.stamp" 2>/dev/null || true)" = "$want" ]; then return 0; fi
     if [ -z "${PIP:-}" ]; then if [ -x .venv/bin/pip ]; then PIP=.venv/bin/pip; else PIP="python3 -m pip"; fi; fi
-    DEPS=$(python3 -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; d = p['dependencies'] + (p['optional-dependencies']['train'] if $TRAIN else []); print(' '.join(repr(x) for x in d))")
-    eval "$PIP download -d deploy/wheels -c constraints.txt --only-binary=:all: $DEPS 'setuptools>=68' wheel"
+    echo "build.sh: downloading wheels into $dir ($PIP)" >&2
+    mkdir -p "$dir"
+    # The image's platform, not the host's: CPython 3.11 on glibc <= 2.36 (bookworm). pip matches each
+    # --platform exactly, so every manylinux level a wheel may carry is named.
+    platforms=""
+    for v in 36 35 34 33 32 31 30 29 28 27 26 25 24 23 22 21 20 19 18 17 12 5; do
+        platforms="$platforms --platform manylinux_2_${v}_x86_64"
+    done
+    eval "$PIP download -q -d $dir -c constraints.txt --only-binary=:all: $platforms \
+        --python-version 3.11 --implementation cp --abi cp311 $deps 'setuptools>=68' wheel" >&2
+    echo "$want" > "$dir/.stamp"
+}
+if [ "$DOWNLOAD" != 0 ]; then
+    download_wheels deploy/wheels
+    if [ "$TRAIN" = 1 ]; then download_wheels deploy/wheels/train train; fi
 fi
 
 if [ -z "${BASE_IMAGE:-}" ]; then
@@ -49,11 +73,16 @@ fi
 CTX=$(mktemp /tmp/emberswarm-ctx.XXXXXX.tar)
 trap 'rm -f "$CTX"' EXIT INT TERM
 FILES="pyproject.toml constraints.txt README.md emberswarm world agent trainer protocol scenarios deploy/Dockerfile deploy/healthcheck.sh"
-if ls deploy/wheels/*.whl >/dev/null 2>&1; then FILES="$FILES deploy/wheels"; fi
+EXCLUDE_TRAIN=""
+if [ "$DOWNLOAD" != 0 ] && ls deploy/wheels/*.whl >/dev/null 2>&1; then
+    FILES="$FILES deploy/wheels"
+    # torch's wheels (GBs) travel only to the trainer image's build.
+    if [ "$TRAIN" = 0 ]; then EXCLUDE_TRAIN="--exclude=deploy/wheels/train"; fi
+fi
 # Deterministic tar (sorted names, fixed owner and mtime): its hash says whether anything changed.
 # shellcheck disable=SC2086
 tar -cf "$CTX" --sort=name --mtime=@0 --owner=0 --group=0 --numeric-owner \
-    --exclude=__pycache__ --exclude='*.pyc' --exclude='*.egg-info' --exclude=protocol/_generated $FILES
+    $EXCLUDE_TRAIN --exclude=__pycache__ --exclude='*.pyc' --exclude='*.egg-info' --exclude=protocol/_generated $FILES
 BASE_ID=$(docker image inspect -f '{{.Id}}' "$BASE_IMAGE" 2>/dev/null || echo "$BASE_IMAGE")
 HASH=$( { sha256sum < "$CTX"; echo "$BASE_ID $TRAIN ${TORCH_INDEX_URL:-} ${PIP_INDEX_URL:-}"; } | sha256sum | cut -c1-16)
 

@@ -24,6 +24,8 @@ def _load_config(args: argparse.Namespace) -> config_mod.Config:
     }
     if getattr(args, "lam", None) is not None:
         overrides["train"] = {"fusion_lambda": args.lam}
+    if getattr(args, "link", None):
+        overrides["link"] = config_mod.parse_link_spec(args.link)
     return config_mod.load(getattr(args, "config", None), overrides)
 
 
@@ -60,6 +62,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
                       "burned_per_interval_mean": [round(v, 1) for v in s["burned_per_interval_mean"]],
                       "payload_per_interval_mean": [round(v, 1) for v in s["payload_per_interval_mean"]],
                       "success_rate": s["success_rate"], "ticks_per_s": round(results["timing"]["ticks_per_s"], 1),
+                      "map_mode": results["map_mode"],
+                      "link": {d: {k: v[k] for k in ("sent", "delivered", "dropped", "late")}
+                               for d, v in results["link"].items()},
                       "out": str(args.out)}))
     return 0
 
@@ -127,6 +132,9 @@ def _add_scenario_flags(p: argparse.ArgumentParser, defaults: bool = False) -> N
     p.add_argument("--drones", type=int, help="number of drones (drones.count)")
     p.add_argument("--grid", type=int, help="grid side (world.grid)")
     p.add_argument("--seed", type=int, help="base seed (world.seed)")
+    p.add_argument("--link", metavar="SPEC",
+                   help="link model and map mode, e.g. mode=gossip,loss=0.3,latency=5,up.loss=0.1 (the [link] "
+                        "section; see docs/COMMS.md)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -60,6 +60,9 @@ def _scenario(p: argparse.ArgumentParser) -> None:
     p.add_argument("--drones", type=int, help="number of drones (drones.count)")
     p.add_argument("--grid", type=int, help="grid side (world.grid)")
     p.add_argument("--seed", type=int, help="base seed (world.seed); the mission is episode 0 of it")
+    p.add_argument("--link", metavar="SPEC",
+                   help="link model and map mode, e.g. mode=gossip,loss=0.3,latency=5,up.loss=0.1 (the [link] "
+                        "section; see docs/COMMS.md)")
 
 
 def _sync_flags(p: argparse.ArgumentParser) -> None:

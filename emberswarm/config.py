@@ -198,6 +198,32 @@ class TrainConfig:
                          choices=("hg", "rl"))
 
 
+LINK_DIRECTIONS = ("up", "down", "peer")
+LINK_KEYS = ("loss", "latency", "jitter", "bandwidth", "range", "smoke")
+
+
+@dataclass
+class LinkConfig:
+    mode: str = param(
+        "shared", "pheromone map: shared (the paper: one world map over the link), local (each drone only its "
+        "own), gossip (drones merge what drones in range broadcast)", choices=("shared", "local", "gossip"))
+    loss: float = param(0.0, "probability that a map message is lost (every direction)", lo=0, hi=1)
+    latency: int = param(0, "ticks a map message travels (every direction)", lo=0, hi=10_000)
+    jitter: int = param(0, "latency varies uniformly by +-jitter ticks (never below 0)", lo=0, hi=10_000)
+    bandwidth: int = param(0, "map messages a drone may send per tick and direction; 0 = unlimited", lo=0,
+                           hi=1_000_000)
+    range: float = param(
+        0.0, "radio range in cells (to the base or a linked relay drone for up/down; between drones for "
+        "peer); 0 = unlimited", lo=0, hi=1e6)
+    smoke: float = param(0.0, "extra loss per burning cell on the line of sight", lo=0, hi=1)
+    gossip_hops: int = param(
+        1, "gossip: broadcasts a map report may make in all (1 = only by the drone that made it; 2 = its hearers "
+        "pass it on once)", lo=1, hi=250)
+    up: dict = param({}, "drone->world overrides of loss/latency/jitter/bandwidth/range/smoke ([link.up])")
+    down: dict = param({}, "world->drone overrides ([link.down])")
+    peer: dict = param({}, "drone->drone overrides ([link.peer])")
+
+
 @dataclass
 class Config:
     world: WorldConfig = field(default_factory=WorldConfig)
@@ -211,6 +237,7 @@ class Config:
     reward: RewardConfig = field(default_factory=RewardConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -319,12 +346,51 @@ def _check_cross(cfg: Config) -> None:
             raise ConfigError(f"vegetation.burn_ticks.{k} = {v!r} must be an integer >= 1")
     if sum(veg.mixed_weights.values()) <= 0:
         raise ConfigError("vegetation.mixed_weights must not all be zero")
+    _check_link(cfg.link)
     hidden = cfg.train.hidden
     if not hidden or not all(isinstance(h, int) and not isinstance(h, bool) and 1 <= h <= 65536 for h in hidden):
         raise ConfigError(f"train.hidden = {hidden!r} must be a non-empty list of integers in [1, 65536]")
     if cfg.train.eps_end > cfg.train.eps_start:
         raise ConfigError(f"train.eps_end = {cfg.train.eps_end} must not exceed train.eps_start = "
                           f"{cfg.train.eps_start}")
+
+
+def _check_link(link: LinkConfig) -> None:
+    fields = {f.name: f for f in dataclasses.fields(LinkConfig)}
+    for direction in LINK_DIRECTIONS:
+        overrides = getattr(link, direction)
+        for key, value in overrides.items():
+            full = f"link.{direction}.{key}"
+            if key not in LINK_KEYS:
+                raise ConfigError(f"unknown key {full!r}; known keys of [link.{direction}]: {list(LINK_KEYS)}")
+            default = getattr(link, key)
+            if not _type_ok(value, default):
+                raise ConfigError(f"{full} = {value!r} has type {type(value).__name__}; "
+                                  f"expected {type(default).__name__}")
+            _check_range(full, value, fields[key].metadata)
+            if isinstance(default, float):
+                overrides[key] = float(value)
+
+
+def parse_link_spec(spec: str) -> dict:
+    """``loss=0.3,latency=5,up.loss=0.1,mode=gossip`` (the CLI's --link) -> a [link] table."""
+    out: dict = {}
+    for item in filter(None, (part.strip() for part in spec.split(","))):
+        if "=" not in item:
+            raise ConfigError(f"--link entry {item!r} must be key=value (e.g. loss=0.3,latency=5)")
+        key, raw = (t.strip() for t in item.split("=", 1))
+        try:
+            value: Any = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw  # a bare word such as mode=gossip
+        direction, _, name = key.rpartition(".")
+        if direction:
+            if direction not in LINK_DIRECTIONS:
+                raise ConfigError(f"--link key {key!r}: direction must be one of {list(LINK_DIRECTIONS)}")
+            out.setdefault(direction, {})[name] = value
+        else:
+            out[name] = value
+    return out
 
 
 SECTIONS = {f.name: f.type for f in dataclasses.fields(Config)}
@@ -364,8 +430,13 @@ def load(path: str | Path | None = None, overrides: dict | None = None) -> Confi
             raise ConfigError(f"scenario file {str(p)!r} is not valid TOML: {err}") from None
     for section, values in (overrides or {}).items():
         for key, value in values.items():
-            if value is not None:
-                data.setdefault(section, {})[key] = value
+            if value is None:
+                continue
+            table = data.setdefault(section, {})
+            if isinstance(value, dict) and isinstance(table.get(key), dict):
+                table[key] = {**table[key], **value}  # e.g. --link up.loss=... keeps [link.up] latency
+            else:
+                table[key] = value
     return from_dict(data)
 
 

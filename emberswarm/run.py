@@ -110,7 +110,7 @@ class Supervisor:
 def _scenario_args(args) -> list[str]:
     out = []
     for flag, value in (("--config", args.config), ("--drones", args.drones), ("--ticks", args.ticks),
-                        ("--grid", args.grid), ("--seed", args.seed)):
+                        ("--grid", args.grid), ("--seed", args.seed), ("--link", getattr(args, "link", None))):
         if value is not None:
             out += [flag, str(value)]
     return out

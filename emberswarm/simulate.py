@@ -9,7 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from agent.policy import Policy
+from protocol.link import merge_stats
 from world.counter_rng import episode_seed
+from world.maps import MapLink
 from world.metrics import EpisodeMetrics, summarise
 from world.sensing import observe
 from world.state import WorldState, init_state
@@ -34,16 +36,20 @@ def run_episode(cfg: Config, policy: Policy, seed: int,
                 on_tick: Callable[[WorldState, StepEvents], None] | None = None) -> Episode:
     state = init_state(cfg, seed)
     metrics = EpisodeMetrics(cfg, state)
+    link = MapLink(cfg, seed, state.n_drones)
     policy.reset()
     start = time.perf_counter()
     for _ in range(cfg.world.ticks):
-        actions = policy.act(observe(state), seed)
-        state, events = step(state, actions, seed, inplace=True)
+        actions = policy.act(link.observe(observe(state)), seed)
+        state, events = step(state, actions, seed, inplace=True, map_reports=link.uplink)
+        link.after_step(state, events)
         metrics.update(events, state)
         if on_tick is not None:
             on_tick(state, events)
     elapsed = time.perf_counter() - start
-    return Episode(metrics.result(seed), state, cfg.world.ticks / max(elapsed, 1e-9))
+    record = metrics.result(seed)
+    record["link"] = link.finish()
+    return Episode(record, state, cfg.world.ticks / max(elapsed, 1e-9))
 
 
 def run(cfg: Config, algo: str, policy: Policy, episodes: int, base_seed: int,
@@ -63,6 +69,8 @@ def run(cfg: Config, algo: str, policy: Policy, episodes: int, base_seed: int,
         "algo": algo,
         "episodes": records,
         "summary": summarise(records) if records else {},
+        "map_mode": cfg.link.mode,
+        "link": merge_stats([r["link"] for r in records]),
         "timing": {"ticks_per_s": float(np.median(rates)) if rates else 0.0},
     }
     return results, final

@@ -146,6 +146,16 @@ def _v_fire(m, sysid: int) -> None:
         raise _bad("cell outside the largest grid")
 
 
+def _v_gossip(m, sysid: int) -> None:
+    _drone_source(sysid, "EMBER_MAP_GOSSIP")
+    if not C.DRONE_ID_MIN <= m.origin <= C.DRONE_ID_MAX:
+        raise _bad(f"gossip origin {m.origin} is not a drone id 1..250")
+    if m.burning >= _MASK_LIMIT:
+        raise _bad("mask uses bits above 48")
+    if m.x >= C.GRID_MAX or m.y >= C.GRID_MAX:
+        raise _bad("cell outside the largest grid")
+
+
 def _v_drop(m, sysid: int) -> None:
     _drone_source(sysid, "EMBER_PAYLOAD_DROP")
     if m.radius > 3:
@@ -190,6 +200,7 @@ VALIDATORS: dict[int, Callable] = {
     C.MSG_JOIN_REQUEST: _v_join_request,
     C.MSG_JOIN_REPLY: _v_join_reply,
     C.MSG_TICK: _v_tick,
+    C.MSG_MAP_GOSSIP: _v_gossip,
 }
 
 

@@ -119,5 +119,14 @@
       <field type="uint8_t" name="drones">Number of drones in the mission (count).</field>
       <field type="uint8_t" name="flags" enum="EMBER_TICK_FLAGS" display="bitmask">EMBER_TICK_FLAGS bits.</field>
     </message>
+    <message id="43008" name="EMBER_MAP_GOSSIP">
+      <description>Drone-to-drone gossip (link.mode = gossip): one drone's map report of one tick (its cell and the burning cells it detected, i.e. its pheromone deposits), broadcast to the drones in range and passed on by them up to link.gossip_hops times.</description>
+      <field type="uint32_t" name="tick">Tick the origin drone made the report.</field>
+      <field type="uint8_t" name="origin">Drone id (1..250) that made the report; the frame's system id is the drone that sent it.</field>
+      <field type="uint8_t" name="hops">Drones the report passed through before this frame (0 = the origin sends it).</field>
+      <field type="uint16_t" name="x">Origin drone cell x (0..grid-1).</field>
+      <field type="uint16_t" name="y">Origin drone cell y (0..grid-1).</field>
+      <field type="uint64_t" name="burning">7x7 mask of the burning cells it detected; bit row*7+col, row = dy+3, col = dx+3.</field>
+    </message>
   </messages>
 </mavlink>

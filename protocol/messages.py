@@ -85,6 +85,12 @@ def fire_detection_frame(enc: Encoder, tick: int, x: int, y: int, burning: int, 
     return enc.pack(M.MAVLink_ember_fire_detection_message(int(tick), int(x), int(y), int(burning), int(radius)))
 
 
+def map_gossip_frame(enc: Encoder, tick: int, origin: int, hops: int, x: int, y: int, burning: int) -> bytes:
+    """EMBER_MAP_GOSSIP: one drone's map report of one tick, as a drone passes it on (sysid = sender)."""
+    return enc.pack(M.MAVLink_ember_map_gossip_message(int(tick), int(origin), int(hops), int(x), int(y),
+                                                        int(burning)))
+
+
 def payload_drop_frame(enc: Encoder, tick: int, x: int, y: int, radius: int, payload_left: int,
                        extinguished: int) -> bytes:
     return enc.pack(M.MAVLink_ember_payload_drop_message(int(tick), int(x), int(y), int(radius),

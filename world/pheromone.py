@@ -89,3 +89,46 @@ def diffuse_evaporate(rho: np.ndarray, deposit: np.ndarray | tuple[np.ndarray, f
     result = np.zeros_like(rho)
     result[box] = out
     return result
+
+
+Box = tuple[int, int, int, int]  # y0, y1, x0, x1 (inclusive) holding every non-zero cell; y1 < y0 = empty
+EMPTY_BOX: Box = (1 << 30, -1, 1 << 30, -1)
+
+
+def diffuse_evaporate_inplace(rho: np.ndarray, cells: np.ndarray, amounts: np.ndarray, mu: float, evap: float,
+                              cap: float | None, box: Box) -> Box:
+    """Eq. 4 on ``rho`` in place, for fields whose non-zero cells the caller tracks in ``box`` (many small
+    fields, e.g. every drone's own map: no scan for non-zero cells).  The same arithmetic per cell as
+    :func:`diffuse_evaporate`; returns the box of the result."""
+    h, w = rho.shape
+    y0, y1, x0, x1 = box
+    if cells.size:
+        cy = cells // w
+        cx = cells - cy * w
+        y0, y1 = min(y0, int(cy.min())), max(y1, int(cy.max()))
+        x0, x1 = min(x0, int(cx.min())), max(x1, int(cx.max()))
+    if y1 < y0:
+        return box
+    y0, y1, x0, x1 = max(y0 - 1, 0), min(y1 + 1, h - 1), max(x0 - 1, 0), min(x1 + 1, w - 1)
+    dtype = rho.dtype.type
+    sub = rho[y0:y1 + 1, x0:x1 + 1]
+    out = box_sum(np.ascontiguousarray(sub))
+    out *= dtype(evap * mu / 8.0)
+    out += np.multiply(sub, dtype(evap * (1.0 - mu - mu / 8.0)))
+    if cells.size:
+        local = (cy - y0) * out.shape[1] + (cx - x0)
+        np.add.at(out.reshape(-1), local, np.asarray(amounts, dtype=rho.dtype) * dtype(evap))
+    if cap is not None and out.max() > cap:
+        np.copyto(out, dtype(cap), where=out > cap)
+    sub[...] = out
+    return y0, y1, x0, x1
+
+
+def grow_box(box: Box, cells: np.ndarray, width: int) -> Box:
+    """``box`` grown to hold the flat ``cells`` of a field ``width`` wide."""
+    if cells.size == 0:
+        return box
+    cy = cells // width
+    cx = cells - cy * width
+    y0, y1, x0, x1 = box
+    return min(y0, int(cy.min())), max(y1, int(cy.max())), min(x0, int(cx.min())), max(x1, int(cx.max()))

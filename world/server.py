@@ -35,11 +35,13 @@ from protocol import constants as C
 from protocol import keys, messages, payloads
 from protocol.codec import Decoder, Encoder
 from protocol.errors import ProtocolError
+from protocol.link import merge_stats
 from protocol.observation_codec import decode_action, encode_observations
 from protocol.session import open_session
 from protocol.signing import SigningKey
 from world.actions import MODE_LOST, MODE_SEARCH, STAY, Actions
 from world.counter_rng import episode_seed
+from world.maps import MapLink
 from world.metrics import EpisodeMetrics, summarise
 from world.sensing import observe
 from world.state import WorldState, base_cells, init_state
@@ -116,6 +118,7 @@ class WorldServer:
         self.enc_world = Encoder(C.SYSID_WORLD, C.COMP_SERVICE, signing_key=self.signing_key)
         self.enc_vehicle = {i: Encoder(i, C.COMP_VEHICLE, signing_key=self.signing_key) for i in range(1, self.n + 1)}
         self.state: WorldState | None = None
+        self.link: MapLink | None = None
 
     # ------------------------------------------------------------------ callbacks (Zenoh threads)
     def _reject(self, reason: str) -> None:
@@ -313,6 +316,9 @@ class WorldServer:
         cfg = self.cfg
         state = self.state = init_state(cfg, self.seed)
         metrics = EpisodeMetrics(cfg, state)
+        # The map link (world.maps): the same seeded model as `emberswarm sim`, applied here, where the map
+        # messages cross this adapter: reports in from the drones, patches out in their observations.
+        link = self.link = MapLink(cfg, self.seed, self.n, signed=self.signing_key is not None)
         block = zenoh.CongestionControl.BLOCK
         kwargs = {} if self.lease_ms is None else {"lease_ms": self.lease_ms}
         session = open_session(self.mode, self.connect, self.listen, **kwargs)
@@ -349,7 +355,7 @@ class WorldServer:
                     self.expected = set(live)
                     self.actions = {}
                 if live:
-                    obs = observe(state, np.asarray(live, dtype=np.int64) - 1)
+                    obs = link.observe(observe(state, np.asarray(live, dtype=np.int64) - 1))
                     frames = encode_observations(obs, self.enc_vehicle)
                     for d, fr in zip(live, frames, strict=True):
                         self._put(down[d], fr)
@@ -380,7 +386,8 @@ class WorldServer:
                     if state.alive[d - 1]:
                         actions.move[d - 1] = move if move <= STAY else STAY
                         actions.drop[d - 1] = drop
-                state, events = step(state, actions, self.seed, inplace=True)
+                state, events = step(state, actions, self.seed, inplace=True, map_reports=link.uplink)
+                link.after_step(state, events)
                 self.state = state
                 metrics.update(events, state)
                 drops_total += events.drops
@@ -423,6 +430,7 @@ class WorldServer:
 
     def _results(self, metrics: EpisodeMetrics, state: WorldState, tick_times: list[float], elapsed: float) -> dict:
         record = metrics.result(self.seed)
+        record["link"] = self.link.finish()
         ticks = max(len(tick_times), 1)
         rejected = Counter(self.decoder.rejected)
         rejected.update(self.stats.rejected)
@@ -432,6 +440,8 @@ class WorldServer:
             "algo": self.algo,
             "episodes": [record],
             "summary": summarise([record]),
+            "map_mode": self.cfg.link.mode,
+            "link": merge_stats([record["link"]]),
             "timing": {"ticks_per_s": len(tick_times) / max(elapsed, 1e-9),
                        "tick_ms_p50": float(np.percentile(tick_times, 50) * 1000) if tick_times else 0.0,
                        "tick_ms_p99": float(np.percentile(tick_times, 99) * 1000) if tick_times else 0.0},

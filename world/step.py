@@ -18,6 +18,7 @@ same rng give the same result.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,7 @@ from . import fire
 from .actions import MODE_RETURN, MODE_SEARCH, MODE_SUPPRESS, Actions
 from .drones import resolve_moves, toward, update_modes
 from .pheromone import diffuse_evaporate
+from .reports import Reports, report_deposits
 from .reward import reward as reward_fn
 from .sensing import SENSE_RADIUS, detect_mask, drones_in_windows
 from .state import WorldState
@@ -48,9 +50,13 @@ class StepEvents:
     off_grid: np.ndarray  # (D,) bool: move refused at the boundary
     serviced: np.ndarray  # (D,) bool: refuelled and reloaded at the base
     fire_deposits: np.ndarray  # flat indices of the cells that received a fire deposit (one per detection)
+    reports: Reports  # this tick's map reports of the live drones (what each drone deposited)
 
 
-def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False) -> tuple[WorldState, StepEvents]:
+def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False,
+         map_reports: Callable[[WorldState, Reports], Reports] | None = None) -> tuple[WorldState, StepEvents]:
+    """One tick.  ``map_reports`` (the link, world.maps) turns this tick's map reports into those that
+    reach the world's map now (some lost, some late ones from earlier ticks); None = a perfect link."""
     s = state if inplace else state.copy()
     cfg = s.static.cfg
     dcfg, pcfg = cfg.drones, cfg.pheromone
@@ -100,6 +106,10 @@ def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False) -
     fire_cells = flat[burning_seen]
     cr = pcfg.cov_deposit_radius
     cov_cells = inner(flat, cr)[inner(valid, cr)]
+    live = np.flatnonzero(s.alive)
+    reports = Reports(np.full(live.size, s.tick, dtype=np.int64), live, s.x[live], s.y[live], burning_seen[live])
+    if map_reports is not None:
+        fire_cells, _, cov_cells, _ = report_deposits(map_reports(s, reports), n, cr)
 
     # 5. fields (Eq. 4)
     s.rho_fire = diffuse_evaporate(s.rho_fire, (fire_cells, pcfg.fire_deposit), pcfg.mu_fire, pcfg.evap_fire,
@@ -123,6 +133,6 @@ def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False) -
         tick=s.tick, ignited=int(ignited.size), extinguished=int(put_out.size), drops=int(can_drop.sum()),
         burning=int(np.count_nonzero(cells_flat == fire.BURNING)), newly_seen=int(fresh_cells.size),
         dropped=can_drop, detected=detected, blocked=blocked, off_grid=off_grid, serviced=serviced,
-        fire_deposits=fire_cells)
+        fire_deposits=fire_cells, reports=reports)
     s.tick += 1
     return s, events

@@ -1,0 +1,315 @@
+"""Whose pheromone map a drone reads: the three map modes over the link model (protocol.link).
+
+- ``shared`` (the paper): the world owns one map.  Each tick every drone's map report goes *up*; the
+  world adds the reports that arrive (late ones when they arrive) to its map.  The world sends every
+  drone its 5x5 patches *down*; a drone whose patch did not arrive reads its own map, which holds its own
+  deposits (Eq. 4 applied to them) and the last patches that did arrive, written over it.
+- ``local``: no messages; each drone's map holds only its own deposits.
+- ``gossip``: no central map; each drone broadcasts its reports to the drones in range (*peer*), which
+  add them to their own maps and pass them on, up to ``link.gossip_hops`` transmissions in all.  A report
+  heard ``a`` ticks after it was made adds its deposits times ``evap ** a`` (the evaporation it missed;
+  the diffusion it missed is not replayed).
+
+The world's own map (``state.rho_*``) is what policies read only in ``shared`` mode; in ``local`` and
+``gossip`` it still receives every deposit, as the reference of what a perfect shared map would hold.
+With a perfect link, ``shared`` reads exactly the world's map, so results equal those without a link bit
+for bit.  Everything here is deterministic (counter-based draws, protocol.link); no I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from emberswarm.config import Config
+from protocol.link import (
+    DIRECTIONS,
+    LinkStats,
+    base_links,
+    direction_params,
+    draw,
+    frame_bytes,
+    link_points,
+    smoke_on_line,
+)
+
+from . import fire
+from .observation import Observations, quantise_rho
+from .pheromone import EMPTY_BOX, diffuse_evaporate_inplace, grow_box
+from .reports import Reports, report_deposits
+from .sensing import PATCH_RADIUS
+from .state import WorldState
+from .step import StepEvents
+from .windows import gather, window_index
+
+
+@dataclass
+class _Patches:
+    """Down messages in flight: the world map's patches, as sent."""
+
+    sent: int  # tick the patches were sent
+    arrive: np.ndarray  # (M,) tick of arrival
+    drone: np.ndarray  # (M,) receiver index
+    cells: np.ndarray  # (M, 5, 5) flat cells
+    valid: np.ndarray  # (M, 5, 5) in the grid
+    fire: np.ndarray  # (M, 5, 5) float32 values
+    cov: np.ndarray
+
+
+class MapLink:
+    """The pheromone maps of one episode's drones and the link that feeds them."""
+
+    def __init__(self, cfg: Config, seed: int, n_drones: int, signed: bool = False) -> None:
+        self.cfg, self.seed, self.n = cfg, int(seed), int(n_drones)
+        self.mode = cfg.link.mode
+        self.params = {d: direction_params(cfg.link, d) for d in DIRECTIONS}
+        self.stats = {d: LinkStats(drones=self.n) for d in DIRECTIONS}
+        self.bytes = {d: frame_bytes(d, signed) for d in DIRECTIONS}
+        self.grid = cfg.world.grid
+        # A perfect down link delivers the world's patch every tick: the drone's own map is never read.
+        self.own_maps = self.mode != "shared" or not self.params["down"].ideal
+        shape = (self.grid, self.grid)
+        self.view_fire = [np.zeros(shape, dtype=np.float32) for _ in range(self.n)] if self.own_maps else []
+        self.view_cov = [np.zeros(shape, dtype=np.float32) for _ in range(self.n)] if self.own_maps else []
+        self.box_fire = [EMPTY_BOX] * self.n  # where each own map can be non-zero
+        self.box_cov = [EMPTY_BOX] * self.n
+        self.up_queue: list[tuple[int, Reports]] = []
+        self.down_queue: list[_Patches] = []
+        if self.mode == "gossip":
+            self._init_gossip()
+
+    # ------------------------------------------------------------------ what the policies read
+    def observe(self, obs: Observations) -> Observations:
+        """``obs`` with the rho patches read from each drone's own map (unchanged when those are the
+        world's patches: shared mode over a perfect down link)."""
+        if not self.own_maps or len(obs) == 0:
+            return obs
+        flat, valid = window_index(obs.x, obs.y, PATCH_RADIUS, self.grid)
+        fire_p = np.empty(flat.shape, dtype=np.float32)
+        cov_p = np.empty(flat.shape, dtype=np.float32)
+        for k, d in enumerate((obs.drone_id - 1).tolist()):
+            fire_p[k] = gather(self.view_fire[d], flat[k], valid[k], 0.0)
+            cov_p[k] = gather(self.view_cov[d], flat[k], valid[k], 0.0)
+        obs.rho_fire, obs.rho_cov = quantise_rho(fire_p), quantise_rho(cov_p)
+        return obs
+
+    # ------------------------------------------------------------------ up: reports to the world map
+    def uplink(self, state: WorldState, reports: Reports) -> Reports:
+        """The reports that reach the world's map this tick (the ``map_reports`` hook of world.step)."""
+        if self.mode != "shared":
+            return reports  # the reference map gets everything; nothing travels
+        p, st, t = self.params["up"], self.stats["up"], state.tick
+        d = self.cfg.drones
+        sender = reports.drone
+        linked = np.ones(len(reports), dtype=bool)
+        smoke = np.zeros(len(reports), dtype=np.int64)
+        if p.range > 0 or p.smoke > 0:
+            parent = base_links(state.x, state.y, state.alive, d.base_x, d.base_y, p.range)[sender]
+            linked = parent != -2
+            if p.smoke > 0:
+                lx, ly = link_points(parent, state.x, state.y, d.base_x, d.base_y)
+                smoke = smoke_on_line(state.cells, reports.x, reports.y, lx, ly, fire.BURNING)
+        ok, delay = draw(p, self.seed, "up", t, sender + 1, 0, 0, smoke)
+        ok &= linked
+        st.sent += len(reports)
+        st.out_of_range += int((~linked).sum())
+        st.dropped += int((~ok).sum())
+        st.bytes += int(linked.sum()) * self.bytes["up"]
+        now = ok & (delay == 0)
+        for late in np.unique(delay[ok & (delay > 0)]).tolist():
+            self.up_queue.append((t + late, reports.rows(np.flatnonzero(ok & (delay == late)))))
+        arrived = [r for when, r in self.up_queue if when == t]
+        self.up_queue = [(when, r) for when, r in self.up_queue if when != t]
+        st.delivered += int(now.sum()) + sum(len(r) for r in arrived)
+        st.late += sum(len(r) for r in arrived)
+        st.add_delays(np.concatenate([np.zeros(int(now.sum()), dtype=np.int64)]
+                                     + [t - r.tick for r in arrived]))
+        delivered = reports.rows(np.flatnonzero(now))
+        return Reports.concat([delivered, *arrived]) if arrived else delivered
+
+    # ------------------------------------------------------------------ after the world's step
+    def after_step(self, state: WorldState, events: StepEvents) -> None:
+        """Advance the drones' maps by one tick: own deposits, gossip, and the world's patches (down)."""
+        t = events.tick
+        for s in self.stats.values():
+            s.ticks += 1
+        heard = self._gossip(state, events.reports, t) if self.mode == "gossip" else None
+        if self.own_maps:
+            self._advance_views(events.reports, heard, t)
+        if self.mode == "shared" and self.own_maps:
+            self._downlink(state, t)
+
+    def finish(self) -> dict:
+        """The ``link`` object of results.json: per direction sent/delivered/dropped/late/bytes."""
+        self.stats["up"].in_flight = sum(len(r) for _, r in self.up_queue)
+        self.stats["down"].in_flight = sum(int(q.drone.size) for q in self.down_queue)
+        if self.mode == "gossip":
+            self.stats["peer"].in_flight = int(self.flight_arrive.size)
+        return {d: self.stats[d].to_dict() for d in DIRECTIONS}
+
+    def _advance_views(self, own: Reports, heard: tuple[Reports, np.ndarray] | None, t: int) -> None:
+        pc = self.cfg.pheromone
+        cr = pc.cov_deposit_radius
+        fc, frow, cc, crow = report_deposits(own, self.grid, cr)
+        f_owner, c_owner = own.drone[frow], own.drone[crow]
+        f_amt = np.full(fc.size, pc.fire_deposit, dtype=np.float32)
+        c_amt = np.full(cc.size, pc.cov_deposit, dtype=np.float32)
+        if heard is not None and len(heard[0]):
+            reports, receiver = heard
+            age = (t - reports.tick).astype(np.float64)
+            hf, hfrow, hc, hcrow = report_deposits(reports, self.grid, cr)
+            fc, cc = np.concatenate([fc, hf]), np.concatenate([cc, hc])
+            f_owner, c_owner = np.concatenate([f_owner, receiver[hfrow]]), np.concatenate([c_owner, receiver[hcrow]])
+            f_amt = np.concatenate([f_amt, (pc.fire_deposit * pc.evap_fire ** age[hfrow]).astype(np.float32)])
+            c_amt = np.concatenate([c_amt, (pc.cov_deposit * pc.evap_cov ** age[hcrow]).astype(np.float32)])
+        f_split = _split_by_owner(f_owner, self.n)
+        c_split = _split_by_owner(c_owner, self.n)
+        for d in range(self.n):
+            fi, ci = f_split[d], c_split[d]
+            self.box_fire[d] = diffuse_evaporate_inplace(self.view_fire[d], fc[fi], f_amt[fi], pc.mu_fire,
+                                                         pc.evap_fire, pc.cap, self.box_fire[d])
+            self.box_cov[d] = diffuse_evaporate_inplace(self.view_cov[d], cc[ci], c_amt[ci], pc.mu_cov,
+                                                        pc.evap_cov, pc.cap, self.box_cov[d])
+
+    # ------------------------------------------------------------------ down: the world's patches
+    def _downlink(self, state: WorldState, t: int) -> None:
+        p, st = self.params["down"], self.stats["down"]
+        d = self.cfg.drones
+        live = np.flatnonzero(state.alive)
+        linked = np.ones(live.size, dtype=bool)
+        smoke = np.zeros(live.size, dtype=np.int64)
+        if p.range > 0 or p.smoke > 0:
+            parent = base_links(state.x, state.y, state.alive, d.base_x, d.base_y, p.range)[live]
+            linked = parent != -2
+            if p.smoke > 0:
+                lx, ly = link_points(parent, state.x, state.y, d.base_x, d.base_y)
+                smoke = smoke_on_line(state.cells, state.x[live], state.y[live], lx, ly, fire.BURNING)
+        ok, delay = draw(p, self.seed, "down", t, 0, live + 1, 0, smoke)
+        ok &= linked
+        st.sent += int(live.size)
+        st.out_of_range += int((~linked).sum())
+        st.dropped += int((~ok).sum())
+        st.bytes += int(linked.sum()) * self.bytes["down"]
+        who = live[ok]
+        flat, valid = window_index(state.x[who], state.y[who], PATCH_RADIUS, self.grid)
+        self.down_queue.append(_Patches(t, t + delay[ok], who, flat, valid, state.rho_fire.reshape(-1)[flat],
+                                        state.rho_cov.reshape(-1)[flat]))
+        kept = []
+        for q in self.down_queue:
+            due = q.arrive == t
+            for k in np.flatnonzero(due).tolist():
+                v, d = q.valid[k], int(q.drone[k])
+                cells = q.cells[k][v]
+                self.view_fire[d].reshape(-1)[cells] = q.fire[k][v]
+                self.view_cov[d].reshape(-1)[cells] = q.cov[k][v]
+                self.box_fire[d] = grow_box(self.box_fire[d], cells, self.grid)
+                self.box_cov[d] = grow_box(self.box_cov[d], cells, self.grid)
+            st.delivered += int(due.sum())
+            st.add_delays(np.full(int(due.sum()), t - q.sent, dtype=np.int64))
+            if t > q.sent:
+                st.late += int(due.sum())
+            rest = ~due
+            if rest.any():
+                kept.append(_Patches(q.sent, q.arrive[rest], q.drone[rest], q.cells[rest], q.valid[rest],
+                                     q.fire[rest], q.cov[rest]))
+        self.down_queue = kept
+
+    # ------------------------------------------------------------------ peer: gossip between drones
+    def _init_gossip(self) -> None:
+        p = self.params["peer"]
+        hops = self.cfg.link.gossip_hops
+        # A report travels at most `hops` transmissions of at most latency + jitter ticks each, plus the
+        # tick each relay holds it: older reports can no longer arrive, so a ring of H ticks holds them all.
+        self.horizon = hops * (p.latency + p.jitter + 1) + 1
+        h, n = self.horizon, self.n
+        self.ring_tick = np.full(h, -1, dtype=np.int64)
+        self.ring_x = np.zeros((h, n), dtype=np.int64)
+        self.ring_y = np.zeros((h, n), dtype=np.int64)
+        self.ring_burning = np.zeros((h, n, 7, 7), dtype=bool)
+        self.known = np.zeros((n, h * n), dtype=bool)  # drone -> report slot (ring row * n + origin)
+        z = np.zeros(0, dtype=np.int64)
+        self.fresh_holder, self.fresh_slot, self.fresh_hops = z, z, z  # to pass on next tick
+        self.flight_arrive, self.flight_to, self.flight_slot, self.flight_hops, self.flight_tick = z, z, z, z, z
+        self.flight_sent = z
+
+    def _gossip(self, state: WorldState, own: Reports, t: int) -> tuple[Reports, np.ndarray]:
+        """Send this tick's broadcasts, receive what arrives now; returns the reports each drone learned
+        (and who learned them), for its map."""
+        p, st, n, h = self.params["peer"], self.stats["peer"], self.n, self.horizon
+        row = t % h
+        self.ring_tick[row] = t
+        self.known[:, row * n:(row + 1) * n] = False
+        self.ring_x[row, own.drone], self.ring_y[row, own.drone] = own.x, own.y
+        self.ring_burning[row, own.drone] = own.burning
+        own_slot = row * n + own.drone
+        self.known[own.drone, own_slot] = True
+
+        # What each live drone broadcasts: its own report first, then what it learned last tick.
+        holder = np.concatenate([own.drone, self.fresh_holder])
+        slot = np.concatenate([own_slot, self.fresh_slot])
+        hops = np.concatenate([np.zeros(len(own), dtype=np.int64), self.fresh_hops])
+        keep = state.alive[holder]
+        holder, slot, hops = holder[keep], slot[keep], hops[keep]
+        order = np.argsort(holder, kind="stable")
+        holder, slot, hops = holder[order], slot[order], hops[order]
+        first = np.searchsorted(holder, holder, side="left")
+        rank = np.arange(holder.size) - first
+        within = rank < p.bandwidth if p.bandwidth > 0 else np.ones(holder.size, dtype=bool)
+
+        # Every broadcast reaches each live drone in range: one message per (report, receiver).
+        x, y = state.x.astype(np.float64), state.y.astype(np.float64)
+        in_range = state.alive[:, None] & state.alive[None, :] & ~np.eye(n, dtype=bool)
+        if p.range > 0:
+            in_range &= (x[:, None] - x[None, :]) ** 2 + (y[:, None] - y[None, :]) ** 2 <= p.range**2
+        msg, to = np.nonzero(in_range[holder])
+        frm = holder[msg]
+        sent_ok = within[msg]
+        st.sent += int(msg.size)
+        st.over_bandwidth += int((~sent_ok).sum())
+        st.bytes += int(sent_ok.sum()) * self.bytes["peer"]
+        smoke = 0
+        if p.smoke > 0 and msg.size:
+            smoke = smoke_on_line(state.cells, x[frm], y[frm], x[to], y[to], fire.BURNING)
+        origin_tick = self.ring_tick[slot[msg] // n]
+        serial = origin_tick * 256 + slot[msg] % n
+        ok, delay = draw(p, self.seed, "peer", t, frm + 1, to + 1, serial, smoke)
+        ok &= sent_ok
+        st.dropped += int((~ok).sum())
+        self.flight_arrive = np.concatenate([self.flight_arrive, t + delay[ok]])
+        self.flight_to = np.concatenate([self.flight_to, to[ok]])
+        self.flight_slot = np.concatenate([self.flight_slot, slot[msg][ok]])
+        self.flight_hops = np.concatenate([self.flight_hops, hops[msg][ok] + 1])
+        self.flight_tick = np.concatenate([self.flight_tick, origin_tick[ok]])
+        self.flight_sent = np.concatenate([self.flight_sent, np.full(int(ok.sum()), t, dtype=np.int64)])
+
+        # Receive what arrives now (delay 0: this tick's broadcasts).
+        due = self.flight_arrive == t
+        a_to, a_slot, a_hops, a_tick = (v[due] for v in (self.flight_to, self.flight_slot, self.flight_hops,
+                                                         self.flight_tick))
+        waited = t - self.flight_sent[due]
+        st.delivered += int(due.sum())
+        st.late += int((waited > 0).sum())
+        st.add_delays(waited)
+        self.flight_arrive, self.flight_to, self.flight_slot, self.flight_hops, self.flight_tick, self.flight_sent = (
+            v[~due] for v in (self.flight_arrive, self.flight_to, self.flight_slot, self.flight_hops,
+                              self.flight_tick, self.flight_sent))
+        current = self.ring_tick[a_slot // n] == a_tick  # the ring still holds that report
+        new = current & ~self.known[a_to, a_slot]
+        key = a_to[new] * (h * n) + a_slot[new]
+        _, first_idx = np.unique(key, return_index=True)
+        idx = np.flatnonzero(new)[first_idx]
+        learner, lslot, lhops = a_to[idx], a_slot[idx], a_hops[idx]
+        self.known[learner, lslot] = True
+        relay = lhops < self.cfg.link.gossip_hops
+        self.fresh_holder, self.fresh_slot, self.fresh_hops = learner[relay], lslot[relay], lhops[relay]
+        r, o = lslot // n, lslot % n
+        learned = Reports(self.ring_tick[r], o, self.ring_x[r, o], self.ring_y[r, o], self.ring_burning[r, o])
+        return learned, learner
+
+
+def _split_by_owner(owner: np.ndarray, n: int) -> list[np.ndarray]:
+    """Indices of ``owner`` grouped by owner 0..n-1 (each group keeps its order)."""
+    order = np.argsort(owner, kind="stable")
+    bounds = np.searchsorted(owner[order], np.arange(n + 1))
+    return [order[bounds[d]:bounds[d + 1]] for d in range(n)]
