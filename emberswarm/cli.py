@@ -85,11 +85,29 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _csv(text: str, kind: type, flag: str) -> list:
+    try:
+        return [kind(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(f"{flag} {text!r} must be a comma-separated list of {kind.__name__} values") from None
+
+
 def cmd_experiment(args: argparse.Namespace) -> int:
+    cfg = _load_config(args)
+    if args.which == "comms":
+        from .experiment_comms import run_comms
+
+        summary = run_comms(
+            cfg, args.out, algos=_csv(args.algos, str, "--algos"), modes=_csv(args.modes, str, "--modes"),
+            losses=_csv(args.loss, float, "--loss"), latencies=_csv(args.latency, int, "--latency"),
+            episodes=args.episodes or 10, base_seed=cfg.world.seed, policy_path=args.policy, workers=args.workers,
+            progress=not args.quiet, command=["emberswarm", *sys.argv[1:]])
+        print(json.dumps({"out": str(args.out), "cells": len(summary["cells"]),
+                          "wall_s": round(summary["timing"]["wall_s"], 1)}))
+        return 0
     from .experiment import run_paper
 
-    cfg = _load_config(args)
-    summary = run_paper(cfg, args.out, args.episodes, cfg.world.seed, policy_path=args.policy,
+    summary = run_paper(cfg, args.out, args.episodes or 20, cfg.world.seed, policy_path=args.policy,
                         workers=args.workers, progress=not args.quiet)
     print(json.dumps({"out": str(args.out), "arms": {a: v["summary"]["success_rate"]
                                                       for a, v in summary["arms"].items()}}))
@@ -162,9 +180,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("experiment", help="the paper's evaluation protocol with figures")
-    p.add_argument("which", choices=("paper",))
-    p.add_argument("--episodes", type=int, default=20)
+    p = sub.add_parser("experiment", help="paper: the paper's evaluation protocol; comms: the link study")
+    p.add_argument("which", choices=("paper", "comms"))
+    p.add_argument("--episodes", type=int, help="episodes per arm / cell (default: paper 20, comms 10)")
+    p.add_argument("--algos", default="heuristic,hg", help="comms: algorithms (heuristic, levy, rl, hg)")
+    p.add_argument("--modes", default="shared,gossip,local", help="comms: map modes")
+    p.add_argument("--loss", default="0,0.2,0.5,0.8", help="comms: loss probabilities (link.loss)")
+    p.add_argument("--latency", default="0,10", help="comms: latencies in ticks (link.latency)")
     _add_scenario_flags(p)
     p.add_argument("--policy", help="policy.safetensors for rl/hg (default: the shipped model)")
     p.add_argument("--workers", type=int, help="parallel processes (default: all cores)")

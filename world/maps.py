@@ -139,6 +139,13 @@ class MapLink:
             self._advance_views(events.reports, heard, t)
         if self.mode == "shared" and self.own_maps:
             self._downlink(state, t)
+        elif self.mode == "shared":  # a perfect down link: every patch arrives at once (read from the world map)
+            live = int(state.alive.sum())
+            st = self.stats["down"]
+            st.sent += live
+            st.delivered += live
+            st.bytes += live * self.bytes["down"]
+            st.add_delays(np.zeros(live, dtype=np.int64))
 
     def finish(self) -> dict:
         """The ``link`` object of results.json: per direction sent/delivered/dropped/late/bytes."""

@@ -1,0 +1,212 @@
+"""`emberswarm experiment comms`: what happens when the shared pheromone map is not perfect.
+
+Every (algorithm, map mode, loss, latency) cell runs the same episodes (episode k uses
+episode_seed(seed, k) in every cell: common random numbers), in-process, with the link model of
+protocol.link.  ``--loss`` and ``--latency`` set ``link.loss`` / ``link.latency`` (every direction);
+other link keys come from the scenario or ``--link``.  ``local`` sends no map messages, so it runs once
+per algorithm and stands for every loss and latency.  Writes DIR/summary.json and the figures.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from agent.factory import make_policy
+from protocol.link import DIRECTIONS, merge_stats
+from world.counter_rng import episode_seed
+
+from .config import Config, ConfigError
+from .simulate import run_episode
+
+MODES = ("shared", "gossip", "local")
+LABELS = {"heuristic": "Heuristic", "levy": "Lévy", "rl": "RL", "hg": "HG-MADQN"}
+MODE_STYLE = {"shared": ("tab:blue", "o", "-"), "gossip": ("tab:green", "s", "--"), "local": ("tab:red", "^", ":")}
+
+
+@dataclass(frozen=True)
+class Cell:
+    algo: str
+    mode: str
+    loss: float
+    latency: int
+
+
+def _run(args: tuple[Config, str | None, int, Cell, int]) -> tuple[Cell, int, dict, float]:
+    cfg, policy_path, base_seed, cell, k = args
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    cfg = cfg.replace(link={"mode": cell.mode, "loss": cell.loss, "latency": cell.latency})
+    policy = make_policy(cell.algo, cfg, policy_path=policy_path)
+    t0 = time.perf_counter()
+    record = run_episode(cfg, policy, episode_seed(base_seed, k)).record
+    return cell, k, record, time.perf_counter() - t0
+
+
+def plan(algos: list[str], modes: list[str], losses: list[float], latencies: list[int]) -> list[Cell]:
+    cells = []
+    for algo in algos:
+        for mode in modes:
+            if mode == "local":
+                cells.append(Cell(algo, mode, 0.0, 0))
+            else:
+                cells += [Cell(algo, mode, loss, lat) for lat in latencies for loss in losses]
+    return cells
+
+
+def check_args(algos: list[str], modes: list[str], losses: list[float], latencies: list[int]) -> None:
+    for a in algos:
+        if a not in LABELS:
+            raise ConfigError(f"--algos: {a!r} is not one of {sorted(LABELS)}")
+    for m in modes:
+        if m not in MODES:
+            raise ConfigError(f"--modes: {m!r} is not one of {list(MODES)}")
+    for v in losses:
+        if not 0 <= v <= 1:
+            raise ConfigError(f"--loss: {v} is out of range; allowed [0, 1]")
+    for v in latencies:
+        if v < 0:
+            raise ConfigError(f"--latency: {v} must be >= 0 ticks")
+
+
+def run_comms(cfg: Config, out: str | Path, *, algos: list[str], modes: list[str], losses: list[float],
+              latencies: list[int], episodes: int, base_seed: int, policy_path: str | None = None,
+              workers: int | None = None, progress: bool = True, command: list[str] | None = None) -> dict:
+    check_args(algos, modes, losses, latencies)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cells = plan(algos, modes, losses, latencies)
+    # The slow cells (own maps for every drone) first, so the pool does not end on one long job.
+    order = sorted(((c, k) for c in cells for k in range(episodes)),
+                   key=lambda ck: (ck[0].mode == "shared" and ck[0].loss == 0 and ck[0].latency == 0, ck[1]))
+    tasks = [(cfg, policy_path, base_seed, c, k) for c, k in order]
+    results: dict[Cell, dict[int, dict]] = {c: {} for c in cells}
+    seconds: dict[Cell, float] = {c: 0.0 for c in cells}
+    workers = max(1, workers or os.cpu_count() or 1)
+    bar = tqdm(total=len(tasks), desc="experiment comms", unit="episode", file=sys.stderr, disable=not progress)
+    t0 = time.perf_counter()
+
+    def take(cell: Cell, k: int, record: dict, dt: float) -> None:
+        results[cell][k] = record
+        seconds[cell] += dt
+        bar.set_postfix_str(f"{cell.algo} {cell.mode} loss={cell.loss:g} lat={cell.latency}", refresh=False)
+        bar.update(1)
+
+    if workers > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for fut in as_completed([pool.submit(_run, t) for t in tasks]):
+                take(*fut.result())
+    else:
+        for t in tasks:
+            take(*_run(t))
+    bar.close()
+    summary = {
+        "command": command, "config": cfg.to_dict(), "seed": base_seed, "episodes": episodes,
+        "algos": algos, "modes": modes, "loss": losses, "latency": latencies,
+        "policy": str(policy_path or "default"),
+        "cells": [_cell_summary(c, [results[c][k] for k in range(episodes)], seconds[c], cfg) for c in cells],
+        "timing": {"wall_s": time.perf_counter() - t0, "workers": workers},
+    }
+    tmp = out / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=1))
+    os.replace(tmp, out / "summary.json")
+    plot(summary, out)
+    return summary
+
+
+def _cell_summary(cell: Cell, records: list[dict], seconds: float, cfg: Config) -> dict:
+    burned = np.array([r["burned_total"] for r in records], dtype=np.float64)
+    link = merge_stats([r["link"] for r in records])
+    per = cfg.world.ticks * max(cfg.drones.count, 1) * len(records)
+    return {
+        **asdict(cell), "independent_of_link": cell.mode == "local",
+        "burned_mean": float(burned.mean()), "burned_std": float(burned.std(ddof=1)) if burned.size > 1 else 0.0,
+        "burned_sem": float(burned.std(ddof=1) / np.sqrt(burned.size)) if burned.size > 1 else 0.0,
+        "success_rate": float(np.mean([r["success"] for r in records])),
+        "seen_final_mean": float(np.mean([r["seen_fraction"][-1] for r in records])),
+        "messages_per_drone_tick": sum(link[d]["sent"] for d in DIRECTIONS) / per,
+        "bytes_per_drone_tick": sum(link[d]["bytes"] for d in DIRECTIONS) / per,
+        "link": link,
+        "episodes": [{"seed": r["seed"], "burned_total": r["burned_total"], "success": r["success"]}
+                     for r in records],
+        "seconds_per_episode": seconds / max(len(records), 1),
+    }
+
+
+# ------------------------------------------------------------------------------------------- figures
+
+
+def _series(summary: dict, algo: str, mode: str, x: str, fixed: dict) -> list[dict]:
+    """The cells of one line of a figure, sorted by ``x``; local (link-independent) spans every x."""
+    cells = [c for c in summary["cells"] if c["algo"] == algo and c["mode"] == mode]
+    if mode == "local" and cells:
+        return [{**cells[0], x: v} for v in summary[x]]
+    cells = [c for c in cells if all(c[k] == v for k, v in fixed.items())]
+    return sorted(cells, key=lambda c: c[x])
+
+
+def plot(summary: dict, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    algos, modes = summary["algos"], summary["modes"]
+    lat0 = min(summary["latency"])
+    loss0 = min(summary["loss"])
+    n = summary["episodes"]
+
+    def panel(fname: str, x: str, y: str, fixed: dict, xlabel: str, ylabel: str, title: str) -> None:
+        fig, axes = plt.subplots(1, len(algos), figsize=(5.2 * len(algos), 4), sharey=True, squeeze=False)
+        for ax, algo in zip(axes[0], algos, strict=True):
+            for mode in modes:
+                pts = _series(summary, algo, mode, x, fixed)
+                if not pts:
+                    continue
+                color, marker, ls = MODE_STYLE[mode]
+                xs, ys = [p[x] for p in pts], [p[y] for p in pts]
+                err = [p["burned_sem"] for p in pts] if y == "burned_mean" else None
+                ax.errorbar(xs, ys, yerr=err, color=color, marker=marker, ls=ls, capsize=3, label=mode)
+            ax.set_title(LABELS.get(algo, algo))
+            ax.set_xlabel(xlabel)
+            ax.grid(alpha=0.3)
+        axes[0][0].set_ylabel(ylabel)
+        axes[0][-1].legend(title="map mode")
+        fig.suptitle(title)
+        fig.tight_layout()
+        fig.savefig(out / fname, dpi=120)
+        plt.close(fig)
+
+    panel("burned_vs_loss.png", "loss", "burned_mean", {"latency": lat0}, "message loss probability",
+          "burned cells (mean ± s.e.m.)", f"Burned cells vs loss (latency {lat0}, {n} episodes per point)")
+    panel("success_vs_loss.png", "loss", "success_rate", {"latency": lat0}, "message loss probability",
+          "success rate", f"Success (< 5 % burned) vs loss (latency {lat0}, {n} episodes per point)")
+    panel("burned_vs_latency.png", "latency", "burned_mean", {"loss": loss0}, "latency (ticks)",
+          "burned cells (mean ± s.e.m.)", f"Burned cells vs latency (loss {loss0:g})")
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    width = 0.8 / max(len(algos), 1)
+    for j, algo in enumerate(algos):
+        for metric, ax in zip(("messages_per_drone_tick", "bytes_per_drone_tick"), axes, strict=True):
+            vals = []
+            for mode in modes:
+                pts = [c for c in summary["cells"] if c["algo"] == algo and c["mode"] == mode
+                       and c["loss"] == loss0 and c["latency"] == lat0]
+                vals.append(pts[0][metric] if pts else 0.0)
+            ax.bar(np.arange(len(modes)) + j * width, vals, width, label=LABELS.get(algo, algo))
+    for ax, label in zip(axes, ("map messages per drone per tick", "map bytes per drone per tick"), strict=True):
+        ax.set_xticks(np.arange(len(modes)) + width * (len(algos) - 1) / 2, modes)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, axis="y")
+    axes[1].legend()
+    fig.suptitle(f"Traffic of each map mode (loss {loss0:g}, latency {lat0}; all directions)")
+    fig.tight_layout()
+    fig.savefig(out / "traffic.png", dpi=120)
+    plt.close(fig)
