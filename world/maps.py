@@ -57,6 +57,56 @@ class _Patches:
     cov: np.ndarray
 
 
+class OwnMaps:
+    """Every drone's own copy of the two pheromone fields (its memory), advanced by Eq. 4.
+
+    Used by the in-process MapLink for all drones and by a drone process for its own drones (gossip over
+    Zenoh), so both compute a drone's map the same way.  Rows are local indices 0..n-1.
+    """
+
+    def __init__(self, cfg: Config, n: int) -> None:
+        self.cfg, self.n, self.grid = cfg, int(n), cfg.world.grid
+        shape = (self.grid, self.grid)
+        self.fire = [np.zeros(shape, dtype=np.float32) for _ in range(self.n)]
+        self.cov = [np.zeros(shape, dtype=np.float32) for _ in range(self.n)]
+        self.box_fire = [EMPTY_BOX] * self.n  # where each map can be non-zero
+        self.box_cov = [EMPTY_BOX] * self.n
+
+    def step(self, reports: Reports, owner: np.ndarray, age: np.ndarray) -> None:
+        """One tick of Eq. 4 on every map; report i adds its deposits to map ``owner[i]``, times
+        ``evap ** age[i]`` (age 0: the full deposit)."""
+        pc = self.cfg.pheromone
+        fc, frow, cc, crow = report_deposits(reports, self.grid, pc.cov_deposit_radius)
+        age = np.asarray(age, dtype=np.float64)
+        f_amt = (pc.fire_deposit * pc.evap_fire ** age[frow]).astype(np.float32)
+        c_amt = (pc.cov_deposit * pc.evap_cov ** age[crow]).astype(np.float32)
+        f_split, c_split = _split_by_owner(owner[frow], self.n), _split_by_owner(owner[crow], self.n)
+        for d in range(self.n):
+            fi, ci = f_split[d], c_split[d]
+            self.box_fire[d] = diffuse_evaporate_inplace(self.fire[d], fc[fi], f_amt[fi], pc.mu_fire,
+                                                         pc.evap_fire, pc.cap, self.box_fire[d])
+            self.box_cov[d] = diffuse_evaporate_inplace(self.cov[d], cc[ci], c_amt[ci], pc.mu_cov,
+                                                        pc.evap_cov, pc.cap, self.box_cov[d])
+
+    def overwrite(self, d: int, cells: np.ndarray, fire: np.ndarray, cov: np.ndarray) -> None:
+        """Map ``d`` takes these values on these flat cells (patches of the world's map that arrived)."""
+        self.fire[d].reshape(-1)[cells] = fire
+        self.cov[d].reshape(-1)[cells] = cov
+        self.box_fire[d] = grow_box(self.box_fire[d], cells, self.grid)
+        self.box_cov[d] = grow_box(self.box_cov[d], cells, self.grid)
+
+    def read(self, obs: Observations, rows: np.ndarray) -> Observations:
+        """``obs`` with its rho patches read from maps ``rows`` (one per observation row)."""
+        flat, valid = window_index(obs.x, obs.y, PATCH_RADIUS, self.grid)
+        fire_p = np.empty(flat.shape, dtype=np.float32)
+        cov_p = np.empty(flat.shape, dtype=np.float32)
+        for k, d in enumerate(np.asarray(rows).tolist()):
+            fire_p[k] = gather(self.fire[d], flat[k], valid[k], 0.0)
+            cov_p[k] = gather(self.cov[d], flat[k], valid[k], 0.0)
+        obs.rho_fire, obs.rho_cov = quantise_rho(fire_p), quantise_rho(cov_p)
+        return obs
+
+
 class MapLink:
     """The pheromone maps of one episode's drones and the link that feeds them."""
 
@@ -69,11 +119,7 @@ class MapLink:
         self.grid = cfg.world.grid
         # A perfect down link delivers the world's patch every tick: the drone's own map is never read.
         self.own_maps = self.mode != "shared" or not self.params["down"].ideal
-        shape = (self.grid, self.grid)
-        self.view_fire = [np.zeros(shape, dtype=np.float32) for _ in range(self.n)] if self.own_maps else []
-        self.view_cov = [np.zeros(shape, dtype=np.float32) for _ in range(self.n)] if self.own_maps else []
-        self.box_fire = [EMPTY_BOX] * self.n  # where each own map can be non-zero
-        self.box_cov = [EMPTY_BOX] * self.n
+        self.maps = OwnMaps(cfg, self.n) if self.own_maps else None
         self.up_queue: list[tuple[int, Reports]] = []
         self.down_queue: list[_Patches] = []
         if self.mode == "gossip":
@@ -85,14 +131,7 @@ class MapLink:
         world's patches: shared mode over a perfect down link)."""
         if not self.own_maps or len(obs) == 0:
             return obs
-        flat, valid = window_index(obs.x, obs.y, PATCH_RADIUS, self.grid)
-        fire_p = np.empty(flat.shape, dtype=np.float32)
-        cov_p = np.empty(flat.shape, dtype=np.float32)
-        for k, d in enumerate((obs.drone_id - 1).tolist()):
-            fire_p[k] = gather(self.view_fire[d], flat[k], valid[k], 0.0)
-            cov_p[k] = gather(self.view_cov[d], flat[k], valid[k], 0.0)
-        obs.rho_fire, obs.rho_cov = quantise_rho(fire_p), quantise_rho(cov_p)
-        return obs
+        return self.maps.read(obs, obs.drone_id - 1)
 
     # ------------------------------------------------------------------ up: reports to the world map
     def uplink(self, state: WorldState, reports: Reports) -> Reports:
@@ -156,28 +195,12 @@ class MapLink:
         return {d: self.stats[d].to_dict() for d in DIRECTIONS}
 
     def _advance_views(self, own: Reports, heard: tuple[Reports, np.ndarray] | None, t: int) -> None:
-        pc = self.cfg.pheromone
-        cr = pc.cov_deposit_radius
-        fc, frow, cc, crow = report_deposits(own, self.grid, cr)
-        f_owner, c_owner = own.drone[frow], own.drone[crow]
-        f_amt = np.full(fc.size, pc.fire_deposit, dtype=np.float32)
-        c_amt = np.full(cc.size, pc.cov_deposit, dtype=np.float32)
-        if heard is not None and len(heard[0]):
-            reports, receiver = heard
-            age = (t - reports.tick).astype(np.float64)
-            hf, hfrow, hc, hcrow = report_deposits(reports, self.grid, cr)
-            fc, cc = np.concatenate([fc, hf]), np.concatenate([cc, hc])
-            f_owner, c_owner = np.concatenate([f_owner, receiver[hfrow]]), np.concatenate([c_owner, receiver[hcrow]])
-            f_amt = np.concatenate([f_amt, (pc.fire_deposit * pc.evap_fire ** age[hfrow]).astype(np.float32)])
-            c_amt = np.concatenate([c_amt, (pc.cov_deposit * pc.evap_cov ** age[hcrow]).astype(np.float32)])
-        f_split = _split_by_owner(f_owner, self.n)
-        c_split = _split_by_owner(c_owner, self.n)
-        for d in range(self.n):
-            fi, ci = f_split[d], c_split[d]
-            self.box_fire[d] = diffuse_evaporate_inplace(self.view_fire[d], fc[fi], f_amt[fi], pc.mu_fire,
-                                                         pc.evap_fire, pc.cap, self.box_fire[d])
-            self.box_cov[d] = diffuse_evaporate_inplace(self.view_cov[d], cc[ci], c_amt[ci], pc.mu_cov,
-                                                        pc.evap_cov, pc.cap, self.box_cov[d])
+        if heard is None or not len(heard[0]):
+            self.maps.step(own, own.drone, np.zeros(len(own)))
+            return
+        reports, receiver = heard
+        self.maps.step(Reports.concat([own, reports]), np.concatenate([own.drone, receiver]),
+                       np.concatenate([np.zeros(len(own)), t - reports.tick]))
 
     # ------------------------------------------------------------------ down: the world's patches
     def _downlink(self, state: WorldState, t: int) -> None:
@@ -206,12 +229,8 @@ class MapLink:
         for q in self.down_queue:
             due = q.arrive == t
             for k in np.flatnonzero(due).tolist():
-                v, d = q.valid[k], int(q.drone[k])
-                cells = q.cells[k][v]
-                self.view_fire[d].reshape(-1)[cells] = q.fire[k][v]
-                self.view_cov[d].reshape(-1)[cells] = q.cov[k][v]
-                self.box_fire[d] = grow_box(self.box_fire[d], cells, self.grid)
-                self.box_cov[d] = grow_box(self.box_cov[d], cells, self.grid)
+                v = q.valid[k]
+                self.maps.overwrite(int(q.drone[k]), q.cells[k][v], q.fire[k][v], q.cov[k][v])
             st.delivered += int(due.sum())
             st.add_delays(np.full(int(due.sum()), t - q.sent, dtype=np.int64))
             if t > q.sent:

@@ -87,11 +87,12 @@ def test_a_perfect_link_reproduces_the_ideal_results_bit_for_bit(link):
 
 def test_with_loss_1_in_shared_mode_no_deposit_reaches_the_world_map():
     cfg = _cfg("up.loss=1")
-    state, link, _ = _loop(cfg, 3, make_policy("heuristic", cfg, None), 80)
+    state, link, history = _loop(cfg, 3, make_policy("heuristic", cfg, None), 80)
     assert not state.rho_fire.any() and not state.rho_cov.any()
     stats = link.finish()["up"]
     assert stats["delivered"] == 0 and stats["dropped"] == stats["sent"] == 80 * 12
-    assert all(v.any() for v in link.view_cov)  # each drone still knows its own deposits
+    assert not any(obs.rho_cov.any() or obs.rho_fire.any() for obs, _ in history)  # they read the empty map
+    assert any(events.reports.burning.any() for _, events in history)  # though fire was reported
 
 
 @pytest.mark.parametrize("latency", [1, 4])
@@ -129,8 +130,8 @@ def test_in_local_mode_a_drone_reads_only_its_own_deposits():
             _, _, cov, _ = report_deposits(events.reports.rows(rows), cfg.world.grid, pc.cov_deposit_radius)
             own = diffuse_evaporate(own, (cov, pc.cov_deposit), pc.mu_cov, pc.evap_cov, pc.cap)
         # Equal up to float rounding (Eq. 4 over another bounding box leaves ~1e-18 crumbs elsewhere).
-        np.testing.assert_allclose(link.view_cov[d], own, rtol=1e-6, atol=1e-12)
-        assert np.array_equal(link.view_cov[d] > 1e-12, own > 1e-12)
+        np.testing.assert_allclose(link.maps.cov[d], own, rtol=1e-6, atol=1e-12)
+        assert np.array_equal(link.maps.cov[d] > 1e-12, own > 1e-12)
         assert (state.rho_cov > own + 1e-6).any()  # the others' pheromone exists, the drone never sees it
     assert all(s["sent"] == 0 for s in link.finish().values())  # nothing travels
 
@@ -139,7 +140,7 @@ LINE = [(10, 30), (20, 30), (30, 30)]  # A - B - C: range 12 joins neighbours, n
 
 
 def _a_in_view_of(link, drone):
-    return link.view_cov[drone][30, 10] > 0  # A's cell, far (for a few ticks of diffusion) from B and C
+    return link.maps.cov[drone][30, 10] > 0  # A's cell, far (for a few ticks of diffusion) from B and C
 
 
 @pytest.mark.parametrize(("hops", "dead", "reaches"), [(2, (), True), (1, (), False), (5, (1,), False)])
@@ -167,8 +168,8 @@ def test_gossip_over_a_perfect_radio_gives_every_drone_the_shared_map():
     cfg = _cfg("mode=gossip")
     state, link, _ = _loop(cfg, 4, make_policy("heuristic", cfg, None), 60)
     for d in (0, 7):
-        np.testing.assert_allclose(link.view_cov[d], state.rho_cov, rtol=1e-5, atol=1e-7)
-        np.testing.assert_allclose(link.view_fire[d], state.rho_fire, rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(link.maps.cov[d], state.rho_cov, rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(link.maps.fire[d], state.rho_fire, rtol=1e-5, atol=1e-7)
 
 
 def test_range_limited_uplink_counts_out_of_range_and_balances():
