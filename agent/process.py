@@ -41,11 +41,15 @@ from protocol.signing import SigningKey
 from world.actions import MODE_RETURN
 from world.observation import Observations, rl_features
 
+from .gossip import Batch, GossipPeer, Report
+
 JOIN_STATUS = {0: "OK", 1: "FULL", 2: "BAD_VERSION", 3: "ID_TAKEN", 4: "BAD_ROLE"}
 
 
 # How long a drone without a policy file waits for a trainer to appear (it may still be importing torch).
 TRAINER_WAIT_S = 60.0
+# How long a drone waits for the other drones' gossip of a tick (link.mode = gossip) before it goes on.
+GOSSIP_WAIT_S = 0.5
 
 
 @dataclass
@@ -55,6 +59,7 @@ class Drone:
     decoder: Decoder
     pub: object = None
     sub: object = None
+    peer_pub: object = None
     token: object = None
     last_tick: int = -1
     prev: tuple | None = None  # (tick, features, move, acting) of the last action
@@ -90,7 +95,12 @@ class AgentProcess:
         # Mission secret from EMBERSWARM_SIGNING_KEY / _FILE; None leaves MAVLink signing off.
         self.signing_key = SigningKey.from_env()
         self.tick_decoder = Decoder(signing_key=self.signing_key)
+        self.peer_decoder = Decoder(signing_key=self.signing_key)
         self.drones: list[Drone] = []
+        self.gossip: GossipPeer | None = None
+        self.gossip_cv = threading.Condition()
+        self.batches: dict[int, dict[int, Batch]] = {}  # send tick -> sender -> batch (link.mode = gossip)
+        self.live_drones = 0  # live drones of the last tick (EMBER_TICK)
         self.policy = None
         self.cfg = None
         self.stats = {"ticks": 0, "actions": 0, "transitions_sent": 0, "policy_swaps": 0, "rejected": {},
@@ -113,13 +123,46 @@ class AgentProcess:
     def _on_tick(self, sample) -> None:
         msg = self.tick_decoder.try_decode(sample.payload.to_bytes(), expected_sysid=C.SYSID_WORLD,
                                            allowed={C.MSG_TICK})
-        if msg is not None and msg.flags & 1:
+        if msg is None:
+            return
+        self.live_drones = int(msg.drones)
+        if msg.flags & 1:
             self.ended.set()
             self.inbox.put(None)
+            with self.gossip_cv:
+                self.gossip_cv.notify_all()
 
     def _on_policy(self, sample) -> None:
         with self.policy_lock:
             self.new_policy = sample.payload.to_bytes()
+
+    def _on_peer(self, sample) -> None:
+        """A gossip batch of another drone: checked (keys, MAVLink, signing) and kept for its tick."""
+        try:
+            sender = keys.parse(str(sample.key_expr)).id
+            frames, over = payloads.decode_gossip_batch(sample.payload.to_bytes())
+        except ProtocolError as err:
+            self._count_rejected(err.reason)
+            return
+        if self.gossip is None or sender in self.gossip.row or not frames:
+            return
+        reports = []
+        for f in frames:
+            msg = self.peer_decoder.try_decode(f, expected_sysid=sender, expected_compid=C.COMP_AGENT,
+                                               allowed={C.MSG_MAP_GOSSIP})
+            if msg is None:
+                return  # counted by the decoder
+            reports.append(Report(int(msg.origin), int(msg.tick), int(msg.hops), int(msg.x), int(msg.y),
+                                  int(msg.burning)))
+        if reports[0].origin != sender or reports[0].hops != 0:
+            self._count_rejected("bad_gossip")
+            return
+        with self.gossip_cv:
+            self.batches.setdefault(reports[0].tick, {})[sender] = Batch(sender, reports, over)
+            self.gossip_cv.notify_all()
+
+    def _count_rejected(self, reason: str) -> None:
+        self.stats["rejected"][reason] = self.stats["rejected"].get(reason, 0) + 1
 
     def _down_cb(self, drone_id: int):
         def cb(sample) -> None:
@@ -267,7 +310,7 @@ class AgentProcess:
 
     def _leave(self) -> None:
         for d in self.drones:
-            for h in (d.sub, d.token, d.pub):
+            for h in (d.sub, d.token, d.pub, d.peer_pub):
                 if h is not None:
                     try:
                         h.undeclare()
@@ -302,10 +345,25 @@ class AgentProcess:
             d.pub = session.declare_publisher(keys.drone_up(self.mission, i), congestion_control=block)
             self.drones.append(d)
         by_id = {d.id: d for d in self.drones}
+        peer_sub = None
+        self.gossip = None
+        with self.gossip_cv:
+            self.batches = {}
+        if cfg.link.mode == "gossip":
+            self.gossip = GossipPeer(cfg, seed, ids, int(conf["drones"]), signed=self.signing_key is not None)
+            if cfg.link.peer.get("smoke", cfg.link.smoke) > 0:
+                self.log("peer smoke is applied in-process only: drones do not know the fire grid")
+            for d in self.drones:
+                d.peer_pub = session.declare_publisher(keys.drone_peer(self.mission, d.id), congestion_control=block)
+            peer_sub = session.declare_subscriber(keys.drones_peer(self.mission), self._on_peer)
         for d in self.drones:
             d.pub.put(messages.heartbeat_frame(d.enc))
         self.log(f"flying drones {ids} with {algo} (mission {self.mission!r}, seed {seed})")
-        self._fly(by_id, seed)
+        try:
+            self._fly(by_id, seed)
+        finally:
+            if peer_sub is not None:
+                peer_sub.undeclare()
 
     def _fly(self, by_id: dict[int, Drone], seed: int) -> None:
         pending: dict[int, dict[int, Observations]] = {}
@@ -351,6 +409,8 @@ class AgentProcess:
         self._maybe_swap()
         ids = sorted(group)
         obs = Observations.concat([group[i] for i in ids]) if len(ids) > 1 else group[ids[0]]
+        if self.gossip is not None:
+            obs = self._gossip(obs, by_id)
         actions = self.policy.act(obs, seed)
         version = int(getattr(self.policy, "policy_version", 0))
         for row, i in enumerate(ids):
@@ -373,6 +433,30 @@ class AgentProcess:
         else:
             for i in ids:
                 by_id[i].prev = None
+
+    def _gossip(self, obs: Observations, by_id: dict[int, Drone]) -> Observations:
+        """Broadcast our drones' reports of the last tick, take everyone's, and read our own maps."""
+        g, s = self.gossip, obs.tick - 1
+        if s >= 0:
+            for b in g.outgoing(obs):
+                d = by_id[b.sender]
+                frames = [messages.map_gossip_frame(d.enc, r.tick, r.origin, r.hops, r.x, r.y, r.burning)
+                          for r in b.reports]
+                d.peer_pub.put(payloads.encode_gossip_batch(frames, b.over_bandwidth))
+                g.receive(b)  # our own drones hear each other without the network
+            deadline = time.monotonic() + GOSSIP_WAIT_S
+            with self.gossip_cv:
+                while (len(self.batches.get(s, {})) + len(obs) < self.live_drones and not self.ended.is_set()
+                       and time.monotonic() < deadline):
+                    self.gossip_cv.wait(max(deadline - time.monotonic(), 0.001))
+                got = self.batches.pop(s, {})
+                stale = [t for t in self.batches if t < s]
+                for t in stale:
+                    self._count_rejected("late_gossip")
+                    del self.batches[t]
+            for b in got.values():
+                g.receive(b)
+        return g.advance(obs)
 
     def _flush(self, d: Drone, version: int) -> None:
         if not d.buf:
@@ -404,6 +488,10 @@ class AgentProcess:
             for k, v in d.decoder.rejected.items():
                 rej[k] = rej.get(k, 0) + v
         self.stats["rejected"] = rej
+        for k, v in self.peer_decoder.rejected.items():
+            rej[k] = rej.get(k, 0) + v
+        if self.gossip is not None:
+            self.stats["link_peer"] = self.gossip.finish()
         self.stats["cpu_total_s"] = time.process_time()
         self.stats["drones"] = len(self.requested)
         with open(self.stats_path, "w") as f:

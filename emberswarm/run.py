@@ -18,6 +18,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from protocol.link import merge_stats
+
 AGENT_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
@@ -114,6 +116,21 @@ def _scenario_args(args) -> list[str]:
         if value is not None:
             out += [flag, str(value)]
     return out
+
+
+def _peer_stats(logs: Path, ticks: int, drones: int) -> dict:
+    """The peer link of a gossip mission: the sum of what every drone process received."""
+    parts = []
+    for f in sorted(logs.glob("agent-*.stats.json")):
+        peer = json.loads(f.read_text()).get("link_peer")
+        if peer is not None:
+            parts.append({"peer": peer})
+    merged = merge_stats(parts).get("peer", {})
+    if merged:
+        per = max(ticks * drones, 1)
+        merged["messages_per_drone_tick"] = merged["sent"] / per
+        merged["bytes_per_drone_tick"] = merged["bytes"] / per
+    return merged
 
 
 class _Bar:
@@ -244,6 +261,8 @@ def run_mission(args) -> int:
         results = json.loads(summary_path.read_text())
         results.setdefault("distributed", {})["processes"] = {c.name: c.pid for c in sup.children}
         results["distributed"]["agent_stats"] = _agent_stats(out / "logs")
+        if results.get("map_mode") == "gossip":  # the drones gossiped: their processes counted the peer link
+            results["link"]["peer"] = _peer_stats(out / "logs", cfg.world.ticks, cfg.drones.count)
         tmp = summary_path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(results, indent=1))
         os.replace(tmp, summary_path)

@@ -4,6 +4,8 @@
 
     ember/<mission>/drone/<id>/up          MAVLink frames drone -> world (EMBER_ACTION, HEARTBEAT, ...)
     ember/<mission>/drone/<id>/down        MAVLink frames world -> drone (EMBER_OBSERVATION, ...)
+    ember/<mission>/drone/<id>/peer        payloads.encode_gossip_batch: EMBER_MAP_GOSSIP frames the drone
+                                           broadcasts to the other drones (link.mode = gossip)
     ember/<mission>/world/tick             EMBER_TICK frames (the lockstep clock)
     ember/<mission>/world/snapshot         payloads.encode_snapshot bytes
     ember/<mission>/world/join             queryable: EMBER_JOIN_REQUEST in, EMBER_JOIN_REPLY out
@@ -38,6 +40,7 @@ _ID_RE = re.compile(r"[1-9][0-9]{0,2}")
 # kinds returned by parse()
 DRONE_UP = "drone_up"
 DRONE_DOWN = "drone_down"
+DRONE_PEER = "drone_peer"
 WORLD_TICK = "world_tick"
 WORLD_SNAPSHOT = "world_snapshot"
 WORLD_JOIN = "world_join"
@@ -99,6 +102,15 @@ def drone_up(mission: str, drone_id: int) -> str:
 
 def drone_down(mission: str, drone_id: int) -> str:
     return f"{mission_prefix(mission)}/drone/{check_id(drone_id)}/down"
+
+
+def drone_peer(mission: str, drone_id: int) -> str:
+    return f"{mission_prefix(mission)}/drone/{check_id(drone_id)}/peer"
+
+
+def drones_peer(mission: str) -> str:
+    """Wildcard of every drone's gossip broadcasts (every drone process subscribes to this)."""
+    return f"{mission_prefix(mission)}/drone/*/peer"
 
 
 def drones_up(mission: str) -> str:
@@ -181,12 +193,16 @@ def build(mission: str, kind: str, id: int | None = None) -> str:
             raise ProtocolError("bad_key", f"{kind} takes no id")
         a, b = _FIXED_PATH[kind]
         return f"{mission_prefix(mission)}/{a}/{b}"
-    builders = {DRONE_UP: drone_up, DRONE_DOWN: drone_down, ALIVE_DRONE: alive_drone, ALIVE_VIEWER: alive_viewer}
+    builders = {DRONE_UP: drone_up, DRONE_DOWN: drone_down, DRONE_PEER: drone_peer, ALIVE_DRONE: alive_drone,
+                ALIVE_VIEWER: alive_viewer}
     if kind not in builders:
         raise ProtocolError("bad_key", f"unknown key kind {kind!r}")
     if id is None:
         raise ProtocolError("bad_key", f"{kind} needs an id")
     return builders[kind](mission, id)
+
+
+_DRONE_CHANNELS = {"up": DRONE_UP, "down": DRONE_DOWN, "peer": DRONE_PEER}
 
 
 def _parse_id(text: str) -> int:
@@ -206,8 +222,8 @@ def parse(key: str) -> KeyInfo:
     rest = parts[2:]
     if len(rest) == 2 and (rest[0], rest[1]) in _FIXED:
         return KeyInfo(mission, _FIXED[(rest[0], rest[1])], None)
-    if len(rest) == 3 and rest[0] == "drone" and rest[2] in ("up", "down"):
-        return KeyInfo(mission, DRONE_UP if rest[2] == "up" else DRONE_DOWN, _parse_id(rest[1]))
+    if len(rest) == 3 and rest[0] == "drone" and rest[2] in _DRONE_CHANNELS:
+        return KeyInfo(mission, _DRONE_CHANNELS[rest[2]], _parse_id(rest[1]))
     if len(rest) == 3 and rest[0] == "alive" and rest[1] in ("drone", "viewer"):
         return KeyInfo(mission, ALIVE_DRONE if rest[1] == "drone" else ALIVE_VIEWER, _parse_id(rest[2]))
     raise ProtocolError("bad_key", f"{key[:80]!r} is not an EmberSwarm key")

@@ -73,7 +73,8 @@ def draw(params: LinkParams, seed: int, direction: str, tick: int, sender: np.nd
     d = DIRECTIONS.index(direction)
     u_loss = uniform(seed, STREAM_LINK, d, tick, sender, receiver, serial, 0)
     delivered = u_loss >= params.loss_probability(smoke_cells)
-    delay = np.full(np.broadcast(sender, receiver).shape, params.latency, dtype=np.int64)
+    delay = np.full(np.broadcast(sender, receiver, np.asarray(serial), np.asarray(smoke_cells)).shape,
+                    params.latency, dtype=np.int64)
     if params.jitter > 0:
         u_jit = uniform(seed, STREAM_LINK, d, tick, sender, receiver, serial, 1)
         delay = delay + np.floor(u_jit * (2 * params.jitter + 1)).astype(np.int64) - params.jitter

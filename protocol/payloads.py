@@ -1,4 +1,4 @@
-"""Binary (non-MAVLink) payloads: transition batches, policy weights, world snapshots.
+"""Binary (non-MAVLink) payloads: transition batches, policy weights, world snapshots, gossip batches.
 
 Every payload starts with a 4-byte magic and a uint16 format version, all integers little endian, and
 is checked completely on decode (exact length, dtypes, shapes, value ranges, size limits); any
@@ -29,6 +29,8 @@ TENSOR_NAME_RE = re.compile(r"[A-Za-z0-9_.\-]{1,128}")
 TRANSITIONS_MAGIC = b"ESTR"
 POLICY_MAGIC = b"ESPW"
 SNAPSHOT_MAGIC = b"ESSN"
+GOSSIP_MAGIC = b"ESGB"
+MAX_GOSSIP_FRAMES = 4096
 
 # magic, version, obs_dim, drone_id, action dtype code, reserved, policy_version, count
 _TR_HEAD = struct.Struct("<4sHHBBHII")
@@ -38,6 +40,8 @@ _ACTION_CODES = {np.dtype(np.uint8): 1, np.dtype(np.int64): 8}
 _PW_HEAD = struct.Struct("<4sHHQQ")
 # magic, version, grid, tick, n_drones, rho format (1 = uint16 in RHO_QUANTUM steps), reserved
 _SN_HEAD = struct.Struct("<4sHHIHBB")
+# magic, version, frame count, reports over the sender's bandwidth cap (not sent)
+_GB_HEAD = struct.Struct("<4sHHH")
 _LE_F4 = np.dtype("<f4")
 _LE_U2 = np.dtype("<u2")
 
@@ -306,3 +310,30 @@ def decode_snapshot(data: bytes | bytearray | memoryview) -> Snapshot:
     if d and (int(ids.min()) < 1 or int(ids.max()) > C.DRONE_ID_MAX or int(xy.max()) >= n):
         raise ProtocolError("out_of_range", "drone ids 1..250 and positions inside the grid")
     return Snapshot(tick, n, state, rho_fire, rho_cov, seen, ids, xy)
+
+
+def encode_gossip_batch(frames: list[bytes], over_bandwidth: int = 0) -> bytes:
+    """What a drone broadcasts in one tick (link.mode = gossip): its EMBER_MAP_GOSSIP frames, its own
+    report first, and how many reports its bandwidth cap held back (receivers count them as dropped)."""
+    if len(frames) > MAX_GOSSIP_FRAMES:
+        raise ProtocolError("too_long", f"{len(frames)} gossip frames > {MAX_GOSSIP_FRAMES}")
+    return _GB_HEAD.pack(GOSSIP_MAGIC, FORMAT_VERSION, len(frames), _uint(over_bandwidth, 16, "over_bandwidth")) + \
+        b"".join(frames)
+
+
+def decode_gossip_batch(data: bytes | bytearray | memoryview) -> tuple[list[bytes], int]:
+    """(MAVLink frames, over_bandwidth) of a gossip batch; each frame still needs the codec's Decoder."""
+    _, _, count, over = _header(data, _GB_HEAD, GOSSIP_MAGIC)
+    frames, offset = [], _GB_HEAD.size
+    for _ in range(count):
+        if len(data) < offset + 3:
+            raise ProtocolError("truncated", f"gossip frame {len(frames)} has no MAVLink 2 header")
+        if data[offset] != 0xFD:
+            raise ProtocolError("malformed", f"gossip frame {len(frames)} is not MAVLink 2")
+        size = 12 + data[offset + 1] + (13 if data[offset + 2] & 1 else 0)
+        if len(data) < offset + size:
+            raise ProtocolError("truncated", f"gossip frame {len(frames)} needs {size} bytes")
+        frames.append(bytes(data[offset:offset + size]))
+        offset += size
+    _exact_length(data, offset)
+    return frames, over

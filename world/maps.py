@@ -110,19 +110,22 @@ class OwnMaps:
 class MapLink:
     """The pheromone maps of one episode's drones and the link that feeds them."""
 
-    def __init__(self, cfg: Config, seed: int, n_drones: int, signed: bool = False) -> None:
+    def __init__(self, cfg: Config, seed: int, n_drones: int, signed: bool = False, peer: bool = True) -> None:
+        """``peer = False``: the drones gossip themselves (drone processes, agent.gossip), so in gossip mode
+        this keeps no drone maps and the observations carry the world's (reference) patches."""
         self.cfg, self.seed, self.n = cfg, int(seed), int(n_drones)
         self.mode = cfg.link.mode
+        self.peer = peer or self.mode != "gossip"
         self.params = {d: direction_params(cfg.link, d) for d in DIRECTIONS}
         self.stats = {d: LinkStats(drones=self.n) for d in DIRECTIONS}
         self.bytes = {d: frame_bytes(d, signed) for d in DIRECTIONS}
         self.grid = cfg.world.grid
         # A perfect down link delivers the world's patch every tick: the drone's own map is never read.
-        self.own_maps = self.mode != "shared" or not self.params["down"].ideal
+        self.own_maps = self.peer and (self.mode != "shared" or not self.params["down"].ideal)
         self.maps = OwnMaps(cfg, self.n) if self.own_maps else None
         self.up_queue: list[tuple[int, Reports]] = []
         self.down_queue: list[_Patches] = []
-        if self.mode == "gossip":
+        if self.mode == "gossip" and self.peer:
             self._init_gossip()
 
     # ------------------------------------------------------------------ what the policies read
@@ -173,7 +176,7 @@ class MapLink:
         t = events.tick
         for s in self.stats.values():
             s.ticks += 1
-        heard = self._gossip(state, events.reports, t) if self.mode == "gossip" else None
+        heard = self._gossip(state, events.reports, t) if self.mode == "gossip" and self.peer else None
         if self.own_maps:
             self._advance_views(events.reports, heard, t)
         if self.mode == "shared" and self.own_maps:
@@ -190,7 +193,7 @@ class MapLink:
         """The ``link`` object of results.json: per direction sent/delivered/dropped/late/bytes."""
         self.stats["up"].in_flight = sum(len(r) for _, r in self.up_queue)
         self.stats["down"].in_flight = sum(int(q.drone.size) for q in self.down_queue)
-        if self.mode == "gossip":
+        if self.mode == "gossip" and self.peer:
             self.stats["peer"].in_flight = int(self.flight_arrive.size)
         return {d: self.stats[d].to_dict() for d in DIRECTIONS}
 

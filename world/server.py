@@ -318,7 +318,8 @@ class WorldServer:
         metrics = EpisodeMetrics(cfg, state)
         # The map link (world.maps): the same seeded model as `emberswarm sim`, applied here, where the map
         # messages cross this adapter: reports in from the drones, patches out in their observations.
-        link = self.link = MapLink(cfg, self.seed, self.n, signed=self.signing_key is not None)
+        # In gossip mode the drone processes gossip among themselves (agent.gossip) over drone/<id>/peer.
+        link = self.link = MapLink(cfg, self.seed, self.n, signed=self.signing_key is not None, peer=False)
         block = zenoh.CongestionControl.BLOCK
         kwargs = {} if self.lease_ms is None else {"lease_ms": self.lease_ms}
         session = open_session(self.mode, self.connect, self.listen, **kwargs)
