@@ -78,6 +78,9 @@ PAYLOAD_SPECS = {
     "transitions": ("ESTR", "header <4sHHBBHII (magic ESTR, version 1, obs_dim 54, drone_id, action dtype code "
                     "1=uint8/8=int64, reserved, policy_version, B); then obs float32 (B,54), action B, "
                     "reward float32 (B,), next_obs float32 (B,54), done uint8 (B,); little endian."),
+    "gossip": ("ESGB", "header <4sHHH (magic ESGB, version 1, frame count F, reports held back by the sender's "
+               "bandwidth cap); then F MAVLink 2 EMBER_MAP_GOSSIP frames (emberswarm.xml), the sender's own report "
+               "first; little endian."),
     "policy": ("ESPW", "header <4sHHQQ (magic ESPW, version 1, reserved, policy_version uint64, body length "
                "uint64); then a safetensors body of float32 tensors; little endian."),
 }

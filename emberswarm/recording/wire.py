@@ -16,12 +16,12 @@ from protocol import keys
 from protocol.codec import CRC_LEN, HEADER_LEN, MAVLINK_V2_MAGIC, SIGNED_FLAG, Decoder, layout
 from protocol.dialect import crc_x25
 from protocol.errors import ProtocolError
-from protocol.payloads import Snapshot, decode_policy, decode_snapshot, decode_transitions
+from protocol.payloads import Snapshot, decode_gossip_batch, decode_policy, decode_snapshot, decode_transitions
 
 # how each key kind is carried: "mavlink2" frames, a binary payload, JSON, or opaque bytes
 MAVLINK_KINDS = frozenset({keys.DRONE_UP, keys.DRONE_DOWN, keys.WORLD_TICK, keys.WORLD_EVENTS, keys.WORLD_JOIN})
 PAYLOAD_KINDS = {keys.WORLD_SNAPSHOT: "snapshot", keys.TRAINER_TRANSITIONS: "transitions",
-                 keys.TRAINER_POLICY: "policy"}
+                 keys.TRAINER_POLICY: "policy", keys.DRONE_PEER: "gossip"}
 JSON_KINDS = frozenset({keys.WORLD_STATUS, keys.WORLD_CONFIG})
 
 _SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
@@ -184,6 +184,12 @@ class WireDecoder:
                 return self._reject(out, key, err.reason, len(payload))
             out.tick = int(snap.tick)
             out.updates.append(SnapshotUpdate(snap))
+        elif kind == keys.DRONE_PEER:
+            if self.decode_payloads:
+                try:
+                    decode_gossip_batch(payload)
+                except ProtocolError as err:
+                    return self._reject(out, key, err.reason, len(payload))
         elif kind == keys.TRAINER_TRANSITIONS or kind == keys.TRAINER_POLICY:
             if self.decode_payloads:
                 try:

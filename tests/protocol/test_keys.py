@@ -68,3 +68,13 @@ def test_build_rejects_unknown_kind_and_id_misuse():
         keys.build("m", keys.WORLD_TICK, 3)
     with pytest.raises(ProtocolError):
         keys.build("m", keys.DRONE_UP)
+
+
+def test_peer_keys_build_and_parse():
+    from protocol import keys
+
+    k = keys.drone_peer("m1", 42)
+    assert k == "ember/m1/drone/42/peer"
+    assert keys.parse(k) == keys.KeyInfo("m1", keys.DRONE_PEER, 42)
+    assert keys.build("m1", keys.DRONE_PEER, 42) == k
+    assert keys.drones_peer("m1") == "ember/m1/drone/*/peer"

@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from protocol import constants as C
 from protocol.errors import ProtocolError
 from protocol.payloads import (
     MAX_TRANSITIONS,
@@ -197,3 +198,27 @@ def test_snapshot_rejects():
             decode_snapshot(bytes(b))
         except ProtocolError:
             pass
+
+
+def test_gossip_batch_roundtrip_and_rejections():
+    from protocol import messages
+    from protocol.codec import Decoder, Encoder
+    from protocol.payloads import decode_gossip_batch, encode_gossip_batch
+
+    enc = Encoder(7, C.COMP_AGENT)
+    frames = [messages.map_gossip_frame(enc, 10, 7, 0, 5, 6, 0b101),
+              messages.map_gossip_frame(enc, 9, 3, 1, 50, 60, (1 << 48))]
+    data = encode_gossip_batch(frames, over_bandwidth=4)
+    got, over = decode_gossip_batch(data)
+    assert got == frames and over == 4
+    msg = Decoder().decode(got[1])
+    assert (msg.tick, msg.origin, msg.hops, msg.x, msg.y, msg.burning) == (9, 3, 1, 50, 60, 1 << 48)
+    with pytest.raises(ProtocolError) as err:
+        decode_gossip_batch(data[:-1])
+    assert err.value.reason == "truncated"
+    with pytest.raises(ProtocolError) as err:
+        decode_gossip_batch(data + b"x")
+    assert err.value.reason == "too_long"
+    with pytest.raises(ProtocolError) as err:
+        decode_gossip_batch(b"ESSN" + data[4:])
+    assert err.value.reason == "bad_magic"
