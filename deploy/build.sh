@@ -45,8 +45,8 @@ download_wheels() {
     echo "build.sh: downloading wheels into $dir ($PIP)" >&2
     mkdir -p "$dir"
     # The image's platform, not the host's: CPython 3.11 on glibc <= 2.36 (bookworm). pip matches each
-    # --platform exactly, so every manylinux level a wheel may carry is named.
-    platforms=""
+    # --platform exactly, so every manylinux level a wheel may carry is named, the legacy aliases too.
+    platforms="--platform manylinux2014_x86_64 --platform manylinux2010_x86_64 --platform manylinux1_x86_64"
     for v in 36 35 34 33 32 31 30 29 28 27 26 25 24 23 22 21 20 19 18 17 12 5; do
         platforms="$platforms --platform manylinux_2_${v}_x86_64"
     done

@@ -12,7 +12,8 @@
 #
 # Mission size: DRONES (50) = AGENTS (replicas, 2) x DRONES_PER_AGENT (25); TICKS (600), GRID (300), ALGO
 # (heuristic), SEED (0), MISSION (main), SYNC (lockstep) / HZ (10), LEASE_MS (2000); LINK (empty = a perfect
-# shared map; e.g. LINK=mode=gossip,loss=0.3: the link model of docs/COMMS.md).
+# shared map; e.g. LINK=mode=gossip,loss=0.3: the link model of docs/COMMS.md), CONFIG (a scenario TOML
+# inside the container: /scenarios/*.toml of the image, or one put in runs/ as /runs/NAME.toml).
 # Ports: ROUTER_PUBLISH (127.0.0.1:7447; 0.0.0.0:7447 for agents on other hosts), VIEWER_PUBLISH
 # (127.0.0.1:9090), VIEWER_GRPC_PUBLISH (127.0.0.1:9876); "127.0.0.1:" picks a free host port.
 # The world exits 0 after the mission's last tick; agents run with --stay (they wait for the next mission
@@ -67,7 +68,7 @@ services:
               "--drones", "${DRONES:-50}", "--ticks", "${TICKS:-600}", "--grid", "${GRID:-300}",
               "--algo", "${ALGO:-heuristic}", "--seed", "${SEED:-0}", "--sync", "${SYNC:-lockstep}",
               "--hz", "${HZ:-10}", "--start-timeout", "${START_TIMEOUT:-120}", "--lease-ms", "${LEASE_MS:-2000}",
-              "--link", "${LINK:-}", "--out", "/runs/${MISSION:-main}"]
+              "--link", "${LINK:-}", "--config", "${CONFIG:-/scenarios/default.toml}", "--out", "/runs/${MISSION:-main}"]
     volumes: ["${RUNS_DIR:-../runs}:/runs"]
     # on-failure: a crash restarts it; exit 0 (mission done) and `docker stop` do not.
     restart: on-failure

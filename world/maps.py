@@ -25,6 +25,7 @@ import numpy as np
 from emberswarm.config import Config
 from protocol.link import (
     DIRECTIONS,
+    LinkParams,
     LinkStats,
     base_links,
     direction_params,
@@ -142,16 +143,8 @@ class MapLink:
         if self.mode != "shared":
             return reports  # the reference map gets everything; nothing travels
         p, st, t = self.params["up"], self.stats["up"], state.tick
-        d = self.cfg.drones
         sender = reports.drone
-        linked = np.ones(len(reports), dtype=bool)
-        smoke = np.zeros(len(reports), dtype=np.int64)
-        if p.range > 0 or p.smoke > 0:
-            parent = base_links(state.x, state.y, state.alive, d.base_x, d.base_y, p.range)[sender]
-            linked = parent != -2
-            if p.smoke > 0:
-                lx, ly = link_points(parent, state.x, state.y, d.base_x, d.base_y)
-                smoke = smoke_on_line(state.cells, reports.x, reports.y, lx, ly, fire.BURNING)
+        linked, smoke = self._base_link(p, state, sender)
         ok, delay = draw(p, self.seed, "up", t, sender + 1, 0, 0, smoke)
         ok &= linked
         st.sent += len(reports)
@@ -169,6 +162,19 @@ class MapLink:
                                      + [t - r.tick for r in arrived]))
         delivered = reports.rows(np.flatnonzero(now))
         return Reports.concat([delivered, *arrived]) if arrived else delivered
+
+    def _base_link(self, p: LinkParams, state: WorldState, drones: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(linked, burning cells on the line of sight) of ``drones`` to the base, directly or via relays."""
+        linked = np.ones(drones.size, dtype=bool)
+        smoke = np.zeros(drones.size, dtype=np.int64)
+        if p.range > 0 or p.smoke > 0:
+            d = self.cfg.drones
+            parent = base_links(state.x, state.y, state.alive, d.base_x, d.base_y, p.range)[drones]
+            linked = parent != -2
+            if p.smoke > 0:
+                lx, ly = link_points(parent, state.x, state.y, d.base_x, d.base_y)
+                smoke = smoke_on_line(state.cells, state.x[drones], state.y[drones], lx, ly, fire.BURNING)
+        return linked, smoke
 
     # ------------------------------------------------------------------ after the world's step
     def after_step(self, state: WorldState, events: StepEvents) -> None:
@@ -208,16 +214,8 @@ class MapLink:
     # ------------------------------------------------------------------ down: the world's patches
     def _downlink(self, state: WorldState, t: int) -> None:
         p, st = self.params["down"], self.stats["down"]
-        d = self.cfg.drones
         live = np.flatnonzero(state.alive)
-        linked = np.ones(live.size, dtype=bool)
-        smoke = np.zeros(live.size, dtype=np.int64)
-        if p.range > 0 or p.smoke > 0:
-            parent = base_links(state.x, state.y, state.alive, d.base_x, d.base_y, p.range)[live]
-            linked = parent != -2
-            if p.smoke > 0:
-                lx, ly = link_points(parent, state.x, state.y, d.base_x, d.base_y)
-                smoke = smoke_on_line(state.cells, state.x[live], state.y[live], lx, ly, fire.BURNING)
+        linked, smoke = self._base_link(p, state, live)
         ok, delay = draw(p, self.seed, "down", t, 0, live + 1, 0, smoke)
         ok &= linked
         st.sent += int(live.size)

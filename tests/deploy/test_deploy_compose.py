@@ -170,6 +170,16 @@ def test_compose_file_resolves_from_root_and_from_deploy(tmp_path):
 # ------------------------------------------------------------------------------------------ slow checks
 
 
+@pytest.fixture(scope="module")
+def train_image(engine):
+    """emberswarm:train (the image + torch, for the trainer), built only if missing or changed."""
+    t0 = time.monotonic()
+    r = _run(["nice", "-n", "15", str(DEPLOY / "build.sh"), "--train", "--if-changed"], timeout=3000)
+    took = time.monotonic() - t0
+    print(f"\n[deploy] image emberswarm:train: {'cached' if 'up to date' in r.stderr else 'built'} in {took:.1f} s")
+    return took
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(3600)
 def test_image_build_is_cached(image):
@@ -311,3 +321,30 @@ def test_agents_yaml_joins_a_router_published_by_another_project(image, engine, 
              env=b.env, check=False, timeout=180)
         a.down()
     assert a.leftovers() == ([], []) and b.leftovers() == ([], [])
+
+
+SMALL_TRAIN = (Path(__file__).resolve().parents[1] / "small_train.toml").read_text()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_compose_train_profile_learns_online(image, train_image, engine, tmp_path):
+    """--profile train: the trainer container (torch) learns from the agents' transitions and the agents
+    fly its weights (the image ships no policy file, so every action of hg comes from the trainer)."""
+    p = Project(engine, tmp_path, MISSION="train", DRONES="4", AGENTS="2", DRONES_PER_AGENT="2", TICKS="300",
+                ALGO="hg", SYNC="realtime", HZ="15", CONFIG="/runs/train.toml")
+    scen = p.runs / "train.toml"
+    scen.write_text(SMALL_TRAIN)
+    scen.chmod(0o644)
+    try:
+        r = p.dc("--profile", "train", "up", "--abort-on-container-exit", "--exit-code-from", "world",
+                 "router", "world", "agent", "recorder", "trainer", timeout=900, check=False)
+        assert r.returncode == 0, f"world exit {r.returncode}\n{r.stdout[-5000:]}\n{r.stderr[-3000:]}"
+        summary = json.loads((p.runs / "train" / "summary.json").read_text())
+        assert summary["episodes"][0]["ticks"] == 300
+        assert summary["distributed"]["policy_version_max"] > 1  # the agents flew newer and newer weights
+        trainer_log = p.logs(p.container("trainer"))
+        assert (p.runs / "train" / "trainer" / "policy.safetensors").is_file(), trainer_log[-3000:]
+    finally:
+        p.down()
+    assert p.leftovers() == ([], [])

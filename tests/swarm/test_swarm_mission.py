@@ -282,14 +282,7 @@ def test_agents_survive_a_world_restart(tmp_path, procs, watch):
 # ------------------------------------------------------------------------------------------- training
 
 
-SMALL_TRAIN = """
-[train]
-hidden = [32, 32]
-learning_starts = 64
-batch = 32
-publish_every = 5
-replay_size = 5000
-"""
+SMALL_TRAIN = (Path(__file__).resolve().parents[1] / "small_train.toml").read_text()
 
 
 def test_online_training_changes_the_policy_and_the_trainer_resumes(tmp_path, procs, watch):
