@@ -6,7 +6,9 @@
 
 Agents are ``drone_0`` ... ``drone_{N-1}``; observations are the paper's 54-dim state (Box), actions the
 8 Moore moves (Discrete(8)); drops follow the paper's rule (fire within r_ext, payload and cooldown
-allow).  Episodes end by truncation at ``world.ticks``.  Requires the ``pettingzoo`` extra.
+allow).  Episodes end by truncation at ``world.ticks``.  The scenario's ``[link]`` applies (docs/COMMS.md):
+the drones read the pheromone of their map mode over the degraded link; the default is the paper's perfect
+shared map.  Requires the ``pettingzoo`` extra.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pettingzoo import ParallelEnv
 from agent.policy import drop_decision
 from world.actions import N_MOVES, Actions
 from world.counter_rng import episode_seed
+from world.maps import MapLink
 from world.observation import RHO_QUANTUM, rl_features
 from world.sensing import observe
 from world.state import init_state
@@ -42,6 +45,7 @@ class EmberSwarmParallelEnv(ParallelEnv):
         high[2:52] = rho_hi
         self._space = spaces.Box(low=0.0, high=high, dtype=np.float32)
         self._state = None
+        self._link: MapLink | None = None
         self._seed = 0
 
     @functools.cache  # noqa: B019 - PettingZoo's own idiom; spaces never change
@@ -53,13 +57,14 @@ class EmberSwarmParallelEnv(ParallelEnv):
         return spaces.Discrete(N_MOVES)
 
     def _observations(self) -> tuple[dict, object]:
-        obs = observe(self._state)
+        obs = self._link.observe(observe(self._state))
         feats = rl_features(obs, self.cfg.drones.payload, self.cfg.pheromone.cap)
         return {a: feats[i] for i, a in enumerate(self.agents)}, obs
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         self._seed = episode_seed(self.cfg.world.seed if seed is None else seed, 0)
         self._state = init_state(self.cfg, self._seed)
+        self._link = MapLink(self.cfg, self._seed, self._state.n_drones)
         self.agents = list(self.possible_agents)
         observations, self._last_obs = self._observations()
         return observations, {a: {} for a in self.agents}
@@ -67,13 +72,17 @@ class EmberSwarmParallelEnv(ParallelEnv):
     def step(self, actions: dict):
         move = np.array([int(actions.get(a, 0)) for a in self.possible_agents], dtype=np.int64)
         drop = drop_decision(self._last_obs, self.cfg.drones.suppress_radius)
-        self._state, events = step(self._state, Actions(move, drop), self._seed, inplace=True)
+        self._state, events = step(self._state, Actions(move, drop), self._seed, inplace=True,
+                                   map_reports=self._link.uplink)
+        self._link.after_step(self._state, events)
         observations, self._last_obs = self._observations()
         rewards = {a: float(self._state.reward[i]) for i, a in enumerate(self.agents)}
         done = self._state.tick >= self.cfg.world.ticks
         terminations = {a: False for a in self.agents}
         truncations = {a: done for a in self.agents}
         infos = {a: {"burning": events.burning} for a in self.agents}
+        if done:
+            infos = {a: {**infos[a], "link": self._link.finish()} for a in self.agents}
         if done:
             self.agents = []
         return observations, rewards, terminations, truncations, infos

@@ -23,3 +23,23 @@ def test_spaces_names_and_truncation():
     assert all(trunc.values()) and not any(term.values())
     assert env.agents == []
     assert all(np.isfinite(v) for v in rew.values())
+
+
+def test_the_link_of_the_scenario_applies_to_the_env():
+    from emberswarm.config import load, parse_link_spec
+
+    cut = parallel_env(config=load(None, {"link": parse_link_spec("up.loss=1")}), grid=60, drones=5, ticks=30)
+    ideal = parallel_env(grid=60, drones=5, ticks=30)
+    rho_cut = rho_ideal = 0.0
+    for env in (cut, ideal):
+        obs, _ = env.reset(seed=2)
+        total = 0.0
+        for _ in range(30):
+            obs, _, _, _, info = env.step({a: 0 for a in env.agents})
+            total += sum(float(o[2:52].sum()) for o in obs.values())
+        if env is cut:
+            rho_cut, link = total, info["drone_0"]["link"]
+        else:
+            rho_ideal = total
+    assert rho_cut == 0.0 < rho_ideal  # no report reaches the shared map: the drones read none
+    assert link["up"]["sent"] == 150 and link["up"]["delivered"] == 0
