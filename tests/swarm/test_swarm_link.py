@@ -58,3 +58,12 @@ def test_gossip_between_drone_processes_matches_the_in_process_gossip(tmp_path):
     assert abs(r["delivered_fraction"] - s["delivered_fraction"]) < 0.02
     assert run["episodes"][0]["seen_fraction"] == sim["episodes"][0]["seen_fraction"]
     assert run["distributed"]["rejected_total"] == 0
+
+
+@pytest.mark.slow
+def test_local_maps_fly_the_same_mission_in_process_and_distributed(tmp_path):
+    run, sim = _run(tmp_path, "mode=local"), _sim(tmp_path, "mode=local")
+    assert run["map_mode"] == "local"
+    assert all(run["link"][d]["sent"] == 0 for d in ("up", "down", "peer"))
+    for key in ("burned_per_interval", "seen_fraction", "burning_per_tick"):
+        assert run["episodes"][0][key] == sim["episodes"][0][key], key
