@@ -40,12 +40,14 @@ RUN set -eu; \
         eval "/opt/emberswarm/bin/pip install $SRC -c constraints.txt $TORCH"; \
     fi
 # setuptools (the build backend) goes into the venv, so the final stage installs the app offline;
-# byte-compile the dependencies here, once.
+# byte-compile the dependencies here, once (not torch and its CUDA libraries: minutes for files that a
+# trainer imports once), and make readable only what is not (a chmod -R would copy GBs into a new layer).
 RUN set -eu; \
     if ls /src/wheels/*.whl >/dev/null 2>&1; then SRC="--no-index --find-links /src/wheels"; else SRC=""; fi; \
     /opt/emberswarm/bin/pip install $SRC -c constraints.txt 'setuptools>=68' wheel; \
-    /opt/emberswarm/bin/python -m compileall -q /opt/emberswarm >/dev/null || true; \
-    chmod -R a+rX /opt/emberswarm
+    /opt/emberswarm/bin/python -m compileall -q -x '/(torch|nvidia|triton|sympy|functorch|torchgen)/' \
+        /opt/emberswarm >/dev/null || true; \
+    find /opt/emberswarm \( \( -type d ! -perm -a+rx \) -o \( -type f ! -perm -a+r \) \) -exec chmod a+rX {} +
 
 # ---------------------------------------------------------------------------------------- final stage
 FROM ${BASE_IMAGE}

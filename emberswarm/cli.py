@@ -94,6 +94,12 @@ def _csv(text: str, kind: type, flag: str) -> list:
 
 def cmd_experiment(args: argparse.Namespace) -> int:
     cfg = _load_config(args)
+    if args.which == "comms" and args.replot:
+        from .experiment_comms import report
+
+        report(json.loads((Path(args.out) / "summary.json").read_text()), args.out)
+        print(json.dumps({"out": str(args.out), "replotted": True}))
+        return 0
     if args.which == "comms":
         from .experiment_comms import run_comms
 
@@ -187,6 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--modes", default="shared,gossip,local", help="comms: map modes")
     p.add_argument("--loss", default="0,0.2,0.5,0.8", help="comms: loss probabilities (link.loss)")
     p.add_argument("--latency", default="0,10", help="comms: latencies in ticks (link.latency)")
+    p.add_argument("--replot", action="store_true", help="comms: redraw figures and tables.md from DIR/summary.json")
     _add_scenario_flags(p)
     p.add_argument("--policy", help="policy.safetensors for rl/hg (default: the shipped model)")
     p.add_argument("--workers", type=int, help="parallel processes (default: all cores)")

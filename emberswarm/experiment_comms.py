@@ -117,8 +117,48 @@ def run_comms(cfg: Config, out: str | Path, *, algos: list[str], modes: list[str
     tmp = out / "summary.json.tmp"
     tmp.write_text(json.dumps(summary, indent=1))
     os.replace(tmp, out / "summary.json")
-    plot(summary, out)
+    report(summary, out)
     return summary
+
+
+def report(summary: dict, out: str | Path) -> None:
+    """The figures and DIR/tables.md of a study (also from a summary.json alone: ``--replot``)."""
+    out = Path(out)
+    plot(summary, out)
+    (out / "tables.md").write_text(tables(summary))
+
+
+def tables(summary: dict) -> str:
+    """Markdown tables: burned cells (mean ± s.e.m.), success and traffic per algorithm, mode, loss, latency."""
+    n = summary["episodes"]
+    lines = [f"Burned cells: mean ± s.e.m. over {n} episodes (the same seeds in every cell); success = "
+             "share of missions with < 5 % of the map burned; traffic = map messages and bytes per drone and "
+             "tick, all directions.", ""]
+    for algo in summary["algos"]:
+        lines += [f"### {LABELS.get(algo, algo)}", "",
+                  "| mode | latency | " + " | ".join(f"loss {v:g}" for v in summary["loss"]) + " |",
+                  "|---|---|" + "---|" * len(summary["loss"])]
+        for mode in summary["modes"]:
+            for lat in (summary["latency"] if mode != "local" else [None]):
+                row = []
+                for loss in summary["loss"]:
+                    pts = _series(summary, algo, mode, "loss", {"latency": lat} if lat is not None else {})
+                    c = next((p for p in pts if p["loss"] == loss), None)
+                    row.append("" if c is None else f"{c['burned_mean']:.0f} ± {c['burned_sem']:.0f} "
+                               f"({100 * c['success_rate']:.0f} %)")
+                lines.append(f"| {mode} | {'any' if lat is None else lat} | " + " | ".join(row) + " |")
+        lines += ["", "| mode | messages / drone / tick | bytes / drone / tick | delivered (loss 0 → max) |",
+                  "|---|---|---|---|"]
+        for mode in summary["modes"]:
+            cells = [c for c in summary["cells"] if c["algo"] == algo and c["mode"] == mode]
+            base = min(cells, key=lambda c: (c["loss"], c["latency"]))
+            worst = max(cells, key=lambda c: (c["loss"], -c["latency"]))
+            fr = [sum(c["link"][d]["delivered"] for d in DIRECTIONS) / max(sum(c["link"][d]["sent"]
+                  for d in DIRECTIONS), 1) for c in (base, worst)]
+            lines.append(f"| {mode} | {base['messages_per_drone_tick']:.2f} | {base['bytes_per_drone_tick']:.0f} | "
+                         + (f"{100 * fr[0]:.0f} % → {100 * fr[1]:.0f} % |" if mode != "local" else "– |"))
+        lines.append("")
+    return "\n".join(lines)
 
 
 def _cell_summary(cell: Cell, records: list[dict], seconds: float, cfg: Config) -> dict:

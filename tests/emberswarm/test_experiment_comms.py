@@ -29,8 +29,16 @@ def test_comms_study_writes_summary_and_figures(tmp_path):
     # common random numbers: every cell flies the same episode seeds
     seeds = {tuple(e["seed"] for e in c["episodes"]) for c in s["cells"]}
     assert len(seeds) == 1
-    for fig in ("burned_vs_loss.png", "success_vs_loss.png", "burned_vs_latency.png", "traffic.png"):
+    figures = ("burned_vs_loss.png", "success_vs_loss.png", "burned_vs_latency.png", "traffic.png")
+    for fig in figures:
         assert (out / fig).stat().st_size > 10_000
+    assert "| shared | 0 |" in (out / "tables.md").read_text()
+    for fig in figures:
+        (out / fig).unlink()
+    r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "experiment", "comms", "--replot", "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert all((out / fig).is_file() for fig in figures)  # redrawn from summary.json alone
 
 
 def test_comms_study_names_a_bad_argument(tmp_path):
