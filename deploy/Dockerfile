@@ -25,8 +25,9 @@ ARG PIP_INDEX_URL=
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 PYTHONDONTWRITEBYTECODE=1 PIP_ROOT_USER_ACTION=ignore
 RUN python3 -m venv /opt/emberswarm
 WORKDIR /src
-# constraints.txt always matches; deploy/wheel[s] adds the wheel files (if any) to /src/wheels.
-COPY constraints.txt pyproject.toml README.md /src/
+# constraints.txt always matches; deploy/wheel[s] adds the wheel files (if any) to /src/wheels.  Only what
+# the dependency install reads, so that an edit of the README or the code reuses these layers.
+COPY constraints.txt pyproject.toml /src/
 COPY constraints.txt deploy/wheel[s] /src/wheels/
 # Dependencies first (this layer depends only on pyproject.toml, constraints.txt and the wheels).
 RUN set -eu; \
