@@ -147,17 +147,17 @@ class AgentProcess:
         if self.gossip is None or sender in self.gossip.row or not frames:
             return
         reports = []
-        for f in frames:
-            msg = self.peer_decoder.try_decode(f, expected_sysid=sender, expected_compid=C.COMP_AGENT,
-                                               allowed={C.MSG_MAP_GOSSIP})
-            if msg is None:
-                return  # counted by the decoder
-            reports.append(Report(int(msg.origin), int(msg.tick), int(msg.hops), int(msg.x), int(msg.y),
-                                  int(msg.burning)))
-        if reports[0].origin != sender or reports[0].hops != 0:
-            self._count_rejected("bad_gossip")
-            return
-        with self.gossip_cv:
+        with self.gossip_cv:  # Zenoh may call back from several threads; the decoder keeps replay state
+            for f in frames:
+                msg = self.peer_decoder.try_decode(f, expected_sysid=sender, expected_compid=C.COMP_AGENT,
+                                                   allowed={C.MSG_MAP_GOSSIP})
+                if msg is None:
+                    return  # counted by the decoder
+                reports.append(Report(int(msg.origin), int(msg.tick), int(msg.hops), int(msg.x), int(msg.y),
+                                      int(msg.burning)))
+            if reports[0].origin != sender or reports[0].hops != 0:
+                self._count_rejected("bad_gossip")
+                return
             self.batches.setdefault(reports[0].tick, {})[sender] = Batch(sender, reports, over)
             self.gossip_cv.notify_all()
 
