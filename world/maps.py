@@ -143,6 +143,13 @@ class MapLink:
         if self.mode != "shared":
             return reports  # the reference map gets everything; nothing travels
         p, st, t = self.params["up"], self.stats["up"], state.tick
+        if p.ideal:  # every report arrives now: the step keeps the deposits it already has
+            n = len(reports)
+            st.sent += n
+            st.delivered += n
+            st.bytes += n * self.bytes["up"]
+            st.delays[0] = st.delays.get(0, 0) + n
+            return reports
         sender = reports.drone
         linked, smoke = self._base_link(p, state, sender)
         ok, delay = draw(p, self.seed, "up", t, sender + 1, 0, 0, smoke)
@@ -193,7 +200,7 @@ class MapLink:
             st.sent += live
             st.delivered += live
             st.bytes += live * self.bytes["down"]
-            st.add_delays(np.zeros(live, dtype=np.int64))
+            st.delays[0] = st.delays.get(0, 0) + live
 
     def finish(self) -> dict:
         """The ``link`` object of results.json: per direction sent/delivered/dropped/late/bytes."""

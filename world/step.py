@@ -109,7 +109,9 @@ def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False,
     live = np.flatnonzero(s.alive)
     reports = Reports(np.full(live.size, s.tick, dtype=np.int64), live, s.x[live], s.y[live], burning_seen[live])
     if map_reports is not None:
-        fire_cells, _, cov_cells, _ = report_deposits(map_reports(s, reports), n, cr)
+        arrived = map_reports(s, reports)
+        if arrived is not reports:  # some lost or late: the deposits of what reaches the map now
+            fire_cells, _, cov_cells, _ = report_deposits(arrived, n, cr)
 
     # 5. fields (Eq. 4)
     s.rho_fire = diffuse_evaporate(s.rho_fire, (fire_cells, pcfg.fire_deposit), pcfg.mu_fire, pcfg.evap_fire,
