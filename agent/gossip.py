@@ -21,7 +21,7 @@ import numpy as np
 
 from emberswarm.config import Config
 from protocol.link import LinkStats, direction_params, draw, frame_bytes
-from world.maps import OwnMaps
+from world.maps import OwnMaps, gossip_horizon
 from world.observation import WINDOW, Observations
 from world.reports import Reports
 
@@ -71,8 +71,7 @@ class GossipPeer:
         self.row = {d: k for k, d in enumerate(self.ids)}
         self.params = direction_params(cfg.link, "peer")
         self.hops = cfg.link.gossip_hops
-        # The in-process ring: reports older than this can no longer be learned (world.maps).
-        self.horizon = self.hops * (self.params.latency + self.params.jitter + 1) + 1
+        self.horizon = gossip_horizon(self.params, self.hops)
         self.maps = OwnMaps(cfg, len(self.ids))
         self.stats = LinkStats(drones=len(self.ids))
         self.bytes = frame_bytes("peer", signed)
@@ -135,7 +134,7 @@ class GossipPeer:
         for arrive, d, r, sent in due:
             st.delivered += 1
             st.late += int(arrive > sent)
-            st.delays[arrive - sent] = st.delays.get(arrive - sent, 0) + 1
+            st.add_delay(arrive - sent)
             k = self.row[d]
             if r.tick > s - self.horizon and (r.origin, r.tick) not in self.known[k]:
                 self.known[k].add((r.origin, r.tick))

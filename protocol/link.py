@@ -170,10 +170,13 @@ class LinkStats:
     drones: int = 0
     delays: dict = field(default_factory=dict)  # delay in ticks -> delivered messages
 
+    def add_delay(self, delay: int, count: int = 1) -> None:
+        self.delays[delay] = self.delays.get(delay, 0) + count
+
     def add_delays(self, delay: np.ndarray) -> None:
         values, counts = np.unique(delay, return_counts=True)
         for v, c in zip(values.tolist(), counts.tolist(), strict=True):
-            self.delays[v] = self.delays.get(v, 0) + c
+            self.add_delay(v, c)
 
     def to_dict(self) -> dict:
         per = max(self.ticks * self.drones, 1)

@@ -148,7 +148,7 @@ class MapLink:
             st.sent += n
             st.delivered += n
             st.bytes += n * self.bytes["up"]
-            st.delays[0] = st.delays.get(0, 0) + n
+            st.add_delay(0, n)
             return reports
         sender = reports.drone
         linked, smoke = self._base_link(p, state, sender)
@@ -200,7 +200,7 @@ class MapLink:
             st.sent += live
             st.delivered += live
             st.bytes += live * self.bytes["down"]
-            st.delays[0] = st.delays.get(0, 0) + live
+            st.add_delay(0, live)
 
     def finish(self) -> dict:
         """The ``link`` object of results.json: per direction sent/delivered/dropped/late/bytes."""
@@ -253,9 +253,7 @@ class MapLink:
     def _init_gossip(self) -> None:
         p = self.params["peer"]
         hops = self.cfg.link.gossip_hops
-        # A report travels at most `hops` transmissions of at most latency + jitter ticks each, plus the
-        # tick each relay holds it: older reports can no longer arrive, so a ring of H ticks holds them all.
-        self.horizon = hops * (p.latency + p.jitter + 1) + 1
+        self.horizon = gossip_horizon(p, hops)
         h, n = self.horizon, self.n
         self.ring_tick = np.full(h, -1, dtype=np.int64)
         self.ring_x = np.zeros((h, n), dtype=np.int64)
@@ -340,6 +338,13 @@ class MapLink:
         r, o = lslot // n, lslot % n
         learned = Reports(self.ring_tick[r], o, self.ring_x[r, o], self.ring_y[r, o], self.ring_burning[r, o])
         return learned, learner
+
+
+def gossip_horizon(peer: LinkParams, hops: int) -> int:
+    """Ticks a gossiped report can still arrive: at most ``hops`` transmissions of at most latency + jitter
+    ticks each, plus the tick each relay holds it.  Older reports are never learned (in-process and in
+    drone processes alike)."""
+    return hops * (peer.latency + peer.jitter + 1) + 1
 
 
 def _split_by_owner(owner: np.ndarray, n: int) -> list[np.ndarray]:
