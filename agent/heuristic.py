@@ -3,8 +3,10 @@
 S(c) = cov_sign*W_cov*rho_cov(c) + W_fire*rho_fire(c) - W_sep*f_sep(c) + H_new*N_new(c) + H_old*N_old(c)
 
 The paper prints +W_cov although it calls rho_cov repulsive; we repel (cov_sign = -1) by default and
-keep the printed sign one config switch away.  N_new / N_old count never-seen / seen cells in the 5x5
-patch centred on candidate c (cells off the grid count as seen); f_sep = max(0, 1 - d_min^2/near_safe)
+keep the printed sign one config switch away.  N_new / N_old count never-seen / seen cells in the window
+of radius heuristic.count_radius centred on candidate c (the paper's 5x5 patch at radius 2; cells off the
+grid count as seen); the world counts N_new (world.sensing.new_cell_counts) and sends it with the
+observation, since a footprint wider than the 7x7 window needs seen cells beyond it; f_sep = max(0, 1 - d_min^2/near_safe)
 with d_min the distance from c to the nearest other drone.  A tiny per-drone random term breaks ties.
 """
 
@@ -22,17 +24,6 @@ from .policy import STREAM_HEURISTIC, drop_decision
 _C = WINDOW // 2  # centre of the 7x7 sensing window
 
 
-def _patch_index() -> np.ndarray:
-    """(8, 25) flat indices into the 7x7 window of the 5x5 patch around each candidate cell."""
-    out = np.empty((N_MOVES, 25), dtype=np.int64)
-    r = np.arange(-2, 3)
-    for k in range(N_MOVES):
-        rows = _C + MOVE_DY[k] + r
-        cols = _C + MOVE_DX[k] + r
-        out[k] = (rows[:, None] * WINDOW + cols[None, :]).reshape(-1)
-    return out
-
-
 def _dist2_table() -> np.ndarray:
     """(8, 49) squared distance from each candidate cell to each cell of the 7x7 window."""
     r = np.arange(WINDOW) - _C
@@ -41,7 +32,6 @@ def _dist2_table() -> np.ndarray:
             + (dy.reshape(1, -1) - MOVE_DY[:N_MOVES, None]) ** 2).astype(np.float64)
 
 
-PATCH_INDEX = _patch_index()
 DIST2 = _dist2_table()
 RHO_ROW = 2 + MOVE_DY[:N_MOVES]  # candidate cells inside the 5x5 rho patch
 RHO_COL = 2 + MOVE_DX[:N_MOVES]
@@ -53,8 +43,8 @@ def scores(obs: Observations, cfg: Config, noise: np.ndarray | None = None) -> n
     m = len(obs)
     rho_fire = obs.rho_fire[:, RHO_ROW, RHO_COL] * RHO_QUANTUM
     rho_cov = obs.rho_cov[:, RHO_ROW, RHO_COL] * RHO_QUANTUM
-    n_old = obs.seen.reshape(m, -1)[:, PATCH_INDEX].sum(axis=2)
-    n_new = 25 - n_old
+    n_new = obs.n_new
+    n_old = (2 * h.count_radius + 1) ** 2 - n_new
     others = obs.drones.reshape(m, 1, -1)
     d2 = np.where(others, DIST2[None], np.inf).min(axis=2)
     f_sep = np.maximum(0.0, 1.0 - d2 / h.near_safe)

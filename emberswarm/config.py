@@ -100,8 +100,8 @@ class DroneConfig:
     detect_radius: int = param(3, "fire detection radius r_detect (cells, square window)", lo=1, hi=3)
     suppress_radius: int = param(2, "suppression radius r_ext (cells, square window)", lo=0, hi=3)
     seen_radius: int = param(
-        2, "radius of the square footprint a drone marks as seen each tick (2 = the paper's 5x5 window)",
-        lo=0, hi=3)
+        2, "radius of the square footprint a drone marks as seen each tick (2 = the paper's 5x5 window); "
+        "docs/RESULTS.md 'Sensing' calibrates it on Fig. 7", lo=0, hi=7)
     move_cost: float = param(0.001, "battery fraction used by one move", lo=0, hi=1)
     hover_cost: float = param(0.0005, "battery fraction used by a tick without a move", lo=0, hi=1)
     return_battery: float = param(0.5, "below this battery fraction the drone returns to base", lo=0, hi=1)
@@ -124,6 +124,10 @@ class PheromoneConfig:
     cov_deposit_radius: int = param(
         2, "rho_cov goes on the cells 'visited or scanned' (Fig. 9): this square radius around the drone",
         lo=0, hi=3)
+    boundary: str = param(
+        "absorbing", "Eq. 4 at the grid's border: absorbing (the share diffused off the grid is lost, so "
+        "rho_cov thins there and repels less) or reflecting (no diffusion out of the grid: a border cell keeps "
+        "the share it would send off it)", choices=("absorbing", "reflecting"))
 
 
 @dataclass
@@ -133,6 +137,9 @@ class HeuristicConfig:
     w_sep: float = param(10.0, "W_sep", lo=0, hi=1e6)
     h_new: float = param(0.05, "H_new (weight of never-seen cells in the 5x5 patch)", lo=-1e6, hi=1e6)
     h_old: float = param(-0.05, "H_old (weight of already-seen cells)", lo=-1e6, hi=1e6)
+    count_radius: int = param(
+        2, "radius of the window around each candidate cell in which N_new / N_old are counted (2 = the "
+        "paper's 5x5 patch; equal to drones.seen_radius it counts what the move would reveal)", lo=0, hi=7)
     near_safe: float = param(4.0, "near_safe in f_sep = max(0, 1 - d_min^2 / near_safe)", lo=0, hi=1e6,
                              lo_open=True)
     cov_sign: float = param(
@@ -152,15 +159,29 @@ class LevyConfig:
 
 @dataclass
 class RewardConfig:
+    kind: str = param(
+        "paper", "reading of R_fire: paper (r_fire once per tick in which the drone detects or suppresses fire, "
+        "Table 1) or extinguished (r_fire per burning cell the drone's own drop put out)",
+        choices=("paper", "extinguished"))
     r_new: float = param(0.1, "R_new per newly seen cell in the reward window", lo=-1e6, hi=1e6)
     r_fire: float = param(0.1, "R_fire for detecting or suppressing fire", lo=-1e6, hi=1e6)
     r_overlap: float = param(0.001, "R_overlap per already-seen cell in the reward window", lo=-1e6, hi=1e6)
     r_collision: float = param(0.2, "R_collision when another drone is within collision_radius", lo=-1e6,
                                hi=1e6)
     r_edge: float = param(1.0, "R_edge for crossing or standing on the boundary band", lo=-1e6, hi=1e6)
-    window_radius: int = param(2, "reward window radius (2 = the paper's 5x5)", lo=0, hi=3)
+    window_radius: int = param(
+        2, "R_new / R_overlap window radius (2 = the paper's 5x5); newly seen cells are those the footprint of "
+        "drones.seen_radius marks, counted inside this window", lo=0, hi=7)
     collision_radius: int = param(1, "Chebyshev distance that counts as proximity", lo=0, hi=3)
     edge_margin: int = param(1, "cells from the boundary that count as approaching it", lo=0, hi=100)
+
+
+@dataclass
+class ObservationConfig:
+    kind: str = param(
+        "paper", "Q-network input: paper (54: position, 5x5 rho_fire, 5x5 rho_cov, payload, energy) or extended "
+        "(+ the 8 candidates' N_new share, the 7x7 burning mask and the 5x5 mask of other drones: 136)",
+        choices=("paper", "extended"))
 
 
 @dataclass
@@ -196,6 +217,18 @@ class TrainConfig:
                                hi=10**9)
     collect: str = param("hg", "experience collection: hg (Algorithm 1) or rl (pure MADQN)",
                          choices=("hg", "rl"))
+    train_every: int = param(
+        1, "ticks between two rounds of updates_per_tick updates (CleanRL's train_frequency; 1 = the paper's "
+        "update after every tick)", lo=1, hi=10_000)
+    loss: str = param("huber", "TD loss: mse (the paper's Eq. 5 squared error) or huber (smooth L1, robust to "
+                      "the rare large rewards)", choices=("mse", "huber"))
+    double_dqn: bool = param(True, "double DQN targets: the online network picks a', the target network rates it")
+    max_grad_norm: float = param(10.0, "clip the gradient's global norm to this; 0 = no clipping", lo=0, hi=1e9)
+    eval_every: int = param(5, "episodes between two greedy evaluations (and after the last episode)", lo=1,
+                            hi=1_000_000)
+    eval_episodes: int = param(
+        3, "evaluation episodes per policy, on fixed seeds disjoint from the training seeds; 0 = no evaluation",
+        lo=0, hi=10_000)
 
 
 LINK_DIRECTIONS = ("up", "down", "peer")
@@ -235,6 +268,7 @@ class Config:
     heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
     levy: LevyConfig = field(default_factory=LevyConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     link: LinkConfig = field(default_factory=LinkConfig)

@@ -40,7 +40,7 @@ def sample_observations(m: int = 50, grid: int = 300, seed: int = 0) -> Observat
         seen=rng.random((m, 7, 7)) < 0.5, burning=rng.random((m, 7, 7)) < 0.1, drones=drones,
         payload=rng.integers(0, 41, m), energy=rng.integers(0, C.MAX_ENERGY + 1, m),
         cooldown=rng.integers(0, 6, m), mode=rng.integers(0, C.MAX_MODE + 1, m),
-        reward=rng.normal(size=m).astype(np.float32))
+        reward=rng.normal(size=m).astype(np.float32), n_new=rng.integers(0, 26, (m, 8)))
 
 
 def _rate(fn, seconds: float) -> float:

@@ -44,7 +44,7 @@
   </enums>
   <messages>
     <message id="43000" name="EMBER_OBSERVATION">
-      <description>World to drone (source system = drone id, component 1): the local observation of one drone at one tick, field for field world.observation.Observations.  143 bytes of payload.</description>
+      <description>World to drone (source system = drone id, component 1): the local observation of one drone at one tick, field for field world.observation.Observations.  151 bytes of payload.</description>
       <field type="uint32_t" name="tick">Simulation tick (count, 0-based) this observation belongs to.</field>
       <field type="uint16_t" name="x">Drone cell x (0..grid-1, east).</field>
       <field type="uint16_t" name="y">Drone cell y (0..grid-1, north).</field>
@@ -59,6 +59,7 @@
       <field type="uint8_t" name="cooldown">Ticks until the next drop is allowed (count).</field>
       <field type="uint8_t" name="mode" enum="EMBER_MODE">Flight mode decided by the world.</field>
       <field type="float" name="reward">Reward of the previous tick (IEEE float32, dimensionless).</field>
+      <field type="uint8_t[8]" name="n_new">N_new of Eq. 2 for the 8 candidate moves (index = move id): never-seen cells in the window of radius heuristic.count_radius centred on each candidate cell (count, at most 225); cells outside the grid count as seen.</field>
     </message>
     <message id="43001" name="EMBER_ACTION">
       <description>Drone to world (source system = drone id, component 191): the action chosen for one tick.  10 bytes of payload.</description>

@@ -3,7 +3,7 @@
 The observation frame is sent by the world on behalf of the drone's simulated autopilot, so its source
 system is the drone id and :func:`decode_observation` takes ``drone_id`` from it.  Encoding is exact: a
 decoded row equals the original row, with the dtypes world/observation.py documents (int64 scalars as
-(1,) arrays, uint16 (1, 5, 5) patches, bool (1, 7, 7) masks, float32 reward).  Values that do not fit
+(1,) arrays, uint16 (1, 5, 5) patches, bool (1, 7, 7) masks, float32 reward, int64 (1, 8) N_new counts).  Values that do not fit
 the wire types (payload > 255, cooldown > 255, energy > 10000, ...) raise ProtocolError("out_of_range").
 """
 
@@ -31,7 +31,7 @@ _I64 = np.int64
 _OBS_LAY = layout(C.MSG_OBSERVATION)
 _ACT_LAY = layout(C.MSG_ACTION)
 _OBS_WIRE = ("seen", "burning", "drones", "tick", "reward", "x", "y", "grid", "rho_fire", "rho_cov", "energy",
-             "payload", "cooldown", "mode")
+             "payload", "cooldown", "mode", "n_new")
 _ACT_WIRE = ("tick", "policy_version", "move", "drop")
 # The fast packers below spell out MAVLink's wire order (fields sorted by type size); fail at import if
 # emberswarm.xml changes it, rather than send garbage.
@@ -97,6 +97,8 @@ class _Rows:
                 masks.append(_pack_masks(a))
             if any(v & _CENTRE for v in masks[2]):
                 raise ProtocolError("out_of_range", "drones mask has the centre cell set")
+            n_new = np.asarray(obs.n_new[index]).reshape(m, 8)
+            _check("n_new", n_new, 255)
             reward = np.asarray(obs.reward[index], dtype=np.float32).reshape(m)
             if not np.isfinite(reward).all():
                 raise ProtocolError("out_of_range", "reward is not finite")
@@ -108,26 +110,28 @@ class _Rows:
         self.rho_fire, self.rho_cov = patches
         self.seen, self.burning, self.drones = masks
         self.reward = reward.tolist()
+        self.n_new = n_new.astype(np.uint8).tolist()
         self.m = m
 
     def payload(self, k: int) -> bytes:
         c = self.cols
         return _OBS_LAY.struct.pack(self.seen[k], self.burning[k], self.drones[k], self.tick, self.reward[k],
                                     c["x"][k], c["y"][k], self.grid, *self.rho_fire[k], *self.rho_cov[k],
-                                    c["energy"][k], c["payload"][k], c["cooldown"][k], c["mode"][k])
+                                    c["energy"][k], c["payload"][k], c["cooldown"][k], c["mode"][k],
+                                    *self.n_new[k])
 
     def message(self, k: int):
         c = self.cols
         return _OBS_CLS(self.tick, c["x"][k], c["y"][k], self.grid, self.rho_fire[k], self.rho_cov[k],
                         self.seen[k], self.burning[k], self.drones[k], c["payload"][k], c["energy"][k],
-                        c["cooldown"][k], c["mode"][k], self.reward[k])
+                        c["cooldown"][k], c["mode"][k], self.reward[k], self.n_new[k])
 
 
 _CENTRE = 1 << (3 * WINDOW + 3)
 
 
 _HEAD = struct.Struct("<QQQIfHHH")  # seen burning drones tick reward x y grid: wire bytes 0..37
-_TAIL = struct.Struct("<HBBB")  # energy payload cooldown mode: wire bytes 138..142
+_TAIL = struct.Struct("<HBBB8B")  # energy payload cooldown mode n_new[8]: wire bytes 138..150
 assert _HEAD.size + 4 * PATCH * PATCH + _TAIL.size == _OBS_LAY.size
 _U2 = np.dtype("<u2")
 _TO_01 = bytes.maketrans(b"\x00\x01", b"01")  # bool bytes -> binary digits
@@ -152,7 +156,7 @@ def _patch(p: np.ndarray) -> bytes:
 
 
 def _row_payload(obs: Observations, row: int) -> tuple[int, bytes]:
-    """(drone id, the 143-byte EMBER_OBSERVATION payload) of one row, range checked."""
+    """(drone id, the 151-byte EMBER_OBSERVATION payload) of one row, range checked."""
     try:
         tick, grid = int(obs.tick), int(obs.grid)
         drone, x, y = int(obs.drone_id[row]), int(obs.x[row]), int(obs.y[row])
@@ -165,12 +169,15 @@ def _row_payload(obs: Observations, row: int) -> tuple[int, bytes]:
             raise ProtocolError("out_of_range", f"observation row {row} has a value outside its wire range")
         if not math.isfinite(reward):
             raise ProtocolError("out_of_range", "reward is not finite")
+        n_new = [int(v) for v in np.asarray(obs.n_new[row]).reshape(8)]
+        if min(n_new) < 0 or max(n_new) > 255:
+            raise ProtocolError("out_of_range", f"observation row {row}: n_new outside 0..255")
         drones = _bits(obs.drones[row])
         if drones & _CENTRE:
             raise ProtocolError("out_of_range", "drones mask has the centre cell set")
         head = _HEAD.pack(_bits(obs.seen[row]), _bits(obs.burning[row]), drones, tick, reward, x, y, grid)
         return drone, (head + _patch(obs.rho_fire[row]) + _patch(obs.rho_cov[row])
-                       + _TAIL.pack(energy, payload, cooldown, mode))
+                       + _TAIL.pack(energy, payload, cooldown, mode, *n_new))
     except ProtocolError:
         raise
     except (IndexError, TypeError, ValueError, OverflowError, AttributeError) as err:
@@ -235,7 +242,7 @@ def decode_observation(msg) -> Observations:
         tick=int(msg.tick), grid=int(msg.grid), drone_id=ints[0], x=ints[1], y=ints[2],
         rho_fire=rho[0], rho_cov=rho[1], seen=masks[0], burning=masks[1], drones=masks[2],
         payload=ints[3], energy=ints[4], cooldown=ints[5], mode=ints[6],
-        reward=np.array([msg.reward], dtype=np.float32))
+        reward=np.array([msg.reward], dtype=np.float32), n_new=np.array([msg.n_new], dtype=_I64))
 
 
 class Action(NamedTuple):

@@ -82,12 +82,13 @@ class OwnMaps:
         f_amt = (pc.fire_deposit * pc.evap_fire ** age[frow]).astype(np.float32)
         c_amt = (pc.cov_deposit * pc.evap_cov ** age[crow]).astype(np.float32)
         f_split, c_split = _split_by_owner(owner[frow], self.n), _split_by_owner(owner[crow], self.n)
+        reflect = pc.boundary == "reflecting"
         for d in range(self.n):
             fi, ci = f_split[d], c_split[d]
             self.box_fire[d] = diffuse_evaporate_inplace(self.fire[d], fc[fi], f_amt[fi], pc.mu_fire,
-                                                         pc.evap_fire, pc.cap, self.box_fire[d])
+                                                         pc.evap_fire, pc.cap, self.box_fire[d], reflect)
             self.box_cov[d] = diffuse_evaporate_inplace(self.cov[d], cc[ci], c_amt[ci], pc.mu_cov,
-                                                        pc.evap_cov, pc.cap, self.box_cov[d])
+                                                        pc.evap_cov, pc.cap, self.box_cov[d], reflect)
 
     def overwrite(self, d: int, cells: np.ndarray, fire: np.ndarray, cov: np.ndarray) -> None:
         """Map ``d`` takes these values on these flat cells (patches of the world's map that arrived)."""

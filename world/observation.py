@@ -44,6 +44,7 @@ class Observations:
     cooldown: np.ndarray  # (M,) int64 ticks until the next drop is allowed
     mode: np.ndarray  # (M,) int64 world.actions.MODE_*
     reward: np.ndarray  # (M,) float32 reward of the previous tick
+    n_new: np.ndarray  # (M, 8) int64 never-seen cells in the count window around each candidate move (Eq. 2)
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
@@ -61,7 +62,7 @@ class Observations:
 
 
 _ARRAY_FIELDS = ("drone_id", "x", "y", "rho_fire", "rho_cov", "seen", "burning", "drones",
-                 "payload", "energy", "cooldown", "mode", "reward")
+                 "payload", "energy", "cooldown", "mode", "reward", "n_new")
 
 
 def rl_features(obs: Observations, payload_capacity: int, rho_cap: float) -> np.ndarray:

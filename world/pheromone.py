@@ -27,6 +27,29 @@ def neighbour_sum(a: np.ndarray) -> np.ndarray:
     return box_sum(a) - a
 
 
+def keep_border_share(out: np.ndarray, sub: np.ndarray, box: tuple[slice, slice], shape: tuple[int, int],
+                      weight: float) -> None:
+    """The reflecting border: every cell of the grid's border keeps ``weight`` (evap * mu / 8) times its
+    value for each of its neighbours that lie off the grid (3 on an edge, 5 at a corner), the share an
+    absorbing border would send off the grid.  ``sub`` = the field on ``box``; ``out`` its update."""
+    h, w = shape
+    ys, xs = box
+    missing = np.zeros(sub.shape, dtype=out.dtype)
+    if ys.start == 0:
+        missing[0, :] += 3
+    if ys.stop == h:
+        missing[-1, :] += 3
+    if xs.start == 0:
+        missing[:, 0] += 3
+    if xs.stop == w:
+        missing[:, -1] += 3
+    # a corner is on two edges (3 + 3) but misses 5 neighbours, not 6
+    for r, c in ((0, 0), (0, -1), (-1, 0), (-1, -1)):
+        if missing[r, c] == 6:
+            missing[r, c] = 5
+    out += missing * out.dtype.type(weight) * sub
+
+
 def _active_box(rho: np.ndarray, cells: np.ndarray | None) -> tuple[slice, slice] | None:
     """Rows and columns that can be non-zero after the update: the non-zero cells and the deposit
     cells, grown by one cell for diffusion.  None when the field stays all zero."""
@@ -49,12 +72,13 @@ def _active_box(rho: np.ndarray, cells: np.ndarray | None) -> tuple[slice, slice
 
 
 def diffuse_evaporate(rho: np.ndarray, deposit: np.ndarray | tuple[np.ndarray, float] | None,
-                      mu: float, evap: float, cap: float | None = None) -> np.ndarray:
+                      mu: float, evap: float, cap: float | None = None, reflect: bool = False) -> np.ndarray:
     """Eq. 4:  rho' = evap * [ (1 - mu) * rho + deposit + (mu / 8) * sum_{N8} rho ].
 
     Our reading of the extracted text: ``evap`` multiplies the whole bracket (PAPER.md).  Diffusion
-    alone never creates pheromone: interior cells pass on exactly what they give, and the share a
-    border cell sends off the grid is lost, because cells outside the grid contribute nothing.
+    alone never creates pheromone: interior cells pass on exactly what they give.  The share a border
+    cell sends off the grid is lost (``reflect = False``, cells outside the grid contribute nothing) or
+    kept by that cell (``reflect = True``, pheromone.boundary = reflecting: no diffusion out of the grid).
     ``deposit`` is a dense array like ``rho``, or sparse as (flat cell indices, amount per index;
     repeated indices add up).  ``cap`` (if given) clips the result from above.  Returns a new array.
     Only the bounding box of the cells that can be non-zero is computed (fields are mostly empty).
@@ -74,6 +98,8 @@ def diffuse_evaporate(rho: np.ndarray, deposit: np.ndarray | tuple[np.ndarray, f
     out *= dtype(evap * mu / 8.0)
     tmp = np.multiply(sub, dtype(evap * (1.0 - mu - mu / 8.0)))
     out += tmp
+    if reflect:
+        keep_border_share(out, sub, box, rho.shape, evap * mu / 8.0)
     if cells is not None and cells.size:
         if full:
             local = cells
@@ -96,7 +122,7 @@ EMPTY_BOX: Box = (1 << 30, -1, 1 << 30, -1)
 
 
 def diffuse_evaporate_inplace(rho: np.ndarray, cells: np.ndarray, amounts: np.ndarray, mu: float, evap: float,
-                              cap: float | None, box: Box) -> Box:
+                              cap: float | None, box: Box, reflect: bool = False) -> Box:
     """Eq. 4 on ``rho`` in place, for fields whose non-zero cells the caller tracks in ``box`` (many small
     fields, e.g. every drone's own map: no scan for non-zero cells).  The same arithmetic per cell as
     :func:`diffuse_evaporate`; returns the box of the result."""
@@ -115,6 +141,8 @@ def diffuse_evaporate_inplace(rho: np.ndarray, cells: np.ndarray, amounts: np.nd
     out = box_sum(np.ascontiguousarray(sub))
     out *= dtype(evap * mu / 8.0)
     out += np.multiply(sub, dtype(evap * (1.0 - mu - mu / 8.0)))
+    if reflect:
+        keep_border_share(out, sub, (slice(y0, y1 + 1), slice(x0, x1 + 1)), (h, w), evap * mu / 8.0)
     if cells.size:
         local = (cy - y0) * out.shape[1] + (cx - x0)
         np.add.at(out.reshape(-1), local, np.asarray(amounts, dtype=rho.dtype) * dtype(evap))

@@ -7,6 +7,7 @@ from functools import lru_cache
 import numpy as np
 
 from . import fire
+from .actions import MOVE_DX, MOVE_DY, N_MOVES
 from .observation import ENERGY_QUANTUM, PATCH, WINDOW, Observations, quantise_rho
 from .state import WorldState
 from .windows import gather, inner, window_index
@@ -33,6 +34,20 @@ def detect_mask(radius: int) -> np.ndarray:
     return np.maximum(r[:, None], r[None, :]) <= radius
 
 
+def new_cell_counts(seen: np.ndarray, x: np.ndarray, y: np.ndarray, radius: int) -> np.ndarray:
+    """(M, 8) int64: N_new of Eq. 2, the never-seen cells in the (2r+1)^2 window centred on each of the 8
+    candidate cells around each drone.  Cells off the grid count as seen (nothing to discover there)."""
+    n = seen.shape[0]
+    flat, valid = window_index(x, y, radius + 1, n)
+    unseen = ~gather(seen, flat, valid, True)
+    side = 2 * radius + 1
+    out = np.empty((x.shape[0], N_MOVES), dtype=np.int64)
+    for k in range(N_MOVES):
+        r0, c0 = 1 + MOVE_DY[k], 1 + MOVE_DX[k]
+        out[:, k] = unseen[:, r0:r0 + side, c0:c0 + side].sum(axis=(1, 2))
+    return out
+
+
 def observe(state: WorldState, drones: np.ndarray | None = None) -> Observations:
     """Local observations of the given drones (default: all), as they would travel on the wire."""
     idx = np.arange(state.n_drones) if drones is None else np.asarray(drones)
@@ -52,4 +67,5 @@ def observe(state: WorldState, drones: np.ndarray | None = None) -> Observations
         payload=state.payload[idx].copy(),
         energy=np.rint(np.clip(state.battery[idx], 0, 1) / ENERGY_QUANTUM).astype(np.int64),
         cooldown=state.cooldown[idx].copy(), mode=state.mode[idx].copy(),
-        reward=state.reward[idx].copy())
+        reward=state.reward[idx].copy(),
+        n_new=new_cell_counts(state.seen, x, y, state.static.cfg.heuristic.count_radius))

@@ -67,12 +67,14 @@ def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False,
     # 1. drops (windows only for the drones that may drop: most ticks none asks)
     can_drop = actions.drop & s.alive & (s.payload > 0) & (s.cooldown == 0)
     put_out = np.zeros(0, dtype=np.int64)
+    put_out_by = np.zeros(nd, dtype=np.int64)  # burning cells in each dropping drone's window
     if can_drop.any():
         who = np.flatnonzero(can_drop)
         sflat, svalid = window_index(s.x[who], s.y[who], dcfg.suppress_radius, n)
         burning_near = (cells_flat[sflat] == fire.BURNING) & svalid
         in_range = burning_near.any(axis=(1, 2))
         can_drop[who[~in_range]] = False
+        put_out_by[who] = burning_near.sum(axis=(1, 2))
         put_out = np.unique(sflat[in_range][burning_near[in_range]])
         cells_flat[put_out] = fire.BURNED
         s.fuel_left.reshape(-1)[put_out] = 0
@@ -90,16 +92,18 @@ def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False,
     ignited = fire.fire_step(s.cells, s.fuel_left, s.static.spread_prob, s.static.burn_ticks, rng, s.tick)
     s.ignited_total += int(ignited.size)
 
-    # 4. sensing and deposits (lost drones sense nothing)
-    flat, valid = window_index(s.x, s.y, SENSE_RADIUS, n)
-    valid &= s.alive[:, None, None]
-    seen_before = gather(s.seen, flat, valid, True)
-    rr = cfg.reward.window_radius
-    newly_in_window = inner(~seen_before & valid, rr).sum(axis=(1, 2))
-    already_in_window = inner(seen_before & valid, rr).sum(axis=(1, 2))
+    # 4. sensing and deposits (lost drones sense nothing).  One window wide enough for the detection window,
+    # the seen footprint and the reward window; the narrower ones are its centred parts.
+    fr, rr = dcfg.seen_radius, cfg.reward.window_radius
+    wide, wide_valid = window_index(s.x, s.y, max(SENSE_RADIUS, fr, rr), n)
+    wide_valid &= s.alive[:, None, None]
+    flat, valid = inner(wide, SENSE_RADIUS), inner(wide_valid, SENSE_RADIUS)
+    seen_before = gather(s.seen, wide, wide_valid, True)
+    fresh = ~seen_before & wide_valid
+    newly_in_window = inner(fresh, min(fr, rr)).sum(axis=(1, 2))  # what the footprint reveals, in the window
+    already_in_window = inner(seen_before & wide_valid, rr).sum(axis=(1, 2))
     seen_flat = s.seen.reshape(-1)
-    fr = dcfg.seen_radius
-    fresh_cells = np.unique(inner(flat, fr)[inner(~seen_before & valid, fr)])
+    fresh_cells = np.unique(inner(wide, fr)[inner(fresh, fr)])
     seen_flat[fresh_cells] = True
     burning_seen = (cells_flat[flat] == fire.BURNING) & valid & detect_mask(dcfg.detect_radius)
     detected = burning_seen.any(axis=(1, 2))
@@ -114,9 +118,11 @@ def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False,
             fire_cells, _, cov_cells, _ = report_deposits(arrived, n, cr)
 
     # 5. fields (Eq. 4)
+    reflect = pcfg.boundary == "reflecting"
     s.rho_fire = diffuse_evaporate(s.rho_fire, (fire_cells, pcfg.fire_deposit), pcfg.mu_fire, pcfg.evap_fire,
-                                   pcfg.cap)
-    s.rho_cov = diffuse_evaporate(s.rho_cov, (cov_cells, pcfg.cov_deposit), pcfg.mu_cov, pcfg.evap_cov, pcfg.cap)
+                                   pcfg.cap, reflect)
+    s.rho_cov = diffuse_evaporate(s.rho_cov, (cov_cells, pcfg.cov_deposit), pcfg.mu_cov, pcfg.evap_cov, pcfg.cap,
+                                  reflect)
 
     # 6. reward
     rc = cfg.reward
@@ -124,7 +130,8 @@ def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False,
     near = drones_in_windows(s, inner(flat, cr), inner(valid, cr)).any(axis=(1, 2))
     m = rc.edge_margin
     edge = off_grid | (s.x < m) | (s.y < m) | (s.x >= n - m) | (s.y >= n - m)
-    s.reward = reward_fn(rc, newly_in_window, already_in_window, detected | can_drop, near, edge) * s.alive
+    s.reward = reward_fn(rc, newly_in_window, already_in_window, detected | can_drop, near, edge,
+                         put_out_by) * s.alive
 
     # 7. modes, refuel, cooldown
     serviced = update_modes(cfg, s.x, s.y, s.payload, s.battery, s.mode, s.alive)

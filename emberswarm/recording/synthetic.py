@@ -28,7 +28,7 @@ def _obs(tick: int, grid: int, drone: int, x: int, y: int, mode: int, payload: i
     return Observations(tick=tick, grid=grid, drone_id=one * drone, x=one * x, y=one * y, rho_fire=z5 + tick % 50,
                         rho_cov=z5.copy(), seen=~z7, burning=z7.copy(), drones=z7.copy(), payload=one * payload,
                         energy=one * 9000, cooldown=one * 0, mode=one * mode,
-                        reward=np.zeros(1, dtype=np.float32))
+                        reward=np.zeros(1, dtype=np.float32), n_new=np.zeros((1, 8), dtype=np.int64))
 
 
 def mission_frames(mission: str = "synthetic", drones: int = 4, ticks: int = 10, grid: int = 32,

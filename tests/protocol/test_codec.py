@@ -26,7 +26,7 @@ def observations(draw):
         draw(u32), draw(st.integers(0, grid - 1)), draw(st.integers(0, grid - 1)), grid,
         draw(st.lists(u16, min_size=25, max_size=25)), draw(st.lists(u16, min_size=25, max_size=25)),
         draw(masks), draw(masks), draw(masks) & ~(1 << 24), draw(u8), draw(st.integers(0, C.MAX_ENERGY)), draw(u8),
-        draw(st.integers(0, 3)), draw(f32))
+        draw(st.integers(0, 3)), draw(f32), draw(st.lists(st.integers(0, 225), min_size=8, max_size=8)))
 
 
 @st.composite
@@ -117,13 +117,13 @@ def test_roundtrip_join_request(msg, sysid):
     (M.MAVLink_ember_action_message(1, 9, 0, 0), 3),
     (M.MAVLink_ember_action_message(1, 0, 2, 0), 3),
     (M.MAVLink_ember_action_message(1, 0, 0, 0), C.SYSID_WORLD),  # actions come from drone ids only
-    (M.MAVLink_ember_observation_message(1, 300, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 0, 0.0), 3),
-    (M.MAVLink_ember_observation_message(1, 0, 0, 7, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 0, 0.0), 3),
-    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 1 << 24, 0, 0, 0, 0, 0.0), 3),
-    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 1 << 49, 0, 0, 0, 0, 0, 0, 0.0), 3),
-    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 10001, 0, 0, 0.0), 3),
-    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 4, 0.0), 3),
-    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 0, float("nan")), 3),
+    (M.MAVLink_ember_observation_message(1, 300, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 0, 0.0, [0] * 8), 3),
+    (M.MAVLink_ember_observation_message(1, 0, 0, 7, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 0, 0.0, [0] * 8), 3),
+    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 1 << 24, 0, 0, 0, 0, 0.0, [0] * 8), 3),
+    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 1 << 49, 0, 0, 0, 0, 0, 0, 0.0, [0] * 8), 3),
+    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 10001, 0, 0, 0.0, [0] * 8), 3),
+    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 4, 0.0, [0] * 8), 3),
+    (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 0, float("nan"), [0] * 8), 3),
     (M.MAVLink_ember_deposit_message(1, 2, 0, [0] * 32, [0] * 32, [0] * 32), 3),
     (M.MAVLink_ember_deposit_message(1, 0, 33, [0] * 32, [0] * 32, [0] * 32), 3),
     (M.MAVLink_ember_deposit_message(1, 0, 0, [1] + [0] * 31, [0] * 32, [0] * 32), 3),

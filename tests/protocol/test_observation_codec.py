@@ -22,7 +22,7 @@ from world.observation import _ARRAY_FIELDS, Observations
 
 DTYPES = {"drone_id": np.int64, "x": np.int64, "y": np.int64, "rho_fire": np.uint16, "rho_cov": np.uint16,
           "seen": np.bool_, "burning": np.bool_, "drones": np.bool_, "payload": np.int64, "energy": np.int64,
-          "cooldown": np.int64, "mode": np.int64, "reward": np.float32}
+          "cooldown": np.int64, "mode": np.int64, "reward": np.float32, "n_new": np.int64}
 
 
 def assert_row_equal(got: Observations, obs: Observations, row: int) -> None:
