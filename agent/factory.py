@@ -12,7 +12,8 @@ ALGOS = ("none", "heuristic", "levy", "rl", "hg")
 
 
 def make_policy(algo: str, cfg: Config, policy_path: str | None = None) -> Policy:
-    """``rl`` and ``hg`` load ``policy_path`` (default: the shipped models/hg-madqn.safetensors)."""
+    """``rl`` and ``hg`` load ``policy_path`` (default: the shipped models/madqn.safetensors for rl, the pure
+    MADQN, and models/hg-madqn.safetensors for hg)."""
     if algo == "none":
         return NoDrones()
     if algo == "heuristic":
@@ -20,8 +21,8 @@ def make_policy(algo: str, cfg: Config, policy_path: str | None = None) -> Polic
     if algo == "levy":
         return LevyPolicy(cfg)
     if algo in ("rl", "hg"):
-        from .learned import hg_policy, load_qnet, rl_policy
+        from .learned import DEFAULT_MODEL, DEFAULT_RL_MODEL, hg_policy, load_qnet, rl_policy
 
-        qnet = load_qnet(policy_path)
+        qnet = load_qnet(policy_path, DEFAULT_RL_MODEL if algo == "rl" else DEFAULT_MODEL)
         return rl_policy(cfg, qnet) if algo == "rl" else hg_policy(cfg, qnet)
     raise ValueError(f"unknown algorithm {algo!r}; choose one of {list(ALGOS)}")

@@ -6,8 +6,9 @@ The paper prints +W_cov although it calls rho_cov repulsive; we repel (cov_sign 
 keep the printed sign one config switch away.  N_new / N_old count never-seen / seen cells in the window
 of radius heuristic.count_radius centred on candidate c (the paper's 5x5 patch at radius 2; cells off the
 grid count as seen); the world counts N_new (world.sensing.new_cell_counts) and sends it with the
-observation, since a footprint wider than the 7x7 window needs seen cells beyond it; f_sep = max(0, 1 - d_min^2/near_safe)
-with d_min the distance from c to the nearest other drone.  A tiny per-drone random term breaks ties.
+observation, since a footprint wider than the 7x7 window needs seen cells beyond it.
+f_sep = max(0, 1 - d_min^2/near_safe) with d_min the distance from c to the nearest other drone.  A tiny
+per-drone random term breaks ties.
 """
 
 from __future__ import annotations

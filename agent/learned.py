@@ -14,13 +14,15 @@ import numpy as np
 from emberswarm.config import Config
 from world.actions import Actions
 from world.counter_rng import drone_uniforms
-from world.observation import Observations, rl_features
+from world.observation import Observations, features, observation_kind
 
 from .heuristic import HeuristicPolicy
 from .policy import STREAM_FUSION, drop_decision
 from .qnetwork import NumpyQNetwork
 
-DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "hg-madqn.safetensors"
+MODELS = Path(__file__).resolve().parent.parent / "models"
+DEFAULT_MODEL = MODELS / "hg-madqn.safetensors"  # Algorithm 1 (collect = hg, lambda = 0.5)
+DEFAULT_RL_MODEL = MODELS / "madqn.safetensors"  # pure MADQN (collect = rl)
 
 
 class FusionPolicy:
@@ -34,8 +36,14 @@ class FusionPolicy:
         self.policy_version = 0
         self.used_rl = np.zeros(0, dtype=bool)  # per drone of the last call: True where the RL action was taken
 
+    @property
+    def observation_kind(self) -> str:
+        """The input the network was trained on (its width says which), whatever the scenario asks for."""
+        return observation_kind(self.qnet.obs_dim)
+
     def features(self, obs: Observations) -> np.ndarray:
-        return rl_features(obs, self.cfg.drones.payload, self.cfg.pheromone.cap)
+        return features(obs, self.observation_kind, self.cfg.drones.payload, self.cfg.pheromone.cap,
+                        self.cfg.heuristic.count_radius)
 
     def act(self, obs: Observations, seed: int) -> Actions:
         u = drone_uniforms(seed, obs.drone_id, obs.tick, 3, STREAM_FUSION)
@@ -51,8 +59,8 @@ class FusionPolicy:
         pass
 
 
-def load_qnet(path: str | Path | None) -> NumpyQNetwork:
-    p = Path(path) if path else DEFAULT_MODEL
+def load_qnet(path: str | Path | None, default: Path = DEFAULT_MODEL) -> NumpyQNetwork:
+    p = Path(path) if path else default
     if not p.exists():
         raise FileNotFoundError(f"policy file {str(p)!r} does not exist; train one with `emberswarm train --out DIR` "
                                 "and pass --policy DIR/policy.safetensors")

@@ -39,7 +39,7 @@ from protocol.observation_codec import decode_observation, encode_action
 from protocol.session import open_session
 from protocol.signing import SigningKey
 from world.actions import MODE_RETURN
-from world.observation import Observations, rl_features
+from world.observation import Observations, features
 
 from .gossip import Batch, GossipPeer, Report
 
@@ -422,7 +422,8 @@ class AgentProcess:
         self.stats["cpu_mission_s"] = time.process_time() - self._cpu0
         if self.trainer_alive.is_set():
             cfg = self.cfg
-            feats = rl_features(obs, cfg.drones.payload, cfg.pheromone.cap)
+            feats = features(obs, cfg.observation.kind, cfg.drones.payload, cfg.pheromone.cap,
+                             cfg.heuristic.count_radius)
             for row, i in enumerate(ids):
                 d = by_id[i]
                 if d.prev is not None and d.prev[0] == tick - 1 and d.prev[3]:

@@ -111,10 +111,19 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print(json.dumps({"out": str(args.out), "cells": len(summary["cells"]),
                           "wall_s": round(summary["timing"]["wall_s"], 1)}))
         return 0
+    if args.which == "sensing":
+        from .experiment_sensing import CALIBRATION_SEED, run_sensing
+
+        summary = run_sensing(cfg, args.out, episodes=args.episodes or 4,
+                              base_seed=CALIBRATION_SEED if args.seed is None else cfg.world.seed,
+                              workers=args.workers, progress=not args.quiet, command=["emberswarm", *sys.argv[1:]])
+        print(json.dumps({"out": str(args.out), "chosen": summary["chosen"]}))
+        return 0
     from .experiment import run_paper
 
     summary = run_paper(cfg, args.out, args.episodes or 20, cfg.world.seed, policy_path=args.policy,
-                        workers=args.workers, progress=not args.quiet)
+                        workers=args.workers, progress=not args.quiet, rl_policy_path=args.rl_policy,
+                        command=["emberswarm", *sys.argv[1:]])
     print(json.dumps({"out": str(args.out), "arms": {a: v["summary"]["success_rate"]
                                                       for a, v in summary["arms"].items()}}))
     return 0
@@ -169,7 +178,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--algo", choices=SIM_ALGOS, default="heuristic")
     p.add_argument("--episodes", type=int, default=1)
     _add_scenario_flags(p)
-    p.add_argument("--policy", help="policy.safetensors for --algo rl/hg (default: the shipped model)")
+    p.add_argument("--policy", help="policy.safetensors for --algo rl/hg (default: models/madqn.safetensors for "
+                                    "rl, models/hg-madqn.safetensors for hg)")
     p.add_argument("--lambda", dest="lam", type=float, help="HG-MADQN fusion lambda (train.fusion_lambda)")
     p.add_argument("--out", required=True, help="results.json to write")
     p.add_argument("--save-state", help="final.npz of the last episode")
@@ -186,8 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("experiment", help="paper: the paper's evaluation protocol; comms: the link study")
-    p.add_argument("which", choices=("paper", "comms"))
+    p = sub.add_parser("experiment", help="paper: the paper's evaluation protocol; comms: the link study; "
+                                          "sensing: the seen footprint calibrated on Fig. 7")
+    p.add_argument("which", choices=("paper", "comms", "sensing"))
     p.add_argument("--episodes", type=int, help="episodes per arm / cell (default: paper 20, comms 10)")
     p.add_argument("--algos", default="heuristic,hg", help="comms: algorithms (heuristic, levy, rl, hg)")
     p.add_argument("--modes", default="shared,gossip,local", help="comms: map modes")
@@ -195,7 +206,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--latency", default="0,10", help="comms: latencies in ticks (link.latency)")
     p.add_argument("--replot", action="store_true", help="comms: redraw figures and tables.md from DIR/summary.json")
     _add_scenario_flags(p)
-    p.add_argument("--policy", help="policy.safetensors for rl/hg (default: the shipped model)")
+    p.add_argument("--policy", help="policy.safetensors for hg (default: models/hg-madqn.safetensors); "
+                                    "comms: for rl and hg")
+    p.add_argument("--rl-policy", help="paper: policy.safetensors for the rl arm (default: models/madqn.safetensors)")
     p.add_argument("--workers", type=int, help="parallel processes (default: all cores)")
     p.add_argument("--out", required=True)
     p.add_argument("--quiet", action="store_true")

@@ -100,7 +100,7 @@ class DroneConfig:
     detect_radius: int = param(3, "fire detection radius r_detect (cells, square window)", lo=1, hi=3)
     suppress_radius: int = param(2, "suppression radius r_ext (cells, square window)", lo=0, hi=3)
     seen_radius: int = param(
-        2, "radius of the square footprint a drone marks as seen each tick (2 = the paper's 5x5 window); "
+        3, "radius of the square footprint a drone marks as seen each tick (2 = the paper's 5x5 window); "
         "docs/RESULTS.md 'Sensing' calibrates it on Fig. 7", lo=0, hi=7)
     move_cost: float = param(0.001, "battery fraction used by one move", lo=0, hi=1)
     hover_cost: float = param(0.0005, "battery fraction used by a tick without a move", lo=0, hi=1)
@@ -138,7 +138,7 @@ class HeuristicConfig:
     h_new: float = param(0.05, "H_new (weight of never-seen cells in the 5x5 patch)", lo=-1e6, hi=1e6)
     h_old: float = param(-0.05, "H_old (weight of already-seen cells)", lo=-1e6, hi=1e6)
     count_radius: int = param(
-        2, "radius of the window around each candidate cell in which N_new / N_old are counted (2 = the "
+        3, "radius of the window around each candidate cell in which N_new / N_old are counted (2 = the "
         "paper's 5x5 patch; equal to drones.seen_radius it counts what the move would reveal)", lo=0, hi=7)
     near_safe: float = param(4.0, "near_safe in f_sep = max(0, 1 - d_min^2 / near_safe)", lo=0, hi=1e6,
                              lo_open=True)
@@ -170,7 +170,7 @@ class RewardConfig:
                                hi=1e6)
     r_edge: float = param(1.0, "R_edge for crossing or standing on the boundary band", lo=-1e6, hi=1e6)
     window_radius: int = param(
-        2, "R_new / R_overlap window radius (2 = the paper's 5x5); newly seen cells are those the footprint of "
+        3, "R_new / R_overlap window radius (2 = the paper's 5x5); newly seen cells are those the footprint of "
         "drones.seen_radius marks, counted inside this window", lo=0, hi=7)
     collision_radius: int = param(1, "Chebyshev distance that counts as proximity", lo=0, hi=3)
     edge_margin: int = param(1, "cells from the boundary that count as approaching it", lo=0, hi=100)

@@ -23,6 +23,7 @@ from world.counter_rng import episode_seed
 from world.metrics import summarise
 
 from .config import Config
+from .experiment_sensing import FIG7, coverage_at
 from .simulate import config_for_algo, run_episode
 
 PAPER_TABLE2 = {  # std of burned cells per 100 ticks, paper Table 2
@@ -47,15 +48,44 @@ class Job:
     episode: int
 
 
-def _run_job(args: tuple[Config, str | None, int, Job]) -> tuple[Job, dict]:
-    cfg, policy_path, base_seed, job = args
+def _run_job(args: tuple[Config, str | None, str | None, int, Job]) -> tuple[Job, dict]:
+    cfg, policy_path, rl_policy_path, base_seed, job = args
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     cfg = config_for_algo(cfg.replace(drones={"count": job.drones}), job.algo)
     if job.algo == "hg":
         policy = hg_policy(cfg, load_qnet(policy_path), job.lam)
     else:
-        policy = make_policy(job.algo, cfg, policy_path=policy_path)
+        policy = make_policy(job.algo, cfg, policy_path=rl_policy_path if job.algo == "rl" else policy_path)
     return job, run_episode(cfg, policy, episode_seed(base_seed, job.episode)).record
+
+
+def bootstrap_ci(diff: np.ndarray, resamples: int = 10_000, seed: int = 0, level: float = 0.95) -> list[float]:
+    """Percentile bootstrap confidence interval of the mean of ``diff`` (a fixed resampling seed)."""
+    rng = np.random.default_rng(seed)
+    means = diff[rng.integers(0, diff.size, (resamples, diff.size))].mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return [float(lo), float(hi)]
+
+
+def paired(arms: dict, reference: str = "heuristic") -> dict:
+    """Per arm: burned_total(arm) - burned_total(reference) on the same seeds (common random numbers)."""
+    ref = np.array(arms[reference]["burned_total"], dtype=np.float64)
+    out = {}
+    for arm, a in arms.items():
+        if arm == reference or len(a["burned_total"]) != ref.size:
+            continue
+        diff = np.array(a["burned_total"], dtype=np.float64) - ref
+        out[arm] = {"reference": reference, "mean": float(diff.mean()), "ci95": bootstrap_ci(diff),
+                    "n": int(diff.size), "lower_than_reference": int((diff < 0).sum())}
+    return out
+
+
+def success_curve(arms: dict, grid: int, points: int = 61) -> dict:
+    """Share of missions with fewer burned cells than each limit, for limits from 0 to 10 % of the map."""
+    limits = np.linspace(0, 0.10 * grid * grid, points).round().astype(int)
+    return {"limits": limits.tolist(),
+            **{arm: [float(np.mean(np.array(a["burned_total"]) < lim)) for lim in limits]
+               for arm, a in arms.items() if arm in ("heuristic", "levy", "rl", "hg")}}
 
 
 def plan(cfg: Config, episodes: int) -> list[Job]:
@@ -93,14 +123,17 @@ def snapshots(cfg: Config, policy_path: str | None, seed: int) -> dict[int, dict
 
 
 def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, policy_path: str | None = None,
-              workers: int | None = None, progress: bool = True) -> dict:
+              workers: int | None = None, progress: bool = True, rl_policy_path: str | None = None,
+              command: list[str] | None = None) -> dict:
+    """``policy_path`` flies the hg arms (default models/hg-madqn.safetensors), ``rl_policy_path`` the rl
+    arm (default models/madqn.safetensors, the separately trained pure MADQN)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = plan(cfg, episodes)
     records: dict[str, list[tuple[int, dict]]] = {}
     workers = workers or os.cpu_count() or 1
     bar = tqdm(total=len(jobs), desc="experiment paper", unit="episode", file=sys.stderr, disable=not progress)
-    args = [(cfg, policy_path, base_seed, j) for j in jobs]
+    args = [(cfg, policy_path, rl_policy_path, base_seed, j) for j in jobs]
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             for job, rec in pool.map(_run_job, args):
@@ -113,13 +146,21 @@ def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, polic
             bar.update(1)
     bar.close()
     arms = {arm: [r for _, r in sorted(recs, key=lambda t: t[0])] for arm, recs in records.items()}
+    arm_data = {arm: {"summary": summarise(recs), "burned_total": [r["burned_total"] for r in recs],
+                      "success": [r["success"] for r in recs], "seeds": [r["seed"] for r in recs],
+                      "burned_per_interval": [r["burned_per_interval"] for r in recs],
+                      "payload_per_interval": [r["payload_per_interval"] for r in recs],
+                      "seen_fraction_mean": [round(v, 5) for v in
+                                             np.mean([r["seen_fraction"] for r in recs], axis=0).tolist()]}
+                for arm, recs in arms.items()}
     summary = {
-        "config": cfg.to_dict(), "episodes": episodes, "seed": base_seed, "policy": str(policy_path or "default"),
-        "arms": {arm: {"summary": summarise(recs), "burned_total": [r["burned_total"] for r in recs],
-                       "success": [r["success"] for r in recs], "seeds": [r["seed"] for r in recs],
-                       "burned_per_interval": [r["burned_per_interval"] for r in recs],
-                       "payload_per_interval": [r["payload_per_interval"] for r in recs]}
-                 for arm, recs in arms.items()},
+        "command": command, "config": cfg.to_dict(), "episodes": episodes, "seed": base_seed,
+        "policy": str(policy_path or "default"), "rl_policy": str(rl_policy_path or "default"),
+        "arms": arm_data,
+        "coverage": {arm: coverage_at(a["seen_fraction_mean"]) for arm, a in arm_data.items()},
+        "coverage_paper": {str(t): v for t, v in FIG7.items()},
+        "paired": paired(arm_data),
+        "success_vs_limit": success_curve(arm_data, cfg.world.grid),
         "lambda_study": {str(lam): arm_of_lambda(cfg, lam) for lam in LAMBDAS},
         "swarm_size_study": {str(d): arm_of_size(cfg, d) for d in SWARM_SIZES},
         "success_limit": cfg.metrics.burned_limit(cfg.world.grid),
@@ -209,6 +250,36 @@ def figures(summary: dict, shots: dict, cfg: Config, out: Path) -> None:
         fig.tight_layout()
         fig.savefig(out / fname, dpi=120)
         plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for a in main:
+        seen = arms[a]["seen_fraction_mean"]
+        ax.plot(np.arange(1, len(seen) + 1), np.array(seen) * 100, label=LABELS[a])
+    paper = summary["coverage_paper"]
+    ax.scatter([int(t) for t in paper], [100 * v for v in paper.values()], c="k", marker="*", s=80, zorder=5,
+               label="paper, Fig. 7 (HG-MADQN)")
+    ax.set_xlabel("tick")
+    ax.set_ylabel("seen cells (% of the map)")
+    ax.set_title(f"Coverage, mean of {summary['episodes']} episodes (cf. Fig. 7)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "fig7_coverage.png", dpi=120)
+    plt.close(fig)
+
+    curve = summary["success_vs_limit"]
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for a in main:
+        ax.step(curve["limits"], np.array(curve[a]) * 100, where="post", label=LABELS[a])
+    ax.axvline(summary["success_limit"], c="gray", ls=":", label=f"default limit ({summary['success_limit']})")
+    ax.set_xlabel("burned-cell limit (a mission succeeds below it)")
+    ax.set_ylabel("missions completed (%)")
+    ax.set_title("Success over the burned-cell limit (cf. Fig. 6)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "success_vs_limit.png", dpi=120)
+    plt.close(fig)
 
     study(summary["swarm_size_study"], "fig8_swarm_size.png", "drones", "Swarm size, HG-MADQN (cf. Fig. 8)")
     study(summary["lambda_study"], "lambda_study.png", "λ", "Fusion weight λ (0 = heuristic, 1 = RL)")

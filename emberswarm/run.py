@@ -172,10 +172,11 @@ def run_mission(args) -> int:
 
     cfg = _load_config(args)
     if args.algo in ("rl", "hg") and not args.train and args.policy is None:
-        from agent.learned import DEFAULT_MODEL
+        from agent.learned import DEFAULT_MODEL, DEFAULT_RL_MODEL
 
-        if not DEFAULT_MODEL.exists():
-            print(f"emberswarm run: --algo {args.algo} needs --policy PATH (no shipped model at {DEFAULT_MODEL}) "
+        shipped = DEFAULT_RL_MODEL if args.algo == "rl" else DEFAULT_MODEL
+        if not shipped.exists():
+            print(f"emberswarm run: --algo {args.algo} needs --policy PATH (no shipped model at {shipped}) "
                   "or --train", file=sys.stderr)
             return 2
     out = Path(args.out)

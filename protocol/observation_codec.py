@@ -3,8 +3,9 @@
 The observation frame is sent by the world on behalf of the drone's simulated autopilot, so its source
 system is the drone id and :func:`decode_observation` takes ``drone_id`` from it.  Encoding is exact: a
 decoded row equals the original row, with the dtypes world/observation.py documents (int64 scalars as
-(1,) arrays, uint16 (1, 5, 5) patches, bool (1, 7, 7) masks, float32 reward, int64 (1, 8) N_new counts).  Values that do not fit
-the wire types (payload > 255, cooldown > 255, energy > 10000, ...) raise ProtocolError("out_of_range").
+(1,) arrays, uint16 (1, 5, 5) patches, bool (1, 7, 7) masks, float32 reward, int64 (1, 8) N_new counts).
+Values that do not fit the wire types (payload > 255, cooldown > 255, energy > 10000, ...) raise
+ProtocolError("out_of_range").
 """
 
 from __future__ import annotations

@@ -19,7 +19,8 @@ from protocol.errors import ProtocolError
 from world.observation import quantise_rho
 
 FORMAT_VERSION = 1
-OBS_DIM = 54
+OBS_DIM = 54  # the paper's state; a batch carries its own width (observation.kind = extended: 136)
+MAX_OBS_DIM = 1024
 MAX_TRANSITIONS = 65536  # per batch
 MAX_POLICY_BYTES = 256 * 1024 * 1024
 MAX_TENSORS = 256
@@ -122,8 +123,8 @@ def _array(value, dtype: np.dtype, shape: tuple, name: str) -> np.ndarray:
 
 
 def encode_transitions(t: Transitions) -> bytes:
-    """Layout: header ``<4sHHBBHII`` (magic ESTR, version, obs_dim=54, drone_id, action dtype code 1=uint8
-    8=int64, reserved 0, policy_version, count B), then obs, action, reward, next_obs, done (uint8 0/1)."""
+    """Layout: header ``<4sHHBBHII`` (magic ESTR, version, obs_dim (54 = the paper's), drone_id, action dtype
+    code 1=uint8 8=int64, reserved 0, policy_version, count B), then obs, action, reward, next_obs, done (uint8 0/1)."""
     drone = _drone(t.drone_id)
     version = _uint(t.policy_version, 32, "policy_version")
     action = np.asarray(t.action)
@@ -135,8 +136,11 @@ def encode_transitions(t: Transitions) -> bytes:
     code = _ACTION_CODES.get(action.dtype)
     if code is None:
         raise ProtocolError("out_of_range", f"action dtype {action.dtype} must be int64 or uint8")
-    obs = _array(t.obs, _LE_F4, (b, OBS_DIM), "obs")
-    next_obs = _array(t.next_obs, _LE_F4, (b, OBS_DIM), "next_obs")
+    width = np.shape(t.obs)[-1] if np.ndim(t.obs) == 2 else OBS_DIM
+    if not 0 < width <= MAX_OBS_DIM:
+        raise ProtocolError("out_of_range", f"obs_dim {width} outside 1..{MAX_OBS_DIM}")
+    obs = _array(t.obs, _LE_F4, (b, width), "obs")
+    next_obs = _array(t.next_obs, _LE_F4, (b, width), "next_obs")
     reward = _array(t.reward, _LE_F4, (b,), "reward")
     done = _array(t.done, np.dtype(bool), (b,), "done")
     if int(action.min()) < 0 or int(action.max()) > C.MAX_MOVE:
@@ -144,7 +148,7 @@ def encode_transitions(t: Transitions) -> bytes:
     if not (np.isfinite(obs).all() and np.isfinite(next_obs).all() and np.isfinite(reward).all()):
         raise ProtocolError("non_finite", "obs, next_obs and reward must be finite")
     return b"".join((
-        _TR_HEAD.pack(TRANSITIONS_MAGIC, FORMAT_VERSION, OBS_DIM, drone, code, 0, version, b),
+        _TR_HEAD.pack(TRANSITIONS_MAGIC, FORMAT_VERSION, width, drone, code, 0, version, b),
         obs.astype(_LE_F4, copy=False).tobytes(), action.astype(_ACTION_DTYPES[code], copy=False).tobytes(),
         reward.astype(_LE_F4, copy=False).tobytes(), next_obs.astype(_LE_F4, copy=False).tobytes(),
         done.astype(np.uint8).tobytes()))
@@ -152,21 +156,21 @@ def encode_transitions(t: Transitions) -> bytes:
 
 def decode_transitions(data: bytes | bytearray | memoryview) -> Transitions:
     _, _, obs_dim, drone, code, reserved, version, b = _header(data, _TR_HEAD, TRANSITIONS_MAGIC)
-    if obs_dim != OBS_DIM:
-        raise ProtocolError("out_of_range", f"obs_dim {obs_dim}, expected {OBS_DIM}")
+    if not 0 < obs_dim <= MAX_OBS_DIM:
+        raise ProtocolError("out_of_range", f"obs_dim {obs_dim} outside 1..{MAX_OBS_DIM}")
     if code not in _ACTION_DTYPES or reserved != 0:
         raise ProtocolError("out_of_range", f"action dtype code {code} / reserved {reserved}")
     drone = _drone(drone)
     if not 0 < b <= MAX_TRANSITIONS:
         raise ProtocolError("out_of_range", f"batch size {b} outside 1..{MAX_TRANSITIONS}")
     adt = _ACTION_DTYPES[code]
-    sizes = (b * OBS_DIM * 4, b * adt.itemsize, b * 4, b * OBS_DIM * 4, b)
+    sizes = (b * obs_dim * 4, b * adt.itemsize, b * 4, b * obs_dim * 4, b)
     _exact_length(data, _TR_HEAD.size + sum(sizes))
     parts = _split(data, _TR_HEAD.size, sizes)
-    obs = np.frombuffer(parts[0], dtype=_LE_F4).reshape(b, OBS_DIM).astype(np.float32)
+    obs = np.frombuffer(parts[0], dtype=_LE_F4).reshape(b, obs_dim).astype(np.float32)
     action = np.frombuffer(parts[1], dtype=adt).astype(adt.newbyteorder("="))
     reward = np.frombuffer(parts[2], dtype=_LE_F4).astype(np.float32)
-    next_obs = np.frombuffer(parts[3], dtype=_LE_F4).reshape(b, OBS_DIM).astype(np.float32)
+    next_obs = np.frombuffer(parts[3], dtype=_LE_F4).reshape(b, obs_dim).astype(np.float32)
     done_raw = np.frombuffer(parts[4], dtype=np.uint8)
     if int(done_raw.max()) > 1:
         raise ProtocolError("out_of_range", "done bytes must be 0 or 1")

@@ -1,14 +1,16 @@
 """DQN for the shared Q-network (PAPER.md, MADQN; Eq. 5), CleanRL style.
 
 One online network, one target network (a copy, hard-synced every ``cfg.target_sync`` updates), Adam
-with ``cfg.lr``, the shared replay buffer of ``cfg.replay_size`` transitions.  The loss is the mean
-squared TD error (the paper's Eq. 5 "TD loss"):
+with ``cfg.lr``, the shared replay buffer of ``cfg.replay_size`` transitions.  The paper's Eq. 5 is the
+squared TD error against max_a' Q_target(s', a') (``loss = "mse"``, ``double_dqn = false``,
+``max_grad_norm = 0``).  Our defaults add what DQN needs to learn stably here, each its own key:
 
-    y = r + gamma * (1 - done) * max_a' Q_target(s', a')
-    L = mean_B (Q_online(s, a) - y)^2
+    a* = argmax_a' Q_online(s', a')  (double DQN, van Hasselt 2016: the max of noisy estimates is biased up)
+    y  = r + gamma * (1 - done) * Q_target(s', a*)
+    L  = mean_B huber(Q_online(s, a) - y)   (smooth L1: a drop that puts out 25 cells is a rare large reward)
 
-No gradient clipping and no Huber loss: the paper names neither (a ``max_grad_norm`` would need a new
-TrainConfig key).  Every hyperparameter comes from :class:`emberswarm.config.TrainConfig`.
+and the gradient's global norm is clipped to ``max_grad_norm``.  Every hyperparameter comes from
+:class:`emberswarm.config.TrainConfig`.
 
 The simulator's training loop is expected to call, per tick, ``dqn.replay.add_batch(...)`` and
 ``dqn.train_tick()`` (or ``dqn.update(batch)`` directly), per episode ``epsilon(episode, cfg)``,
@@ -113,16 +115,23 @@ class DQN:
         """Mean squared TD error of ``batch`` against the target network (differentiable in ``online``)."""
         obs, action, reward, next_obs, done = self._tensors(batch)
         with torch.no_grad():
-            next_q = self.target(next_obs).max(dim=1).values
+            target_q = self.target(next_obs)
+            if self.cfg.double_dqn:
+                best = self.online(next_obs).argmax(dim=1, keepdim=True)
+                next_q = target_q.gather(1, best).squeeze(1)
+            else:
+                next_q = target_q.max(dim=1).values
             y = reward + self.cfg.gamma * (1.0 - done) * next_q
         q = self.online(obs).gather(1, action.unsqueeze(1)).squeeze(1)
-        return F.mse_loss(q, y)
+        return F.smooth_l1_loss(q, y) if self.cfg.loss == "huber" else F.mse_loss(q, y)
 
     def update(self, batch: Batch) -> float:
         """One Adam step on the TD loss of ``batch``; syncs the target every ``target_sync`` updates."""
         loss = self.td_loss(batch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        if self.cfg.max_grad_norm > 0:
+            torch.nn.utils.clip_grad_norm_(self.online.parameters(), self.cfg.max_grad_norm)
         self.optimizer.step()
         self.updates += 1
         if self.updates % self.cfg.target_sync == 0:
@@ -139,14 +148,24 @@ class DQN:
     def train_tick(self) -> list[float]:
         """``updates_per_tick`` updates on minibatches of ``batch`` sampled from the replay buffer.
 
-        Returns the losses (empty until :meth:`ready`).  Call once per simulation tick after adding
-        that tick's transitions.
+        Returns the losses (empty until :meth:`ready`).  Call every ``train_every`` simulation ticks, after
+        adding that tick's transitions (:meth:`due` says when).
         """
         if not self.ready():
             return []
         return [self.update(self.replay.sample(self.cfg.batch)) for _ in range(self.cfg.updates_per_tick)]
 
     # ------------------------------------------------------------------ policies
+    def due(self, tick: int) -> bool:
+        """Whether the loop's tick counter ``tick`` is one on which :meth:`train_tick` runs."""
+        return tick % self.cfg.train_every == 0
+
+    def q_mean(self, obs) -> float:
+        """Mean of max_a Q_online(s, a) over the observations ``obs`` (M, obs_dim): a training diagnostic."""
+        with torch.no_grad():
+            x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+            return float(self.online(x).max(dim=1).values.mean()) if len(x) else float("nan")
+
     def numpy_policy(self) -> NumpyQNetwork:
         """The current online network as a numpy runtime (for in-process acting without a file)."""
         return NumpyQNetwork.from_arrays(policy_arrays(self.online), policy_metadata(self.online))

@@ -65,13 +65,14 @@ class TrainerServer:
         import torch
 
         from trainer.dqn import DQN
+        from world.observation import OBS_DIMS
 
         ckpt = self.out / "trainer.pt"
         if ckpt.exists():
             dqn = DQN.resume(ckpt, cfg.train, device=self.device)
             self.log(f"resumed from {ckpt}: {dqn.updates} updates, {len(dqn.replay)} transitions in replay")
             return dqn
-        dqn = DQN(cfg.train, seed=cfg.world.seed, device=self.device)
+        dqn = DQN(cfg.train, seed=cfg.world.seed, device=self.device, obs_dim=OBS_DIMS[cfg.observation.kind])
         if self.init_policy:
             from agent.qnetwork import NumpyQNetwork
 
@@ -142,7 +143,8 @@ class TrainerServer:
                     budget = time.monotonic() + 0.5  # keep draining the inbox: never fall far behind
                     todo = self.ticks_trained + ticks
                     while self.ticks_trained < todo and time.monotonic() < budget and dqn.ready():
-                        dqn.train_tick()
+                        if dqn.due(int(self.ticks_trained)):
+                            dqn.train_tick()
                         self.ticks_trained += 1
                         if dqn.updates - last_pub_updates >= tc.publish_every:
                             version = self._publish(pub, dqn)

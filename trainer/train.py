@@ -5,6 +5,11 @@ Experience is collected with Algorithm 1 (``train.collect = "hg"``: RL action wi
 heuristic otherwise, both kinds of transitions into the one shared buffer) or pure MADQN (``"rl"``).
 Transitions of drones that the world flew home (return-to-base overrides the policy) are not stored,
 since their action had no effect.  Episodes end by the tick limit, a truncation: ``done`` is False.
+
+Every ``train.eval_every`` episodes (and after the last) the greedy network (epsilon 0) is evaluated on
+``train.eval_episodes`` fixed seeds of their own stream, disjoint from the training seeds and from the
+seeds of `sim` / `experiment paper`: as the lambda fusion (``eval_burned_hg``), as pure RL
+(``eval_burned_rl``) and, for reference, the heuristic on the same seeds (``eval_burned_heuristic``).
 """
 
 from __future__ import annotations
@@ -17,22 +22,33 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from agent.heuristic import HeuristicPolicy
 from agent.learned import FusionPolicy
+from agent.policy import Policy
+from agent.qnetwork import NumpyQNetwork
 from emberswarm.config import Config
 from world.actions import MODE_RETURN
-from world.counter_rng import STREAM_TRAINER, episode_seed, hash64
+from world.counter_rng import STREAM_TRAIN_EVAL, STREAM_TRAINER, episode_seed, hash64
+from world.observation import OBS_DIMS
 from world.sensing import observe
 from world.state import init_state
 from world.step import step
 
 from .dqn import DQN, epsilon
 
-LOG_FIELDS = ("episode", "return", "td_loss", "epsilon", "updates", "wall_s", "burned_total")
+LOG_FIELDS = ("episode", "return", "td_loss", "epsilon", "updates", "wall_s", "burned_total", "q_mean",
+              "eval_burned_hg", "eval_burned_rl", "eval_burned_heuristic")
 
 
 def training_seed(seed: int, episode: int) -> int:
     """Training episodes use their own seeds, disjoint in practice from the evaluation seeds of `sim`."""
     return episode_seed(int(hash64(seed, STREAM_TRAINER) >> np.uint64(1)), episode)
+
+
+def evaluation_seeds(count: int) -> list[int]:
+    """The fixed evaluation seeds of `train`: the same for every training seed, so runs compare."""
+    base = int(hash64(0, STREAM_TRAIN_EVAL) >> np.uint64(1))
+    return [episode_seed(base, k) for k in range(count)]
 
 
 def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int, bar: tqdm | None = None) -> dict:
@@ -41,6 +57,7 @@ def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int,
     feats = policy.features(obs)
     returns = np.zeros(state.n_drones)
     losses: list[float] = []
+    q_means: list[float] = []
     for _ in range(cfg.world.ticks):
         acting = state.alive & (state.mode != MODE_RETURN)
         actions = policy.act(obs, seed)
@@ -49,17 +66,37 @@ def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int,
         next_feats = policy.features(next_obs)
         dqn.replay.add_batch(feats[acting], actions.move[acting], state.reward[acting], next_feats[acting], False)
         returns += state.reward
-        for loss in dqn.train_tick():
-            losses.append(loss)
-            if dqn.updates % cfg.train.publish_every == 0:
-                policy.qnet = dqn.numpy_policy()
+        if dqn.due(dqn.ticks):
+            for loss in dqn.train_tick():
+                losses.append(loss)
+                if dqn.updates % cfg.train.publish_every == 0:
+                    policy.qnet = dqn.numpy_policy()
+                    q_means.append(dqn.q_mean(feats))
         dqn.ticks += 1
         obs, feats = next_obs, next_feats
         if bar is not None:
             bar.update(1)
     return {"return": float(returns.mean()) if returns.size else 0.0,
             "td_loss": float(np.mean(losses)) if losses else float("nan"),
+            "q_mean": float(np.mean(q_means)) if q_means else float("nan"),
             "burned_total": state.ignited_total}
+
+
+def burned(cfg: Config, policy: Policy, seed: int) -> int:
+    """Cells burned in one episode flown by ``policy`` (the perfect shared map of the paper)."""
+    state = init_state(cfg, seed)
+    policy.reset()
+    for _ in range(cfg.world.ticks):
+        state, _ = step(state, policy.act(observe(state), seed), seed, inplace=True)
+    return state.ignited_total
+
+
+def evaluate(cfg: Config, qnet: NumpyQNetwork, seeds: list[int]) -> dict[str, float]:
+    """Mean burned cells of the greedy network (epsilon 0) as the lambda fusion and as pure RL."""
+    hg = FusionPolicy(cfg, qnet, cfg.train.fusion_lambda, 0.0, name="hg")
+    rl = FusionPolicy(cfg, qnet, 1.0, 0.0, name="rl")
+    return {"eval_burned_hg": float(np.mean([burned(cfg, hg, s) for s in seeds])),
+            "eval_burned_rl": float(np.mean([burned(cfg, rl, s) for s in seeds]))}
 
 
 def plot_curve(log_path: Path, png_path: Path) -> None:
@@ -71,12 +108,24 @@ def plot_curve(log_path: Path, png_path: Path) -> None:
     rows = list(csv.DictReader(log_path.open()))
     ep = [int(r["episode"]) for r in rows]
     ret = [float(r["return"]) for r in rows]
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 3.8))
     ax.plot(ep, ret, marker="o", ms=3)
     ax.set_xlabel("episode")
     ax.set_ylabel("mean cumulative reward per drone")
-    ax.set_title("MADQN training (cf. paper Fig. 3)")
+    ax.set_title("Training reward (cf. paper Fig. 3)")
     ax.grid(alpha=0.3)
+    evals = [r for r in rows if r.get("eval_burned_hg")]
+    for key, label in (("eval_burned_hg", "HG-MADQN (greedy)"), ("eval_burned_rl", "RL (greedy)"),
+                       ("eval_burned_heuristic", "heuristic")):
+        if evals:
+            bx.plot([int(r["episode"]) for r in evals], [float(r[key]) for r in evals], marker="o", ms=4,
+                    label=label, ls="--" if key.endswith("heuristic") else "-")
+    bx.set_xlabel("episode")
+    bx.set_ylabel("mean burned cells, evaluation seeds")
+    bx.set_title("Greedy evaluation (seeds disjoint from training)")
+    bx.grid(alpha=0.3)
+    if evals:
+        bx.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(png_path, dpi=120)
     plt.close(fig)
@@ -84,37 +133,48 @@ def plot_curve(log_path: Path, png_path: Path) -> None:
 
 def train(cfg: Config, out: str | Path, seed: int = 0, device: str = "cpu", resume: bool = False,
           progress: bool = True) -> DQN:
+    tc = cfg.train
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ckpt, log_path = out / "trainer.pt", out / "train_log.csv"
     if resume:
         if not ckpt.exists():
             raise FileNotFoundError(f"--resume: {str(ckpt)!r} does not exist")
-        dqn = DQN.resume(ckpt, cfg.train, device=device)
+        dqn = DQN.resume(ckpt, tc, device=device)
     else:
-        dqn = DQN(cfg.train, seed=seed, device=device)
+        dqn = DQN(tc, seed=seed, device=device, obs_dim=OBS_DIMS[cfg.observation.kind])
         with log_path.open("w", newline="") as f:
             csv.writer(f).writerow(LOG_FIELDS)
-    lam = cfg.train.fusion_lambda if cfg.train.collect == "hg" else 1.0
-    policy = FusionPolicy(cfg, dqn.numpy_policy(), lam, epsilon(dqn.episode, cfg.train))
-    remaining = cfg.train.episodes - dqn.episode
+    lam = tc.fusion_lambda if tc.collect == "hg" else 1.0
+    policy = FusionPolicy(cfg, dqn.numpy_policy(), lam, epsilon(dqn.episode, tc))
+    seeds = evaluation_seeds(tc.eval_episodes)
+    if "eval_burned_heuristic" not in dqn.extra:  # the heuristic does not learn: evaluate it once
+        dqn.extra["eval_burned_heuristic"] = float(np.mean([burned(cfg, HeuristicPolicy(cfg), s) for s in seeds])
+                                                   ) if seeds else float("nan")
+    remaining = tc.episodes - dqn.episode
     bar = tqdm(total=max(remaining, 0) * cfg.world.ticks, desc="train", unit="tick", file=sys.stderr,
                disable=not progress)
-    for ep in range(dqn.episode, cfg.train.episodes):
+    meta = {"collect": tc.collect, "observation_kind": cfg.observation.kind, "reward_kind": cfg.reward.kind}
+    for ep in range(dqn.episode, tc.episodes):
         start = time.perf_counter()
         updates_before = dqn.updates
-        policy.epsilon = epsilon(ep, cfg.train)
+        policy.epsilon = epsilon(ep, tc)
         stats = run_training_episode(cfg, dqn, policy, training_seed(dqn.seed, ep), bar)
-        wall = time.perf_counter() - start
         dqn.episode = ep + 1
         row = {"episode": ep, "return": round(stats["return"], 4), "td_loss": round(stats["td_loss"], 6),
-               "epsilon": round(policy.epsilon, 5), "updates": dqn.updates, "wall_s": round(wall, 2),
-               "burned_total": stats["burned_total"]}
+               "epsilon": round(policy.epsilon, 5), "updates": dqn.updates, "wall_s": 0.0,
+               "burned_total": stats["burned_total"], "q_mean": round(stats["q_mean"], 4),
+               "eval_burned_hg": "", "eval_burned_rl": "", "eval_burned_heuristic": ""}
+        if seeds and ((ep + 1) % tc.eval_every == 0 or ep + 1 == tc.episodes):
+            row.update({k: round(v, 2) for k, v in evaluate(cfg, dqn.numpy_policy(), seeds).items()})
+            row["eval_burned_heuristic"] = round(dqn.extra["eval_burned_heuristic"], 2)
+        wall = time.perf_counter() - start
+        row["wall_s"] = round(wall, 2)
         with log_path.open("a", newline="") as f:
             csv.DictWriter(f, LOG_FIELDS).writerow(row)
         bar.set_postfix(ep=ep, ret=row["return"], loss=row["td_loss"], eps=row["epsilon"],
-                        ups=round((dqn.updates - updates_before) / max(wall, 1e-9), 1))
-        dqn.save_policy(out / "policy.safetensors")
+                        hg=row["eval_burned_hg"], ups=round((dqn.updates - updates_before) / max(wall, 1e-9), 1))
+        dqn.save_policy(out / "policy.safetensors", meta)
         dqn.checkpoint(ckpt)
     bar.close()
     if log_path.exists():

@@ -21,6 +21,7 @@ STREAM_DRONE = 1
 STREAM_FIRE = 2
 STREAM_WORLD_INIT = 3
 STREAM_TRAINER = 4
+STREAM_TRAIN_EVAL = 5
 
 
 def _mix(z: np.ndarray) -> np.ndarray:

@@ -78,3 +78,31 @@ def rl_features(obs: Observations, payload_capacity: int, rho_cap: float) -> np.
     out[:, 52] = obs.payload / max(payload_capacity, 1)
     out[:, 53] = obs.energy * ENERGY_QUANTUM
     return out
+
+
+EXTENDED_EXTRA = 8 + WINDOW * WINDOW + PATCH * PATCH  # N_new shares, burning 7x7, other drones 5x5
+OBS_DIMS = {"paper": 54, "extended": 54 + EXTENDED_EXTRA}
+
+
+def observation_kind(obs_dim: int) -> str:
+    """The observation kind whose feature vector has ``obs_dim`` entries (a policy file's input width)."""
+    for kind, dim in OBS_DIMS.items():
+        if dim == obs_dim:
+            return kind
+    raise ValueError(f"no observation kind has {obs_dim} features; known: {OBS_DIMS}")
+
+
+def features(obs: Observations, kind: str, payload_capacity: int, rho_cap: float, count_radius: int) -> np.ndarray:
+    """The Q-network's input for ``observation.kind``: ``paper`` = :func:`rl_features` (54); ``extended``
+    adds what the heuristic and the reward use and the paper's state lacks: each candidate's N_new as a share
+    of its count window, the 7x7 burning mask and the 5x5 mask of other drones (136)."""
+    paper = rl_features(obs, payload_capacity, rho_cap)
+    if kind == "paper":
+        return paper
+    if kind != "extended":
+        raise ValueError(f"observation.kind = {kind!r} is not one of {sorted(OBS_DIMS)}")
+    m = len(obs)
+    c, r = WINDOW // 2, PATCH // 2
+    near = obs.drones[:, c - r:c + r + 1, c - r:c + r + 1].reshape(m, PATCH * PATCH)
+    return np.concatenate([paper, obs.n_new / float((2 * count_radius + 1) ** 2),
+                           obs.burning.reshape(m, -1), near], axis=1, dtype=np.float32)

@@ -63,7 +63,7 @@ def test_epsilon_corner_cases():
 
 # ---------------------------------------------------------------- the update
 def test_td_loss_matches_the_bellman_target():
-    dqn = DQN(small_cfg(), seed=0)
+    dqn = DQN(small_cfg(loss="mse", double_dqn=False), seed=0)  # the paper's Eq. 5
     b = random_batch(64, seed=3, done_frac=0.5)
     with torch.no_grad():
         q = dqn.online(torch.from_numpy(b.obs)).numpy()[np.arange(64), b.action]
@@ -71,6 +71,25 @@ def test_td_loss_matches_the_bellman_target():
     y = b.reward + 0.98 * (1.0 - b.done) * nxt
     expected = np.mean((q - y) ** 2)
     assert dqn.td_loss(b).item() == pytest.approx(expected, rel=1e-5)
+
+
+def test_double_dqn_huber_target():
+    """Double DQN: the online network picks a', the target rates it; Huber (smooth L1) on the TD error."""
+    dqn = DQN(small_cfg(loss="huber", double_dqn=True), seed=0)
+    b = random_batch(64, seed=5, done_frac=0.3)
+    with torch.no_grad():  # a target that differs from the online network, or both targets coincide
+        for p in dqn.target.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+        q = dqn.online(torch.from_numpy(b.obs)).numpy()[np.arange(64), b.action]
+        pick = dqn.online(torch.from_numpy(b.next_obs)).numpy().argmax(axis=1)
+        nxt = dqn.target(torch.from_numpy(b.next_obs)).numpy()[np.arange(64), pick]
+    err = np.abs(q - (b.reward + 0.98 * (1.0 - b.done) * nxt))
+    expected = np.mean(np.where(err < 1.0, 0.5 * err**2, err - 0.5))
+    assert dqn.td_loss(b).item() == pytest.approx(expected, rel=1e-5)
+    plain = DQN(small_cfg(loss="huber", double_dqn=False), seed=0)
+    plain.online.load_state_dict(dqn.online.state_dict())
+    plain.target.load_state_dict(dqn.target.state_dict())
+    assert plain.td_loss(b).item() != pytest.approx(expected, rel=1e-3)
 
 
 def test_update_reduces_td_error_on_a_fixed_batch():

@@ -53,3 +53,41 @@ def test_resume_continues_the_log_and_counters(tmp_path):
     assert [int(r["episode"]) for r in rows] == [0, 1, 2]
     assert dqn.episode == 3
     assert int(rows[-1]["updates"]) == dqn.updates > int(rows[1]["updates"])
+
+
+def test_evaluation_columns_on_seeds_disjoint_from_training(tmp_path):
+    from trainer.train import LOG_FIELDS, evaluation_seeds, training_seed
+    from world.counter_rng import episode_seed
+
+    cfg = SMALL.replace(world={"ticks": 30}, train={"episodes": 3, "learning_starts": 64, "eval_every": 2,
+                                                    "eval_episodes": 2})
+    train(cfg, tmp_path, seed=4, progress=False)
+    rows = list(csv.DictReader((tmp_path / "train_log.csv").open()))
+    for col in ("eval_burned_hg", "eval_burned_rl", "eval_burned_heuristic", "td_loss", "q_mean", "epsilon"):
+        assert col in LOG_FIELDS and col in rows[0]
+    evaluated = [int(r["episode"]) for r in rows if r["eval_burned_hg"]]
+    assert evaluated == [1, 2]  # every eval_every episodes, and after the last
+    for r in rows:
+        if r["eval_burned_hg"]:
+            assert float(r["eval_burned_hg"]) >= 0 and float(r["eval_burned_rl"]) >= 0
+            assert float(r["eval_burned_heuristic"]) >= 0
+    evals = set(evaluation_seeds(50))
+    assert len(evals) == 50
+    for s in range(4):
+        assert evals.isdisjoint(training_seed(s, k) for k in range(2000))
+    assert evals.isdisjoint(episode_seed(b, k) for b in range(4) for k in range(100))  # nor sim's seeds
+
+
+def test_the_greedy_evaluation_is_what_the_heuristic_and_the_network_fly(tmp_path):
+    """eval_burned_heuristic equals a plain heuristic episode on the first evaluation seed when one seed is used."""
+    from agent.heuristic import HeuristicPolicy
+    from trainer.train import burned, evaluation_seeds
+
+    cfg = SMALL.replace(world={"ticks": 30}, train={"episodes": 1, "learning_starts": 64, "eval_every": 1,
+                                                    "eval_episodes": 1})
+    train(cfg, tmp_path, seed=0, progress=False)
+    row = list(csv.DictReader((tmp_path / "train_log.csv").open()))[-1]
+    seed = evaluation_seeds(1)[0]
+    assert float(row["eval_burned_heuristic"]) == burned(cfg, HeuristicPolicy(cfg), seed)
+    trained = NumpyQNetwork.load(tmp_path / "policy.safetensors")
+    assert float(row["eval_burned_rl"]) == burned(cfg, FusionPolicy(cfg, trained, 1.0, 0.0), seed)

@@ -1,11 +1,12 @@
-"""The policy in models/ is the one its model card describes, and the rl/hg policies load it by default."""
+"""The policies in models/ are the ones their model card describes, and rl / hg load them by default."""
 
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from agent.factory import make_policy
-from agent.learned import DEFAULT_MODEL
+from agent.learned import DEFAULT_MODEL, DEFAULT_RL_MODEL
 from agent.qnetwork import NumpyQNetwork
 from emberswarm.config import Config
 from trainer.model_card import recorded_sha256, sha256
@@ -13,15 +14,23 @@ from trainer.model_card import recorded_sha256, sha256
 MODELS = Path(__file__).resolve().parents[2] / "models"
 
 
-def test_shipped_model_matches_its_model_card():
-    assert DEFAULT_MODEL.exists(), f"{DEFAULT_MODEL} is missing"
-    assert sha256(DEFAULT_MODEL) == recorded_sha256(MODELS / "README.md")
+@pytest.mark.parametrize("path", [DEFAULT_MODEL, DEFAULT_RL_MODEL])
+def test_shipped_models_match_their_model_card(path):
+    assert path.exists(), f"{path} is missing"
+    assert sha256(path) == recorded_sha256(MODELS / "README.md", path.name)
 
 
-def test_shipped_model_is_the_paper_network_and_acts():
-    net = NumpyQNetwork.load(DEFAULT_MODEL)
-    assert (net.obs_dim, net.hidden, net.n_actions) == (54, [1024, 512], 8)
-    q = net.q_values(np.random.default_rng(0).random((5, 54), dtype=np.float32))
-    assert q.shape == (5, 8) and np.isfinite(q).all()
-    for algo in ("rl", "hg"):
-        assert make_policy(algo, Config()).qnet.hidden == [1024, 512]
+def test_the_two_shipped_policies_differ():
+    assert sha256(DEFAULT_MODEL) != sha256(DEFAULT_RL_MODEL)
+    hg, rl = NumpyQNetwork.load(DEFAULT_MODEL), NumpyQNetwork.load(DEFAULT_RL_MODEL)
+    assert hg.metadata.get("collect") == "hg" and rl.metadata.get("collect") == "rl"
+
+
+def test_algo_rl_loads_madqn_and_hg_loads_hg_madqn():
+    x = np.random.default_rng(0).random((5, NumpyQNetwork.load(DEFAULT_RL_MODEL).obs_dim), dtype=np.float32)
+    for algo, path in (("rl", DEFAULT_RL_MODEL), ("hg", DEFAULT_MODEL)):
+        policy = make_policy(algo, Config())
+        want = NumpyQNetwork.load(path)
+        assert policy.qnet.hidden == [1024, 512] == want.hidden
+        assert np.array_equal(policy.qnet.q_values(x), want.q_values(x))
+        assert np.isfinite(policy.qnet.q_values(x)).all()
