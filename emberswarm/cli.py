@@ -111,6 +111,15 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print(json.dumps({"out": str(args.out), "cells": len(summary["cells"]),
                           "wall_s": round(summary["timing"]["wall_s"], 1)}))
         return 0
+    if args.which == "online":
+        from .experiment_online import run_online
+
+        if args.config is None:
+            raise ConfigError("experiment online needs --config FILE (the run and the trainer read the same scenario)")
+        summary = run_online(cfg, args.config, args.out, missions=args.missions, seed=cfg.world.seed,
+                             progress=not args.quiet)
+        print(json.dumps({"out": str(args.out), "online": [round(r["eval_burned_rl"], 1) for r in summary["online"]]}))
+        return 0
     if args.which == "sensing":
         from .experiment_sensing import CALIBRATION_SEED, run_sensing
 
@@ -197,8 +206,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("experiment", help="paper: the paper's evaluation protocol; comms: the link study; "
-                                          "sensing: the seen footprint calibrated on Fig. 7")
-    p.add_argument("which", choices=("paper", "comms", "sensing"))
+                                          "sensing: the seen footprint calibrated on Fig. 7; online: the distributed "
+                                          "trainer's learning curve")
+    p.add_argument("which", choices=("paper", "comms", "sensing", "online"))
+    p.add_argument("--missions", type=int, default=6, help="online: consecutive `run --train` missions")
     p.add_argument("--episodes", type=int, help="episodes per arm / cell (default: paper 20, comms 10)")
     p.add_argument("--algos", default="heuristic,hg", help="comms: algorithms (heuristic, levy, rl, hg)")
     p.add_argument("--modes", default="shared,gossip,local", help="comms: map modes")

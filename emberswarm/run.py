@@ -218,6 +218,8 @@ def run_mission(args) -> int:
             if init:
                 trainer_args += ["--init-policy", init]
             sup.spawn("trainer", "trainer", trainer_args)
+            # no transition may be lost before the trainer listens: the drones join once it is up
+            _wait_for_token(session, keys.alive_trainer(mission), sup.children[-1], "trainer", timeout=60.0)
         n = cfg.drones.count if args.algo != "none" else 0
         k = max(1, args.drones_per_process)
         agent_extra = ["--algo", args.algo] + (["--policy", args.policy] if args.policy else [])
@@ -301,14 +303,17 @@ def _wait_for_recorder(session, mission: str, sup: Supervisor, timeout: float) -
     """Block until a recorder's liveliness token is up (it is subscribed), or its process died."""
     from protocol import keys
 
-    pattern = keys.alive_viewers(mission)
-    recorder = sup.children[-1]
+    _wait_for_token(session, keys.alive_viewers(mission), sup.children[-1], "recorder", timeout)
+
+
+def _wait_for_token(session, pattern: str, child, what: str, timeout: float) -> None:
+    """Block until a liveliness token matching ``pattern`` is up, or ``child``'s process died."""
     end = time.monotonic() + timeout
-    while time.monotonic() < end and recorder.proc.poll() is None:
+    while time.monotonic() < end and child.proc.poll() is None:
         if any(r.ok is not None for r in session.liveliness().get(pattern, timeout=0.5)):
             return
         time.sleep(0.1)
-    print(f"emberswarm run: the recorder did not come up within {timeout:.0f} s; see {recorder.log_path}",
+    print(f"emberswarm run: the {what} did not come up within {timeout:.0f} s; see {child.log_path}",
           file=sys.stderr)
 
 

@@ -30,13 +30,14 @@ class TrainerServer:
     def __init__(self, out: str | Path, *, cfg: Config | None = None, mission: str = "default", mode: str = "peer",
                  connect=(), listen=(), init_policy: str | None = None, device: str = "cpu",
                  checkpoint_s: float = 30.0, republish_s: float = 5.0, config_wait_s: float = 10.0,
-                 lease_ms: int | None = None, log=None) -> None:
+                 lease_ms: int | None = None, log=None, final_train_s: float = 2.0) -> None:
         keys.check_mission(mission)
         self.out = Path(out)
         self.cfg, self.mission, self.mode = cfg or Config(), mission, mode
         self.connect, self.listen, self.lease_ms = list(connect), list(listen), lease_ms
         self.init_policy, self.device = init_policy, device
         self.checkpoint_s, self.republish_s, self.config_wait_s = checkpoint_s, republish_s, config_wait_s
+        self.final_train_s = final_train_s  # at stop: seconds to learn from what is still queued
         self.log = log or (lambda msg: print(f"[trainer] {msg}", flush=True))
         self.inbox: queue.Queue = queue.Queue()
         self.stop_flag = threading.Event()
@@ -87,6 +88,35 @@ class TrainerServer:
             self.log(f"initial weights from {self.init_policy}")
         return dqn
 
+    def _drain(self, dqn, raw: bytes | None, budget: float) -> int:
+        """Add every queued transition batch (``raw`` first) to the replay, then train the ticks of experience
+        they hold (``train_every`` / ``updates_per_tick``) until ``budget`` (a monotonic time).  Returns the
+        transitions added."""
+        batch = 0
+        while raw is not None:
+            try:
+                t = payloads.decode_transitions(raw)
+                dqn.replay.add_batch(t.obs, t.action, t.reward, t.next_obs, t.done)
+                self.received += len(t)
+                batch += len(t)
+                self.drones_seen.add(t.drone_id)
+            except ProtocolError as err:
+                self.rejected[err.reason] = self.rejected.get(err.reason, 0) + 1
+            try:
+                raw = self.inbox.get_nowait()
+            except queue.Empty:
+                raw = None
+        if batch:
+            ticks = batch / max(len(self.drones_seen), 1)
+            dqn.ticks += int(round(ticks))
+            todo = self.ticks_trained + ticks
+            while self.ticks_trained < todo and time.monotonic() < budget and dqn.ready():
+                if dqn.due(int(self.ticks_trained)):
+                    dqn.train_tick()
+                self.ticks_trained += 1
+            self.ticks_trained = max(self.ticks_trained, todo - 1)  # drop what the budget cut off
+        return batch
+
     def _publish(self, pub, dqn) -> int:
         from trainer.qnet import policy_arrays
 
@@ -123,33 +153,10 @@ class TrainerServer:
                     raw = self.inbox.get(timeout=0.2)
                 except queue.Empty:
                     raw = None
-                batch = 0
-                while raw is not None:
-                    try:
-                        t = payloads.decode_transitions(raw)
-                        dqn.replay.add_batch(t.obs, t.action, t.reward, t.next_obs, t.done)
-                        self.received += len(t)
-                        batch += len(t)
-                        self.drones_seen.add(t.drone_id)
-                    except ProtocolError as err:
-                        self.rejected[err.reason] = self.rejected.get(err.reason, 0) + 1
-                    try:
-                        raw = self.inbox.get_nowait()
-                    except queue.Empty:
-                        raw = None
-                if batch:
-                    ticks = batch / max(len(self.drones_seen), 1)
-                    dqn.ticks += int(round(ticks))
-                    budget = time.monotonic() + 0.5  # keep draining the inbox: never fall far behind
-                    todo = self.ticks_trained + ticks
-                    while self.ticks_trained < todo and time.monotonic() < budget and dqn.ready():
-                        if dqn.due(int(self.ticks_trained)):
-                            dqn.train_tick()
-                        self.ticks_trained += 1
-                        if dqn.updates - last_pub_updates >= tc.publish_every:
-                            version = self._publish(pub, dqn)
-                            last_pub_updates, last_pub_t = dqn.updates, time.monotonic()
-                    self.ticks_trained = max(self.ticks_trained, todo - 1)  # drop what the budget cut off
+                if self._drain(dqn, raw, time.monotonic() + 0.5):  # keep draining: never fall far behind
+                    if dqn.updates - last_pub_updates >= tc.publish_every:
+                        version = self._publish(pub, dqn)
+                        last_pub_updates, last_pub_t = dqn.updates, time.monotonic()
                 now = time.monotonic()
                 if now - last_pub_t > self.republish_s:
                     version = self._publish(pub, dqn)
@@ -157,6 +164,13 @@ class TrainerServer:
                 if now - last_ckpt > self.checkpoint_s:
                     self._save(dqn)
                     last_ckpt = now
+            # what arrived before the stop (e.g. a short mission that ended while this process started) is
+            # learned from now, not dropped with the inbox
+            try:
+                raw = self.inbox.get_nowait()
+            except queue.Empty:
+                raw = None
+            self._drain(dqn, raw, time.monotonic() + self.final_train_s)
             self._save(dqn)
             self.log(f"stopped: {dqn.updates} updates, {self.received} transitions received, "
                      f"checkpoint {self.out / 'trainer.pt'}")
