@@ -120,6 +120,16 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                              progress=not args.quiet)
         print(json.dumps({"out": str(args.out), "online": [round(r["eval_burned_rl"], 1) for r in summary["online"]]}))
         return 0
+    if args.which == "ablation":
+        from .experiment_ablation import run_ablation
+
+        if args.policies is None:
+            raise ConfigError("experiment ablation needs --policies DIR (hg_ours, obs_paper, reward_paper, paper_dqn)")
+        summary = run_ablation(cfg, args.out, args.policies, episodes=args.episodes or 20, base_seed=cfg.world.seed,
+                               workers=args.workers, progress=not args.quiet, command=["emberswarm", *sys.argv[1:]])
+        print(json.dumps({"out": str(args.out), "rows": {k: round(v["paired_mean"], 1)
+                                                         for k, v in summary["rows"].items()}}))
+        return 0
     if args.which == "sensing":
         from .experiment_sensing import CALIBRATION_SEED, run_sensing
 
@@ -208,7 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("experiment", help="paper: the paper's evaluation protocol; comms: the link study; "
                                           "sensing: the seen footprint calibrated on Fig. 7; online: the distributed "
                                           "trainer's learning curve")
-    p.add_argument("which", choices=("paper", "comms", "sensing", "online"))
+    p.add_argument("which", choices=("paper", "comms", "sensing", "online", "ablation"))
+    p.add_argument("--policies", help="ablation: folder of the trained networks (docs/RESULTS.md, Ablations)")
     p.add_argument("--missions", type=int, default=6, help="online: consecutive `run --train` missions")
     p.add_argument("--episodes", type=int, help="episodes per arm / cell (default: paper 20, comms 10)")
     p.add_argument("--algos", default="heuristic,hg", help="comms: algorithms (heuristic, levy, rl, hg)")

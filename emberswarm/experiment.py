@@ -72,8 +72,8 @@ def paired(arms: dict, reference: str = "heuristic") -> dict:
     ref = np.array(arms[reference]["burned_total"], dtype=np.float64)
     out = {}
     for arm, a in arms.items():
-        if arm == reference or len(a["burned_total"]) != ref.size:
-            continue
+        if arm == reference or arm.startswith("drones_") or len(a["burned_total"]) != ref.size:
+            continue  # a swarm of another size is not a paired comparison with the reference swarm
         diff = np.array(a["burned_total"], dtype=np.float64) - ref
         out[arm] = {"reference": reference, "mean": float(diff.mean()), "ci95": bootstrap_ci(diff),
                     "n": int(diff.size), "lower_than_reference": int((diff < 0).sum())}
@@ -167,8 +167,61 @@ def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, polic
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     (out / "table2.md").write_text(table2(summary))
+    (out / "report.md").write_text(report(summary))
     figures(summary, snapshots(cfg, policy_path, episode_seed(base_seed, 0)), cfg, out)
     return summary
+
+
+def report(summary: dict) -> str:
+    """Every number docs/RESULTS.md quotes from this experiment, as tables generated from summary.json."""
+    arms = summary["arms"]
+    main = [a for a in ("heuristic", "levy", "rl", "hg") if a in arms]
+    n = summary["episodes"]
+    lines = [f"# experiment paper: {n} episodes per arm, the same seeds for every arm", "",
+             f"Command: `{' '.join(summary.get('command') or ['emberswarm', 'experiment', 'paper'])}`", "",
+             "## Burned cells per 100-tick interval (mean), total, payload, success", "",
+             "| algorithm | " + " | ".join(f"{k * 100}–{(k + 1) * 100}" for k in range(len(
+                 arms[main[0]]["summary"]["burned_per_interval_mean"]))) + " | total (mean) | balls (mean) | "
+             f"success (< {summary['success_limit']}) | paper success |",
+             "|---|" + "---|" * (len(arms[main[0]]["summary"]["burned_per_interval_mean"]) + 4)]
+    for a in main:
+        s = arms[a]["summary"]
+        lines.append(f"| {LABELS[a]} | " + " | ".join(f"{v:.0f}" for v in s["burned_per_interval_mean"])
+                     + f" | {np.mean(arms[a]['burned_total']):.0f} | {sum(s['payload_per_interval_mean']):.1f} | "
+                     f"{sum(arms[a]['success'])}/{n} | {PAPER_SUCCESS[a]}/20 |")
+    lines += ["", "## Payload (balls dropped) per interval, mean (cf. Fig. 5)", "",
+              "| algorithm | " + " | ".join(f"{k * 100}–{(k + 1) * 100}" for k in range(len(
+                  arms[main[0]]["summary"]["payload_per_interval_mean"]))) + " |",
+              "|---|" + "---|" * len(arms[main[0]]["summary"]["payload_per_interval_mean"])]
+    for a in main:
+        balls = arms[a]["summary"]["payload_per_interval_mean"]
+        lines.append(f"| {LABELS[a]} | " + " | ".join(f"{v:.1f}" for v in balls) + " |")
+    lines += ["", "## Paired difference of burned cells against the heuristic (same seeds)", "",
+              "| arm | mean (arm − heuristic) | 95 % bootstrap CI | seeds where the arm burns less |",
+              "|---|---|---|---|"]
+    for arm, p in summary["paired"].items():
+        lo, hi = p["ci95"]
+        lines.append(f"| {arm} | {p['mean']:+.0f} | [{lo:+.0f}, {hi:+.0f}] | {p['lower_than_reference']}/{p['n']} |")
+    lines += ["", "## Coverage: seen fraction after t ticks (mean; cf. Fig. 7)", "",
+              "| arm | t = 51 | t = 151 | t = 351 |", "|---|---|---|---|"]
+    for arm in [*main, "paper"]:
+        cov = summary["coverage_paper"] if arm == "paper" else summary["coverage"][arm]
+        label = "paper, Fig. 7 (HG-MADQN)" if arm == "paper" else LABELS[arm]
+        lines.append(f"| {label} | " + " | ".join(f"{100 * cov[t]:.1f} %" for t in ("51", "151", "351")) + " |")
+    lines += ["", "## λ study and swarm size (HG-MADQN), mean burned total and success", "",
+              "| study | value | arm | total (mean) | success |", "|---|---|---|---|---|"]
+    for study, key in (("λ", "lambda_study"), ("drones", "swarm_size_study")):
+        for value, arm in summary[key].items():
+            if arm in arms:
+                lines.append(f"| {study} | {value} | {arm} | {np.mean(arms[arm]['burned_total']):.0f} | "
+                             f"{sum(arms[arm]['success'])}/{n} |")
+    curve = summary["success_vs_limit"]
+    lines += ["", "## Success over the burned-cell limit (share of missions below each limit)", "",
+              "| limit | " + " | ".join(LABELS[a] for a in main) + " |", "|---|" + "---|" * len(main)]
+    for i, lim in enumerate(curve["limits"]):
+        if i % 10 == 0:
+            lines.append(f"| {lim} | " + " | ".join(f"{100 * curve[a][i]:.0f} %" for a in main) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def table2(summary: dict) -> str:

@@ -1,0 +1,105 @@
+"""`emberswarm experiment ablation`: each reading of issue 11 on and off, on the paper protocol's 20 seeds.
+
+Every row compares two arms on the same seeds (common random numbers) and reports the paired difference
+of burned cells (on - off) with a 95 % bootstrap interval.  The world readings (sensing footprint, border
+of Eq. 4) are measured with the heuristic, which needs no training.  The learning readings are measured
+with HG-MADQN (lambda = 0.5) flown by networks trained with the same training seed under
+scenarios/train.toml and under that file with one option switched back to the paper's reading
+(scenarios/ablation/*.toml); ``--policies DIR`` holds them as ``<name>.safetensors``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from agent.heuristic import HeuristicPolicy
+from agent.learned import hg_policy, load_qnet
+from trainer.model_card import sha256
+from world.counter_rng import episode_seed
+
+from .config import Config
+from .experiment import bootstrap_ci
+from .experiment_sensing import sensing_reading
+from .simulate import run_episode
+
+# name: (what the option is, arm with the option on, arm with it off)
+ROWS = {
+    "sensing_footprint": ("seen footprint, N_new window and R_new window 7x7 (ours) vs 5x5 (the paper's "
+                          "printed patch)", "heuristic_r3", "heuristic_r2"),
+    "border": ("Eq. 4 border reflecting vs absorbing (ours = absorbing, chosen on Fig. 7)",
+               "heuristic_reflecting", "heuristic_r3"),
+    "observation": ("observation.kind extended vs paper (HG-MADQN, both trained with reward extinguished)",
+                    "hg_ours", "hg_obs_paper"),
+    "reward": ("reward.kind extinguished vs paper (HG-MADQN, both trained with the extended observation)",
+               "hg_ours", "hg_reward_paper"),
+    "all": ("our training reading (extended, extinguished, double DQN, Huber, clipping) vs the paper's "
+            "(54 inputs, R_fire per contact tick, Eq. 5 MSE)", "hg_ours", "hg_paper_dqn"),
+}
+POLICY_FILES = {"hg_ours": "hg_ours.safetensors", "hg_obs_paper": "obs_paper.safetensors",
+                "hg_reward_paper": "reward_paper.safetensors", "hg_paper_dqn": "paper_dqn.safetensors"}
+
+
+def arm_config(cfg: Config, arm: str) -> Config:
+    if arm == "heuristic_r2":
+        return sensing_reading(cfg, 2)
+    if arm == "heuristic_reflecting":
+        return cfg.replace(pheromone={"boundary": "reflecting"})
+    return cfg
+
+
+def _job(args: tuple[Config, str, str | None, int]) -> tuple[str, int, int]:
+    cfg, arm, policy_path, seed = args
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    c = arm_config(cfg, arm)
+    policy = hg_policy(c, load_qnet(policy_path)) if policy_path else HeuristicPolicy(c)
+    return arm, seed, run_episode(c, policy, seed).record["burned_total"]
+
+
+def run_ablation(cfg: Config, out: str | Path, policies: str | Path, episodes: int = 20, base_seed: int = 0,
+                 workers: int | None = None, progress: bool = True, command: list[str] | None = None) -> dict:
+    out, policies = Path(out), Path(policies)
+    out.mkdir(parents=True, exist_ok=True)
+    arms = sorted({a for _, on, off in ROWS.values() for a in (on, off)})
+    paths = {a: (str(policies / POLICY_FILES[a]) if a in POLICY_FILES else None) for a in arms}
+    for a, p in paths.items():
+        if p is not None and not Path(p).exists():
+            raise FileNotFoundError(f"ablation arm {a!r} needs {p}")
+    seeds = [episode_seed(base_seed, k) for k in range(episodes)]
+    jobs = [(cfg, a, paths[a], s) for a in arms for s in seeds]
+    burned: dict[str, dict[int, int]] = {a: {} for a in arms}
+    bar = tqdm(total=len(jobs), desc="experiment ablation", unit="episode", file=sys.stderr, disable=not progress)
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        for arm, seed, total in pool.map(_job, jobs):
+            burned[arm][seed] = total
+            bar.update(1)
+    bar.close()
+    rows = {}
+    for name, (what, on, off) in ROWS.items():
+        diff = np.array([burned[on][s] - burned[off][s] for s in seeds], dtype=np.float64)
+        rows[name] = {"what": what, "on": on, "off": off, "mean_on": float(np.mean([burned[on][s] for s in seeds])),
+                      "mean_off": float(np.mean([burned[off][s] for s in seeds])), "paired_mean": float(diff.mean()),
+                      "ci95": bootstrap_ci(diff), "n": len(seeds), "on_lower": int((diff < 0).sum())}
+    summary = {"command": command, "episodes": episodes, "seeds": seeds,
+               "policies": {a: {"path": p, "sha256": sha256(p)} for a, p in paths.items() if p},
+               "burned_total": {a: [burned[a][s] for s in seeds] for a in arms}, "rows": rows,
+               "config": cfg.to_dict()}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    (out / "table.md").write_text(table(summary))
+    return summary
+
+
+def table(summary: dict) -> str:
+    lines = ["| option (on vs off) | mean burned, on | mean burned, off | paired on - off | 95 % CI | on lower |",
+             "|---|---|---|---|---|---|"]
+    for r in summary["rows"].values():
+        lo, hi = r["ci95"]
+        lines.append(f"| {r['what']} | {r['mean_on']:.0f} | {r['mean_off']:.0f} | {r['paired_mean']:+.0f} | "
+                     f"[{lo:+.0f}, {hi:+.0f}] | {r['on_lower']}/{r['n']} |")
+    return "\n".join(lines) + "\n"
