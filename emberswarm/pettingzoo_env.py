@@ -23,15 +23,12 @@ from agent.policy import drop_decision
 from world.actions import N_MOVES, Actions
 from world.counter_rng import episode_seed
 from world.maps import MapLink
-from world.observation import RHO_QUANTUM, rl_features
+from world.observation import OBS_DIMS, RHO_QUANTUM, features
 from world.sensing import observe
 from world.state import init_state
 from world.step import step
 
 from . import config as config_mod
-
-OBS_DIM = 54
-
 
 class EmberSwarmParallelEnv(ParallelEnv):
     metadata = {"name": "emberswarm_v0", "render_modes": []}
@@ -41,7 +38,7 @@ class EmberSwarmParallelEnv(ParallelEnv):
         self.possible_agents = [f"drone_{i}" for i in range(cfg.drones.count)]
         self.agents: list[str] = []
         rho_hi = np.iinfo(np.uint16).max * RHO_QUANTUM / cfg.pheromone.cap
-        high = np.ones(OBS_DIM, dtype=np.float32)
+        high = np.ones(OBS_DIMS[cfg.observation.kind], dtype=np.float32)  # observation.kind: 54 or 136 inputs
         high[2:52] = rho_hi
         self._space = spaces.Box(low=0.0, high=high, dtype=np.float32)
         self._state = None
@@ -58,7 +55,8 @@ class EmberSwarmParallelEnv(ParallelEnv):
 
     def _observations(self) -> tuple[dict, object]:
         obs = self._link.observe(observe(self._state))
-        feats = rl_features(obs, self.cfg.drones.payload, self.cfg.pheromone.cap)
+        c = self.cfg
+        feats = features(obs, c.observation.kind, c.drones.payload, c.pheromone.cap, c.heuristic.count_radius)
         return {a: feats[i] for i, a in enumerate(self.agents)}, obs
 
     def reset(self, seed: int | None = None, options: dict | None = None):
