@@ -138,6 +138,12 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                               workers=args.workers, progress=not args.quiet, command=["emberswarm", *sys.argv[1:]])
         print(json.dumps({"out": str(args.out), "chosen": summary["chosen"]}))
         return 0
+    if args.which == "paper" and args.replot:
+        from .experiment import replot
+
+        replot(args.out)
+        print(json.dumps({"out": str(args.out), "replotted": True}))
+        return 0
     from .experiment import run_paper
 
     summary = run_paper(cfg, args.out, args.episodes or 20, cfg.world.seed, policy_path=args.policy,
@@ -226,7 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--modes", default="shared,gossip,local", help="comms: map modes")
     p.add_argument("--loss", default="0,0.2,0.5,0.8", help="comms: loss probabilities (link.loss)")
     p.add_argument("--latency", default="0,10", help="comms: latencies in ticks (link.latency)")
-    p.add_argument("--replot", action="store_true", help="comms: redraw figures and tables.md from DIR/summary.json")
+    p.add_argument("--replot", action="store_true",
+                   help="comms / paper: redraw figures and tables from DIR/summary.json")
     _add_scenario_flags(p)
     p.add_argument("--policy", help="policy.safetensors for hg (default: models/hg-madqn.safetensors); "
                                     "comms: for rl and hg")

@@ -160,6 +160,7 @@ def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, polic
         "coverage": {arm: coverage_at(a["seen_fraction_mean"]) for arm, a in arm_data.items()},
         "coverage_paper": {str(t): v for t, v in FIG7.items()},
         "paired": paired(arm_data),
+        "paired_vs_levy": {a: v for a, v in paired(arm_data, "levy").items() if a in ("rl", "hg", "heuristic")},
         "success_vs_limit": success_curve(arm_data, cfg.world.grid),
         "lambda_study": {str(lam): arm_of_lambda(cfg, lam) for lam in LAMBDAS},
         "swarm_size_study": {str(d): arm_of_size(cfg, d) for d in SWARM_SIZES},
@@ -169,6 +170,25 @@ def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, polic
     (out / "table2.md").write_text(table2(summary))
     (out / "report.md").write_text(report(summary))
     figures(summary, snapshots(cfg, policy_path, episode_seed(base_seed, 0)), cfg, out)
+    return summary
+
+
+def replot(out: str | Path) -> dict:
+    """Recompute the derived fields of DIR/summary.json (paired, coverage, success curve) and rewrite
+    report.md, table2.md and every figure but Fig. 9 (which needs an episode's fields), without new episodes."""
+    out = Path(out)
+    summary = json.loads((out / "summary.json").read_text())
+    arms = summary["arms"]
+    summary["coverage"] = {arm: coverage_at(a["seen_fraction_mean"]) for arm, a in arms.items()}
+    summary["paired"] = paired(arms)
+    summary["paired_vs_levy"] = {a: v for a, v in paired(arms, "levy").items() if a in ("rl", "hg", "heuristic")}
+    summary["success_vs_limit"] = success_curve(arms, summary["config"]["world"]["grid"])
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    (out / "table2.md").write_text(table2(summary))
+    (out / "report.md").write_text(report(summary))
+    from .config import from_dict
+
+    figures(summary, {}, from_dict(summary["config"]), out)
     return summary
 
 
@@ -196,10 +216,13 @@ def report(summary: dict) -> str:
     for a in main:
         balls = arms[a]["summary"]["payload_per_interval_mean"]
         lines.append(f"| {LABELS[a]} | " + " | ".join(f"{v:.1f}" for v in balls) + " |")
-    lines += ["", "## Paired difference of burned cells against the heuristic (same seeds)", "",
-              "| arm | mean (arm − heuristic) | 95 % bootstrap CI | seeds where the arm burns less |",
+    lines += ["", "## Paired difference of burned cells against the heuristic (and rl/hg against Lévy; same seeds)",
+              "", "| comparison | mean difference of burned cells | 95 % bootstrap CI | seeds where the first burns less"
+              " |",
               "|---|---|---|---|"]
-    for arm, p in summary["paired"].items():
+    rows = [*summary["paired"].items(), *summary.get("paired_vs_levy", {}).items()]
+    for arm, p in rows:
+        arm = f"{arm} − {p['reference']}"
         lo, hi = p["ci95"]
         lines.append(f"| {arm} | {p['mean']:+.0f} | [{lo:+.0f}, {hi:+.0f}] | {p['lower_than_reference']}/{p['n']} |")
     lines += ["", "## Coverage: seen fraction after t ticks (mean; cf. Fig. 7)", "",

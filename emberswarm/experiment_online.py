@@ -87,8 +87,10 @@ def plot(summary: dict, path: Path) -> None:
     for key, label in (("eval_burned_rl", "RL"), ("eval_burned_hg", "HG-MADQN")):
         ax.plot([r["transitions"] for r in summary["online"]], [float(r[key]) for r in summary["online"]],
                 marker="o", label=f"{label}, online trainer (Zenoh)")
-        ax.plot([(int(r["episode"]) + 1) * per_ep for r in summary["inprocess"]],
-                [float(r[key]) for r in summary["inprocess"]], marker="s", ls="--", label=f"{label}, in-process train")
+        start = float(summary["online"][0][key])  # both learners start from the same random weights
+        ax.plot([0] + [(int(r["episode"]) + 1) * per_ep for r in summary["inprocess"]],
+                [start] + [float(r[key]) for r in summary["inprocess"]], marker="s", ls="--",
+                label=f"{label}, in-process train")
     ax.axhline(float(summary["online"][0]["eval_burned_heuristic"]), c="gray", ls=":", label="heuristic")
     ax.set_xlabel("transitions received (in-process: drones x ticks per episode, an upper bound)")
     ax.set_ylabel("mean burned cells, greedy evaluation")

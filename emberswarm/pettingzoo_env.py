@@ -30,6 +30,7 @@ from world.step import step
 
 from . import config as config_mod
 
+
 class EmberSwarmParallelEnv(ParallelEnv):
     metadata = {"name": "emberswarm_v0", "render_modes": []}
 

@@ -13,6 +13,8 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from agent.qnetwork import NumpyQNetwork
+
 MODELS = Path(__file__).resolve().parent.parent / "models"
 SHA_PREFIX = "sha256"
 SHIPPED = {"hg": ("hg-madqn.safetensors", "eval_burned_hg", "HG-MADQN, Algorithm 1 (collect = hg, lambda = 0.5)"),
@@ -71,16 +73,20 @@ def ship(kind: str, runs: list[Path], models: Path = MODELS) -> dict:
             "sha256": sha256(models / name)}
 
 
-def card(shipped: list[dict], command: str) -> str:
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+def card(shipped: list[dict], command: str, commit: str | None = None) -> str:
+    commit = commit or subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                      text=True).stdout.strip()
+    net = NumpyQNetwork.load(MODELS / shipped[0]["name"])
+    widths = " -> ".join(str(w) for w in (net.obs_dim, *net.hidden, net.n_actions))
     lines = ["# Shipped policies", "",
-             "Two shared Q-networks (MLP -> 1024 -> 512 -> 8, ReLU; weights only, safetensors float32, loaded with "
+             f"Two shared Q-networks (MLP {widths}, ReLU; weights only, safetensors float32, loaded with "
              "numpy). `--algo hg` loads `hg-madqn.safetensors` and `--algo rl` loads `madqn.safetensors` when no "
              "`--policy` is given. Each was trained with 3 training seeds; the one shipped is the median of the "
              "three by its last greedy evaluation (burned cells, mean of the evaluation seeds of `train`, which "
              "no training episode and no `experiment paper` episode uses).", "",
              f"- command: `{command}` with `--collect hg|rl --seed 1|2|3 --out runs/train/<collect>-seed<S>`",
-             f"- code commit: `{commit}`; the loop is `trainer/train.py`, the options `scenarios/train.toml`", ""]
+             f"- code commit: `{commit}` (the training loop as the runs were started); the loop is `trainer/train.py`, "
+             "the options `scenarios/train.toml`", ""]
     for s in shipped:
         _, key, what = SHIPPED[s["kind"]]
         stem = s["name"].removesuffix(".safetensors")
@@ -104,9 +110,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rl", nargs="+", type=Path, required=True, help="run folders trained with --collect rl")
     p.add_argument("--command", required=True, help="the training command, for the card")
     p.add_argument("--extra", type=Path, help="a markdown file appended to the card (timings, comparisons)")
+    p.add_argument("--commit", help="the commit the runs were trained at (default: HEAD)")
     args = p.parse_args(argv)
     shipped = [ship("hg", args.hg), ship("rl", args.rl)]
-    text = card(shipped, args.command)
+    text = card(shipped, args.command, args.commit)
     if args.extra:
         text += "\n" + args.extra.read_text()
     (MODELS / "README.md").write_text(text)
