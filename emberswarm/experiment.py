@@ -217,8 +217,8 @@ def report(summary: dict) -> str:
         balls = arms[a]["summary"]["payload_per_interval_mean"]
         lines.append(f"| {LABELS[a]} | " + " | ".join(f"{v:.1f}" for v in balls) + " |")
     lines += ["", "## Paired difference of burned cells against the heuristic (and rl/hg against Lévy; same seeds)",
-              "", "| comparison | mean difference of burned cells | 95 % bootstrap CI | seeds where the first burns less"
-              " |",
+              "", "| comparison | mean difference of burned cells | 95 % bootstrap CI | seeds where the first burns"
+              " less |",
               "|---|---|---|---|"]
     rows = [*summary["paired"].items(), *summary.get("paired_vs_levy", {}).items()]
     for arm, p in rows:
