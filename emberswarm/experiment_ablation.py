@@ -3,9 +3,10 @@
 Every row compares two arms on the same seeds (common random numbers) and reports the paired difference
 of burned cells (on - off) with a 95 % bootstrap interval.  The world readings (sensing footprint, border
 of Eq. 4) are measured with the heuristic, which needs no training.  The learning readings are measured
-with HG-MADQN (lambda = 0.5) flown by networks trained with the same training seed under
-scenarios/train.toml and under that file with one option switched back to the paper's reading
-(scenarios/ablation/*.toml); ``--policies DIR`` holds them as ``<name>.safetensors``.
+with HG-MADQN (lambda = 0.5) flown by networks trained with the same training seed under our extended
+reading (scenarios/ablation/extended.toml, "ours") and under that file with one option, or all of them
+(= scenarios/train.toml), switched back to the paper's reading (scenarios/ablation/*.toml); ``--policies
+DIR`` holds them as ``<name>.safetensors``.
 """
 
 from __future__ import annotations
