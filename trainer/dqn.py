@@ -112,7 +112,8 @@ class DQN:
         return obs, action, reward, next_obs, done
 
     def td_loss(self, batch: Batch) -> torch.Tensor:
-        """Mean squared TD error of ``batch`` against the target network (differentiable in ``online``)."""
+        """TD loss of ``batch`` (``cfg.loss``: squared or Huber) against the target network, with double-DQN
+        targets when ``cfg.double_dqn`` (differentiable in ``online``)."""
         obs, action, reward, next_obs, done = self._tensors(batch)
         with torch.no_grad():
             target_q = self.target(next_obs)
