@@ -5,26 +5,30 @@ from __future__ import annotations
 import numpy as np
 
 
-def box_sum(a: np.ndarray) -> np.ndarray:
-    """Sum over the 3x3 box around every cell of a [y, x] array (the cell itself included); cells
-    outside the grid contribute nothing."""
-    af = a.reshape(-1)
-    rows = a.copy()
-    rf = rows.reshape(-1)
-    # East-west shifts on the flat array (contiguous, so fast), then undo the wrap across row ends.
-    rf[1:] += af[:-1]
-    rf[:-1] += af[1:]
-    rows[1:, 0] -= a[:-1, -1]
-    rows[:-1, -1] -= a[1:, 0]
-    s = rows.copy()
-    s[1:] += rows[:-1]
-    s[:-1] += rows[1:]
-    return s
+def _padded_neighbour_sum(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the Moore neighbour sum, ``a``), both as [h, w + 1] arrays whose last column is a zero
+    separator: shifts on the flat, contiguous array then never carry one row's end into the next."""
+    h, w = a.shape
+    pw = w + 1
+    padded = np.zeros((h, pw), dtype=a.dtype)
+    padded[:, :w] = a
+    f = padded.reshape(-1)
+    total = np.zeros_like(f)
+    total[1:] += f[:-1]
+    total[:-1] += f[1:]
+    col = total + f  # the three cells of each row that the rows above and below see
+    total[pw:] += col[:-pw]
+    total[:-pw] += col[pw:]
+    return total.reshape(h, pw), padded
 
 
 def neighbour_sum(a: np.ndarray) -> np.ndarray:
-    """Sum over the 8 Moore neighbours of every cell; cells outside the grid contribute nothing."""
-    return box_sum(a) - a
+    """Sum over the 8 Moore neighbours of every cell of a [y, x] array; cells outside the grid contribute
+    nothing.  Only additions of the field's values: no term is ever subtracted, so the sum of a
+    non-negative field is non-negative and holds no cancellation error.  (A box sum minus the centre, or a
+    shift that wraps across row ends and is undone by a subtraction, loses a small cell beside a large
+    one in float32, and Eq. 4 then went below zero.)"""
+    return np.ascontiguousarray(_padded_neighbour_sum(a)[0][:, :-1])
 
 
 def keep_border_share(out: np.ndarray, sub: np.ndarray, box: tuple[slice, slice], shape: tuple[int, int],
@@ -48,6 +52,17 @@ def keep_border_share(out: np.ndarray, sub: np.ndarray, box: tuple[slice, slice]
         if missing[r, c] == 6:
             missing[r, c] = 5
     out += missing * out.dtype.type(weight) * sub
+
+
+def _diffused(sub: np.ndarray, mu: float, evap: float) -> np.ndarray:
+    """evap * [(mu / 8) * sum_N8 + (1 - mu) * centre]: two non-negative weights (mu in [0, 1]) on
+    non-negative terms, so a non-negative field stays non-negative whatever the rounding."""
+    dtype = sub.dtype.type
+    out, padded = _padded_neighbour_sum(sub)
+    out *= dtype(evap * mu / 8.0)
+    padded *= dtype(evap * (1.0 - mu))
+    out += padded
+    return np.ascontiguousarray(out[:, :-1])
 
 
 def _active_box(rho: np.ndarray, cells: np.ndarray | None) -> tuple[slice, slice] | None:
@@ -92,12 +107,7 @@ def diffuse_evaporate(rho: np.ndarray, deposit: np.ndarray | tuple[np.ndarray, f
         return np.zeros_like(rho)
     full = box[0] == slice(0, rho.shape[0]) and box[1] == slice(0, rho.shape[1])
     sub = rho if full else np.ascontiguousarray(rho[box])
-    # evap * [(mu/8) * (box3x3 - centre) + (1 - mu) * centre + deposit], with evap folded into the weights
-    # so that the whole update is one box sum and two scaled adds.
-    out = box_sum(sub)
-    out *= dtype(evap * mu / 8.0)
-    tmp = np.multiply(sub, dtype(evap * (1.0 - mu - mu / 8.0)))
-    out += tmp
+    out = _diffused(sub, mu, evap)
     if reflect:
         keep_border_share(out, sub, box, rho.shape, evap * mu / 8.0)
     if cells is not None and cells.size:
@@ -138,9 +148,7 @@ def diffuse_evaporate_inplace(rho: np.ndarray, cells: np.ndarray, amounts: np.nd
     y0, y1, x0, x1 = max(y0 - 1, 0), min(y1 + 1, h - 1), max(x0 - 1, 0), min(x1 + 1, w - 1)
     dtype = rho.dtype.type
     sub = rho[y0:y1 + 1, x0:x1 + 1]
-    out = box_sum(np.ascontiguousarray(sub))
-    out *= dtype(evap * mu / 8.0)
-    out += np.multiply(sub, dtype(evap * (1.0 - mu - mu / 8.0)))
+    out = _diffused(np.ascontiguousarray(sub), mu, evap)
     if reflect:
         keep_border_share(out, sub, (slice(y0, y1 + 1), slice(x0, x1 + 1)), (h, w), evap * mu / 8.0)
     if cells.size:

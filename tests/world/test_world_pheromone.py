@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -106,12 +106,18 @@ _fields = arrays(np.float32, st.tuples(st.integers(3, 14), st.integers(3, 14)),
                  elements=st.floats(0.0, 10.0, width=32))
 
 
-@settings(max_examples=60, deadline=None)
-@given(rho=_fields, mu=st.floats(0.0, 1.0), ticks=st.integers(1, 8))
-def test_diffusion_never_creates_mass(rho, mu, ticks):
+# Found by Hypothesis on a random draw: the old box sum (a shift wrapping across row ends, undone by a
+# subtraction) lost the 1e-9 beside the 1.0 and the update went to -9.8e-12.
+_SMALL_BESIDE_LARGE = np.array([[1e-9, 1e-9, 1e-9, 1.0], [1e-9] * 4, [1e-9] * 4], dtype=np.float32)
+
+
+@settings(max_examples=200, deadline=None)
+@given(rho=_fields, mu=st.floats(0.0, 1.0), ticks=st.integers(1, 8), reflect=st.booleans())
+@example(rho=_SMALL_BESIDE_LARGE, mu=0.9375, ticks=2, reflect=False)
+def test_diffusion_never_creates_mass(rho, mu, ticks, reflect):
     total = float(rho.astype(np.float64).sum())
     for _ in range(ticks):
-        rho = diffuse_evaporate(rho, None, mu, 1.0)
+        rho = diffuse_evaporate(rho, None, mu, 1.0, reflect=reflect)
         assert np.all(rho >= 0)
         new_total = float(rho.astype(np.float64).sum())
         assert new_total <= total * (1 + 1e-5) + 1e-5
