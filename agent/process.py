@@ -327,6 +327,8 @@ class AgentProcess:
     def _mission(self, session) -> None:
         ids = [self._join_one(session, r) for r in self.requested]
         self.stats["joins"] += len(ids)
+        self.stats["ids"] = ids
+        self._write_stats()
         conf = self._fetch_config(session)
         cfg = self.cfg = from_dict(conf["config"])
         algo = self.algo_arg or conf["algo"]
@@ -482,18 +484,21 @@ class AgentProcess:
             d.prev = None
 
     def _write_stats(self) -> None:
+        """The counters as JSON (also right after joining, so that a supervisor knows a killed process's
+        drone ids); atomic, and repeatable: the decoders' counts are added to a copy."""
         if not self.stats_path:
             return
+        out = dict(self.stats)
         rej: dict = dict(self.stats["rejected"])
-        for d in self.drones:
-            for k, v in d.decoder.rejected.items():
+        for dec in [d.decoder for d in self.drones] + [self.peer_decoder]:
+            for k, v in dec.rejected.items():
                 rej[k] = rej.get(k, 0) + v
-        self.stats["rejected"] = rej
-        for k, v in self.peer_decoder.rejected.items():
-            rej[k] = rej.get(k, 0) + v
+        out["rejected"] = rej
         if self.gossip is not None:
-            self.stats["link_peer"] = self.gossip.finish()
-        self.stats["cpu_total_s"] = time.process_time()
-        self.stats["drones"] = len(self.requested)
-        with open(self.stats_path, "w") as f:
-            json.dump(self.stats, f)
+            out["link_peer"] = self.gossip.finish()
+        out["cpu_total_s"] = time.process_time()
+        out["drones"] = len(self.requested)
+        tmp = f"{self.stats_path}.tmp"
+        with open(tmp, "w") as f:
+            json.dump(out, f)
+        os.replace(tmp, self.stats_path)

@@ -284,6 +284,10 @@ def add_swarm_commands(sub) -> None:
     _sync_flags(p)
     p.add_argument("--timeout", type=float, default=0.0, help="give up after this many seconds (0 = never)")
     p.add_argument("--stop-timeout", type=float, default=5.0, help="SIGTERM -> SIGKILL grace per process")
+    p.add_argument("--restart-agents", action="store_true",
+                   help="start a dead agent (or trainer) process again: its drones rejoin at the base")
+    p.add_argument("--max-restarts", type=int, default=5,
+                   help="restarts per agent, trainer or recorder process (a recorder is always restarted)")
     p.add_argument("--out", required=True, help="folder: summary.json, final.npz, logs/")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)

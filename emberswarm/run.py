@@ -3,8 +3,13 @@
 The processes talk over the embedded default: Zenoh peer mode on loopback, multicast scouting off, the
 world listening on a free ``127.0.0.1`` port and every other process connecting to it.  Every child runs
 in its own process group with its log in ``DIR/logs/<name>.log`` (pids in ``DIR/logs/pids.json``); on
-exit -- normal, error, Ctrl-C or SIGTERM -- each group gets SIGTERM, then SIGKILL after a timeout.  If a
-component dies during the mission the run names it, prints the tail of its log and exits non-zero.
+exit -- normal, error, Ctrl-C or SIGTERM -- each group gets SIGTERM, then SIGKILL after ``--stop-timeout``.
+
+Losing drones is what a swarm is for, so only the world's death ends a mission early (non-zero exit, one
+line naming it).  A dead agent process is reported (``summary.json``: ``lost_drones``, ``lost_at_tick``,
+``distributed.process_deaths``) and, with ``--restart-agents``, started again: its drones rejoin at the
+base.  A dead recorder is started again on a new file (``mission.<k>.mcap``; the gap is logged and kept in
+``recording.gaps``); the old file keeps what it held (``emberswarm record --recover``).
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from protocol.link import merge_stats
@@ -35,18 +40,14 @@ class Child:
     role: str
     proc: subprocess.Popen
     log_path: Path
+    args: list[str] = field(default_factory=list)
+    env_extra: dict | None = None
+    restarts: int = 0
+    handled: bool = False  # its exit has been dealt with
 
     @property
     def pid(self) -> int:
         return self.proc.pid
-
-
-def tail(path: Path, lines: int = 20) -> str:
-    try:
-        text = path.read_text(errors="replace").splitlines()
-    except OSError:
-        return "(no log)"
-    return "\n".join(text[-lines:])
 
 
 class Supervisor:
@@ -55,27 +56,44 @@ class Supervisor:
     def __init__(self, logs: Path, stop_timeout: float = 5.0) -> None:
         self.logs = logs
         self.children: list[Child] = []
+        self.retired: list[Child] = []  # earlier lives of restarted children
         self.stop_timeout = stop_timeout
         logs.mkdir(parents=True, exist_ok=True)
 
-    def spawn(self, name: str, role: str, args: list[str], env_extra: dict | None = None) -> Child:
+    def _popen(self, args: list[str], env_extra: dict | None, log_path: Path, mode: str) -> subprocess.Popen:
         env = dict(os.environ)
         env.update(AGENT_ENV)
         env.update(env_extra or {})
         env["EMBERSWARM_PARENT_PID"] = str(os.getpid())
         env.setdefault("PYTHONUNBUFFERED", "1")
-        log_path = self.logs / f"{name}.log"
-        with log_path.open("wb") as log:
-            proc = subprocess.Popen([sys.executable, "-m", "emberswarm.cli", *args], stdout=log,
+        with log_path.open(mode) as log:
+            return subprocess.Popen([sys.executable, "-m", "emberswarm.cli", *args], stdout=log,
                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                                     process_group=0, close_fds=True)
-        child = Child(name, role, proc, log_path)
+
+    def spawn(self, name: str, role: str, args: list[str], env_extra: dict | None = None) -> Child:
+        log_path = self.logs / f"{name}.log"
+        child = Child(name, role, self._popen(args, env_extra, log_path, "wb"), log_path, list(args), env_extra)
         self.children.append(child)
         self._write_pids()
         return child
 
+    def respawn(self, child: Child, args: list[str] | None = None) -> Child:
+        """Start a dead child again under its name (its log goes on); the old life is kept in pids.json
+        as ``<name>@<life>``."""
+        args = child.args if args is None else args
+        with child.log_path.open("ab") as log:
+            log.write(f"\n--- restarted by emberswarm run (life {child.restarts + 2}) ---\n".encode())
+        new = Child(child.name, child.role, self._popen(args, child.env_extra, child.log_path, "ab"),
+                    child.log_path, list(args), child.env_extra, child.restarts + 1)
+        self.children[self.children.index(child)] = new
+        self.retired.append(child)
+        self._write_pids()
+        return new
+
     def _write_pids(self) -> None:
-        data = {c.name: c.pid for c in self.children}
+        data = {f"{c.name}@{c.restarts + 1}": c.pid for c in self.retired}
+        data.update({c.name: c.pid for c in self.children})
         tmp = self.logs / "pids.json.tmp"
         tmp.write_text(json.dumps(data))
         os.replace(tmp, self.logs / "pids.json")
@@ -88,7 +106,7 @@ class Supervisor:
 
     def stop(self, children: list[Child] | None = None, timeout: float | None = None) -> None:
         """SIGTERM every process group, wait up to ``timeout``, then SIGKILL what is left; reap all."""
-        children = self.children if children is None else children
+        children = self.children + self.retired if children is None else children
         timeout = self.stop_timeout if timeout is None else timeout
         for c in children:
             if c.proc.poll() is None:
@@ -159,6 +177,11 @@ class _Bar:
                                  seen=f"{100 * s.get('seen', 0):.1f}%", tps=s.get("ticks_per_s"),
                                  dropped=s.get("missed", 0) + s.get("rejected", 0), drones=s.get("drones"),
                                  refresh=False)
+
+    @property
+    def tick(self) -> int:
+        """The world's last reported tick (0 before its first status)."""
+        return int(self.status.get("tick", 0)) if self.status else 0
 
     def close(self) -> None:
         self.bar.close()
@@ -231,18 +254,17 @@ def run_mission(args) -> int:
         bar = _Bar(cfg.world.ticks, quiet)
         _sub = session.declare_subscriber(keys.world_status(mission), bar.on_status)
         world = sup.children[0]
+        watch = _Watch(sup, out, bar, session, mission, restart_agents=getattr(args, "restart_agents", False),
+                       max_restarts=getattr(args, "max_restarts", 5))
         deadline = time.monotonic() + args.timeout if args.timeout else None
         while True:
             bar.refresh()
             rc = world.proc.poll()
             if rc is not None:
                 if rc != 0:
-                    return _died(sup, world, rc, bar)
+                    return _world_died(world, rc, bar)
                 break
-            for c in sup.children[1:]:
-                crc = c.proc.poll()
-                if crc is not None and crc != 0:  # agents exit 0 at the end of the mission
-                    return _died(sup, c, crc, bar)
+            watch.check()
             if deadline is not None and time.monotonic() > deadline:
                 bar.close()
                 print(f"emberswarm run: timed out after {args.timeout} s", file=sys.stderr)
@@ -264,6 +286,8 @@ def run_mission(args) -> int:
         results = json.loads(summary_path.read_text())
         results.setdefault("distributed", {})["processes"] = {c.name: c.pid for c in sup.children}
         results["distributed"]["agent_stats"] = _agent_stats(out / "logs")
+        watch.check(after_end=True)
+        watch.report(results)
         if results.get("map_mode") == "gossip":  # the drones gossiped: their processes counted the peer link
             results["link"]["peer"] = _peer_stats(out / "logs", cfg.world.ticks, cfg.drones.count)
         tmp = summary_path.with_suffix(".json.tmp")
@@ -286,15 +310,15 @@ def run_mission(args) -> int:
         print(f"emberswarm run: {err}: stopping {len(sup.children)} processes", file=sys.stderr)
         return 128 + err.signum
     finally:
+        # a second Ctrl-C must not interrupt the cleanup
+        for s in old:
+            signal.signal(s, signal.SIG_IGN)
+        sup.stop()
         if session is not None:
             try:
                 session.close()
             except Exception:
                 pass
-        # a second Ctrl-C must not interrupt the cleanup
-        for s in old:
-            signal.signal(s, signal.SIG_IGN)
-        sup.stop()
         for s, h in old.items():
             signal.signal(s, h)
 
@@ -334,9 +358,102 @@ def _agent_stats(logs: Path) -> dict:
     return total
 
 
-def _died(sup: Supervisor, child: Child, rc: int, bar) -> int:
+def _world_died(world: Child, rc: int, bar) -> int:
     if bar is not None:
         bar.close()
-    print(f"emberswarm run: {child.name} (pid {child.pid}) exited with code {rc} before the mission ended; "
-          f"last lines of {child.log_path}:\n{tail(child.log_path)}", file=sys.stderr)
+    tick = bar.tick if bar is not None else 0
+    print(f"emberswarm run: the world (pid {world.pid}) died with code {rc} at tick {tick}; every process "
+          f"stopped; log: {world.log_path}", file=sys.stderr)
     return 1
+
+
+class _Watch:
+    """What `run` does when a child other than the world exits before the mission ended.
+
+    agent     lost: its drones are reported; restarted with ``--restart-agents`` (its drones rejoin)
+    trainer   restarted with ``--restart-agents`` (it resumes from DIR/trainer.pt); else the drones fly on
+    recorder  restarted on DIR/mission.<k>.mcap; the gap (ticks without a recorder) is logged
+    viewer    logged; the mission goes on
+    A child that exits 0 has finished (agents and recorder do so at the end of the mission)."""
+
+    def __init__(self, sup: Supervisor, out: Path, bar: _Bar, session, mission: str, *, restart_agents: bool,
+                 max_restarts: int) -> None:
+        self.sup, self.out, self.bar, self.session, self.mission = sup, out, bar, session, mission
+        self.restart_agents, self.max_restarts = restart_agents, max_restarts
+        self.deaths: list[dict] = []
+        self.recordings = [out / "mission.mcap"]
+        self.gaps: list[dict] = []
+
+    def _say(self, msg: str) -> None:
+        self.bar.bar.write(f"emberswarm run: {msg}", file=sys.stderr)
+
+    def check(self, after_end: bool = False) -> None:
+        for c in list(self.sup.children[1:]):
+            rc = c.proc.poll()
+            if rc is None or c.handled:
+                continue
+            c.handled = True
+            if rc == 0:
+                continue
+            death = {"process": c.name, "role": c.role, "pid": c.pid, "code": rc, "tick": self.bar.tick,
+                     "after_end": after_end, "restarted": False}
+            if c.role == "agent":
+                death["drones"] = _agent_ids(self.out / "logs" / f"{c.name}.stats.json")
+            self.deaths.append(death)
+            what = f"{c.name} (pid {c.pid}) died with code {rc} at tick {self.bar.tick}"
+            if after_end:
+                self._say(f"{what}, after the mission ended")
+                continue
+            if c.role == "recorder":
+                self._restart_recorder(c, death, what)
+            elif c.role in ("agent", "trainer") and self.restart_agents and c.restarts < self.max_restarts:
+                self.sup.respawn(c)
+                death["restarted"] = True
+                self._say(f"{what}; restarted" + (" (its drones rejoin at the base)" if c.role == "agent" else ""))
+            else:
+                goes_on = {"agent": f"the mission goes on without drones {death.get('drones', '?')}",
+                           "trainer": "the drones fly on with their last weights"}.get(c.role, "the mission goes on")
+                self._say(f"{what}; {goes_on}")
+
+    def _restart_recorder(self, c: Child, death: dict, what: str) -> None:
+        from protocol import keys
+
+        if c.restarts >= self.max_restarts:
+            self._say(f"{what}; not restarted again (--max-restarts): ticks from {self.bar.tick} are not recorded")
+            self.gaps.append({"from_tick": self.bar.tick, "to_tick": None, "file": None})
+            return
+        path = self.out / f"mission.{c.restarts + 1}.mcap"
+        args = list(c.args)
+        args[args.index("--out") + 1] = str(path)
+        new = self.sup.respawn(c, args)
+        death["restarted"] = True
+        _wait_for_token(self.session, keys.alive_viewers(self.mission), new, "recorder", timeout=30.0)
+        gap = {"from_tick": death["tick"], "to_tick": self.bar.tick, "file": path.name}
+        self.gaps.append(gap)
+        self.recordings.append(path)
+        self._say(f"{what}; restarted on {path.name}: ticks {gap['from_tick']}..{gap['to_tick']} are missing "
+                  f"from the recording ({self.recordings[-2].name} keeps what it held: emberswarm record "
+                  f"--recover)")
+
+    def report(self, results: dict) -> None:
+        """Add the deaths, restarts and lost drones to a summary.json's dict."""
+        d = results.setdefault("distributed", {})
+        lost = d.get("lost", [])
+        first: dict[str, int] = {}
+        for e in lost:
+            first.setdefault(str(e["drone"]), int(e["tick"]))
+        results["lost_drones"] = sorted({int(e["drone"]) for e in lost})
+        results["lost_at_tick"] = first
+        results["rejoins"] = int(d.get("rejoins", 0))
+        d["process_deaths"] = self.deaths
+        d["restarts"] = sum(1 for e in self.deaths if e["restarted"])
+        if self.recordings[0].exists() or len(self.recordings) > 1:
+            results["recording"] = {"files": [p.name for p in self.recordings], "gaps": self.gaps}
+
+
+def _agent_ids(stats: Path) -> list[int]:
+    """The drone ids an agent process flew (it writes them when it has joined)."""
+    try:
+        return [int(i) for i in json.loads(stats.read_text()).get("ids", [])]
+    except (OSError, ValueError):
+        return []

@@ -81,6 +81,8 @@ class Stats:
     drone_messages: int = 0  # observations out + frames on drone up keys in
     drone_bytes: int = 0
     rejected: Counter = field(default_factory=Counter)
+    lost: list = field(default_factory=list)  # {"drone", "tick"} per loss, in order
+    rejoined: list = field(default_factory=list)  # {"drone", "tick"} per return of a lost drone
 
 
 class WorldServer:
@@ -253,11 +255,13 @@ class WorldServer:
                 state.alive[i] = False
                 state.mode[i] = MODE_LOST
                 self.stats.lost_drones += 1
+                self.stats.lost.append({"drone": drone, "tick": int(state.tick)})
                 self.log(f"drone {drone} lost at tick {state.tick}: cell freed")
         for drone in ready:
             if self.started and not state.alive[drone - 1]:
                 self._reset_body(state, drone - 1)
                 self.stats.rejoins += 1
+                self.stats.rejoined.append({"drone": drone, "tick": int(state.tick)})
                 self.log(f"drone {drone} (re)joined at tick {state.tick}: starts at the base")
 
     def _reset_body(self, state: WorldState, i: int) -> None:
@@ -451,6 +455,7 @@ class WorldServer:
                 "drones_alive_at_end": int(state.alive.sum()), "missed_actions": st.missed_actions,
                 "late_actions": st.late_actions, "rejected_frames": dict(sorted(rejected.items())),
                 "rejected_total": int(sum(rejected.values())), "lost_drones": st.lost_drones,
+                "lost": list(st.lost), "rejoined": list(st.rejoined),
                 "joins": st.joins, "rejoins": st.rejoins, "join_timeouts": st.join_timeouts,
                 "absent_at_start": st.absent_at_start,
                 "messages": {"out": st.messages_out, "in": st.messages_in,

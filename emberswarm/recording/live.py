@@ -7,7 +7,6 @@ native viewer (``rr.spawn``).  The child viewer is stopped with the command.
 
 from __future__ import annotations
 
-import os
 import queue
 import shutil
 import signal
@@ -24,15 +23,42 @@ from .rerun_sink import RerunSink, blueprint, new_recording
 
 
 def _rerun_exe() -> str:
+    """The rerun binary itself: the venv's ``rerun`` is a Python launcher that runs it as a grandchild,
+    out of reach of the death signal set below."""
+    try:
+        import rerun_cli
+
+        exe = Path(rerun_cli.__file__).with_name("rerun")
+        if exe.exists():
+            return str(exe)
+    except ImportError:
+        pass
     exe = Path(sys.executable).with_name("rerun")
     return str(exe) if exe.exists() else (shutil.which("rerun") or "rerun")
 
 
-def _killpg(proc: subprocess.Popen, sig: int) -> None:
+def _die_with_parent() -> None:
+    """preexec_fn of the viewer child: SIGTERM when this process dies, even by SIGKILL (Linux).  The
+    child also stays in our process group, so whoever stops our group stops it too."""
+    if _LIBC is not None:
+        _LIBC.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+try:  # loaded here, not in the forked child
+    import ctypes
+
+    _LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
+except (OSError, ImportError):
+    _LIBC = None
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    proc.terminate()
     try:
-        os.killpg(proc.pid, sig)  # started with start_new_session: pgid = pid
-    except (ProcessLookupError, PermissionError):
-        pass
+        proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=5)
 
 
 def wait_port(host: str, port: int, timeout: float = 20.0) -> bool:
@@ -69,7 +95,7 @@ class RerunOutput:
             cmd = [_rerun_exe(), "--serve-web", "--bind", self.bind, "--port", str(self.grpc_port),
                    "--web-viewer-port", str(self.port), "--server-memory-limit", "25%"]
             self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                         stderr=subprocess.PIPE, start_new_session=True)
+                                         stderr=subprocess.DEVNULL, preexec_fn=_die_with_parent)
             host = "127.0.0.1" if self.bind in ("0.0.0.0", "::") else self.bind
             if not wait_port(host, self.grpc_port):
                 self.close()
@@ -90,14 +116,7 @@ class RerunOutput:
         except Exception:
             pass
         if self.proc is not None:
-            # the venv's `rerun` is a Python launcher around the real binary: stop the whole group
-            _killpg(self.proc, signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                pass
-            _killpg(self.proc, signal.SIGKILL)
-            self.proc.wait(timeout=5)
+            _stop(self.proc)
         self.proc = None
 
     def __exit__(self, *exc) -> None:

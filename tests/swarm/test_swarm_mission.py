@@ -363,27 +363,116 @@ def test_mission_through_a_router_with_agents_on_other_addresses(tmp_path, procs
 # ------------------------------------------------------------------------------------------- run supervision
 
 
-def test_run_names_a_dead_component_and_exits_nonzero(tmp_path, procs):
-    out = tmp_path / "run"
-    p = procs.start("run", "run", "--drones", "2", "--ticks", "100000", "--grid", "40", "--algo", "levy",
-                    "--sync", "realtime", "--hz", "5", "--out", str(out), "--quiet")
-    pids_file = out / "logs" / "pids.json"
-    deadline = time.monotonic() + 90
+def _start_run(procs, out: Path, sync: str, *extra: str, ticks: int = 150, drones: int = 4):
+    """`emberswarm run` with one drone per agent process; returns (process, pids) once the mission flies."""
+    p = procs.start("run", "run", "--algo", "heuristic", "--drones", str(drones), "--ticks", str(ticks), "--grid",
+                    "40", "--seed", "4", "--sync", sync, "--hz", "25", "--drones-per-process", "1", "--out",
+                    str(out), "--quiet", "--timeout", "240", *extra)
+    pids_file, world_log = out / "logs" / "pids.json", out / "logs" / "world.log"
+    deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
-        world_log = out / "logs" / "world.log"
-        if pids_file.exists() and world_log.exists() and "starting with 2" in world_log.read_text():
+        if (pids_file.exists() and world_log.exists() and "starting with" in world_log.read_text()
+                and "drone" in world_log.read_text().split("starting with")[-1]):
             break
-        time.sleep(0.2)
+        if p.poll() is not None:
+            raise AssertionError(f"run exited {p.returncode} before its mission flew:\n{procs.log('run')}")
+        time.sleep(0.1)
     else:
         raise AssertionError("run did not start its mission")
-    pids = json.loads(pids_file.read_text())
-    os.kill(pids["agent-001"], signal.SIGKILL)
-    assert wait_exit(p, 30) == 1
-    err = procs.log("run")
-    assert "agent-001" in err and "exited with code -9" in err and "flying drones" in err  # the log's tail
-    for pid in pids.values():
+    time.sleep(1.0)  # some ticks flown (realtime: 25 of them)
+    return p, json.loads(pids_file.read_text())
+
+
+def _stats_ids(out: Path, name: str) -> list[int]:
+    return json.loads((out / "logs" / f"{name}.stats.json").read_text())["ids"]
+
+
+def _assert_no_child_left(out: Path) -> None:
+    """Every pid run ever started (pids.json keeps restarted ones as name@life) is gone."""
+    pids = json.loads((out / "logs" / "pids.json").read_text())
+    for name, pid in pids.items():
         with pytest.raises(ProcessLookupError):
-            os.killpg(pid, 0)
+            os.kill(pid, 0)
+            raise AssertionError(f"{name} (pid {pid}) outlived run")
+
+
+@pytest.mark.parametrize("sync", ["realtime", "lockstep"])
+def test_run_flies_on_when_agent_processes_are_killed(tmp_path, procs, sync):
+    out = tmp_path / "run"
+    p, pids = _start_run(procs, out, sync)
+    victims = ["agent-001", "agent-003"]
+    ids = sorted(i for v in victims for i in _stats_ids(out, v))
+    for v in victims:
+        os.kill(pids[v], signal.SIGKILL)
+    assert wait_exit(p, 180) == 0, procs.log("run")
+    got = json.loads((out / "summary.json").read_text())
+    assert got["episodes"][0]["ticks"] == 150  # every tick flown
+    assert got["lost_drones"] == ids and sorted(map(int, got["lost_at_tick"])) == ids
+    assert all(0 < t < 150 for t in got["lost_at_tick"].values())
+    d = got["distributed"]
+    assert d["lost_drones"] == 2 and d["drones_alive_at_end"] == 2 and d["rejoins"] == 0
+    assert sorted(e["process"] for e in d["process_deaths"]) == victims
+    assert all(e["code"] == -signal.SIGKILL and not e["restarted"] for e in d["process_deaths"])
+    if sync == "lockstep":  # the world waited for no dead drone beyond --deadline-ms (1 s): a few misses at most
+        assert d["missed_actions"] <= 2 * 2
+    assert "died with code -9" in procs.log("run")
+    _assert_no_child_left(out)
+
+
+@pytest.mark.parametrize("sync", ["realtime", "lockstep"])
+def test_restarted_agents_rejoin_at_the_base(tmp_path, procs, sync):
+    out = tmp_path / "run"
+    ticks = 250 if sync == "realtime" else 1500  # lockstep flies ~60 ticks/s here: time for the restart
+    p, pids = _start_run(procs, out, sync, "--restart-agents", ticks=ticks)
+    for v in ("agent-000", "agent-002"):
+        os.kill(pids[v], signal.SIGKILL)
+    assert wait_exit(p, 180) == 0, procs.log("run")
+    got = json.loads((out / "summary.json").read_text())
+    d = got["distributed"]
+    assert got["episodes"][0]["ticks"] == ticks
+    assert len(got["lost_drones"]) == 2 and got["rejoins"] == 2 and d["rejoins"] == 2
+    assert d["restarts"] == 2 and d["drones_alive_at_end"] == 4
+    assert [e["tick"] for e in d["rejoined"]] >= [e["tick"] for e in d["lost"]]
+    now = json.loads((out / "logs" / "pids.json").read_text())
+    assert now["agent-000@1"] == pids["agent-000"] and now["agent-000"] != pids["agent-000"]
+    _assert_no_child_left(out)
+
+
+def test_a_killed_recorder_is_restarted_and_the_old_file_recovers(tmp_path, procs):
+    from mcap.reader import make_reader
+
+    out = tmp_path / "run"
+    p, pids = _start_run(procs, out, "realtime", drones=2)
+    os.kill(pids["recorder"], signal.SIGKILL)
+    assert wait_exit(p, 180) == 0, procs.log("run")
+    got = json.loads((out / "summary.json").read_text())
+    rec = got["recording"]
+    assert rec["files"] == ["mission.mcap", "mission.1.mcap"]
+    (gap,) = rec["gaps"]
+    assert 0 < gap["from_tick"] <= gap["to_tick"] < 150 and gap["file"] == "mission.1.mcap"
+    assert "ticks" in procs.log("run") and "missing from the recording" in procs.log("run")
+    fixed = tmp_path / "fixed.mcap"
+    r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "record", "--recover", str(out / "mission.mcap"),
+                        "--out", str(fixed)], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+
+    def ticks_in(path: Path) -> int:
+        with path.open("rb") as f:
+            return sum(1 for _, ch, _ in make_reader(f).iter_messages() if ch.topic == "/drones")
+
+    assert ticks_in(fixed) > 0 and ticks_in(out / "mission.1.mcap") > 0
+    assert ticks_in(fixed) + ticks_in(out / "mission.1.mcap") <= 150
+    _assert_no_child_left(out)
+
+
+def test_a_killed_world_ends_run_nonzero_with_one_line(tmp_path, procs):
+    out = tmp_path / "run"
+    p, pids = _start_run(procs, out, "realtime", ticks=100000)
+    os.kill(pids["world"], signal.SIGKILL)
+    assert wait_exit(p, 60) == 1
+    lines = [ln for ln in procs.log("run").splitlines() if ln.startswith("emberswarm run:")]
+    assert len(lines) == 1 and "the world" in lines[0] and "code -9" in lines[0], lines
+    _assert_no_child_left(out)
 
 
 def test_run_with_train_checkpoints_and_agents_use_new_weights(tmp_path, procs):
