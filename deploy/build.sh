@@ -14,6 +14,10 @@
 # index (no network, or a TLS-intercepting proxy whose CA only the host trusts). deploy/wheels/.stamp-*
 # records which constraints.txt + dependency list the wheels were downloaded for, so this runs once.
 #
+# It first runs deploy/prepare.sh, so that `docker-compose -f deploy/compose.yaml up` needs nothing else:
+# runs/, the signing key (generated once, kept) and deploy/.env (the containers run as the user who ran
+# build.sh, the owner of that key and of runs/).
+#
 # Environment:
 #   BASE_IMAGE   base image; default: emberswarm/base:bookworm if it exists, else python:3.11-slim if it
 #                exists or can be pulled, else deploy/base-image.sh builds emberswarm/base:bookworm
@@ -29,11 +33,13 @@ for a in "$@"; do
         --if-changed) IF_CHANGED=1 ;;
         --download-wheels) DOWNLOAD=1 ;;
         --no-wheels) DOWNLOAD=0 ;;
-        -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,/^set -eu/{/^#/p}' "$0"; exit 0 ;;
         *) echo "build.sh: unknown option $a" >&2; exit 2 ;;
     esac
 done
 if [ "$TRAIN" = 1 ]; then IMAGE="${IMAGE:-emberswarm:train}"; else IMAGE="${IMAGE:-emberswarm:latest}"; fi
+
+deploy/prepare.sh
 
 # download_wheels DIR EXTRA...: the wheels of the project's dependencies (or of the named extras) into DIR.
 download_wheels() {

@@ -1,14 +1,14 @@
 # EmberSwarm on one Docker host: router, world, agents, recorder, viewer (+ trainer with --profile train).
 #
 #   deploy/build.sh                                     # the image (emberswarm:latest); --train for emberswarm:train
-#   deploy/keygen.sh                                    # deploy/secrets/signing.key (the mission's signing key)
-#   mkdir -p runs                                       # at the repository root: the mission's output folder
 #   docker-compose -f deploy/compose.yaml up --abort-on-container-exit --exit-code-from world
 #   (or, from deploy/: docker-compose up ...; Compose 1.29 and v2 both find compose.yaml by default)
 #
-# Output: runs/<MISSION>/summary.json, final.npz, mission.mcap at the repository root (RUNS_DIR), written
-# by uid EMBERSWARM_UID (default 10001): make runs/ writable for it, or export EMBERSWARM_UID=$(id -u)
-# EMBERSWARM_GID=$(id -g).  Live view: http://127.0.0.1:9090/?url=rerun%2Bhttp://127.0.0.1:9876/proxy
+# build.sh (through deploy/prepare.sh) also made runs/, the signing key deploy/secrets/signing.key (once;
+# kept) and deploy/.env, which Compose 1.28+ and v2 read from this folder: the containers run as the user
+# who ran build.sh (EMBERSWARM_UID/GID; without deploy/.env, 10001), the owner of the key and of runs/.
+# Output: runs/<MISSION>/summary.json, final.npz, mission.mcap at the repository root (RUNS_DIR).
+# Live view: http://127.0.0.1:9090/?url=rerun%2Bhttp://127.0.0.1:9876/proxy
 #
 # Mission size: DRONES (50) = AGENTS (replicas, 2) x DRONES_PER_AGENT (25); TICKS (600), GRID (300), ALGO
 # (heuristic), SEED (0), MISSION (main), SYNC (lockstep) / HZ (10), LEASE_MS (2000); LINK (empty = a perfect

@@ -1,8 +1,8 @@
 #!/bin/sh
 # Write a fresh 32-byte MAVLink signing key (64 hex digits) for compose's `signing_key` secret.
 #   deploy/keygen.sh [FILE]     default deploy/secrets/signing.key; refuses to overwrite (FORCE=1 does)
-# The file is readable by its owner only. The containers run as EMBERSWARM_UID (default 10001): export
-# EMBERSWARM_UID=$(id -u) EMBERSWARM_GID=$(id -g) so they can read it, or chown it to 10001.
+# The file is readable by its owner only. deploy/build.sh calls this once when the default key is missing
+# and makes the containers run as its owner (deploy/.env), so they can read it.
 # Copy the same file to every host of a multi-host mission (docs: deploy/README.md).
 set -eu
 FILE="${1:-$(dirname "$0")/secrets/signing.key}"

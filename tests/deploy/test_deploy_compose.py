@@ -76,21 +76,18 @@ def image(engine):
 
 
 class Project:
-    """One docker-compose project (unique name) in a temporary folder with its runs/ and signing key."""
+    """One docker-compose project (unique name) with its runs/ in a temporary folder, started the way the
+    README says: after build.sh, nothing else."""
 
     def __init__(self, compose: list[str], tmp: Path, **env: str) -> None:
         self.name = "estest" + uuid.uuid4().hex[:8]
         self.compose = compose
         self.runs = tmp / "runs"
-        self.runs.mkdir()
-        self.runs.chmod(0o777)  # the containers write as uid 10001
-        key = tmp / "signing.key"
-        _run([str(DEPLOY / "keygen.sh"), str(key)])
-        if os.geteuid() == 0:
-            os.chown(key, CONTAINER_UID, CONTAINER_UID)
-        else:
-            key.chmod(0o644)  # test key only: readable by the container user
-        self.env = {**os.environ, "RUNS_DIR": str(self.runs), "SIGNING_KEY_FILE": str(key),
+        self.runs.mkdir()  # as whoever runs the suite, mode 0755: no chmod, no keygen, no uid export.
+        # build.sh (the `image` fixture) made the default key and deploy/.env; the containers run as us.
+        self.env = {k: v for k, v in os.environ.items()
+                    if k not in ("EMBERSWARM_UID", "EMBERSWARM_GID", "SIGNING_KEY_FILE")}
+        self.env = {**self.env, "RUNS_DIR": str(self.runs),
                     "ROUTER_PUBLISH": "127.0.0.1:", "VIEWER_PUBLISH": "127.0.0.1:", "VIEWER_GRPC_PUBLISH": "127.0.0.1:",
                     "GRID": "80", "ALGO": "heuristic", "SEED": "3", **env}
         self.mission = self.env.get("MISSION", "main")
@@ -305,7 +302,10 @@ def test_agents_yaml_joins_a_router_published_by_another_project(image, engine, 
     a = Project(engine, tmp_path, MISSION="multi", DRONES="4", AGENTS="0", TICKS="100", ROUTER_PUBLISH=f"{gw}:")
     (tmp_path / "b").mkdir()
     b = Project(engine, tmp_path / "b", MISSION="multi", AGENTS="2", DRONES_PER_AGENT="2")
-    b.env["SIGNING_KEY_FILE"] = a.env["SIGNING_KEY_FILE"]  # the same key on every host
+    # the documented multi-host step: copy host A's key to host B
+    key_b = tmp_path / "b" / "signing.key"
+    shutil.copy2(DEPLOY / "secrets" / "signing.key", key_b)
+    b.env["SIGNING_KEY_FILE"] = str(key_b)
     try:
         a.dc("up", "-d", "router", "world", "recorder", timeout=300)
         port = a.dc("port", "router", "7447").stdout.strip().rsplit(":", 1)[1]
@@ -348,3 +348,32 @@ def test_compose_train_profile_learns_online(image, train_image, engine, tmp_pat
     finally:
         p.down()
     assert p.leftovers() == ([], [])
+
+
+def test_prepare_makes_compose_need_nothing_else(tmp_path):
+    """deploy/prepare.sh (run by build.sh) in a copy of the repository's layout: runs/, a key readable by
+    its owner only and kept on the next call, deploy/.env naming us; compose then runs the containers as us."""
+    compose = _compose_cmd()
+    if compose is None:
+        pytest.skip("neither docker-compose nor the docker compose plugin is installed")
+    dep = tmp_path / "deploy"
+    dep.mkdir()
+    for f in ("prepare.sh", "keygen.sh", "compose.yaml"):
+        shutil.copy2(DEPLOY / f, dep / f)
+    _run(["sh", str(dep / "prepare.sh")], cwd=tmp_path)
+    key = dep / "secrets" / "signing.key"
+    st = key.stat()
+    assert (tmp_path / "runs").is_dir() and st.st_uid == os.getuid() and st.st_mode & 0o777 == 0o600
+    assert re.fullmatch(r"[0-9a-f]{64}\n", key.read_text())
+    first = key.read_text()
+    _run(["sh", str(dep / "prepare.sh")], cwd=tmp_path)
+    assert key.read_text() == first  # generated once, kept for the next missions
+    env = {k: v for k, v in os.environ.items() if k not in ("EMBERSWARM_UID", "EMBERSWARM_GID", "SIGNING_KEY_FILE")}
+    config = _run([*compose, "-f", str(dep / "compose.yaml"), "config"], env=env, cwd=tmp_path).stdout
+    users = set(re.findall(r"user: '?([0-9]+:[0-9]+)'?", config))
+    assert users == {f"{os.getuid()}:{os.getgid()}"}, users
+    assert str(key) in config  # the secret is the generated key
+    # a deploy/.env of the user's own is left alone
+    (dep / ".env").write_text("EMBERSWARM_UID=4242\nEMBERSWARM_GID=4242\n")
+    _run(["sh", str(dep / "prepare.sh")], cwd=tmp_path)
+    assert (dep / ".env").read_text().startswith("EMBERSWARM_UID=4242")
