@@ -170,6 +170,87 @@ def test_run_matches_sim_exactly(tmp_path, procs, algo, per_process):
 # ------------------------------------------------------------------------------------------- faults
 
 
+def _hostile_frames(n: int, drones: int, tick: int) -> dict[str, list[tuple[str, bytes]]]:
+    """``n`` frames of each class of bad input, as (key, frame) on the world's up keys, by the reason the
+    world must count them under.  ``tick`` = a tick the mission has passed (for stale actions)."""
+    from protocol import constants as C
+    from protocol import keys
+    from protocol.codec import Encoder
+    from protocol.observation_codec import encode_action
+
+    rng = random.Random(11)
+    up = [keys.drone_up("t", i) for i in range(1, drones + 1)]
+    me = {i: Encoder(i, C.COMP_AGENT) for i in range(1, drones + 1)}
+    classes: dict[str, list[tuple[str, bytes]]] = {k: [] for k in (
+        "bad_magic", "bad_crc", "truncated", "too_long", "sysid_mismatch", "stale_tick", "future_tick",
+        "out_of_range", "unknown_id")}
+    for k in range(n):
+        d = 1 + k % drones
+        good = encode_action(tick, 1, 0, 0, me[d])
+        classes["bad_magic"].append((up[d - 1], bytes([rng.randrange(0, 0xFD)]) + rng.randbytes(rng.randrange(0, 80))))
+        flipped = bytearray(good)
+        flipped[10 + rng.randrange(len(good) - 12)] ^= 1 << rng.randrange(8)  # a payload or CRC bit
+        classes["bad_crc"].append((up[d - 1], bytes(flipped)))
+        classes["truncated"].append((up[d - 1], good[:rng.randrange(1, 11)]))
+        # a 64 KB frame whose header claims a 255-byte payload
+        classes["too_long"].append((up[d - 1], b"\xfd\xff\x00\x00" + rng.randbytes(64 * 1024 - 4)))
+        other = 1 + (d % drones)  # another drone's system id on d's key
+        classes["sysid_mismatch"].append((up[d - 1], encode_action(tick, 1, 0, 0, Encoder(other, C.COMP_AGENT))))
+        classes["stale_tick"].append((up[d - 1], encode_action(rng.randrange(0, tick), 1, 0, 0, me[d])))
+        classes["future_tick"].append((up[d - 1], encode_action(0xFFFF0000 + k, 1, 0, 0, me[d])))
+        bad_move = me[d].mav.ember_action_encode(tick, C.MAX_MOVE + 1 + rng.randrange(100), 0, 0)
+        classes["out_of_range"].append((up[d - 1], me[d].pack(bad_move, validate=False)))
+        unused = drones + 1 + k % 20  # a drone id outside the mission
+        classes["unknown_id"].append((keys.drone_up("t", unused),
+                                      encode_action(tick, 1, 0, 0, Encoder(unused, C.COMP_AGENT))))
+    return classes
+
+
+def test_hostile_traffic_is_counted_by_reason_and_changes_nothing(tmp_path, procs, watch):
+    """A bounded stream of every class of bad input into a lockstep mission: the world counts each frame
+    under its reason, and the mission equals `emberswarm sim` of the same seed (a clean run)."""
+    import zenoh
+
+    from agent.factory import make_policy
+    from emberswarm import config
+    from emberswarm.simulate import run_episode
+    from protocol import keys
+    from world.counter_rng import episode_seed
+
+    drones, ticks, n, joins = 4, 600, 12, 6
+    ep, out = endpoint(), tmp_path / "w"
+    # a long deadline: on a loaded machine no legitimate action may arrive late (it would count as stale)
+    world = procs.start("world", *world_args(ep, out, drones, ticks, "--deadline-ms", "20000"))
+    procs.start("agent", *agent_args(ep, "--count", str(drones)))
+    w = watch(ep, "t")
+    w.wait(lambda s: s["tick"] >= 5, 120, "the mission to fly")
+    classes = _hostile_frames(n, drones, tick=3)
+    pubs: dict[str, object] = {}
+    for frames in classes.values():
+        for key, frame in frames:
+            if key not in pubs:
+                pubs[key] = w.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            pubs[key].put(frame)
+    for k in range(joins):  # malformed join queries: no reply, counted as bad_magic
+        for _ in w.session.get(keys.world_join("t"), payload=bytes([k]) + b"junk", timeout=0.5):
+            pass
+    at_end = w.get()["tick"]
+    assert at_end < ticks, f"the mission ended ({at_end}) before the injection was over: raise ticks"
+    assert wait_exit(world, 240) == 0, procs.log("world")
+    got = json.loads((out / "summary.json").read_text())
+    d = got["distributed"]
+    want = {reason: len(frames) for reason, frames in classes.items()}
+    want["bad_magic"] += joins
+    assert d["rejected_frames"] == want, procs.log("world")[-2000:]
+    assert d["missed_actions"] == 0 and d["lost_drones"] == 0
+
+    cfg = config.load(None, {"world": {"ticks": ticks, "grid": 40, "seed": 5}, "drones": {"count": drones}})
+    ref = run_episode(cfg, make_policy("heuristic", cfg), episode_seed(5, 0))
+    e = got["episodes"][0]
+    for key in ("burned_per_interval", "payload_per_interval", "seen_fraction", "burned_total"):
+        assert e[key] == ref.record[key], key
+
+
 def test_killed_agent_is_lost_within_2s_and_a_restarted_one_rejoins(tmp_path, procs, watch):
     ep = endpoint()
     out = tmp_path / "w"
