@@ -164,6 +164,17 @@ def test_compose_file_resolves_from_root_and_from_deploy(tmp_path):
     assert services == {"router", "world", "agent", "recorder", "viewer", "trainer"}
 
 
+def test_everyday_image_has_no_torch():
+    """emberswarm:latest installs [project].dependencies only; torch is the `train` extra of the trainer image."""
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    names = {re.split(r"[<>=!~\[ ;]", d, maxsplit=1)[0].lower() for d in project["dependencies"]}
+    assert "torch" not in names and any(d.startswith("torch") for d in project["optional-dependencies"]["train"])
+    dockerfile = (DEPLOY / "Dockerfile").read_text()
+    assert "ARG WITH_TORCH=0" in dockerfile and "if [ \"$WITH_TORCH\" = \"1\" ]" in dockerfile
+
+
 # ------------------------------------------------------------------------------------------ slow checks
 
 
@@ -190,6 +201,10 @@ def test_image_build_is_cached(image):
     assert user.split()[0] == f"{CONTAINER_UID}:{CONTAINER_UID}" and '"emberswarm"' in user
     sizes = _run(["docker", "image", "ls", "--format", "{{.Repository}}:{{.Tag}} {{.Size}}", "emberswarm*"]).stdout
     print("[deploy] images:\n" + sizes)
+    no_torch = _run(["docker", "run", "--rm", "--entrypoint", "python", IMAGE, "-c",
+                     "import importlib.util, sys; sys.exit(importlib.util.find_spec('torch') is not None)"],
+                    check=False)
+    assert no_torch.returncode == 0, "emberswarm:latest has torch"
 
 
 @pytest.mark.slow
