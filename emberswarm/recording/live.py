@@ -37,19 +37,19 @@ def _rerun_exe() -> str:
     return str(exe) if exe.exists() else (shutil.which("rerun") or "rerun")
 
 
-def _die_with_parent() -> None:
-    """preexec_fn of the viewer child: SIGTERM when this process dies, even by SIGKILL (Linux).  The
-    child also stays in our process group, so whoever stops our group stops it too."""
-    if _LIBC is not None:
-        _LIBC.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-
-
 try:  # loaded here, not in the forked child
     import ctypes
 
     _LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
 except (OSError, ImportError):
     _LIBC = None
+
+
+def _die_with_parent() -> None:
+    """preexec_fn of the viewer child: SIGTERM when this process dies, even by SIGKILL (Linux).  The
+    child also stays in our process group, so whoever stops our group stops it too."""
+    if _LIBC is not None:
+        _LIBC.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 def _stop(proc: subprocess.Popen) -> None:
