@@ -150,3 +150,36 @@ def test_view_web_answers_and_stops(procs, pub_session):
     for port in (web, grpc):
         with pytest.raises(OSError):
             _get(f"http://127.0.0.1:{port}/")
+
+
+def test_the_web_viewer_server_dies_with_a_sigkilled_viewer(tmp_path):
+    """The `rerun --serve-web` child follows its viewer even when the viewer cannot clean up (SIGKILL):
+    nothing of `view` (or of `run --view`) is left listening."""
+    port, grpc = free_port(), free_port()
+    script = ("import sys, time\nfrom emberswarm.recording.live import RerunOutput\n"
+              f"out = RerunOutput(web=True, port={port}, grpc_port={grpc}).__enter__()\n"
+              "print(out.proc.pid, flush=True)\ntime.sleep(600)\n")
+    viewer = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                              text=True, cwd=ROOT, process_group=0)
+    server = None
+    try:
+        server = int(viewer.stdout.readline())
+        os.kill(server, 0)  # it is up
+        viewer.kill()
+        viewer.wait(10)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            try:
+                os.kill(server, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.1)
+        else:
+            raise AssertionError(f"rerun server {server} outlived its viewer")
+    finally:
+        for pid in (viewer.pid, server):
+            if pid:
+                try:
+                    os.killpg(pid, signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
