@@ -5,14 +5,16 @@
 #   deploy/build.sh                  emberswarm:latest (router, world, agent, recorder, viewer; no torch)
 #   deploy/build.sh --train          emberswarm:train  (the same + torch, for the trainer)
 #   deploy/build.sh --if-changed     skip when the image exists and was built from the same files
-#   deploy/build.sh --download-wheels  download the wheels again even when deploy/wheels is current
+#   deploy/build.sh --download-wheels  download the wheels again even when the wheel cache is current
 #   deploy/build.sh --no-wheels      skip the wheels: the build container installs from the index itself
 #
 # By default the host first `pip download`s every wheel the image needs (Linux x86_64, CPython 3.11,
-# whatever the host is) into deploy/wheels, and the image installs from there with --no-index. The host's
-# pip is the one that works here (its proxy and certificates); a build container often cannot reach the
-# index (no network, or a TLS-intercepting proxy whose CA only the host trusts). deploy/wheels/.stamp-*
-# records which constraints.txt + dependency list the wheels were downloaded for, so this runs once.
+# whatever the host is) into a machine-wide cache (EMBERSWARM_WHEEL_CACHE, default
+# ~/.cache/emberswarm/wheels), links them into deploy/wheels, and the image installs from there with
+# --no-index. The host's pip is the one that works here (its proxy and certificates); a build container
+# often cannot reach the index (no network, or a TLS-intercepting proxy whose CA only the host trusts).
+# A .stamp per folder records which constraints.txt + dependency list the wheels were downloaded for, so
+# this runs once per machine, not once per clone.
 #
 # It first runs deploy/prepare.sh, so that `docker-compose -f deploy/compose.yaml up` needs nothing else:
 # runs/, the signing key (generated once, kept) and deploy/.env (the containers run as the user who ran
@@ -41,6 +43,19 @@ if [ "$TRAIN" = 1 ]; then IMAGE="${IMAGE:-emberswarm:train}"; else IMAGE="${IMAG
 
 deploy/prepare.sh
 
+# The wheels live in a cache shared by every clone on this machine (a fresh clone downloads nothing), and
+# are hard-linked (else copied) into deploy/wheels/, the build context's copy.
+WHEEL_CACHE="${EMBERSWARM_WHEEL_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/emberswarm/wheels}"
+
+# link_wheels CACHE DIR: DIR holds exactly CACHE's wheels and stamp.
+link_wheels() {
+    if [ "$(cat "$2/.stamp" 2>/dev/null || true)" = "$(cat "$1/.stamp")" ]; then return 0; fi
+    mkdir -p "$2"
+    find "$2" -maxdepth 1 -name '*.whl' -delete
+    for f in "$1"/*.whl; do ln -f "$f" "$2/" 2>/dev/null || cp -f "$f" "$2/"; done
+    cp -f "$1/.stamp" "$2/.stamp"
+}
+
 # download_wheels DIR EXTRA...: the wheels of the project's dependencies (or of the named extras) into DIR.
 download_wheels() {
     dir=$1; shift
@@ -61,8 +76,17 @@ download_wheels() {
     echo "$want" > "$dir/.stamp"
 }
 if [ "$DOWNLOAD" != 0 ]; then
-    download_wheels deploy/wheels
-    if [ "$TRAIN" = 1 ]; then download_wheels deploy/wheels/train train; fi
+    # a checkout that downloaded before the cache existed seeds it
+    if [ ! -e "$WHEEL_CACHE/core/.stamp" ] && [ -e deploy/wheels/.stamp ]; then link_wheels deploy/wheels "$WHEEL_CACHE/core"; fi
+    if [ "$TRAIN" = 1 ] && [ ! -e "$WHEEL_CACHE/train/.stamp" ] && [ -e deploy/wheels/train/.stamp ]; then
+        link_wheels deploy/wheels/train "$WHEEL_CACHE/train"
+    fi
+    download_wheels "$WHEEL_CACHE/core"
+    link_wheels "$WHEEL_CACHE/core" deploy/wheels
+    if [ "$TRAIN" = 1 ]; then
+        download_wheels "$WHEEL_CACHE/train" train
+        link_wheels "$WHEEL_CACHE/train" deploy/wheels/train
+    fi
 fi
 
 if [ -z "${BASE_IMAGE:-}" ]; then
