@@ -158,7 +158,57 @@ def tables(summary: dict) -> str:
             lines.append(f"| {mode} | {base['messages_per_drone_tick']:.2f} | {base['bytes_per_drone_tick']:.0f} | "
                          + (f"{100 * fr[0]:.0f} % → {100 * fr[1]:.0f} % |" if mode != "local" else "– |"))
         lines.append("")
+    lines += _paired_tables(summary)
     return "\n".join(lines)
+
+
+def paired_difference(a: list[float], b: list[float]) -> dict:
+    """Mean of the per-seed differences a - b with its 95 % t interval (few seeds: no bootstrap)."""
+    from scipy import stats
+
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+    half = float(stats.t.ppf(0.975, d.size - 1) * d.std(ddof=1) / np.sqrt(d.size)) if d.size > 1 else float("nan")
+    return {"mean": float(d.mean()), "ci95": [float(d.mean()) - half, float(d.mean()) + half], "n": int(d.size)}
+
+
+def _burned(cell: dict) -> list[float]:
+    return [e["burned_total"] for e in sorted(cell["episodes"], key=lambda e: e["seed"])]
+
+
+def _paired_tables(summary: dict) -> list[str]:
+    """Each cell against the perfect shared map of its algorithm, and HG - heuristic in the same cell; both
+    paired over the seeds every cell flies."""
+    def find(algo, mode, loss, lat):
+        return next((c for c in summary["cells"] if c["algo"] == algo and c["mode"] == mode
+                     and c["loss"] == loss and c["latency"] == lat), None)
+
+    lines = ["### Paired against the perfect shared map", "",
+             "Mean per-seed difference of burned cells (and in % of the reference mean), 95 % t interval.", "",
+             "| algorithm | mode | loss | latency | difference | % | 95 % CI |", "|---|---|---|---|---|---|---|"]
+    for algo in summary["algos"]:
+        ref = find(algo, "shared", 0.0, 0) or find(algo, "shared", 0, 0)
+        if ref is None:
+            continue
+        for c in summary["cells"]:
+            if c["algo"] != algo or c is ref or (c["mode"] == "gossip" and c["loss"] == 0 and c["latency"] == 0):
+                continue
+            d = paired_difference(_burned(c), _burned(ref))
+            lines.append(f"| {LABELS.get(algo, algo)} | {c['mode']} | {c['loss']:g} | "
+                         f"{'any' if c['mode'] == 'local' else c['latency']} | {d['mean']:+.0f} | "
+                         f"{100 * d['mean'] / ref['burned_mean']:+.1f} % | "
+                         f"[{d['ci95'][0]:+.0f}, {d['ci95'][1]:+.0f}] |")
+    if {"hg", "heuristic"} <= set(summary["algos"]):
+        lines += ["", "### HG-MADQN - heuristic, same cell", "",
+                  "| mode | loss | latency | difference | 95 % CI |", "|---|---|---|---|---|"]
+        for c in summary["cells"]:
+            if c["algo"] != "hg":
+                continue
+            h = find("heuristic", c["mode"], c["loss"], c["latency"])
+            if h is not None:
+                d = paired_difference(_burned(c), _burned(h))
+                lines.append(f"| {c['mode']} | {c['loss']:g} | {'any' if c['mode'] == 'local' else c['latency']} | "
+                             f"{d['mean']:+.0f} | [{d['ci95'][0]:+.0f}, {d['ci95'][1]:+.0f}] |")
+    return lines + [""]
 
 
 def _cell_summary(cell: Cell, records: list[dict], seconds: float, cfg: Config) -> dict:

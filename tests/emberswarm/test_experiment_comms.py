@@ -6,6 +6,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 
 def test_comms_study_writes_summary_and_figures(tmp_path):
     out = tmp_path / "comms"
@@ -48,3 +50,12 @@ def test_comms_study_names_a_bad_argument(tmp_path):
     r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "experiment", "comms", "--loss", "0,1.5",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "1.5" in r.stderr
+
+
+def test_paired_difference_is_the_mean_per_seed_difference_with_a_t_interval():
+    from emberswarm.experiment_comms import paired_difference
+
+    d = paired_difference([3.0, 5.0, 7.0], [1.0, 1.0, 1.0])
+    half = 4.302652729911275 * 2.0 / 3 ** 0.5  # t(0.975, 2) * sd / sqrt(n)
+    assert d["mean"] == 4.0 and d["n"] == 3
+    assert d["ci95"][0] == pytest.approx(4.0 - half) and d["ci95"][1] == pytest.approx(4.0 + half)
