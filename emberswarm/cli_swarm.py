@@ -32,6 +32,19 @@ def die_with_parent() -> None:
         return
     if os.getppid() != int(ppid):
         sys.exit(1)  # the parent is already gone
+    # SIGTERM asks for a clean stop (a recorder finishes its file); on a loaded machine that stop may
+    # hang, and no SIGKILL would follow with the parent gone.  So an orphan exits ORPHAN_GRACE_S later.
+    threading.Thread(target=_exit_when_orphaned, args=(int(ppid),), name="orphan-watchdog", daemon=True).start()
+
+
+ORPHAN_GRACE_S = 10.0
+
+
+def _exit_when_orphaned(ppid: int) -> None:
+    while os.getppid() == ppid:
+        time.sleep(0.5)
+    time.sleep(ORPHAN_GRACE_S)
+    os._exit(128 + signal.SIGTERM)
 
 
 def _on_stop(stop_flag: threading.Event) -> None:
