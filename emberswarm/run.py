@@ -227,7 +227,7 @@ def run_mission(args) -> int:
         session = open_session("peer", [endpoint])
         if not args.no_record:
             sup.spawn("recorder", "recorder", ["record", *common, "--out", str(out / "mission.mcap"), "--stop-at-end"])
-            _wait_for_recorder(session, mission, sup, timeout=30.0)
+            _wait_for_recorder(session, mission, sup.children[-1], timeout=30.0)
         if args.view:
             sup.spawn("viewer", "viewer", ["view", *common, "--web", "--until-end"])
             print("emberswarm run: Rerun web viewer on http://127.0.0.1:9090", file=sys.stderr)
@@ -323,11 +323,11 @@ def run_mission(args) -> int:
             signal.signal(s, h)
 
 
-def _wait_for_recorder(session, mission: str, sup: Supervisor, timeout: float) -> None:
+def _wait_for_recorder(session, mission: str, recorder: Child, timeout: float) -> None:
     """Block until a recorder's liveliness token is up (it is subscribed), or its process died."""
     from protocol import keys
 
-    _wait_for_token(session, keys.alive_viewers(mission), sup.children[-1], "recorder", timeout)
+    _wait_for_token(session, keys.alive_viewers(mission), recorder, "recorder", timeout)
 
 
 def _wait_for_token(session, pattern: str, child, what: str, timeout: float) -> None:
@@ -416,8 +416,6 @@ class _Watch:
                 self._say(f"{what}; {goes_on}")
 
     def _restart_recorder(self, c: Child, death: dict, what: str) -> None:
-        from protocol import keys
-
         if c.restarts >= self.max_restarts:
             self._say(f"{what}; not restarted again (--max-restarts): ticks from {self.bar.tick} are not recorded")
             self.gaps.append({"from_tick": self.bar.tick, "to_tick": None, "file": None})
@@ -427,7 +425,7 @@ class _Watch:
         args[args.index("--out") + 1] = str(path)
         new = self.sup.respawn(c, args)
         death["restarted"] = True
-        _wait_for_token(self.session, keys.alive_viewers(self.mission), new, "recorder", timeout=30.0)
+        _wait_for_recorder(self.session, self.mission, new, timeout=30.0)
         gap = {"from_tick": death["tick"], "to_tick": self.bar.tick, "file": path.name}
         self.gaps.append(gap)
         self.recordings.append(path)

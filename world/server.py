@@ -68,9 +68,7 @@ class Slot:
 class Stats:
     missed_actions: int = 0
     late_actions: int = 0
-    lost_drones: int = 0
     joins: int = 0
-    rejoins: int = 0
     join_timeouts: int = 0
     absent_at_start: int = 0
     policy_version_max: int = 0
@@ -83,6 +81,14 @@ class Stats:
     rejected: Counter = field(default_factory=Counter)
     lost: list = field(default_factory=list)  # {"drone", "tick"} per loss, in order
     rejoined: list = field(default_factory=list)  # {"drone", "tick"} per return of a lost drone
+
+    @property
+    def lost_drones(self) -> int:
+        return len(self.lost)
+
+    @property
+    def rejoins(self) -> int:
+        return len(self.rejoined)
 
 
 class WorldServer:
@@ -254,13 +260,11 @@ class WorldServer:
             if self.started and state.alive[i]:
                 state.alive[i] = False
                 state.mode[i] = MODE_LOST
-                self.stats.lost_drones += 1
                 self.stats.lost.append({"drone": drone, "tick": int(state.tick)})
                 self.log(f"drone {drone} lost at tick {state.tick}: cell freed")
         for drone in ready:
             if self.started and not state.alive[drone - 1]:
                 self._reset_body(state, drone - 1)
-                self.stats.rejoins += 1
                 self.stats.rejoined.append({"drone": drone, "tick": int(state.tick)})
                 self.log(f"drone {drone} (re)joined at tick {state.tick}: starts at the base")
 
