@@ -26,6 +26,8 @@
 #   IMAGE        tag (default emberswarm:latest, or emberswarm:train with --train)
 #   TORCH_INDEX_URL, PIP_INDEX_URL   passed on as build args
 #   PIP          pip that downloads the wheels (default: .venv/bin/pip if present, else python3 -m pip)
+#   BUILD_CPU_SHARES  CPU share of the build steps (docker build --cpu-shares; Docker's default is 1024):
+#                the test suite builds in the background with 2, so that its other tests keep the CPU
 set -eu
 cd "$(dirname "$0")/.."
 TRAIN=0; IF_CHANGED=0; DOWNLOAD=auto
@@ -121,7 +123,8 @@ if [ "$IF_CHANGED" = 1 ] && [ "$(docker image inspect -f '{{index .Config.Labels
     exit 0
 fi
 echo "build.sh: building $IMAGE from $BASE_IMAGE (torch=$TRAIN, context $HASH)" >&2
-docker build -f deploy/Dockerfile -t "$IMAGE" \
+# shellcheck disable=SC2086
+docker build -f deploy/Dockerfile -t "$IMAGE" ${BUILD_CPU_SHARES:+--cpu-shares "$BUILD_CPU_SHARES"} \
     --build-arg BASE_IMAGE="$BASE_IMAGE" --build-arg WITH_TORCH="$TRAIN" \
     --build-arg TORCH_INDEX_URL="${TORCH_INDEX_URL:-}" --build-arg PIP_INDEX_URL="${PIP_INDEX_URL:-}" \
     --label emberswarm.context-hash="$HASH" --label emberswarm.base-image="$BASE_IMAGE" - < "$CTX"

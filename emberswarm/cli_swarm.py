@@ -174,45 +174,101 @@ def cmd_run(args) -> int:
 # ---------------------------------------------------------------------------------------------- bench
 
 
-def bench_distributed(args) -> dict:
-    """Lockstep ticks/s, p50/p99 tick time, messages/bytes per tick and CPU per drone, per layout."""
+def _bench_mission(args, k: int, record: bool) -> dict:
+    """One lockstep mission of ``emberswarm bench distributed`` with ``k`` drones per process."""
     import tempfile
     from pathlib import Path
 
     from emberswarm.run import run_mission
 
+    with tempfile.TemporaryDirectory(prefix="ember-bench-") as tmp:
+        ns = argparse.Namespace(
+            config=args.config, drones=args.drones, ticks=args.ticks, grid=args.grid, seed=0, algo=args.algo,
+            train=False, drones_per_process=k, policy=None, out=tmp, mission="bench", sync="lockstep",
+            hz=10.0, deadline_ms=1000.0, start_timeout=300.0, stop_timeout=5.0, timeout=900.0, quiet=True,
+            bench=True, no_record=not record, view=False, record_nice=getattr(args, "record_nice", None))
+        t0 = time.perf_counter()
+        rc = run_mission(ns)
+        wall = time.perf_counter() - t0
+        if rc != 0:
+            return {"drones_per_process": k, "error": f"run exited {rc}"}
+        s = json.loads((Path(tmp) / "summary.json").read_text())
+        d, timing = s["distributed"], s["timing"]
+        ticks = max(s["episodes"][0]["ticks"], 1)
+        agents = d.get("agent_stats", {})
+        drones = max(agents.get("drones", args.drones), 1)
+        row = {
+            "drones_per_process": k, "processes": -(-args.drones // k),
+            "ticks_per_s": round(timing["ticks_per_s"], 2), "tick_ms_p50": round(timing["tick_ms_p50"], 3),
+            "tick_ms_p99": round(timing["tick_ms_p99"], 3),
+            "messages_per_tick": round(d["messages"]["per_tick"], 1),
+            "bytes_per_tick": round(d["bytes"]["per_tick"], 1),
+            "drone_messages_per_tick": round(d["drone_traffic"]["messages_per_tick"], 1),
+            "drone_bytes_per_tick": round(d["drone_traffic"]["bytes_per_tick"], 1),
+            "agent_cpu_ms_per_drone_tick": round(1000 * agents.get("cpu_mission_s", 0.0) / drones / ticks, 4),
+            "world_cpu_s": round(d.get("cpu_s", 0.0), 2), "missed_actions": d["missed_actions"],
+            "wall_s": round(wall, 1)}
+        if record:
+            row["recorder"] = _recorder_stats(Path(tmp))
+        return row
+
+
+def _recorder_stats(out) -> dict:
+    """What the recorder of a bench mission wrote, and how long after the world's last write it finished."""
+    stats: dict = {}
+    log = out / "logs" / "recorder.log"
+    for line in (log.read_text().splitlines() if log.exists() else []):
+        if line.startswith("{"):
+            stats = json.loads(line)
+    mcap, final = out / "mission.mcap", out / "final.npz"
+    lag = mcap.stat().st_mtime - final.stat().st_mtime if mcap.exists() and final.exists() else None
+    return {"messages": stats.get("messages"), "dropped": stats.get("dropped"),
+            "lag_s": None if lag is None else round(max(lag, 0.0), 2)}
+
+
+def _median(values: list[float]) -> float:
+    import statistics
+
+    return float(statistics.median(values))
+
+
+def bench_distributed(args) -> dict:
+    """Lockstep ticks/s, p50/p99 tick time, messages/bytes per tick and CPU per drone, per layout.
+
+    With ``--record``, each repeat runs the mission without and then with the recorder (the same machine,
+    minutes apart), and ``record_cost`` gives the paired drop in ticks/s; the layout's other fields are
+    the median repeat with the recorder."""
+    from emberswarm.experiment_comms import paired_difference
+
     layouts = [int(v) for v in str(args.layouts).split(",") if v.strip()]
+    repeats = max(1, int(getattr(args, "repeats", 1) or 1))
     out: dict = {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "algo": args.algo,
-                 "record": bool(args.record), "layouts": []}
+                 "record": bool(args.record), "repeats": repeats, "layouts": []}
     for k in layouts:
-        with tempfile.TemporaryDirectory(prefix="ember-bench-") as tmp:
-            ns = argparse.Namespace(
-                config=args.config, drones=args.drones, ticks=args.ticks, grid=args.grid, seed=0, algo=args.algo,
-                train=False, drones_per_process=k, policy=None, out=tmp, mission="bench", sync="lockstep",
-                hz=10.0, deadline_ms=1000.0, start_timeout=300.0, stop_timeout=5.0, timeout=900.0, quiet=True,
-                bench=True, no_record=not args.record, view=False)
-            t0 = time.perf_counter()
-            rc = run_mission(ns)
-            wall = time.perf_counter() - t0
-            if rc != 0:
-                out["layouts"].append({"drones_per_process": k, "error": f"run exited {rc}"})
-                continue
-            s = json.loads((Path(tmp) / "summary.json").read_text())
-            d, timing = s["distributed"], s["timing"]
-            ticks = max(s["episodes"][0]["ticks"], 1)
-            agents = d.get("agent_stats", {})
-            drones = max(agents.get("drones", args.drones), 1)
-            out["layouts"].append({
-                "drones_per_process": k, "processes": -(-args.drones // k),
-                "ticks_per_s": round(timing["ticks_per_s"], 2), "tick_ms_p50": round(timing["tick_ms_p50"], 3),
-                "tick_ms_p99": round(timing["tick_ms_p99"], 3),
-                "messages_per_tick": round(d["messages"]["per_tick"], 1),
-                "bytes_per_tick": round(d["bytes"]["per_tick"], 1),
-                "drone_messages_per_tick": round(d["drone_traffic"]["messages_per_tick"], 1),
-                "drone_bytes_per_tick": round(d["drone_traffic"]["bytes_per_tick"], 1),
-                "agent_cpu_ms_per_drone_tick": round(1000 * agents.get("cpu_mission_s", 0.0) / drones / ticks, 4),
-                "world_cpu_s": round(d.get("cpu_s", 0.0), 2), "missed_actions": d["missed_actions"],
-                "wall_s": round(wall, 1)})
+        runs: dict[bool, list[dict]] = {False: [], True: []}
+        for _ in range(repeats):
+            for record in ((False, True) if args.record else (False,)):
+                runs[record].append(_bench_mission(args, k, record))
+        mine = runs[bool(args.record)]
+        ok = [r for r in mine if "error" not in r]
+        if not ok:
+            out["layouts"].append(mine[0])
+            continue
+        row = sorted(ok, key=lambda r: r["ticks_per_s"])[len(ok) // 2]
+        if args.record:
+            pairs = [(a["ticks_per_s"], b["ticks_per_s"]) for a, b in zip(runs[False], runs[True], strict=True)
+                     if "error" not in a and "error" not in b]
+            drops = [100.0 * (1.0 - b / a) for a, b in pairs if a > 0]
+            mean = paired_difference(drops, [0.0] * len(drops)) if len(drops) > 1 else None
+            row["record_cost"] = {
+                "ticks_per_s_without": [a for a, _ in pairs], "ticks_per_s_with": [b for _, b in pairs],
+                "drop_pct": [round(v, 1) for v in drops],
+                "drop_pct_median": round(_median(drops), 1) if drops else None,
+                "drop_pct_mean": None if mean is None else round(mean["mean"], 1),
+                "drop_pct_ci95": None if mean is None else [round(v, 1) for v in mean["ci95"]],
+                "drop_pct_of_medians": round(100.0 * (1.0 - _median([b for _, b in pairs])
+                                                      / _median([a for a, _ in pairs])), 1) if pairs else None}
+        out["layouts"].append(row)
     return out
 
 
@@ -232,7 +288,12 @@ def _patch_bench(sub) -> None:
     bench.add_argument("--layouts", default="1,25",
                        help="bench distributed: drones per process, comma separated (1 = one process per drone)")
     bench.add_argument("--algo", default="heuristic", choices=AGENT_ALGOS, help="bench distributed: policy")
-    bench.add_argument("--record", action="store_true", help="bench distributed: record to MCAP as `run` does")
+    bench.add_argument("--record", action="store_true",
+                       help="bench distributed: also record to MCAP as `run` does, against the same mission without")
+    bench.add_argument("--record-nice", type=int, metavar="N",
+                       help="bench distributed: the recorder's nice, as `run --record-nice` (default 19)")
+    bench.add_argument("--repeats", type=int, default=1,
+                       help="bench distributed: missions per layout (and per with/without the recorder)")
     known = {a.dest for a in bench._actions}
     for flag, kw in (("--config", {}), ("--grid", {"type": int, "default": 300}),
                      ("--drones", {"type": int, "default": 50}), ("--ticks", {"type": int, "default": 300})):
@@ -291,6 +352,9 @@ def add_swarm_commands(sub) -> None:
     p.add_argument("--train", action="store_true", help="also start a trainer; agents hot-swap its weights")
     p.add_argument("--drones-per-process", type=int, default=1, help="K drones per agent process")
     p.add_argument("--no-record", action="store_true", help="do not record the mission to DIR/mission.mcap")
+    p.add_argument("--record-nice", type=int, metavar="N",
+                   help="CPU priority the recorder gives up (nice 0..19; default 19): it writes in the mission's "
+                        "idle time")
     p.add_argument("--view", action="store_true", help="also serve the live Rerun web viewer on 127.0.0.1:9090")
     p.add_argument("--policy", help="policy.safetensors for rl/hg")
     p.add_argument("--mission", default="run")

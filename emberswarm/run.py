@@ -26,6 +26,12 @@ from pathlib import Path
 from protocol.link import merge_stats
 
 AGENT_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+# The recorder runs at the lowest CPU priority: on a machine as busy as the mission makes it, it writes in
+# the idle gaps of the lockstep (and after the last tick) instead of taking cycles from the world and the
+# drones.  Its queue is unbounded, so nothing is dropped; docs/RECORDING.md has the measured cost.
+RECORDER_NICE = 19
+# After the last tick, the time the recorder may take to write what it still holds before it is stopped.
+RECORDER_DRAIN_S = 120.0
 
 
 class Interrupted(Exception):
@@ -194,6 +200,7 @@ def run_mission(args) -> int:
     from protocol.session import free_port, loopback_endpoint, open_session
 
     cfg = _load_config(args)
+    record_nice = _record_nice(args)
     if args.algo in ("rl", "hg") and not args.train and args.policy is None:
         from agent.learned import DEFAULT_MODEL, DEFAULT_RL_MODEL
 
@@ -226,7 +233,8 @@ def run_mission(args) -> int:
         common = ["--connect", endpoint, "--mission", mission]
         session = open_session("peer", [endpoint])
         if not args.no_record:
-            sup.spawn("recorder", "recorder", ["record", *common, "--out", str(out / "mission.mcap"), "--stop-at-end"])
+            sup.spawn("recorder", "recorder", ["record", *common, "--out", str(out / "mission.mcap"), "--stop-at-end",
+                                               "--nice", str(record_nice)])
             _wait_for_recorder(session, mission, sup.children[-1], timeout=30.0)
         if args.view:
             sup.spawn("viewer", "viewer", ["view", *common, "--web", "--until-end"])
@@ -272,13 +280,12 @@ def run_mission(args) -> int:
             time.sleep(0.1)
         bar.refresh()
         bar.close()
-        agents = [c for c in sup.children if c.role in ("agent", "recorder")]
-        end = time.monotonic() + 15
-        for c in agents:
-            try:
-                c.proc.wait(max(end - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                pass
+        _wait_for_exits([c for c in sup.children if c.role == "agent"], 15.0)
+        recorder = [c for c in sup.children if c.role == "recorder"]
+        if recorder and recorder[0].proc.poll() is None and not quiet:
+            print("emberswarm run: the mission ended; waiting for the recorder to write what it holds",
+                  file=sys.stderr)
+        _wait_for_exits(recorder, RECORDER_DRAIN_S)
         summary_path = out / "summary.json"
         if not summary_path.exists():
             print("emberswarm run: the world exited without writing summary.json", file=sys.stderr)
@@ -321,6 +328,24 @@ def run_mission(args) -> int:
                 pass
         for s, h in old.items():
             signal.signal(s, h)
+
+
+def _record_nice(args) -> int:
+    nice = getattr(args, "record_nice", None)
+    nice = RECORDER_NICE if nice is None else nice
+    if not 0 <= nice <= 19:
+        raise SystemExit(f"emberswarm run: --record-nice {nice} is outside 0..19")
+    return nice
+
+
+def _wait_for_exits(children: list[Child], timeout: float) -> None:
+    """Wait up to ``timeout`` s in all for children that end by themselves at the end of the mission."""
+    end = time.monotonic() + timeout
+    for c in children:
+        try:
+            c.proc.wait(max(end - time.monotonic(), 0.1))
+        except subprocess.TimeoutExpired:
+            pass
 
 
 def _wait_for_recorder(session, mission: str, recorder: Child, timeout: float) -> None:

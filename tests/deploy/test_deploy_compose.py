@@ -65,14 +65,25 @@ def engine():
 
 
 @pytest.fixture(scope="module")
-def image(engine):
+def image(engine, background_build):
     """emberswarm:latest, built only if missing or when its files changed (label emberswarm.context-hash)."""
+    return _build(background_build, "core", [], IMAGE)
+
+
+def _build(background_build, step: str, flags: list[str], tag: str) -> dict:
+    """Wait for the background build of ``step`` (conftest.py), then check with ``build.sh --if-changed``
+    (6 s when up to date; it builds here when no background build ran, or when that one failed)."""
+    bg = background_build(step)
     t0 = time.monotonic()
-    r = _run(["nice", "-n", "15", str(DEPLOY / "build.sh"), "--if-changed"], timeout=3000)
+    r = _run(["nice", "-n", "15", str(DEPLOY / "build.sh"), *flags, "--if-changed"], timeout=3000)
     took = time.monotonic() - t0
     cached = "up to date" in r.stderr
-    print(f"\n[deploy] image {IMAGE}: {'cached' if cached else 'built'} in {took:.1f} s")
-    return {"seconds": took, "cached": cached}
+    if bg is not None:
+        print(f"\n[deploy] image {tag}: background build {bg['seconds']:.0f} s (rc {bg['rc']}, log {bg['log']}); "
+              f"check {'up to date' if cached else 'built'} in {took:.1f} s")
+    else:
+        print(f"\n[deploy] image {tag}: {'cached' if cached else 'built'} in {took:.1f} s")
+    return {"seconds": took, "cached": cached, "background": bg}
 
 
 class Project:
@@ -179,13 +190,9 @@ def test_everyday_image_has_no_torch():
 
 
 @pytest.fixture(scope="module")
-def train_image(engine):
+def train_image(engine, background_build):
     """emberswarm:train (the image + torch, for the trainer), built only if missing or changed."""
-    t0 = time.monotonic()
-    r = _run(["nice", "-n", "15", str(DEPLOY / "build.sh"), "--train", "--if-changed"], timeout=3000)
-    took = time.monotonic() - t0
-    print(f"\n[deploy] image emberswarm:train: {'cached' if 'up to date' in r.stderr else 'built'} in {took:.1f} s")
-    return took
+    return _build(background_build, "train", ["--train"], "emberswarm:train")
 
 
 @pytest.mark.slow

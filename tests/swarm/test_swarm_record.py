@@ -39,6 +39,41 @@ def test_no_record_skips_the_file(tmp_path):
     assert (tmp_path / "summary.json").exists()
 
 
+def _nice(pid: int, tid: int | None = None) -> int:
+    """The nice value of a process (or of one of its threads), from /proc/.../stat (field 19)."""
+    from pathlib import Path
+
+    stat = Path(f"/proc/{pid}/stat" if tid is None else f"/proc/{pid}/task/{tid}/stat").read_text()
+    return int(stat[stat.rindex(")") + 2:].split()[16])
+
+
+def _thread_nices(pid: int) -> dict[int, int]:
+    """{thread id: nice} of every thread of a process; waits (bounded) for the recorder's writer thread."""
+    import os
+    import time
+
+    deadline = time.monotonic() + 10
+    while True:
+        nices = {int(t): _nice(pid, int(t)) for t in os.listdir(f"/proc/{pid}/task")}
+        if max(nices.values()) > _nice(pid) or time.monotonic() > deadline:
+            return nices
+        time.sleep(0.2)
+
+
+@pytest.mark.slow
+def test_bench_distributed_record_measures_with_and_without_in_one_run():
+    cmd = [sys.executable, "-m", "emberswarm.cli", "bench", "distributed", "--drones", "4", "--ticks", "20",
+           "--grid", "40", "--layouts", "2", "--record", "--repeats", "2"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    row = json.loads(proc.stdout)["layouts"][0]
+    cost = row["record_cost"]
+    assert len(cost["ticks_per_s_without"]) == len(cost["ticks_per_s_with"]) == len(cost["drop_pct"]) == 2
+    assert row["ticks_per_s"] in cost["ticks_per_s_with"]
+    # 4 drones x 20 ticks of observations and actions at least, every one written
+    assert row["recorder"]["messages"] >= 2 * 4 * 20 and row["recorder"]["dropped"] == 0
+
+
 @pytest.mark.slow
 def test_children_of_a_sigkilled_run_stop_too(tmp_path):
     """Even a supervisor killed with SIGKILL leaves nothing behind: every child follows its parent."""
@@ -58,6 +93,11 @@ def test_children_of_a_sigkilled_run_stop_too(tmp_path):
             if pids_file.exists():
                 pids = json.loads(pids_file.read_text())
         assert {"world", "recorder", "agent-000", "agent-001"} <= set(pids), pids
+        # the recorder's writer thread yields the CPU to the mission (run's RECORDER_NICE); its other
+        # threads (Zenoh's receivers) and the other processes keep the default
+        base = _nice(os.getpid())
+        threads = _thread_nices(pids["recorder"])
+        assert 19 in threads.values() and threads[pids["recorder"]] == base and _nice(pids["world"]) == base
         os.kill(run.pid, signal.SIGKILL)
         run.wait(10)
         deadline = time.monotonic() + 20
