@@ -88,9 +88,8 @@ def add_recording_commands(subparsers) -> None:
     p.add_argument("--stop-at-end", action="store_true", help="stop after the mission's last tick (EPISODE_END)")
     p.add_argument("--raw-only", action="store_true", help="record the wire only, no decoded Foxglove views")
     p.add_argument("--nice", type=int, default=0, metavar="N",
-                   help="lower the CPU priority of the recorder's writer thread by N (0..19): it yields the CPU "
-                        "to the mission and catches up when a core is idle; Zenoh's receive threads keep theirs; "
-                        "nothing is dropped (`run` uses 19)")
+                   help="lower the recorder's CPU priority by N (0..19): it yields the CPU to the mission and "
+                        "catches up when a core is idle; nothing is dropped (`run` uses 19)")
     p.set_defaults(func=cmd_record)
 
     p = subparsers.add_parser("view", help="show a mission live in Rerun")

@@ -235,7 +235,7 @@ def run_mission(args) -> int:
         if not args.no_record:
             sup.spawn("recorder", "recorder", ["record", *common, "--out", str(out / "mission.mcap"), "--stop-at-end",
                                                "--nice", str(record_nice)])
-            _wait_for_recorder(session, mission, sup.children[-1], timeout=30.0)
+            _wait_for_recorder(session, mission, sup.children[-1], timeout=30.0, world=sup.children[0])
         if args.view:
             sup.spawn("viewer", "viewer", ["view", *common, "--web", "--until-end"])
             print("emberswarm run: Rerun web viewer on http://127.0.0.1:9090", file=sys.stderr)
@@ -250,7 +250,8 @@ def run_mission(args) -> int:
                 trainer_args += ["--init-policy", init]
             sup.spawn("trainer", "trainer", trainer_args)
             # no transition may be lost before the trainer listens: the drones join once it is up
-            _wait_for_token(session, keys.alive_trainer(mission), sup.children[-1], "trainer", timeout=60.0)
+            _wait_for_token(session, keys.alive_trainer(mission), sup.children[-1], "trainer", timeout=60.0,
+                            world=sup.children[0])
         n = cfg.drones.count if args.algo != "none" else 0
         k = max(1, args.drones_per_process)
         agent_extra = ["--algo", args.algo] + (["--policy", args.policy] if args.policy else [])
@@ -348,17 +349,20 @@ def _wait_for_exits(children: list[Child], timeout: float) -> None:
             pass
 
 
-def _wait_for_recorder(session, mission: str, recorder: Child, timeout: float) -> None:
+def _wait_for_recorder(session, mission: str, recorder: Child, timeout: float, world: Child | None = None) -> None:
     """Block until a recorder's liveliness token is up (it is subscribed), or its process died."""
     from protocol import keys
 
-    _wait_for_token(session, keys.alive_viewers(mission), recorder, "recorder", timeout)
+    _wait_for_token(session, keys.alive_viewers(mission), recorder, "recorder", timeout, world)
 
 
-def _wait_for_token(session, pattern: str, child, what: str, timeout: float) -> None:
-    """Block until a liveliness token matching ``pattern`` is up, or ``child``'s process died."""
+def _wait_for_token(session, pattern: str, child, what: str, timeout: float, world: Child | None = None) -> None:
+    """Block until a liveliness token matching ``pattern`` is up, or ``child``'s process (or the world:
+    then the caller reports that) died."""
     end = time.monotonic() + timeout
     while time.monotonic() < end and child.proc.poll() is None:
+        if world is not None and world.proc.poll() is not None:
+            return
         if any(r.ok is not None for r in session.liveliness().get(pattern, timeout=0.5)):
             return
         time.sleep(0.1)

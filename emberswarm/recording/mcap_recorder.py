@@ -60,7 +60,6 @@ MAVLINK_SCHEMA_NAME = "emberswarm"
 MAVLINK_INCLUDES = ("common.xml", "standard.xml", "minimal.xml")
 ATTACHMENT_PREFIX = "mavlink/"
 PAYLOAD_SCHEMA_ENCODING = "emberswarm-payload-spec"
-POLL_S = 0.002  # the writer's sleep when the FIFO is empty: short against a tick (10-100 ms)
 
 # topics of the decoded views
 TOPIC_IMAGES = {"fire": "/world/fire", "rho_fire": "/world/rho_fire", "rho_cov": "/world/rho_cov",
@@ -156,7 +155,7 @@ class McapRecorder:
         self.counts: Counter[str] = Counter()  # messages written per topic
         self.messages = 0
         self.bytes = 0
-        self.dropped = 0  # samples lost before the writer (0: the live front end's FIFO blocks, never drops)
+        self.dropped = 0  # set by the live front end (queue overflow; 0 with the default unbounded queue)
         self._seq: Counter[int] = Counter()
         self._last_flush = time.monotonic()
         self._unflushed = 0
@@ -326,46 +325,40 @@ class McapRecorder:
 class LiveRecorder:
     """Subscribe to ``ember/<mission>/**`` on a Zenoh session and record into an :class:`McapRecorder`.
 
-    Samples wait in a Zenoh FIFO channel (Rust side, no Python callback), so Zenoh's receive threads never
-    wait for the GIL or for the writer; one writer thread takes them off and writes them, at the CPU
-    priority lowered by ``nice`` (that thread only: it writes in the mission's idle time, while the
-    receive threads keep up at normal priority).  A full FIFO (``fifo_capacity`` samples) holds the
-    senders back instead of dropping.  Also asks the ``world/config`` queryable for the resolved config
-    until it answers (every 2 s), and records liveliness changes (``alive/**``) as ``/events`` logs.
+    The Zenoh callback only time-stamps (log time = receive time) and queues a sample; one writer thread
+    does the rest.  The queue is unbounded by default: a writer that runs behind (``record --nice``)
+    catches up later and drops nothing.  Also asks the ``world/config`` queryable for the resolved config
+    until it answers (every 2 s), and records liveliness changes (``alive/**``) as ``/events`` logs."""
 
-    Log time is when the writer takes a sample off the FIFO: its receive time unless the writer runs
-    behind (publish time, the sender's tick time, is exact either way)."""
-
-    def __init__(self, session, recorder: McapRecorder, *, stop_at_end: bool = False, nice: int = 0,
-                 fifo_capacity: int = 1 << 20) -> None:
+    def __init__(self, session, recorder: McapRecorder, *, stop_at_end: bool = False, max_queue: int = 0) -> None:
         self.session = session
         self.rec = recorder
         self.mission = recorder.mission
-        self.nice = int(nice)
-        self.fifo_capacity = int(fifo_capacity)
-        self.side: queue.Queue = queue.Queue()  # liveliness events and config replies (a few per mission)
+        self.q: queue.Queue = queue.Queue(maxsize=max_queue)
         self.stop_at_end = stop_at_end
         self.ended = threading.Event()
         self._stop = threading.Event()
-        self._sub = None
-        self._alive = None
+        self._subs: list = []
         self._writer = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
         self._config = threading.Thread(target=self._ask_config, name="mcap-config", daemon=True)
         self.error: BaseException | None = None
 
+    def _on_sample(self, sample) -> None:
+        try:
+            self.q.put_nowait((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+        except queue.Full:
+            self.rec.dropped += 1
+
     def _on_alive(self, sample) -> None:
         what = "joined" if str(sample.kind).endswith("PUT") else "left"
-        self.side.put(("__alive__", f"{sample.key_expr} {what}".encode(), time.time_ns()))
+        self.q.put(("__alive__", f"{sample.key_expr} {what}".encode(), time.time_ns()))
 
     def start(self) -> LiveRecorder:
-        import zenoh
-
-        self._sub = self.session.declare_subscriber(keys.mission_all(self.mission),
-                                                    zenoh.handlers.FifoChannel(self.fifo_capacity))
         self._writer.start()
+        self._subs.append(self.session.declare_subscriber(keys.mission_all(self.mission), self._on_sample))
         try:
-            self._alive = self.session.liveliness().declare_subscriber(keys.alive_all(self.mission),
-                                                                       self._on_alive, history=True)
+            self._subs.append(self.session.liveliness().declare_subscriber(keys.alive_all(self.mission),
+                                                                           self._on_alive, history=True))
         except Exception:  # pragma: no cover - liveliness unsupported by the session
             pass
         self._config.start()
@@ -377,41 +370,31 @@ class LiveRecorder:
             try:
                 for reply in self.session.get(key, timeout=1.0):
                     if reply.ok is not None:
-                        self.side.put((key, reply.ok.payload.to_bytes(), time.time_ns()))
+                        self.q.put((key, reply.ok.payload.to_bytes(), time.time_ns()))
                         return
             except Exception:
                 pass
             self._stop.wait(2.0)
 
-    def _write_side(self) -> None:
-        rec = self.rec
-        while True:
-            try:
-                key, payload, ns = self.side.get_nowait()
-            except queue.Empty:
-                return
-            if key == "__alive__":
-                rec._write(rec._view_channel(TOPIC_EVENTS, Log), TOPIC_EVENTS,
-                           fv.log(ns, 6, payload.decode(), "liveliness"), ns, ns)
-            else:
-                rec.handle(key, payload, ns)
-
     def _run(self) -> None:
         rec = self.rec
         try:
-            if self.nice:
-                # this thread only (Linux: a thread is its own scheduling entity)
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), min(os.nice(0) + self.nice, 19))
             while True:
-                sample = self._sub.try_recv()
-                if sample is None:
-                    self._write_side()
+                try:
+                    item = self.q.get(timeout=0.1)
+                except queue.Empty:
                     rec.maybe_flush()
                     if self._stop.is_set():
                         return
-                    time.sleep(POLL_S)
                     continue
-                rec.handle(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
+                if item is None:
+                    return
+                key, payload, ns = item
+                if key == "__alive__":
+                    rec._write(rec._view_channel(TOPIC_EVENTS, Log), TOPIC_EVENTS,
+                               fv.log(ns, 6, payload.decode(), "liveliness"), ns, ns)
+                    continue
+                rec.handle(key, payload, ns)
                 if self.stop_at_end and rec.end_seen:
                     self.ended.set()
         except BaseException as err:  # surfaced by stop()
@@ -419,18 +402,18 @@ class LiveRecorder:
             self.ended.set()
 
     def stop(self) -> dict:
-        """Write what the FIFO still holds, undeclare, finish the file; returns the recorder's stats."""
+        """Undeclare, drain the queue, finish the file; returns the recorder's stats."""
         self._stop.set()
-        # No timeout: the file is closed only after the writer wrote every queued sample (a writer at low
-        # priority may hold a backlog at the end of a mission); a stuck one is SIGKILLed by whoever runs it.
-        self._writer.join()
-        for s in (self._sub, self._alive):
+        for s in self._subs:
             try:
-                if s is not None:
-                    s.undeclare()
+                s.undeclare()
             except Exception:
                 pass
-        self._write_side()
+        self._subs.clear()
+        self.q.put(None)
+        # No timeout: the file is closed only after the writer wrote every queued sample (a recorder at low
+        # priority may hold a backlog at the end of a mission); a stuck one is SIGKILLed by whoever runs it.
+        self._writer.join()
         self.rec.close()
         if self.error is not None:
             raise self.error
@@ -448,11 +431,15 @@ def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = 
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \
         if threading.current_thread() is threading.main_thread() else {}
     t0 = time.monotonic()
+    if nice:
+        # The whole process, Zenoh's receive threads too (opened after this, they inherit it): on 2 cores
+        # this cost the mission least of the variants measured in docs/RECORDING.md.
+        os.nice(nice)
     session = open_session(mode, connect=connect, listen=listen)
     try:
         rec = McapRecorder(out, mission, views=views,
                            extra_metadata={"connect": ",".join(connect) if connect else "", "pid": str(os.getpid())})
-        live = LiveRecorder(session, rec, stop_at_end=stop_at_end, nice=nice).start()
+        live = LiveRecorder(session, rec, stop_at_end=stop_at_end).start()
         # Presence of a subscribed recorder: `emberswarm run` waits for it before the drones join,
         # so the file holds the mission from its first message.
         token = session.liveliness().declare_token(keys.alive_viewer(mission, 1 + os.getpid() % 250))

@@ -48,16 +48,10 @@ def _nice(pid: int, tid: int | None = None) -> int:
 
 
 def _thread_nices(pid: int) -> dict[int, int]:
-    """{thread id: nice} of every thread of a process; waits (bounded) for the recorder's writer thread."""
+    """{thread id: nice} of every thread of a process."""
     import os
-    import time
 
-    deadline = time.monotonic() + 10
-    while True:
-        nices = {int(t): _nice(pid, int(t)) for t in os.listdir(f"/proc/{pid}/task")}
-        if max(nices.values()) > _nice(pid) or time.monotonic() > deadline:
-            return nices
-        time.sleep(0.2)
+    return {int(t): _nice(pid, int(t)) for t in os.listdir(f"/proc/{pid}/task")}
 
 
 @pytest.mark.slow
@@ -93,11 +87,12 @@ def test_children_of_a_sigkilled_run_stop_too(tmp_path):
             if pids_file.exists():
                 pids = json.loads(pids_file.read_text())
         assert {"world", "recorder", "agent-000", "agent-001"} <= set(pids), pids
-        # the recorder's writer thread yields the CPU to the mission (run's RECORDER_NICE); its other
-        # threads (Zenoh's receivers) and the other processes keep the default
+        # the recorder yields the CPU to the mission (run's RECORDER_NICE), every thread of it, Zenoh's
+        # receivers too; the other processes keep the default
         base = _nice(os.getpid())
         threads = _thread_nices(pids["recorder"])
-        assert 19 in threads.values() and threads[pids["recorder"]] == base and _nice(pids["world"]) == base
+        assert len(threads) > 1 and set(threads.values()) == {19}, threads
+        assert _nice(pids["world"]) == _nice(pids["agent-000"]) == base
         os.kill(run.pid, signal.SIGKILL)
         run.wait(10)
         deadline = time.monotonic() + 20
