@@ -160,7 +160,16 @@ class WorldServer:
             if msg.get_msgId() != C.MSG_ACTION:
                 return
             act = decode_action(msg)
-            if self.current_tick is None or act.tick < self.current_tick:
+            if self.current_tick is None:
+                # between two ticks no action is due: one for a tick beyond the world's (self.tick) is
+                # future, whenever it arrives; the rest are late
+                if act.tick > self.tick:
+                    self._reject("future_tick")
+                    return
+                self.stats.late_actions += 1
+                self._reject("stale_tick")
+                return
+            if act.tick < self.current_tick:
                 self.stats.late_actions += 1
                 self._reject("stale_tick")
                 return

@@ -420,6 +420,23 @@ class LiveRecorder:
         return self.rec.stats()
 
 
+def _lower_priority(nice: int) -> None:
+    """Lower the CPU priority of the whole process by ``nice``: the threads it has (Linux schedules each
+    thread on its own; an import may have started one) and, inherited, the ones it starts after, Zenoh's
+    receive threads too.  On 2 cores this cost the mission least of the variants measured in
+    docs/RECORDING.md."""
+    target = min(os.getpriority(os.PRIO_PROCESS, 0) + int(nice), 19)
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:  # no /proc: the calling thread only
+        tids = [0]
+    for tid in tids:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, target)
+        except OSError:  # the thread has ended
+            pass
+
+
 def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = "peer", duration: float | None = None,
            stop_at_end: bool = False, views: bool = True, nice: int = 0, on_ready=None) -> dict:
     """The ``emberswarm record`` command: record until SIGINT/SIGTERM, ``duration`` or the end of the mission."""
@@ -432,9 +449,7 @@ def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = 
         if threading.current_thread() is threading.main_thread() else {}
     t0 = time.monotonic()
     if nice:
-        # The whole process, Zenoh's receive threads too (opened after this, they inherit it): on 2 cores
-        # this cost the mission least of the variants measured in docs/RECORDING.md.
-        os.nice(nice)
+        _lower_priority(nice)
     session = open_session(mode, connect=connect, listen=listen)
     try:
         rec = McapRecorder(out, mission, views=views,
