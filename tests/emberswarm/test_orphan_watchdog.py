@@ -1,7 +1,5 @@
 """A child of `emberswarm run` exits soon after its parent died, even when it ignores the SIGTERM sent then."""
 
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -31,30 +29,17 @@ time.sleep(600)
 
 
 @pytest.mark.slow
-def test_an_orphan_that_ignores_sigterm_exits_after_the_grace():
+def test_an_orphan_that_ignores_sigterm_exits_after_the_grace(reaper, survivors):
     from emberswarm.cli_swarm import ORPHAN_GRACE_S
 
     parent = subprocess.Popen([sys.executable, "-c", PARENT, CHILD], stdout=subprocess.PIPE, text=True, cwd=ROOT,
                               process_group=0)
-    child = None
-    try:
-        child = int(parent.stdout.readline())
-        parent.kill()
-        parent.wait(10)
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < ORPHAN_GRACE_S + 10:
-            try:
-                os.kill(child, 0)
-            except ProcessLookupError:
-                break
-            time.sleep(0.2)
-        else:
-            raise AssertionError(f"orphan {child} still alive {ORPHAN_GRACE_S + 10} s after its parent died")
-        assert time.monotonic() - t0 >= ORPHAN_GRACE_S - 1  # it had its grace to stop cleanly
-    finally:
-        for pid in (parent.pid, child):
-            if pid:
-                try:
-                    os.killpg(pid, signal.SIGKILL)
-                except (ProcessLookupError, PermissionError):
-                    pass
+    reaper.add(parent.pid)
+    child = int(parent.stdout.readline())
+    reaper.add(child)
+    parent.kill()
+    parent.wait(10)
+    t0 = time.monotonic()
+    left = survivors({"orphan": child}, ORPHAN_GRACE_S + 10)
+    assert not left, f"orphan {child} still alive {ORPHAN_GRACE_S + 10} s after its parent died"
+    assert time.monotonic() - t0 >= ORPHAN_GRACE_S - 1  # it had its grace to stop cleanly

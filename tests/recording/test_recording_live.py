@@ -152,7 +152,7 @@ def test_view_web_answers_and_stops(procs, pub_session):
             _get(f"http://127.0.0.1:{port}/")
 
 
-def test_the_web_viewer_server_dies_with_a_sigkilled_viewer(tmp_path):
+def test_the_web_viewer_server_dies_with_a_sigkilled_viewer(tmp_path, reaper, survivors):
     """The `rerun --serve-web` child follows its viewer even when the viewer cannot clean up (SIGKILL):
     nothing of `view` (or of `run --view`) is left listening."""
     port, grpc = free_port(), free_port()
@@ -161,25 +161,10 @@ def test_the_web_viewer_server_dies_with_a_sigkilled_viewer(tmp_path):
               "print(out.proc.pid, flush=True)\ntime.sleep(600)\n")
     viewer = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                               text=True, cwd=ROOT, process_group=0)
-    server = None
-    try:
-        server = int(viewer.stdout.readline())
-        os.kill(server, 0)  # it is up
-        viewer.kill()
-        viewer.wait(10)
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline:
-            try:
-                os.kill(server, 0)
-            except ProcessLookupError:
-                break
-            time.sleep(0.1)
-        else:
-            raise AssertionError(f"rerun server {server} outlived its viewer")
-    finally:
-        for pid in (viewer.pid, server):
-            if pid:
-                try:
-                    os.killpg(pid, signal.SIGKILL)
-                except (ProcessLookupError, PermissionError):
-                    pass
+    reaper.add(viewer.pid)
+    server = int(viewer.stdout.readline())
+    reaper.add(server)
+    os.kill(server, 0)  # it is up
+    viewer.kill()
+    viewer.wait(10)
+    assert not survivors({"rerun server": server}, 10), f"rerun server {server} outlived its viewer"

@@ -69,7 +69,7 @@ def test_bench_distributed_record_measures_with_and_without_in_one_run():
 
 
 @pytest.mark.slow
-def test_children_of_a_sigkilled_run_stop_too(tmp_path):
+def test_children_of_a_sigkilled_run_stop_too(tmp_path, reaper, survivors):
     """Even a supervisor killed with SIGKILL leaves nothing behind: every child follows its parent."""
     import os
     import signal
@@ -95,19 +95,7 @@ def test_children_of_a_sigkilled_run_stop_too(tmp_path):
         assert _nice(pids["world"]) == _nice(pids["agent-000"]) == base
         os.kill(run.pid, signal.SIGKILL)
         run.wait(10)
-        deadline = time.monotonic() + 20
-        alive = dict(pids)
-        while alive and time.monotonic() < deadline:
-            for name, pid in list(alive.items()):
-                try:
-                    os.kill(pid, 0)
-                except ProcessLookupError:
-                    del alive[name]
-            time.sleep(0.2)
+        alive = survivors(pids, 20)
         assert not alive, f"survived their parent: {alive}"
     finally:
-        for pid in [run.pid, *pids.values()]:
-            try:
-                os.killpg(pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
+        reaper.add(run.pid, *pids.values())
