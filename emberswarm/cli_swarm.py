@@ -226,18 +226,14 @@ def _recorder_stats(out) -> dict:
             "lag_s": None if lag is None else round(max(lag, 0.0), 2)}
 
 
-def _median(values: list[float]) -> float:
-    import statistics
-
-    return float(statistics.median(values))
-
-
 def bench_distributed(args) -> dict:
     """Lockstep ticks/s, p50/p99 tick time, messages/bytes per tick and CPU per drone, per layout.
 
     With ``--record``, each repeat runs the mission without and then with the recorder (the same machine,
     minutes apart), and ``record_cost`` gives the paired drop in ticks/s; the layout's other fields are
     the median repeat with the recorder."""
+    from statistics import median
+
     from emberswarm.experiment_comms import paired_difference
 
     layouts = [int(v) for v in str(args.layouts).split(",") if v.strip()]
@@ -263,11 +259,11 @@ def bench_distributed(args) -> dict:
             row["record_cost"] = {
                 "ticks_per_s_without": [a for a, _ in pairs], "ticks_per_s_with": [b for _, b in pairs],
                 "drop_pct": [round(v, 1) for v in drops],
-                "drop_pct_median": round(_median(drops), 1) if drops else None,
+                "drop_pct_median": round(median(drops), 1) if drops else None,
                 "drop_pct_mean": None if mean is None else round(mean["mean"], 1),
                 "drop_pct_ci95": None if mean is None else [round(v, 1) for v in mean["ci95"]],
-                "drop_pct_of_medians": round(100.0 * (1.0 - _median([b for _, b in pairs])
-                                                      / _median([a for a, _ in pairs])), 1) if pairs else None}
+                "drop_pct_of_medians": round(100.0 * (1.0 - median([b for _, b in pairs])
+                                                      / median([a for a, _ in pairs])), 1) if pairs else None}
         out["layouts"].append(row)
     return out
 
