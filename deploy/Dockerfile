@@ -9,18 +9,23 @@
 # Build args:
 #   BASE_IMAGE       a Debian-like image with python3.11 + venv (default python:3.11-slim)
 #   WITH_TORCH       1 installs the `train` extra (torch) for the trainer image; 0 (default) keeps agents small
+#   TORCH_WHEELS_URL a page listing torch's wheels (deploy/build.sh serves its wheel cache on the host's
+#                    loopback and builds with --network host): pip then installs torch with --no-index
 #   TORCH_INDEX_URL  extra index for torch, e.g. https://download.pytorch.org/whl/cpu (CPU-only wheels)
 #   PIP_INDEX_URL    another package index (mirror)
-# Wheels placed in deploy/wheels/ (and deploy/wheels/train/ for torch; deploy/build.sh downloads them on
-# the host) are used instead of an index: pip then runs with --no-index. Every install uses `-c constraints.txt`.
+# Wheels placed in deploy/wheels/ (deploy/build.sh downloads them on the host) are used instead of an index:
+# pip then runs with --no-index. Every install uses `-c constraints.txt`.
+#
+# Layer order: both images share every layer up to the dependencies' venv; the trainer image adds torch in
+# one layer on top of it, then the application.  So torch's GBs are written once (no build-stage copy and
+# no COPY --from of them), a code change rebuilds only the application layers of either image, and the
+# everyday image never sees a torch wheel.
 # Works with the classic builder (Docker 20.10, docker-compose 1.29) and with BuildKit.
 
 ARG BASE_IMAGE=python:3.11-slim
 
 # ------------------------------------------------------------------------------------------ build stage
 FROM ${BASE_IMAGE} AS build
-ARG WITH_TORCH=0
-ARG TORCH_INDEX_URL=
 ARG PIP_INDEX_URL=
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 PYTHONDONTWRITEBYTECODE=1 PIP_ROOT_USER_ACTION=ignore
 RUN python3 -m venv /opt/emberswarm
@@ -33,35 +38,48 @@ COPY constraints.txt deploy/wheel[s] /src/wheels/
 RUN set -eu; \
     if ls /src/wheels/*.whl >/dev/null 2>&1; then SRC="--no-index --find-links /src/wheels"; else SRC=""; fi; \
     DEPS=$(/opt/emberswarm/bin/python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(' '.join(repr(d) for d in p['dependencies']))"); \
-    eval "/opt/emberswarm/bin/pip install $SRC -c constraints.txt $DEPS"; \
-    if [ "$WITH_TORCH" = "1" ]; then \
-        TORCH=$(/opt/emberswarm/bin/python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(' '.join(repr(d) for d in p['optional-dependencies']['train']))"); \
-        if [ -d /src/wheels/train ]; then SRC="$SRC --find-links /src/wheels/train"; fi; \
-        if [ -n "$TORCH_INDEX_URL" ]; then SRC="$SRC --extra-index-url $TORCH_INDEX_URL"; fi; \
-        eval "/opt/emberswarm/bin/pip install $SRC -c constraints.txt $TORCH"; \
-    fi
+    eval "/opt/emberswarm/bin/pip install $SRC -c constraints.txt $DEPS"
 # setuptools (the build backend) goes into the venv, so the final stage installs the app offline;
-# byte-compile the dependencies here, once (not torch and its CUDA libraries: minutes for files that a
-# trainer imports once), and make readable only what is not (a chmod -R would copy GBs into a new layer).
+# byte-compile the dependencies here, once, and make readable only what is not (a chmod -R would copy
+# every file into a new layer).
 RUN set -eu; \
     if ls /src/wheels/*.whl >/dev/null 2>&1; then SRC="--no-index --find-links /src/wheels"; else SRC=""; fi; \
     /opt/emberswarm/bin/pip install $SRC -c constraints.txt 'setuptools>=68' wheel; \
-    /opt/emberswarm/bin/python -m compileall -q -x '/(torch|nvidia|triton|sympy|functorch|torchgen)/' \
-        /opt/emberswarm >/dev/null || true; \
+    /opt/emberswarm/bin/python -m compileall -q /opt/emberswarm >/dev/null || true; \
     find /opt/emberswarm \( \( -type d ! -perm -a+rx \) -o \( -type f ! -perm -a+r \) \) -exec chmod a+rX {} +
 
 # ---------------------------------------------------------------------------------------- final stage
 FROM ${BASE_IMAGE}
-ARG WITH_TORCH=0
 LABEL org.opencontainers.image.title="emberswarm" \
-      org.opencontainers.image.description="EmberSwarm router/world/agent/trainer/recorder/viewer" \
-      emberswarm.torch="${WITH_TORCH}"
+      org.opencontainers.image.description="EmberSwarm router/world/agent/trainer/recorder/viewer"
 # A fixed non-root user (uid/gid 10001); compose may run it as the host user (EMBERSWARM_UID).
 RUN echo 'ember:x:10001:10001:EmberSwarm:/home/ember:/usr/sbin/nologin' >> /etc/passwd && \
     echo 'ember:x:10001:' >> /etc/group && \
     mkdir -p /home/ember /runs /scenarios && chown 10001:10001 /home/ember /runs
 # The dependencies (a layer that changes only with pyproject.toml / constraints.txt / the wheels) ...
 COPY --from=build /opt/emberswarm /opt/emberswarm
+# ... torch, for the trainer image only: declared here, so that the layers above are the same for both
+# images (a build arg changes the cache key of every RUN after its ARG line). Not byte-compiled: minutes
+# for files that a trainer imports once.
+ARG WITH_TORCH=0
+ARG TORCH_WHEELS_URL=
+ARG TORCH_INDEX_URL=
+ARG PIP_INDEX_URL=
+LABEL emberswarm.torch="${WITH_TORCH}"
+COPY constraints.txt pyproject.toml /tmp/train/
+RUN set -eu; \
+    if [ "$WITH_TORCH" = "1" ]; then \
+        cd /tmp/train; \
+        TORCH=$(/opt/emberswarm/bin/python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(' '.join(repr(d) for d in p['optional-dependencies']['train']))"); \
+        SRC=""; \
+        if [ -n "$TORCH_WHEELS_URL" ]; then SRC="--no-index --find-links $TORCH_WHEELS_URL"; fi; \
+        if [ -n "$TORCH_INDEX_URL" ]; then SRC="$SRC --extra-index-url $TORCH_INDEX_URL"; fi; \
+        export no_proxy=127.0.0.1,localhost NO_PROXY=127.0.0.1,localhost PIP_DISABLE_PIP_VERSION_CHECK=1 \
+            PIP_NO_CACHE_DIR=1 PIP_ROOT_USER_ACTION=ignore; \
+        eval "/opt/emberswarm/bin/pip install -q $SRC -c constraints.txt $TORCH"; \
+        find /opt/emberswarm \( \( -type d ! -perm -a+rx \) -o \( -type f ! -perm -a+r \) \) -exec chmod a+rX {} +; \
+    fi; \
+    rm -rf /tmp/train
 # ... then the application (small layers: a code change rebuilds only these). The MAVLink dialect module
 # is generated here, because site-packages is read-only for the non-root user at run time.
 COPY pyproject.toml README.md /src/

@@ -28,6 +28,13 @@
 #   PIP          pip that downloads the wheels (default: .venv/bin/pip if present, else python3 -m pip)
 #   BUILD_CPU_SHARES  CPU share of the build steps (docker build --cpu-shares; Docker's default is 1024):
 #                the test suite builds in the background with 2, so that its other tests keep the CPU
+#   EMBERSWARM_WHEEL_PORT  loopback port on which --train serves torch's wheels to the build (default 47448).
+#                Keep it fixed: it is part of the torch layer's build cache key.
+#
+# torch's wheels (GBs) never enter the build context: for --train this script serves the wheel cache's
+# train/ folder on 127.0.0.1 while `docker build --network host` runs, and the image's one torch layer
+# installs from there (deploy/Dockerfile, TORCH_WHEELS_URL). That spares a 3 GB context tar, its copy into
+# the engine and a COPY layer of it.
 set -eu
 cd "$(dirname "$0")/.."
 TRAIN=0; IF_CHANGED=0; DOWNLOAD=auto
@@ -87,7 +94,6 @@ if [ "$DOWNLOAD" != 0 ]; then
     link_wheels "$WHEEL_CACHE/core" deploy/wheels
     if [ "$TRAIN" = 1 ]; then
         download_wheels "$WHEEL_CACHE/train" train
-        link_wheels "$WHEEL_CACHE/train" deploy/wheels/train
     fi
 fi
 
@@ -103,29 +109,50 @@ if [ -z "${BASE_IMAGE:-}" ]; then
 fi
 
 CTX=$(mktemp /tmp/emberswarm-ctx.XXXXXX.tar)
-trap 'rm -f "$CTX"' EXIT INT TERM
+SERVER=""
+cleanup() { rm -f "$CTX"; if [ -n "$SERVER" ]; then kill "$SERVER" 2>/dev/null || true; fi; }
+trap cleanup EXIT
+trap 'exit 130' INT TERM
 FILES="pyproject.toml constraints.txt README.md emberswarm world agent trainer protocol scenarios deploy/Dockerfile deploy/healthcheck.sh"
-EXCLUDE_TRAIN=""
-if [ "$DOWNLOAD" != 0 ] && ls deploy/wheels/*.whl >/dev/null 2>&1; then
-    FILES="$FILES deploy/wheels"
-    # torch's wheels (GBs) travel only to the trainer image's build.
-    if [ "$TRAIN" = 0 ]; then EXCLUDE_TRAIN="--exclude=deploy/wheels/train"; fi
-fi
+if [ "$DOWNLOAD" != 0 ] && ls deploy/wheels/*.whl >/dev/null 2>&1; then FILES="$FILES deploy/wheels"; fi
 # Deterministic tar (sorted names, fixed owner and mtime): its hash says whether anything changed.
+# deploy/wheels/train is a leftover of checkouts whose build sent torch's wheels in the context.
 # shellcheck disable=SC2086
-tar -cf "$CTX" --sort=name --mtime=@0 --owner=0 --group=0 --numeric-owner \
-    $EXCLUDE_TRAIN --exclude=__pycache__ --exclude='*.pyc' --exclude='*.egg-info' --exclude=protocol/_generated $FILES
+tar -cf "$CTX" --sort=name --mtime=@0 --owner=0 --group=0 --numeric-owner --exclude=deploy/wheels/train \
+    --exclude=__pycache__ --exclude='*.pyc' --exclude='*.egg-info' --exclude=protocol/_generated $FILES
+TORCH_WHEELS=""
+if [ "$TRAIN" = 1 ] && [ "$DOWNLOAD" != 0 ]; then TORCH_WHEELS="$WHEEL_CACHE/train"; fi
 BASE_ID=$(docker image inspect -f '{{.Id}}' "$BASE_IMAGE" 2>/dev/null || echo "$BASE_IMAGE")
-HASH=$( { sha256sum < "$CTX"; echo "$BASE_ID $TRAIN ${TORCH_INDEX_URL:-} ${PIP_INDEX_URL:-}"; } | sha256sum | cut -c1-16)
+HASH=$( { sha256sum < "$CTX"; echo "$BASE_ID $TRAIN ${TORCH_INDEX_URL:-} ${PIP_INDEX_URL:-}";
+          if [ -n "$TORCH_WHEELS" ]; then cat "$TORCH_WHEELS/.stamp"; fi; } | sha256sum | cut -c1-16)
 
 if [ "$IF_CHANGED" = 1 ] && [ "$(docker image inspect -f '{{index .Config.Labels "emberswarm.context-hash"}}' "$IMAGE" 2>/dev/null || true)" = "$HASH" ]; then
     echo "build.sh: $IMAGE is up to date ($HASH)" >&2
     exit 0
 fi
 echo "build.sh: building $IMAGE from $BASE_IMAGE (torch=$TRAIN, context $HASH)" >&2
+NETWORK=""; TORCH_WHEELS_URL=""
+if [ -n "$TORCH_WHEELS" ]; then
+    PORT="${EMBERSWARM_WHEEL_PORT:-47448}"
+    python3 -c 'import functools, http.server, sys
+quiet = type("Quiet", (http.server.SimpleHTTPRequestHandler,), {"log_message": lambda *a: None})
+handler = functools.partial(quiet, directory=sys.argv[1])
+http.server.ThreadingHTTPServer(("127.0.0.1", int(sys.argv[2])), handler).serve_forever()' "$TORCH_WHEELS" "$PORT" &
+    SERVER=$!
+    i=0
+    until python3 -c 'import socket, sys; socket.create_connection(("127.0.0.1", int(sys.argv[1])), 1).close()' "$PORT" 2>/dev/null; do
+        i=$((i + 1))
+        if ! kill -0 "$SERVER" 2>/dev/null || [ "$i" -ge 100 ]; then
+            echo "build.sh: cannot serve the wheels on 127.0.0.1:$PORT (in use?): set EMBERSWARM_WHEEL_PORT" >&2
+            exit 1
+        fi
+        sleep 0.1
+    done
+    NETWORK="--network host"; TORCH_WHEELS_URL="http://127.0.0.1:$PORT/"
+fi
 # shellcheck disable=SC2086
-docker build -f deploy/Dockerfile -t "$IMAGE" ${BUILD_CPU_SHARES:+--cpu-shares "$BUILD_CPU_SHARES"} \
-    --build-arg BASE_IMAGE="$BASE_IMAGE" --build-arg WITH_TORCH="$TRAIN" \
+docker build -f deploy/Dockerfile -t "$IMAGE" ${BUILD_CPU_SHARES:+--cpu-shares "$BUILD_CPU_SHARES"} $NETWORK \
+    --build-arg BASE_IMAGE="$BASE_IMAGE" --build-arg WITH_TORCH="$TRAIN" --build-arg TORCH_WHEELS_URL="$TORCH_WHEELS_URL" \
     --build-arg TORCH_INDEX_URL="${TORCH_INDEX_URL:-}" --build-arg PIP_INDEX_URL="${PIP_INDEX_URL:-}" \
     --label emberswarm.context-hash="$HASH" --label emberswarm.base-image="$BASE_IMAGE" - < "$CTX"
 docker image ls "$IMAGE"

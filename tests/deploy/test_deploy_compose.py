@@ -184,6 +184,10 @@ def test_everyday_image_has_no_torch():
     assert "torch" not in names and any(d.startswith("torch") for d in project["optional-dependencies"]["train"])
     dockerfile = (DEPLOY / "Dockerfile").read_text()
     assert "ARG WITH_TORCH=0" in dockerfile and "if [ \"$WITH_TORCH\" = \"1\" ]" in dockerfile
+    # torch is chosen after the dependencies' venv, so both images share every layer up to it
+    assert dockerfile.index("COPY --from=build /opt/emberswarm") < dockerfile.index("ARG WITH_TORCH=0")
+    # and its wheels never travel in the build context (build.sh serves them on loopback instead)
+    assert "--exclude=deploy/wheels/train" in (DEPLOY / "build.sh").read_text()
 
 
 # ------------------------------------------------------------------------------------------ slow checks
@@ -212,6 +216,30 @@ def test_image_build_is_cached(image):
                      "import importlib.util, sys; sys.exit(importlib.util.find_spec('torch') is not None)"],
                     check=False)
     assert no_torch.returncode == 0, "emberswarm:latest has torch"
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_trainer_image_adds_torch_on_the_everyday_images_dependency_layers(image, train_image):
+    """emberswarm:train = emberswarm:latest's layers up to the dependencies' venv, then torch in one layer:
+    the venv is stored once, and torch's GBs are written once (no build-stage copy of them)."""
+    def layers(tag: str) -> list[str]:
+        return json.loads(_run(["docker", "image", "inspect", "-f", "{{json .RootFS.Layers}}", tag]).stdout)
+
+    def sizes(tag: str) -> list[int]:  # newest first, as docker history lists them
+        out = _run(["docker", "history", "--no-trunc", "--format", "{{.Size}}", "-H=false", tag]).stdout
+        return [int(x) for x in out.split()]
+
+    latest, train = layers(IMAGE), layers("emberswarm:train")
+    base = layers(_run(["docker", "image", "inspect", "-f", '{{index .Config.Labels "emberswarm.base-image"}}',
+                        IMAGE]).stdout.strip())
+    shared = next(i for i, (a, b) in enumerate(zip(latest, train, strict=False)) if a != b)
+    assert shared >= len(base) + 2  # the base image, the user, and the venv of the dependencies
+    big = [s for s in sizes("emberswarm:train") if s > 1_000_000_000]
+    assert len(big) == 1, f"torch's GBs should be one layer: {sizes('emberswarm:train')}"
+    has_torch = _run(["docker", "run", "--rm", "--entrypoint", "python", "emberswarm:train", "-c",
+                     "import torch, trainer.dqn; print(torch.__version__)"], timeout=300)
+    assert has_torch.stdout.strip()
 
 
 @pytest.mark.slow
