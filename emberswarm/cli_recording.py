@@ -19,6 +19,16 @@ def _connection(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zenoh-mode", default="peer", choices=("peer", "client"), help="Zenoh session mode")
 
 
+def _view_max_px(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"--view-max-px must be an integer >= 0 (0 = full size), got {text!r}")
+    return v
+
+
 def _viewer_out(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--web", action="store_true", help="serve the Rerun web viewer (127.0.0.1 unless --bind)")
@@ -36,7 +46,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     else:
         stats = record(args.mission, args.out, connect=args.connect, listen=args.listen, mode=args.zenoh_mode,
                        duration=args.duration, stop_at_end=args.stop_at_end, views=not args.raw_only,
-                       nice=args.nice)
+                       nice=args.nice, **({} if args.view_max_px is None else {"view_max_px": args.view_max_px}))
     print(json.dumps(stats))
     return 0
 
@@ -90,6 +100,10 @@ def add_recording_commands(subparsers) -> None:
     p.add_argument("--nice", type=int, default=0, metavar="N",
                    help="lower the recorder's CPU priority by N (0..19): it yields the CPU to the mission and "
                         "catches up when a core is idle; nothing is dropped (`run` uses 19)")
+    p.add_argument("--view-max-px", type=_view_max_px, default=None, metavar="N",
+                   help="widest image / Grid view in pixels (default: foxglove_views.VIEW_MAX_PX, 512): larger "
+                        "grids are shown k x k cells per pixel (block maximum); 0 = one pixel per cell. The raw "
+                        "snapshots always keep every cell")
     p.set_defaults(func=cmd_record)
 
     p = subparsers.add_parser("view", help="show a mission live in Rerun")

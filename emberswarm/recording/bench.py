@@ -4,7 +4,9 @@
    (views on and off): the recorder's own cost, no transport.
 2. ``zenoh_flood``: a publisher process puts small frames as fast as it can (congestion control BLOCK);
    this process records them over Zenoh on loopback: end-to-end msgs/s and CPU s per 1k messages.
-3. ``zenoh_mission``: a synthetic mission at a default rate (50 drones, 300x300 grid, 10 ticks/s,
+3. ``snapshot_views``: CPU ms of the decoded views of one snapshot (images + Grid) at 300 x 300 and
+   1000 x 1000, full size (``view_max_px`` 0) against the default block reduction.
+4. ``zenoh_mission``: a synthetic mission at a default rate (50 drones, 300x300 grid, 10 ticks/s,
    snapshot every 10 ticks, as ``world/server.py`` defaults) is recorded; every published message must
    be in the file (``dropped`` = published - recorded = 0).
 """
@@ -52,6 +54,31 @@ def _inprocess(n: int, views: bool, tmp: Path) -> dict:
     return {"views": views, "messages": n, "msg_per_s": round(n / dt), "MB_per_s": round(nbytes / dt / 1e6, 2),
             "msg_per_cpu_s": round(n / max(cpu, 1e-9)), "cpu_s": round(cpu, 3),
             "file_MB": round(os.path.getsize(rec.path) / 1e6, 3)}
+
+
+def _snapshot_views(grids=(300, 1000), repeats: int = 5) -> list[dict]:
+    """Best-of-``repeats`` CPU time of ``foxglove_views.snapshot_views`` on a synthetic mid-mission snapshot."""
+    import numpy as np
+
+    from protocol.payloads import Snapshot
+
+    from . import foxglove_views as fv
+
+    rows = []
+    for n in grids:
+        rng = np.random.default_rng(n)
+        rho = rng.integers(0, 5000, (2, n, n), dtype=np.uint16)
+        snap = Snapshot(0, n, rng.integers(0, 4, (n, n), dtype=np.uint8), rho[0], rho[1], rng.random((n, n)) < 0.3,
+                        np.arange(1, 11), rng.integers(0, n, (10, 2)))
+        for max_px in (0, fv.VIEW_MAX_PX):
+            best = float("inf")
+            for _ in range(repeats):
+                c0 = time.process_time()
+                images, grid = fv.snapshot_views(snap, 0, max_px)
+                best = min(best, time.process_time() - c0)
+            rows.append({"grid": n, "view_max_px": max_px, "k": fv.reduction(n, max_px), "cpu_ms": round(1e3 * best, 2),
+                         "view_MB": round((sum(map(len, images.values())) + len(grid)) / 1e6, 3)})
+    return rows
 
 
 def _counts(path: Path) -> dict[str, int]:
@@ -162,7 +189,7 @@ def run_bench(messages: int = 100_000, size: int = 40, zenoh: bool = True, missi
     with tempfile.TemporaryDirectory(prefix="emberswarm-bench-") as d:
         tmp = Path(d)
         out = {"inprocess": [_inprocess(messages, True, tmp), _inprocess(messages, False, tmp)],
-               "frame_bytes": 22}
+               "frame_bytes": 22, "snapshot_views": _snapshot_views()}
         if zenoh:
             out["zenoh_flood"] = _over_zenoh("flood", messages, tmp)
             out["zenoh_mission"] = _over_zenoh("mission", mission_ticks, tmp)

@@ -3,6 +3,10 @@
 Conventions (docs/RECORDING.md): images are north-up (image row 0 = grid row N-1), one pixel per cell;
 the foxglove.Grid copy is row-major with row = y (north), column = x (east), cell size 1 m in frame
 ``world`` (cell units, not metres); drone points are at cell centres (x + 0.5, y + 0.5, 0) in ``world``.
+Grids wider than ``VIEW_MAX_PX`` cells are reduced by ``k`` = ceil(N / VIEW_MAX_PX) for the images and the
+Grid (one pixel / Grid cell per k x k block, cell size k): the views are what a screen shows, and at
+1000 x 1000 the full-size copies cost the recorder more than every drone message together.  The raw
+snapshot channel keeps every cell.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from world.actions import MODE_NAMES
 from world.fire import CELL_NAMES
 
 FRAME = "world"
+VIEW_MAX_PX = 512  # widest view image / Grid, in pixels (cells); 0 = always full size
 
 # colours of the fire states (index = state code) and of the drone modes (index = EMBER_MODE)
 CELL_COLORS = np.array([(40, 40, 40), (46, 139, 57), (255, 90, 0), (120, 60, 60)], dtype=np.uint8)
@@ -66,14 +71,65 @@ def _raw_image(rgb_or_mono: np.ndarray, ns: int, encoding: str) -> bytes:
                     data=np.ascontiguousarray(rgb_or_mono).tobytes()).SerializeToString()
 
 
-def snapshot_images(s: Snapshot, ns: int) -> dict[str, bytes]:
+def reduction(n: int, max_px: int = VIEW_MAX_PX) -> int:
+    """Cells per view pixel (per side) for an ``n`` x ``n`` grid: 1 up to ``max_px``, then ceil(n / max_px)."""
+    return 1 if max_px <= 0 or n <= max_px else -(-n // max_px)
+
+
+def block_max(a: np.ndarray, k: int) -> np.ndarray:
+    """Maximum of each k x k block of a [y, x] grid (the last blocks padded with 0): a burning cell, a
+    pheromone peak or a seen cell stays visible however small."""
+    if k == 1:
+        return a
+    h, w = a.shape
+    if h % k or w % k:
+        padded = np.zeros((-(-h // k) * k, -(-w // k) * k), dtype=a.dtype)
+        padded[:h, :w] = a
+        a = padded
+    # k*k strided maxima: several times faster than reshape(...).max(axis=(1, 3)) for the small k used here
+    out = a[0::k, 0::k].copy()
+    for i in range(k):
+        for j in range(k):
+            if i or j:
+                np.maximum(out, a[i::k, j::k], out=out)
+    return out
+
+
+# A block shows its most telling state: burning over burned over vegetation over empty.  _STATE_RANK maps a
+# state code to its rank, and is its own inverse (it swaps burning and burned).
+_STATE_RANK = np.array([CELL_NAMES.index(n) for n in ("empty", "vegetation", "burned", "burning")], dtype=np.uint8)
+assert np.array_equal(_STATE_RANK[_STATE_RANK], np.arange(len(CELL_NAMES)))
+
+
+def reduced(s: Snapshot, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """state, rho_fire, rho_cov, seen of a snapshot, each reduced k x k (:func:`block_max`)."""
+    if k == 1:
+        return s.state, s.rho_fire, s.rho_cov, s.seen
+    state = _STATE_RANK[block_max(_STATE_RANK[s.state], k)]
+    return state, block_max(s.rho_fire, k), block_max(s.rho_cov, k), block_max(np.asarray(s.seen, np.uint8), k)
+
+
+def snapshot_views(s: Snapshot, ns: int, max_px: int = VIEW_MAX_PX) -> tuple[dict[str, bytes], bytes]:
+    """The image views (:func:`snapshot_images`) and the Grid view (:func:`snapshot_grid`) of one snapshot,
+    reducing its grid once for both."""
+    k = reduction(s.grid, max_px)
+    cells = reduced(s, k)
+    return _images(cells, ns), _grid(cells, k, ns)
+
+
+def snapshot_images(s: Snapshot, ns: int, max_px: int = VIEW_MAX_PX) -> dict[str, bytes]:
     """foxglove.RawImage bytes of one snapshot: fire (rgb8, colour-mapped states), rho_fire and rho_cov
-    (rgb8 heat maps), seen (mono8, 255 = seen)."""
+    (rgb8 heat maps), seen (mono8, 255 = seen); reduced to at most ``max_px`` pixels per side."""
+    return _images(reduced(s, reduction(s.grid, max_px)), ns)
+
+
+def _images(cells: tuple[np.ndarray, ...], ns: int) -> dict[str, bytes]:
+    state, rho_fire, rho_cov, seen = cells
     return {
-        "fire": _raw_image(CELL_COLORS[north_up(s.state)], ns, "rgb8"),
-        "rho_fire": _raw_image(heat_rgb(north_up(s.rho_fire)), ns, "rgb8"),
-        "rho_cov": _raw_image(heat_rgb(north_up(s.rho_cov)), ns, "rgb8"),
-        "seen": _raw_image(north_up(s.seen).astype(np.uint8) * 255, ns, "mono8"),
+        "fire": _raw_image(CELL_COLORS[north_up(state)], ns, "rgb8"),
+        "rho_fire": _raw_image(heat_rgb(north_up(rho_fire)), ns, "rgb8"),
+        "rho_cov": _raw_image(heat_rgb(north_up(rho_cov)), ns, "rgb8"),
+        "seen": _raw_image((north_up(seen) > 0).astype(np.uint8) * 255, ns, "mono8"),
     }
 
 
@@ -83,14 +139,21 @@ _GRID_FIELDS = [_F(name="state", offset=0, type=_F.UINT8), _F(name="rho_fire", o
                 _F(name="rho_cov", offset=3, type=_F.UINT16), _F(name="seen", offset=5, type=_F.UINT8)]
 
 
-def snapshot_grid(s: Snapshot, ns: int) -> bytes:
-    """foxglove.Grid of one snapshot: per cell state (uint8), rho_fire, rho_cov (uint16, 0.001 steps), seen."""
-    n = s.grid
-    cells = np.empty((n, n), dtype=_GRID_DTYPE)
-    cells["state"], cells["rho_fire"], cells["rho_cov"], cells["seen"] = s.state, s.rho_fire, s.rho_cov, s.seen
+def snapshot_grid(s: Snapshot, ns: int, max_px: int = VIEW_MAX_PX) -> bytes:
+    """foxglove.Grid of one snapshot: per cell state (uint8), rho_fire, rho_cov (uint16, 0.001 steps), seen;
+    reduced to at most ``max_px`` cells per side (then each Grid cell is k x k world cells, cell size k)."""
+    k = reduction(s.grid, max_px)
+    return _grid(reduced(s, k), k, ns)
+
+
+def _grid(cells: tuple[np.ndarray, ...], k: int, ns: int) -> bytes:
+    state, rho_fire, rho_cov, seen = cells
+    grid = np.empty(state.shape, dtype=_GRID_DTYPE)
+    grid["state"], grid["rho_fire"], grid["rho_cov"], grid["seen"] = state, rho_fire, rho_cov, seen
+    n = state.shape[1]
     g = Grid(timestamp=timestamp(ns), frame_id=FRAME, column_count=n, row_stride=n * _GRID_DTYPE.itemsize,
-             cell_stride=_GRID_DTYPE.itemsize, fields=_GRID_FIELDS, data=cells.tobytes())
-    g.cell_size.x = g.cell_size.y = 1.0
+             cell_stride=_GRID_DTYPE.itemsize, fields=_GRID_FIELDS, data=grid.tobytes())
+    g.cell_size.x = g.cell_size.y = float(k)
     g.pose.position.SetInParent()
     g.pose.orientation.w = 1.0
     return g.SerializeToString()

@@ -136,13 +136,16 @@ class TickClock:
 class McapRecorder:
     """Single-threaded MCAP writer of one mission's samples; feed it with :meth:`handle`.
 
-    ``views=False`` records the wire only (no decoded Foxglove channels)."""
+    ``views=False`` records the wire only (no decoded Foxglove channels).  ``view_max_px``: the widest
+    image / Grid view (larger grids are block-reduced, see foxglove_views; 0 = full size)."""
 
     def __init__(self, path: str | Path, mission: str, *, views: bool = True, flush_interval: float = 0.5,
-                 chunk_size: int = 1 << 20, extra_metadata: dict[str, str] | None = None) -> None:
+                 chunk_size: int = 1 << 20, extra_metadata: dict[str, str] | None = None,
+                 view_max_px: int = fv.VIEW_MAX_PX) -> None:
         self.path = Path(path)
         self.mission = keys.check_mission(mission)
         self.views = views
+        self.view_max_px = _check_view_max_px(view_max_px)
         self.flush_interval = float(flush_interval)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
@@ -265,11 +268,11 @@ class McapRecorder:
             self._drones[u.id] = u
         elif isinstance(u, SnapshotUpdate):
             s = u.snapshot
-            for name, data in fv.snapshot_images(s, pub_ns).items():
+            images, grid = fv.snapshot_views(s, pub_ns, self.view_max_px)
+            for name, data in images.items():
                 self._write(self._view_channel(TOPIC_IMAGES[name], RawImage), TOPIC_IMAGES[name], data, recv_ns,
                             pub_ns)
-            self._write(self._view_channel(TOPIC_GRID, Grid), TOPIC_GRID, fv.snapshot_grid(s, pub_ns), recv_ns,
-                        pub_ns)
+            self._write(self._view_channel(TOPIC_GRID, Grid), TOPIC_GRID, grid, recv_ns, pub_ns)
         elif isinstance(u, EventUpdate):
             self._write(self._view_channel(TOPIC_EVENTS, Log), TOPIC_EVENTS,
                         fv.log(pub_ns, u.severity, u.text, u.source), recv_ns, pub_ns)
@@ -319,6 +322,12 @@ class McapRecorder:
     def stats(self) -> dict:
         return {"messages": self.messages, "bytes": self.bytes, "channels": len(self._channels),
                 "rejected": dict(self.wire.rejected), "dropped": self.dropped, "out": str(self.path)}
+
+
+def _check_view_max_px(v: int) -> int:
+    if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+        raise ValueError(f"view_max_px must be an integer >= 0 (0 = full size), got {v!r}")
+    return v
 
 
 # ---------------------------------------------------------------------------------------------- live
@@ -438,7 +447,8 @@ def _lower_priority(nice: int) -> None:
 
 
 def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = "peer", duration: float | None = None,
-           stop_at_end: bool = False, views: bool = True, nice: int = 0, on_ready=None) -> dict:
+           stop_at_end: bool = False, views: bool = True, nice: int = 0, on_ready=None,
+           view_max_px: int = fv.VIEW_MAX_PX) -> dict:
     """The ``emberswarm record`` command: record until SIGINT/SIGTERM, ``duration`` or the end of the mission."""
     import signal
 
@@ -452,7 +462,7 @@ def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = 
         _lower_priority(nice)
     session = open_session(mode, connect=connect, listen=listen)
     try:
-        rec = McapRecorder(out, mission, views=views,
+        rec = McapRecorder(out, mission, views=views, view_max_px=view_max_px,
                            extra_metadata={"connect": ",".join(connect) if connect else "", "pid": str(os.getpid())})
         live = LiveRecorder(session, rec, stop_at_end=stop_at_end).start()
         # Presence of a subscribed recorder: `emberswarm run` waits for it before the drones join,

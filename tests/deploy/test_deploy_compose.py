@@ -235,7 +235,7 @@ def test_trainer_image_adds_torch_on_the_everyday_images_dependency_layers(image
                         IMAGE]).stdout.strip())
     shared = next(i for i, (a, b) in enumerate(zip(latest, train, strict=False)) if a != b)
     assert shared >= len(base) + 2  # the base image, the user, and the venv of the dependencies
-    big = [s for s in sizes("emberswarm:train") if s > 1_000_000_000]
+    big = [s for s in sizes("emberswarm:train") if s > 1_000_000_000 and s not in sizes(IMAGE)]
     assert len(big) == 1, f"torch's GBs should be one layer: {sizes('emberswarm:train')}"
     has_torch = _run(["docker", "run", "--rm", "--entrypoint", "python", "emberswarm:train", "-c",
                      "import torch, trainer.dqn; print(torch.__version__)"], timeout=300)

@@ -170,3 +170,77 @@ def test_recover_truncated_file(tmp_path, cut):
     # a complete file recovers to the same message count
     res2 = recover(path, tmp_path / "again.mcap")
     assert res2["error"] is None and res2["messages"] == rec.messages
+
+
+def _snapshot(n: int, tick: int = 7):
+    import numpy as np
+
+    from protocol.payloads import Snapshot
+
+    state = np.ones((n, n), np.uint8)  # vegetation
+    state[n - 1, 0] = 2  # one burning cell in the north-west corner ...
+    state[0, n - 1] = 3  # ... and one burned cell in the south-east corner
+    rho_fire = np.zeros((n, n), np.uint16)
+    rho_fire[n // 2, n // 2 + 1] = 900
+    seen = np.zeros((n, n), bool)
+    seen[1, 1] = True
+    return Snapshot(tick, n, state, rho_fire, np.zeros((n, n), np.uint16), seen, np.array([1]), np.array([[3, 4]]))
+
+
+@pytest.mark.parametrize(("grid", "max_px", "k"), [(1000, 512, 2), (1000, 300, 4), (301, 100, 4), (300, 512, 1),
+                                                   (1000, 0, 1)])
+def test_large_grids_are_block_reduced_in_the_views_and_keep_every_cell_raw(tmp_path, grid, max_px, k):
+    """Views of a grid wider than view_max_px show k x k cells per pixel (block maximum, burning shown over
+    burned), Grid cell size k; a single burning cell stays visible; the raw snapshot keeps every cell."""
+    import numpy as np
+
+    from emberswarm.recording.foxglove_views import CELL_COLORS
+    from protocol import keys
+    from protocol.payloads import decode_snapshot, encode_snapshot
+
+    snap = _snapshot(grid)
+    raw = encode_snapshot(snap)
+    path = tmp_path / "big.mcap"
+    _record(path, [(keys.world_snapshot(MISSION), raw)], view_max_px=max_px)
+    side = -(-grid // k)
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        views = {ch.topic: obj for _s, ch, _m, obj in reader.iter_decoded_messages(
+            topics=["/world/fire", "/world/rho_fire", "/world/seen", "/world/grid"])}
+        raws = [m.data for _s, ch, m in reader.iter_messages(topics=[keys.world_snapshot(MISSION)])]
+    assert raws == [raw] and np.array_equal(decode_snapshot(raws[0]).state, snap.state)
+    fire = views["/world/fire"]
+    assert (fire.width, fire.height, fire.step) == (side, side, 3 * side)
+    img = np.frombuffer(fire.data, np.uint8).reshape(side, side, 3)  # north-up: row 0 = northmost cells
+    assert tuple(img[0, 0]) == tuple(CELL_COLORS[2])  # the burning cell, in its block
+    assert tuple(img[side - 1, side - 1]) == tuple(CELL_COLORS[3])
+    assert (img == CELL_COLORS[1]).all(axis=2).sum() == side * side - 2  # every other block: vegetation
+    heat = np.frombuffer(views["/world/rho_fire"].data, np.uint8).reshape(side, side, 3)
+    hot = np.argwhere(heat.sum(axis=2) == heat.sum(axis=2).max())
+    assert hot.tolist() == [[side - 1 - (grid // 2) // k, (grid // 2 + 1) // k]]
+    seen = np.frombuffer(views["/world/seen"].data, np.uint8).reshape(side, side)
+    assert np.argwhere(seen == 255).tolist() == [[side - 1 - 1 // k, 1 // k]]
+    g = views["/world/grid"]
+    assert g.column_count == side and g.cell_size.x == g.cell_size.y == float(k)
+    assert len(g.data) == side * g.row_stride
+    cells = np.frombuffer(g.data, np.uint8).reshape(side, side, 6)  # row = y (south first)
+    assert cells[side - 1, 0, 0] == 2 and cells[0, side - 1, 0] == 3
+    assert int((cells[..., 0] == 1).sum()) == side ** 2 - 2
+
+
+def test_record_rejects_a_negative_view_size():
+    r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "record", "--out", "x.mcap", "--view-max-px", "-3"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--view-max-px must be an integer >= 0" in r.stderr and "'-3'" in r.stderr
+    with pytest.raises(ValueError, match="view_max_px must be an integer >= 0.*-1"):
+        McapRecorder(Path("/nonexistent/never.mcap"), MISSION, view_max_px=-1)
+
+
+def test_bench_record_reports_the_views_cost_full_size_and_reduced():
+    from emberswarm.recording.bench import _snapshot_views
+
+    rows = _snapshot_views(grids=(1000,), repeats=1)
+    assert [(r["grid"], r["view_max_px"], r["k"]) for r in rows] == [(1000, 0, 1), (1000, 512, 2)]
+    assert all(r["cpu_ms"] > 0 for r in rows)
+    # 4 images (3 rgb8 + 1 mono8) and a 6-byte-per-cell Grid: 16 B per pixel, a quarter of the pixels at k = 2
+    assert rows[0]["view_MB"] == pytest.approx(16.0, abs=0.01) and rows[1]["view_MB"] == pytest.approx(4.0, abs=0.01)

@@ -485,16 +485,19 @@ def _assert_no_child_left(out: Path) -> None:
 @pytest.mark.parametrize("sync", ["realtime", "lockstep"])
 def test_run_flies_on_when_agent_processes_are_killed(tmp_path, procs, sync):
     out = tmp_path / "run"
-    p, pids = _start_run(procs, out, sync)
+    # Lockstep flies as fast as the machine: 60 ticks/s on a loaded day here, over 150 on a quiet one, so
+    # its mission must outlast _start_run's 1 s of flight for the kills to land mid-mission.
+    ticks = 150 if sync == "realtime" else 1500
+    p, pids = _start_run(procs, out, sync, ticks=ticks)
     victims = ["agent-001", "agent-003"]
     ids = sorted(i for v in victims for i in _stats_ids(out, v))
     for v in victims:
         os.kill(pids[v], signal.SIGKILL)
     assert wait_exit(p, 180) == 0, procs.log("run")
     got = json.loads((out / "summary.json").read_text())
-    assert got["episodes"][0]["ticks"] == 150  # every tick flown
+    assert got["episodes"][0]["ticks"] == ticks  # every tick flown
     assert got["lost_drones"] == ids and sorted(map(int, got["lost_at_tick"])) == ids
-    assert all(0 < t < 150 for t in got["lost_at_tick"].values())
+    assert all(0 < t < ticks for t in got["lost_at_tick"].values())
     d = got["distributed"]
     assert d["lost_drones"] == 2 and d["drones_alive_at_end"] == 2 and d["rejoins"] == 0
     assert sorted(e["process"] for e in d["process_deaths"]) == victims
