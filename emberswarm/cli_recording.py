@@ -19,13 +19,13 @@ def _connection(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zenoh-mode", default="peer", choices=("peer", "client"), help="Zenoh session mode")
 
 
-def _view_max_px(text: str) -> int:
+def view_max_px_arg(text: str) -> int:
     try:
         v = int(text)
     except ValueError:
         v = -1
     if v < 0:
-        raise argparse.ArgumentTypeError(f"--view-max-px must be an integer >= 0 (0 = full size), got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (0 = full size), got {text!r}")
     return v
 
 
@@ -100,7 +100,7 @@ def add_recording_commands(subparsers) -> None:
     p.add_argument("--nice", type=int, default=0, metavar="N",
                    help="lower the recorder's CPU priority by N (0..19): it yields the CPU to the mission and "
                         "catches up when a core is idle; nothing is dropped (`run` uses 19)")
-    p.add_argument("--view-max-px", type=_view_max_px, default=None, metavar="N",
+    p.add_argument("--view-max-px", type=view_max_px_arg, default=None, metavar="N",
                    help="widest image / Grid view in pixels (default: foxglove_views.VIEW_MAX_PX, 512): larger "
                         "grids are shown k x k cells per pixel (block maximum); 0 = one pixel per cell. The raw "
                         "snapshots always keep every cell")

@@ -14,6 +14,8 @@ import sys
 import threading
 import time
 
+from emberswarm.cli_recording import view_max_px_arg
+
 SYNC_MODES = ("lockstep", "realtime")
 AGENT_ALGOS = ("heuristic", "levy", "rl", "hg")
 
@@ -186,7 +188,8 @@ def _bench_mission(args, k: int, record: bool) -> dict:
             config=args.config, drones=args.drones, ticks=args.ticks, grid=args.grid, seed=0, algo=args.algo,
             train=False, drones_per_process=k, policy=None, out=tmp, mission="bench", sync="lockstep",
             hz=10.0, deadline_ms=1000.0, start_timeout=300.0, stop_timeout=5.0, timeout=900.0, quiet=True,
-            bench=True, no_record=not record, view=False, record_nice=getattr(args, "record_nice", None))
+            bench=True, no_record=not record, view=False, record_nice=getattr(args, "record_nice", None),
+            record_view_max_px=getattr(args, "record_view_max_px", None))
         t0 = time.perf_counter()
         rc = run_mission(ns)
         wall = time.perf_counter() - t0
@@ -288,6 +291,8 @@ def _patch_bench(sub) -> None:
                        help="bench distributed: also record to MCAP as `run` does, against the same mission without")
     bench.add_argument("--record-nice", type=int, metavar="N",
                        help="bench distributed: the recorder's nice, as `run --record-nice` (default 19)")
+    bench.add_argument("--record-view-max-px", type=view_max_px_arg, metavar="N",
+                       help="bench distributed: the recorder's widest view, as `run --record-view-max-px`")
     bench.add_argument("--repeats", type=int, default=1,
                        help="bench distributed: missions per layout (and per with/without the recorder)")
     known = {a.dest for a in bench._actions}
@@ -351,6 +356,8 @@ def add_swarm_commands(sub) -> None:
     p.add_argument("--record-nice", type=int, metavar="N",
                    help="CPU priority the recorder gives up (nice 0..19; default 19): it writes in the mission's "
                         "idle time")
+    p.add_argument("--record-view-max-px", type=view_max_px_arg, metavar="N",
+                   help="the recorder's widest image / Grid view (record --view-max-px; default 512, 0 = full size)")
     p.add_argument("--view", action="store_true", help="also serve the live Rerun web viewer on 127.0.0.1:9090")
     p.add_argument("--policy", help="policy.safetensors for rl/hg")
     p.add_argument("--mission", default="run")

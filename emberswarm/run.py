@@ -233,8 +233,10 @@ def run_mission(args) -> int:
         common = ["--connect", endpoint, "--mission", mission]
         session = open_session("peer", [endpoint])
         if not args.no_record:
+            view_px = getattr(args, "record_view_max_px", None)
             sup.spawn("recorder", "recorder", ["record", *common, "--out", str(out / "mission.mcap"), "--stop-at-end",
-                                               "--nice", str(record_nice)])
+                                               "--nice", str(record_nice),
+                                               *([] if view_px is None else ["--view-max-px", str(view_px)])])
             _wait_for_recorder(session, mission, sup.children[-1], timeout=30.0, world=sup.children[0])
         if args.view:
             sup.spawn("viewer", "viewer", ["view", *common, "--web", "--until-end"])

@@ -231,7 +231,7 @@ def test_large_grids_are_block_reduced_in_the_views_and_keep_every_cell_raw(tmp_
 def test_record_rejects_a_negative_view_size():
     r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "record", "--out", "x.mcap", "--view-max-px", "-3"],
                        capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and "--view-max-px must be an integer >= 0" in r.stderr and "'-3'" in r.stderr
+    assert r.returncode == 2 and "argument --view-max-px: must be an integer >= 0" in r.stderr and "'-3'" in r.stderr
     with pytest.raises(ValueError, match="view_max_px must be an integer >= 0.*-1"):
         McapRecorder(Path("/nonexistent/never.mcap"), MISSION, view_max_px=-1)
 

@@ -14,13 +14,19 @@ def test_run_records_every_tick_of_every_drone(tmp_path):
     ticks, drones = 30, 4
     cmd = [sys.executable, "-m", "emberswarm.cli", "run", "--algo", "heuristic", "--drones", str(drones),
            "--ticks", str(ticks), "--grid", "40", "--seed", "2", "--out", str(tmp_path), "--quiet",
-           "--timeout", "120"]
+           "--timeout", "120", "--record-view-max-px", "16"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr[-2000:]
     counts = Counter()
+    fire_widths = set()
     with (tmp_path / "mission.mcap").open("rb") as f:
-        for _, channel, _ in make_reader(f).iter_messages():
+        for _, channel, message in make_reader(f).iter_messages():
             counts[channel.topic] += 1
+            if channel.topic == "/world/fire":
+                from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+
+                fire_widths.add(RawImage.FromString(message.data).width)
+    assert fire_widths == {14}  # --record-view-max-px reached the recorder: 40 cells, 3 x 3 per pixel
     downs = {t: n for t, n in counts.items() if t.endswith("/down")}
     assert len(downs) == drones
     assert set(downs.values()) == {ticks}  # one observation per drone and tick, none missing
