@@ -46,7 +46,8 @@ def cmd_record(args: argparse.Namespace) -> int:
     else:
         stats = record(args.mission, args.out, connect=args.connect, listen=args.listen, mode=args.zenoh_mode,
                        duration=args.duration, stop_at_end=args.stop_at_end, views=not args.raw_only,
-                       nice=args.nice, **({} if args.view_max_px is None else {"view_max_px": args.view_max_px}))
+                       nice=args.nice, sched_idle=args.sched_idle,
+                       **({} if args.view_max_px is None else {"view_max_px": args.view_max_px}))
     print(json.dumps(stats))
     return 0
 
@@ -100,6 +101,9 @@ def add_recording_commands(subparsers) -> None:
     p.add_argument("--nice", type=int, default=0, metavar="N",
                    help="lower the recorder's CPU priority by N (0..19): it yields the CPU to the mission and "
                         "catches up when a core is idle; nothing is dropped (`run` uses 19)")
+    p.add_argument("--sched-idle", action="store_true",
+                   help="run under Linux's SCHED_IDLE policy: any mission thread that wakes takes the core at once "
+                        "(`run` uses it)")
     p.add_argument("--view-max-px", type=view_max_px_arg, default=None, metavar="N",
                    help="widest image / Grid view in pixels (default: foxglove_views.VIEW_MAX_PX, 512): larger "
                         "grids are shown k x k cells per pixel (block maximum); 0 = one pixel per cell. The raw "

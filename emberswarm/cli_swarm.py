@@ -18,6 +18,7 @@ from emberswarm.cli_recording import view_max_px_arg
 
 SYNC_MODES = ("lockstep", "realtime")
 AGENT_ALGOS = ("heuristic", "levy", "rl", "hg")
+RECORDER_SCHEDS = ("idle", "normal")  # run --record-sched: SCHED_IDLE on top of the recorder's nice, or nice only
 
 
 def die_with_parent() -> None:
@@ -189,6 +190,7 @@ def _bench_mission(args, k: int, record: bool) -> dict:
             train=False, drones_per_process=k, policy=None, out=tmp, mission="bench", sync="lockstep",
             hz=10.0, deadline_ms=1000.0, start_timeout=300.0, stop_timeout=5.0, timeout=900.0, quiet=True,
             bench=True, no_record=not record, view=False, record_nice=getattr(args, "record_nice", None),
+            record_sched=getattr(args, "record_sched", None),
             record_view_max_px=getattr(args, "record_view_max_px", None))
         t0 = time.perf_counter()
         rc = run_mission(ns)
@@ -291,6 +293,8 @@ def _patch_bench(sub) -> None:
                        help="bench distributed: also record to MCAP as `run` does, against the same mission without")
     bench.add_argument("--record-nice", type=int, metavar="N",
                        help="bench distributed: the recorder's nice, as `run --record-nice` (default 19)")
+    bench.add_argument("--record-sched", choices=RECORDER_SCHEDS,
+                       help="bench distributed: the recorder's scheduling, as `run --record-sched` (default idle)")
     bench.add_argument("--record-view-max-px", type=view_max_px_arg, metavar="N",
                        help="bench distributed: the recorder's widest view, as `run --record-view-max-px`")
     bench.add_argument("--repeats", type=int, default=1,
@@ -356,6 +360,9 @@ def add_swarm_commands(sub) -> None:
     p.add_argument("--record-nice", type=int, metavar="N",
                    help="CPU priority the recorder gives up (nice 0..19; default 19): it writes in the mission's "
                         "idle time")
+    p.add_argument("--record-sched", choices=RECORDER_SCHEDS,
+                   help="the recorder's scheduling on top of its nice: idle (default) = Linux SCHED_IDLE, any mission "
+                        "thread that wakes takes the core at once; normal = nice only")
     p.add_argument("--record-view-max-px", type=view_max_px_arg, metavar="N",
                    help="the recorder's widest image / Grid view (record --view-max-px; default 512, 0 = full size)")
     p.add_argument("--view", action="store_true", help="also serve the live Rerun web viewer on 127.0.0.1:9090")

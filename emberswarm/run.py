@@ -30,6 +30,7 @@ AGENT_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREA
 # the idle gaps of the lockstep (and after the last tick) instead of taking cycles from the world and the
 # drones.  Its queue is unbounded, so nothing is dropped; docs/RECORDING.md has the measured cost.
 RECORDER_NICE = 19
+RECORDER_SCHED = "idle"  # and under SCHED_IDLE (record --sched-idle); "normal" = nice only
 # After the last tick, the time the recorder may take to write what it still holds before it is stopped.
 RECORDER_DRAIN_S = 120.0
 
@@ -235,7 +236,7 @@ def run_mission(args) -> int:
         if not args.no_record:
             view_px = getattr(args, "record_view_max_px", None)
             sup.spawn("recorder", "recorder", ["record", *common, "--out", str(out / "mission.mcap"), "--stop-at-end",
-                                               "--nice", str(record_nice),
+                                               "--nice", str(record_nice), *_record_sched_args(args),
                                                *([] if view_px is None else ["--view-max-px", str(view_px)])])
             _wait_for_recorder(session, mission, sup.children[-1], timeout=30.0, world=sup.children[0])
         if args.view:
@@ -331,6 +332,15 @@ def run_mission(args) -> int:
                 pass
         for s, h in old.items():
             signal.signal(s, h)
+
+
+def _record_sched_args(args) -> list[str]:
+    from emberswarm.cli_swarm import RECORDER_SCHEDS
+
+    sched = getattr(args, "record_sched", None) or RECORDER_SCHED
+    if sched not in RECORDER_SCHEDS:
+        raise SystemExit(f"emberswarm run: --record-sched {sched!r} is not one of {', '.join(RECORDER_SCHEDS)}")
+    return ["--sched-idle"] if sched == "idle" else []
 
 
 def _record_nice(args) -> int:

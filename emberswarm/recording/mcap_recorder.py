@@ -429,11 +429,14 @@ class LiveRecorder:
         return self.rec.stats()
 
 
-def _lower_priority(nice: int) -> None:
-    """Lower the CPU priority of the whole process by ``nice``: the threads it has (Linux schedules each
-    thread on its own; an import may have started one) and, inherited, the ones it starts after, Zenoh's
-    receive threads too.  On 2 cores this cost the mission least of the variants measured in
-    docs/RECORDING.md."""
+def _lower_priority(nice: int, idle: bool = False) -> None:
+    """Lower the CPU priority of the whole process by ``nice``, and with ``idle`` put it under Linux's
+    SCHED_IDLE policy: the threads it has (Linux schedules each thread on its own; an import may have
+    started one) and, inherited, the ones it starts after, Zenoh's receive threads too.
+
+    Why SCHED_IDLE on top of nice 19: a nice-19 thread still keeps its core for up to a wakeup granularity
+    (milliseconds) when a mission thread wakes, and a lockstep tick is a chain of such wakeups; a
+    SCHED_IDLE thread is preempted at once by any normal one.  docs/RECORDING.md has the measured costs."""
     target = min(os.getpriority(os.PRIO_PROCESS, 0) + int(nice), 19)
     try:
         tids = [int(t) for t in os.listdir("/proc/self/task")]
@@ -441,13 +444,16 @@ def _lower_priority(nice: int) -> None:
         tids = [0]
     for tid in tids:
         try:
-            os.setpriority(os.PRIO_PROCESS, tid, target)
+            if nice:
+                os.setpriority(os.PRIO_PROCESS, tid, target)
+            if idle and hasattr(os, "SCHED_IDLE"):
+                os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
         except OSError:  # the thread has ended
             pass
 
 
 def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = "peer", duration: float | None = None,
-           stop_at_end: bool = False, views: bool = True, nice: int = 0, on_ready=None,
+           stop_at_end: bool = False, views: bool = True, nice: int = 0, sched_idle: bool = False, on_ready=None,
            view_max_px: int = fv.VIEW_MAX_PX) -> dict:
     """The ``emberswarm record`` command: record until SIGINT/SIGTERM, ``duration`` or the end of the mission."""
     import signal
@@ -458,8 +464,8 @@ def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = 
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \
         if threading.current_thread() is threading.main_thread() else {}
     t0 = time.monotonic()
-    if nice:
-        _lower_priority(nice)
+    if nice or sched_idle:
+        _lower_priority(nice, sched_idle)
     session = open_session(mode, connect=connect, listen=listen)
     try:
         rec = McapRecorder(out, mission, views=views, view_max_px=view_max_px,

@@ -99,6 +99,10 @@ def test_children_of_a_sigkilled_run_stop_too(tmp_path, reaper, survivors):
         threads = _thread_nices(pids["recorder"])
         assert len(threads) > 1 and set(threads.values()) == {19}, threads
         assert _nice(pids["world"]) == _nice(pids["agent-000"]) == base
+        # ... and runs under SCHED_IDLE (run's RECORDER_SCHED), so a waking mission thread preempts it at once
+        policies = {tid: os.sched_getscheduler(tid) for tid in threads}
+        assert set(policies.values()) == {os.SCHED_IDLE}, policies
+        assert os.sched_getscheduler(pids["world"]) == os.sched_getscheduler(pids["agent-000"]) == os.SCHED_OTHER
         os.kill(run.pid, signal.SIGKILL)
         run.wait(10)
         alive = survivors(pids, 20)
