@@ -103,7 +103,7 @@ def add_recording_commands(subparsers) -> None:
                         "catches up when a core is idle; nothing is dropped (`run` uses 19)")
     p.add_argument("--sched-idle", action="store_true",
                    help="run under Linux's SCHED_IDLE policy: any mission thread that wakes takes the core at once "
-                        "(`run` uses it)")
+                        "(`run --record-sched idle`)")
     p.add_argument("--view-max-px", type=view_max_px_arg, default=None, metavar="N",
                    help="widest image / Grid view in pixels (default: foxglove_views.VIEW_MAX_PX, 512): larger "
                         "grids are shown k x k cells per pixel (block maximum); 0 = one pixel per cell. The raw "

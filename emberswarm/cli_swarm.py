@@ -294,7 +294,7 @@ def _patch_bench(sub) -> None:
     bench.add_argument("--record-nice", type=int, metavar="N",
                        help="bench distributed: the recorder's nice, as `run --record-nice` (default 19)")
     bench.add_argument("--record-sched", choices=RECORDER_SCHEDS,
-                       help="bench distributed: the recorder's scheduling, as `run --record-sched` (default idle)")
+                       help="bench distributed: the recorder's scheduling, as `run --record-sched` (default normal)")
     bench.add_argument("--record-view-max-px", type=view_max_px_arg, metavar="N",
                        help="bench distributed: the recorder's widest view, as `run --record-view-max-px`")
     bench.add_argument("--repeats", type=int, default=1,
@@ -361,8 +361,8 @@ def add_swarm_commands(sub) -> None:
                    help="CPU priority the recorder gives up (nice 0..19; default 19): it writes in the mission's "
                         "idle time")
     p.add_argument("--record-sched", choices=RECORDER_SCHEDS,
-                   help="the recorder's scheduling on top of its nice: idle (default) = Linux SCHED_IDLE, any mission "
-                        "thread that wakes takes the core at once; normal = nice only")
+                   help="the recorder's scheduling on top of its nice: normal (default) = nice only; idle = Linux "
+                        "SCHED_IDLE too, any mission thread that wakes takes the core at once")
     p.add_argument("--record-view-max-px", type=view_max_px_arg, metavar="N",
                    help="the recorder's widest image / Grid view (record --view-max-px; default 512, 0 = full size)")
     p.add_argument("--view", action="store_true", help="also serve the live Rerun web viewer on 127.0.0.1:9090")

@@ -30,7 +30,9 @@ AGENT_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREA
 # the idle gaps of the lockstep (and after the last tick) instead of taking cycles from the world and the
 # drones.  Its queue is unbounded, so nothing is dropped; docs/RECORDING.md has the measured cost.
 RECORDER_NICE = 19
-RECORDER_SCHED = "idle"  # and under SCHED_IDLE (record --sched-idle); "normal" = nice only
+# "normal": nice only; "idle" adds Linux's SCHED_IDLE (record --sched-idle).  Measured at 250 drones, it
+# did not beat nice 19 alone (docs/RECORDING.md), so the default stays the simpler one.
+RECORDER_SCHED = "normal"
 # After the last tick, the time the recorder may take to write what it still holds before it is stopped.
 RECORDER_DRAIN_S = 120.0
 

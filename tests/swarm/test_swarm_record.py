@@ -82,7 +82,8 @@ def test_children_of_a_sigkilled_run_stop_too(tmp_path, reaper, survivors):
     import time
 
     cmd = [sys.executable, "-m", "emberswarm.cli", "run", "--algo", "heuristic", "--drones", "2", "--ticks", "100000",
-           "--grid", "40", "--sync", "realtime", "--hz", "5", "--out", str(tmp_path), "--quiet"]
+           "--grid", "40", "--sync", "realtime", "--hz", "5", "--out", str(tmp_path), "--quiet",
+           "--record-sched", "idle"]
     run = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, process_group=0)
     pids_file = tmp_path / "logs" / "pids.json"
     pids: dict = {}
@@ -99,7 +100,7 @@ def test_children_of_a_sigkilled_run_stop_too(tmp_path, reaper, survivors):
         threads = _thread_nices(pids["recorder"])
         assert len(threads) > 1 and set(threads.values()) == {19}, threads
         assert _nice(pids["world"]) == _nice(pids["agent-000"]) == base
-        # ... and runs under SCHED_IDLE (run's RECORDER_SCHED), so a waking mission thread preempts it at once
+        # ... and with --record-sched idle runs under SCHED_IDLE, so a waking mission thread preempts it at once
         policies = {tid: os.sched_getscheduler(tid) for tid in threads}
         assert set(policies.values()) == {os.SCHED_IDLE}, policies
         assert os.sched_getscheduler(pids["world"]) == os.sched_getscheduler(pids["agent-000"]) == os.SCHED_OTHER
