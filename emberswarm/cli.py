@@ -51,7 +51,15 @@ def cmd_sim(args: argparse.Namespace) -> int:
         if events.tick % 50 == 0:
             bar.set_postfix(burning=events.burning, burned=state.ignited_total)
 
-    results, final = run(cfg, args.algo, policy, args.episodes, cfg.world.seed, on_tick=on_tick)
+    commands = None
+    if args.commands:
+        from emberswarm.simulate import load_commands
+
+        try:
+            commands = load_commands(args.commands)
+        except (OSError, ValueError) as err:
+            raise SystemExit(f"emberswarm sim: --commands: {err}") from None
+    results, final = run(cfg, args.algo, policy, args.episodes, cfg.world.seed, on_tick=on_tick, commands=commands)
     bar.close()
     _write_json(args.out, results)
     if args.save_state and final is not None:
@@ -208,6 +216,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lambda", dest="lam", type=float, help="HG-MADQN fusion lambda (train.fusion_lambda)")
     p.add_argument("--out", required=True, help="results.json to write")
     p.add_argument("--save-state", help="final.npz of the last episode")
+    p.add_argument("--commands", metavar="FILE.jsonl",
+                   help="ground-station commands to apply at their ticks: the DIR/commands.jsonl of `emberswarm run`")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sim)
 

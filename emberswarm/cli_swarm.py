@@ -60,6 +60,16 @@ def _on_stop(stop_flag: threading.Event) -> None:
         signal.signal(s, handler)
 
 
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = 0.0
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}")
+    return v
+
+
 def _net_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", action="append", default=[], metavar="E",
                    help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
@@ -166,6 +176,15 @@ def cmd_trainer(args) -> int:
                         checkpoint_s=args.checkpoint_s, lease_ms=args.lease_ms)
     _on_stop(srv.stop_flag)
     return srv.run()
+
+
+def cmd_mavlink(args) -> int:
+    from emberswarm.mavlink_bridge import bridge
+
+    stats = bridge(args.mission, args.out, connect=args.connect, listen=args.listen, mode=args.mode, rate=args.rate,
+                   duration=args.duration, until_end=args.until_end, lease_ms=args.lease_ms)
+    print(json.dumps(stats), flush=True)
+    return 0
 
 
 def cmd_run(args) -> int:
@@ -320,6 +339,16 @@ def add_swarm_commands(sub) -> None:
     p.add_argument("--connect", action="append", default=[], metavar="E", help="other routers")
     p.set_defaults(func=cmd_router)
 
+    p = sub.add_parser("mavlink", help="a mission's drones as MAVLink vehicles for ground stations (UDP/TCP)")
+    _net_flags(p)
+    p.add_argument("--out", default="udpout:127.0.0.1:14550", metavar="URL",
+                   help="pymavlink connection string: udpout:HOST:PORT (default: where a GCS listens), "
+                        "udpin:HOST:PORT, tcpin:HOST:PORT")
+    p.add_argument("--rate", type=_positive_float, default=2.0, help="telemetry intervals per second")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--until-end", action="store_true", help="stop after the mission's last tick")
+    p.set_defaults(func=cmd_mavlink)
+
     p = sub.add_parser("world", help="the world server of a distributed mission")
     _scenario(p)
     _net_flags(p)
@@ -366,6 +395,10 @@ def add_swarm_commands(sub) -> None:
     p.add_argument("--record-view-max-px", type=view_max_px_arg, metavar="N",
                    help="the recorder's widest image / Grid view (record --view-max-px; default 512, 0 = full size)")
     p.add_argument("--view", action="store_true", help="also serve the live Rerun web viewer on 127.0.0.1:9090")
+    p.add_argument("--mavlink", metavar="URL", nargs="?", const="udpout:127.0.0.1:14550",
+                   help="also bridge the drones to MAVLink ground stations (`emberswarm mavlink --out URL`; "
+                        "default udpout:127.0.0.1:14550)")
+    p.add_argument("--mavlink-rate", type=_positive_float, default=2.0, help="telemetry intervals per second")
     p.add_argument("--policy", help="policy.safetensors for rl/hg")
     p.add_argument("--mission", default="run")
     _sync_flags(p)

@@ -258,6 +258,17 @@ class LinkConfig:
 
 
 @dataclass
+class GeoConfig:
+    """Where the grid is on Earth, for ground stations (`emberswarm mavlink`): the base cell's centre is at
+    (base_lat, base_lon); north is +y and east is +x, one cell = terrain.cell_size_m.  The default origin
+    is an arbitrary one; set yours."""
+    base_lat: float = param(45.65, "latitude of the base cell's centre (degrees, WGS 84)", lo=-90, hi=90)
+    base_lon: float = param(25.60, "longitude of the base cell's centre (degrees, WGS 84)", lo=-180, hi=180)
+    base_alt_m: float = param(600.0, "ground altitude at the base above mean sea level (m)", lo=-500, hi=9000)
+    cruise_alt_m: float = param(30.0, "flight altitude above the ground (m)", lo=0, hi=1000)
+
+
+@dataclass
 class Config:
     world: WorldConfig = field(default_factory=WorldConfig)
     fire: FireConfig = field(default_factory=FireConfig)
@@ -272,6 +283,7 @@ class Config:
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
+    geo: GeoConfig = field(default_factory=GeoConfig)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from protocol import constants as C
 from protocol.link import merge_stats
 
 AGENT_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -244,6 +245,11 @@ def run_mission(args) -> int:
         if args.view:
             sup.spawn("viewer", "viewer", ["view", *common, "--web", "--until-end"])
             print("emberswarm run: Rerun web viewer on http://127.0.0.1:9090", file=sys.stderr)
+        if getattr(args, "mavlink", None):
+            sup.spawn("mavlink", "mavlink", ["mavlink", *common, "--out", args.mavlink, "--until-end",
+                                             "--rate", str(args.mavlink_rate)])
+            print(f"emberswarm run: MAVLink vehicles on {args.mavlink} (a ground station listening there sees "
+                  f"{cfg.drones.count} drones and the world, system {C.SYSID_WORLD})", file=sys.stderr)
         if args.train:
             trainer_args = ["trainer", *common, "--out", str(out), *(["--config", args.config] if args.config else [])]
             init = args.policy
@@ -292,6 +298,7 @@ def run_mission(args) -> int:
             print("emberswarm run: the mission ended; waiting for the recorder to write what it holds",
                   file=sys.stderr)
         _wait_for_exits(recorder, RECORDER_DRAIN_S)
+        _wait_for_exits([c for c in sup.children if c.role == "mavlink"], 15.0)
         summary_path = out / "summary.json"
         if not summary_path.exists():
             print("emberswarm run: the world exited without writing summary.json", file=sys.stderr)
@@ -301,6 +308,8 @@ def run_mission(args) -> int:
         results["distributed"]["agent_stats"] = _agent_stats(out / "logs")
         watch.check(after_end=True)
         watch.report(results)
+        if getattr(args, "mavlink", None):
+            results["mavlink"] = _last_json_line(out / "logs" / "mavlink.log")
         if results.get("map_mode") == "gossip":  # the drones gossiped: their processes counted the peer link
             results["link"]["peer"] = _peer_stats(out / "logs", cfg.world.ticks, cfg.drones.count)
         tmp = summary_path.with_suffix(".json.tmp")
@@ -334,6 +343,12 @@ def run_mission(args) -> int:
                 pass
         for s, h in old.items():
             signal.signal(s, h)
+
+
+def _last_json_line(log: Path) -> dict:
+    """The stats a child printed as its last JSON line (an empty dict when it printed none)."""
+    lines = [ln for ln in (log.read_text().splitlines() if log.exists() else []) if ln.startswith("{")]
+    return json.loads(lines[-1]) if lines else {}
 
 
 def _record_sched_args(args) -> list[str]:

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from agent.policy import Policy
 from protocol.link import merge_stats
+from world.commands import COMMAND_NAMES, apply_command
 from world.counter_rng import episode_seed
 from world.maps import MapLink
 from world.metrics import EpisodeMetrics, summarise
@@ -32,14 +35,40 @@ def config_for_algo(cfg: Config, algo: str) -> Config:
     return cfg.replace(drones={"count": 0}) if algo == "none" else cfg
 
 
+Commands = dict[int, list[tuple[int, str]]]  # tick -> [(drone id, world.commands name)], applied before it
+
+
+def load_commands(path: str | Path) -> Commands:
+    """A DIR/commands.jsonl of `emberswarm run` (one {"tick", "drone", "command"} object per line)."""
+    out: Commands = {}
+    for n, line in enumerate(Path(path).read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            c = json.loads(line)
+            tick, drone, name = c["tick"], c["drone"], c["command"]
+            if not (isinstance(tick, int) and tick >= 0 and isinstance(drone, int) and name in COMMAND_NAMES):
+                raise ValueError
+        except (ValueError, KeyError, TypeError):
+            raise ValueError(f"{path}:{n}: not a command {{\"tick\": int >= 0, \"drone\": int, \"command\": "
+                             f"{' | '.join(COMMAND_NAMES)}}}: {line[:80]!r}") from None
+        out.setdefault(tick, []).append((drone, name))
+    return out
+
+
 def run_episode(cfg: Config, policy: Policy, seed: int,
-                on_tick: Callable[[WorldState, StepEvents], None] | None = None) -> Episode:
+                on_tick: Callable[[WorldState, StepEvents], None] | None = None,
+                commands: Commands | None = None) -> Episode:
     state = init_state(cfg, seed)
     metrics = EpisodeMetrics(cfg, state)
     link = MapLink(cfg, seed, state.n_drones)
     policy.reset()
     start = time.perf_counter()
     for _ in range(cfg.world.ticks):
+        for drone, name in (commands or {}).get(state.tick, ()):
+            why = apply_command(state, drone, name)  # where the world server applies them: before observing
+            if why is not None:
+                raise ValueError(f"tick {state.tick}: drone {drone} {name} could not be applied here: {why}")
         actions = policy.act(link.observe(observe(state)), seed)
         state, events = step(state, actions, seed, inplace=True, map_reports=link.uplink)
         link.after_step(state, events)
@@ -54,11 +83,13 @@ def run_episode(cfg: Config, policy: Policy, seed: int,
 
 def run(cfg: Config, algo: str, policy: Policy, episodes: int, base_seed: int,
         progress: Callable[[int, int, dict], None] | None = None,
-        on_tick: Callable[[WorldState, StepEvents], None] | None = None) -> tuple[dict, WorldState | None]:
-    """Run ``episodes`` episodes; episode k uses episode_seed(base_seed, k).  Returns (results, last state)."""
+        on_tick: Callable[[WorldState, StepEvents], None] | None = None,
+        commands: Commands | None = None) -> tuple[dict, WorldState | None]:
+    """Run ``episodes`` episodes; episode k uses episode_seed(base_seed, k), and ``commands`` (ground-station
+    commands by tick, as `run` wrote them) apply in each.  Returns (results, last state)."""
     records, rates, final = [], [], None
     for k in range(episodes):
-        ep = run_episode(cfg, policy, episode_seed(base_seed, k), on_tick)
+        ep = run_episode(cfg, policy, episode_seed(base_seed, k), on_tick, commands)
         records.append(ep.record)
         rates.append(ep.ticks_per_s)
         final = ep.final

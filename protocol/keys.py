@@ -47,6 +47,7 @@ WORLD_JOIN = "world_join"
 WORLD_EVENTS = "world_events"
 WORLD_STATUS = "world_status"
 WORLD_CONFIG = "world_config"
+WORLD_COMMAND = "world_command"
 TRAINER_TRANSITIONS = "trainer_transitions"
 TRAINER_POLICY = "trainer_policy"
 ALIVE_DRONE = "alive_drone"
@@ -61,6 +62,7 @@ _FIXED = {
     ("world", "events"): WORLD_EVENTS,
     ("world", "status"): WORLD_STATUS,
     ("world", "config"): WORLD_CONFIG,
+    ("world", "command"): WORLD_COMMAND,
     ("trainer", "transitions"): TRAINER_TRANSITIONS,
     ("trainer", "policy"): TRAINER_POLICY,
     ("alive", "world"): ALIVE_WORLD,
@@ -141,6 +143,11 @@ def world_events(mission: str) -> str:
 def world_status(mission: str) -> str:
     """JSON status of the world (tick, burning, burned, payload, seen, rates, rejected frames)."""
     return f"{mission_prefix(mission)}/world/status"
+
+
+def world_command(mission: str) -> str:
+    """Ground-station commands for the world (COMMAND_LONG frames, forwarded by `emberswarm mavlink`)."""
+    return f"{mission_prefix(mission)}/world/command"
 
 
 def world_config(mission: str) -> str:

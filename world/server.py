@@ -32,7 +32,7 @@ import zenoh
 
 from emberswarm.config import Config
 from protocol import constants as C
-from protocol import keys, messages, payloads
+from protocol import gcs, keys, messages, payloads
 from protocol.codec import Decoder, Encoder
 from protocol.errors import ProtocolError
 from protocol.link import merge_stats
@@ -40,6 +40,7 @@ from protocol.observation_codec import decode_action, encode_observations
 from protocol.session import open_session
 from protocol.signing import SigningKey
 from world.actions import MODE_LOST, MODE_SEARCH, STAY, Actions
+from world.commands import apply_command
 from world.counter_rng import episode_seed
 from world.maps import MapLink
 from world.metrics import EpisodeMetrics, summarise
@@ -50,6 +51,7 @@ from world.step import step
 FLAG_EPISODE_END = 1
 FLAG_RESET = 2
 UP_ALLOWED = frozenset({C.MSG_ACTION, 0})  # EMBER_ACTION, HEARTBEAT (msgid 0)
+COMMAND_ALLOWED = frozenset({messages.M.MAVLINK_MSG_ID_COMMAND_LONG})
 
 
 @dataclass
@@ -127,6 +129,8 @@ class WorldServer:
         self.enc_vehicle = {i: Encoder(i, C.COMP_VEHICLE, signing_key=self.signing_key) for i in range(1, self.n + 1)}
         self.state: WorldState | None = None
         self.link: MapLink | None = None
+        self.pending_commands: list = []  # COMMAND_LONG frames from ground stations, applied at the next tick
+        self.commands: list[dict] = []  # the applied ones: {"tick", "drone", "command"} (DIR/commands.jsonl)
 
     # ------------------------------------------------------------------ callbacks (Zenoh threads)
     def _reject(self, reason: str) -> None:
@@ -187,6 +191,37 @@ class WorldServer:
             self.stats.policy_version_max = max(self.stats.policy_version_max, act.policy_version)
             if self.expected.issubset(self.actions):
                 self.cv.notify_all()
+
+    def _on_command(self, sample) -> None:
+        data = sample.payload.to_bytes()
+        try:
+            msg = self.decoder.decode(data, allowed=COMMAND_ALLOWED)
+        except ProtocolError:
+            return  # counted in decoder.rejected
+        if gcs.command_name(msg) is None:
+            self._reject("unsupported_command")
+            return
+        with self.lock:
+            self.pending_commands.append(msg)
+
+    def _apply_commands(self, state: WorldState, events_pub) -> None:
+        """The ground stations' commands received since the last tick, each answered with a COMMAND_ACK
+        from the drone it was for (and a STATUSTEXT naming why, when denied) on world/events."""
+        with self.lock:
+            pending, self.pending_commands = self.pending_commands, []
+        for msg in pending:
+            drone, name = int(msg.target_system), gcs.command_name(msg)
+            why = apply_command(state, drone, name)
+            enc = self.enc_vehicle.get(drone, self.enc_world)
+            result = messages.M.MAV_RESULT_ACCEPTED if why is None else messages.M.MAV_RESULT_DENIED
+            self._put(events_pub, enc.pack(messages.M.MAVLink_command_ack_message(
+                int(msg.command), result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())))
+            if why is None:
+                self.commands.append({"tick": int(state.tick), "drone": drone, "command": name})
+                self.log(f"tick {state.tick}: drone {drone} {name} (from system {msg.get_srcSystem()})")
+            else:
+                self._put(events_pub, messages.statustext_frame(enc, f"{name} denied: {why}"[:50],
+                                                                messages.M.MAV_SEVERITY_WARNING))
 
     def _on_alive(self, sample) -> None:
         try:
@@ -343,7 +378,9 @@ class WorldServer:
         m = self.mission
         try:
             subs = [session.declare_subscriber(keys.drones_up(m), self._on_up),
-                    session.liveliness().declare_subscriber(keys.alive_drones(m), self._on_alive, history=True)]
+                    session.liveliness().declare_subscriber(keys.alive_drones(m), self._on_alive, history=True),
+                    session.declare_subscriber(keys.world_command(m), self._on_command)]
+            events_pub = session.declare_publisher(keys.world_events(m))
             down = {i: session.declare_publisher(keys.drone_down(m, i), congestion_control=block)
                     for i in range(1, self.n + 1)}
             tick_pub = session.declare_publisher(keys.world_tick(m), congestion_control=block)
@@ -366,6 +403,7 @@ class WorldServer:
                     break
                 t0 = time.perf_counter()
                 self._apply_membership(state)
+                self._apply_commands(state, events_pub)
                 live = self._live(state)
                 self.tick = state.tick
                 with self.lock:
@@ -480,6 +518,7 @@ class WorldServer:
                 "policy_version_max": st.policy_version_max,
                 "cpu_s": time.process_time(),
             },
+            "commands": list(self.commands),
         }
         if self.out is not None:
             from emberswarm.simulate import save_state
@@ -489,4 +528,5 @@ class WorldServer:
             tmp.write_text(json.dumps(results, indent=1))
             os.replace(tmp, self.out / "summary.json")
             save_state(self.out / "final.npz", state)
+            (self.out / "commands.jsonl").write_text("".join(json.dumps(c) + "\n" for c in self.commands))
         return results

@@ -19,7 +19,8 @@ from protocol.errors import ProtocolError
 from protocol.payloads import Snapshot, decode_gossip_batch, decode_policy, decode_snapshot, decode_transitions
 
 # how each key kind is carried: "mavlink2" frames, a binary payload, JSON, or opaque bytes
-MAVLINK_KINDS = frozenset({keys.DRONE_UP, keys.DRONE_DOWN, keys.WORLD_TICK, keys.WORLD_EVENTS, keys.WORLD_JOIN})
+MAVLINK_KINDS = frozenset({keys.DRONE_UP, keys.DRONE_DOWN, keys.WORLD_TICK, keys.WORLD_EVENTS, keys.WORLD_JOIN,
+                           keys.WORLD_COMMAND})
 PAYLOAD_KINDS = {keys.WORLD_SNAPSHOT: "snapshot", keys.TRAINER_TRANSITIONS: "transitions",
                  keys.TRAINER_POLICY: "policy", keys.DRONE_PEER: "gossip"}
 JSON_KINDS = frozenset({keys.WORLD_STATUS, keys.WORLD_CONFIG})
@@ -241,4 +242,10 @@ class WireDecoder:
             text = msg.text.decode("ascii", "replace") if isinstance(msg.text, bytes) else str(msg.text)
             out.updates.append(EventUpdate(self.last_tick, int(msg.severity), text.rstrip("\0"),
                                            f"system/{sysid}", "event"))
+        elif msg.get_type() == "COMMAND_LONG":  # a ground station's, forwarded by `emberswarm mavlink`
+            out.updates.append(EventUpdate(self.last_tick, 5, f"command {msg.command} for system {msg.target_system} "
+                                           f"from system {sysid}", f"system/{sysid}", "command"))
+        elif msg.get_type() == "COMMAND_ACK":
+            out.updates.append(EventUpdate(self.last_tick, 6, f"system {sysid}: command {msg.command} result "
+                                           f"{msg.result}", f"system/{sysid}", "command"))
 

@@ -1,0 +1,225 @@
+"""`emberswarm mavlink`: one mission's Zenoh key space as MAVLink vehicles for ground stations.
+
+Zenoh side: the drones' observation frames (``drone/*/down``), the world's ticks, status, config and events,
+and the drones' liveliness; commands go to ``world/command`` and their COMMAND_ACKs come back on
+``world/events``.  MAVLink side: a pymavlink connection string (``udpout:127.0.0.1:14550``, what a GCS
+listens on; ``udpin:…``, ``tcpin:…``).  What is sent is :class:`protocol.gcs.GroundView`'s; this file only
+moves bytes and keeps the clock.  docs/MAVLINK.md says what a ground station sees.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+
+from protocol import constants as C
+from protocol import keys
+from protocol.codec import Decoder, mavlink
+from protocol.errors import ProtocolError
+from protocol.gcs import GeoOrigin, GroundView
+from protocol.payloads import decode_snapshot
+
+DEFAULT_OUT = "udpout:127.0.0.1:14550"
+DEFAULT_RATE_HZ = 2.0
+CONFIG_RETRY_S = 1.0
+END_SNAPSHOT_WAIT_S = 1.0  # after the last tick, how long to wait for the world's last snapshot (final cells)
+END_FLAG = mavlink.EMBER_TICK_FLAGS_EPISODE_END
+
+
+def geo_from_config(cfg: dict) -> GeoOrigin:
+    """The geo origin of a resolved config (``config`` of the world's ``world/config`` reply; Config.to_dict())."""
+    g, d = cfg["geo"], cfg["drones"]
+    return GeoOrigin(float(g["base_lat"]), float(g["base_lon"]), float(g["base_alt_m"]), float(g["cruise_alt_m"]),
+                     float(cfg["terrain"]["cell_size_m"]), int(d["base_x"]), int(d["base_y"]))
+
+
+class Bridge:
+    """Zenoh → GroundView → MAVLink, at ``rate`` Hz; ``run()`` returns the stats."""
+
+    def __init__(self, session, mission: str, conn, *, rate: float = DEFAULT_RATE_HZ, signing_key=None) -> None:
+        if not rate > 0:
+            raise ValueError(f"rate must be > 0 Hz, got {rate!r}")
+        self.session, self.mission, self.conn, self.rate = session, keys.check_mission(mission), conn, float(rate)
+        self.signing_key = signing_key
+        self.decoder = Decoder()  # the world's frames (their signatures were checked by the drones)
+        self.gcs_decoder = Decoder(signing_key=signing_key)  # what ground stations send
+        self.view: GroundView | None = None
+        self.q: queue.Queue = queue.Queue()
+        self.time_ms = 0  # the world's clock, from EMBER_TICK
+        self.tick = -1
+        self.ended = False
+        self.end_tick: int | None = None
+        self.snapshot_tick = -1
+        self.sent = 0
+        self.intervals = 0
+        self.received = 0
+        self._subs: list = []
+
+    # ------------------------------------------------------------------------------------------ zenoh
+    def start(self) -> Bridge:
+        m = self.mission
+        put = self.q.put
+        self.command_pub = self.session.declare_publisher(keys.world_command(m))
+        for key in (keys.drones_down(m), keys.world_tick(m), keys.world_status(m), keys.world_events(m),
+                    keys.world_snapshot(m)):
+            self._subs.append(self.session.declare_subscriber(key, lambda s: put((str(s.key_expr),
+                                                                                  s.payload.to_bytes()))))
+        self._subs.append(self.session.liveliness().declare_subscriber(
+            keys.alive_drones(m), lambda s: put(("__alive__", f"{s.key_expr} {s.kind}".encode())), history=False))
+        return self
+
+    def _config(self) -> dict | None:
+        for reply in self.session.get(keys.world_config(self.mission), timeout=CONFIG_RETRY_S):
+            if reply.ok is not None:
+                return json.loads(reply.ok.payload.to_bytes())["config"]
+        return None
+
+    def _drain(self) -> None:
+        while True:
+            try:
+                key, payload = self.q.get_nowait()
+            except queue.Empty:
+                return
+            self._handle(key, payload)
+
+    def _handle(self, key: str, payload: bytes) -> None:
+        view = self.view
+        if key == "__alive__":
+            k, kind = payload.decode().rsplit(" ", 1)
+            if not kind.endswith("PUT") and view is not None and not self.ended:  # not the mission's end
+                view.on_lost(int(k.rsplit("/", 1)[1]))
+            return
+        info = keys.parse(key)
+        if info.kind == keys.WORLD_STATUS:
+            if view is not None:
+                view.on_status(json.loads(payload))
+            return
+        if info.kind == keys.WORLD_SNAPSHOT:
+            if view is not None:
+                try:
+                    snap = decode_snapshot(payload)
+                except ProtocolError:
+                    return
+                view.on_positions(int(snap.tick), snap.drone_id, snap.drone_xy)
+            self.snapshot_tick = max(self.snapshot_tick, int(snap.tick))
+            return
+        msg = self.decoder.try_decode(payload)
+        if msg is None:
+            return
+        if info.kind == keys.WORLD_EVENTS:  # the world's COMMAND_ACKs and STATUSTEXTs: as they are
+            self.conn.write(payload)
+            self.sent += 1
+            return
+        msgid = msg.get_msgId()
+        if msgid == C.MSG_TICK:
+            self.tick, self.time_ms = int(msg.tick), int(msg.time_ms)
+            if msg.flags & END_FLAG and not self.ended:
+                self.ended, self.end_tick = True, int(msg.tick)
+        elif msgid == C.MSG_OBSERVATION and view is not None:
+            view.on_observation(msg, self.time_ms)
+
+    # ---------------------------------------------------------------------------------------- mavlink
+    def _send(self) -> None:
+        for frame in self.view.interval(self.time_ms):
+            self.conn.write(frame)
+            self.sent += 1
+        self.intervals += 1
+
+    def _receive(self) -> None:
+        """What ground stations sent: each datagram (or TCP read) decoded as one frame, counted by reason."""
+        for _ in range(1000):  # bounded per loop turn: a flood cannot starve the telemetry
+            data = self.conn.recv()
+            if not data:
+                return
+            self.received += 1
+            data = bytes(data)
+            try:
+                msg = self.gcs_decoder.decode(data)
+            except ProtocolError:
+                continue  # counted in gcs_decoder.rejected
+            frames, forward = self.view.command(msg)
+            if forward:
+                self.command_pub.put(data)  # as sent, signature and all: the world checks it again
+            for frame in frames:
+                self.conn.write(frame)
+                self.sent += 1
+
+    def run(self, duration: float | None = None, until_end: bool = False, stop: threading.Event | None = None) -> dict:
+        stop = stop or threading.Event()
+        t0 = time.monotonic()
+        period = 1.0 / self.rate
+        next_send = t0
+        ended_at = None
+        while not stop.is_set() and (duration is None or time.monotonic() - t0 < duration):
+            if self.view is None:
+                cfg = self._config()
+                if cfg is None:
+                    stop.wait(0.2)  # no world yet (a get without a queryable returns at once)
+                    continue
+                self.view = GroundView(geo_from_config(cfg), signing_key=self.signing_key)
+            self._drain()
+            self._receive()
+            now = time.monotonic()
+            if until_end and self.ended:
+                ended_at = ended_at or now
+                # the last interval holds the cells the drones ended in: those of the world's last snapshot
+                if self.snapshot_tick >= self.end_tick or now - ended_at > END_SNAPSHOT_WAIT_S:
+                    self._send()
+                    break
+            if now >= next_send:
+                self._send()
+                next_send += period * max(1, int((now - next_send) / period) + 1)
+            stop.wait(min(0.02, max(0.0, next_send - time.monotonic())))
+        return self.stats()
+
+    def stats(self) -> dict:
+        v = self.view
+        return {"sent": self.sent, "intervals": self.intervals, "received": self.received,
+                "vehicles": 0 if v is None else len(v.vehicles),
+                "lost": [] if v is None else sorted(i for i, x in v.vehicles.items() if x.lost),
+                "rejected": dict(self.gcs_decoder.rejected), "ignored": {} if v is None else dict(v.counts),
+                "commands": {} if v is None else dict(v.commands), "last_tick": self.tick}
+
+    def close(self) -> None:
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+        self._subs.clear()
+        self.command_pub.undeclare()
+
+
+def bridge(mission: str, out: str = DEFAULT_OUT, *, connect=(), listen=(), mode: str = "peer",
+           rate: float = DEFAULT_RATE_HZ, duration: float | None = None, until_end: bool = False,
+           lease_ms: int | None = None) -> dict:
+    """The ``emberswarm mavlink`` command: bridge until SIGINT/SIGTERM, ``duration`` or the mission's end."""
+    import signal
+
+    from pymavlink import mavutil
+
+    from protocol.session import open_session
+    from protocol.signing import SigningKey
+
+    stop = threading.Event()
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \
+        if threading.current_thread() is threading.main_thread() else {}
+    try:
+        conn = mavutil.mavlink_connection(out, source_system=C.SYSID_WORLD, source_component=C.COMP_SERVICE)
+    except Exception as err:
+        raise SystemExit(f"emberswarm mavlink: cannot open {out!r}: {err}") from None
+    session = open_session(mode, connect=connect, listen=listen, **({} if lease_ms is None else {"lease_ms": lease_ms}))
+    b = Bridge(session, mission, conn, rate=rate, signing_key=SigningKey.from_env())
+    try:
+        b.start()
+        stats = b.run(duration=duration, until_end=until_end, stop=stop)
+    finally:
+        b.close()
+        session.close()
+        conn.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    stats["out"] = out
+    return stats

@@ -1,0 +1,244 @@
+"""What a ground station sees of a mission, in MAVLink's common dialect (pure: no I/O).
+
+`emberswarm mavlink` (emberswarm/mavlink_bridge.py) feeds :class:`GroundView` with the drones' observation
+frames and the world's status, and sends what :meth:`GroundView.interval` returns over UDP or TCP.
+Conventions (docs/MAVLINK.md):
+
+* each drone is its own vehicle: system id = drone id, component 1 (MAV_COMP_ID_AUTOPILOT1),
+  MAV_TYPE_QUADROTOR; the world is system 251 (MAV_TYPE_GCS);
+* per interval and drone: HEARTBEAT (custom_mode = EMBER_MODE: 0 search, 1 suppress, 2 return, 3 lost),
+  GLOBAL_POSITION_INT, LOCAL_POSITION_NED (origin: the base cell), SYS_STATUS and BATTERY_STATUS;
+  per interval the world's HEARTBEAT and a STATUSTEXT with the tick, burning and burned counts;
+* STATUSTEXT on a drone's events: fire detected, payload empty, returning, lost.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from protocol import constants as C
+from protocol import messages
+from protocol.codec import Encoder, mavlink
+
+M = mavlink
+EARTH_RADIUS_M = 6_371_008.8  # mean Earth radius (IUGG): a local equirectangular map, metre-exact over km
+MODE_RETURN, MODE_LOST = 2, 3  # EMBER_MODE values (protocol/emberswarm.xml)
+UNKNOWN_HEADING = 65535  # GLOBAL_POSITION_INT.hdg "unknown"
+# The commands a drone takes, and the custom modes MAV_CMD_DO_SET_MODE may set (EMBER_MODE values).
+COMMANDS = (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_DO_SET_MODE)
+SETTABLE_MODES = {0: "search", MODE_RETURN: "return"}
+
+
+def command_name(msg) -> str | None:
+    """The world command (world/commands.py) of a COMMAND_LONG: ``rtl``, ``search``, ``return``; else None."""
+    cmd = int(msg.command)
+    if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        return "rtl"
+    if cmd == M.MAV_CMD_DO_SET_MODE:
+        return SETTABLE_MODES.get(int(msg.param2))
+    return None
+
+
+def _cm_s(metres_per_s: float) -> int:
+    """GLOBAL_POSITION_INT's int16 cm/s, saturated (a lockstep mission's ticks can be milliseconds apart)."""
+    return max(-32767, min(32767, int(round(metres_per_s * 100))))
+
+
+@dataclass(frozen=True)
+class GeoOrigin:
+    """Cells to the Earth: the base cell (base_x, base_y) is at (base_lat, base_lon); +y north, +x east."""
+
+    base_lat: float
+    base_lon: float
+    base_alt_m: float
+    cruise_alt_m: float
+    cell_size_m: float
+    base_x: int
+    base_y: int
+
+    def to_ned(self, x: float, y: float) -> tuple[float, float]:
+        """(north, east) metres of cell (x, y) from the base cell."""
+        return (y - self.base_y) * self.cell_size_m, (x - self.base_x) * self.cell_size_m
+
+    def to_global(self, x: float, y: float) -> tuple[float, float]:
+        """(latitude, longitude) in degrees of cell (x, y)."""
+        north, east = self.to_ned(x, y)
+        lat = self.base_lat + math.degrees(north / EARTH_RADIUS_M)
+        lon = self.base_lon + math.degrees(east / (EARTH_RADIUS_M * math.cos(math.radians(self.base_lat))))
+        return lat, lon
+
+    def to_cell(self, lat: float, lon: float) -> tuple[float, float]:
+        """The inverse of :meth:`to_global`: (x, y) in cells, not rounded."""
+        north = math.radians(lat - self.base_lat) * EARTH_RADIUS_M
+        east = math.radians(lon - self.base_lon) * EARTH_RADIUS_M * math.cos(math.radians(self.base_lat))
+        return self.base_x + east / self.cell_size_m, self.base_y + north / self.cell_size_m
+
+
+@dataclass
+class Vehicle:
+    """The latest state of one drone, from its observation frames."""
+
+    id: int
+    tick: int
+    x: int
+    y: int
+    mode: int
+    payload: int
+    energy: int  # ENERGY_QUANTUM steps, 0..MAX_ENERGY
+    burning: int  # the 7x7 mask of burning cells around it
+    time_ms: int = 0
+    vx_east: float = 0.0  # m/s over the last move
+    vy_north: float = 0.0
+    lost: bool = False
+
+
+@dataclass
+class GroundView:
+    """Vehicles and world of one mission as a ground station sees them; counts what it could not use."""
+
+    geo: GeoOrigin
+    signing_key: bytes | None = None
+    vehicles: dict[int, Vehicle] = field(default_factory=dict)
+    status: dict = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)  # ignored input, by reason
+    commands: dict[str, int] = field(default_factory=dict)  # ground-station commands, by outcome
+    _encoders: dict[int, Encoder] = field(default_factory=dict)
+    _pending: list[bytes] = field(default_factory=list)  # STATUSTEXTs of events, sent with the next interval
+
+    def encoder(self, sysid: int) -> Encoder:
+        enc = self._encoders.get(sysid)
+        if enc is None:
+            enc = self._encoders[sysid] = Encoder(sysid, C.COMP_VEHICLE, signing_key=self.signing_key)
+        return enc
+
+    def count(self, reason: str) -> None:
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+
+    # ----------------------------------------------------------------------------------------- input
+    def on_observation(self, msg, time_ms: int) -> None:
+        """A decoded EMBER_OBSERVATION of drone ``msg.get_srcSystem()`` at world time ``time_ms``."""
+        vid = msg.get_srcSystem()
+        if not C.DRONE_ID_MIN <= vid <= C.DRONE_ID_MAX:
+            self.count("not_a_drone")
+            return
+        old = self.vehicles.get(vid)
+        new = Vehicle(vid, int(msg.tick), int(msg.x), int(msg.y), int(msg.mode), int(msg.payload), int(msg.energy),
+                      int(msg.burning), int(time_ms))
+        if old is not None:
+            if new.tick < old.tick:
+                self.count("stale_observation")
+                return
+            dt = (new.time_ms - old.time_ms) / 1000.0
+            if dt > 0:
+                new.vx_east = (new.x - old.x) * self.geo.cell_size_m / dt
+                new.vy_north = (new.y - old.y) * self.geo.cell_size_m / dt
+            self._events(old, new)
+        self.vehicles[vid] = new
+
+    def _events(self, old: Vehicle, new: Vehicle) -> None:
+        if new.burning and not old.burning:
+            self._say(new.id, M.MAV_SEVERITY_WARNING, f"fire detected near ({new.x},{new.y})")
+        if new.payload == 0 and old.payload > 0:
+            self._say(new.id, M.MAV_SEVERITY_NOTICE, "payload empty")
+        if new.mode == MODE_RETURN and old.mode != MODE_RETURN:
+            self._say(new.id, M.MAV_SEVERITY_INFO, "returning to base")
+        if new.mode == MODE_LOST and old.mode != MODE_LOST:
+            self._say(new.id, M.MAV_SEVERITY_ERROR, "link lost")
+
+    def on_positions(self, tick: int, ids, xy) -> None:
+        """The drones' cells after tick ``tick`` (a world snapshot): newer than their last observation, and
+        at the mission's end the only report of where they ended."""
+        for vid, (x, y) in zip(ids, xy, strict=True):
+            v = self.vehicles.get(int(vid))
+            if v is not None and tick >= v.tick:
+                v.x, v.y = int(x), int(y)
+
+    def on_lost(self, vid: int) -> None:
+        """The world dropped drone ``vid`` (its process died or left): it stops sending, once said so."""
+        v = self.vehicles.get(vid)
+        if v is not None and not v.lost:
+            v.lost = True
+            self._say(vid, M.MAV_SEVERITY_ERROR, "lost: the world dropped this drone")
+
+    def on_status(self, status: dict) -> None:
+        self.status = dict(status)
+
+    def _say(self, sysid: int, severity: int, text: str) -> None:
+        self._pending.append(messages.statustext_frame(self.encoder(sysid), text[:50], severity))
+
+    # ------------------------------------------------------------------------------------- commands
+    def command(self, msg) -> tuple[list[bytes], bool]:
+        """A decoded frame from a ground station: (frames to answer it with now, whether to forward it to
+        the world).  A COMMAND_LONG for a known drone and a supported command goes on to the world, which
+        applies it at its next tick and answers with the COMMAND_ACK; anything else is answered here
+        (UNSUPPORTED, DENIED with a STATUSTEXT naming why) or, for an unknown system, only counted."""
+        if msg.get_type() != "COMMAND_LONG":
+            return [], False  # heartbeats and the like of the ground station itself
+        target, comp, cmd = int(msg.target_system), int(msg.target_component), int(msg.command)
+        v = self.vehicles.get(target)
+        if v is None or v.lost:
+            self._counted("unknown_system")
+            return [], False
+        if comp not in (0, C.COMP_VEHICLE):
+            self._counted("unknown_component")
+            return [], False
+        if cmd not in COMMANDS:
+            self._counted("unsupported")
+            return [self.ack(msg, M.MAV_RESULT_UNSUPPORTED)], False
+        if cmd == M.MAV_CMD_DO_SET_MODE and int(msg.param2) not in SETTABLE_MODES:
+            self._counted("denied")
+            return [self.ack(msg, M.MAV_RESULT_DENIED),
+                    messages.statustext_frame(self.encoder(target), f"mode {int(msg.param2)}: only 0 search, "
+                                              "2 return", M.MAV_SEVERITY_WARNING)], False
+        self._counted("forwarded")
+        return [], True
+
+    def _counted(self, outcome: str) -> None:
+        self.commands[outcome] = self.commands.get(outcome, 0) + 1
+
+    def ack(self, msg, result: int) -> bytes:
+        """COMMAND_ACK of ``msg`` from the drone it was addressed to, back to the sender."""
+        return self.encoder(int(msg.target_system)).pack(M.MAVLink_command_ack_message(
+            int(msg.command), result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    # ---------------------------------------------------------------------------------------- output
+    def interval(self, time_boot_ms: int) -> list[bytes]:
+        """One interval's frames: every live drone's telemetry, the world's heartbeat and status text, and
+        the STATUSTEXTs of the events since the last interval."""
+        out = []
+        for vid in sorted(self.vehicles):
+            v = self.vehicles[vid]
+            if not v.lost:
+                out += self.vehicle_frames(v, time_boot_ms)
+        world = self.encoder(C.SYSID_WORLD)
+        out.append(messages.heartbeat_frame(world))
+        if self.status:
+            s = self.status
+            out.append(messages.statustext_frame(
+                world, f"tick {s.get('tick', 0)}: burning {s.get('burning', 0)}, burned {s.get('burned', 0)}"[:50],
+                M.MAV_SEVERITY_INFO))
+        out += self._pending
+        self._pending = []
+        return out
+
+    def vehicle_frames(self, v: Vehicle, time_boot_ms: int) -> list[bytes]:
+        enc = self.encoder(v.id)
+        t = int(time_boot_ms) & 0xFFFFFFFF
+        lat, lon = self.geo.to_global(v.x, v.y)
+        north, east = self.geo.to_ned(v.x, v.y)
+        speed = math.hypot(v.vx_east, v.vy_north)
+        hdg = int(round(math.degrees(math.atan2(v.vx_east, v.vy_north)) % 360 * 100)) % 36000 if speed else \
+            UNKNOWN_HEADING
+        battery = int(round(100 * v.energy / C.MAX_ENERGY))
+        alt_mm = int(round((self.geo.base_alt_m + self.geo.cruise_alt_m) * 1000))
+        return [
+            messages.heartbeat_frame(enc, v.mode),
+            enc.pack(M.MAVLink_global_position_int_message(
+                t, int(round(lat * 1e7)), int(round(lon * 1e7)), alt_mm, int(round(self.geo.cruise_alt_m * 1000)),
+                _cm_s(v.vy_north), _cm_s(v.vx_east), 0, hdg)),
+            enc.pack(M.MAVLink_local_position_ned_message(t, north, east, -self.geo.cruise_alt_m, v.vy_north,
+                                                          v.vx_east, 0.0)),
+            enc.pack(M.MAVLink_sys_status_message(0, 0, 0, 0, 65535, -1, battery, 0, 0, 0, 0, 0, 0)),
+            messages.battery_frame(enc, v.energy),
+        ]

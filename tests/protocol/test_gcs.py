@@ -1,0 +1,112 @@
+"""protocol.gcs: what a ground station sees of a mission, decoded with pymavlink's own common dialect."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import common as mavcommon
+
+from protocol import constants as C
+from protocol.codec import Encoder, mavlink
+from protocol.gcs import GeoOrigin, GroundView, command_name
+
+GEO = GeoOrigin(base_lat=45.65, base_lon=25.60, base_alt_m=600.0, cruise_alt_m=30.0, cell_size_m=10.0, base_x=8,
+                base_y=8)
+
+
+def _decode_all(frames: list[bytes]) -> list:
+    mav = mavcommon.MAVLink(None)
+    out = []
+    for f in frames:
+        out += mav.parse_buffer(f) or []
+    return out
+
+
+def _obs(drone: int, tick: int, x: int, y: int, mode: int = 0, payload: int = 10, energy: int = 9000,
+         burning: int = 0):
+    msg = mavlink.MAVLink_ember_observation_message(tick, x, y, 64, [0] * 25, [0] * 25, 0, burning, 0, payload,
+                                                    energy, 0, mode, 0.0, [0] * 8)
+    enc = Encoder(drone, C.COMP_VEHICLE)
+    frame = enc.pack(msg)
+    return mavlink.MAVLink(None).decode(bytearray(frame))
+
+
+@pytest.mark.parametrize(("x", "y"), [(8, 8), (0, 0), (63, 17), (1000, 4000)])
+def test_geo_origin_round_trips_and_puts_the_base_at_its_coordinates(x, y):
+    lat, lon = GEO.to_global(x, y)
+    back = GEO.to_cell(lat, lon)
+    assert back == pytest.approx((x, y), abs=1e-6)
+    north, east = GEO.to_ned(x, y)
+    assert (north, east) == ((y - 8) * 10.0, (x - 8) * 10.0)
+    if (x, y) == (8, 8):
+        assert (lat, lon) == (45.65, 25.60)
+    # one cell north is 10 m of latitude on a 6371 km sphere
+    assert GEO.to_global(x, y + 1)[0] - lat == pytest.approx(math.degrees(10.0 / 6_371_008.8))
+
+
+def test_each_drone_is_its_own_vehicle_and_the_world_is_system_251():
+    view = GroundView(GEO)
+    view.on_status({"tick": 5, "burning": 7, "burned": 30})
+    for d, (x, y) in {1: (8, 8), 2: (20, 9), 3: (5, 30)}.items():
+        view.on_observation(_obs(d, 5, x, y, energy=7500), time_ms=500)
+    msgs = _decode_all(view.interval(500))
+    hb = {(m.get_srcSystem(), m.get_srcComponent()): m for m in msgs if m.get_type() == "HEARTBEAT"}
+    assert set(hb) == {(1, 1), (2, 1), (3, 1), (251, 1)}
+    assert all(hb[(d, 1)].type == mavcommon.MAV_TYPE_QUADROTOR for d in (1, 2, 3))
+    assert hb[(251, 1)].type == mavcommon.MAV_TYPE_GCS
+    pos = {m.get_srcSystem(): m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"}
+    for d, (x, y) in {1: (8, 8), 2: (20, 9), 3: (5, 30)}.items():
+        assert GEO.to_cell(pos[d].lat / 1e7, pos[d].lon / 1e7) == pytest.approx((x, y), abs=0.02)
+        assert pos[d].relative_alt == 30_000 and pos[d].alt == 630_000
+    local = {m.get_srcSystem(): m for m in msgs if m.get_type() == "LOCAL_POSITION_NED"}
+    assert (local[2].x, local[2].y, local[2].z) == pytest.approx((10.0, 120.0, -30.0))
+    batt = {m.get_srcSystem(): m.battery_remaining for m in msgs if m.get_type() in ("BATTERY_STATUS", "SYS_STATUS")}
+    assert batt == {1: 75, 2: 75, 3: 75}
+    texts = [m.text for m in msgs if m.get_type() == "STATUSTEXT" and m.get_srcSystem() == 251]
+    assert texts == ["tick 5: burning 7, burned 30"]
+
+
+def test_events_become_status_texts_once_and_a_lost_drone_goes_quiet():
+    view = GroundView(GEO)
+    view.on_observation(_obs(4, 1, 10, 10, payload=1), 100)
+    view.on_observation(_obs(4, 2, 11, 10, payload=0, mode=2, burning=1 << 24), 200)
+    view.on_observation(_obs(4, 3, 10, 10, payload=0, mode=2, burning=1 << 24), 300)  # nothing new
+    msgs = _decode_all(view.interval(300))
+    texts = sorted(m.text for m in msgs if m.get_type() == "STATUSTEXT" and m.get_srcSystem() == 4)
+    assert texts == ["fire detected near (11,10)", "payload empty", "returning to base"]
+    view.on_lost(4)
+    msgs = _decode_all(view.interval(400))
+    assert not [m for m in msgs if m.get_srcSystem() == 4 and m.get_type() != "STATUSTEXT"]
+    assert [m.text for m in msgs if m.get_srcSystem() == 4] == ["lost: the world dropped this drone"]
+    assert view.interval(500) and not [m for m in _decode_all(view.interval(600)) if m.get_srcSystem() == 4]
+
+
+def _command(target: int, command: int, param2: float = 0.0, comp: int = 1):
+    gcs = Encoder(255, 190)
+    frame = gcs.pack(mavlink.MAVLink_command_long_message(target, comp, command, 0, 1.0, param2, 0, 0, 0, 0, 0))
+    return mavlink.MAVLink(None).decode(bytearray(frame))
+
+
+def test_commands_are_forwarded_answered_or_counted():
+    view = GroundView(GEO)
+    view.on_observation(_obs(3, 1, 10, 10), 100)
+    assert view.command(_command(3, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH)) == ([], True)
+    assert command_name(_command(3, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH)) == "rtl"
+    assert command_name(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, 0)) == "search"
+    assert command_name(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, 2)) == "return"
+    assert view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, 0, comp=0)) == ([], True)  # component 0: all
+    # a system the mission does not have: no effect, no answer, counted
+    assert view.command(_command(9, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH)) == ([], False)
+    # not a command the drones take: UNSUPPORTED, from the drone, to the sender
+    frames, fwd = view.command(_command(3, mavcommon.MAV_CMD_NAV_TAKEOFF))
+    (ack,) = _decode_all(frames)
+    assert not fwd and ack.get_type() == "COMMAND_ACK" and ack.result == mavcommon.MAV_RESULT_UNSUPPORTED
+    assert (ack.get_srcSystem(), ack.target_system, ack.target_component) == (3, 255, 190)
+    # a custom mode that cannot be set: DENIED, with the reason
+    frames, fwd = view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, 3))
+    ack, text = _decode_all(frames)
+    assert not fwd and ack.result == mavcommon.MAV_RESULT_DENIED and "only 0 search, 2 return" in text.text
+    assert view.command(_command(3, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH, comp=42)) == ([], False)
+    assert view.commands == {"forwarded": 2, "unknown_system": 1, "unsupported": 1, "denied": 1,
+                             "unknown_component": 1}

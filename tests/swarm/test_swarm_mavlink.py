@@ -1,0 +1,161 @@
+"""`emberswarm run --mavlink`: a ground station that we did not write (pymavlink's mavutil) sees every drone
+and the world, its RTL is acknowledged and flown, and what it sends wrong changes nothing."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from emberswarm.config import Config
+from emberswarm.mavlink_bridge import geo_from_config
+
+TICKS, DRONES, GRID, SEED = 1500, 4, 60, 5
+FLAGS = ["--algo", "heuristic", "--drones", str(DRONES), "--ticks", str(TICKS), "--grid", str(GRID), "--seed",
+         str(SEED)]
+
+
+def _udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Gcs(threading.Thread):
+    """A ground station on udpin:127.0.0.1:PORT: heartbeats per system, last positions, acks and texts."""
+
+    def __init__(self, port: int) -> None:
+        super().__init__(daemon=True)
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190,
+                                               dialect="common")
+        self.heartbeats: dict[int, int] = {}
+        self.positions: dict[int, tuple[float, float]] = {}
+        self.acks: list[tuple[int, int, int]] = []
+        self.texts: list[tuple[int, str]] = []
+        self.stop = threading.Event()
+        self.lock = threading.Lock()
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            m = self.conn.recv_match(blocking=True, timeout=0.1)
+            if m is None:
+                continue
+            t, s = m.get_type(), m.get_srcSystem()
+            with self.lock:
+                if t == "HEARTBEAT":
+                    self.heartbeats[s] = self.heartbeats.get(s, 0) + 1
+                elif t == "GLOBAL_POSITION_INT":
+                    self.positions[s] = (m.lat / 1e7, m.lon / 1e7)
+                elif t == "COMMAND_ACK":
+                    self.acks.append((s, m.command, m.result))
+                elif t == "STATUSTEXT":
+                    self.texts.append((s, m.text))
+
+    def wait(self, pred, timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                if pred(self):
+                    return
+            time.sleep(0.05)
+        raise AssertionError(f"the ground station did not see {what} within {timeout} s: {self.heartbeats}")
+
+    def raw(self, data: bytes) -> None:
+        self.conn.write(data)
+
+
+@pytest.fixture
+def gcs():
+    g = Gcs(_udp_port())
+    g.start()
+    try:
+        yield g
+    finally:
+        g.stop.set()
+        g.join(5)
+        g.conn.close()
+
+
+def _run(tmp_path, port: int, reaper, env: dict | None = None) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "emberswarm.cli", "run", *FLAGS, "--sync", "lockstep", "--out", str(tmp_path),
+           "--quiet", "--timeout", "240", "--mavlink", f"udpout:127.0.0.1:{port}", "--mavlink-rate", "5"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, process_group=0,
+                         env={**os.environ, **(env or {})})
+    reaper.add(p.pid)
+    return p
+
+
+def _sim_final(tmp_path, commands: str | None) -> dict:
+    out = tmp_path / "sim"
+    cmd = [sys.executable, "-m", "emberswarm.cli", "sim", *FLAGS, "--out", str(out / "r.json"), "--save-state",
+           str(out / "final.npz"), "--quiet", *(["--commands", commands] if commands else [])]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=300)
+    with np.load(out / "final.npz") as f:
+        return {k: f[k] for k in f.files}
+
+
+def _final(path) -> dict:
+    with np.load(path) as f:
+        return {k: f[k] for k in f.files}
+
+
+@pytest.mark.slow
+def test_a_ground_station_sees_every_drone_flies_an_rtl_and_bad_input_changes_nothing(tmp_path, gcs, reaper):
+    p = _run(tmp_path / "run", gcs.conn.port.getsockname()[1], reaper)
+    want = set(range(1, DRONES + 1)) | {251}
+    gcs.wait(lambda g: want <= set(g.heartbeats), 90, "a heartbeat of every drone and of the world")
+    # what a ground station may send wrong: garbage, a truncated frame, a bad CRC, a command for nobody
+    rtl = gcs.conn.mav.command_long_encode(3, 1, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0)
+    good = rtl.pack(gcs.conn.mav)
+    bad_crc = good[:-1] + bytes([good[-1] ^ 0xFF])
+    for junk in (b"\x00" * 30, os.urandom(40).replace(b"\xfd", b"\x00"), good[:9], bad_crc):
+        gcs.raw(junk)
+    gcs.conn.mav.command_long_send(9, 1, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0)
+    gcs.raw(good)
+    gcs.wait(lambda g: any(a[0] == 3 for a in g.acks), 60, "the COMMAND_ACK of drone 3")
+    _, err = p.communicate(timeout=240)
+    assert p.returncode == 0, err[-3000:]
+    run = tmp_path / "run"
+    summary = json.loads((run / "summary.json").read_text())
+    assert gcs.acks == [(3, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavutil.mavlink.MAV_RESULT_ACCEPTED)]
+    commands = [json.loads(ln) for ln in (run / "commands.jsonl").read_text().splitlines()]
+    assert [(c["drone"], c["command"]) for c in commands] == [(3, "rtl")] and 0 <= commands[0]["tick"] < TICKS
+    assert summary["commands"] == commands
+    bridge = summary["mavlink"]
+    assert bridge["commands"] == {"forwarded": 1, "unknown_system": 1}
+    assert bridge["rejected"].get("bad_crc") == 1 and bridge["rejected"].get("truncated") == 1
+    assert sum(bridge["rejected"].values()) == 4 and bridge["vehicles"] == DRONES
+    # the ground station's last positions are where the drones ended, through the geo origin
+    cfg = Config().replace(world={"grid": GRID}, drones={"count": DRONES})
+    geo = geo_from_config(cfg.to_dict())
+    final = _final(run / "final.npz")
+    for d in range(1, DRONES + 1):
+        assert geo.to_cell(*gcs.positions[d]) == pytest.approx(tuple(final["drone_xy"][d - 1]), abs=0.02)
+    # the RTL is part of the mission: `sim --commands` flies the same world, and without it another one
+    again = _sim_final(tmp_path, str(run / "commands.jsonl"))
+    assert all(np.array_equal(final[k], again[k]) for k in final), "run != sim --commands"
+    plain = _sim_final(tmp_path / "plain", None)
+    assert not all(np.array_equal(final[k], plain[k]) for k in final)
+
+
+@pytest.mark.slow
+def test_a_signed_mission_rejects_an_unsigned_command(tmp_path, gcs, reaper):
+    p = _run(tmp_path / "run", gcs.conn.port.getsockname()[1], reaper, env={"EMBERSWARM_SIGNING_KEY": "ab" * 32})
+    gcs.wait(lambda g: {1, 2, 251} <= set(g.heartbeats), 90, "heartbeats of drones 1, 2 and the world")
+    gcs.conn.mav.command_long_send(2, 1, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0)
+    _, err = p.communicate(timeout=240)
+    assert p.returncode == 0, err[-3000:]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["mavlink"]["rejected"] == {"unsigned": 1} and summary["commands"] == []
+    assert gcs.acks == []
+    final = _final(tmp_path / "run" / "final.npz")
+    plain = _sim_final(tmp_path, None)
+    assert all(np.array_equal(final[k], plain[k]) for k in final)
