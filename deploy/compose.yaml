@@ -117,6 +117,19 @@ services:
     depends_on:
       router: {condition: service_healthy}
 
+  mavlink:
+    <<: *emberswarm
+    # The drones as MAVLink vehicles (docs/MAVLINK.md) for a ground station on this host: it connects to
+    # tcp:127.0.0.1:5760 (MAVProxy: --master tcp:127.0.0.1:5760), published on loopback only by default.
+    command: ["mavlink", "--mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
+              "--out", "tcpin:0.0.0.0:5760", "--rate", "${MAVLINK_RATE:-2}"]
+    ports: ["${MAVLINK_PUBLISH:-127.0.0.1:5760}:5760"]
+    restart: unless-stopped
+    healthcheck: *client-health
+    depends_on:
+      router: {condition: service_healthy}
+    profiles: ["gcs", "all"]
+
   trainer:
     <<: *emberswarm
     image: ${EMBERSWARM_TRAIN_IMAGE:-emberswarm:train}

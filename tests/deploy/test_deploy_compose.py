@@ -172,7 +172,11 @@ def test_compose_file_resolves_from_root_and_from_deploy(tmp_path):
     assert f"{ROOT / 'runs'}:/runs" in a  # runs/ at the repository root, both ways
     services = set(_run([*compose, "-f", "deploy/compose.yaml", "--profile", "train", "config", "--services"],
                         env=env).stdout.split())
-    assert services == {"router", "world", "agent", "recorder", "viewer", "trainer"}
+    assert services == {"router", "world", "agent", "recorder", "viewer", "trainer", "mavlink"}
+    gcs = _run([*compose, "-f", "deploy/compose.yaml", "--profile", "gcs", "config"], env=env).stdout
+    assert "mavlink" in gcs and "tcpin:0.0.0.0:5760" in gcs
+    # loopback only (docker-compose 1.x writes 127.0.0.1:5760:5760/tcp, Compose v2 a host_ip mapping)
+    assert re.search(r"127\.0\.0\.1:5760:5760|host_ip: 127\.0\.0\.1[^-]*published: .?5760", gcs), gcs
 
 
 def test_everyday_image_has_no_torch():
