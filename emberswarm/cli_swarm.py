@@ -297,14 +297,14 @@ def _patch_bench(sub) -> None:
     bench = sub.choices.get("bench")
     if bench is None:
         p = sub.add_parser("bench", help="benchmarks that print one JSON object")
-        p.add_argument("what", choices=("distributed",))
+        p.add_argument("what", choices=("distributed", "mavlink"))
         original = None
         bench = p
     else:
         original = bench.get_default("func")
         for action in bench._actions:
             if action.dest == "what" and action.choices is not None:
-                action.choices = (*action.choices, "distributed")
+                action.choices = (*action.choices, "distributed", "mavlink")
     bench.add_argument("--layouts", default="1,25",
                        help="bench distributed: drones per process, comma separated (1 = one process per drone)")
     bench.add_argument("--algo", default="heuristic", choices=AGENT_ALGOS, help="bench distributed: policy")
@@ -317,7 +317,9 @@ def _patch_bench(sub) -> None:
     bench.add_argument("--record-view-max-px", type=view_max_px_arg, metavar="N",
                        help="bench distributed: the recorder's widest view, as `run --record-view-max-px`")
     bench.add_argument("--repeats", type=int, default=1,
-                       help="bench distributed: missions per layout (and per with/without the recorder)")
+                       help="bench distributed: missions per layout (and per with/without the recorder); "
+                            "bench mavlink: mission pairs without/with the bridge")
+    bench.add_argument("--rate", type=_positive_float, default=2.0, help="bench mavlink: the bridge's telemetry rate")
     known = {a.dest for a in bench._actions}
     for flag, kw in (("--config", {}), ("--grid", {"type": int, "default": 300}),
                      ("--drones", {"type": int, "default": 50}), ("--ticks", {"type": int, "default": 300})):
@@ -327,6 +329,11 @@ def _patch_bench(sub) -> None:
     def func(args) -> int:
         if args.what == "distributed":
             print(json.dumps(bench_distributed(args)))
+            return 0
+        if args.what == "mavlink":
+            from emberswarm.mavlink_bench import run_bench
+
+            print(json.dumps(run_bench(args)))
             return 0
         return original(args)
 

@@ -159,3 +159,15 @@ def test_a_signed_mission_rejects_an_unsigned_command(tmp_path, gcs, reaper):
     final = _final(tmp_path / "run" / "final.npz")
     plain = _sim_final(tmp_path, None)
     assert all(np.array_equal(final[k], plain[k]) for k in final)
+
+
+def test_bench_mavlink_intervals_count_five_frames_per_drone_and_the_worlds_two():
+    from emberswarm.mavlink_bench import intervals
+
+    rows = intervals(repeats=1)
+    assert [r["drones"] for r in rows] == [50, 250]
+    for r in rows:
+        # HEARTBEAT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, SYS_STATUS, BATTERY_STATUS; the world's
+        # HEARTBEAT and status text
+        assert r["frames_per_interval"] == 5 * r["drones"] + 2 and r["cpu_ms_per_interval"] > 0
+    assert rows[1]["bytes_per_interval"] > 4 * rows[0]["bytes_per_interval"]
