@@ -20,6 +20,7 @@ from protocol.codec import Decoder, mavlink
 from protocol.errors import ProtocolError
 from protocol.gcs import GeoOrigin, GroundView
 from protocol.payloads import decode_snapshot
+from protocol.session import undeclare_all
 
 DEFAULT_OUT = "udpout:127.0.0.1:14550"
 DEFAULT_RATE_HZ = 2.0
@@ -56,14 +57,19 @@ class Bridge:
         self.intervals = 0
         self.received = 0
         self._subs: list = []
+        # The newest observation frame of each drone: a ground station sees one per interval, so the others
+        # are never decoded (at 50 drones and 130 ticks/s that is 6500 frames/s the bridge does not unpack).
+        self._latest: dict[str, bytes] = {}
 
     # ------------------------------------------------------------------------------------------ zenoh
     def start(self) -> Bridge:
         m = self.mission
         put = self.q.put
         self.command_pub = self.session.declare_publisher(keys.world_command(m))
-        for key in (keys.drones_down(m), keys.world_tick(m), keys.world_status(m), keys.world_events(m),
-                    keys.world_snapshot(m)):
+        latest = self._latest
+        self._subs.append(self.session.declare_subscriber(
+            keys.drones_down(m), lambda s: latest.__setitem__(str(s.key_expr), s.payload.to_bytes())))
+        for key in (keys.world_tick(m), keys.world_status(m), keys.world_events(m), keys.world_snapshot(m)):
             self._subs.append(self.session.declare_subscriber(key, lambda s: put((str(s.key_expr),
                                                                                   s.payload.to_bytes()))))
         self._subs.append(self.session.liveliness().declare_subscriber(
@@ -97,11 +103,12 @@ class Bridge:
                 view.on_status(json.loads(payload))
             return
         if info.kind == keys.WORLD_SNAPSHOT:
+            try:
+                snap = decode_snapshot(payload)
+            except ProtocolError:
+                return
             if view is not None:
-                try:
-                    snap = decode_snapshot(payload)
-                except ProtocolError:
-                    return
+                self._observe()  # the older observations first: the snapshot is newer
                 view.on_positions(int(snap.tick), snap.drone_id, snap.drone_xy)
             self.snapshot_tick = max(self.snapshot_tick, int(snap.tick))
             return
@@ -117,11 +124,17 @@ class Bridge:
             self.tick, self.time_ms = int(msg.tick), int(msg.time_ms)
             if msg.flags & END_FLAG and not self.ended:
                 self.ended, self.end_tick = True, int(msg.tick)
-        elif msgid == C.MSG_OBSERVATION and view is not None:
-            view.on_observation(msg, self.time_ms)
+
+    def _observe(self) -> None:
+        """Decode the newest observation of each drone (since the last call) into the view."""
+        for key in list(self._latest):
+            msg = self.decoder.try_decode(self._latest.pop(key))
+            if msg is not None and msg.get_msgId() == C.MSG_OBSERVATION:
+                self.view.on_observation(msg, self.time_ms)
 
     # ---------------------------------------------------------------------------------------- mavlink
     def _send(self) -> None:
+        self._observe()
         for frame in self.view.interval(self.time_ms):
             self.conn.write(frame)
             self.sent += 1
@@ -183,13 +196,8 @@ class Bridge:
                 "commands": {} if v is None else dict(v.commands), "last_tick": self.tick}
 
     def close(self) -> None:
-        for s in self._subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
+        undeclare_all([*self._subs, self.command_pub])
         self._subs.clear()
-        self.command_pub.undeclare()
 
 
 def bridge(mission: str, out: str = DEFAULT_OUT, *, connect=(), listen=(), mode: str = "peer",

@@ -100,6 +100,17 @@ def open_session(mode: str = "peer", connect: Sequence[str] | str = (), listen: 
     return zenoh.open(cfg)
 
 
+def undeclare_all(handles: list) -> None:
+    """Undeclare subscribers, publishers, queryables or tokens, best effort (a closed session has dropped
+    them already), and empty the list."""
+    for h in handles:
+        try:
+            h.undeclare()
+        except Exception:
+            pass
+    handles.clear()
+
+
 def free_port(host: str = "127.0.0.1") -> int:
     """An unused TCP port on ``host`` (for tests and single-host runs; racy by nature, retry on failure)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:

@@ -412,13 +412,10 @@ class LiveRecorder:
 
     def stop(self) -> dict:
         """Undeclare, drain the queue, finish the file; returns the recorder's stats."""
+        from protocol.session import undeclare_all  # zenoh only where a live session exists
+
         self._stop.set()
-        for s in self._subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
-        self._subs.clear()
+        undeclare_all(self._subs)
         self.q.put(None)
         # No timeout: the file is closed only after the writer wrote every queued sample (a recorder at low
         # priority may hold a backlog at the end of a mission); a stuck one is SIGKILLed by whoever runs it.
