@@ -243,8 +243,13 @@ def run_mission(args) -> int:
                                                *([] if view_px is None else ["--view-max-px", str(view_px)])])
             _wait_for_recorder(session, mission, sup.children[-1], timeout=30.0, world=sup.children[0])
         if args.view:
-            sup.spawn("viewer", "viewer", ["view", *common, "--web", "--until-end"])
-            print("emberswarm run: Rerun web viewer on http://127.0.0.1:9090", file=sys.stderr)
+            from emberswarm.recording import web_url
+
+            viewer = sup.spawn("viewer", "viewer", ["view", *common, "--web", "--until-end"])
+            # the drones join once it is subscribed, so the live view starts with the mission's first tick
+            _wait_for_token(session, keys.alive_viewer(mission, 1 + viewer.pid % 250), viewer, "viewer",
+                            timeout=60.0, world=sup.children[0])
+            print(f"emberswarm run: Rerun web viewer on {web_url()}", file=sys.stderr)
         if getattr(args, "mavlink", None):
             sup.spawn("mavlink", "mavlink", ["mavlink", *common, "--out", args.mavlink, "--until-end",
                                              "--rate", str(args.mavlink_rate)])

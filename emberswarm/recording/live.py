@@ -7,6 +7,7 @@ native viewer (``rr.spawn``).  The child viewer is stopped with the command.
 
 from __future__ import annotations
 
+import os
 import queue
 import shutil
 import signal
@@ -19,6 +20,7 @@ from pathlib import Path
 
 from protocol import keys
 
+from . import web_url
 from .rerun_sink import RerunSink, blueprint, new_recording
 
 
@@ -83,8 +85,7 @@ class RerunOutput:
 
     @property
     def url(self) -> str:
-        host = "127.0.0.1" if self.bind in ("0.0.0.0", "::") else self.bind
-        return f"http://{host}:{self.port}/?url=rerun%2Bhttp://{host}:{self.grpc_port}/proxy"
+        return web_url("127.0.0.1" if self.bind in ("0.0.0.0", "::") else self.bind, self.port, self.grpc_port)
 
     def __enter__(self) -> RerunOutput:
         bp = blueprint()
@@ -163,6 +164,8 @@ def view(mission: str, *, connect=(), listen=(), mode: str = "peer", save=None, 
         session = open_session(mode, connect=connect, listen=listen)
         try:
             sub = session.declare_subscriber(keys.mission_all(mission), on_sample)
+            # presence of a subscribed viewer: `emberswarm run --view` waits for it before the drones join
+            token = session.liveliness().declare_token(keys.alive_viewer(mission, 1 + os.getpid() % 250))
             if on_ready is not None:
                 on_ready(out)
             end_at = None
@@ -180,6 +183,7 @@ def view(mission: str, *, connect=(), listen=(), mode: str = "peer", save=None, 
                 if until_end and sink.end_seen and end_at is None:
                     end_at = time.monotonic() + 0.5  # the frames published after the last tick
             sub.undeclare()
+            token.undeclare()
             while True:  # what is already queued
                 try:
                     sink.handle(*q.get_nowait())

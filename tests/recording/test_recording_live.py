@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -168,3 +169,22 @@ def test_the_web_viewer_server_dies_with_a_sigkilled_viewer(tmp_path, reaper, su
     viewer.kill()
     viewer.wait(10)
     assert not survivors({"rerun server": server}, 10), f"rerun server {server} outlived its viewer"
+
+
+@pytest.mark.slow
+def test_run_view_prints_the_url_that_opens_the_stream_and_the_view_starts_with_the_first_tick(tmp_path):
+    """`run --view` waits for its viewer before the drones join (the view holds every tick, the first one
+    too) and prints the page that opens the live stream, not Rerun's welcome screen."""
+    from emberswarm.recording import web_url
+
+    ticks = 40
+    r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "run", "--algo", "heuristic", "--drones", "2",
+                        "--ticks", str(ticks), "--grid", "40", "--sync", "realtime", "--hz", "20", "--view",
+                        "--no-record", "--out", str(tmp_path), "--quiet", "--timeout", "180"],
+                       capture_output=True, text=True, timeout=240, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert f"Rerun web viewer on {web_url()}" in r.stderr
+    assert "?url=rerun%2Bhttp://127.0.0.1:9876/proxy" in web_url()
+    log = (tmp_path / "logs" / "viewer.log").read_text()
+    stats = json.loads([ln for ln in log.splitlines() if ln.startswith("{")][-1])
+    assert stats["last_tick"] == ticks and stats["ticks"] >= ticks, stats
