@@ -171,3 +171,32 @@ def test_bench_mavlink_intervals_count_five_frames_per_drone_and_the_worlds_two(
         # HEARTBEAT and status text
         assert r["frames_per_interval"] == 5 * r["drones"] + 2 and r["cpu_ms_per_interval"] > 0
     assert rows[1]["bytes_per_interval"] > 4 * rows[0]["bytes_per_interval"]
+
+
+@pytest.mark.slow
+def test_a_flood_on_the_bridges_port_is_counted_and_changes_nothing(tmp_path, gcs, reaper):
+    """10k frames/s for 5 s of garbage and bad-CRC frames at the bridge: it keeps bridging, counts what it
+    read by reason, and the world is the one `sim` flies (no command came through)."""
+    p = _run(tmp_path / "run", gcs.conn.port.getsockname()[1], reaper)
+    gcs.wait(lambda g: {1, 251} <= set(g.heartbeats), 90, "heartbeats of drone 1 and the world")
+    rtl = gcs.conn.mav.command_long_encode(2, 1, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0)
+    bad_crc = bytearray(rtl.pack(gcs.conn.mav))
+    bad_crc[-1] ^= 0xFF
+    junk = [bytes(bad_crc), b"\x55" * 40]
+    sent, t0 = 0, time.monotonic()
+    while time.monotonic() - t0 < 5.0:  # bounded: 5 s at about 10k frames/s
+        for _ in range(100):
+            gcs.raw(junk[sent % 2])
+            sent += 1
+        time.sleep(max(0.0, t0 + sent / 10_000 - time.monotonic()))
+    heartbeats_during = sum(gcs.heartbeats.values())
+    _, err = p.communicate(timeout=240)
+    assert p.returncode == 0, err[-3000:]
+    bridge = json.loads((tmp_path / "run" / "summary.json").read_text())["mavlink"]
+    rejected = bridge["rejected"]
+    assert set(rejected) == {"bad_crc", "bad_magic"} and 0 < sum(rejected.values()) <= sent
+    assert bridge["commands"] == {} and sum(gcs.heartbeats.values()) > heartbeats_during  # still bridging
+    print(f"\n[mavlink] flood: {sent} frames in 5 s, {sum(rejected.values())} read and rejected: {rejected}")
+    final = _final(tmp_path / "run" / "final.npz")
+    plain = _sim_final(tmp_path, None)
+    assert all(np.array_equal(final[k], plain[k]) for k in final)
