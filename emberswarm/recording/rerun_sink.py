@@ -79,6 +79,19 @@ def new_recording(recording_id: str | None = None) -> rr.RecordingStream:
     return rr.RecordingStream(APP_ID, recording_id=recording_id)
 
 
+def drone_radius(grid: int | None) -> float:
+    """Drone marker radius in cells: 0.6 on small grids, grid / 100 on large ones (3 cells at 300 x 300),
+    so that 50 drones stay visible when the whole grid is on screen."""
+    return max(0.6, (grid or 0) / 100.0)
+
+
+def heat_range(rho: np.ndarray) -> tuple[float, float]:
+    """Colour-map range of a pheromone image (raw uint16 steps): 0 to its maximum, at least 1, so an
+    all-zero field is the colormap's low end in the native and in the web viewer alike (each guesses
+    another range from the data when none is given)."""
+    return 0.0, float(max(int(rho.max()), 1))
+
+
 class RerunSink:
     """Log a mission's wire samples to a Rerun recording stream (use from one thread: set_time is per thread)."""
 
@@ -171,7 +184,7 @@ class RerunSink:
         pos = np.stack([xs + 0.5, self._row(ys) + 0.5], axis=1)
         modes = np.array([min(max(d.mode, 0), len(MODE_NAMES) - 1) for d in ds])
         self.rec.log("world/drones", rr.Points2D(pos, class_ids=modes, labels=[str(d.id) for d in ds],
-                                                 radii=0.6, show_labels=True))
+                                                 radii=drone_radius(self.grid), show_labels=True))
         strips, colors = [], []
         for d in ds:
             tr = self._trails.get(d.id)
@@ -199,9 +212,9 @@ class RerunSink:
         r = self.rec
         r.log("world/fire", rr.SegmentationImage(np.ascontiguousarray(s.state[::-1])))
         r.log("world/rho_fire", rr.DepthImage(np.ascontiguousarray(s.rho_fire[::-1]), meter=1000.0,
-                                              colormap="inferno"))
+                                              colormap="inferno", depth_range=heat_range(s.rho_fire)))
         r.log("world/rho_cov", rr.DepthImage(np.ascontiguousarray(s.rho_cov[::-1]), meter=1000.0,
-                                             colormap="viridis"))
+                                             colormap="viridis", depth_range=heat_range(s.rho_cov)))
         r.log("world/seen", rr.SegmentationImage(np.ascontiguousarray(s.seen[::-1]).astype(np.uint8)))
         if not self._status_seen:
             r.log("metrics/burned", rr.Scalars(int((s.state == 3).sum())))

@@ -91,3 +91,31 @@ def test_plain_rerun_reads_foxglove_views(recording, tmp_path):
         assert "Image:buffer" in cols[topic], topic
     assert "Points3D:positions" in cols["/drones"] and "Points3D:colors" in cols["/drones"]
     assert "TextLog:text" in cols["/events"]
+
+
+def test_drones_are_sized_to_the_grid_and_heat_maps_have_a_fixed_value_range(tmp_path):
+    """At 300 x 300 the drone markers are 3 cells wide (0.6 before: hard to see), and each heat map carries
+    its colour-map range, 0 to its maximum (an all-zero field: 0 to 1), instead of the viewer's guess."""
+    import numpy as np
+
+    from emberswarm.recording.rerun_sink import drone_radius, heat_range
+
+    assert drone_radius(300) == 3.0 and drone_radius(24) == 0.6 and drone_radius(None) == 0.6
+    assert heat_range(np.zeros((4, 4), np.uint16)) == (0.0, 1.0)
+    assert heat_range(np.array([[0, 7], [1234, 3]], np.uint16)) == (0.0, 1234.0)
+    frames = list(mission_frames(MISSION, drones=3, ticks=6, grid=300, snapshot_every=3))
+    path = tmp_path / "m.mcap"
+    rec = McapRecorder(path, MISSION)
+    for i, (k, d) in enumerate(frames):
+        rec.handle(k, d, 1_700_000_000_000_000_000 + i * 10_000_000)
+    rec.close()
+    replay(path, save=tmp_path / "r.rrd")
+    radii, ranges = [], []
+    for ch in RrdReader(tmp_path / "r.rrd").stream().to_chunks():
+        rb = ch.to_record_batch()
+        if ch.entity_path == "/world/drones" and "Points2D:radii" in rb.schema.names:
+            radii += [r for rs in rb.column("Points2D:radii").to_pylist() if rs for r in rs]
+        if ch.entity_path == "/world/rho_fire" and "DepthImage:depth_range" in rb.schema.names:
+            ranges += [tuple(r[0]) for r in rb.column("DepthImage:depth_range").to_pylist() if r]
+    assert radii and set(radii) == {3.0}
+    assert ranges and all(lo == 0.0 and hi >= 1.0 for lo, hi in ranges)
