@@ -36,8 +36,15 @@ def command_name(msg) -> str | None:
     if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         return "rtl"
     if cmd == M.MAV_CMD_DO_SET_MODE:
-        return SETTABLE_MODES.get(int(msg.param2))
+        return SETTABLE_MODES.get(custom_mode(msg))
     return None
+
+
+def custom_mode(msg) -> int | None:
+    """The custom mode (``param2``) of a MAV_CMD_DO_SET_MODE as an int; None when it is none (NaN, inf or a
+    fraction: a float field anyone can fill)."""
+    p = float(msg.param2)
+    return int(p) if math.isfinite(p) and p == int(p) else None
 
 
 def _cm_s(metres_per_s: float) -> int:
@@ -186,11 +193,11 @@ class GroundView:
         if cmd not in COMMANDS:
             self._counted("unsupported")
             return [self.ack(msg, M.MAV_RESULT_UNSUPPORTED)], False
-        if cmd == M.MAV_CMD_DO_SET_MODE and int(msg.param2) not in SETTABLE_MODES:
+        if cmd == M.MAV_CMD_DO_SET_MODE and custom_mode(msg) not in SETTABLE_MODES:
             self._counted("denied")
             return [self.ack(msg, M.MAV_RESULT_DENIED),
-                    messages.statustext_frame(self.encoder(target), f"mode {int(msg.param2)}: only 0 search, "
-                                              "2 return", M.MAV_SEVERITY_WARNING)], False
+                    messages.statustext_frame(self.encoder(target), f"mode {msg.param2:g}: only 0 search, "
+                                              "2 return"[:50], M.MAV_SEVERITY_WARNING)], False
         self._counted("forwarded")
         return [], True
 

@@ -107,6 +107,10 @@ def test_commands_are_forwarded_answered_or_counted():
     frames, fwd = view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, 3))
     ack, text = _decode_all(frames)
     assert not fwd and ack.result == mavcommon.MAV_RESULT_DENIED and "only 0 search, 2 return" in text.text
+    for junk in (float("nan"), float("inf"), 2.5):  # a float field anyone can fill: never a crash
+        frames, fwd = view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, junk))
+        assert not fwd and _decode_all(frames)[0].result == mavcommon.MAV_RESULT_DENIED
+        assert command_name(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, junk)) is None
     assert view.command(_command(3, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH, comp=42)) == ([], False)
-    assert view.commands == {"forwarded": 2, "unknown_system": 1, "unsupported": 1, "denied": 1,
+    assert view.commands == {"forwarded": 2, "unknown_system": 1, "unsupported": 1, "denied": 4,
                              "unknown_component": 1}
