@@ -151,6 +151,7 @@ def view(mission: str, *, connect=(), listen=(), mode: str = "peer", save=None, 
     from protocol.session import open_session
 
     q: queue.Queue = queue.Queue(maxsize=max_queue)
+    lags_ms: list[float] = []
     t0 = time.monotonic()
     with _Stop() as stop, RerunOutput(save=save, web=web, port=port, grpc_port=grpc_port, bind=bind) as out:
         sink = RerunSink(out.rec)
@@ -180,6 +181,7 @@ def view(mission: str, *, connect=(), listen=(), mode: str = "peer", save=None, 
                 except queue.Empty:
                     continue
                 sink.handle(key, payload, ns)
+                lags_ms.append((time.time_ns() - ns) / 1e6)  # receive -> logged to Rerun
                 if until_end and sink.end_seen and end_at is None:
                     end_at = time.monotonic() + 0.5  # the frames published after the last tick
             sub.undeclare()
@@ -194,4 +196,8 @@ def view(mission: str, *, connect=(), listen=(), mode: str = "peer", save=None, 
         sink.close()
         stats = sink.stats()
     stats["wall_s"] = round(time.monotonic() - t0, 3)
+    if lags_ms:  # how far behind the mission the view ran: from a sample's arrival to its log call
+        lags_ms.sort()
+        stats["lag_ms"] = {"p50": round(lags_ms[len(lags_ms) // 2], 1),
+                           "p99": round(lags_ms[int(0.99 * (len(lags_ms) - 1))], 1), "max": round(lags_ms[-1], 1)}
     return stats

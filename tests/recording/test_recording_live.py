@@ -188,3 +188,4 @@ def test_run_view_prints_the_url_that_opens_the_stream_and_the_view_starts_with_
     log = (tmp_path / "logs" / "viewer.log").read_text()
     stats = json.loads([ln for ln in log.splitlines() if ln.startswith("{")][-1])
     assert stats["last_tick"] == ticks and stats["ticks"] >= ticks, stats
+    assert 0 <= stats["lag_ms"]["p50"] <= stats["lag_ms"]["p99"] <= stats["lag_ms"]["max"]  # how far behind
