@@ -1,0 +1,26 @@
+#!/bin/sh
+# How docs/screenshots/rerun_replay_50_drones_tick120*.png were made (2026-12-16, this 2-core VM, no GPU):
+# a 50-drone mission, its MCAP replayed into Rerun up to tick 120, and Rerun's native viewer under Xvfb on
+# Mesa's software Vulkan (apt-get install xvfb mesa-vulkan-drivers; the GL backend lacks R32Float targets).
+set -eu
+OUT=${1:-/tmp/emberswarm-shot}
+mkdir -p "$OUT"
+.venv/bin/emberswarm run --algo hg --drones 50 --ticks 200 --grid 300 --seed 0 --drones-per-process 25 \
+    --out "$OUT/run" --quiet
+.venv/bin/python - "$OUT" <<'PY'
+import sys
+from emberswarm.recording.replay import wire_samples
+from emberswarm.recording.rerun_sink import RerunSink, blueprint, new_recording
+out = sys.argv[1]
+rec = new_recording(None)
+rec.save(f"{out}/tick120.rrd", default_blueprint=blueprint())
+sink = RerunSink(rec)
+for key, payload, ns in wire_samples(f"{out}/run/mission.mcap"):
+    sink.handle(key, payload, ns)
+    if sink.tick is not None and sink.tick >= 120:
+        break
+sink.close()
+rec.flush()
+PY
+xvfb-run -a -s "-screen 0 1600x900x24" .venv/bin/rerun --renderer vulkan --window-size 1600x900 \
+    --screenshot-to "$OUT/shot.png" "$OUT/tick120.rrd"
