@@ -49,15 +49,18 @@ def check_views(path: Path, ticks: int, snapshots: int) -> None:
     assert store.blueprints(), "the default blueprint is in the file"
 
 
-@pytest.fixture
-def recording(tmp_path) -> Path:
-    frames = list(mission_frames(MISSION, drones=3, ticks=12, grid=24, snapshot_every=4))
-    path = tmp_path / "m.mcap"
+def record_synthetic(path: Path, **mission) -> Path:
+    """A synthetic mission (recording.synthetic) recorded to ``path``, 10 ms between samples."""
     rec = McapRecorder(path, MISSION)
-    for i, (k, d) in enumerate(frames):
+    for i, (k, d) in enumerate(mission_frames(MISSION, **mission)):
         rec.handle(k, d, 1_700_000_000_000_000_000 + i * 10_000_000)
     rec.close()
     return path
+
+
+@pytest.fixture
+def recording(tmp_path) -> Path:
+    return record_synthetic(tmp_path / "m.mcap", drones=3, ticks=12, grid=24, snapshot_every=4)
 
 
 def test_replay_save_verifies_and_holds_views(recording, tmp_path):
@@ -103,12 +106,7 @@ def test_drones_are_sized_to_the_grid_and_heat_maps_have_a_fixed_value_range(tmp
     assert drone_radius(300) == 3.0 and drone_radius(24) == 0.6 and drone_radius(None) == 0.6
     assert heat_range(np.zeros((4, 4), np.uint16)) == (0.0, 1.0)
     assert heat_range(np.array([[0, 7], [1234, 3]], np.uint16)) == (0.0, 1234.0)
-    frames = list(mission_frames(MISSION, drones=3, ticks=6, grid=300, snapshot_every=3))
-    path = tmp_path / "m.mcap"
-    rec = McapRecorder(path, MISSION)
-    for i, (k, d) in enumerate(frames):
-        rec.handle(k, d, 1_700_000_000_000_000_000 + i * 10_000_000)
-    rec.close()
+    path = record_synthetic(tmp_path / "m.mcap", drones=3, ticks=6, grid=300, snapshot_every=3)
     replay(path, save=tmp_path / "r.rrd")
     radii, ranges = [], []
     for ch in RrdReader(tmp_path / "r.rrd").stream().to_chunks():
