@@ -377,6 +377,41 @@ def test_agents_yaml_joins_a_router_published_by_another_project(image, engine, 
     assert a.leftovers() == ([], []) and b.leftovers() == ([], [])
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_compose_gcs_profile_shows_every_drone_to_a_ground_station(image, engine, tmp_path):
+    """--profile gcs: the mavlink service listens on tcp 5760, published on loopback; pymavlink's mavutil,
+    connected there, sees a HEARTBEAT of every drone (component 1) and of the world (system 251)."""
+    from pymavlink import mavutil
+
+    p = Project(engine, tmp_path, MISSION="gcs", DRONES="4", AGENTS="2", DRONES_PER_AGENT="2", TICKS="600",
+                SYNC="realtime", HZ="10", MAVLINK_PUBLISH="127.0.0.1:")
+    seen: set[tuple[int, int]] = set()
+    try:
+        p.dc("--profile", "gcs", "up", "-d", "router", "world", "agent", "recorder", "mavlink", timeout=300)
+        port = int(p.dc("--profile", "gcs", "port", "mavlink", "5760").stdout.strip().rsplit(":", 1)[1])
+        want = {(d, 1) for d in range(1, 5)} | {(251, 1)}
+        deadline = time.monotonic() + 120
+        conn = None
+        while time.monotonic() < deadline and not want <= seen:
+            if conn is None:
+                try:
+                    conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255,
+                                                      source_component=190, dialect="common", autoreconnect=True)
+                except OSError:
+                    time.sleep(1.0)
+                    continue
+            m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+            if m is not None:
+                seen.add((m.get_srcSystem(), m.get_srcComponent()))
+        if conn is not None:
+            conn.close()
+        assert want <= seen, (seen, p.logs(p.container("mavlink"))[-3000:])
+    finally:
+        p.down()
+    assert p.leftovers() == ([], [])
+
+
 SMALL_TRAIN = (Path(__file__).resolve().parents[1] / "small_train.toml").read_text()
 
 
