@@ -183,19 +183,22 @@ def test_a_flood_on_the_bridges_port_is_counted_and_changes_nothing(tmp_path, gc
     bad_crc = bytearray(rtl.pack(gcs.conn.mav))
     bad_crc[-1] ^= 0xFF
     junk = [bytes(bad_crc), b"\x55" * 40]
+    with gcs.lock:
+        heartbeats_before = sum(gcs.heartbeats.values())
     sent, t0 = 0, time.monotonic()
     while time.monotonic() - t0 < 5.0:  # bounded: 5 s at about 10k frames/s
         for _ in range(100):
             gcs.raw(junk[sent % 2])
             sent += 1
         time.sleep(max(0.0, t0 + sent / 10_000 - time.monotonic()))
-    heartbeats_during = sum(gcs.heartbeats.values())
+    with gcs.lock:  # the mission (1500 lockstep ticks) was flying when the flood began: telemetry went on
+        heartbeats_during = sum(gcs.heartbeats.values())
     _, err = p.communicate(timeout=240)
     assert p.returncode == 0, err[-3000:]
     bridge = json.loads((tmp_path / "run" / "summary.json").read_text())["mavlink"]
     rejected = bridge["rejected"]
     assert set(rejected) == {"bad_crc", "bad_magic"} and 0 < sum(rejected.values()) <= sent
-    assert bridge["commands"] == {} and sum(gcs.heartbeats.values()) > heartbeats_during  # still bridging
+    assert bridge["commands"] == {} and heartbeats_during > heartbeats_before  # still bridging while flooded
     print(f"\n[mavlink] flood: {sent} frames in 5 s, {sum(rejected.values())} read and rejected: {rejected}")
     final = _final(tmp_path / "run" / "final.npz")
     plain = _sim_final(tmp_path, None)
