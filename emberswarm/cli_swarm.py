@@ -258,7 +258,7 @@ def bench_distributed(args) -> dict:
     the median repeat with the recorder."""
     from statistics import median
 
-    from emberswarm.experiment_comms import paired_difference
+    from emberswarm.experiment_comms import paired_drop_pct
 
     layouts = [int(v) for v in str(args.layouts).split(",") if v.strip()]
     repeats = max(1, int(getattr(args, "repeats", 1) or 1))
@@ -278,16 +278,10 @@ def bench_distributed(args) -> dict:
         if args.record:
             pairs = [(a["ticks_per_s"], b["ticks_per_s"]) for a, b in zip(runs[False], runs[True], strict=True)
                      if "error" not in a and "error" not in b]
-            drops = [100.0 * (1.0 - b / a) for a, b in pairs if a > 0]
-            mean = paired_difference(drops, [0.0] * len(drops)) if len(drops) > 1 else None
+            without, with_ = [a for a, _ in pairs], [b for _, b in pairs]
             row["record_cost"] = {
-                "ticks_per_s_without": [a for a, _ in pairs], "ticks_per_s_with": [b for _, b in pairs],
-                "drop_pct": [round(v, 1) for v in drops],
-                "drop_pct_median": round(median(drops), 1) if drops else None,
-                "drop_pct_mean": None if mean is None else round(mean["mean"], 1),
-                "drop_pct_ci95": None if mean is None else [round(v, 1) for v in mean["ci95"]],
-                "drop_pct_of_medians": round(100.0 * (1.0 - median([b for _, b in pairs])
-                                                      / median([a for a, _ in pairs])), 1) if pairs else None}
+                "ticks_per_s_without": without, "ticks_per_s_with": with_, **paired_drop_pct(without, with_),
+                "drop_pct_of_medians": round(100.0 * (1.0 - median(with_) / median(without)), 1) if pairs else None}
         out["layouts"].append(row)
     return out
 

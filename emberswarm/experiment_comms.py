@@ -171,6 +171,19 @@ def paired_difference(a: list[float], b: list[float]) -> dict:
     return {"mean": float(d.mean()), "ci95": [float(d.mean()) - half, float(d.mean()) + half], "n": int(d.size)}
 
 
+def paired_drop_pct(without: list[float], with_: list[float]) -> dict:
+    """The paired drop of a rate, 100 (1 - with / without) per pair, as the benches report it: the drops,
+    their median and mean with a 95 % t interval (None below 2 pairs)."""
+    from statistics import median
+
+    drops = [100.0 * (1.0 - b / a) for a, b in zip(without, with_, strict=True) if a > 0]
+    mean = paired_difference(drops, [0.0] * len(drops)) if len(drops) > 1 else None
+    return {"drop_pct": [round(v, 1) for v in drops],
+            "drop_pct_median": round(median(drops), 1) if drops else None,
+            "drop_pct_mean": None if mean is None else round(mean["mean"], 1),
+            "drop_pct_ci95": None if mean is None else [round(v, 1) for v in mean["ci95"]]}
+
+
 def _burned(cell: dict) -> list[float]:
     return [e["burned_total"] for e in sorted(cell["episodes"], key=lambda e: e["seed"])]
 

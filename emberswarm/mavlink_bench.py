@@ -20,10 +20,9 @@ from pathlib import Path
 
 from protocol import constants as C
 from protocol.codec import Encoder, mavlink
-from protocol.gcs import GeoOrigin, GroundView
+from protocol.gcs import GroundView
 
 INTERVAL_DRONES = (50, 250)
-GEO = GeoOrigin(45.65, 25.60, 600.0, 30.0, 10.0, 8, 8)
 
 
 def _observation(drone: int, tick: int):
@@ -33,9 +32,13 @@ def _observation(drone: int, tick: int):
 
 
 def intervals(repeats: int = 20) -> list[dict]:
+    from emberswarm.config import Config
+    from emberswarm.mavlink_bridge import geo_from_config
+
+    geo = geo_from_config(Config().to_dict())  # the default [geo] origin
     rows = []
     for n in INTERVAL_DRONES:
-        view = GroundView(GEO)
+        view = GroundView(geo)
         for d in range(1, n + 1):
             view.on_observation(_observation(d, 1), 100)
         view.on_status({"tick": 1, "burning": 5, "burned": 9})
@@ -68,7 +71,7 @@ def _mission(args, mavlink_out: str | None, out: str, sync: str = "lockstep", hz
 
 
 def mission_cost(args) -> dict:
-    from emberswarm.experiment_comms import paired_difference
+    from emberswarm.experiment_comms import paired_drop_pct
     from protocol.session import free_port
 
     pairs = []
@@ -80,15 +83,9 @@ def mission_cost(args) -> dict:
                 row.append(_mission(args, out, tmp))
         if all("error" not in r for r in row):
             pairs.append(row)
-    drops = [100.0 * (1.0 - b["ticks_per_s"] / a["ticks_per_s"]) for a, b in pairs if a["ticks_per_s"] > 0]
-    mean = paired_difference(drops, [0.0] * len(drops)) if len(drops) > 1 else None
+    without, with_ = [a["ticks_per_s"] for a, _ in pairs], [b["ticks_per_s"] for _, b in pairs]
     return {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "rate_hz": args.rate,
-            "ticks_per_s_without": [a["ticks_per_s"] for a, _ in pairs],
-            "ticks_per_s_with": [b["ticks_per_s"] for _, b in pairs],
-            "drop_pct": [round(v, 1) for v in drops],
-            "drop_pct_median": round(statistics.median(drops), 1) if drops else None,
-            "drop_pct_mean": None if mean is None else round(mean["mean"], 1),
-            "drop_pct_ci95": None if mean is None else [round(v, 1) for v in mean["ci95"]],
+            "ticks_per_s_without": without, "ticks_per_s_with": with_, **paired_drop_pct(without, with_),
             "bridge_sent": [b["mavlink"].get("sent") for _, b in pairs]}
 
 
@@ -101,7 +98,7 @@ def round_trip(args, hz: float = 20.0, drones: int = 10, commands: int = 40) -> 
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190,
                                      dialect="common")
     seen: set[int] = set()
-    sent: dict[int, float] = {}  # command sequence (param7) -> send time
+    sent: dict[int, float] = {}  # drone id -> send time of its command awaiting an ACK
     times: list[float] = []
     stop = threading.Event()
 
