@@ -18,6 +18,9 @@ from emberswarm.cli_recording import view_max_px_arg
 
 SYNC_MODES = ("lockstep", "realtime")
 AGENT_ALGOS = ("heuristic", "levy", "rl", "hg")
+# `emberswarm mavlink` / `run --mavlink`: where a ground station listens by default, and the telemetry rate
+MAVLINK_OUT = "udpout:127.0.0.1:14550"
+MAVLINK_RATE_HZ = 2.0
 RECORDER_SCHEDS = ("idle", "normal")  # run --record-sched: SCHED_IDLE on top of the recorder's nice, or nice only
 
 
@@ -313,7 +316,8 @@ def _patch_bench(sub) -> None:
     bench.add_argument("--repeats", type=int, default=1,
                        help="bench distributed: missions per layout (and per with/without the recorder); "
                             "bench mavlink: mission pairs without/with the bridge")
-    bench.add_argument("--rate", type=_positive_float, default=2.0, help="bench mavlink: the bridge's telemetry rate")
+    bench.add_argument("--rate", type=_positive_float, default=MAVLINK_RATE_HZ,
+                       help="bench mavlink: the bridge's telemetry rate")
     known = {a.dest for a in bench._actions}
     for flag, kw in (("--config", {}), ("--grid", {"type": int, "default": 300}),
                      ("--drones", {"type": int, "default": 50}), ("--ticks", {"type": int, "default": 300})):
@@ -342,10 +346,10 @@ def add_swarm_commands(sub) -> None:
 
     p = sub.add_parser("mavlink", help="a mission's drones as MAVLink vehicles for ground stations (UDP/TCP)")
     _net_flags(p)
-    p.add_argument("--out", default="udpout:127.0.0.1:14550", metavar="URL",
+    p.add_argument("--out", default=MAVLINK_OUT, metavar="URL",
                    help="pymavlink connection string: udpout:HOST:PORT (default: where a GCS listens), "
                         "udpin:HOST:PORT, tcpin:HOST:PORT")
-    p.add_argument("--rate", type=_positive_float, default=2.0, help="telemetry intervals per second")
+    p.add_argument("--rate", type=_positive_float, default=MAVLINK_RATE_HZ, help="telemetry intervals per second")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--until-end", action="store_true", help="stop after the mission's last tick")
     p.set_defaults(func=cmd_mavlink)
@@ -396,10 +400,11 @@ def add_swarm_commands(sub) -> None:
     p.add_argument("--record-view-max-px", type=view_max_px_arg, metavar="N",
                    help="the recorder's widest image / Grid view (record --view-max-px; default 512, 0 = full size)")
     p.add_argument("--view", action="store_true", help="also serve the live Rerun web viewer on 127.0.0.1:9090")
-    p.add_argument("--mavlink", metavar="URL", nargs="?", const="udpout:127.0.0.1:14550",
+    p.add_argument("--mavlink", metavar="URL", nargs="?", const=MAVLINK_OUT,
                    help="also bridge the drones to MAVLink ground stations (`emberswarm mavlink --out URL`; "
-                        "default udpout:127.0.0.1:14550)")
-    p.add_argument("--mavlink-rate", type=_positive_float, default=2.0, help="telemetry intervals per second")
+                        f"default {MAVLINK_OUT})")
+    p.add_argument("--mavlink-rate", type=_positive_float, default=MAVLINK_RATE_HZ,
+                   help="telemetry intervals per second")
     p.add_argument("--policy", help="policy.safetensors for rl/hg")
     p.add_argument("--mission", default="run")
     _sync_flags(p)

@@ -14,6 +14,9 @@ import queue
 import threading
 import time
 
+# declared once, beside the CLI flags whose defaults they are
+from emberswarm.cli_swarm import MAVLINK_OUT as DEFAULT_OUT
+from emberswarm.cli_swarm import MAVLINK_RATE_HZ as DEFAULT_RATE_HZ
 from protocol import constants as C
 from protocol import keys
 from protocol.codec import Decoder, mavlink
@@ -22,8 +25,6 @@ from protocol.gcs import GeoOrigin, GroundView
 from protocol.payloads import decode_snapshot
 from protocol.session import undeclare_all
 
-DEFAULT_OUT = "udpout:127.0.0.1:14550"
-DEFAULT_RATE_HZ = 2.0
 CONFIG_RETRY_S = 1.0
 END_SNAPSHOT_WAIT_S = 1.0  # after the last tick, how long to wait for the world's last snapshot (final cells)
 END_FLAG = mavlink.EMBER_TICK_FLAGS_EPISODE_END
