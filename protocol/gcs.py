@@ -206,8 +206,7 @@ class GroundView:
 
     def ack(self, msg, result: int) -> bytes:
         """COMMAND_ACK of ``msg`` from the drone it was addressed to, back to the sender."""
-        return self.encoder(int(msg.target_system)).pack(M.MAVLink_command_ack_message(
-            int(msg.command), result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        return messages.command_ack_frame(self.encoder(int(msg.target_system)), msg, result)
 
     # ---------------------------------------------------------------------------------------- output
     def interval(self, time_boot_ms: int) -> list[bytes]:

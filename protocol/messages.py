@@ -61,6 +61,12 @@ def statustext_frame(enc: Encoder, text: str, severity: int = M.MAV_SEVERITY_INF
     return enc.pack(M.MAVLink_statustext_message(int(severity), raw, 0, 0))
 
 
+def command_ack_frame(enc: Encoder, command, result: int) -> bytes:
+    """COMMAND_ACK of a decoded COMMAND_LONG ``command``, from ``enc``'s system back to its sender."""
+    return enc.pack(M.MAVLink_command_ack_message(int(command.command), int(result), 0, 0, command.get_srcSystem(),
+                                                  command.get_srcComponent()))
+
+
 def deposit_frame(enc: Encoder, tick: int, field: int, cells: Sequence[tuple[int, int]],
                   amounts: Sequence[int]) -> bytes:
     """EMBER_DEPOSIT of up to 32 (x, y) cells; ``amounts`` in RHO_QUANTUM steps (uint16)."""

@@ -214,8 +214,7 @@ class WorldServer:
             why = apply_command(state, drone, name)
             enc = self.enc_vehicle.get(drone, self.enc_world)
             result = messages.M.MAV_RESULT_ACCEPTED if why is None else messages.M.MAV_RESULT_DENIED
-            self._put(events_pub, enc.pack(messages.M.MAVLink_command_ack_message(
-                int(msg.command), result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())))
+            self._put(events_pub, messages.command_ack_frame(enc, msg, result))
             if why is None:
                 self.commands.append({"tick": int(state.tick), "drone": drone, "command": name})
                 self.log(f"tick {state.tick}: drone {drone} {name} (from system {msg.get_srcSystem()})")
