@@ -3,6 +3,10 @@
 Conventions (docs/RECORDING.md): images are north-up (image row 0 = grid row N-1), one pixel per cell;
 the foxglove.Grid copy is row-major with row = y (north), column = x (east), cell size 1 m in frame
 ``world`` (cell units, not metres); drone points are at cell centres (x + 0.5, y + 0.5, 0) in ``world``.
+The images are in frame ``map_camera``: a virtual camera looking straight down at the grid, whose
+FrameTransform (parent ``world``) and CameraCalibration make every point at z = 0 land on the pixel of its
+cell.  Viewers that resolve frames (Rerun 0.41's MCAP loader, Foxglove) can then draw the drones, which
+are in ``world``, on the images, and the images and the drones form one frame tree rooted at ``world``.
 Grids wider than ``VIEW_MAX_PX`` cells are reduced by ``k`` = ceil(N / VIEW_MAX_PX) for the images and the
 Grid (one pixel / Grid cell per k x k block, cell size k): the views are what a screen shows, and at
 1000 x 1000 the full-size copies cost the recorder more than every drone message together.  The raw
@@ -12,6 +16,8 @@ snapshot channel keeps every cell.
 from __future__ import annotations
 
 import numpy as np
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.Grid_pb2 import Grid
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
@@ -25,6 +31,7 @@ from world.actions import MODE_NAMES
 from world.fire import CELL_NAMES
 
 FRAME = "world"
+CAMERA_FRAME = "map_camera"
 VIEW_MAX_PX = 512  # widest view image / Grid, in pixels (cells); 0 = always full size
 
 # colours of the fire states (index = state code) and of the drone modes (index = EMBER_MODE)
@@ -66,7 +73,7 @@ def heat_rgb(rho: np.ndarray, scale: float | None = None) -> np.ndarray:
 def _raw_image(rgb_or_mono: np.ndarray, ns: int, encoding: str) -> bytes:
     h, w = rgb_or_mono.shape[:2]
     channels = 1 if rgb_or_mono.ndim == 2 else rgb_or_mono.shape[2]
-    return RawImage(timestamp=timestamp(ns), frame_id=FRAME, width=w, height=h, encoding=encoding,
+    return RawImage(timestamp=timestamp(ns), frame_id=CAMERA_FRAME, width=w, height=h, encoding=encoding,
                     step=w * channels * rgb_or_mono.dtype.itemsize,
                     data=np.ascontiguousarray(rgb_or_mono).tobytes()).SerializeToString()
 
@@ -115,6 +122,28 @@ def snapshot_views(s: Snapshot, ns: int, max_px: int = VIEW_MAX_PX) -> tuple[dic
     k = reduction(s.grid, max_px)
     cells = reduced(s, k)
     return _images(cells, ns), _grid(cells, k, ns)
+
+
+def map_camera(n: int, k: int, ns: int) -> tuple[bytes, bytes]:
+    """foxglove.FrameTransform ``world`` -> ``map_camera`` and the camera's foxglove.CameraCalibration, for
+    the images of an ``n`` x ``n`` grid reduced ``k`` x k (``w`` = ceil(n / k) pixels per side).
+
+    The camera hangs ``n`` cells above the grid's centre, looking down (rotated 180 degrees about x: image
+    +x = east, +y = south, +z = down, the optical frame Foxglove and Rerun expect).  With focal length
+    n / k pixels a point (x, y, 0) projects to u = x / k, v = w - y / k: the north-up pixel of its cell,
+    the last block's padding included (see :func:`block_max`).
+    """
+    w = -(-n // k)
+    height = float(n)
+    tf = FrameTransform(timestamp=timestamp(ns), parent_frame_id=FRAME, child_frame_id=CAMERA_FRAME)
+    tf.translation.x = tf.translation.y = n / 2
+    tf.translation.z = height
+    tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = 1.0, 0.0, 0.0, 0.0
+    f, cx, cy = height / k, n / (2 * k), w - n / (2 * k)
+    cal = CameraCalibration(timestamp=timestamp(ns), frame_id=CAMERA_FRAME, width=w, height=w,
+                            K=[f, 0, cx, 0, f, cy, 0, 0, 1], R=[1, 0, 0, 0, 1, 0, 0, 0, 1],
+                            P=[f, 0, cx, 0, 0, f, cy, 0, 0, 0, 1, 0])
+    return tf.SerializeToString(), cal.SerializeToString()
 
 
 def snapshot_images(s: Snapshot, ns: int, max_px: int = VIEW_MAX_PX) -> dict[str, bytes]:

@@ -27,6 +27,8 @@ import time
 from collections import Counter, OrderedDict
 from pathlib import Path
 
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.Grid_pb2 import Grid
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
@@ -65,7 +67,12 @@ PAYLOAD_SCHEMA_ENCODING = "emberswarm-payload-spec"
 TOPIC_IMAGES = {"fire": "/world/fire", "rho_fire": "/world/rho_fire", "rho_cov": "/world/rho_cov",
                 "seen": "/world/seen"}
 TOPIC_GRID = "/world/grid"
+TOPIC_CAMERA = "/world/camera"  # CameraCalibration of the images' top-down camera (foxglove_views.map_camera)
+TOPIC_TF = "/tf"  # FrameTransform world -> that camera
 TOPIC_DRONES = "/drones"
+# the same cloud again under the fire image: Rerun's default 2D view of /world/fire holds only the entities
+# below it, and draws them through the camera onto the map
+TOPIC_MAP_DRONES = "/world/fire/drones"
 TOPIC_EVENTS = "/events"
 TOPIC_REJECTED = "/rejected"
 TOPIC_METRICS = "/metrics"
@@ -269,6 +276,7 @@ class McapRecorder:
         elif isinstance(u, SnapshotUpdate):
             s = u.snapshot
             images, grid = fv.snapshot_views(s, pub_ns, self.view_max_px)
+            self._camera(s.grid, recv_ns, pub_ns)  # again with every snapshot, for viewers that seek
             for name, data in images.items():
                 self._write(self._view_channel(TOPIC_IMAGES[name], RawImage), TOPIC_IMAGES[name], data, recv_ns,
                             pub_ns)
@@ -287,6 +295,14 @@ class McapRecorder:
                         recv_ns, pub_ns)
         elif isinstance(u, ConfigUpdate):
             self.add_config(u.text)
+            grid = u.config.get("config", {}).get("world", {}).get("grid")
+            if isinstance(grid, int) and grid > 0:
+                self._camera(grid, recv_ns, pub_ns)  # before the first drone cloud: its frame resolves at once
+
+    def _camera(self, grid: int, recv_ns: int, pub_ns: int) -> None:
+        tf, cal = fv.map_camera(grid, fv.reduction(grid, self.view_max_px), pub_ns)
+        self._write(self._view_channel(TOPIC_TF, FrameTransform), TOPIC_TF, tf, recv_ns, pub_ns)
+        self._write(self._view_channel(TOPIC_CAMERA, CameraCalibration), TOPIC_CAMERA, cal, recv_ns, pub_ns)
 
     def _emit_cloud(self, recv_ns: int) -> None:
         if not self._drones:
@@ -296,6 +312,7 @@ class McapRecorder:
         data = fv.drones_cloud([d.id for d in ds], [d.x for d in ds], [d.y for d in ds], [d.mode for d in ds],
                                [d.payload for d in ds], pub)
         self._write(self._view_channel(TOPIC_DRONES, PointCloud), TOPIC_DRONES, data, recv_ns, pub)
+        self._write(self._view_channel(TOPIC_MAP_DRONES, PointCloud), TOPIC_MAP_DRONES, data, recv_ns, pub)
 
     def add_config(self, text: str) -> None:
         """A metadata record ``config`` (``{"json": text}``) for each distinct resolved config seen."""

@@ -103,7 +103,9 @@ def test_channels_hold_every_message_and_decode_standalone(tmp_path):
     for k in published:
         assert [d for kk, d in raw if kk == k] == [d for kk, d in frames if kk == k]
     assert decoded["/world/fire"] == decoded["/world/grid"] == published[f"ember/{MISSION}/world/snapshot"]
-    assert decoded["/drones"] == 8
+    assert decoded["/drones"] == decoded["/world/fire/drones"] == 8
+    # the image camera's frames with every snapshot (the synthetic mission sends no world config)
+    assert decoded["/tf"] == decoded["/world/camera"] == decoded["/world/fire"]
     assert decoded["/metrics"] == published[f"ember/{MISSION}/world/status"]
     assert decoded["/events"] == published[f"ember/{MISSION}/world/events"]
     m = meta["emberswarm"]

@@ -19,9 +19,11 @@ def test_run_records_every_tick_of_every_drone(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     counts = Counter()
     fire_widths = set()
+    first: dict[str, int] = {}
     with (tmp_path / "mission.mcap").open("rb") as f:
         for _, channel, message in make_reader(f).iter_messages():
             counts[channel.topic] += 1
+            first.setdefault(channel.topic, message.log_time)
             if channel.topic == "/world/fire":
                 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
@@ -31,6 +33,8 @@ def test_run_records_every_tick_of_every_drone(tmp_path):
     assert len(downs) == drones
     assert set(downs.values()) == {ticks}  # one observation per drone and tick, none missing
     assert counts["/drones"] == ticks
+    # the image camera's frames come with the world's config, before the first drone cloud needs them
+    assert first["/tf"] <= first["/drones"] and first["/world/camera"] <= first["/drones"]
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["episodes"][0]["ticks"] == ticks
 
