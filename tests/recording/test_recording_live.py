@@ -174,17 +174,53 @@ def test_the_web_viewer_server_dies_with_a_sigkilled_viewer(tmp_path, reaper, su
 @pytest.mark.slow
 def test_run_view_prints_the_url_that_opens_the_stream_and_the_view_starts_with_the_first_tick(tmp_path):
     """`run --view` waits for its viewer before the drones join (the view holds every tick, the first one
-    too) and prints the page that opens the live stream, not Rerun's welcome screen."""
+    too) and prints the page that opens the live stream, not Rerun's welcome screen. What that page loads
+    is read back over the viewer's gRPC: Rerun's own `rerun --save` connects to the printed stream URL and
+    writes what it receives, which holds the mission's entities."""
+    from urllib.parse import parse_qs, urlparse
+
+    from rerun.chunk import RrdReader
+
     from emberswarm.recording import web_url
 
-    ticks = 40
-    r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "run", "--algo", "heuristic", "--drones", "2",
-                        "--ticks", str(ticks), "--grid", "40", "--sync", "realtime", "--hz", "20", "--view",
-                        "--no-record", "--out", str(tmp_path), "--quiet", "--timeout", "180"],
-                       capture_output=True, text=True, timeout=240, cwd=ROOT)
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert f"Rerun web viewer on {web_url()}" in r.stderr
-    assert "?url=rerun%2Bhttp://127.0.0.1:9876/proxy" in web_url()
+    ticks = 60
+    run = subprocess.Popen([sys.executable, "-m", "emberswarm.cli", "run", "--algo", "heuristic", "--drones", "2",
+                            "--ticks", str(ticks), "--grid", "40", "--sync", "realtime", "--hz", "20", "--view",
+                            "--no-record", "--out", str(tmp_path), "--quiet", "--timeout", "180"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, process_group=0)
+    saver = None
+    try:
+        printed = None
+        deadline = time.monotonic() + 120
+        while printed is None and time.monotonic() < deadline:
+            line = run.stderr.readline()
+            if not line:
+                break
+            if "Rerun web viewer on " in line:
+                printed = line.split("Rerun web viewer on ", 1)[1].strip()
+        assert printed == web_url(), printed
+        stream = parse_qs(urlparse(printed).query)["url"][0]
+        assert stream == "rerun+http://127.0.0.1:9876/proxy"
+        saved = tmp_path / "page.rrd"
+        saver = subprocess.run([str(Path(sys.executable).with_name("rerun")), "--bind", "127.0.0.1", "--port",
+                                str(free_port()), "--save", str(saved), stream],
+                               capture_output=True, text=True, timeout=120)
+        assert saver.returncode == 0, saver.stderr[-2000:]
+        _, err = run.communicate(timeout=120)
+        assert run.returncode == 0, err[-3000:]
+    finally:
+        if run.poll() is None:
+            os.killpg(run.pid, signal.SIGKILL)
+            run.wait(10)
+    drone_ticks: set[int] = set()
+    entities: set[str] = set()
+    for ch in RrdReader(saved).stream().to_chunks():
+        entities.add(ch.entity_path)
+        rb = ch.to_record_batch()
+        if ch.entity_path == "/world/drones" and "tick" in rb.schema.names:
+            drone_ticks.update(t for t in rb.column("tick").to_pylist() if t is not None)
+    assert {"/world/fire", "/world/rho_fire", "/world/rho_cov", "/world/drones", "/metrics/burned"} <= entities
+    assert drone_ticks == set(range(ticks)), sorted(set(range(ticks)) - drone_ticks)[:10]
     log = (tmp_path / "logs" / "viewer.log").read_text()
     stats = json.loads([ln for ln in log.splitlines() if ln.startswith("{")][-1])
     assert stats["last_tick"] == ticks and stats["ticks"] >= ticks, stats
