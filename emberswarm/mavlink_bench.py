@@ -4,7 +4,8 @@
    one telemetry interval, and its CPU; at ``rate`` Hz that is the bridge's share of one core.
 2. ``mission_cost``: lockstep missions of `emberswarm run` without and with ``--mavlink`` (nobody
    listening: the bridge encodes and sends all the same), in pairs, in the same run: the paired drop of
-   ticks/s, as `bench distributed --record` does for the recorder.
+   ticks/s, as `bench distributed --record` does for the recorder.  The order inside a pair alternates
+   (off-on, on-off, ...), so a machine that slows down or speeds up during the run does not bias the drop.
 3. ``round_trip``: a realtime mission at ``hz`` ticks/s with the bridge; a pymavlink ground station sends
    RTL and DO_SET_MODE commands and times each COMMAND_ACK: median and p99, in ms and in ticks.
 """
@@ -75,16 +76,17 @@ def mission_cost(args) -> dict:
     from protocol.session import free_port
 
     pairs = []
-    for _ in range(max(1, args.repeats)):
-        row = []
-        for bridge in (False, True):
+    for i in range(max(1, args.repeats)):
+        row = {}
+        for bridge in ((False, True) if i % 2 == 0 else (True, False)):
             with tempfile.TemporaryDirectory(prefix="ember-bench-mav-") as tmp:
                 out = f"udpout:127.0.0.1:{free_port()}" if bridge else None
-                row.append(_mission(args, out, tmp))
-        if all("error" not in r for r in row):
-            pairs.append(row)
+                row[bridge] = _mission(args, out, tmp)
+        if all("error" not in r for r in row.values()):
+            pairs.append((row[False], row[True]))
     without, with_ = [a["ticks_per_s"] for a, _ in pairs], [b["ticks_per_s"] for _, b in pairs]
     return {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "rate_hz": args.rate,
+            "order": "alternating, pair 0 without first",
             "ticks_per_s_without": without, "ticks_per_s_with": with_, **paired_drop_pct(without, with_),
             "bridge_sent": [b["mavlink"].get("sent") for _, b in pairs]}
 

@@ -14,6 +14,8 @@ import queue
 import threading
 import time
 
+import zenoh
+
 # declared once, beside the CLI flags whose defaults they are
 from emberswarm.cli_swarm import MAVLINK_OUT as DEFAULT_OUT
 from emberswarm.cli_swarm import MAVLINK_RATE_HZ as DEFAULT_RATE_HZ
@@ -26,6 +28,10 @@ from protocol.payloads import decode_snapshot
 from protocol.session import undeclare_all
 
 CONFIG_RETRY_S = 1.0
+# Observation frames wait in Zenoh's own ring buffer (no Python callback per frame) until the next interval
+# takes the newest per drone.  It keeps the newest OBS_RING frames of all drones together: three ticks of the
+# largest swarm, so every live drone's newest frame is still there however fast the mission ticks.
+OBS_RING = 3 * C.DRONE_ID_MAX
 END_SNAPSHOT_WAIT_S = 1.0  # after the last tick, how long to wait for the world's last snapshot (final cells)
 END_FLAG = mavlink.EMBER_TICK_FLAGS_EPISODE_END
 
@@ -58,18 +64,18 @@ class Bridge:
         self.intervals = 0
         self.received = 0
         self._subs: list = []
-        # The newest observation frame of each drone: a ground station sees one per interval, so the others
-        # are never decoded (at 50 drones and 130 ticks/s that is 6500 frames/s the bridge does not unpack).
-        self._latest: dict[str, bytes] = {}
+        # A ground station sees one observation per drone and interval, so only the newest is decoded (at 50
+        # drones and 130 ticks/s the others are 6500 frames/s); the ring holds them without calling Python.
+        self._observations = None
 
     # ------------------------------------------------------------------------------------------ zenoh
     def start(self) -> Bridge:
         m = self.mission
         put = self.q.put
         self.command_pub = self.session.declare_publisher(keys.world_command(m))
-        latest = self._latest
-        self._subs.append(self.session.declare_subscriber(
-            keys.drones_down(m), lambda s: latest.__setitem__(str(s.key_expr), s.payload.to_bytes())))
+        self._observations = self.session.declare_subscriber(keys.drones_down(m),
+                                                             zenoh.handlers.RingChannel(OBS_RING))
+        self._subs.append(self._observations)
         for key in (keys.world_tick(m), keys.world_status(m), keys.world_events(m), keys.world_snapshot(m)):
             self._subs.append(self.session.declare_subscriber(key, lambda s: put((str(s.key_expr),
                                                                                   s.payload.to_bytes()))))
@@ -127,9 +133,12 @@ class Bridge:
                 self.ended, self.end_tick = True, int(msg.tick)
 
     def _observe(self) -> None:
-        """Decode the newest observation of each drone (since the last call) into the view."""
-        for key in list(self._latest):
-            msg = self.decoder.try_decode(self._latest.pop(key))
+        """Decode the newest frame of each drone since the last call (the ring's newest per key) into the view."""
+        newest = {}
+        while (sample := self._observations.try_recv()) is not None:
+            newest[str(sample.key_expr)] = sample.payload
+        for payload in newest.values():
+            msg = self.decoder.try_decode(payload.to_bytes())
             if msg is not None and msg.get_msgId() == C.MSG_OBSERVATION:
                 self.view.on_observation(msg, self.time_ms)
 

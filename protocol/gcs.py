@@ -9,7 +9,8 @@ Conventions (docs/MAVLINK.md):
 * per interval and drone: HEARTBEAT (custom_mode = EMBER_MODE: 0 search, 1 suppress, 2 return, 3 lost),
   GLOBAL_POSITION_INT, LOCAL_POSITION_NED (origin: the base cell), SYS_STATUS and BATTERY_STATUS;
   per interval the world's HEARTBEAT and a STATUSTEXT with the tick, burning and burned counts;
-* STATUSTEXT on a drone's events: fire detected, payload empty, returning, lost.
+* STATUSTEXT on a drone's events: fire detected, payload empty, returning, lost, rejoined (a restarted
+  agent's drone flies again: it reappears with its next observation).
 """
 
 from __future__ import annotations
@@ -136,11 +137,14 @@ class GroundView:
             if new.tick < old.tick:
                 self.count("stale_observation")
                 return
-            dt = (new.time_ms - old.time_ms) / 1000.0
-            if dt > 0:
-                new.vx_east = (new.x - old.x) * self.geo.cell_size_m / dt
-                new.vy_north = (new.y - old.y) * self.geo.cell_size_m / dt
-            self._events(old, new)
+            if old.lost:  # a restarted agent: the drone flies again, from the base (no velocity from the jump)
+                self._say(vid, M.MAV_SEVERITY_NOTICE, f"rejoined at ({new.x},{new.y})")
+            else:
+                dt = (new.time_ms - old.time_ms) / 1000.0
+                if dt > 0:
+                    new.vx_east = (new.x - old.x) * self.geo.cell_size_m / dt
+                    new.vy_north = (new.y - old.y) * self.geo.cell_size_m / dt
+                self._events(old, new)
         self.vehicles[vid] = new
 
     def _events(self, old: Vehicle, new: Vehicle) -> None:

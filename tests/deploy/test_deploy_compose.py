@@ -15,6 +15,7 @@ import os
 import re
 import shutil
 import subprocess
+import threading
 import time
 import urllib.request
 import uuid
@@ -246,18 +247,60 @@ def test_trainer_image_adds_torch_on_the_everyday_images_dependency_layers(image
     assert has_torch.stdout.strip()
 
 
+class _GroundStation(threading.Thread):
+    """pymavlink's mavutil on the `mavlink` service's published tcp 5760, from the moment it is published:
+    the (system, component) pairs that sent a HEARTBEAT."""
+
+    def __init__(self, project: Project, deadline_s: float) -> None:
+        super().__init__(daemon=True)
+        self.project, self.deadline = project, time.monotonic() + deadline_s
+        self.seen: set[tuple[int, int]] = set()
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        from pymavlink import mavutil
+
+        conn = None
+        while not self.stop.is_set() and time.monotonic() < self.deadline:
+            if conn is None:
+                r = self.project.dc("--profile", "gcs", "port", "mavlink", "5760", check=False, timeout=30)
+                try:
+                    port = int(r.stdout.strip().rsplit(":", 1)[1])
+                    conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255,
+                                                      source_component=190, dialect="common", autoreconnect=True)
+                except (ValueError, IndexError, OSError):
+                    time.sleep(1.0)
+                    continue
+            m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+            if m is not None:
+                self.seen.add((m.get_srcSystem(), m.get_srcComponent()))
+        if conn is not None:
+            conn.close()
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(3600)
-def test_compose_mission_writes_summary_and_mcap(image, engine, tmp_path):
-    p = Project(engine, tmp_path, MISSION="ci", DRONES="10", AGENTS="5", DRONES_PER_AGENT="2", TICKS="200")
+def test_compose_mission_writes_summary_and_mcap_and_shows_every_drone_to_a_ground_station(image, engine, tmp_path):
+    """One stack for two checks (issue 13: deploy tests share a stack where they can). The newcomer's
+    command, `up --abort-on-container-exit --exit-code-from world`, with --profile gcs: the mission ends
+    with exit 0 and leaves summary.json and mission.mcap; meanwhile the `mavlink` service, published on
+    loopback, shows a ground station (pymavlink's mavutil) a HEARTBEAT of every drone (component 1) and
+    of the world (system 251)."""
+    drones = 10
+    p = Project(engine, tmp_path, MISSION="ci", DRONES=str(drones), AGENTS="5", DRONES_PER_AGENT="2", TICKS="400",
+                SYNC="realtime", HZ="20", MAVLINK_PUBLISH="127.0.0.1:")
+    gcs = _GroundStation(p, deadline_s=300)
     try:
         t0 = time.time()
-        r = p.dc("up", "--abort-on-container-exit", "--exit-code-from", "world",
-                 "router", "world", "agent", "recorder", timeout=600, check=False)
+        gcs.start()
+        r = p.dc("--profile", "gcs", "up", "--abort-on-container-exit", "--exit-code-from", "world",
+                 "router", "world", "agent", "recorder", "mavlink", timeout=600, check=False)
         took = time.time() - t0
+        gcs.stop.set()
+        gcs.join(10)
         assert r.returncode == 0, f"world exit {r.returncode}\n{r.stdout[-5000:]}\n{r.stderr[-3000:]}"
         world_log = p.logs(p.container("world"), timestamps=True)
-        start = [ln for ln in world_log.splitlines() if "starting with 10 of 10 drones" in ln]
+        start = [ln for ln in world_log.splitlines() if f"starting with {drones} of {drones} drones" in ln]
         assert start, world_log[-3000:]
         stamp = start[0].split()[0]  # RFC 3339 with nanoseconds
         first_tick = calendar.timegm(time.strptime(stamp[:19], "%Y-%m-%dT%H:%M:%S")) + float("0." + stamp[20:29])
@@ -265,14 +308,17 @@ def test_compose_mission_writes_summary_and_mcap(image, engine, tmp_path):
 
         out = p.runs / "ci"
         summary = json.loads((out / "summary.json").read_text())
-        assert summary["episodes"][0]["ticks"] == 200
-        assert summary["distributed"]["drones_configured"] == 10
+        assert summary["episodes"][0]["ticks"] == 400
+        assert summary["distributed"]["drones_configured"] == drones
         assert summary["distributed"]["lost_drones"] == 0
         assert (out / "final.npz").is_file()
         frames = _mcap_drone_frames(out / "mission.mcap", "ci")
-        assert sorted(frames) == list(range(1, 11)), frames
-        assert all(n >= 190 for n in frames.values()), frames
+        assert sorted(frames) == list(range(1, drones + 1)), frames
+        assert all(n >= 390 for n in frames.values()), frames
+        want = {(d, 1) for d in range(1, drones + 1)} | {(251, 1)}
+        assert want <= gcs.seen, (gcs.seen, p.logs(p.container("mavlink"))[-3000:])
     finally:
+        gcs.stop.set()
         p.down()
     assert p.leftovers() == ([], [])
 
@@ -375,41 +421,6 @@ def test_agents_yaml_joins_a_router_published_by_another_project(image, engine, 
              env=b.env, check=False, timeout=180)
         a.down()
     assert a.leftovers() == ([], []) and b.leftovers() == ([], [])
-
-
-@pytest.mark.slow
-@pytest.mark.timeout(3600)
-def test_compose_gcs_profile_shows_every_drone_to_a_ground_station(image, engine, tmp_path):
-    """--profile gcs: the mavlink service listens on tcp 5760, published on loopback; pymavlink's mavutil,
-    connected there, sees a HEARTBEAT of every drone (component 1) and of the world (system 251)."""
-    from pymavlink import mavutil
-
-    p = Project(engine, tmp_path, MISSION="gcs", DRONES="4", AGENTS="2", DRONES_PER_AGENT="2", TICKS="600",
-                SYNC="realtime", HZ="10", MAVLINK_PUBLISH="127.0.0.1:")
-    seen: set[tuple[int, int]] = set()
-    try:
-        p.dc("--profile", "gcs", "up", "-d", "router", "world", "agent", "recorder", "mavlink", timeout=300)
-        port = int(p.dc("--profile", "gcs", "port", "mavlink", "5760").stdout.strip().rsplit(":", 1)[1])
-        want = {(d, 1) for d in range(1, 5)} | {(251, 1)}
-        deadline = time.monotonic() + 120
-        conn = None
-        while time.monotonic() < deadline and not want <= seen:
-            if conn is None:
-                try:
-                    conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255,
-                                                      source_component=190, dialect="common", autoreconnect=True)
-                except OSError:
-                    time.sleep(1.0)
-                    continue
-            m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
-            if m is not None:
-                seen.add((m.get_srcSystem(), m.get_srcComponent()))
-        if conn is not None:
-            conn.close()
-        assert want <= seen, (seen, p.logs(p.container("mavlink"))[-3000:])
-    finally:
-        p.down()
-    assert p.leftovers() == ([], [])
 
 
 SMALL_TRAIN = (Path(__file__).resolve().parents[1] / "small_train.toml").read_text()

@@ -80,6 +80,15 @@ def test_events_become_status_texts_once_and_a_lost_drone_goes_quiet():
     assert not [m for m in msgs if m.get_srcSystem() == 4 and m.get_type() != "STATUSTEXT"]
     assert [m.text for m in msgs if m.get_srcSystem() == 4] == ["lost: the world dropped this drone"]
     assert view.interval(500) and not [m for m in _decode_all(view.interval(600)) if m.get_srcSystem() == 4]
+    # its agent restarted: the drone flies again from the base, says so once, and has no velocity from the jump
+    view.on_observation(_obs(4, 9, 0, 0, payload=10), 900)
+    msgs = _decode_all(view.interval(900))
+    assert [m.text for m in msgs if m.get_srcSystem() == 4 and m.get_type() == "STATUSTEXT"] == ["rejoined at (0,0)"]
+    assert [m.get_type() for m in msgs if m.get_srcSystem() == 4].count("HEARTBEAT") == 1
+    (ned,) = [m for m in msgs if m.get_srcSystem() == 4 and m.get_type() == "LOCAL_POSITION_NED"]
+    assert ned.vx == ned.vy == 0.0
+    assert not [m for m in _decode_all(view.interval(1000)) if m.get_type() == "STATUSTEXT" and
+                m.get_srcSystem() == 4]
 
 
 def _command(target: int, command: int, param2: float = 0.0, comp: int = 1):

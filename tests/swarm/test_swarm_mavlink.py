@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -144,6 +145,38 @@ def test_a_ground_station_sees_every_drone_flies_an_rtl_and_bad_input_changes_no
     assert all(np.array_equal(final[k], again[k]) for k in final), "run != sim --commands"
     plain = _sim_final(tmp_path / "plain", None)
     assert not all(np.array_equal(final[k], plain[k]) for k in final)
+
+
+@pytest.mark.slow
+def test_a_restarted_agents_drone_reappears_in_the_ground_station(tmp_path, gcs, reaper):
+    """`run --restart-agents --mavlink`: SIGKILL one drone's agent process; the ground station hears that
+    drone say it was lost and go quiet, then say it rejoined and send heartbeats again."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "emberswarm.cli", "run", "--algo", "heuristic", "--drones", str(DRONES), "--ticks",
+           "400", "--grid", str(GRID), "--seed", str(SEED), "--sync", "realtime", "--hz", "20",
+           "--drones-per-process", "1", "--restart-agents", "--no-record", "--out", str(out), "--quiet",
+           "--timeout", "240", "--mavlink", f"udpout:127.0.0.1:{gcs.conn.port.getsockname()[1]}",
+           "--mavlink-rate", "5"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, process_group=0)
+    reaper.add(p.pid)
+    gcs.wait(lambda g: set(range(1, DRONES + 1)) | {251} <= set(g.heartbeats), 90, "every drone and the world")
+    pids = json.loads((out / "logs" / "pids.json").read_text())
+    os.kill(pids["agent-001"], signal.SIGKILL)
+
+    def said(g, text: str) -> list[int]:
+        return [s for s, t in g.texts if 1 <= s <= DRONES and t.startswith(text)]
+
+    gcs.wait(lambda g: said(g, "lost"), 60, "a drone's 'lost' text")
+    with gcs.lock:
+        (victim,) = said(gcs, "lost")
+        beats_when_lost = gcs.heartbeats[victim]
+    gcs.wait(lambda g: said(g, "rejoined"), 90, f"drone {victim} rejoin")
+    gcs.wait(lambda g: g.heartbeats[victim] >= beats_when_lost + 3, 30, f"drone {victim}'s heartbeats again")
+    _, err = p.communicate(timeout=240)
+    assert p.returncode == 0, err[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["rejoins"] == 1 and summary["lost_drones"] == [victim]
+    assert summary["mavlink"]["vehicles"] == DRONES
 
 
 @pytest.mark.slow
