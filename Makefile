@@ -19,10 +19,12 @@ run: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/lint-imports
 
-# The whole suite (slow tests included), after the linter.
+# The whole suite (slow tests included), after the linter and the layer contracts (pyproject.toml).
 test: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/lint-imports
 	$(BIN)/python -m pytest -q --durations=15
 
 test-fast: $(STAMP)

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-from emberswarm.config import Config
+from core.config import ALGOS, Config
 
 from .heuristic import HeuristicPolicy
 from .levy import LevyPolicy
 from .policy import NoDrones, Policy
-
-ALGOS = ("none", "heuristic", "levy", "rl", "hg")
 
 
 def make_policy(algo: str, cfg: Config, policy_path: str | None = None) -> Policy:

@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from emberswarm.config import Config
+from core.config import Config
+from core.observation import WINDOW, Observations
 from protocol.link import LinkStats, direction_params, draw, frame_bytes
 from world.maps import OwnMaps, gossip_horizon
-from world.observation import WINDOW, Observations
 from world.reports import Reports
 
 _BITS = np.uint64(1) << np.arange(WINDOW * WINDOW, dtype=np.uint64)

@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from emberswarm.config import Config
-from world.actions import MOVE_DX, MOVE_DY, N_MOVES, Actions
-from world.counter_rng import drone_uniforms
-from world.observation import RHO_QUANTUM, WINDOW, Observations
+from core.actions import MOVE_DX, MOVE_DY, N_MOVES, Actions
+from core.config import Config
+from core.counter_rng import drone_uniforms
+from core.observation import RHO_QUANTUM, WINDOW, Observations
 
 from .policy import STREAM_HEURISTIC, drop_decision
 

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from emberswarm.config import Config
-from world.actions import Actions
-from world.counter_rng import drone_uniforms
-from world.observation import Observations, features, observation_kind
+from core.actions import Actions
+from core.config import Config
+from core.counter_rng import drone_uniforms
+from core.observation import Observations, features, observation_kind
 
 from .heuristic import HeuristicPolicy
 from .policy import STREAM_FUSION, drop_decision

@@ -15,10 +15,10 @@ import math
 
 import numpy as np
 
-from emberswarm.config import Config
-from world.actions import MOVE_DX, MOVE_DY, Actions
-from world.counter_rng import drone_uniforms
-from world.observation import RHO_QUANTUM, WINDOW, Observations
+from core.actions import MOVE_DX, MOVE_DY, Actions
+from core.config import Config
+from core.counter_rng import drone_uniforms
+from core.observation import RHO_QUANTUM, WINDOW, Observations
 
 from .policy import STREAM_LEVY, drop_decision
 

@@ -1,6 +1,6 @@
 """The policy interface: observations of M drones in, their actions out.
 
-A policy sees only what a drone sees (world.observation.Observations) and draws its random numbers
+A policy sees only what a drone sees (core.observation.Observations) and draws its random numbers
 from the drone's own counter-based stream keyed by (episode seed, drone id, tick), so one drone in
 its own process acts exactly as it does inside the vectorised in-process simulator.
 """
@@ -11,8 +11,8 @@ from typing import Protocol
 
 import numpy as np
 
-from world.actions import Actions
-from world.observation import Observations
+from core.actions import Actions
+from core.observation import Observations
 from world.windows import inner
 
 # Slots of the per-drone random stream, one per user, so that policies never share draws.

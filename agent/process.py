@@ -30,7 +30,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
-from emberswarm.config import from_dict
+from core.actions import MODE_RETURN
+from core.config import from_dict
+from core.observation import Observations, features
 from protocol import constants as C
 from protocol import keys, messages, payloads
 from protocol.codec import Decoder, Encoder
@@ -38,8 +40,6 @@ from protocol.errors import ProtocolError
 from protocol.observation_codec import decode_observation, encode_action
 from protocol.session import open_session
 from protocol.signing import SigningKey
-from world.actions import MODE_RETURN
-from world.observation import Observations, features
 
 from .gossip import Batch, GossipPeer, Report
 

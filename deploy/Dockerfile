@@ -83,6 +83,7 @@ RUN set -eu; \
 # ... then the application (small layers: a code change rebuilds only these). The MAVLink dialect module
 # is generated here, because site-packages is read-only for the non-root user at run time.
 COPY pyproject.toml README.md /src/
+COPY core /src/core
 COPY emberswarm /src/emberswarm
 COPY world /src/world
 COPY agent /src/agent
@@ -96,8 +97,8 @@ RUN set -eu; \
     cd / && /opt/emberswarm/bin/python -m protocol.dialect >/dev/null; \
     /opt/emberswarm/bin/python -c "import protocol.codec, world.server, agent.process, emberswarm.cli"; \
     SP=/opt/emberswarm/lib/python3.11/site-packages; \
-    /opt/emberswarm/bin/python -m compileall -q $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol >/dev/null; \
-    chmod -R a+rX $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol   # mkstemp wrote the dialect 0600
+    /opt/emberswarm/bin/python -m compileall -q $SP/core $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol >/dev/null; \
+    chmod -R a+rX $SP/core $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol   # mkstemp wrote the dialect 0600
 COPY scenarios /scenarios
 COPY deploy/healthcheck.sh /usr/local/bin/emberswarm-health
 ENV PATH=/opt/emberswarm/bin:$PATH \

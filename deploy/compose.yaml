@@ -93,7 +93,7 @@ services:
     <<: *emberswarm
     # Records until stopped (SIGTERM finishes the file); add --stop-at-end through RECORD_FLAGS to stop
     # after the mission's last tick instead.
-    command: ["record", "--zenoh-mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
+    command: ["record", "--mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
               "--out", "/runs/${MISSION:-main}/mission.mcap"]
     volumes: ["${RUNS_DIR:-../runs}:/runs"]
     restart: on-failure
@@ -108,7 +108,7 @@ services:
 
   viewer:
     <<: *emberswarm
-    command: ["view", "--zenoh-mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
+    command: ["view", "--mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
               "--web", "--bind", "0.0.0.0", "--port", "9090", "--grpc-port", "9876"]
     # the browser loads the viewer from 9090 and streams from the gRPC proxy on 9876
     ports: ["${VIEWER_PUBLISH:-127.0.0.1:9090}:9090", "${VIEWER_GRPC_PUBLISH:-127.0.0.1:9876}:9876"]

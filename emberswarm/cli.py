@@ -10,10 +10,10 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from . import config as config_mod
-from .config import ConfigError
+from core import config as config_mod
+from core.config import ALGOS, ConfigError
 
-SIM_ALGOS = ("none", "heuristic", "levy", "rl", "hg")
+SIM_ALGOS = ALGOS  # `sim --algo`: every policy, and none
 
 
 def _load_config(args: argparse.Namespace) -> config_mod.Config:
@@ -164,7 +164,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "world":
-        from world.bench import run_bench
+        from emberswarm.bench_world import run_bench
 
         cfg = config_mod.load(args.config, {"world": {"grid": args.grid, "ticks": args.ticks},
                                             "drones": {"count": args.drones}})

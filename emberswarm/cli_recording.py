@@ -16,7 +16,8 @@ def _connection(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", action="append", default=[], metavar="E",
                    help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     p.add_argument("--listen", action="append", default=[], metavar="E", help="Zenoh endpoint to listen on")
-    p.add_argument("--zenoh-mode", default="peer", choices=("peer", "client"), help="Zenoh session mode")
+    p.add_argument("--mode", "--zenoh-mode", dest="zenoh_mode", default="peer", choices=("peer", "client"),
+                   help="Zenoh session mode, as the swarm commands' --mode (--zenoh-mode: the old spelling)")
 
 
 def view_max_px_arg(text: str) -> int:

@@ -14,10 +14,11 @@ import sys
 import threading
 import time
 
+from core.config import POLICIES
 from emberswarm.cli_recording import view_max_px_arg
 
 SYNC_MODES = ("lockstep", "realtime")
-AGENT_ALGOS = ("heuristic", "levy", "rl", "hg")
+AGENT_ALGOS = POLICIES  # what a drone process can fly
 # `emberswarm mavlink` / `run --mavlink`: where a ground station listens by default, and the telemetry rate
 MAVLINK_OUT = "udpout:127.0.0.1:14550"
 MAVLINK_RATE_HZ = 2.0
@@ -166,7 +167,7 @@ def cmd_agent(args) -> int:
 
 
 def cmd_trainer(args) -> int:
-    from emberswarm import config as config_mod
+    from core import config as config_mod
     from trainer.server import TrainerServer
 
     if args.threads:

@@ -19,10 +19,10 @@ from tqdm import tqdm
 
 from agent.factory import make_policy
 from agent.learned import hg_policy, load_qnet
-from world.counter_rng import episode_seed
+from core.config import POLICIES, Config
+from core.counter_rng import episode_seed
 from world.metrics import summarise
 
-from .config import Config
 from .experiment_sensing import FIG7, coverage_at
 from .simulate import config_for_algo, run_episode
 
@@ -85,14 +85,14 @@ def success_curve(arms: dict, grid: int, points: int = 61) -> dict:
     limits = np.linspace(0, 0.10 * grid * grid, points).round().astype(int)
     return {"limits": limits.tolist(),
             **{arm: [float(np.mean(np.array(a["burned_total"]) < lim)) for lim in limits]
-               for arm, a in arms.items() if arm in ("heuristic", "levy", "rl", "hg")}}
+               for arm, a in arms.items() if arm in POLICIES}}
 
 
 def plan(cfg: Config, episodes: int) -> list[Job]:
     """Every arm of the protocol; lambda 0 / 1 and 50 drones reuse the main arms they equal."""
     n = cfg.drones.count
     jobs = [Job(a, a, n, cfg.train.fusion_lambda if a == "hg" else None, k)
-            for a in ("heuristic", "levy", "rl", "hg") for k in range(episodes)]
+            for a in POLICIES for k in range(episodes)]
     jobs += [Job(f"lambda_{lam}", "hg", n, lam, k) for lam in LAMBDAS
              if lam not in (0.0, 1.0, cfg.train.fusion_lambda) for k in range(episodes)]
     jobs += [Job(f"drones_{d}", "hg", d, cfg.train.fusion_lambda, k) for d in SWARM_SIZES if d != n
@@ -186,7 +186,7 @@ def replot(out: str | Path) -> dict:
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     (out / "table2.md").write_text(table2(summary))
     (out / "report.md").write_text(report(summary))
-    from .config import from_dict
+    from core.config import from_dict
 
     figures(summary, {}, from_dict(summary["config"]), out)
     return summary

@@ -22,10 +22,10 @@ from tqdm import tqdm
 
 from agent.heuristic import HeuristicPolicy
 from agent.learned import hg_policy, load_qnet
+from core.config import Config
+from core.counter_rng import episode_seed
 from trainer.model_card import sha256
-from world.counter_rng import episode_seed
 
-from .config import Config
 from .experiment import bootstrap_ci
 from .experiment_sensing import sensing_reading
 from .simulate import run_episode

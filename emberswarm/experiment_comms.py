@@ -21,10 +21,10 @@ import numpy as np
 from tqdm import tqdm
 
 from agent.factory import make_policy
+from core.config import Config, ConfigError
+from core.counter_rng import episode_seed
 from protocol.link import DIRECTIONS, merge_stats
-from world.counter_rng import episode_seed
 
-from .config import Config, ConfigError
 from .simulate import run_episode
 
 MODES = ("shared", "gossip", "local")

@@ -21,11 +21,10 @@ from tqdm import tqdm
 
 from agent.heuristic import HeuristicPolicy
 from agent.qnetwork import NumpyQNetwork
+from core.config import Config
+from core.observation import OBS_DIMS
 from trainer.dqn import DQN
 from trainer.train import burned, evaluate, evaluation_seeds, train
-from world.observation import OBS_DIMS
-
-from .config import Config
 
 ONLINE_FIELDS = ("mission", "transitions", "updates", "eval_burned_hg", "eval_burned_rl", "eval_burned_heuristic")
 MISSION_SEED = 5_000_000  # mission k flies --seed MISSION_SEED + k (its episode 0): not an evaluation seed

@@ -30,9 +30,9 @@ import numpy as np
 from tqdm import tqdm
 
 from agent.heuristic import HeuristicPolicy
-from world.counter_rng import episode_seed
+from core.config import Config
+from core.counter_rng import episode_seed
 
-from .config import Config
 from .simulate import run_episode
 
 FIG7 = {51: 0.18, 151: 0.78, 351: 0.96}  # the paper's coverage points (tick: seen fraction)

@@ -4,8 +4,10 @@
    one telemetry interval, and its CPU; at ``rate`` Hz that is the bridge's share of one core.
 2. ``mission_cost``: lockstep missions of `emberswarm run` without and with ``--mavlink`` (nobody
    listening: the bridge encodes and sends all the same), in pairs, in the same run: the paired drop of
-   ticks/s, as `bench distributed --record` does for the recorder.  The order inside a pair alternates
-   (off-on, on-off, ...), so a machine that slows down or speeds up during the run does not bias the drop.
+   ticks/s, as `bench distributed --record` does for the recorder; and, less noisy, the bridge process's
+   own CPU seconds as a share of all the machine's cores over its run (what it took from the mission).
+   The order inside a pair alternates (off-on, on-off, ...), so a machine that slows down or speeds up
+   during the run does not bias the drop.
 3. ``round_trip``: a realtime mission at ``hz`` ticks/s with the bridge; a pymavlink ground station sends
    RTL and DO_SET_MODE commands and times each COMMAND_ACK: median and p99, in ms and in ticks.
 """
@@ -13,6 +15,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import threading
@@ -33,7 +36,7 @@ def _observation(drone: int, tick: int):
 
 
 def intervals(repeats: int = 20) -> list[dict]:
-    from emberswarm.config import Config
+    from core.config import Config
     from emberswarm.mavlink_bridge import geo_from_config
 
     geo = geo_from_config(Config().to_dict())  # the default [geo] origin
@@ -85,7 +88,12 @@ def mission_cost(args) -> dict:
         if all("error" not in r for r in row.values()):
             pairs.append((row[False], row[True]))
     without, with_ = [a["ticks_per_s"] for a, _ in pairs], [b["ticks_per_s"] for _, b in pairs]
+    # the bridge's own CPU against all the machine's cores over its run: its share of what the mission had
+    cpu = [b["mavlink"].get("cpu_s") for _, b in pairs]
+    share = [round(100 * c / (b["mavlink"]["wall_s"] * (os.cpu_count() or 1)), 2) if c is not None else None
+             for c, (_, b) in zip(cpu, pairs, strict=True)]
     return {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "rate_hz": args.rate,
+            "bridge_cpu_s": cpu, "bridge_cpu_pct_of_machine": share,
             "order": "alternating, pair 0 without first",
             "ticks_per_s_without": without, "ticks_per_s_with": with_, **paired_drop_pct(without, with_),
             "bridge_sent": [b["mavlink"].get("sent") for _, b in pairs]}

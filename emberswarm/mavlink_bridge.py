@@ -67,6 +67,7 @@ class Bridge:
         # A ground station sees one observation per drone and interval, so only the newest is decoded (at 50
         # drones and 130 ticks/s the others are 6500 frames/s); the ring holds them without calling Python.
         self._observations = None
+        self._t0, self._cpu0 = time.monotonic(), time.process_time()
 
     # ------------------------------------------------------------------------------------------ zenoh
     def start(self) -> Bridge:
@@ -171,7 +172,8 @@ class Bridge:
 
     def run(self, duration: float | None = None, until_end: bool = False, stop: threading.Event | None = None) -> dict:
         stop = stop or threading.Event()
-        t0 = time.monotonic()
+        t0 = self._t0 = time.monotonic()
+        self._cpu0 = time.process_time()  # this process's CPU (its Zenoh threads too) from here on
         period = 1.0 / self.rate
         next_send = t0
         ended_at = None
@@ -203,7 +205,8 @@ class Bridge:
                 "vehicles": 0 if v is None else len(v.vehicles),
                 "lost": [] if v is None else sorted(i for i, x in v.vehicles.items() if x.lost),
                 "rejected": dict(self.gcs_decoder.rejected), "ignored": {} if v is None else dict(v.counts),
-                "commands": {} if v is None else dict(v.commands), "last_tick": self.tick}
+                "commands": {} if v is None else dict(v.commands), "last_tick": self.tick,
+                "cpu_s": round(time.process_time() - self._cpu0, 3), "wall_s": round(time.monotonic() - self._t0, 3)}
 
     def close(self) -> None:
         undeclare_all([*self._subs, self.command_pub])

@@ -20,15 +20,14 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from agent.policy import drop_decision
-from world.actions import N_MOVES, Actions
-from world.counter_rng import episode_seed
+from core import config as config_mod
+from core.actions import N_MOVES, Actions
+from core.counter_rng import episode_seed
+from core.observation import OBS_DIMS, RHO_QUANTUM, features
 from world.maps import MapLink
-from world.observation import OBS_DIMS, RHO_QUANTUM, features
 from world.sensing import observe
 from world.state import init_state
 from world.step import step
-
-from . import config as config_mod
 
 
 class EmberSwarmParallelEnv(ParallelEnv):

@@ -11,16 +11,15 @@ from pathlib import Path
 import numpy as np
 
 from agent.policy import Policy
+from core.config import Config
+from core.counter_rng import episode_seed
 from protocol.link import merge_stats
 from world.commands import COMMAND_NAMES, apply_command
-from world.counter_rng import episode_seed
 from world.maps import MapLink
 from world.metrics import EpisodeMetrics, summarise
 from world.sensing import observe
 from world.state import WorldState, init_state
 from world.step import StepEvents, step
-
-from .config import Config
 
 
 @dataclass

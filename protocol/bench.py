@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from core.observation import Observations
 from protocol import constants as C
 from protocol.codec import Decoder, Encoder
 from protocol.messages import heartbeat_frame
@@ -24,7 +25,6 @@ from protocol.observation_codec import (
     encode_observations,
 )
 from protocol.signing import SigningKey
-from world.observation import Observations
 
 
 def sample_observations(m: int = 50, grid: int = 300, seed: int = 0) -> Observations:

@@ -7,6 +7,9 @@ ground-control station, as MAVLink convention has it.  0 is the MAVLink broadcas
 
 from __future__ import annotations
 
+from core.actions import MODE_LOST, STAY
+from core.observation import ENERGY_QUANTUM
+
 PROTOCOL_VERSION = 1  # bump on any incompatible change of emberswarm.xml or payloads.py
 
 DRONE_ID_MIN = 1
@@ -39,9 +42,9 @@ MSG_JOIN_REPLY = 43006
 MSG_TICK = 43007
 MSG_MAP_GOSSIP = 43008
 
-MAX_MOVE = 8  # world.actions.STAY
-MAX_MODE = 3  # world.actions.MODE_LOST
-MAX_ENERGY = 10000  # battery 100 % in ENERGY_QUANTUM steps
+MAX_MOVE = STAY
+MAX_MODE = MODE_LOST
+MAX_ENERGY = round(1.0 / ENERGY_QUANTUM)  # battery 100 % in ENERGY_QUANTUM steps
 GRID_MIN = 8
 GRID_MAX = 4096
 DEPOSIT_SLOTS = 32

@@ -24,12 +24,12 @@ from functools import lru_cache
 
 import numpy as np
 
-from world.counter_rng import uniform
+from core.counter_rng import uniform
 
 from . import constants as C
 
 DIRECTIONS = ("up", "down", "peer")
-STREAM_LINK = 5  # next to world.counter_rng.STREAM_* (1..4)
+STREAM_LINK = 5  # next to core.counter_rng.STREAM_* (1..4)
 BASE = -1  # the parent id of a drone linked straight to the base
 
 

@@ -80,12 +80,6 @@ def deposit_frame(enc: Encoder, tick: int, field: int, cells: Sequence[tuple[int
                                                     [int(a) for a in amounts] + pad))
 
 
-def deposit_entries(msg) -> list[tuple[int, int, int]]:
-    """(x, y, amount) of the valid entries of a decoded EMBER_DEPOSIT."""
-    n = msg.count
-    return list(zip(msg.cell_x[:n], msg.cell_y[:n], msg.amount[:n], strict=True))
-
-
 def fire_detection_frame(enc: Encoder, tick: int, x: int, y: int, burning: int, radius: int = 3) -> bytes:
     """``burning`` is the 7x7 bit field (observation_codec.pack_mask)."""
     return enc.pack(M.MAVLink_ember_fire_detection_message(int(tick), int(x), int(y), int(burning), int(radius)))

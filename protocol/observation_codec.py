@@ -1,8 +1,8 @@
-"""EMBER_OBSERVATION <-> one row of :class:`world.observation.Observations`, EMBER_ACTION helpers.
+"""EMBER_OBSERVATION <-> one row of :class:`core.observation.Observations`, EMBER_ACTION helpers.
 
 The observation frame is sent by the world on behalf of the drone's simulated autopilot, so its source
 system is the drone id and :func:`decode_observation` takes ``drone_id`` from it.  Encoding is exact: a
-decoded row equals the original row, with the dtypes world/observation.py documents (int64 scalars as
+decoded row equals the original row, with the dtypes core/observation.py documents (int64 scalars as
 (1,) arrays, uint16 (1, 5, 5) patches, bool (1, 7, 7) masks, float32 reward, int64 (1, 8) N_new counts).
 Values that do not fit the wire types (payload > 255, cooldown > 255, energy > 10000, ...) raise
 ProtocolError("out_of_range").
@@ -17,10 +17,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from core.observation import PATCH, WINDOW, Observations
 from protocol import constants as C
 from protocol.codec import Encoder, layout, mavlink, message_from_payload
 from protocol.errors import ProtocolError
-from world.observation import PATCH, WINDOW, Observations
 
 _OBS_CLS = mavlink.MAVLink_ember_observation_message
 _ACT_CLS = mavlink.MAVLink_ember_action_message
@@ -252,16 +252,6 @@ class Action(NamedTuple):
     move: int
     drop: bool
     policy_version: int
-
-
-def action_message(tick: int, move: int, drop: bool | int, policy_version: int = 0):
-    """The EMBER_ACTION message object (checked: move 0..8, drop 0/1, uint32 tick and version)."""
-    tick, move, drop, policy_version = int(tick), int(move), int(drop), int(policy_version)
-    if not 0 <= move <= C.MAX_MOVE or drop not in (0, 1):
-        raise ProtocolError("out_of_range", f"move {move} / drop {drop}")
-    if not 0 <= tick <= 0xFFFFFFFF or not 0 <= policy_version <= 0xFFFFFFFF:
-        raise ProtocolError("out_of_range", "tick and policy_version must fit uint32")
-    return _ACT_CLS(tick, move, drop, policy_version)
 
 
 def encode_action(tick: int, move: int, drop: bool | int, policy_version: int, mav: Encoder) -> bytes:

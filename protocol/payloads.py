@@ -14,12 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.observation import PAPER_DIM, quantise_rho
 from protocol import constants as C
 from protocol.errors import ProtocolError
-from world.observation import quantise_rho
 
 FORMAT_VERSION = 1
-OBS_DIM = 54  # the paper's state; a batch carries its own width (observation.kind = extended: 136)
+OBS_DIM = PAPER_DIM  # the paper's state (54); a batch carries its own width (observation.kind = extended: 136)
 MAX_OBS_DIM = 1024
 MAX_TRANSITIONS = 65536  # per batch
 MAX_POLICY_BYTES = 256 * 1024 * 1024

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import torch
 
-from emberswarm.config import Config, TrainConfig
+from core.config import Config, TrainConfig
 from trainer.dqn import DQN
 
 

@@ -10,7 +10,7 @@ squared TD error against max_a' Q_target(s', a') (``loss = "mse"``, ``double_dqn
     L  = mean_B huber(Q_online(s, a) - y)   (smooth L1: a drop that puts out 25 cells is a rare large reward)
 
 and the gradient's global norm is clipped to ``max_grad_norm``.  Every hyperparameter comes from
-:class:`emberswarm.config.TrainConfig`.
+:class:`core.config.TrainConfig`.
 
 The simulator's training loop is expected to call, per tick, ``dqn.replay.add_batch(...)`` and
 ``dqn.train_tick()`` (or ``dqn.update(batch)`` directly), per episode ``epsilon(episode, cfg)``,
@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from agent.qnetwork import NumpyQNetwork
-from emberswarm.config import TrainConfig, from_dict
+from core.config import TrainConfig, from_dict
 from trainer.qnet import N_ACTIONS, OBS_DIM, QNetwork, policy_arrays, policy_metadata, save_policy
 from trainer.replay import Batch, ReplayBuffer
 

@@ -15,11 +15,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from world.actions import N_MOVES
-from world.observation import PATCH
+from core.actions import N_MOVES
+from core.observation import PAPER_DIM
 
-# The 54-dim state of world.observation.rl_features: (x, y), two PATCH x PATCH rho patches, payload, energy.
-OBS_DIM = 2 + 2 * PATCH * PATCH + 2
+OBS_DIM = PAPER_DIM  # the 54-dim state of core.observation.rl_features
 N_ACTIONS = N_MOVES
 
 # Written into every policy file; bump when the file layout (key names, activation) changes.

@@ -20,7 +20,7 @@ import threading
 import time
 from pathlib import Path
 
-from emberswarm.config import Config, from_dict
+from core.config import Config, from_dict
 from protocol import keys, payloads
 from protocol.errors import ProtocolError
 from protocol.session import open_session
@@ -65,8 +65,8 @@ class TrainerServer:
     def _dqn(self, cfg: Config):
         import torch
 
+        from core.observation import OBS_DIMS
         from trainer.dqn import DQN
-        from world.observation import OBS_DIMS
 
         ckpt = self.out / "trainer.pt"
         if ckpt.exists():

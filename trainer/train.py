@@ -1,6 +1,6 @@
 """`emberswarm train`: learn the shared Q-network in-process on the vectorised simulator.
 
-CleanRL-style, top to bottom: every hyperparameter comes from ``cfg.train`` (emberswarm.config).
+CleanRL-style, top to bottom: every hyperparameter comes from ``cfg.train`` (core.config).
 Experience is collected with Algorithm 1 (``train.collect = "hg"``: RL action with probability lambda,
 heuristic otherwise, both kinds of transitions into the one shared buffer) or pure MADQN (``"rl"``).
 Transitions of drones that the world flew home (return-to-base overrides the policy) are not stored,
@@ -26,10 +26,10 @@ from agent.heuristic import HeuristicPolicy
 from agent.learned import FusionPolicy
 from agent.policy import Policy
 from agent.qnetwork import NumpyQNetwork
-from emberswarm.config import Config
-from world.actions import MODE_RETURN
-from world.counter_rng import STREAM_TRAIN_EVAL, STREAM_TRAINER, episode_seed, hash64
-from world.observation import OBS_DIMS
+from core.actions import MODE_RETURN
+from core.config import Config
+from core.counter_rng import STREAM_TRAIN_EVAL, STREAM_TRAINER, episode_seed, hash64
+from core.observation import OBS_DIMS
 from world.sensing import observe
 from world.state import init_state
 from world.step import step

@@ -9,7 +9,8 @@ as they arrive from `emberswarm mavlink` and writes them, with their ticks, to D
 
 from __future__ import annotations
 
-from .actions import MODE_RETURN, MODE_SEARCH
+from core.actions import MODE_RETURN, MODE_SEARCH
+
 from .state import WorldState
 
 COMMAND_NAMES = ("rtl", "return", "search")

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from emberswarm.config import Config
-
-from .actions import MODE_RETURN, MODE_SEARCH, MOVE_DX, MOVE_DY, STAY
+from core.actions import MODE_RETURN, MODE_SEARCH, MOVE_DX, MOVE_DY, STAY
+from core.config import Config
 
 # Move index for each (sign dy, sign dx), row = dy + 1, col = dx + 1.
 _TOWARD = np.full((3, 3), STAY, dtype=np.int64)

@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from emberswarm.config import VEGETATION_TYPES, Config
-
-from .actions import MOVE_DX, MOVE_DY
-from .counter_rng import STREAM_FIRE, uniform
+from core.actions import MOVE_DX, MOVE_DY
+from core.config import VEGETATION_TYPES, Config
+from core.counter_rng import STREAM_FIRE, uniform
 
 EMPTY, VEGETATION, BURNING, BURNED = 0, 1, 2, 3
 CELL_NAMES = ("empty", "vegetation", "burning", "burned")
-DIRS = 8  # moves 0..7 of world.actions are also the 8 spread directions
+DIRS = 8  # moves 0..7 of core.actions are also the 8 spread directions
 
 
 def beaufort(speed_ms: float) -> float:

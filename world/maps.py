@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from emberswarm.config import Config
+from core.config import Config
+from core.observation import Observations, quantise_rho
 from protocol.link import (
     DIRECTIONS,
     LinkParams,
@@ -36,7 +37,6 @@ from protocol.link import (
 )
 
 from . import fire
-from .observation import Observations, quantise_rho
 from .pheromone import EMPTY_BOX, diffuse_evaporate_inplace, grow_box
 from .reports import Reports, report_deposits
 from .sensing import PATCH_RADIUS

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from emberswarm.config import Config
+from core.config import Config
 
 from .state import WorldState
 from .step import StepEvents

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from emberswarm.config import RewardConfig
+from core.config import RewardConfig
 
 
 def reward(cfg: RewardConfig, newly_seen: np.ndarray, already_seen: np.ndarray, fire_contact: np.ndarray,

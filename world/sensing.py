@@ -6,9 +6,10 @@ from functools import lru_cache
 
 import numpy as np
 
+from core.actions import MOVE_DX, MOVE_DY, N_MOVES
+from core.observation import ENERGY_QUANTUM, PATCH, WINDOW, Observations, quantise_rho
+
 from . import fire
-from .actions import MOVE_DX, MOVE_DY, N_MOVES
-from .observation import ENERGY_QUANTUM, PATCH, WINDOW, Observations, quantise_rho
 from .state import WorldState
 from .windows import gather, inner, window_index
 

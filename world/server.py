@@ -30,7 +30,9 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from emberswarm.config import Config
+from core.actions import MODE_LOST, MODE_SEARCH, STAY, Actions
+from core.config import Config
+from core.counter_rng import episode_seed
 from protocol import constants as C
 from protocol import gcs, keys, messages, payloads
 from protocol.codec import Decoder, Encoder
@@ -39,9 +41,7 @@ from protocol.link import merge_stats
 from protocol.observation_codec import decode_action, encode_observations
 from protocol.session import open_session
 from protocol.signing import SigningKey
-from world.actions import MODE_LOST, MODE_SEARCH, STAY, Actions
 from world.commands import apply_command
-from world.counter_rng import episode_seed
 from world.maps import MapLink
 from world.metrics import EpisodeMetrics, summarise
 from world.sensing import observe
@@ -59,10 +59,8 @@ class Slot:
     """A joined drone id (world index = id - 1)."""
 
     joined_at: float
-    nonce: int
     ready: bool = False
     applied: bool = False  # the main loop has put its body into the world
-    token_seen: bool = False
     policy_version: int = 0
 
 
@@ -234,7 +232,6 @@ class WorldServer:
             if slot is None:
                 return
             if sample.kind == zenoh.SampleKind.PUT:
-                slot.token_seen = True
                 return
             del self.slots[info.id]
             self.expected.discard(info.id)
@@ -265,7 +262,7 @@ class WorldServer:
                 else:
                     status = 1  # FULL
                 if drone:
-                    self.slots[drone] = Slot(time.monotonic(), int(msg.nonce))
+                    self.slots[drone] = Slot(time.monotonic())
                     self.stats.joins += 1
             reply = messages.join_reply_frame(self.enc_world, msg.nonce, self.tick, self.cfg.world.grid, drone,
                                               status, len(self.slots))

@@ -7,11 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from emberswarm.config import Config, ConfigError
+from core.actions import MODE_SEARCH
+from core.config import Config, ConfigError
+from core.counter_rng import STREAM_WORLD_INIT, generator
 
 from . import fire, terrain
-from .actions import MODE_SEARCH
-from .counter_rng import STREAM_WORLD_INIT, generator
 
 
 @dataclass(frozen=True)
@@ -41,7 +41,7 @@ class WorldState:
     payload: np.ndarray  # (D,) int64 balls left
     battery: np.ndarray  # (D,) float64 fraction of capacity
     cooldown: np.ndarray  # (D,) int64
-    mode: np.ndarray  # (D,) int64 world.actions.MODE_*
+    mode: np.ndarray  # (D,) int64 core.actions.MODE_*
     alive: np.ndarray  # (D,) bool: False for drones lost (distributed runs); they hold no cell
     reward: np.ndarray  # (D,) float32 reward of the last tick
     ignited_total: int  # cells ever ignited in this episode (initial ignitions included)

@@ -1,4 +1,4 @@
-"""The pure world step: ``step(state, actions, rng) -> (state, events)``.
+"""The pure world step: ``step(state, actions, seed) -> (state, events)``.
 
 One tick, in this order (each stage sees the result of the previous one):
   1. drops   - at the drones' current cells, i.e. where the policy looked: a drop needs payload > 0,
@@ -12,8 +12,8 @@ One tick, in this order (each stage sees the result of the previous one):
   5. fields  - Eq. 4 on both pheromone fields with those deposits, capped.
   6. reward  - per drone (world.reward).
   7. modes   - return-to-base on low battery or empty payload; refuel and reload inside the base.
-``rng`` is the episode seed, the key of the counter-based fire draws: same state, same actions and
-same rng give the same result.
+``seed`` is the episode seed, the key of the counter-based fire draws: same state, same actions and
+same seed give the same result.
 """
 
 from __future__ import annotations
@@ -23,8 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.actions import MODE_RETURN, MODE_SEARCH, MODE_SUPPRESS, Actions
+
 from . import fire
-from .actions import MODE_RETURN, MODE_SEARCH, MODE_SUPPRESS, Actions
 from .drones import resolve_moves, toward, update_modes
 from .pheromone import diffuse_evaporate
 from .reports import Reports, report_deposits
@@ -53,7 +54,7 @@ class StepEvents:
     reports: Reports  # this tick's map reports of the live drones (what each drone deposited)
 
 
-def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False,
+def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
          map_reports: Callable[[WorldState, Reports], Reports] | None = None) -> tuple[WorldState, StepEvents]:
     """One tick.  ``map_reports`` (the link, world.maps) turns this tick's map reports into those that
     reach the world's map now (some lost, some late ones from earlier ticks); None = a perfect link."""
@@ -89,7 +90,7 @@ def step(state: WorldState, actions: Actions, rng: int, inplace: bool = False,
     s.x, s.y = nx, ny
 
     # 3. fire
-    ignited = fire.fire_step(s.cells, s.fuel_left, s.static.spread_prob, s.static.burn_ticks, rng, s.tick)
+    ignited = fire.fire_step(s.cells, s.fuel_left, s.static.spread_prob, s.static.burn_ticks, seed, s.tick)
     s.ignited_total += int(ignited.size)
 
     # 4. sensing and deposits (lost drones sense nothing).  One window wide enough for the detection window,

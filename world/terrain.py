@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
-from emberswarm.config import VEGETATION_TYPES, Config
+from core.config import VEGETATION_TYPES, Config
 
 NO_VEGETATION = -1
 

@@ -26,8 +26,8 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from google.protobuf.timestamp_pb2 import Timestamp
 
+from core.actions import MODE_NAMES
 from protocol.payloads import Snapshot
-from world.actions import MODE_NAMES
 from world.fire import CELL_NAMES
 
 FRAME = "world"

@@ -22,7 +22,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from world.actions import MODE_NAMES
+from core.actions import MODE_NAMES
 from world.fire import CELL_NAMES
 
 from .foxglove_views import CELL_COLORS, MODE_COLORS

@@ -13,12 +13,12 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from core.observation import Observations
 from protocol import constants as C
 from protocol import keys, messages
 from protocol.codec import Encoder
 from protocol.observation_codec import encode_action, encode_observation
 from protocol.payloads import Snapshot, encode_snapshot
-from world.observation import Observations
 
 
 def _obs(tick: int, grid: int, drone: int, x: int, y: int, mode: int, payload: int) -> Observations:

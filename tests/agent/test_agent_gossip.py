@@ -7,9 +7,9 @@ import pytest
 
 from agent.factory import make_policy
 from agent.gossip import GossipPeer, bits_to_mask, mask_to_bits
-from emberswarm.config import load, parse_link_spec
+from core.config import load, parse_link_spec
+from core.observation import Observations
 from world.maps import MapLink
-from world.observation import Observations
 from world.sensing import observe
 from world.state import init_state
 from world.step import step

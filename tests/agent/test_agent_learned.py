@@ -6,8 +6,8 @@ import pytest
 from agent.heuristic import HeuristicPolicy
 from agent.learned import FusionPolicy
 from agent.qnetwork import NumpyQNetwork
-from emberswarm.config import Config
-from world.observation import rl_features
+from core.config import Config
+from core.observation import rl_features
 from world.sensing import observe
 from world.state import init_state
 from world.step import step

@@ -3,7 +3,7 @@
 import json
 from pathlib import Path
 
-from emberswarm import config
+from core import config
 from emberswarm.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -18,7 +18,7 @@ TINY = ["--ticks", "40", "--grid", "40", "--drones", "6", "--config", str(SCENAR
 @pytest.fixture(scope="module")
 def tiny_policies(tmp_path_factory):
     """A paper-width (54-input) and an extended (136-input) random network of the paper's shape."""
-    from emberswarm.config import TrainConfig
+    from core.config import TrainConfig
 
     d = tmp_path_factory.mktemp("policies")
     DQN(TrainConfig(hidden=[16]), seed=1, obs_dim=54).save_policy(d / "rl.safetensors", {"collect": "rl"})

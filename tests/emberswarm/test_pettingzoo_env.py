@@ -26,7 +26,7 @@ def test_spaces_names_and_truncation():
 
 
 def test_the_link_of_the_scenario_applies_to_the_env():
-    from emberswarm.config import load, parse_link_spec
+    from core.config import load, parse_link_spec
 
     cut = parallel_env(config=load(None, {"link": parse_link_spec("up.loss=1")}), grid=60, drones=5, ticks=30)
     ideal = parallel_env(grid=60, drones=5, ticks=30)

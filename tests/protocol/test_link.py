@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from emberswarm.config import ConfigError, load, parse_link_spec
+from core.config import ConfigError, load, parse_link_spec
 from protocol.link import (
     BASE,
     LinkParams,

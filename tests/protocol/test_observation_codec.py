@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from core.observation import _ARRAY_FIELDS, Observations
 from protocol import constants as C
 from protocol.bench import sample_observations
 from protocol.codec import Decoder, Encoder, ProtocolError
@@ -18,7 +19,6 @@ from protocol.observation_codec import (
     pack_mask,
     unpack_mask,
 )
-from world.observation import _ARRAY_FIELDS, Observations
 
 DTYPES = {"drone_id": np.int64, "x": np.int64, "y": np.int64, "rho_fire": np.uint16, "rho_cov": np.uint16,
           "seen": np.bool_, "burning": np.bool_, "drones": np.bool_, "payload": np.int64, "energy": np.int64,

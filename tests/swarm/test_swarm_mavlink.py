@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from emberswarm.config import Config
+from core.config import Config
 from emberswarm.mavlink_bridge import geo_from_config
 
 TICKS, DRONES, GRID, SEED = 1500, 4, 60, 5

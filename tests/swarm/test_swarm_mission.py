@@ -140,9 +140,9 @@ def agent_args(ep: str, *extra: str) -> list[str]:
 @pytest.mark.parametrize("algo,per_process", [("heuristic", 1), ("levy", 5)])
 def test_run_matches_sim_exactly(tmp_path, procs, algo, per_process):
     from agent.factory import make_policy
-    from emberswarm import config
+    from core import config
+    from core.counter_rng import episode_seed
     from emberswarm.simulate import run_episode
-    from world.counter_rng import episode_seed
 
     drones, ticks, grid, seed = 10, 100, 60, 7
     out = tmp_path / "run"
@@ -212,10 +212,10 @@ def test_hostile_traffic_is_counted_by_reason_and_changes_nothing(tmp_path, proc
     import zenoh
 
     from agent.factory import make_policy
-    from emberswarm import config
+    from core import config
+    from core.counter_rng import episode_seed
     from emberswarm.simulate import run_episode
     from protocol import keys
-    from world.counter_rng import episode_seed
 
     drones, ticks, n, joins = 4, 1000, 12, 6
     ep, out = endpoint(), tmp_path / "w"

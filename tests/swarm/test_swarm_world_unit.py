@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import zenoh
 
-from emberswarm import config
+from core import config
+from core.actions import MODE_LOST
 from protocol import constants as C
 from protocol import keys, messages
 from protocol.codec import Decoder, Encoder
 from protocol.observation_codec import encode_action
-from world.actions import MODE_LOST
 from world.server import WorldServer
 from world.state import init_state
 

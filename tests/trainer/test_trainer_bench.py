@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from emberswarm.config import Config, TrainConfig
+from core.config import Config, TrainConfig
 from trainer.bench import run_bench
 
 

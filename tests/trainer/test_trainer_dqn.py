@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from agent.qnetwork import NumpyQNetwork
-from emberswarm.config import TrainConfig
+from core.config import TrainConfig
 from trainer.dqn import DQN, epsilon, resolve_device
 from trainer.qnet import OBS_DIM
 from trainer.replay import Batch

@@ -7,7 +7,7 @@ import pytest
 
 from agent.learned import FusionPolicy
 from agent.qnetwork import NumpyQNetwork
-from emberswarm.config import Config
+from core.config import Config
 from emberswarm.simulate import run_episode
 from trainer.train import train
 
@@ -56,8 +56,8 @@ def test_resume_continues_the_log_and_counters(tmp_path):
 
 
 def test_evaluation_columns_on_seeds_disjoint_from_training(tmp_path):
+    from core.counter_rng import episode_seed
     from trainer.train import LOG_FIELDS, evaluation_seeds, training_seed
-    from world.counter_rng import episode_seed
 
     cfg = SMALL.replace(world={"ticks": 30}, train={"episodes": 3, "learning_starts": 64, "eval_every": 2,
                                                     "eval_episodes": 2})

@@ -8,7 +8,7 @@ import pytest
 from agent.factory import make_policy
 from agent.learned import DEFAULT_MODEL, DEFAULT_RL_MODEL
 from agent.qnetwork import NumpyQNetwork
-from emberswarm.config import Config
+from core.config import Config
 from trainer.model_card import recorded_sha256, sha256
 
 MODELS = Path(__file__).resolve().parents[2] / "models"

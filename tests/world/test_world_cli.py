@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from agent.factory import make_policy
+from core.config import load
+from core.counter_rng import episode_seed
 from emberswarm.cli import main
-from emberswarm.config import load
 from emberswarm.simulate import config_for_algo, run
-from world.counter_rng import episode_seed
 
 EPISODE_KEYS = {"seed", "burned_per_interval", "payload_per_interval", "burned_total", "seen_fraction", "success",
                 "ticks"}

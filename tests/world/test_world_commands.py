@@ -4,8 +4,8 @@ battery or the payload would send the drone straight back."""
 import numpy as np
 import pytest
 
-from emberswarm.config import Config
-from world.actions import MODE_RETURN, MODE_SEARCH, Actions
+from core.actions import MODE_RETURN, MODE_SEARCH, Actions
+from core.config import Config
 from world.commands import apply_command
 from world.drones import in_base
 from world.state import init_state

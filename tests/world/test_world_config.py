@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from emberswarm.config import Config, ConfigError, from_dict, load
+from core.config import Config, ConfigError, from_dict, load
 from world.state import init_state
 
 ROOT = Path(__file__).resolve().parents[2]

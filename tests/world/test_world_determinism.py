@@ -7,10 +7,10 @@ import pytest
 
 from agent.factory import make_policy
 from agent.levy import LevyPolicy
-from emberswarm.config import Config
+from core.actions import Actions
+from core.config import Config
+from core.counter_rng import drone_uniforms, episode_seed, uniform
 from emberswarm.simulate import config_for_algo, run, run_episode
-from world.actions import Actions
-from world.counter_rng import drone_uniforms, episode_seed, uniform
 from world.sensing import observe
 from world.state import init_state
 from world.step import step

@@ -8,10 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agent.factory import make_policy
-from emberswarm.config import Config
+from core.actions import MODE_RETURN, MODE_SEARCH, MOVE_DX, MOVE_DY, STAY, Actions
+from core.config import Config
 from emberswarm.simulate import run_episode
 from world import fire
-from world.actions import MODE_RETURN, MODE_SEARCH, MOVE_DX, MOVE_DY, STAY, Actions
 from world.drones import in_base, resolve_moves, toward
 from world.sensing import observe
 from world.state import base_cells, init_state

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from emberswarm.config import VEGETATION_TYPES, Config
+from core.actions import MOVE_DX, MOVE_DY, Actions
+from core.config import VEGETATION_TYPES, Config
 from world import fire
-from world.actions import MOVE_DX, MOVE_DY, Actions
 from world.state import init_state
 from world.step import step
 

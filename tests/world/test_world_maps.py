@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from agent.factory import make_policy
-from emberswarm.config import load, parse_link_spec
+from core.actions import Actions
+from core.config import load, parse_link_spec
 from emberswarm.simulate import run_episode
-from world.actions import Actions
 from world.maps import MapLink
 from world.metrics import EpisodeMetrics
 from world.pheromone import diffuse_evaporate

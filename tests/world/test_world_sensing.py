@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from emberswarm.config import Config
+from core.actions import STAY, Actions
+from core.config import Config
+from core.observation import PATCH, RHO_QUANTUM, WINDOW
 from world import fire
-from world.actions import STAY, Actions
-from world.observation import PATCH, RHO_QUANTUM, WINDOW
 from world.sensing import observe
 from world.state import init_state
 from world.step import step

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agent.factory import make_policy
-from emberswarm.config import Config
+from core.config import Config
 from emberswarm.simulate import config_for_algo, run
 
 

@@ -7,11 +7,10 @@ import time
 import numpy as np
 
 from agent.heuristic import HeuristicPolicy
-from emberswarm.config import Config
-
-from .sensing import observe
-from .state import init_state
-from .step import step
+from core.config import Config
+from world.sensing import observe
+from world.state import init_state
+from world.step import step
 
 
 def _median_ms(samples: list[float]) -> float:

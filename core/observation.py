@@ -42,7 +42,7 @@ class Observations:
     payload: np.ndarray  # (M,) int64 balls left
     energy: np.ndarray  # (M,) int64 battery, quantised by ENERGY_QUANTUM
     cooldown: np.ndarray  # (M,) int64 ticks until the next drop is allowed
-    mode: np.ndarray  # (M,) int64 world.actions.MODE_*
+    mode: np.ndarray  # (M,) int64 core.actions.MODE_*
     reward: np.ndarray  # (M,) float32 reward of the previous tick
     n_new: np.ndarray  # (M, 8) int64 never-seen cells in the count window around each candidate move (Eq. 2)
 
@@ -65,23 +65,26 @@ _ARRAY_FIELDS = ("drone_id", "x", "y", "rho_fire", "rho_cov", "seen", "burning",
                  "payload", "energy", "cooldown", "mode", "reward", "n_new")
 
 
+PAPER_DIM = 2 + 2 * PATCH * PATCH + 2  # 54: position, two rho patches, payload, energy
+
+
 def rl_features(obs: Observations, payload_capacity: int, rho_cap: float) -> np.ndarray:
     """The paper's 54-dim state: (x, y)/N, 5x5 rho_fire/cap, 5x5 rho_cov/cap, payload/capacity, energy."""
-    m = len(obs)
-    out = np.empty((m, 54), dtype=np.float32)
+    m, p2 = len(obs), PATCH * PATCH
+    out = np.empty((m, PAPER_DIM), dtype=np.float32)
     denom = max(obs.grid - 1, 1)
     out[:, 0] = obs.x / denom
     out[:, 1] = obs.y / denom
     scale = RHO_QUANTUM / rho_cap if rho_cap > 0 else 0.0
-    out[:, 2:27] = obs.rho_fire.reshape(m, 25) * scale
-    out[:, 27:52] = obs.rho_cov.reshape(m, 25) * scale
-    out[:, 52] = obs.payload / max(payload_capacity, 1)
-    out[:, 53] = obs.energy * ENERGY_QUANTUM
+    out[:, 2:2 + p2] = obs.rho_fire.reshape(m, p2) * scale
+    out[:, 2 + p2:2 + 2 * p2] = obs.rho_cov.reshape(m, p2) * scale
+    out[:, -2] = obs.payload / max(payload_capacity, 1)
+    out[:, -1] = obs.energy * ENERGY_QUANTUM
     return out
 
 
 EXTENDED_EXTRA = 8 + WINDOW * WINDOW + PATCH * PATCH  # N_new shares, burning 7x7, other drones 5x5
-OBS_DIMS = {"paper": 54, "extended": 54 + EXTENDED_EXTRA}
+OBS_DIMS = {"paper": PAPER_DIM, "extended": PAPER_DIM + EXTENDED_EXTRA}
 
 
 def observation_kind(obs_dim: int) -> str:

@@ -1,0 +1,79 @@
+"""The layers the folders promise hold (pyproject.toml's import-linter contracts), and those contracts catch a
+broken layer: a synthetic tree of our package names with one forbidden import each fails them."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LINT = str(Path(sys.executable).with_name("lint-imports"))
+CONTRACTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+
+
+def _lint(cwd: Path, config: Path | None = None, pythonpath: Path | None = None) -> subprocess.CompletedProcess:
+    env = None
+    if pythonpath is not None:
+        import os
+
+        env = {**os.environ, "PYTHONPATH": str(pythonpath)}
+    cmd = [LINT, "--no-cache", *(["--config", str(config)] if config else [])]
+    return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=120, env=env)
+
+
+def test_the_repositorys_layers_hold():
+    r = _lint(ROOT)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    assert f"{len(CONTRACTS['contracts'])} kept, 0 broken" in r.stdout
+
+
+def _tree(tmp_path: Path, imports: dict[str, str]) -> Path:
+    """Our package names as empty packages, ``module -> import line`` added where given."""
+    src = tmp_path / "src"
+    for pkg in CONTRACTS["root_packages"]:
+        (src / pkg).mkdir(parents=True)
+        (src / pkg / "__init__.py").write_text("")
+    for module, line in imports.items():
+        path = src / (module.replace(".", "/") + ".py")
+        path.write_text(line + "\n")
+    return src
+
+
+def _config(tmp_path: Path) -> Path:
+    lines = ["[importlinter]", "root_packages =\n    " + "\n    ".join(CONTRACTS["root_packages"])]
+    for i, c in enumerate(CONTRACTS["contracts"]):
+        lines += ["", f"[importlinter:contract:{i}]", f"name = {c['name']}", f"type = {c['type']}",
+                  "source_modules =\n    " + "\n    ".join(c["source_modules"]),
+                  "forbidden_modules =\n    " + "\n    ".join(c["forbidden_modules"])]
+        if c.get("ignore_imports"):
+            lines += ["ignore_imports =\n    " + "\n    ".join(c["ignore_imports"])]
+        lines += ["unmatched_ignore_imports_alerting = none"]
+    cfg = tmp_path / "contracts.ini"
+    cfg.write_text("\n".join(lines) + "\n")
+    return cfg
+
+
+@pytest.mark.parametrize("module, line", [
+    ("core.config", "import world"),                  # the bottom layer reaching up
+    ("protocol.codec", "from world import step"),     # the wire knowing the simulation
+    ("world.bench", "import agent"),                  # the core knowing a policy
+    ("world.fire", "import emberswarm"),              # the core importing the face
+    ("agent.heuristic", "from emberswarm import cli"),
+    ("trainer.dqn", "import emberswarm"),
+])
+def test_each_contract_catches_its_forbidden_import(tmp_path, module, line):
+    src = _tree(tmp_path, {module: line})
+    r = _lint(src, _config(tmp_path), pythonpath=src)
+    assert r.returncode != 0 and "1 broken" in r.stdout, r.stdout[-2000:] + r.stderr[-2000:]
+    clean = _lint(_tree(tmp_path / "clean", {}), _config(tmp_path), pythonpath=tmp_path / "clean" / "src")
+    assert clean.returncode == 0, clean.stdout[-2000:] + clean.stderr[-2000:]
+
+
+def test_the_server_adapter_may_reach_the_face(tmp_path):
+    src = _tree(tmp_path, {"world.server": "import emberswarm.simulate", "emberswarm.simulate": ""})
+    r = _lint(src, _config(tmp_path), pythonpath=src)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
