@@ -32,6 +32,9 @@ CONFIG_RETRY_S = 1.0
 # takes the newest per drone.  It keeps the newest OBS_RING frames of all drones together: three ticks of the
 # largest swarm, so every live drone's newest frame is still there however fast the mission ticks.
 OBS_RING = 3 * C.DRONE_ID_MAX
+# The loop's longest sleep: a command or its COMMAND_ACK waits at most this long in the bridge, each way
+# (20 ms made the round trip's p99 reach 2 ticks at 20 ticks/s; an idle turn costs some 10 us).
+POLL_S = 0.005
 END_SNAPSHOT_WAIT_S = 1.0  # after the last tick, how long to wait for the world's last snapshot (final cells)
 END_FLAG = mavlink.EMBER_TICK_FLAGS_EPISODE_END
 
@@ -66,7 +69,7 @@ class Bridge:
         self._subs: list = []
         # A ground station sees one observation per drone and interval, so only the newest is decoded (at 50
         # drones and 130 ticks/s the others are 6500 frames/s); the ring holds them without calling Python.
-        self._observations = None
+        self._observations = self._status = self._snapshots = None  # Zenoh rings: the newest is what counts
         self._t0, self._cpu0 = time.monotonic(), time.process_time()
 
     # ------------------------------------------------------------------------------------------ zenoh
@@ -77,7 +80,12 @@ class Bridge:
         self._observations = self.session.declare_subscriber(keys.drones_down(m),
                                                              zenoh.handlers.RingChannel(OBS_RING))
         self._subs.append(self._observations)
-        for key in (keys.world_tick(m), keys.world_status(m), keys.world_events(m), keys.world_snapshot(m)):
+        # the world's status (JSON, every tick) and snapshots (every few ticks): only the newest of each is
+        # read, once per interval, from a one-slot ring
+        self._status = self.session.declare_subscriber(keys.world_status(m), zenoh.handlers.RingChannel(1))
+        self._snapshots = self.session.declare_subscriber(keys.world_snapshot(m), zenoh.handlers.RingChannel(1))
+        self._subs += [self._status, self._snapshots]
+        for key in (keys.world_tick(m), keys.world_events(m)):
             self._subs.append(self.session.declare_subscriber(key, lambda s: put((str(s.key_expr),
                                                                                   s.payload.to_bytes()))))
         self._subs.append(self.session.liveliness().declare_subscriber(
@@ -106,20 +114,6 @@ class Bridge:
                 view.on_lost(int(k.rsplit("/", 1)[1]))
             return
         info = keys.parse(key)
-        if info.kind == keys.WORLD_STATUS:
-            if view is not None:
-                view.on_status(json.loads(payload))
-            return
-        if info.kind == keys.WORLD_SNAPSHOT:
-            try:
-                snap = decode_snapshot(payload)
-            except ProtocolError:
-                return
-            if view is not None:
-                self._observe()  # the older observations first: the snapshot is newer
-                view.on_positions(int(snap.tick), snap.drone_id, snap.drone_xy)
-            self.snapshot_tick = max(self.snapshot_tick, int(snap.tick))
-            return
         msg = self.decoder.try_decode(payload)
         if msg is None:
             return
@@ -132,6 +126,20 @@ class Bridge:
             self.tick, self.time_ms = int(msg.tick), int(msg.time_ms)
             if msg.flags & END_FLAG and not self.ended:
                 self.ended, self.end_tick = True, int(msg.tick)
+
+    def _take_snapshot(self) -> None:
+        """The world's newest snapshot since the last call: the drones' cells at its tick (after the newest
+        observations, which it may be newer than) and how far the world's snapshots have got."""
+        sample = self._snapshots.try_recv() if self.view is not None else None
+        if sample is None:
+            return
+        try:
+            snap = decode_snapshot(sample.payload.to_bytes())
+        except ProtocolError:
+            return
+        self._observe()
+        self.view.on_positions(int(snap.tick), snap.drone_id, snap.drone_xy)
+        self.snapshot_tick = max(self.snapshot_tick, int(snap.tick))
 
     def _observe(self) -> None:
         """Decode the newest frame of each drone since the last call (the ring's newest per key) into the view."""
@@ -146,6 +154,10 @@ class Bridge:
     # ---------------------------------------------------------------------------------------- mavlink
     def _send(self) -> None:
         self._observe()
+        self._take_snapshot()
+        status = self._status.try_recv()
+        if status is not None:
+            self.view.on_status(json.loads(status.payload.to_bytes()))
         for frame in self.view.interval(self.time_ms):
             self.conn.write(frame)
             self.sent += 1
@@ -190,13 +202,14 @@ class Bridge:
             if until_end and self.ended:
                 ended_at = ended_at or now
                 # the last interval holds the cells the drones ended in: those of the world's last snapshot
+                self._take_snapshot()
                 if self.snapshot_tick >= self.end_tick or now - ended_at > END_SNAPSHOT_WAIT_S:
                     self._send()
                     break
             if now >= next_send:
                 self._send()
                 next_send += period * max(1, int((now - next_send) / period) + 1)
-            stop.wait(min(0.02, max(0.0, next_send - time.monotonic())))
+            stop.wait(min(POLL_S, max(0.0, next_send - time.monotonic())))
         return self.stats()
 
     def stats(self) -> dict:
