@@ -43,9 +43,6 @@ from protocol.signing import SigningKey
 
 from .gossip import Batch, GossipPeer, Report
 
-JOIN_STATUS = {0: "OK", 1: "FULL", 2: "BAD_VERSION", 3: "ID_TAKEN", 4: "BAD_ROLE"}
-
-
 # How long a drone without a policy file waits for a trainer to appear (it may still be importing torch).
 TRAINER_WAIT_S = 60.0
 # How long a drone waits for the other drones' gossip of a tick (link.mode = gossip) before it goes on.
@@ -126,7 +123,7 @@ class AgentProcess:
         if msg is None:
             return
         self.live_drones = int(msg.drones)
-        if msg.flags & 1:
+        if msg.flags & C.TICK_EPISODE_END:
             self.ended.set()
             self.inbox.put(None)
             with self.gossip_cv:
@@ -192,7 +189,7 @@ class AgentProcess:
                                    f"within {self.join_wait:.0f} s")
             nonce = random.getrandbits(64)
             raw = self._query(session, keys.world_join(self.mission),
-                              messages.join_request_frame(enc, nonce, 1, req, f"agent-{req or 'any'}"))
+                              messages.join_request_frame(enc, nonce, C.ROLE_DRONE, req, f"agent-{req or 'any'}"))
             if raw is None:
                 time.sleep(0.2)
                 continue
@@ -200,13 +197,13 @@ class AgentProcess:
             if msg is None or msg.nonce != nonce:
                 time.sleep(0.2)
                 continue
-            if msg.status == 0 and msg.drone_id:
+            if msg.status == C.JOIN_OK and msg.drone_id:
                 return int(msg.drone_id)
-            status = JOIN_STATUS.get(msg.status, str(msg.status))
-            if msg.status == 3 and not self.strict_ids:
+            status = C.JOIN_STATUS_NAMES.get(msg.status, str(msg.status))
+            if msg.status == C.JOIN_ID_TAKEN and not self.strict_ids:
                 req = 0  # our old id is gone: take any free one
                 continue
-            if msg.status in (1, 3):
+            if msg.status in (C.JOIN_FULL, C.JOIN_ID_TAKEN):
                 self.log(f"join refused ({status}); retrying")
                 time.sleep(1.0)
                 continue

@@ -251,18 +251,20 @@ def _recorder_stats(out) -> dict:
     mcap, final = out / "mission.mcap", out / "final.npz"
     lag = mcap.stat().st_mtime - final.stat().st_mtime if mcap.exists() and final.exists() else None
     return {"messages": stats.get("messages"), "dropped": stats.get("dropped"),
-            "lag_s": None if lag is None else round(max(lag, 0.0), 2)}
+            "lag_s": None if lag is None else round(max(lag, 0.0), 2), "cpu_s": stats.get("cpu_s")}
+
 
 
 def bench_distributed(args) -> dict:
     """Lockstep ticks/s, p50/p99 tick time, messages/bytes per tick and CPU per drone, per layout.
 
-    With ``--record``, each repeat runs the mission without and then with the recorder (the same machine,
-    minutes apart), and ``record_cost`` gives the paired drop in ticks/s; the layout's other fields are
-    the median repeat with the recorder."""
+    With ``--record``, each repeat runs the mission without and with the recorder (the same machine,
+    minutes apart; the order alternates between repeats, so a drift of the machine's speed does not bias
+    the drop), and ``record_cost`` gives the paired drop in ticks/s and the recorder's CPU share of the
+    machine; the layout's other fields are the median repeat with the recorder."""
     from statistics import median
 
-    from emberswarm.experiment_comms import paired_drop_pct
+    from emberswarm.experiment_comms import cpu_share_pct, paired_drop_pct
 
     layouts = [int(v) for v in str(args.layouts).split(",") if v.strip()]
     repeats = max(1, int(getattr(args, "repeats", 1) or 1))
@@ -270,8 +272,8 @@ def bench_distributed(args) -> dict:
                  "record": bool(args.record), "repeats": repeats, "layouts": []}
     for k in layouts:
         runs: dict[bool, list[dict]] = {False: [], True: []}
-        for _ in range(repeats):
-            for record in ((False, True) if args.record else (False,)):
+        for i in range(repeats):
+            for record in ((False, True) if i % 2 == 0 else (True, False)) if args.record else (False,):
                 runs[record].append(_bench_mission(args, k, record))
         mine = runs[bool(args.record)]
         ok = [r for r in mine if "error" not in r]
@@ -280,10 +282,15 @@ def bench_distributed(args) -> dict:
             continue
         row = sorted(ok, key=lambda r: r["ticks_per_s"])[len(ok) // 2]
         if args.record:
-            pairs = [(a["ticks_per_s"], b["ticks_per_s"]) for a, b in zip(runs[False], runs[True], strict=True)
-                     if "error" not in a and "error" not in b]
-            without, with_ = [a for a, _ in pairs], [b for _, b in pairs]
+            both = [(a, b) for a, b in zip(runs[False], runs[True], strict=True)
+                    if "error" not in a and "error" not in b]
+            without, with_ = [a["ticks_per_s"] for a, _ in both], [b["ticks_per_s"] for _, b in both]
+            pairs = list(zip(without, with_, strict=True))
             row["record_cost"] = {
+                "order": "alternating, repeat 0 without first",
+                "recorder_cpu_s": [b["recorder"].get("cpu_s") for _, b in both],
+                "recorder_cpu_pct_of_machine": [cpu_share_pct(b["recorder"].get("cpu_s"), args.ticks,
+                                                              b["ticks_per_s"]) for _, b in both],
                 "ticks_per_s_without": without, "ticks_per_s_with": with_, **paired_drop_pct(without, with_),
                 "drop_pct_of_medians": round(100.0 * (1.0 - median(with_) / median(without)), 1) if pairs else None}
         out["layouts"].append(row)

@@ -75,7 +75,7 @@ def _mission(args, mavlink_out: str | None, out: str, sync: str = "lockstep", hz
 
 
 def mission_cost(args) -> dict:
-    from emberswarm.experiment_comms import paired_drop_pct
+    from emberswarm.experiment_comms import cpu_share_pct, paired_drop_pct
     from protocol.session import free_port
 
     pairs = []
@@ -88,12 +88,13 @@ def mission_cost(args) -> dict:
         if all("error" not in r for r in row.values()):
             pairs.append((row[False], row[True]))
     without, with_ = [a["ticks_per_s"] for a, _ in pairs], [b["ticks_per_s"] for _, b in pairs]
-    # the bridge's own CPU against all the machine's cores over its run: its share of what the mission had
+    # the bridge's own CPU against all the machine's cores, over its own run and over the mission's ticking
     cpu = [b["mavlink"].get("cpu_s") for _, b in pairs]
     share = [round(100 * c / (b["mavlink"]["wall_s"] * (os.cpu_count() or 1)), 2) if c is not None else None
              for c, (_, b) in zip(cpu, pairs, strict=True)]
+    share_ticking = [cpu_share_pct(c, args.ticks, b["ticks_per_s"]) for c, (_, b) in zip(cpu, pairs, strict=True)]
     return {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "rate_hz": args.rate,
-            "bridge_cpu_s": cpu, "bridge_cpu_pct_of_machine": share,
+            "bridge_cpu_s": cpu, "bridge_cpu_pct_of_machine": share, "bridge_cpu_pct_of_ticking": share_ticking,
             "order": "alternating, pair 0 without first",
             "ticks_per_s_without": without, "ticks_per_s_with": with_, **paired_drop_pct(without, with_),
             "bridge_sent": [b["mavlink"].get("sent") for _, b in pairs]}

@@ -69,7 +69,7 @@ class Bridge:
         self._subs: list = []
         # A ground station sees one observation per drone and interval, so only the newest is decoded (at 50
         # drones and 130 ticks/s the others are 6500 frames/s); the ring holds them without calling Python.
-        self._observations = self._status = self._snapshots = None  # Zenoh rings: the newest is what counts
+        self._observations = self._ticks = self._status = self._snapshots = None  # Zenoh rings: newest counts
         self._t0, self._cpu0 = time.monotonic(), time.process_time()
 
     # ------------------------------------------------------------------------------------------ zenoh
@@ -84,10 +84,11 @@ class Bridge:
         # read, once per interval, from a one-slot ring
         self._status = self.session.declare_subscriber(keys.world_status(m), zenoh.handlers.RingChannel(1))
         self._snapshots = self.session.declare_subscriber(keys.world_snapshot(m), zenoh.handlers.RingChannel(1))
-        self._subs += [self._status, self._snapshots]
-        for key in (keys.world_tick(m), keys.world_events(m)):
-            self._subs.append(self.session.declare_subscriber(key, lambda s: put((str(s.key_expr),
-                                                                                  s.payload.to_bytes()))))
+        # the world's clock: the newest EMBER_TICK per loop turn (the last one carries EPISODE_END)
+        self._ticks = self.session.declare_subscriber(keys.world_tick(m), zenoh.handlers.RingChannel(1))
+        self._subs += [self._status, self._snapshots, self._ticks]
+        self._subs.append(self.session.declare_subscriber(keys.world_events(m), lambda s: put((
+            str(s.key_expr), s.payload.to_bytes()))))
         self._subs.append(self.session.liveliness().declare_subscriber(
             keys.alive_drones(m), lambda s: put(("__alive__", f"{s.key_expr} {s.kind}".encode())), history=False))
         return self
@@ -113,19 +114,19 @@ class Bridge:
             if not kind.endswith("PUT") and view is not None and not self.ended:  # not the mission's end
                 view.on_lost(int(k.rsplit("/", 1)[1]))
             return
-        info = keys.parse(key)
-        msg = self.decoder.try_decode(payload)
-        if msg is None:
-            return
-        if info.kind == keys.WORLD_EVENTS:  # the world's COMMAND_ACKs and STATUSTEXTs: as they are
+        if self.decoder.try_decode(payload) is not None:  # world/events: its COMMAND_ACKs and STATUSTEXTs
             self.conn.write(payload)
             self.sent += 1
+
+    def _take_tick(self) -> None:
+        """The world's newest EMBER_TICK since the last call: its tick, its clock, and whether it ended."""
+        sample = self._ticks.try_recv()
+        msg = None if sample is None else self.decoder.try_decode(sample.payload.to_bytes())
+        if msg is None or msg.get_msgId() != C.MSG_TICK:
             return
-        msgid = msg.get_msgId()
-        if msgid == C.MSG_TICK:
-            self.tick, self.time_ms = int(msg.tick), int(msg.time_ms)
-            if msg.flags & END_FLAG and not self.ended:
-                self.ended, self.end_tick = True, int(msg.tick)
+        self.tick, self.time_ms = int(msg.tick), int(msg.time_ms)
+        if msg.flags & END_FLAG and not self.ended:
+            self.ended, self.end_tick = True, int(msg.tick)
 
     def _take_snapshot(self) -> None:
         """The world's newest snapshot since the last call: the drones' cells at its tick (after the newest
@@ -196,6 +197,7 @@ class Bridge:
                     stop.wait(0.2)  # no world yet (a get without a queryable returns at once)
                     continue
                 self.view = GroundView(geo_from_config(cfg), signing_key=self.signing_key)
+            self._take_tick()  # before the liveliness changes: drones that leave after the end are not lost
             self._drain()
             self._receive()
             now = time.monotonic()

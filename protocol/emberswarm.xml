@@ -11,7 +11,7 @@
   <include>common.xml</include>
   <enums>
     <enum name="EMBER_MODE">
-      <description>Flight mode of a simulated drone (world.actions.MODE_*).</description>
+      <description>Flight mode of a simulated drone (core.actions.MODE_*).</description>
       <entry value="0" name="EMBER_MODE_SEARCH"><description>Searching for fire.</description></entry>
       <entry value="1" name="EMBER_MODE_SUPPRESS"><description>Suppressing a detected fire.</description></entry>
       <entry value="2" name="EMBER_MODE_RETURN"><description>Returning to base (battery or payload).</description></entry>
@@ -44,7 +44,7 @@
   </enums>
   <messages>
     <message id="43000" name="EMBER_OBSERVATION">
-      <description>World to drone (source system = drone id, component 1): the local observation of one drone at one tick, field for field world.observation.Observations.  151 bytes of payload.</description>
+      <description>World to drone (source system = drone id, component 1): the local observation of one drone at one tick, field for field core.observation.Observations.  151 bytes of payload.</description>
       <field type="uint32_t" name="tick">Simulation tick (count, 0-based) this observation belongs to.</field>
       <field type="uint16_t" name="x">Drone cell x (0..grid-1, east).</field>
       <field type="uint16_t" name="y">Drone cell y (0..grid-1, north).</field>

@@ -97,7 +97,8 @@ def payload_drop_frame(enc: Encoder, tick: int, x: int, y: int, radius: int, pay
                                                          int(payload_left), int(extinguished)))
 
 
-def join_request_frame(enc: Encoder, nonce: int, role: int = 1, requested_id: int = 0, name: str = "") -> bytes:
+def join_request_frame(enc: Encoder, nonce: int, role: int = C.ROLE_DRONE, requested_id: int = 0,
+                       name: str = "") -> bytes:
     raw = name.encode("ascii", "replace")
     if len(raw) > 16:
         raise ProtocolError("too_long", "join name holds at most 16 characters")

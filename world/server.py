@@ -48,8 +48,6 @@ from world.sensing import observe
 from world.state import WorldState, base_cells, init_state
 from world.step import step
 
-FLAG_EPISODE_END = 1
-FLAG_RESET = 2
 UP_ALLOWED = frozenset({C.MSG_ACTION, 0})  # EMBER_ACTION, HEARTBEAT (msgid 0)
 COMMAND_ALLOWED = frozenset({messages.M.MAVLINK_MSG_ID_COMMAND_LONG})
 
@@ -244,23 +242,23 @@ class WorldServer:
             msg = self.decoder.try_decode(raw, allowed={C.MSG_JOIN_REQUEST})
             if msg is None:
                 return
-            drone, status = 0, 0
+            drone, status = 0, C.JOIN_OK
             if msg.protocol_version != C.PROTOCOL_VERSION:
-                status = 2  # BAD_VERSION
-            elif msg.role != 1:
-                status = 0  # trainers and viewers are welcome, they fly nothing
+                status = C.JOIN_BAD_VERSION
+            elif msg.role != C.ROLE_DRONE:
+                status = C.JOIN_OK  # trainers and viewers are welcome, they fly nothing
             else:
                 free = [i for i in range(1, self.n + 1) if i not in self.slots]
                 req = int(msg.requested_id)
                 if req:
                     if req > self.n or req in self.slots:
-                        status = 3  # ID_TAKEN (or outside this mission)
+                        status = C.JOIN_ID_TAKEN  # (or outside this mission)
                     else:
                         drone = req
                 elif free:
                     drone = free[0]
                 else:
-                    status = 1  # FULL
+                    status = C.JOIN_FULL
                 if drone:
                     self.slots[drone] = Slot(time.monotonic())
                     self.stats.joins += 1
@@ -388,7 +386,7 @@ class WorldServer:
             self.log(f"mission {m!r}: {self.n} drones, {cfg.world.ticks} ticks, grid {cfg.world.grid}, "
                      f"{self.sync}, listen={self.listen} connect={self.connect}")
             self._wait_for_start(state)
-            self._put(tick_pub, messages.tick_frame(self.enc_world, 0, 0, 0, len(self._live(state)), FLAG_RESET))
+            self._put(tick_pub, messages.tick_frame(self.enc_world, 0, 0, 0, len(self._live(state)), C.TICK_RESET))
             tick_times: list[float] = []
             t_start = time.perf_counter()
             period = 1.0 / self.hz if self.hz > 0 else 0.0
@@ -447,7 +445,7 @@ class WorldServer:
                 last = t == cfg.world.ticks - 1
                 self._put(tick_pub, messages.tick_frame(
                     self.enc_world, state.tick, 0, int((time.perf_counter() - t_start) * 1000), len(live),
-                    FLAG_EPISODE_END if last else 0))
+                    C.TICK_EPISODE_END if last else 0))
                 elapsed = time.perf_counter() - t_start
                 status = {"tick": state.tick, "ticks": cfg.world.ticks, "burning": events.burning,
                           "burned": int(state.ignited_total), "payload": drops_total,

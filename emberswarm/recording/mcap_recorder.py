@@ -477,7 +477,7 @@ def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = 
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \
         if threading.current_thread() is threading.main_thread() else {}
-    t0 = time.monotonic()
+    t0, cpu0 = time.monotonic(), time.process_time()
     if nice or sched_idle:
         _lower_priority(nice, sched_idle)
     session = open_session(mode, connect=connect, listen=listen)
@@ -505,6 +505,7 @@ def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = 
         for s, h in old.items():
             signal.signal(s, h)
     stats["wall_s"] = round(time.monotonic() - t0, 3)
+    stats["cpu_s"] = round(time.process_time() - cpu0, 3)  # all its threads (Zenoh's and the writer's too)
     return stats
 
 

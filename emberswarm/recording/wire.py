@@ -50,7 +50,7 @@ class TickUpdate:
 
     @property
     def end(self) -> bool:
-        return bool(self.flags & 1)
+        return bool(self.flags & C.TICK_EPISODE_END)
 
 
 @dataclass

@@ -271,7 +271,13 @@ class _GroundStation(threading.Thread):
                 except (ValueError, IndexError, OSError):
                     time.sleep(1.0)
                     continue
-            m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+            try:
+                m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+            except OSError:  # the stack stopping at the mission's end (or not listening yet): connect again
+                conn.close()
+                conn = None
+                time.sleep(1.0)
+                continue
             if m is not None:
                 self.seen.add((m.get_srcSystem(), m.get_srcComponent()))
         if conn is not None:
