@@ -32,6 +32,12 @@ CONFIG_RETRY_S = 1.0
 # takes the newest per drone.  It keeps the newest OBS_RING frames of all drones together: three ticks of the
 # largest swarm, so every live drone's newest frame is still there however fast the mission ticks.
 OBS_RING = 3 * C.DRONE_ID_MAX
+# A ground station needs each drone's newest observation once per interval, so the bridge subscribes to
+# them only for a window before each interval: OBS_WINDOW_TICKS of the world's ticks (at least
+# OBS_WINDOW_MIN_S); a mission ticking too slowly for that to save anything keeps the subscription open.
+# At 30 ticks/s and 2 Hz Zenoh then delivers a fifth of the frames into this process.
+OBS_WINDOW_TICKS = 3
+OBS_WINDOW_MIN_S = 0.05
 # The loop's longest sleep: a command or its COMMAND_ACK waits at most this long in the bridge, each way
 # (20 ms made the round trip's p99 reach 2 ticks at 20 ticks/s; an idle turn costs some 10 us).
 POLL_S = 0.005
@@ -66,20 +72,20 @@ class Bridge:
         self.sent = 0
         self.intervals = 0
         self.received = 0
+        self.observations_read = 0  # observation frames taken from Zenoh (only in the windows before intervals)
         self._subs: list = []
         # A ground station sees one observation per drone and interval, so only the newest is decoded (at 50
         # drones and 130 ticks/s the others are 6500 frames/s); the ring holds them without calling Python.
         self._observations = self._ticks = self._status = self._snapshots = None  # Zenoh rings: newest counts
         self._t0, self._cpu0 = time.monotonic(), time.process_time()
+        self._tick_seen: tuple[float, int] | None = None  # (arrival, tick) of the first tick frame seen
+        self.tick_period_s = 0.0  # the world's ticks as they arrive here, mean period since the first
 
     # ------------------------------------------------------------------------------------------ zenoh
     def start(self) -> Bridge:
         m = self.mission
         put = self.q.put
         self.command_pub = self.session.declare_publisher(keys.world_command(m))
-        self._observations = self.session.declare_subscriber(keys.drones_down(m),
-                                                             zenoh.handlers.RingChannel(OBS_RING))
-        self._subs.append(self._observations)
         # the world's status (JSON, every tick) and snapshots (every few ticks): only the newest of each is
         # read, once per interval, from a one-slot ring
         self._status = self.session.declare_subscriber(keys.world_status(m), zenoh.handlers.RingChannel(1))
@@ -124,7 +130,12 @@ class Bridge:
         msg = None if sample is None else self.decoder.try_decode(sample.payload.to_bytes())
         if msg is None or msg.get_msgId() != C.MSG_TICK:
             return
-        self.tick, self.time_ms = int(msg.tick), int(msg.time_ms)
+        now, tick = time.monotonic(), int(msg.tick)
+        if self._tick_seen is None or tick < self._tick_seen[1]:
+            self._tick_seen = (now, tick)
+        elif tick > self._tick_seen[1]:
+            self.tick_period_s = (now - self._tick_seen[0]) / (tick - self._tick_seen[1])
+        self.tick, self.time_ms = tick, int(msg.time_ms)
         if msg.flags & END_FLAG and not self.ended:
             self.ended, self.end_tick = True, int(msg.tick)
 
@@ -142,11 +153,28 @@ class Bridge:
         self.view.on_positions(int(snap.tick), snap.drone_id, snap.drone_xy)
         self.snapshot_tick = max(self.snapshot_tick, int(snap.tick))
 
+    def _observation_window_s(self, period: float) -> float:
+        """How long before an interval the bridge listens to the drones' observations (``period``: always)."""
+        if not self.tick_period_s > 0:
+            return period  # the world's pace is not known yet
+        return min(period, max(OBS_WINDOW_MIN_S, OBS_WINDOW_TICKS * self.tick_period_s))
+
+    def _listen_observations(self, on: bool) -> None:
+        if on and self._observations is None:
+            self._observations = self.session.declare_subscriber(keys.drones_down(self.mission),
+                                                                 zenoh.handlers.RingChannel(OBS_RING))
+        elif not on and self._observations is not None:
+            self._observations.undeclare()
+            self._observations = None
+
     def _observe(self) -> None:
         """Decode the newest frame of each drone since the last call (the ring's newest per key) into the view."""
+        if self._observations is None:
+            return
         newest = {}
         while (sample := self._observations.try_recv()) is not None:
             newest[str(sample.key_expr)] = sample.payload
+            self.observations_read += 1
         for payload in newest.values():
             msg = self.decoder.try_decode(payload.to_bytes())
             if msg is not None and msg.get_msgId() == C.MSG_OBSERVATION:
@@ -208,15 +236,21 @@ class Bridge:
                 if self.snapshot_tick >= self.end_tick or now - ended_at > END_SNAPSHOT_WAIT_S:
                     self._send()
                     break
+            window = self._observation_window_s(period)
+            if now >= next_send - window:
+                self._listen_observations(True)
             if now >= next_send:
                 self._send()
                 next_send += period * max(1, int((now - next_send) / period) + 1)
+                if window < period:
+                    self._listen_observations(False)  # until the next window
             stop.wait(min(POLL_S, max(0.0, next_send - time.monotonic())))
         return self.stats()
 
     def stats(self) -> dict:
         v = self.view
         return {"sent": self.sent, "intervals": self.intervals, "received": self.received,
+                "observations_read": self.observations_read, "tick_period_ms": round(1e3 * self.tick_period_s, 2),
                 "vehicles": 0 if v is None else len(v.vehicles),
                 "lost": [] if v is None else sorted(i for i, x in v.vehicles.items() if x.lost),
                 "rejected": dict(self.gcs_decoder.rejected), "ignored": {} if v is None else dict(v.counts),
@@ -224,6 +258,7 @@ class Bridge:
                 "cpu_s": round(time.process_time() - self._cpu0, 3), "wall_s": round(time.monotonic() - self._t0, 3)}
 
     def close(self) -> None:
+        self._listen_observations(False)
         undeclare_all([*self._subs, self.command_pub])
         self._subs.clear()
 

@@ -134,6 +134,8 @@ def test_a_ground_station_sees_every_drone_flies_an_rtl_and_bad_input_changes_no
     assert bridge["commands"] == {"forwarded": 1, "unknown_system": 1}
     assert bridge["rejected"].get("bad_crc") == 1 and bridge["rejected"].get("truncated") == 1
     assert sum(bridge["rejected"].values()) == 4 and bridge["vehicles"] == DRONES
+    # it listened to the drones only around its intervals: far fewer frames than the world sent
+    assert 0 < bridge["observations_read"] < 0.6 * TICKS * DRONES, bridge
     # the ground station's last positions are where the drones ended, through the geo origin
     cfg = Config().replace(world={"grid": GRID}, drones={"count": DRONES})
     geo = geo_from_config(cfg.to_dict())
