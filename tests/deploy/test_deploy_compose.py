@@ -274,13 +274,19 @@ class _GroundStation(threading.Thread):
             try:
                 m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
             except OSError:  # the stack stopping at the mission's end (or not listening yet): connect again
-                conn.close()
+                self._close(conn)
                 conn = None
                 time.sleep(1.0)
                 continue
             if m is not None:
                 self.seen.add((m.get_srcSystem(), m.get_srcComponent()))
         if conn is not None:
+            self._close(conn)
+
+    @staticmethod
+    def _close(conn) -> None:
+        # after a failed reconnect pymavlink has dropped its socket (port None), and close() would raise
+        if getattr(conn, "port", None) is not None:
             conn.close()
 
 
