@@ -511,3 +511,18 @@ def reference_table() -> str:
             default = getattr(sub, f.name)
             rows.append(f"| `{section.name}.{f.name}` | `{default!r}` | {allowed} | {m.get('doc', '')} |")
     return "\n".join(rows) + "\n"
+
+
+def from_args(args: Any) -> Config:
+    """The config of a command's parsed arguments: ``--config FILE`` with the overrides the commands share
+    (``--ticks``, ``--grid``, ``--seed``, ``--drones``, ``--lam``, ``--link``), each only where given."""
+    overrides: dict[str, dict] = {
+        "world": {"ticks": getattr(args, "ticks", None), "grid": getattr(args, "grid", None),
+                  "seed": getattr(args, "seed", None)},
+        "drones": {"count": getattr(args, "drones", None)},
+    }
+    if getattr(args, "lam", None) is not None:
+        overrides["train"] = {"fusion_lambda": args.lam}
+    if getattr(args, "link", None):
+        overrides["link"] = parse_link_spec(args.link)
+    return load(getattr(args, "config", None), overrides)

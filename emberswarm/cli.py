@@ -16,19 +16,6 @@ from core.config import ALGOS, ConfigError
 SIM_ALGOS = ALGOS  # `sim --algo`: every policy, and none
 
 
-def _load_config(args: argparse.Namespace) -> config_mod.Config:
-    overrides = {
-        "world": {"ticks": getattr(args, "ticks", None), "grid": getattr(args, "grid", None),
-                  "seed": getattr(args, "seed", None)},
-        "drones": {"count": getattr(args, "drones", None)},
-    }
-    if getattr(args, "lam", None) is not None:
-        overrides["train"] = {"fusion_lambda": args.lam}
-    if getattr(args, "link", None):
-        overrides["link"] = config_mod.parse_link_spec(args.link)
-    return config_mod.load(getattr(args, "config", None), overrides)
-
-
 def _write_json(path: str | Path, data: dict) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -41,7 +28,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from agent.factory import make_policy
     from emberswarm.simulate import config_for_algo, run, save_state
 
-    cfg = config_for_algo(_load_config(args), args.algo)
+    cfg = config_for_algo(config_mod.from_args(args), args.algo)
     policy = make_policy(args.algo, cfg, policy_path=args.policy)
     total = args.episodes * cfg.world.ticks
     bar = tqdm(total=total, desc=f"sim {args.algo}", unit="tick", file=sys.stderr, disable=args.quiet)
@@ -101,7 +88,7 @@ def _csv(text: str, kind: type, flag: str) -> list:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    cfg = _load_config(args)
+    cfg = config_mod.from_args(args)
     if args.which == "comms" and args.replot:
         from .experiment_comms import report
 
@@ -188,7 +175,7 @@ def cmd_config(args: argparse.Namespace) -> int:
     if args.doc:
         print(config_mod.reference_table(), end="")
     else:
-        print(json.dumps(_load_config(args).to_dict(), indent=1))
+        print(json.dumps(config_mod.from_args(args).to_dict(), indent=1))
     return 0
 
 

@@ -15,14 +15,13 @@ import threading
 import time
 
 from core.config import POLICIES
-from emberswarm.cli_recording import view_max_px_arg
+from emberswarm.cli_recording import RECORDER_SCHEDS, view_max_px_arg
 
 SYNC_MODES = ("lockstep", "realtime")
 AGENT_ALGOS = POLICIES  # what a drone process can fly
 # `emberswarm mavlink` / `run --mavlink`: where a ground station listens by default, and the telemetry rate
 MAVLINK_OUT = "udpout:127.0.0.1:14550"
 MAVLINK_RATE_HZ = 2.0
-RECORDER_SCHEDS = ("idle", "normal")  # run --record-sched: SCHED_IDLE on top of the recorder's nice, or nice only
 
 
 def die_with_parent() -> None:
@@ -122,14 +121,14 @@ def cmd_router(args) -> int:
 
 def cmd_world(args) -> int:
     from agent.factory import ALGOS
-    from emberswarm.cli import _load_config
+    from core.config import from_args
     from emberswarm.simulate import config_for_algo
     from world.server import WorldServer
 
     if args.algo not in ALGOS:
         print(f"emberswarm world: unknown --algo {args.algo!r}", file=sys.stderr)
         return 2
-    cfg = config_for_algo(_load_config(args), args.algo)
+    cfg = config_for_algo(from_args(args), args.algo)
     srv = WorldServer(cfg, args.algo, mission=args.mission, mode=args.mode, connect=args.connect,
                       listen=args.listen, sync=args.sync, hz=args.hz, deadline_ms=args.deadline_ms,
                       start_timeout=args.start_timeout, out=args.out, snapshot_every=args.snapshot_every,

@@ -199,11 +199,11 @@ class _Bar:
 
 def run_mission(args) -> int:
     """The body of `emberswarm run` (``args`` as parsed by cli_swarm); returns the exit code."""
-    from emberswarm.cli import _load_config
+    from core.config import from_args
     from protocol import keys
     from protocol.session import free_port, loopback_endpoint, open_session
 
-    cfg = _load_config(args)
+    cfg = from_args(args)
     record_nice = _record_nice(args)
     if args.algo in ("rl", "hg") and not args.train and args.policy is None:
         from agent.learned import DEFAULT_MODEL, DEFAULT_RL_MODEL
@@ -357,7 +357,7 @@ def _last_json_line(log: Path) -> dict:
 
 
 def _record_sched_args(args) -> list[str]:
-    from emberswarm.cli_swarm import RECORDER_SCHEDS
+    from emberswarm.cli_recording import RECORDER_SCHEDS
 
     sched = getattr(args, "record_sched", None) or RECORDER_SCHED
     if sched not in RECORDER_SCHEDS:

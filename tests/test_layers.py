@@ -37,6 +37,9 @@ def _tree(tmp_path: Path, imports: dict[str, str]) -> Path:
     for pkg in CONTRACTS["root_packages"]:
         (src / pkg).mkdir(parents=True)
         (src / pkg / "__init__.py").write_text("")
+    for c in CONTRACTS["contracts"]:  # the modules a layers contract names must exist
+        for module in c.get("layers", []):
+            (src / (module.replace(".", "/") + ".py")).write_text("")
     for module, line in imports.items():
         path = src / (module.replace(".", "/") + ".py")
         path.write_text(line + "\n")
@@ -46,9 +49,10 @@ def _tree(tmp_path: Path, imports: dict[str, str]) -> Path:
 def _config(tmp_path: Path) -> Path:
     lines = ["[importlinter]", "root_packages =\n    " + "\n    ".join(CONTRACTS["root_packages"])]
     for i, c in enumerate(CONTRACTS["contracts"]):
-        lines += ["", f"[importlinter:contract:{i}]", f"name = {c['name']}", f"type = {c['type']}",
-                  "source_modules =\n    " + "\n    ".join(c["source_modules"]),
-                  "forbidden_modules =\n    " + "\n    ".join(c["forbidden_modules"])]
+        lines += ["", f"[importlinter:contract:{i}]", f"name = {c['name']}", f"type = {c['type']}"]
+        for key in ("source_modules", "forbidden_modules", "layers"):
+            if key in c:
+                lines += [f"{key} =\n    " + "\n    ".join(c[key])]
         if c.get("ignore_imports"):
             lines += ["ignore_imports =\n    " + "\n    ".join(c["ignore_imports"])]
         lines += ["unmatched_ignore_imports_alerting = none"]
@@ -64,6 +68,7 @@ def _config(tmp_path: Path) -> Path:
     ("world.fire", "import emberswarm"),              # the core importing the face
     ("agent.heuristic", "from emberswarm import cli"),
     ("trainer.dqn", "import emberswarm"),
+    ("emberswarm.run", "from emberswarm import cli"),  # the supervisor importing the CLI: the old circle
 ])
 def test_each_contract_catches_its_forbidden_import(tmp_path, module, line):
     src = _tree(tmp_path, {module: line})
