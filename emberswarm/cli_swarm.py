@@ -253,7 +253,6 @@ def _recorder_stats(out) -> dict:
             "lag_s": None if lag is None else round(max(lag, 0.0), 2), "cpu_s": stats.get("cpu_s")}
 
 
-
 def bench_distributed(args) -> dict:
     """Lockstep ticks/s, p50/p99 tick time, messages/bytes per tick and CPU per drone, per layout.
 
@@ -263,7 +262,7 @@ def bench_distributed(args) -> dict:
     machine; the layout's other fields are the median repeat with the recorder."""
     from statistics import median
 
-    from emberswarm.experiment_comms import cpu_share_pct, paired_drop_pct
+    from emberswarm.experiment_comms import cpu_share_pct, paired_drop_pct, ticking_s
 
     layouts = [int(v) for v in str(args.layouts).split(",") if v.strip()]
     repeats = max(1, int(getattr(args, "repeats", 1) or 1))
@@ -285,11 +284,12 @@ def bench_distributed(args) -> dict:
                     if "error" not in a and "error" not in b]
             without, with_ = [a["ticks_per_s"] for a, _ in both], [b["ticks_per_s"] for _, b in both]
             pairs = list(zip(without, with_, strict=True))
+            recorder_cpu = [b["recorder"].get("cpu_s") for _, b in both]
             row["record_cost"] = {
                 "order": "alternating, repeat 0 without first",
-                "recorder_cpu_s": [b["recorder"].get("cpu_s") for _, b in both],
-                "recorder_cpu_pct_of_machine": [cpu_share_pct(b["recorder"].get("cpu_s"), args.ticks,
-                                                              b["ticks_per_s"]) for _, b in both],
+                "recorder_cpu_s": recorder_cpu,
+                "recorder_cpu_pct_of_machine": [cpu_share_pct(c, ticking_s(args.ticks, t))
+                                                for c, t in zip(recorder_cpu, with_, strict=True)],
                 "ticks_per_s_without": without, "ticks_per_s_with": with_, **paired_drop_pct(without, with_),
                 "drop_pct_of_medians": round(100.0 * (1.0 - median(with_) / median(without)), 1) if pairs else None}
         out["layouts"].append(row)

@@ -184,13 +184,18 @@ def paired_drop_pct(without: list[float], with_: list[float]) -> dict:
             "drop_pct_ci95": None if mean is None else [round(v, 1) for v in mean["ci95"]]}
 
 
-def cpu_share_pct(cpu_s: float | None, ticks: int, ticks_per_s: float) -> float | None:
-    """A helper process's CPU seconds (recorder, bridge) as a share of all the machine's cores over the
-    mission's ticking time: an upper bound on what it took from a CPU-bound mission, since its start-up
-    and its wait for the first tick are charged to the ticking too."""
-    if cpu_s is None or not ticks_per_s > 0:
+def cpu_share_pct(cpu_s: float | None, seconds: float) -> float | None:
+    """A helper process's CPU seconds (recorder, bridge) as a share of all the machine's cores over
+    ``seconds``.  Over the mission's ticking time (ticks / ticks_per_s) it is an upper bound on what the
+    helper took from a CPU-bound mission: its start-up and its wait for the first tick are charged too."""
+    if cpu_s is None or not seconds > 0:
         return None
-    return round(100.0 * cpu_s / (ticks / ticks_per_s * (os.cpu_count() or 1)), 2)
+    return round(100.0 * cpu_s / (seconds * (os.cpu_count() or 1)), 2)
+
+
+def ticking_s(ticks: int, ticks_per_s: float) -> float:
+    """How long a mission ticked (0 when its rate is unknown)."""
+    return ticks / ticks_per_s if ticks_per_s > 0 else 0.0
 
 
 def _burned(cell: dict) -> list[float]:

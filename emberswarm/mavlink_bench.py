@@ -15,7 +15,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import tempfile
 import threading
@@ -75,7 +74,7 @@ def _mission(args, mavlink_out: str | None, out: str, sync: str = "lockstep", hz
 
 
 def mission_cost(args) -> dict:
-    from emberswarm.experiment_comms import cpu_share_pct, paired_drop_pct
+    from emberswarm.experiment_comms import cpu_share_pct, paired_drop_pct, ticking_s
     from protocol.session import free_port
 
     pairs = []
@@ -90,9 +89,8 @@ def mission_cost(args) -> dict:
     without, with_ = [a["ticks_per_s"] for a, _ in pairs], [b["ticks_per_s"] for _, b in pairs]
     # the bridge's own CPU against all the machine's cores, over its own run and over the mission's ticking
     cpu = [b["mavlink"].get("cpu_s") for _, b in pairs]
-    share = [round(100 * c / (b["mavlink"]["wall_s"] * (os.cpu_count() or 1)), 2) if c is not None else None
-             for c, (_, b) in zip(cpu, pairs, strict=True)]
-    share_ticking = [cpu_share_pct(c, args.ticks, b["ticks_per_s"]) for c, (_, b) in zip(cpu, pairs, strict=True)]
+    share = [cpu_share_pct(c, b["mavlink"]["wall_s"]) for c, (_, b) in zip(cpu, pairs, strict=True)]
+    share_ticking = [cpu_share_pct(c, ticking_s(args.ticks, t)) for c, t in zip(cpu, with_, strict=True)]
     return {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "rate_hz": args.rate,
             "bridge_cpu_s": cpu, "bridge_cpu_pct_of_machine": share, "bridge_cpu_pct_of_ticking": share_ticking,
             "order": "alternating, pair 0 without first",

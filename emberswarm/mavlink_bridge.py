@@ -21,7 +21,7 @@ from emberswarm.cli_swarm import MAVLINK_OUT as DEFAULT_OUT
 from emberswarm.cli_swarm import MAVLINK_RATE_HZ as DEFAULT_RATE_HZ
 from protocol import constants as C
 from protocol import keys
-from protocol.codec import Decoder, mavlink
+from protocol.codec import Decoder
 from protocol.errors import ProtocolError
 from protocol.gcs import GeoOrigin, GroundView
 from protocol.payloads import decode_snapshot
@@ -42,7 +42,6 @@ OBS_WINDOW_MIN_S = 0.05
 # (20 ms made the round trip's p99 reach 2 ticks at 20 ticks/s; an idle turn costs some 10 us).
 POLL_S = 0.005
 END_SNAPSHOT_WAIT_S = 1.0  # after the last tick, how long to wait for the world's last snapshot (final cells)
-END_FLAG = mavlink.EMBER_TICK_FLAGS_EPISODE_END
 
 
 def geo_from_config(cfg: dict) -> GeoOrigin:
@@ -136,8 +135,8 @@ class Bridge:
         elif tick > self._tick_seen[1]:
             self.tick_period_s = (now - self._tick_seen[0]) / (tick - self._tick_seen[1])
         self.tick, self.time_ms = tick, int(msg.time_ms)
-        if msg.flags & END_FLAG and not self.ended:
-            self.ended, self.end_tick = True, int(msg.tick)
+        if msg.flags & C.TICK_EPISODE_END and not self.ended:
+            self.ended, self.end_tick = True, tick
 
     def _take_snapshot(self) -> None:
         """The world's newest snapshot since the last call: the drones' cells at its tick (after the newest

@@ -3,6 +3,7 @@ broken layer: a synthetic tree of our package names with one forbidden import ea
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tomllib
@@ -16,11 +17,7 @@ CONTRACTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["import
 
 
 def _lint(cwd: Path, config: Path | None = None, pythonpath: Path | None = None) -> subprocess.CompletedProcess:
-    env = None
-    if pythonpath is not None:
-        import os
-
-        env = {**os.environ, "PYTHONPATH": str(pythonpath)}
+    env = None if pythonpath is None else {**os.environ, "PYTHONPATH": str(pythonpath)}
     cmd = [LINT, "--no-cache", *(["--config", str(config)] if config else [])]
     return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=120, env=env)
 

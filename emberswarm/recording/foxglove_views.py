@@ -63,9 +63,16 @@ def north_up(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a[::-1])
 
 
+def heat_range(rho: np.ndarray) -> tuple[float, float]:
+    """Colour-map range of a pheromone image (raw uint16 steps): 0 to its maximum, at least 1, so an
+    all-zero field is the colormap's low end in every viewer (Rerun's native and web viewers each guess
+    another range from the data when none is given)."""
+    return 0.0, float(max(int(rho.max()), 1))
+
+
 def heat_rgb(rho: np.ndarray, scale: float | None = None) -> np.ndarray:
-    """uint16 pheromone steps -> rgb8 heat map, 0 .. ``scale`` (default: the grid's maximum)."""
-    top = float(scale if scale else max(int(rho.max()), 1))
+    """uint16 pheromone steps -> rgb8 heat map, 0 .. ``scale`` (default: :func:`heat_range`)."""
+    top = float(scale) if scale else heat_range(rho)[1]
     idx = np.clip(rho.astype(np.float32) * (255.0 / top), 0, 255).astype(np.uint8)
     return HEAT_LUT[idx]
 

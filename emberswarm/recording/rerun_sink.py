@@ -25,7 +25,7 @@ import rerun.blueprint as rrb
 from core.actions import MODE_NAMES
 from world.fire import CELL_NAMES
 
-from .foxglove_views import CELL_COLORS, MODE_COLORS
+from .foxglove_views import CELL_COLORS, MODE_COLORS, heat_range
 from .wire import (
     DroneUpdate,
     EventUpdate,
@@ -83,13 +83,6 @@ def drone_radius(grid: int | None) -> float:
     """Drone marker radius in cells: 0.6 on small grids, grid / 100 on large ones (3 cells at 300 x 300),
     so that 50 drones stay visible when the whole grid is on screen."""
     return max(0.6, (grid or 0) / 100.0)
-
-
-def heat_range(rho: np.ndarray) -> tuple[float, float]:
-    """Colour-map range of a pheromone image (raw uint16 steps): 0 to its maximum, at least 1, so an
-    all-zero field is the colormap's low end in the native and in the web viewer alike (each guesses
-    another range from the data when none is given)."""
-    return 0.0, float(max(int(rho.max()), 1))
 
 
 class RerunSink:
