@@ -67,9 +67,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from trainer.train import train
 
-    cfg = config_mod.load(args.config, {
-        "world": {"ticks": args.ticks, "grid": args.grid, "seed": args.seed}, "drones": {"count": args.drones},
-        "train": {"episodes": args.episodes, "collect": args.collect}})
+    train_overrides = {"episodes": args.episodes, "collect": args.collect}
+    cfg = config_mod.from_args(args).replace(train={k: v for k, v in train_overrides.items() if v is not None})
     out = args.resume or args.out
     if out is None:
         print("emberswarm: error: train needs --out DIR (or --resume DIR)", file=sys.stderr)

@@ -24,10 +24,7 @@ from core import config as config_mod
 from core.actions import N_MOVES, Actions
 from core.counter_rng import episode_seed
 from core.observation import OBS_DIMS, RHO_QUANTUM, features
-from world.maps import MapLink
-from world.sensing import observe
-from world.state import init_state
-from world.step import step
+from world.engine import Engine
 
 
 class EmberSwarmParallelEnv(ParallelEnv):
@@ -41,9 +38,7 @@ class EmberSwarmParallelEnv(ParallelEnv):
         high = np.ones(OBS_DIMS[cfg.observation.kind], dtype=np.float32)  # observation.kind: 54 or 136 inputs
         high[2:52] = rho_hi
         self._space = spaces.Box(low=0.0, high=high, dtype=np.float32)
-        self._state = None
-        self._link: MapLink | None = None
-        self._seed = 0
+        self._engine: Engine | None = None
 
     @functools.cache  # noqa: B019 - PettingZoo's own idiom; spaces never change
     def observation_space(self, agent: str) -> spaces.Box:
@@ -54,33 +49,30 @@ class EmberSwarmParallelEnv(ParallelEnv):
         return spaces.Discrete(N_MOVES)
 
     def _observations(self) -> tuple[dict, object]:
-        obs = self._link.observe(observe(self._state))
+        obs = self._engine.observe()
         c = self.cfg
         feats = features(obs, c.observation.kind, c.drones.payload, c.pheromone.cap, c.heuristic.count_radius)
         return {a: feats[i] for i, a in enumerate(self.agents)}, obs
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        self._seed = episode_seed(self.cfg.world.seed if seed is None else seed, 0)
-        self._state = init_state(self.cfg, self._seed)
-        self._link = MapLink(self.cfg, self._seed, self._state.n_drones)
+        self._engine = Engine(self.cfg, episode_seed(self.cfg.world.seed if seed is None else seed, 0))
         self.agents = list(self.possible_agents)
         observations, self._last_obs = self._observations()
         return observations, {a: {} for a in self.agents}
 
     def step(self, actions: dict):
         move = np.array([int(actions.get(a, 0)) for a in self.possible_agents], dtype=np.int64)
-        drop = drop_decision(self._last_obs, self.cfg.drones.suppress_radius)
-        self._state, events = step(self._state, Actions(move, drop), self._seed, inplace=True,
-                                   map_reports=self._link.uplink)
-        self._link.after_step(self._state, events)
+        r = self.cfg.drones.suppress_radius
+        events = self._engine.tick(lambda obs: Actions(move, drop_decision(obs, r)), obs=self._last_obs).events
         observations, self._last_obs = self._observations()
-        rewards = {a: float(self._state.reward[i]) for i, a in enumerate(self.agents)}
-        done = self._state.tick >= self.cfg.world.ticks
+        state = self._engine.state
+        rewards = {a: float(state.reward[i]) for i, a in enumerate(self.agents)}
+        done = state.tick >= self.cfg.world.ticks
         terminations = {a: False for a in self.agents}
         truncations = {a: done for a in self.agents}
         infos = {a: {"burning": events.burning} for a in self.agents}
         if done:
-            infos = {a: {**infos[a], "link": self._link.finish()} for a in self.agents}
+            infos = {a: {**infos[a], "link": self._engine.link.finish()} for a in self.agents}
         if done:
             self.agents = []
         return observations, rewards, terminations, truncations, infos

@@ -15,11 +15,10 @@ from core.config import Config
 from core.counter_rng import episode_seed
 from protocol.link import merge_stats
 from world.commands import COMMAND_NAMES, apply_command
-from world.maps import MapLink
-from world.metrics import EpisodeMetrics, summarise
-from world.sensing import observe
-from world.state import WorldState, init_state
-from world.step import StepEvents, step
+from world.engine import Engine
+from world.metrics import summarise
+from world.state import WorldState
+from world.step import StepEvents
 
 
 @dataclass
@@ -58,26 +57,20 @@ def load_commands(path: str | Path) -> Commands:
 def run_episode(cfg: Config, policy: Policy, seed: int,
                 on_tick: Callable[[WorldState, StepEvents], None] | None = None,
                 commands: Commands | None = None) -> Episode:
-    state = init_state(cfg, seed)
-    metrics = EpisodeMetrics(cfg, state)
-    link = MapLink(cfg, seed, state.n_drones)
+    engine = Engine(cfg, seed)
     policy.reset()
     start = time.perf_counter()
     for _ in range(cfg.world.ticks):
+        state = engine.state
         for drone, name in (commands or {}).get(state.tick, ()):
             why = apply_command(state, drone, name)  # where the world server applies them: before observing
             if why is not None:
                 raise ValueError(f"tick {state.tick}: drone {drone} {name} could not be applied here: {why}")
-        actions = policy.act(link.observe(observe(state)), seed)
-        state, events = step(state, actions, seed, inplace=True, map_reports=link.uplink)
-        link.after_step(state, events)
-        metrics.update(events, state)
+        events = engine.tick(lambda obs: policy.act(obs, seed)).events
         if on_tick is not None:
-            on_tick(state, events)
+            on_tick(engine.state, events)
     elapsed = time.perf_counter() - start
-    record = metrics.result(seed)
-    record["link"] = link.finish()
-    return Episode(record, state, cfg.world.ticks / max(elapsed, 1e-9))
+    return Episode(engine.result(), engine.state, cfg.world.ticks / max(elapsed, 1e-9))
 
 
 def run(cfg: Config, algo: str, policy: Policy, episodes: int, base_seed: int,

@@ -10,6 +10,11 @@ Every ``train.eval_every`` episodes (and after the last) the greedy network (eps
 ``train.eval_episodes`` fixed seeds of their own stream, disjoint from the training seeds and from the
 seeds of `sim` / `experiment paper`: as the lambda fusion (``eval_burned_hg``), as pure RL
 (``eval_burned_rl``) and, for reference, the heuristic on the same seeds (``eval_burned_heuristic``).
+
+Every tick runs on world.engine, the tick engine of `sim` and the world server, under the scenario's
+``[link]`` (``--link``; by default the paper's perfect shared map): training and evaluation episodes read
+the pheromone their map mode and link deliver, and each episode's link statistics go to train_log.csv
+(``link_<direction>_sent / _delivered / _late``).
 """
 
 from __future__ import annotations
@@ -30,14 +35,14 @@ from core.actions import MODE_RETURN
 from core.config import Config
 from core.counter_rng import STREAM_TRAIN_EVAL, STREAM_TRAINER, episode_seed, hash64
 from core.observation import OBS_DIMS
-from world.sensing import observe
-from world.state import init_state
-from world.step import step
+from protocol.link import DIRECTIONS
+from world.engine import Engine
 
 from .dqn import DQN, epsilon
 
+LINK_FIELDS = tuple(f"link_{d}_{k}" for d in DIRECTIONS for k in ("sent", "delivered", "late"))
 LOG_FIELDS = ("episode", "return", "td_loss", "epsilon", "updates", "wall_s", "burned_total", "q_mean",
-              "eval_burned_hg", "eval_burned_rl", "eval_burned_heuristic")
+              "eval_burned_hg", "eval_burned_rl", "eval_burned_heuristic", *LINK_FIELDS)
 
 
 def training_seed(seed: int, episode: int) -> int:
@@ -52,20 +57,21 @@ def evaluation_seeds(count: int) -> list[int]:
 
 
 def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int, bar: tqdm | None = None) -> dict:
-    state = init_state(cfg, seed)
-    obs = observe(state)
+    """One training episode on the tick engine, under the scenario's link (a perfect one by default)."""
+    engine = Engine(cfg, seed)
+    obs = engine.observe()
     feats = policy.features(obs)
-    returns = np.zeros(state.n_drones)
+    returns = np.zeros(engine.state.n_drones)
     losses: list[float] = []
     q_means: list[float] = []
     for _ in range(cfg.world.ticks):
-        acting = state.alive & (state.mode != MODE_RETURN)
-        actions = policy.act(obs, seed)
-        state, _ = step(state, actions, seed, inplace=True)
-        next_obs = observe(state)
+        acting = engine.state.alive & (engine.state.mode != MODE_RETURN)
+        tick = engine.tick(lambda o: policy.act(o, seed), obs=obs)
+        reward = engine.state.reward
+        next_obs = engine.observe()
         next_feats = policy.features(next_obs)
-        dqn.replay.add_batch(feats[acting], actions.move[acting], state.reward[acting], next_feats[acting], False)
-        returns += state.reward
+        dqn.replay.add_batch(feats[acting], tick.actions.move[acting], reward[acting], next_feats[acting], False)
+        returns += reward
         if dqn.due(dqn.ticks):
             for loss in dqn.train_tick():
                 losses.append(loss)
@@ -79,16 +85,22 @@ def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int,
     return {"return": float(returns.mean()) if returns.size else 0.0,
             "td_loss": float(np.mean(losses)) if losses else float("nan"),
             "q_mean": float(np.mean(q_means)) if q_means else float("nan"),
-            "burned_total": state.ignited_total}
+            "burned_total": engine.state.ignited_total, "link": engine.link.finish()}
 
 
 def burned(cfg: Config, policy: Policy, seed: int) -> int:
-    """Cells burned in one episode flown by ``policy`` (the perfect shared map of the paper)."""
-    state = init_state(cfg, seed)
+    """Cells burned in one episode flown by ``policy``, under the scenario's link (by default the perfect
+    shared map of the paper)."""
+    engine = Engine(cfg, seed)
     policy.reset()
     for _ in range(cfg.world.ticks):
-        state, _ = step(state, policy.act(observe(state), seed), seed, inplace=True)
-    return state.ignited_total
+        engine.tick(lambda o: policy.act(o, seed))
+    return engine.state.ignited_total
+
+
+def link_columns(link: dict) -> dict[str, int]:
+    """The train_log.csv columns of one episode's link statistics (results.json's ``link`` object)."""
+    return {f"link_{d}_{k}": int(link[d][k]) for d in DIRECTIONS for k in ("sent", "delivered", "late")}
 
 
 def evaluate(cfg: Config, qnet: NumpyQNetwork, seeds: list[int]) -> dict[str, float]:
@@ -97,6 +109,13 @@ def evaluate(cfg: Config, qnet: NumpyQNetwork, seeds: list[int]) -> dict[str, fl
     rl = FusionPolicy(cfg, qnet, 1.0, 0.0, name="rl")
     return {"eval_burned_hg": float(np.mean([burned(cfg, hg, s) for s in seeds])),
             "eval_burned_rl": float(np.mean([burned(cfg, rl, s) for s in seeds]))}
+
+
+def _log_header(log_path: Path) -> list[str]:
+    """The columns of an existing train_log.csv: a run resumed from a log written before a column was added
+    goes on in its own columns."""
+    with log_path.open(newline="") as f:
+        return next(csv.reader(f), list(LOG_FIELDS))
 
 
 def plot_curve(log_path: Path, png_path: Path) -> None:
@@ -151,6 +170,7 @@ def train(cfg: Config, out: str | Path, seed: int = 0, device: str = "cpu", resu
     if "eval_burned_heuristic" not in dqn.extra:  # the heuristic does not learn: evaluate it once
         dqn.extra["eval_burned_heuristic"] = float(np.mean([burned(cfg, HeuristicPolicy(cfg), s) for s in seeds])
                                                    ) if seeds else float("nan")
+    header = _log_header(log_path)
     remaining = tc.episodes - dqn.episode
     bar = tqdm(total=max(remaining, 0) * cfg.world.ticks, desc="train", unit="tick", file=sys.stderr,
                disable=not progress)
@@ -164,14 +184,15 @@ def train(cfg: Config, out: str | Path, seed: int = 0, device: str = "cpu", resu
         row = {"episode": ep, "return": round(stats["return"], 4), "td_loss": round(stats["td_loss"], 6),
                "epsilon": round(policy.epsilon, 5), "updates": dqn.updates, "wall_s": 0.0,
                "burned_total": stats["burned_total"], "q_mean": round(stats["q_mean"], 4),
-               "eval_burned_hg": "", "eval_burned_rl": "", "eval_burned_heuristic": ""}
+               "eval_burned_hg": "", "eval_burned_rl": "", "eval_burned_heuristic": "",
+               **link_columns(stats["link"])}
         if seeds and ((ep + 1) % tc.eval_every == 0 or ep + 1 == tc.episodes):
             row.update({k: round(v, 2) for k, v in evaluate(cfg, dqn.numpy_policy(), seeds).items()})
             row["eval_burned_heuristic"] = round(dqn.extra["eval_burned_heuristic"], 2)
         wall = time.perf_counter() - start
         row["wall_s"] = round(wall, 2)
         with log_path.open("a", newline="") as f:
-            csv.DictWriter(f, LOG_FIELDS).writerow(row)
+            csv.DictWriter(f, header, extrasaction="ignore").writerow(row)
         bar.set_postfix(ep=ep, ret=row["return"], loss=row["td_loss"], eps=row["epsilon"],
                         hg=row["eval_burned_hg"], ups=round((dqn.updates - updates_before) / max(wall, 1e-9), 1))
         dqn.save_policy(out / "policy.safetensors", meta)

@@ -9,7 +9,8 @@ One process owns the grids, the drone bodies, occupancy and rewards.  Drone proc
 3. collect actions: ``lockstep`` waits for every live drone's action for this tick up to ``deadline_ms``
    (a drone silent past the deadline holds position, counted in ``missed_actions``); ``realtime`` ticks
    at ``hz`` and takes what arrived in time (late actions are dropped and counted);
-4. ``step(state, actions, episode_seed, inplace=True)`` and EpisodeMetrics, exactly as ``emberswarm sim``;
+4. the tick engine of ``emberswarm sim`` (world.engine: map link, step, metrics), with steps 2-3 as its
+   act stage;
 5. publish EMBER_TICK, a JSON status and (every ``snapshot_every`` ticks) a grid snapshot.
 
 Every received frame goes through :class:`protocol.codec.Decoder`; rejections are counted per reason and
@@ -33,6 +34,7 @@ import zenoh
 from core.actions import MODE_LOST, MODE_SEARCH, STAY, Actions
 from core.config import Config
 from core.counter_rng import episode_seed
+from core.observation import Observations
 from protocol import constants as C
 from protocol import gcs, keys, messages, payloads
 from protocol.codec import Decoder, Encoder
@@ -42,11 +44,9 @@ from protocol.observation_codec import decode_action, encode_observations
 from protocol.session import open_session
 from protocol.signing import SigningKey
 from world.commands import apply_command
-from world.maps import MapLink
-from world.metrics import EpisodeMetrics, summarise
-from world.sensing import observe
-from world.state import WorldState, base_cells, init_state
-from world.step import step
+from world.engine import Engine
+from world.metrics import summarise
+from world.state import WorldState, base_cells
 
 UP_ALLOWED = frozenset({C.MSG_ACTION, 0})  # EMBER_ACTION, HEARTBEAT (msgid 0)
 COMMAND_ALLOWED = frozenset({messages.M.MAVLINK_MSG_ID_COMMAND_LONG})
@@ -123,8 +123,10 @@ class WorldServer:
         self.stop_flag = threading.Event()
         self.enc_world = Encoder(C.SYSID_WORLD, C.COMP_SERVICE, signing_key=self.signing_key)
         self.enc_vehicle = {i: Encoder(i, C.COMP_VEHICLE, signing_key=self.signing_key) for i in range(1, self.n + 1)}
-        self.state: WorldState | None = None
-        self.link: MapLink | None = None
+        self.engine: Engine | None = None
+        self.state: WorldState | None = None  # the engine's world, for the Zenoh callbacks
+        self.down: dict = {}  # drone id -> its down-key publisher
+        self.next_time = 0.0  # realtime: when the current tick's actions are due
         self.pending_commands: list = []  # COMMAND_LONG frames from ground stations, applied at the next tick
         self.commands: list[dict] = []  # the applied ones: {"tick", "drone", "command"} (DIR/commands.jsonl)
 
@@ -360,12 +362,11 @@ class WorldServer:
 
     def run(self) -> dict:
         cfg = self.cfg
-        state = self.state = init_state(cfg, self.seed)
-        metrics = EpisodeMetrics(cfg, state)
-        # The map link (world.maps): the same seeded model as `emberswarm sim`, applied here, where the map
+        # The tick engine of `emberswarm sim` (world.engine), with the map link applied here, where the map
         # messages cross this adapter: reports in from the drones, patches out in their observations.
         # In gossip mode the drone processes gossip among themselves (agent.gossip) over drone/<id>/peer.
-        link = self.link = MapLink(cfg, self.seed, self.n, signed=self.signing_key is not None, peer=False)
+        engine = self.engine = Engine(cfg, self.seed, signed=self.signing_key is not None, peer=False)
+        state = self.state = engine.state
         block = zenoh.CongestionControl.BLOCK
         kwargs = {} if self.lease_ms is None else {"lease_ms": self.lease_ms}
         session = open_session(self.mode, self.connect, self.listen, **kwargs)
@@ -375,8 +376,8 @@ class WorldServer:
                     session.liveliness().declare_subscriber(keys.alive_drones(m), self._on_alive, history=True),
                     session.declare_subscriber(keys.world_command(m), self._on_command)]
             events_pub = session.declare_publisher(keys.world_events(m))
-            down = {i: session.declare_publisher(keys.drone_down(m, i), congestion_control=block)
-                    for i in range(1, self.n + 1)}
+            self.down = {i: session.declare_publisher(keys.drone_down(m, i), congestion_control=block)
+                         for i in range(1, self.n + 1)}
             tick_pub = session.declare_publisher(keys.world_tick(m), congestion_control=block)
             status_pub = session.declare_publisher(keys.world_status(m))
             snap_pub = session.declare_publisher(keys.world_snapshot(m))
@@ -389,8 +390,7 @@ class WorldServer:
             self._put(tick_pub, messages.tick_frame(self.enc_world, 0, 0, 0, len(self._live(state)), C.TICK_RESET))
             tick_times: list[float] = []
             t_start = time.perf_counter()
-            period = 1.0 / self.hz if self.hz > 0 else 0.0
-            next_time = time.monotonic()
+            self.next_time = time.monotonic()
             drops_total = 0
             for t in range(cfg.world.ticks):
                 if self.stop_flag.is_set():
@@ -400,46 +400,8 @@ class WorldServer:
                 self._apply_commands(state, events_pub)
                 live = self._live(state)
                 self.tick = state.tick
-                with self.lock:
-                    self.current_tick = state.tick
-                    self.expected = set(live)
-                    self.actions = {}
-                if live:
-                    obs = link.observe(observe(state, np.asarray(live, dtype=np.int64) - 1))
-                    frames = encode_observations(obs, self.enc_vehicle)
-                    for d, fr in zip(live, frames, strict=True):
-                        self._put(down[d], fr)
-                        self.stats.drone_messages += 1
-                        self.stats.drone_bytes += len(fr)
-                next_time += period
-                with self.cv:
-                    if self.sync == "lockstep":
-                        deadline = time.monotonic() + self.deadline_s
-                        while not self.expected.issubset(self.actions):
-                            left = deadline - time.monotonic()
-                            if left <= 0:
-                                break
-                            self.cv.wait(left)
-                    else:
-                        while True:
-                            left = next_time - time.monotonic()
-                            if left <= 0:
-                                break
-                            self.cv.wait(left)
-                    got = dict(self.actions)
-                    expected = set(self.expected)
-                    self.current_tick = None
-                missing = expected - set(got)
-                self.stats.missed_actions += len(missing)
-                actions = Actions.stay(self.n)
-                for d, (move, drop) in got.items():
-                    if state.alive[d - 1]:
-                        actions.move[d - 1] = move if move <= STAY else STAY
-                        actions.drop[d - 1] = drop
-                state, events = step(state, actions, self.seed, inplace=True, map_reports=link.uplink)
-                link.after_step(state, events)
-                self.state = state
-                metrics.update(events, state)
+                events = engine.tick(self._act, drones=np.asarray(live, dtype=np.int64) - 1).events
+                state = self.state = engine.state
                 drops_total += events.drops
                 self.tick = state.tick
                 last = t == cfg.world.ticks - 1
@@ -449,7 +411,7 @@ class WorldServer:
                 elapsed = time.perf_counter() - t_start
                 status = {"tick": state.tick, "ticks": cfg.world.ticks, "burning": events.burning,
                           "burned": int(state.ignited_total), "payload": drops_total,
-                          "seen": metrics.seen_fraction[-1], "drones": len(live),
+                          "seen": engine.metrics.seen_fraction[-1], "drones": len(live),
                           "ticks_per_s": round((t + 1) / max(elapsed, 1e-9), 2),
                           "missed": self.stats.missed_actions, "late": self.stats.late_actions,
                           "rejected": self.rejected_total(), "lost": self.stats.lost_drones,
@@ -463,7 +425,48 @@ class WorldServer:
             del token, queryables, subs
         finally:
             session.close()
-        return self._results(metrics, state, tick_times, elapsed)
+        return self._results(engine, tick_times, elapsed)
+
+    def _act(self, obs: Observations) -> Actions:
+        """The act stage of the tick engine over Zenoh: every live drone's observation out on its down key,
+        then its action back (lockstep: all of them, up to the deadline; realtime: what came by the tick's
+        time).  A drone whose action did not come holds position."""
+        live = obs.drone_id.tolist()
+        with self.lock:
+            self.current_tick = obs.tick
+            self.expected = set(live)
+            self.actions = {}
+        if live:
+            for d, fr in zip(live, encode_observations(obs, self.enc_vehicle), strict=True):
+                self._put(self.down[d], fr)
+                self.stats.drone_messages += 1
+                self.stats.drone_bytes += len(fr)
+        self.next_time += 1.0 / self.hz if self.hz > 0 else 0.0
+        with self.cv:
+            if self.sync == "lockstep":
+                deadline = time.monotonic() + self.deadline_s
+                while not self.expected.issubset(self.actions):
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    self.cv.wait(left)
+            else:
+                while True:
+                    left = self.next_time - time.monotonic()
+                    if left <= 0:
+                        break
+                    self.cv.wait(left)
+            got = dict(self.actions)
+            expected = set(self.expected)
+            self.current_tick = None
+        self.stats.missed_actions += len(expected - set(got))
+        actions = Actions.stay(self.n)
+        alive = self.state.alive
+        for d, (move, drop) in got.items():
+            if alive[d - 1]:
+                actions.move[d - 1] = move if move <= STAY else STAY
+                actions.drop[d - 1] = drop
+        return actions
 
     def _max_policy_version(self) -> int:
         with self.lock:
@@ -478,9 +481,8 @@ class WorldServer:
             state.tick, state.grid, state.cells, state.rho_fire, state.rho_cov, state.seen,
             (alive + 1).astype(np.int64), np.stack([state.x[alive], state.y[alive]], axis=1)))
 
-    def _results(self, metrics: EpisodeMetrics, state: WorldState, tick_times: list[float], elapsed: float) -> dict:
-        record = metrics.result(self.seed)
-        record["link"] = self.link.finish()
+    def _results(self, engine: Engine, tick_times: list[float], elapsed: float) -> dict:
+        record, state = engine.result(), engine.state
         ticks = max(len(tick_times), 1)
         rejected = Counter(self.decoder.rejected)
         rejected.update(self.stats.rejected)
