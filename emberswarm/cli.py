@@ -124,6 +124,17 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print(json.dumps({"out": str(args.out), "rows": {k: round(v["paired_mean"], 1)
                                                          for k, v in summary["rows"].items()}}))
         return 0
+    if args.which == "link-train":
+        from .experiment_link_train import parse_arms, run_link_train
+
+        if args.arms is None:
+            raise ConfigError("experiment link-train needs --arms NAME=POLICY.safetensors,... (at least two)")
+        summary = run_link_train(cfg, args.out, parse_arms(args.arms), episodes=args.episodes or 10,
+                                 base_seed=cfg.world.seed, workers=args.workers, progress=not args.quiet,
+                                 command=["emberswarm", *sys.argv[1:]])
+        print(json.dumps({"out": str(args.out), "burned_mean": {
+            c: {a: round(v["burned_mean"], 1) for a, v in arms.items()} for c, arms in summary["conditions"].items()}}))
+        return 0
     if args.which == "sensing":
         from .experiment_sensing import CALIBRATION_SEED, run_sensing
 
@@ -219,8 +230,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("experiment", help="paper: the paper's evaluation protocol; comms: the link study; "
                                           "sensing: the seen footprint calibrated on Fig. 7; online: the distributed "
-                                          "trainer's learning curve")
-    p.add_argument("which", choices=("paper", "comms", "sensing", "online", "ablation"))
+                                          "trainer's learning curve; link-train: policies trained under a link, "
+                                          "flown under it")
+    p.add_argument("which", choices=("paper", "comms", "sensing", "online", "ablation", "link-train"))
+    p.add_argument("--arms", help="link-train: NAME=POLICY.safetensors,... or heuristic; the first is the reference "
+                                  "(docs/COMMS.md, Training under the link)")
     p.add_argument("--policies", help="ablation: folder of the trained networks (docs/RESULTS.md, Ablations)")
     p.add_argument("--missions", type=int, default=6, help="online: consecutive `run --train` missions")
     p.add_argument("--episodes", type=int, help="episodes per arm / cell (default: paper 20, comms 10)")

@@ -1,0 +1,120 @@
+"""`emberswarm experiment link-train`: does a policy trained under a degraded link fly better under it?
+
+Every arm (a HG-MADQN network, or ``heuristic``) flies the same episodes (episode k uses
+episode_seed(seed, k) in every arm: common random numbers) twice: under the scenario's link (``--link``,
+e.g. ``loss=0.5``) and under the perfect link of the paper.  Each arm is compared with the first one by the
+paired difference of burned cells (arm - first) with a 95 % t interval.  Writes DIR/summary.json and
+DIR/tables.md.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import fields
+from pathlib import Path
+
+from tqdm import tqdm
+
+from agent.heuristic import HeuristicPolicy
+from agent.learned import hg_policy, load_qnet
+from core.config import Config, ConfigError, LinkConfig
+from core.counter_rng import episode_seed
+from trainer.model_card import sha256
+
+from .experiment_comms import paired_difference
+from .simulate import run_episode
+
+HEURISTIC = "heuristic"
+CONDITIONS = ("link", "perfect")  # the scenario's link; the paper's perfect shared map
+
+
+def parse_arms(spec: str) -> dict[str, str | None]:
+    """``shipped=models/hg-madqn.safetensors,lossy=DIR/policy.safetensors,heuristic`` -> name: path
+    (None for the heuristic)."""
+    arms: dict[str, str | None] = {}
+    for item in (s.strip() for s in spec.split(",") if s.strip()):
+        name, sep, path = item.partition("=")
+        if not sep and name != HEURISTIC:
+            raise ConfigError(f"--arms entry {item!r} must be NAME=POLICY.safetensors or {HEURISTIC!r}")
+        if name in arms:
+            raise ConfigError(f"--arms: arm {name!r} is given twice")
+        if sep and not Path(path).exists():
+            raise FileNotFoundError(f"--arms: policy file of arm {name!r} does not exist: {path!r}")
+        arms[name] = path if sep else None
+    if len(arms) < 2:
+        raise ConfigError(f"--arms needs at least two arms to compare, got {list(arms)}")
+    return arms
+
+
+def perfect_link(cfg: Config) -> Config:
+    return cfg.replace(link={f.name: getattr(LinkConfig(), f.name) for f in fields(LinkConfig)})
+
+
+def _job(args: tuple[Config, str, str | None, str, int]) -> tuple[str, str, int, int]:
+    cfg, arm, path, condition, seed = args
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    c = cfg if condition == "link" else perfect_link(cfg)
+    policy = hg_policy(c, load_qnet(path)) if path else HeuristicPolicy(c)
+    return arm, condition, seed, run_episode(c, policy, seed).record["burned_total"]
+
+
+def run_link_train(cfg: Config, out: str | Path, arms: dict[str, str | None], episodes: int = 10,
+                   base_seed: int = 0, workers: int | None = None, progress: bool = True,
+                   command: list[str] | None = None) -> dict:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = [episode_seed(base_seed, k) for k in range(episodes)]
+    jobs = [(cfg, a, p, c, s) for c in CONDITIONS for a, p in arms.items() for s in seeds]
+    burned: dict[str, dict[str, dict[int, int]]] = {c: {a: {} for a in arms} for c in CONDITIONS}
+    bar = tqdm(total=len(jobs), desc="experiment link-train", unit="episode", file=sys.stderr, disable=not progress)
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        for arm, condition, seed, total in pool.map(_job, jobs):
+            burned[condition][arm][seed] = total
+            bar.update(1)
+    bar.close()
+    first = next(iter(arms))
+    summary = {
+        "command": command, "config": cfg.to_dict(), "link": cfg.to_dict()["link"], "seed": base_seed,
+        "episodes": episodes, "seeds": seeds,
+        "arms": {a: {"policy": p, "sha256": sha256(p) if p else None} for a, p in arms.items()},
+        "reference": first,
+        "conditions": {c: {a: {"burned": [burned[c][a][s] for s in seeds],
+                               "burned_mean": sum(burned[c][a].values()) / episodes,
+                               "minus_reference": (None if a == first else paired_difference(
+                                   [burned[c][a][s] for s in seeds], [burned[c][first][s] for s in seeds]))}
+                           for a in arms} for c in CONDITIONS},
+    }
+    tmp = out / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=1))
+    os.replace(tmp, out / "summary.json")
+    (out / "tables.md").write_text(tables(summary))
+    return summary
+
+
+def link_label(link: dict) -> str:
+    keys = ("mode", "loss", "latency", "jitter", "range", "smoke", "bandwidth")
+    default = LinkConfig()
+    parts = [f"{k}={link[k]:g}" if isinstance(link[k], float) else f"{k}={link[k]}" for k in keys
+             if k in link and link[k] != getattr(default, k)]
+    return ", ".join(parts) or "perfect"
+
+
+def tables(summary: dict) -> str:
+    ref, n = summary["reference"], summary["episodes"]
+    lines = [f"Burned cells, mean over the same {n} seeds; paired difference arm − {ref} with its 95 % t "
+             "interval (negative: the arm burned less).", "",
+             "| arm | " + " | ".join(f"{link_label(summary['link']) if c == 'link' else 'perfect link'}"
+                                     for c in CONDITIONS) + " |",
+             "|---|" + "---|" * len(CONDITIONS)]
+    for arm in summary["arms"]:
+        row = []
+        for c in CONDITIONS:
+            cell = summary["conditions"][c][arm]
+            d = cell["minus_reference"]
+            row.append(f"{cell['burned_mean']:.0f}" + ("" if d is None else
+                       f" ({d['mean']:+.0f} [{d['ci95'][0]:+.0f}, {d['ci95'][1]:+.0f}])"))
+        lines.append(f"| {arm} | " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,45 @@
+"""`emberswarm experiment link-train`: policies flown under the scenario's link and the perfect one, paired."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from core.config import ConfigError
+from emberswarm.experiment_link_train import parse_arms
+
+SHIPPED = "models/hg-madqn.safetensors"
+
+
+def test_link_train_pairs_every_arm_with_the_first_on_the_same_seeds_under_both_links(tmp_path):
+    out = tmp_path / "lt"
+    cmd = [sys.executable, "-m", "emberswarm.cli", "experiment", "link-train", "--arms",
+           f"shipped={SHIPPED},again={SHIPPED},heuristic", "--link", "loss=0.5,latency=2", "--episodes", "3",
+           "--config", "tests/emberswarm/tiny_experiment.toml", "--grid", "40", "--drones", "4", "--ticks", "40",
+           "--workers", "2", "--out", str(out), "--quiet"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["link"]["loss"] == 0.5 and s["link"]["latency"] == 2 and s["reference"] == "shipped"
+    assert s["arms"]["heuristic"]["policy"] is None and len(s["arms"]["shipped"]["sha256"]) == 64
+    assert set(s["conditions"]) == {"link", "perfect"} and len(s["seeds"]) == 3
+    for cond in s["conditions"].values():
+        # the same network on the same seeds flies the same episodes: a paired difference of exactly 0
+        assert cond["again"]["burned"] == cond["shipped"]["burned"]
+        assert cond["again"]["minus_reference"]["mean"] == 0 and cond["shipped"]["minus_reference"] is None
+        h = cond["heuristic"]
+        assert h["minus_reference"]["mean"] == pytest.approx(h["burned_mean"] - cond["shipped"]["burned_mean"])
+        assert all(b > 0 for b in h["burned"])
+    table = (out / "tables.md").read_text()
+    assert "loss=0.5, latency=2" in table and "| again |" in table and "perfect link" in table
+
+
+@pytest.mark.parametrize("spec, why", [("shipped=" + SHIPPED, "at least two"), ("x", "NAME=POLICY"),
+                                       ("a=nope.safetensors,heuristic", "does not exist"),
+                                       (f"a={SHIPPED},a={SHIPPED}", "twice")])
+def test_bad_arms_are_refused_with_the_reason(spec, why):
+    with pytest.raises((ConfigError, FileNotFoundError), match=why):
+        parse_arms(spec)
