@@ -20,22 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.config import Config
-from core.observation import WINDOW, Observations
+from core.observation import Observations
 from protocol.link import LinkStats, direction_params, draw, frame_bytes
+from protocol.observation_codec import pack_masks, unpack_masks
 from world.maps import OwnMaps, gossip_horizon
 from world.reports import Reports
-
-_BITS = np.uint64(1) << np.arange(WINDOW * WINDOW, dtype=np.uint64)
-
-
-def mask_to_bits(mask: np.ndarray) -> int:
-    """A (7, 7) bool mask -> its 49-bit integer (bit row * 7 + col), the wire's layout."""
-    return int(np.bitwise_or.reduce(_BITS[np.asarray(mask).reshape(-1)], initial=np.uint64(0)))
-
-
-def bits_to_mask(bits: int) -> np.ndarray:
-    return ((np.uint64(bits) >> np.arange(WINDOW * WINDOW, dtype=np.uint64)) & np.uint64(1)).astype(bool).reshape(
-        WINDOW, WINDOW)
 
 
 @dataclass(frozen=True)
@@ -89,8 +78,9 @@ class GossipPeer:
         """Step 1-2 for the drones in ``obs`` (tick t >= 1): their batches for tick t - 1."""
         s = obs.tick - 1
         out = []
+        burning = pack_masks(obs.burning)
         for k, d in enumerate(obs.drone_id.tolist()):
-            own = Report(d, s, 0, int(obs.x[k]), int(obs.y[k]), mask_to_bits(obs.burning[k]))
+            own = Report(d, s, 0, int(obs.x[k]), int(obs.y[k]), burning[k])
             self.own.setdefault(s, {})[d] = own
             self.cell.setdefault(s, {})[d] = (own.x, own.y)
             self.known[self.row[d]].add((d, s))
@@ -150,7 +140,7 @@ class GossipPeer:
                               np.array([k for k, _, _ in rows], dtype=np.int64),
                               np.array([r.x for _, r, _ in rows], dtype=np.int64),
                               np.array([r.y for _, r, _ in rows], dtype=np.int64),
-                              np.stack([bits_to_mask(r.burning) for _, r, _ in rows]))
+                              unpack_masks([r.burning for _, r, _ in rows]))
             self.maps.step(reports, reports.drone, np.array([a for _, _, a in rows], dtype=np.float64))
         else:
             self.maps.step(Reports.empty(), np.zeros(0, dtype=np.int64), np.zeros(0))

@@ -40,6 +40,7 @@ MAVLINK_V2_MAGIC = 0xFD
 HEADER_LEN = 10
 CRC_LEN = 2
 SIGNED_FLAG = 0x01
+SIGNATURE_LEN = 13  # link id, 48-bit timestamp, 48-bit signature
 _MAP = mavlink.mavlink_map
 _HEADER = struct.Struct("<BBBBBBBHB")
 _crc16 = mavlink.mcrf4xx if getattr(mavlink, "mcrf4xx", None) is not None else dialect.crc_x25
@@ -123,19 +124,6 @@ def _v_action(m, sysid: int) -> None:
         raise _bad(f"drop {m.drop} > 1")
 
 
-def _v_deposit(m, sysid: int) -> None:
-    _drone_source(sysid, "EMBER_DEPOSIT")
-    if m.field > 1:
-        raise _bad(f"pheromone field {m.field} > 1")
-    n = m.count
-    if n > C.DEPOSIT_SLOTS:
-        raise _bad(f"deposit count {n} > {C.DEPOSIT_SLOTS}")
-    if any(m.cell_x[n:]) or any(m.cell_y[n:]) or any(m.amount[n:]):
-        raise _bad("deposit entries beyond count are not zero")
-    if any(v > C.GRID_MAX - 1 for v in m.cell_x[:n]) or any(v > C.GRID_MAX - 1 for v in m.cell_y[:n]):
-        raise _bad("deposit cell outside the largest grid")
-
-
 def _v_fire(m, sysid: int) -> None:
     _drone_source(sysid, "EMBER_FIRE_DETECTION")
     if not 1 <= m.radius <= 3:
@@ -194,7 +182,6 @@ def _v_tick(m, sysid: int) -> None:
 VALIDATORS: dict[int, Callable] = {
     C.MSG_OBSERVATION: _v_observation,
     C.MSG_ACTION: _v_action,
-    C.MSG_DEPOSIT: _v_deposit,
     C.MSG_FIRE_DETECTION: _v_fire,
     C.MSG_PAYLOAD_DROP: _v_drop,
     C.MSG_JOIN_REQUEST: _v_join_request,
@@ -343,28 +330,8 @@ class Decoder:
             raise ProtocolError("bad_type", f"frame must be bytes, got {type(frame).__name__}")
         buf = bytearray(frame)
         n = len(buf)
-        if n < HEADER_LEN + CRC_LEN:
-            if n == 0 or buf[0] == MAVLINK_V2_MAGIC:
-                raise ProtocolError("truncated", f"{n} bytes")
-            raise ProtocolError("bad_magic", f"first byte {buf[0]:#04x}")
-        if buf[0] != MAVLINK_V2_MAGIC:
-            raise ProtocolError("bad_magic", f"first byte {buf[0]:#04x} (only MAVLink 2 is accepted)")
-        mlen = buf[1]
-        flags = buf[2]
-        if flags & ~SIGNED_FLAG:
-            raise ProtocolError("bad_flags", f"incompatibility flags {flags:#04x}")
+        msgid, mlen, flags, lay = frame_header(buf)
         signed = bool(flags & SIGNED_FLAG)
-        want = HEADER_LEN + mlen + CRC_LEN + (13 if signed else 0)
-        if n < want:
-            raise ProtocolError("truncated", f"{n} bytes, header says {want}")
-        if n > want:
-            raise ProtocolError("too_long", f"{n} bytes, header says {want}")
-        msgid = buf[7] | (buf[8] << 8) | (buf[9] << 16)
-        msgtype = _MAP.get(msgid)
-        if msgtype is None:
-            raise ProtocolError("unknown_msgid", str(msgid))
-        if mlen > msgtype.unpacker.size:
-            raise ProtocolError("too_long", f"payload {mlen} > {msgtype.unpacker.size} bytes, msgid {msgid}")
         if self.reference:
             try:
                 msg = self._mav.decode(buf)
@@ -396,6 +363,53 @@ class Decoder:
         return msg
 
 
+def frame_header(buf: bytes | bytearray) -> tuple[int, int, int, Layout]:
+    """The header checks of exactly one MAVLink 2 frame: (msgid, payload length, flags, layout), or
+    ProtocolError (truncated, too_long, bad_magic, bad_flags, unknown_msgid).  The one framer of the
+    project: the Decoder and the recorder's up-link check (:func:`check_frame`) both use it."""
+    n = len(buf)
+    if n < HEADER_LEN + CRC_LEN:
+        if n == 0 or buf[0] == MAVLINK_V2_MAGIC:
+            raise ProtocolError("truncated", f"{n} bytes")
+        raise ProtocolError("bad_magic", f"first byte {buf[0]:#04x}")
+    if buf[0] != MAVLINK_V2_MAGIC:
+        raise ProtocolError("bad_magic", f"first byte {buf[0]:#04x} (only MAVLink 2 is accepted)")
+    mlen, flags = buf[1], buf[2]
+    if flags & ~SIGNED_FLAG:
+        raise ProtocolError("bad_flags", f"incompatibility flags {flags:#04x}")
+    want = HEADER_LEN + mlen + CRC_LEN + (SIGNATURE_LEN if flags & SIGNED_FLAG else 0)
+    if n < want:
+        raise ProtocolError("truncated", f"{n} bytes, header says {want}")
+    if n > want:
+        raise ProtocolError("too_long", f"{n} bytes, header says {want}")
+    msgid = buf[7] | (buf[8] << 8) | (buf[9] << 16)
+    if msgid not in _MAP:
+        raise ProtocolError("unknown_msgid", str(msgid))
+    lay = layout(msgid)
+    if mlen > lay.size:
+        raise ProtocolError("too_long", f"payload {mlen} > {lay.size} bytes, msgid {msgid}")
+    return msgid, mlen, flags, lay
+
+
+def frame_crc(buf: bytes | bytearray, mlen: int, lay: Layout) -> int:
+    """The CRC of a frame that passed :func:`frame_header`, or ProtocolError("bad_crc")."""
+    end = HEADER_LEN + mlen
+    crc = buf[end] | (buf[end + 1] << 8)
+    if _crc16(bytes(buf[1:end]) + lay.crc_extra, 0xFFFF) != crc:
+        raise ProtocolError("bad_crc", f"msgid {lay.msgid}")
+    return crc
+
+
+def check_frame(frame: bytes | bytearray) -> str | None:
+    """Framing and CRC of one MAVLink 2 frame without unpacking it: the rejection reason, or None."""
+    try:
+        _, mlen, _, lay = frame_header(frame)
+        frame_crc(frame, mlen, lay)
+    except ProtocolError as err:
+        return err.reason
+    return None
+
+
 def message_from_payload(lay: Layout, payload: bytes):
     """The message object of a full-size (zero padded) payload, fields as pymavlink's decode gives them."""
     t = lay.struct.unpack(payload)
@@ -417,11 +431,9 @@ def message_from_payload(lay: Layout, payload: bytes):
 def _fast_decode(buf: bytearray, n: int, mlen: int, flags: int, signed: bool, msgid: int):
     """What pymavlink's ``MAVLink.decode`` does for a length-checked MAVLink 2 frame, with less overhead
     (same message object, attributes and header; the tests compare both on random frames)."""
-    lay = _LAYOUTS.get(msgid) or layout(msgid)
-    end = n - (15 if signed else 2)
-    crc = buf[end] | (buf[end + 1] << 8)
-    if _crc16(bytes(buf[1:end]) + lay.crc_extra, 0xFFFF) != crc:
-        raise ProtocolError("bad_crc", f"msgid {msgid}")
+    lay = layout(msgid)
+    crc = frame_crc(buf, mlen, lay)
+    end = HEADER_LEN + mlen
     payload = bytes(buf[HEADER_LEN:end])
     if mlen < lay.size:
         payload += bytes(lay.size - mlen)

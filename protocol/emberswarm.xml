@@ -17,11 +17,6 @@
       <entry value="2" name="EMBER_MODE_RETURN"><description>Returning to base (battery or payload).</description></entry>
       <entry value="3" name="EMBER_MODE_LOST"><description>Out of battery away from base.</description></entry>
     </enum>
-    <enum name="EMBER_PHEROMONE">
-      <description>Which pheromone field a deposit adds to.</description>
-      <entry value="0" name="EMBER_PHEROMONE_FIRE"><description>rho_fire, the fire pheromone.</description></entry>
-      <entry value="1" name="EMBER_PHEROMONE_COV"><description>rho_cov, the coverage pheromone.</description></entry>
-    </enum>
     <enum name="EMBER_ROLE">
       <description>Role of a process asking to join a mission.</description>
       <entry value="1" name="EMBER_ROLE_DRONE"><description>A drone agent process (gets a drone id 1..250).</description></entry>
@@ -68,17 +63,9 @@
       <field type="uint8_t" name="drop">1 = drop one ball on the current cell this tick, 0 = no drop.</field>
       <field type="uint32_t" name="policy_version">Version of the policy weights that chose the action (0 = heuristic / none).</field>
     </message>
-    <message id="43002" name="EMBER_DEPOSIT">
-      <description>Pheromone deposits of one drone in one tick: up to 32 cells of one field.  Entries at index count..31 are 0.  198 bytes of payload.</description>
-      <field type="uint32_t" name="tick">Tick of the deposit.</field>
-      <field type="uint8_t" name="field" enum="EMBER_PHEROMONE">Which pheromone field the amounts add to.</field>
-      <field type="uint8_t" name="count">Number of valid entries (0..32).</field>
-      <field type="uint16_t[32]" name="cell_x">Cell x of each deposit (0..grid-1).</field>
-      <field type="uint16_t[32]" name="cell_y">Cell y of each deposit (0..grid-1).</field>
-      <field type="uint16_t[32]" name="amount">Amount added, steps of 0.001 pheromone units.</field>
-    </message>
+    <!-- id 43002 was EMBER_DEPOSIT: never sent (the world derives every deposit from the drones' map reports); retired, not reused -->
     <message id="43003" name="EMBER_FIRE_DETECTION">
-      <description>A drone detected burning cells: the 7x7 burning mask around its cell.  Sent when at least one bit is set.</description>
+      <description>A drone detected burning cells: the 7x7 burning mask around its cell.  The world sends it on world/events, on behalf of the drone, in the tick a drone starts to see fire (at least one bit set, none the tick before).  Its size is also that of one map report on the modelled up link.</description>
       <field type="uint32_t" name="tick">Tick of the detection.</field>
       <field type="uint16_t" name="x">Drone cell x (0..grid-1).</field>
       <field type="uint16_t" name="y">Drone cell y (0..grid-1).</field>
@@ -86,7 +73,7 @@
       <field type="uint8_t" name="radius">Detection radius in cells (1..3); bits outside the radius are 0.</field>
     </message>
     <message id="43004" name="EMBER_PAYLOAD_DROP">
-      <description>World event: a drone dropped one extinguishing ball.</description>
+      <description>World event: a drone dropped one extinguishing ball.  Sent by the world on world/events, on behalf of the drone (source system = drone id), for every drop.</description>
       <field type="uint32_t" name="tick">Tick of the drop.</field>
       <field type="uint16_t" name="x">Cell x where the ball landed (the drone cell).</field>
       <field type="uint16_t" name="y">Cell y where the ball landed.</field>

@@ -16,8 +16,6 @@ fields are the ones named here).  Standard messages and how we fill them:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 from protocol import constants as C
 from protocol.codec import Encoder, mavlink
 from protocol.errors import ProtocolError
@@ -65,19 +63,6 @@ def command_ack_frame(enc: Encoder, command, result: int) -> bytes:
     """COMMAND_ACK of a decoded COMMAND_LONG ``command``, from ``enc``'s system back to its sender."""
     return enc.pack(M.MAVLink_command_ack_message(int(command.command), int(result), 0, 0, command.get_srcSystem(),
                                                   command.get_srcComponent()))
-
-
-def deposit_frame(enc: Encoder, tick: int, field: int, cells: Sequence[tuple[int, int]],
-                  amounts: Sequence[int]) -> bytes:
-    """EMBER_DEPOSIT of up to 32 (x, y) cells; ``amounts`` in RHO_QUANTUM steps (uint16)."""
-    n = len(cells)
-    if n > C.DEPOSIT_SLOTS or len(amounts) != n:
-        raise ProtocolError("out_of_range", f"{n} cells / {len(amounts)} amounts (at most {C.DEPOSIT_SLOTS})")
-    pad = [0] * (C.DEPOSIT_SLOTS - n)
-    xs = [int(c[0]) for c in cells] + pad
-    ys = [int(c[1]) for c in cells] + pad
-    return enc.pack(M.MAVLink_ember_deposit_message(int(tick), int(field), n, xs, ys,
-                                                    [int(a) for a in amounts] + pad))
 
 
 def fire_detection_frame(enc: Encoder, tick: int, x: int, y: int, burning: int, radius: int = 3) -> bytes:

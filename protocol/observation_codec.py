@@ -10,8 +10,6 @@ ProtocolError("out_of_range").
 
 from __future__ import annotations
 
-import math
-import struct
 from collections.abc import Mapping
 from typing import NamedTuple
 
@@ -19,7 +17,7 @@ import numpy as np
 
 from core.observation import PATCH, WINDOW, Observations
 from protocol import constants as C
-from protocol.codec import Encoder, layout, mavlink, message_from_payload
+from protocol.codec import Encoder, layout, mavlink
 from protocol.errors import ProtocolError
 
 _OBS_CLS = mavlink.MAVLink_ember_observation_message
@@ -40,24 +38,33 @@ assert tuple(_OBS_CLS.fieldnames[i] for i in _OBS_LAY.wire_order) == _OBS_WIRE
 assert tuple(_ACT_CLS.fieldnames[i] for i in _ACT_LAY.wire_order) == _ACT_WIRE
 
 
-def pack_mask(mask: np.ndarray) -> int:
-    """A (7, 7) bool window as the uint64 bit field: bit row*7+col (row = dy+3, col = dx+3)."""
-    return int.from_bytes(np.packbits(np.asarray(mask, dtype=bool).reshape(_CELLS), bitorder="little")
-                          .tobytes(), "little")
-
-
-def unpack_mask(bits: int) -> np.ndarray:
-    """The (7, 7) bool window of a uint64 bit field (bits above 48 must be 0)."""
-    raw = np.frombuffer(int(bits).to_bytes(8, "little"), dtype=np.uint8)
-    return np.unpackbits(raw, count=_CELLS, bitorder="little").astype(bool).reshape(WINDOW, WINDOW)
-
-
-def _pack_masks(masks: np.ndarray) -> list[int]:
-    """(M, 7, 7) bool -> M uint64 bit fields."""
+def pack_masks(masks: np.ndarray) -> list[int]:
+    """(M, 7, 7) bool windows -> M uint64 bit fields: bit row*7+col (row = dy+3, col = dx+3), the wire's
+    layout of EMBER_OBSERVATION's masks and EMBER_MAP_GOSSIP's burning cells."""
+    masks = np.asarray(masks, dtype=bool)
     m = masks.shape[0]
     bits = np.zeros((m, 8), dtype=np.uint8)
     bits[:, :7] = np.packbits(masks.reshape(m, _CELLS), axis=1, bitorder="little")
     return bits.view("<u8").ravel().tolist()
+
+
+def unpack_masks(bits) -> np.ndarray:
+    """M uint64 bit fields -> (M, 7, 7) bool windows; a bit above 48 is out of range."""
+    b = np.asarray(bits, dtype=np.uint64).reshape(-1)
+    if (b >> np.uint64(_CELLS)).any():
+        raise ProtocolError("out_of_range", "mask uses bits above 48")
+    raw = b.astype("<u8").view(np.uint8).reshape(-1, 8)
+    return np.unpackbits(raw, axis=1, count=_CELLS, bitorder="little").astype(bool).reshape(-1, WINDOW, WINDOW)
+
+
+def pack_mask(mask: np.ndarray) -> int:
+    """One (7, 7) bool window as its bit field (pack_masks)."""
+    return pack_masks(np.asarray(mask)[None])[0]
+
+
+def unpack_mask(bits: int) -> np.ndarray:
+    """The (7, 7) bool window of one bit field (unpack_masks)."""
+    return unpack_masks([bits])[0]
 
 
 def _check(name: str, arr: np.ndarray, hi: int) -> None:
@@ -95,7 +102,7 @@ class _Rows:
             masks = []
             for name in ("seen", "burning", "drones"):
                 a = np.asarray(getattr(obs, name)[index]).reshape(m, WINDOW, WINDOW).astype(bool, copy=False)
-                masks.append(_pack_masks(a))
+                masks.append(pack_masks(a))
             if any(v & _CENTRE for v in masks[2]):
                 raise ProtocolError("out_of_range", "drones mask has the centre cell set")
             n_new = np.asarray(obs.n_new[index]).reshape(m, 8)
@@ -131,63 +138,9 @@ class _Rows:
 _CENTRE = 1 << (3 * WINDOW + 3)
 
 
-_HEAD = struct.Struct("<QQQIfHHH")  # seen burning drones tick reward x y grid: wire bytes 0..37
-_TAIL = struct.Struct("<HBBB8B")  # energy payload cooldown mode n_new[8]: wire bytes 138..150
-assert _HEAD.size + 4 * PATCH * PATCH + _TAIL.size == _OBS_LAY.size
-_U2 = np.dtype("<u2")
-_TO_01 = bytes.maketrans(b"\x00\x01", b"01")  # bool bytes -> binary digits
-_FROM_01 = bytes.maketrans(b"01", b"\x00\x01")
-
-
-def _bits(mask: np.ndarray) -> int:
-    if mask.shape != (WINDOW, WINDOW):
-        raise ProtocolError("out_of_range", f"masks must be 7x7, got {mask.shape}")
-    if mask.dtype != np.bool_:
-        mask = mask.astype(bool)
-    return int(mask.tobytes().translate(_TO_01)[::-1], 2)
-
-
-def _patch(p: np.ndarray) -> bytes:
-    if p.shape != (PATCH, PATCH):
-        raise ProtocolError("out_of_range", f"rho patches must be 5x5, got {p.shape}")
-    if p.dtype != _U2:
-        _check("rho", p, 0xFFFF)
-        p = p.astype(_U2)
-    return p.tobytes()
-
-
-def _row_payload(obs: Observations, row: int) -> tuple[int, bytes]:
-    """(drone id, the 151-byte EMBER_OBSERVATION payload) of one row, range checked."""
-    try:
-        tick, grid = int(obs.tick), int(obs.grid)
-        drone, x, y = int(obs.drone_id[row]), int(obs.x[row]), int(obs.y[row])
-        payload, energy = int(obs.payload[row]), int(obs.energy[row])
-        cooldown, mode = int(obs.cooldown[row]), int(obs.mode[row])
-        reward = float(np.float32(obs.reward[row]))
-        if not (0 <= tick <= 0xFFFFFFFF and C.GRID_MIN <= grid <= C.GRID_MAX and 0 <= x < grid
-                and 0 <= y < grid and C.DRONE_ID_MIN <= drone <= C.DRONE_ID_MAX and 0 <= payload <= 255
-                and 0 <= energy <= C.MAX_ENERGY and 0 <= cooldown <= 255 and 0 <= mode <= C.MAX_MODE):
-            raise ProtocolError("out_of_range", f"observation row {row} has a value outside its wire range")
-        if not math.isfinite(reward):
-            raise ProtocolError("out_of_range", "reward is not finite")
-        n_new = [int(v) for v in np.asarray(obs.n_new[row]).reshape(8)]
-        if min(n_new) < 0 or max(n_new) > 255:
-            raise ProtocolError("out_of_range", f"observation row {row}: n_new outside 0..255")
-        drones = _bits(obs.drones[row])
-        if drones & _CENTRE:
-            raise ProtocolError("out_of_range", "drones mask has the centre cell set")
-        head = _HEAD.pack(_bits(obs.seen[row]), _bits(obs.burning[row]), drones, tick, reward, x, y, grid)
-        return drone, (head + _patch(obs.rho_fire[row]) + _patch(obs.rho_cov[row])
-                       + _TAIL.pack(energy, payload, cooldown, mode, *n_new))
-    except ProtocolError:
-        raise
-    except (IndexError, TypeError, ValueError, OverflowError, AttributeError) as err:
-        raise ProtocolError("out_of_range", f"observation row {row}: {type(err).__name__}: {err}") from None
-
-
 def observation_message(obs: Observations, row: int):
     """The EMBER_OBSERVATION message object of row ``row`` (not yet packed), range checked."""
-    return message_from_payload(_OBS_LAY, _row_payload(obs, row)[1])
+    return _Rows(obs, [row]).message(0)
 
 
 def _frame_with(mav, rows: _Rows, k: int, drone: int) -> bytes:
@@ -203,14 +156,8 @@ def _frame_with(mav, rows: _Rows, k: int, drone: int) -> bytes:
 def encode_observation(obs: Observations, row: int, mav: Encoder) -> bytes:
     """One EMBER_OBSERVATION frame for drone ``obs.drone_id[row]``; ``mav`` is that drone's Encoder
     (system id = drone id, component COMP_VEHICLE), or a pymavlink MAVLink object with that srcSystem."""
-    drone, payload = _row_payload(obs, row)
-    if isinstance(mav, Encoder):
-        if mav.sysid != drone:
-            raise ProtocolError("sysid_mismatch", f"encoder system {mav.sysid} for drone {drone}")
-        return mav.frame(_OBS_LAY, payload)
-    if getattr(mav, "srcSystem", None) != drone:
-        raise ProtocolError("sysid_mismatch", f"MAVLink srcSystem is not drone {drone}")
-    return bytes(observation_message(obs, row).pack(mav))
+    rows = _Rows(obs, [row])
+    return _frame_with(mav, rows, 0, rows.cols["drone_id"][0])
 
 
 def encode_observations(obs: Observations, encoders: Mapping[int, Encoder]) -> list[bytes]:
@@ -230,12 +177,7 @@ def decode_observation(msg) -> Observations:
     """The one-row Observations of a decoded EMBER_OBSERVATION (from :meth:`Decoder.decode`)."""
     if msg.get_msgId() != C.MSG_OBSERVATION:
         raise ProtocolError("unexpected_msg", f"{msg.get_type()} is not EMBER_OBSERVATION")
-    digits = "".join([format(msg.seen, "049b")[::-1], format(msg.burning, "049b")[::-1],
-                      format(msg.drones, "049b")[::-1]])
-    if len(digits) != 3 * _CELLS:
-        raise ProtocolError("out_of_range", "mask uses bits above 48")
-    masks = np.frombuffer(bytearray(digits.encode().translate(_FROM_01)), dtype=bool)
-    masks = masks.reshape(3, 1, WINDOW, WINDOW)
+    masks = unpack_masks([msg.seen, msg.burning, msg.drones]).reshape(3, 1, WINDOW, WINDOW)
     rho = np.array(msg.rho_fire + msg.rho_cov, dtype=np.uint16).reshape(2, 1, PATCH, PATCH)
     ints = np.array([msg.get_srcSystem(), msg.x, msg.y, msg.payload, msg.energy, msg.cooldown, msg.mode],
                     dtype=_I64).reshape(7, 1)

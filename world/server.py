@@ -11,7 +11,8 @@ One process owns the grids, the drone bodies, occupancy and rewards.  Drone proc
    at ``hz`` and takes what arrived in time (late actions are dropped and counted);
 4. the tick engine of ``emberswarm sim`` (world.engine: map link, step, metrics), with steps 2-3 as its
    act stage;
-5. publish EMBER_TICK, a JSON status and (every ``snapshot_every`` ticks) a grid snapshot.
+5. publish the tick's world events (EMBER_PAYLOAD_DROP per drop, EMBER_FIRE_DETECTION when a drone starts
+   to see fire), EMBER_TICK, a JSON status and (every ``snapshot_every`` ticks) a grid snapshot.
 
 Every received frame goes through :class:`protocol.codec.Decoder`; rejections are counted per reason and
 never stop the mission.  A drone counts as *ready* once its first valid frame (the agent's HEARTBEAT,
@@ -40,13 +41,14 @@ from protocol import gcs, keys, messages, payloads
 from protocol.codec import Decoder, Encoder
 from protocol.errors import ProtocolError
 from protocol.link import merge_stats
-from protocol.observation_codec import decode_action, encode_observations
+from protocol.observation_codec import decode_action, encode_observations, pack_masks
 from protocol.session import open_session
 from protocol.signing import SigningKey
 from world.commands import apply_command
 from world.engine import Engine
 from world.metrics import summarise
 from world.state import WorldState, base_cells
+from world.step import StepEvents
 
 UP_ALLOWED = frozenset({C.MSG_ACTION, 0})  # EMBER_ACTION, HEARTBEAT (msgid 0)
 COMMAND_ALLOWED = frozenset({messages.M.MAVLINK_MSG_ID_COMMAND_LONG})
@@ -127,6 +129,7 @@ class WorldServer:
         self.state: WorldState | None = None  # the engine's world, for the Zenoh callbacks
         self.down: dict = {}  # drone id -> its down-key publisher
         self.next_time = 0.0  # realtime: when the current tick's actions are due
+        self.detecting = np.zeros(self.n, dtype=bool)  # drones that saw fire last tick (EMBER_FIRE_DETECTION)
         self.pending_commands: list = []  # COMMAND_LONG frames from ground stations, applied at the next tick
         self.commands: list[dict] = []  # the applied ones: {"tick", "drone", "command"} (DIR/commands.jsonl)
 
@@ -402,6 +405,7 @@ class WorldServer:
                 self.tick = state.tick
                 events = engine.tick(self._act, drones=np.asarray(live, dtype=np.int64) - 1).events
                 state = self.state = engine.state
+                self._send_events(state, events, events_pub)
                 drops_total += events.drops
                 self.tick = state.tick
                 last = t == cfg.world.ticks - 1
@@ -426,6 +430,23 @@ class WorldServer:
         finally:
             session.close()
         return self._results(engine, tick_times, elapsed)
+
+    def _send_events(self, state: WorldState, events: StepEvents, events_pub) -> None:
+        """World events on world/events, each from the drone it is about: EMBER_PAYLOAD_DROP for every drop,
+        EMBER_FIRE_DETECTION in the tick a drone starts to see fire."""
+        t, d = events.tick, self.cfg.drones
+        for i in np.flatnonzero(events.dropped).tolist():
+            self._put(events_pub, messages.payload_drop_frame(
+                self.enc_vehicle[i + 1], t, int(state.x[i]), int(state.y[i]), d.suppress_radius,
+                int(state.payload[i]), min(int(events.put_out_by[i]), 0xFFFF)))
+        r = events.reports
+        starts = events.detected[r.drone] & ~self.detecting[r.drone]
+        if starts.any():
+            rows = np.flatnonzero(starts)
+            for k, bits in zip(rows.tolist(), pack_masks(r.burning[rows]), strict=True):
+                self._put(events_pub, messages.fire_detection_frame(
+                    self.enc_vehicle[int(r.drone[k]) + 1], t, int(r.x[k]), int(r.y[k]), bits, d.detect_radius))
+        self.detecting = events.detected.copy()
 
     def _act(self, obs: Observations) -> Actions:
         """The act stage of the tick engine over Zenoh: every live drone's observation out on its down key,

@@ -46,6 +46,7 @@ class StepEvents:
     burning: int  # cells burning after the tick
     newly_seen: int  # cells seen for the first time
     dropped: np.ndarray  # (D,) bool
+    put_out_by: np.ndarray  # (D,) int: burning cells in each dropping drone's window, put out (overlaps count twice)
     detected: np.ndarray  # (D,) bool: fire in the sensing window after the tick
     blocked: np.ndarray  # (D,) bool: move refused by occupancy
     off_grid: np.ndarray  # (D,) bool: move refused at the boundary
@@ -142,7 +143,7 @@ def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
     events = StepEvents(
         tick=s.tick, ignited=int(ignited.size), extinguished=int(put_out.size), drops=int(can_drop.sum()),
         burning=int(np.count_nonzero(cells_flat == fire.BURNING)), newly_seen=int(fresh_cells.size),
-        dropped=can_drop, detected=detected, blocked=blocked, off_grid=off_grid, serviced=serviced,
-        fire_deposits=fire_cells, reports=reports)
+        dropped=can_drop, put_out_by=put_out_by, detected=detected, blocked=blocked, off_grid=off_grid,
+        serviced=serviced, fire_deposits=fire_cells, reports=reports)
     s.tick += 1
     return s, events

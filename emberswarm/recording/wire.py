@@ -13,8 +13,7 @@ from dataclasses import dataclass, field
 
 from protocol import constants as C
 from protocol import keys
-from protocol.codec import CRC_LEN, HEADER_LEN, MAVLINK_V2_MAGIC, SIGNED_FLAG, Decoder, layout
-from protocol.dialect import crc_x25
+from protocol.codec import Decoder, check_frame
 from protocol.errors import ProtocolError
 from protocol.payloads import Snapshot, decode_gossip_batch, decode_policy, decode_snapshot, decode_transitions
 
@@ -113,7 +112,6 @@ class WireDecoder:
         self.rejected: Counter[str] = Counter()
         self.counts: Counter[str] = Counter()
         self.last_tick: int | None = None
-        self._layouts: dict = {}
 
     def kind_of(self, key: str) -> tuple[str, int | None] | None:
         info = self._kinds.get(key, False)
@@ -132,32 +130,6 @@ class WireDecoder:
         out.updates.append(Rejected(key, reason, size))
         return out
 
-    def check_frame(self, frame: bytes) -> str | None:
-        """Framing and CRC check of one MAVLink 2 frame without unpacking it (the reason, or None if fine):
-        used for the drone up-links, whose content no view shows."""
-        n = len(frame)
-        if n < HEADER_LEN + CRC_LEN or frame[0] != MAVLINK_V2_MAGIC:
-            return "truncated" if n and frame[0] == MAVLINK_V2_MAGIC or not n else "bad_magic"
-        flags = frame[2]
-        if flags & ~SIGNED_FLAG:
-            return "bad_flags"
-        want = HEADER_LEN + frame[1] + CRC_LEN + (13 if flags & SIGNED_FLAG else 0)
-        if n != want:
-            return "truncated" if n < want else "too_long"
-        msgid = frame[7] | (frame[8] << 8) | (frame[9] << 16)
-        lay = self._layouts.get(msgid)
-        if lay is None:
-            try:
-                lay = self._layouts[msgid] = layout(msgid)
-            except Exception:
-                return "unknown_msgid"
-        if frame[1] > lay.size:
-            return "too_long"
-        end = HEADER_LEN + frame[1]
-        if crc_x25(frame[1:end] + lay.crc_extra) != (frame[end] | (frame[end + 1] << 8)):
-            return "bad_crc"
-        return None
-
     def feed(self, key: str, payload: bytes) -> Decoded:
         info = self.kind_of(key)
         if info is None:
@@ -167,7 +139,7 @@ class WireDecoder:
         self.counts[kind] += 1
         out = Decoded(kind)
         if kind == keys.DRONE_UP:
-            reason = self.check_frame(payload)
+            reason = check_frame(payload)  # drone up-links: their content no view shows
             if reason is not None:
                 return self._reject(out, key, reason, len(payload))
         elif kind in MAVLINK_KINDS:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agent.factory import make_policy
-from agent.gossip import GossipPeer, bits_to_mask, mask_to_bits
+from agent.gossip import GossipPeer
 from core.config import load, parse_link_spec
 from core.observation import Observations
 from world.maps import MapLink
@@ -69,12 +69,3 @@ def test_drone_processes_read_the_same_maps_as_the_in_process_gossip(spec):
     for key in ("sent", "delivered", "dropped", "bytes"):
         assert stats[key] <= ref_stats[key]
         assert stats[key] >= ref_stats[key] * (1 - 2.5 / cfg.world.ticks) - 1, key
-
-
-def test_masks_travel_as_49_bits():
-    rng = np.random.default_rng(0)
-    for _ in range(20):
-        m = rng.random((7, 7)) < 0.3
-        bits = mask_to_bits(m)
-        assert 0 <= bits < 1 << 49 and np.array_equal(bits_to_mask(bits), m)
-    assert mask_to_bits(np.eye(7, dtype=bool)) == sum(1 << (8 * i) for i in range(7))

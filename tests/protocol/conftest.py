@@ -29,8 +29,6 @@ def frame_pool(seed: int = 0, signing_key=None) -> list[bytes]:
             msgs.heartbeat_frame(agent), msgs.heartbeat_frame(vehicle, mode=rng.randrange(4)),
             msgs.local_position_frame(vehicle, rng.randrange(2**32), rng.randrange(300), rng.randrange(300), 10.0),
             msgs.battery_frame(vehicle, rng.randrange(10001)),
-            msgs.deposit_frame(vehicle, 5, rng.randrange(2), [(rng.randrange(300), rng.randrange(300))] * 3,
-                               [1, 2, 3]),
             msgs.fire_detection_frame(vehicle, 5, 10, 10, 1 << 24, 3),
             msgs.payload_drop_frame(vehicle, 5, 10, 10, 2, 3, 4),
         ]

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol import constants as C
-from protocol.codec import Decoder, Encoder, ProtocolError, decode, layout, mavlink
+from protocol.codec import Decoder, Encoder, ProtocolError, check_frame, decode, layout, mavlink
 
 M = mavlink
 u8 = st.integers(0, 255)
@@ -27,15 +27,6 @@ def observations(draw):
         draw(st.lists(u16, min_size=25, max_size=25)), draw(st.lists(u16, min_size=25, max_size=25)),
         draw(masks), draw(masks), draw(masks) & ~(1 << 24), draw(u8), draw(st.integers(0, C.MAX_ENERGY)), draw(u8),
         draw(st.integers(0, 3)), draw(f32), draw(st.lists(st.integers(0, 225), min_size=8, max_size=8)))
-
-
-@st.composite
-def deposits(draw):
-    n = draw(st.integers(0, 32))
-    cells = st.lists(st.integers(0, C.GRID_MAX - 1), min_size=n, max_size=n)
-    pad = [0] * (32 - n)
-    return M.MAVLink_ember_deposit_message(draw(u32), draw(st.integers(0, 1)), n, draw(cells) + pad,
-                                           draw(cells) + pad, draw(st.lists(u16, min_size=n, max_size=n)) + pad)
 
 
 @st.composite
@@ -59,7 +50,6 @@ def _join_reply(draw):
 drone_messages = st.one_of(
     observations(),
     st.builds(M.MAVLink_ember_action_message, u32, st.integers(0, 8), st.integers(0, 1), u32),
-    deposits(),
     fire_detections(),
     st.builds(M.MAVLink_ember_payload_drop_message, u32, st.integers(0, 4095), st.integers(0, 4095),
               st.integers(0, 3), u8, u16),
@@ -125,9 +115,6 @@ def test_roundtrip_join_request(msg, sysid):
     (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 4, 0.0, [0] * 8), 3),
     (M.MAVLink_ember_observation_message(1, 0, 0, 300, [0] * 25, [0] * 25, 0, 0, 0, 0, 0, 0, 0, float("nan"),
                                          [0] * 8), 3),
-    (M.MAVLink_ember_deposit_message(1, 2, 0, [0] * 32, [0] * 32, [0] * 32), 3),
-    (M.MAVLink_ember_deposit_message(1, 0, 33, [0] * 32, [0] * 32, [0] * 32), 3),
-    (M.MAVLink_ember_deposit_message(1, 0, 0, [1] + [0] * 31, [0] * 32, [0] * 32), 3),
     (M.MAVLink_ember_fire_detection_message(1, 0, 0, 1, 1), 3),
     (M.MAVLink_ember_fire_detection_message(1, 0, 0, 0, 0), 3),
     (M.MAVLink_ember_payload_drop_message(1, 0, 0, 4, 0, 0), 3),
@@ -183,6 +170,8 @@ def test_malformed_reasons(frame, reason):
     assert dec.rejected[reason] == 1
     assert dec.try_decode(frame) is None
     assert dec.rejected[reason] == 2
+    if reason != "bad_type":
+        assert check_frame(frame) == reason  # the recorder's up-link check is the same framer
 
 
 def test_expectations():
@@ -227,6 +216,9 @@ def _mutate(rng: random.Random, frame: bytes, pool) -> tuple[bytes, bool]:
     return bytes(b) + rng.choice(pool), True  # two frames
 
 
+FRAMING_REASONS = frozenset({"truncated", "too_long", "bad_magic", "bad_flags", "unknown_msgid", "bad_crc"})
+
+
 def _fuzz(pool, n: int, seed: int) -> None:
     rng = random.Random(seed)
     decoders = (Decoder(), Decoder(reference=True))
@@ -241,6 +233,9 @@ def _fuzz(pool, n: int, seed: int) -> None:
                 results.append(err.reason)
         if must_reject:
             assert all(isinstance(r, str) for r in results), (frame.hex(), results)
+        # the framing-only check (no unpacking) gives the Decoder's reason for every framing fault
+        framing = results[0] if isinstance(results[0], str) and results[0] in FRAMING_REASONS else None
+        assert check_frame(frame) == framing, (frame.hex(), results)
         # the fast path and pymavlink's own decode agree on acceptance and content
         assert isinstance(results[0], str) == isinstance(results[1], str), (frame.hex(), results)
         if not isinstance(results[0], str):

@@ -104,7 +104,7 @@ def test_interop_with_an_independently_generated_module(tmp_path, pool):
     for msg in (other.MAVLink_ember_action_message(7, 8, 1, 2**32 - 1),
                 other.MAVLink_ember_observation_message(3, 1, 2, 300, list(range(25)), [65535] * 25, 1, 2**48, 0,
                                                         255, 10000, 255, 3, -1.5, list(range(8))),
-                other.MAVLink_ember_deposit_message(1, 1, 1, [5] + [0] * 31, [6] + [0] * 31, [7] + [0] * 31),
+                other.MAVLink_ember_fire_detection_message(1, 5, 6, 1 << 24, 1),
                 other.MAVLink_heartbeat_message(2, 0, 1, 0, 4, 3)):
         frame = bytes(msg.pack(theirs))
         got = ours.decode(frame)

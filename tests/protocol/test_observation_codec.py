@@ -17,7 +17,9 @@ from protocol.observation_codec import (
     encode_observations,
     observation_message,
     pack_mask,
+    pack_masks,
     unpack_mask,
+    unpack_masks,
 )
 
 DTYPES = {"drone_id": np.int64, "x": np.int64, "y": np.int64, "rho_fire": np.uint16, "rho_cov": np.uint16,
@@ -83,6 +85,16 @@ def test_mask_bit_layout():
     m[6, 2] = True
     assert pack_mask(m) == (1 << 0) | (1 << (6 * 7 + 2))
     assert np.array_equal(unpack_mask(pack_mask(m)), m)
+
+
+def test_one_mask_packer_for_every_message_49_bits_both_ways():
+    masks = np.random.default_rng(0).random((20, 7, 7)) < 0.3
+    bits = pack_masks(masks)
+    assert all(0 <= b < 1 << 49 for b in bits) and bits == [pack_mask(m) for m in masks]
+    assert np.array_equal(unpack_masks(bits), masks)
+    assert pack_mask(np.eye(7, dtype=bool)) == sum(1 << (8 * i) for i in range(7))
+    with pytest.raises(ProtocolError, match="above 48"):
+        unpack_masks([1 << 49])
 
 
 @pytest.mark.parametrize("field, value", [

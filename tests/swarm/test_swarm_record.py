@@ -5,8 +5,15 @@ import subprocess
 import sys
 from collections import Counter
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
+
+from agent.heuristic import HeuristicPolicy
+from core import config as config_mod
+from core.counter_rng import episode_seed
+from emberswarm.simulate import run_episode
+from protocol.codec import Decoder
 
 
 @pytest.mark.slow
@@ -37,6 +44,39 @@ def test_run_records_every_tick_of_every_drone(tmp_path):
     assert first["/tf"] <= first["/drones"] and first["/world/camera"] <= first["/drones"]
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["episodes"][0]["ticks"] == ticks
+
+
+@pytest.mark.slow
+def test_the_world_sends_every_drop_and_every_start_of_a_detection_on_world_events(tmp_path):
+    ticks, drones, scenario = 80, 4, "tests/emberswarm/tiny_experiment.toml"
+    cmd = [sys.executable, "-m", "emberswarm.cli", "run", "--algo", "heuristic", "--config", scenario, "--drones",
+           str(drones), "--ticks", str(ticks), "--grid", "40", "--seed", "2", "--out", str(tmp_path), "--quiet",
+           "--timeout", "120", "--record-view-max-px", "16"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    sent = Counter()
+    dec = Decoder()
+    with (tmp_path / "mission.mcap").open("rb") as f:
+        for _, _, message in make_reader(f).iter_messages(topics=["ember/run/world/events"]):
+            msg = dec.decode(message.data)
+            sent[(msg.get_type(), msg.get_srcSystem())] += 1
+    # what the same mission does in-process (`run` equals `sim` bit for bit): drops, and ticks in which a
+    # drone sees fire after a tick without
+    cfg = config_mod.load(scenario, {"world": {"ticks": ticks, "grid": 40, "seed": 2}, "drones": {"count": drones}})
+    want = Counter()
+    before = np.zeros(drones, dtype=bool)
+
+    def count(state, events):
+        nonlocal before
+        for i in np.flatnonzero(events.dropped):
+            want[("EMBER_PAYLOAD_DROP", int(i) + 1)] += 1
+        for i in np.flatnonzero(events.detected & ~before):
+            want[("EMBER_FIRE_DETECTION", int(i) + 1)] += 1
+        before = events.detected.copy()
+
+    run_episode(cfg, HeuristicPolicy(cfg), episode_seed(2, 0), on_tick=count)
+    assert sum(v for (k, _), v in want.items() if k == "EMBER_PAYLOAD_DROP") > 0  # the case has drops
+    assert sent == want
 
 
 @pytest.mark.slow
