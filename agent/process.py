@@ -443,7 +443,6 @@ class AgentProcess:
                 frames = [messages.map_gossip_frame(d.enc, r.tick, r.origin, r.hops, r.x, r.y, r.burning)
                           for r in b.reports]
                 d.peer_pub.put(payloads.encode_gossip_batch(frames, b.over_bandwidth))
-                g.receive(b)  # our own drones hear each other without the network
             deadline = time.monotonic() + GOSSIP_WAIT_S
             with self.gossip_cv:
                 while (len(self.batches.get(s, {})) + len(obs) < self.live_drones and not self.ended.is_set()

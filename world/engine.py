@@ -53,7 +53,7 @@ def init_sim(cfg: Config, seed: int, *, signed: bool = False, peer: bool = True)
 
 def observe_sim(sim: Sim, drones: np.ndarray | None = None) -> Observations:
     """What the drones (default: all) read now: their local state, with the pheromone of their map."""
-    return sim.link.observe(observe(sim.world, drones))
+    return sim.link.read(observe(sim.world, drones))
 
 
 def advance(sim: Sim, actions: Actions, seed: int, inplace: bool = False) -> tuple[Sim, StepEvents]:

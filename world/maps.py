@@ -37,6 +37,7 @@ from protocol.link import (
 )
 
 from . import fire
+from .gossip import Gossip
 from .pheromone import EMPTY_BOX, diffuse_evaporate_inplace, grow_box
 from .reports import Reports, report_deposits
 from .sensing import PATCH_RADIUS
@@ -127,13 +128,16 @@ class MapLink:
         self.maps = OwnMaps(cfg, self.n) if self.own_maps else None
         self.up_queue: list[tuple[int, Reports]] = []
         self.down_queue: list[_Patches] = []
-        if self.mode == "gossip" and self.peer:
-            self._init_gossip()
+        self.gossip = Gossip(cfg, seed, np.arange(self.n), self.n, signed) if self.mode == "gossip" and self.peer \
+            else None
+        if self.gossip is not None:
+            self.stats["peer"] = self.gossip.stats
 
     # ------------------------------------------------------------------ what the policies read
-    def observe(self, obs: Observations) -> Observations:
+    def read(self, obs: Observations) -> Observations:
         """``obs`` with the rho patches read from each drone's own map (unchanged when those are the
-        world's patches: shared mode over a perfect down link)."""
+        world's patches: shared mode over a perfect down link).  world.sensing.observe makes the
+        observations; this only replaces what the drones read of the pheromone maps."""
         if not self.own_maps or len(obs) == 0:
             return obs
         return self.maps.read(obs, obs.drone_id - 1)
@@ -190,7 +194,7 @@ class MapLink:
         t = events.tick
         for s in self.stats.values():
             s.ticks += 1
-        heard = self._gossip(state, events.reports, t) if self.mode == "gossip" and self.peer else None
+        heard = self._gossip(state, events.reports, t) if self.gossip is not None else None
         if self.own_maps:
             self._advance_views(events.reports, heard, t)
         if self.mode == "shared" and self.own_maps:
@@ -207,9 +211,22 @@ class MapLink:
         """The ``link`` object of results.json: per direction sent/delivered/dropped/late/bytes."""
         self.stats["up"].in_flight = sum(len(r) for _, r in self.up_queue)
         self.stats["down"].in_flight = sum(int(q.drone.size) for q in self.down_queue)
-        if self.mode == "gossip" and self.peer:
-            self.stats["peer"].in_flight = int(self.flight_arrive.size)
+        if self.gossip is not None:
+            self.stats["peer"].in_flight = self.gossip.in_flight()
         return {d: self.stats[d].to_dict() for d in DIRECTIONS}
+
+    def _gossip(self, state: WorldState, own: Reports, t: int) -> tuple[Reports, np.ndarray]:
+        """This tick's gossip among all the drones (world.gossip): the reports each learned, and who."""
+        g = self.gossip
+        b = g.broadcast(t, own)
+        cells = state.cells
+
+        def smoke(x0, y0, x1, y1):
+            return smoke_on_line(cells, x0.astype(np.float64), y0.astype(np.float64), x1.astype(np.float64),
+                                 y1.astype(np.float64), fire.BURNING)
+
+        g.receive(t, b, own.drone, own.x, own.y, smoke)
+        return g.learn(t)
 
     def _advance_views(self, own: Reports, heard: tuple[Reports, np.ndarray] | None, t: int) -> None:
         if heard is None or not len(heard[0]):
@@ -249,103 +266,6 @@ class MapLink:
                 kept.append(_Patches(q.sent, q.arrive[rest], q.drone[rest], q.cells[rest], q.valid[rest],
                                      q.fire[rest], q.cov[rest]))
         self.down_queue = kept
-
-    # ------------------------------------------------------------------ peer: gossip between drones
-    def _init_gossip(self) -> None:
-        p = self.params["peer"]
-        hops = self.cfg.link.gossip_hops
-        self.horizon = gossip_horizon(p, hops)
-        h, n = self.horizon, self.n
-        self.ring_tick = np.full(h, -1, dtype=np.int64)
-        self.ring_x = np.zeros((h, n), dtype=np.int64)
-        self.ring_y = np.zeros((h, n), dtype=np.int64)
-        self.ring_burning = np.zeros((h, n, 7, 7), dtype=bool)
-        self.known = np.zeros((n, h * n), dtype=bool)  # drone -> report slot (ring row * n + origin)
-        z = np.zeros(0, dtype=np.int64)
-        self.fresh_holder, self.fresh_slot, self.fresh_hops = z, z, z  # to pass on next tick
-        self.flight_arrive, self.flight_to, self.flight_slot, self.flight_hops, self.flight_tick = z, z, z, z, z
-        self.flight_sent = z
-
-    def _gossip(self, state: WorldState, own: Reports, t: int) -> tuple[Reports, np.ndarray]:
-        """Send this tick's broadcasts, receive what arrives now; returns the reports each drone learned
-        (and who learned them), for its map."""
-        p, st, n, h = self.params["peer"], self.stats["peer"], self.n, self.horizon
-        row = t % h
-        self.ring_tick[row] = t
-        self.known[:, row * n:(row + 1) * n] = False
-        self.ring_x[row, own.drone], self.ring_y[row, own.drone] = own.x, own.y
-        self.ring_burning[row, own.drone] = own.burning
-        own_slot = row * n + own.drone
-        self.known[own.drone, own_slot] = True
-
-        # What each live drone broadcasts: its own report first, then what it learned last tick.
-        holder = np.concatenate([own.drone, self.fresh_holder])
-        slot = np.concatenate([own_slot, self.fresh_slot])
-        hops = np.concatenate([np.zeros(len(own), dtype=np.int64), self.fresh_hops])
-        keep = state.alive[holder]
-        holder, slot, hops = holder[keep], slot[keep], hops[keep]
-        order = np.argsort(holder, kind="stable")
-        holder, slot, hops = holder[order], slot[order], hops[order]
-        first = np.searchsorted(holder, holder, side="left")
-        rank = np.arange(holder.size) - first
-        within = rank < p.bandwidth if p.bandwidth > 0 else np.ones(holder.size, dtype=bool)
-
-        # Every broadcast reaches each live drone in range: one message per (report, receiver).
-        x, y = state.x.astype(np.float64), state.y.astype(np.float64)
-        in_range = state.alive[:, None] & state.alive[None, :] & ~np.eye(n, dtype=bool)
-        if p.range > 0:
-            in_range &= (x[:, None] - x[None, :]) ** 2 + (y[:, None] - y[None, :]) ** 2 <= p.range**2
-        msg, to = np.nonzero(in_range[holder])
-        frm = holder[msg]
-        sent_ok = within[msg]
-        st.sent += int(msg.size)
-        st.over_bandwidth += int((~sent_ok).sum())
-        st.bytes += int(sent_ok.sum()) * self.bytes["peer"]
-        smoke = 0
-        if p.smoke > 0 and msg.size:
-            smoke = smoke_on_line(state.cells, x[frm], y[frm], x[to], y[to], fire.BURNING)
-        origin_tick = self.ring_tick[slot[msg] // n]
-        serial = origin_tick * 256 + slot[msg] % n
-        ok, delay = draw(p, self.seed, "peer", t, frm + 1, to + 1, serial, smoke)
-        ok &= sent_ok
-        st.dropped += int((~ok).sum())
-        self.flight_arrive = np.concatenate([self.flight_arrive, t + delay[ok]])
-        self.flight_to = np.concatenate([self.flight_to, to[ok]])
-        self.flight_slot = np.concatenate([self.flight_slot, slot[msg][ok]])
-        self.flight_hops = np.concatenate([self.flight_hops, hops[msg][ok] + 1])
-        self.flight_tick = np.concatenate([self.flight_tick, origin_tick[ok]])
-        self.flight_sent = np.concatenate([self.flight_sent, np.full(int(ok.sum()), t, dtype=np.int64)])
-
-        # Receive what arrives now (delay 0: this tick's broadcasts).
-        due = self.flight_arrive == t
-        a_to, a_slot, a_hops, a_tick = (v[due] for v in (self.flight_to, self.flight_slot, self.flight_hops,
-                                                         self.flight_tick))
-        waited = t - self.flight_sent[due]
-        st.delivered += int(due.sum())
-        st.late += int((waited > 0).sum())
-        st.add_delays(waited)
-        self.flight_arrive, self.flight_to, self.flight_slot, self.flight_hops, self.flight_tick, self.flight_sent = (
-            v[~due] for v in (self.flight_arrive, self.flight_to, self.flight_slot, self.flight_hops,
-                              self.flight_tick, self.flight_sent))
-        current = self.ring_tick[a_slot // n] == a_tick  # the ring still holds that report
-        new = current & ~self.known[a_to, a_slot]
-        key = a_to[new] * (h * n) + a_slot[new]
-        _, first_idx = np.unique(key, return_index=True)
-        idx = np.flatnonzero(new)[first_idx]
-        learner, lslot, lhops = a_to[idx], a_slot[idx], a_hops[idx]
-        self.known[learner, lslot] = True
-        relay = lhops < self.cfg.link.gossip_hops
-        self.fresh_holder, self.fresh_slot, self.fresh_hops = learner[relay], lslot[relay], lhops[relay]
-        r, o = lslot // n, lslot % n
-        learned = Reports(self.ring_tick[r], o, self.ring_x[r, o], self.ring_y[r, o], self.ring_burning[r, o])
-        return learned, learner
-
-
-def gossip_horizon(peer: LinkParams, hops: int) -> int:
-    """Ticks a gossiped report can still arrive: at most ``hops`` transmissions of at most latency + jitter
-    ticks each, plus the tick each relay holds it.  Older reports are never learned (in-process and in
-    drone processes alike)."""
-    return hops * (peer.latency + peer.jitter + 1) + 1
 
 
 def _split_by_owner(owner: np.ndarray, n: int) -> list[np.ndarray]:

@@ -24,7 +24,7 @@ def _in_process(cfg, seed):
     state, link, policy, seen = init_state(cfg, seed), None, make_policy("heuristic", cfg, None), []
     link = MapLink(cfg, seed, state.n_drones)
     for _ in range(cfg.world.ticks):
-        obs = link.observe(observe(state))
+        obs = link.read(observe(state))
         seen.append((obs.rho_fire.copy(), obs.rho_cov.copy()))
         state, events = step(state, policy.act(obs, seed), seed, inplace=True, map_reports=link.uplink)
         link.after_step(state, events)
@@ -38,13 +38,14 @@ def _processes(cfg, seed, groups):
     link = MapLink(cfg, seed, state.n_drones, peer=False)
     peers = [GossipPeer(cfg, seed, g, state.n_drones) for g in groups]
     for t in range(cfg.world.ticks):
-        obs = link.observe(observe(state))
+        obs = link.read(observe(state))
         rows = [obs.rows(np.array([i - 1 for i in g])) for g in groups]
         if t >= 1:
-            batches = [b for p, r in zip(peers, rows, strict=True) for b in p.outgoing(r)]
+            batches = [(p, b) for p, r in zip(peers, rows, strict=True) for b in p.outgoing(r)]
             for p in peers:
-                for b in batches:
-                    p.receive(b)
+                for q, b in reversed(batches):  # in any order of arrival
+                    if q is not p:
+                        p.receive(b)
         parts = [p.advance(r) for p, r in zip(peers, rows, strict=True)]
         obs = Observations.concat(parts)
         order = np.argsort(obs.drone_id)
@@ -69,3 +70,22 @@ def test_drone_processes_read_the_same_maps_as_the_in_process_gossip(spec):
     for key in ("sent", "delivered", "dropped", "bytes"):
         assert stats[key] <= ref_stats[key]
         assert stats[key] >= ref_stats[key] * (1 - 2.5 / cfg.world.ticks) - 1, key
+
+
+def test_one_gossip_model_in_process_and_in_the_drone_processes(monkeypatch):
+    from world import gossip as gossip_mod
+
+    learned_by: list[int] = []
+    real = gossip_mod.Gossip.learn
+
+    def counting(self, t):
+        learned_by.append(int(self.ids.size))
+        return real(self, t)
+
+    monkeypatch.setattr(gossip_mod.Gossip, "learn", counting)
+    cfg = _cfg("mode=gossip,loss=0.2").replace(world={"ticks": 5})
+    _in_process(cfg, 3)
+    assert learned_by == [9] * 5  # MapLink: one model for the 9 drones, every tick
+    learned_by.clear()
+    _processes(cfg, 3, [[1, 2, 3, 4], [5, 6], [7, 8, 9]])
+    assert sorted(learned_by) == sorted([4, 2, 3] * 4)  # each process's model for its drones (ticks 1..4)

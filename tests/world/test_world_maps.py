@@ -53,7 +53,7 @@ def _loop(cfg, seed, policy, ticks, place=None, dead=()):
     link = MapLink(cfg, seed, state.n_drones)
     history = []
     for _ in range(ticks):
-        obs = link.observe(observe(state))
+        obs = link.read(observe(state))
         state, events = step(state, policy.act(obs, seed), seed, inplace=True, map_reports=link.uplink)
         link.after_step(state, events)
         history.append((obs, events))
