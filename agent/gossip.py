@@ -60,11 +60,14 @@ class GossipPeer:
         self.stats = self.model.stats
         self.own = Reports.empty()  # our drones' reports of the tick being gossiped
         self.heard: list[Broadcasts] = []  # that tick's broadcasts, ours first
+        self.last_tick = -1  # the last tick gossiped: a late part of an older group only reads its maps
 
     def outgoing(self, obs: Observations) -> list[Batch]:
         """Steps 1-2 for the drones in ``obs`` (tick t >= 1): their batches for tick t - 1.  Our own drones
         hear them without the network."""
         s = obs.tick - 1
+        if s <= self.last_tick:
+            return []
         self.own = Reports(np.full(len(obs), s, dtype=np.int64), obs.drone_id - 1, obs.x, obs.y, obs.burning)
         b = self.model.broadcast(s, self.own)
         self.heard = [b]
@@ -77,7 +80,8 @@ class GossipPeer:
     def advance(self, obs: Observations) -> Observations:
         """Step 4 after every batch of tick t - 1 was received: the drones' maps, then ``obs`` read there."""
         s = obs.tick - 1
-        if s >= 0:
+        if s > self.last_tick:
+            self.last_tick = s
             own, g = self.own, self.model
             g.receive(s, Broadcasts.concat(self.heard), own.drone, own.x, own.y)
             learned, learner = g.learn(s)

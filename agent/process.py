@@ -38,7 +38,7 @@ from protocol import keys, messages, payloads
 from protocol.codec import Decoder, Encoder
 from protocol.errors import ProtocolError
 from protocol.observation_codec import decode_observation, encode_action
-from protocol.session import open_session
+from protocol.runtime import Runtime
 from protocol.signing import SigningKey
 
 from .gossip import Batch, GossipPeer, Report
@@ -167,16 +167,7 @@ class AgentProcess:
         return cb
 
     # ------------------------------------------------------------------ joining
-    def _query(self, session, key: str, payload: bytes | None = None, timeout: float = 2.0) -> bytes | None:
-        kwargs = {"timeout": timeout}
-        if payload is not None:
-            kwargs["payload"] = payload
-        for reply in session.get(key, **kwargs):
-            if reply.ok is not None:
-                return reply.ok.payload.to_bytes()
-        return None
-
-    def _join_one(self, session, requested: int) -> int:
+    def _join_one(self, rt: Runtime, requested: int) -> int:
         # Every joining process signs as the same "unassigned" system: its own link id keeps the replay
         # check of one requester from refusing another one's older clock.
         enc = Encoder(C.SYSID_UNASSIGNED, C.COMP_AGENT, signing_key=self.signing_key, link_id=os.getpid() % 256)
@@ -188,7 +179,7 @@ class AgentProcess:
                 raise TimeoutError(f"no world answered on {keys.world_join(self.mission)} "
                                    f"within {self.join_wait:.0f} s")
             nonce = random.getrandbits(64)
-            raw = self._query(session, keys.world_join(self.mission),
+            raw = rt.query(keys.world_join(self.mission),
                               messages.join_request_frame(enc, nonce, C.ROLE_DRONE, req, f"agent-{req or 'any'}"))
             if raw is None:
                 time.sleep(0.2)
@@ -210,14 +201,11 @@ class AgentProcess:
             raise RuntimeError(f"join refused: {status}")
         raise KeyboardInterrupt
 
-    def _fetch_config(self, session) -> dict:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            raw = self._query(session, keys.world_config(self.mission))
-            if raw is not None:
-                return json.loads(raw)
-            time.sleep(0.2)
-        raise TimeoutError("the world did not serve its config")
+    def _fetch_config(self, rt: Runtime) -> dict:
+        conf = rt.ask(keys.world_config(self.mission), wait_s=30, accept=json.loads, stop=self.stop_flag)
+        if conf is None:
+            raise TimeoutError("the world did not serve its config")
+        return conf
 
     def _make_policy(self, cfg, algo: str):
         from agent.factory import make_policy
@@ -273,46 +261,39 @@ class AgentProcess:
 
     # ------------------------------------------------------------------ the mission
     def run(self) -> int:
-        kwargs = {} if self.lease_ms is None else {"lease_ms": self.lease_ms}
-        session = open_session(self.mode, self.connect, self.listen, **kwargs)
         m = self.mission
-        try:
-            live = session.liveliness()
-            handles = [live.declare_subscriber(keys.alive_world(m), self._on_world_alive, history=True),
-                       live.declare_subscriber(keys.alive_trainer(m), self._on_trainer_alive, history=True),
-                       session.declare_subscriber(keys.world_tick(m), self._on_tick),
-                       session.declare_subscriber(keys.trainer_policy(m), self._on_policy)]
-            self.tr_pub = session.declare_publisher(keys.trainer_transitions(m))
-            while not self.stop_flag.is_set():
-                try:
-                    self._mission(session)
-                except WorldGone:
-                    self.log("the world went away: joining again")
-                    self._leave()
-                    self.world_gone.clear()
-                    continue
-                if self.ended.is_set():
-                    self._flush_all(final=True)
-                    self._leave()
-                    if not self.stay:
-                        break
-                    self.ended.clear()
-                    self.log("mission ended: waiting for the next one")
-                    time.sleep(1.0)
-            del handles
-            return 0
-        finally:
-            self._write_stats()
-            session.close()
+        with Runtime(self.mode, self.connect, self.listen, self.lease_ms) as rt:
+            try:
+                rt.alive_subscriber(keys.alive_world(m), self._on_world_alive)
+                rt.alive_subscriber(keys.alive_trainer(m), self._on_trainer_alive)
+                rt.subscriber(keys.world_tick(m), self._on_tick)
+                rt.subscriber(keys.trainer_policy(m), self._on_policy)
+                self.tr_pub = rt.publisher(keys.trainer_transitions(m))
+                while not self.stop_flag.is_set():
+                    try:
+                        self._mission(rt)
+                    except WorldGone:
+                        self.log("the world went away: joining again")
+                        self._leave(rt)
+                        self.world_gone.clear()
+                        continue
+                    if self.ended.is_set():
+                        self._flush_all(final=True)
+                        self._leave(rt)
+                        if not self.stay:
+                            break
+                        self.ended.clear()
+                        self.log("mission ended: waiting for the next one")
+                        time.sleep(1.0)
+                return 0
+            finally:
+                self._write_stats()
 
-    def _leave(self) -> None:
+    def _leave(self, rt: Runtime) -> None:
         for d in self.drones:
             for h in (d.sub, d.token, d.pub, d.peer_pub):
                 if h is not None:
-                    try:
-                        h.undeclare()
-                    except Exception:  # already closed with the session
-                        pass
+                    rt.release(h)
         self.requested = [d.id for d in self.drones] or self.requested
         self.drones = []
         while True:
@@ -321,12 +302,12 @@ class AgentProcess:
             except queue.Empty:
                 break
 
-    def _mission(self, session) -> None:
-        ids = [self._join_one(session, r) for r in self.requested]
+    def _mission(self, rt: Runtime) -> None:
+        ids = [self._join_one(rt, r) for r in self.requested]
         self.stats["joins"] += len(ids)
         self.stats["ids"] = ids
         self._write_stats()
-        conf = self._fetch_config(session)
+        conf = self._fetch_config(rt)
         cfg = self.cfg = from_dict(conf["config"])
         algo = self.algo_arg or conf["algo"]
         seed = int(conf["episode_seed"])
@@ -339,9 +320,9 @@ class AgentProcess:
         self.drones = []
         for i in ids:
             d = Drone(i, Encoder(i, C.COMP_AGENT, signing_key=self.signing_key), Decoder(signing_key=self.signing_key))
-            d.sub = session.declare_subscriber(keys.drone_down(self.mission, i), self._down_cb(i))
-            d.token = session.liveliness().declare_token(keys.alive_drone(self.mission, i))
-            d.pub = session.declare_publisher(keys.drone_up(self.mission, i), congestion_control=block)
+            d.sub = rt.subscriber(keys.drone_down(self.mission, i), self._down_cb(i))
+            d.token = rt.token(keys.alive_drone(self.mission, i))
+            d.pub = rt.publisher(keys.drone_up(self.mission, i), congestion_control=block)
             self.drones.append(d)
         by_id = {d.id: d for d in self.drones}
         peer_sub = None
@@ -353,8 +334,8 @@ class AgentProcess:
             if cfg.link.peer.get("smoke", cfg.link.smoke) > 0:
                 self.log("peer smoke is applied in-process only: drones do not know the fire grid")
             for d in self.drones:
-                d.peer_pub = session.declare_publisher(keys.drone_peer(self.mission, d.id), congestion_control=block)
-            peer_sub = session.declare_subscriber(keys.drones_peer(self.mission), self._on_peer)
+                d.peer_pub = rt.publisher(keys.drone_peer(self.mission, d.id), congestion_control=block)
+            peer_sub = rt.subscriber(keys.drones_peer(self.mission), self._on_peer)
         for d in self.drones:
             d.pub.put(messages.heartbeat_frame(d.enc))
         self.log(f"flying drones {ids} with {algo} (mission {self.mission!r}, seed {seed})")
@@ -362,7 +343,7 @@ class AgentProcess:
             self._fly(by_id, seed)
         finally:
             if peer_sub is not None:
-                peer_sub.undeclare()
+                rt.release(peer_sub)
 
     def _fly(self, by_id: dict[int, Drone], seed: int) -> None:
         pending: dict[int, dict[int, Observations]] = {}
@@ -393,7 +374,14 @@ class AgentProcess:
             for tick in sorted(pending):
                 group = pending[tick]
                 newer = any(t > tick for t in pending)
-                if len(group) == k or newer or now - first_seen[tick] >= self.group_timeout:
+                if self.gossip is None:
+                    complete, wait = len(group) == k, self.group_timeout
+                else:
+                    # Gossip needs the whole group: every drone of ours that flew the last tick (a drone the
+                    # world lost sends nothing more); a busy machine may deliver them tens of ms apart.
+                    expected = sum(1 for i, d in by_id.items() if i in group or d.last_tick == tick - 1)
+                    complete, wait = len(group) >= expected, GOSSIP_WAIT_S
+                if complete or newer or now - first_seen[tick] >= wait:
                     self._act(tick, group, by_id, seed)
                     del pending[tick]
                     del first_seen[tick]
@@ -437,7 +425,7 @@ class AgentProcess:
     def _gossip(self, obs: Observations, by_id: dict[int, Drone]) -> Observations:
         """Broadcast our drones' reports of the last tick, take everyone's, and read our own maps."""
         g, s = self.gossip, obs.tick - 1
-        if s >= 0:
+        if s > g.last_tick:  # not a late part of a group already gossiped
             for b in g.outgoing(obs):
                 d = by_id[b.sender]
                 frames = [messages.map_gossip_frame(d.enc, r.tick, r.origin, r.hops, r.x, r.y, r.burning)

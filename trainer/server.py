@@ -23,7 +23,7 @@ from pathlib import Path
 from core.config import Config, from_dict
 from protocol import keys, payloads
 from protocol.errors import ProtocolError
-from protocol.session import open_session
+from protocol.runtime import Runtime
 
 
 class TrainerServer:
@@ -49,18 +49,16 @@ class TrainerServer:
     def _on_transitions(self, sample) -> None:
         self.inbox.put(sample.payload.to_bytes())
 
-    def _world_config(self, session) -> Config | None:
-        deadline = time.monotonic() + self.config_wait_s
-        while time.monotonic() < deadline and not self.stop_flag.is_set():
-            for reply in session.get(keys.world_config(self.mission), timeout=1.0):
-                if reply.ok is not None:
-                    try:
-                        return from_dict(json.loads(reply.ok.payload.to_bytes())["config"])
-                    except (ValueError, KeyError) as err:
-                        self.log(f"world config unusable: {err}")
-                        return None
-            time.sleep(0.3)
-        return None
+    def _world_config(self, rt: Runtime) -> Config | None:
+        raw = rt.ask(keys.world_config(self.mission), wait_s=self.config_wait_s, retry_s=0.3, timeout=1.0,
+                     stop=self.stop_flag)
+        if raw is None:
+            return None
+        try:
+            return from_dict(json.loads(raw)["config"])
+        except (ValueError, KeyError) as err:
+            self.log(f"world config unusable: {err}")
+            return None
 
     def _dqn(self, cfg: Config):
         import torch
@@ -134,14 +132,12 @@ class TrainerServer:
         (self.out / "trainer_status.json").write_text(json.dumps(status))
 
     def run(self) -> int:
-        kwargs = {} if self.lease_ms is None else {"lease_ms": self.lease_ms}
-        session = open_session(self.mode, self.connect, self.listen, **kwargs)
         m = self.mission
-        try:
-            token = session.liveliness().declare_token(keys.alive_trainer(m))
-            sub = session.declare_subscriber(keys.trainer_transitions(m), self._on_transitions)
-            pub = session.declare_publisher(keys.trainer_policy(m))
-            cfg = self._world_config(session) or self.cfg
+        with Runtime(self.mode, self.connect, self.listen, self.lease_ms) as rt:
+            rt.token(keys.alive_trainer(m))
+            rt.subscriber(keys.trainer_transitions(m), self._on_transitions)
+            pub = rt.publisher(keys.trainer_policy(m))
+            cfg = self._world_config(rt) or self.cfg
             dqn = self._dqn(cfg)
             self.received = int(dqn.extra.get("received", 0))
             tc = cfg.train
@@ -174,7 +170,4 @@ class TrainerServer:
             self._save(dqn)
             self.log(f"stopped: {dqn.updates} updates, {self.received} transitions received, "
                      f"checkpoint {self.out / 'trainer.pt'}")
-            del token, sub
             return 0
-        finally:
-            session.close()

@@ -168,10 +168,10 @@ class Gossip:
         """Step 3: what arrives at tick ``t``; returns the reports our drones learned (``drone`` = the
         report's origin) and the world index of the drone that learned each, ordered by (learner, slot)."""
         st, fl = self.stats, self.flight
-        due = fl["arrive"] == t
+        due = fl["arrive"] <= t  # a drone process may have skipped a tick (its group timed out)
         a = {k: v[due] for k, v in fl.items()}
         self.flight = {k: v[~due] for k, v in fl.items()}
-        waited = t - a["sent"]
+        waited = a["arrive"] - a["sent"]
         st.delivered += int(due.sum())
         st.late += int((waited > 0).sum())
         st.add_delays(waited)

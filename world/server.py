@@ -42,7 +42,7 @@ from protocol.codec import Decoder, Encoder
 from protocol.errors import ProtocolError
 from protocol.link import merge_stats
 from protocol.observation_codec import decode_action, encode_observations, pack_masks
-from protocol.session import open_session
+from protocol.runtime import Runtime
 from protocol.signing import SigningKey
 from world.commands import apply_command
 from world.engine import Engine
@@ -371,22 +371,20 @@ class WorldServer:
         engine = self.engine = Engine(cfg, self.seed, signed=self.signing_key is not None, peer=False)
         state = self.state = engine.state
         block = zenoh.CongestionControl.BLOCK
-        kwargs = {} if self.lease_ms is None else {"lease_ms": self.lease_ms}
-        session = open_session(self.mode, self.connect, self.listen, **kwargs)
         m = self.mission
-        try:
-            subs = [session.declare_subscriber(keys.drones_up(m), self._on_up),
-                    session.liveliness().declare_subscriber(keys.alive_drones(m), self._on_alive, history=True),
-                    session.declare_subscriber(keys.world_command(m), self._on_command)]
-            events_pub = session.declare_publisher(keys.world_events(m))
-            self.down = {i: session.declare_publisher(keys.drone_down(m, i), congestion_control=block)
+        with Runtime(self.mode, self.connect, self.listen, self.lease_ms) as rt:
+            rt.subscriber(keys.drones_up(m), self._on_up)
+            rt.alive_subscriber(keys.alive_drones(m), self._on_alive)
+            rt.subscriber(keys.world_command(m), self._on_command)
+            events_pub = rt.publisher(keys.world_events(m))
+            self.down = {i: rt.publisher(keys.drone_down(m, i), congestion_control=block)
                          for i in range(1, self.n + 1)}
-            tick_pub = session.declare_publisher(keys.world_tick(m), congestion_control=block)
-            status_pub = session.declare_publisher(keys.world_status(m))
-            snap_pub = session.declare_publisher(keys.world_snapshot(m))
-            queryables = [session.declare_queryable(keys.world_join(m), self._on_join),
-                          session.declare_queryable(keys.world_config(m), self._on_config)]
-            token = session.liveliness().declare_token(keys.alive_world(m))
+            tick_pub = rt.publisher(keys.world_tick(m), congestion_control=block)
+            status_pub = rt.publisher(keys.world_status(m))
+            snap_pub = rt.publisher(keys.world_snapshot(m))
+            rt.queryable(keys.world_join(m), self._on_join)
+            rt.queryable(keys.world_config(m), self._on_config)
+            rt.token(keys.alive_world(m))
             self.log(f"mission {m!r}: {self.n} drones, {cfg.world.ticks} ticks, grid {cfg.world.grid}, "
                      f"{self.sync}, listen={self.listen} connect={self.connect}")
             self._wait_for_start(state)
@@ -426,9 +424,6 @@ class WorldServer:
                 tick_times.append(time.perf_counter() - t0)
             elapsed = time.perf_counter() - t_start
             time.sleep(self.linger_s)  # let the end-of-mission frames reach everyone
-            del token, queryables, subs
-        finally:
-            session.close()
         return self._results(engine, tick_times, elapsed)
 
     def _send_events(self, state: WorldState, events: StepEvents, events_pub) -> None:

@@ -1,0 +1,108 @@
+"""One way for every process of a mission (world, agent, trainer) to be on Zenoh.
+
+A :class:`Runtime` opens the session (protocol.session), declares what the process publishes, subscribes
+to, answers and its liveliness tokens, asks with retries, and shuts down: on any exit of its ``with``
+block every handle is undeclared (newest first) and then the session is closed, so no process leaves a
+token or a queryable behind::
+
+    with Runtime(mode="peer", connect=["tcp/127.0.0.1:7447"]) as rt:
+        rt.token(keys.alive_trainer(mission))
+        rt.subscriber(keys.trainer_transitions(mission), on_transitions)
+        pub = rt.publisher(keys.trainer_policy(mission))
+        config = rt.ask(keys.world_config(mission), wait_s=10, accept=json.loads)
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+import zenoh
+
+from protocol.session import open_session
+
+T = TypeVar("T")
+
+
+class Runtime:
+    """A Zenoh session and the handles declared on it, released together (a context manager)."""
+
+    def __init__(self, mode: str = "peer", connect: Sequence[str] = (), listen: Sequence[str] = (),
+                 lease_ms: int | None = None) -> None:
+        self.mode, self.connect, self.listen, self.lease_ms = mode, list(connect), list(listen), lease_ms
+        self.session: zenoh.Session | None = None
+        self.handles: list[Any] = []
+
+    def __enter__(self) -> Runtime:
+        kwargs = {} if self.lease_ms is None else {"lease_ms": self.lease_ms}
+        self.session = open_session(self.mode, self.connect, self.listen, **kwargs)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        while self.handles:
+            self.release(self.handles[-1])
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+
+    # ------------------------------------------------------------------ declarations
+    def _keep(self, handle: T) -> T:
+        self.handles.append(handle)
+        return handle
+
+    def subscriber(self, key: str, callback: Callable, **kwargs: Any):
+        return self._keep(self.session.declare_subscriber(key, callback, **kwargs))
+
+    def publisher(self, key: str, **kwargs: Any):
+        return self._keep(self.session.declare_publisher(key, **kwargs))
+
+    def queryable(self, key: str, callback: Callable):
+        return self._keep(self.session.declare_queryable(key, callback))
+
+    def token(self, key: str):
+        """A liveliness token: the others see this process (or drone) at ``key`` while it is declared."""
+        return self._keep(self.session.liveliness().declare_token(key))
+
+    def alive_subscriber(self, key: str, callback: Callable, history: bool = True):
+        """Liveliness changes under ``key`` (with ``history``: the tokens already declared, too)."""
+        return self._keep(self.session.liveliness().declare_subscriber(key, callback, history=history))
+
+    def release(self, handle: Any) -> None:
+        """Undeclare one handle now (best effort: a closed session has dropped it already)."""
+        if handle in self.handles:
+            self.handles.remove(handle)
+        try:
+            handle.undeclare()
+        except Exception:
+            pass
+
+    # ------------------------------------------------------------------ asking
+    def query(self, key: str, payload: bytes | None = None, timeout: float = 2.0) -> bytes | None:
+        """The first good reply to one query, or None (no answer within ``timeout`` seconds)."""
+        kwargs: dict[str, Any] = {"timeout": timeout}
+        if payload is not None:
+            kwargs["payload"] = payload
+        for reply in self.session.get(key, **kwargs):
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+        return None
+
+    def ask(self, key: str, *, wait_s: float, accept: Callable[[bytes], T | None] = lambda raw: raw,
+            payload: Callable[[], bytes] | None = None, retry_s: float = 0.2, timeout: float = 2.0,
+            stop: threading.Event | None = None) -> T | None:
+        """Query ``key`` until a reply is accepted (``accept`` returns it, not None) or ``wait_s`` seconds
+        pass or ``stop`` is set; None then.  ``payload`` makes each try's request (e.g. a fresh nonce)."""
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline and not (stop is not None and stop.is_set()):
+            raw = self.query(key, None if payload is None else payload(), min(timeout, max(wait_s, 0.1)))
+            if raw is not None:
+                got = accept(raw)
+                if got is not None:
+                    return got
+            time.sleep(retry_s)
+        return None
