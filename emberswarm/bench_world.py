@@ -8,13 +8,29 @@ import numpy as np
 
 from agent.heuristic import HeuristicPolicy
 from core.config import Config
+from world.fire import BURNING
 from world.sensing import observe
 from world.state import init_state
 from world.step import step
 
+BURNING_BINS = (0, 50, 150, 300, 500)  # lower edges of the burning-cell bins; the last is open
+
 
 def _median_ms(samples: list[float]) -> float:
     return float(np.median(samples) * 1e3)
+
+
+def by_burning(step_s: list[float], burning: list[int], edges: tuple[int, ...] = BURNING_BINS) -> list[dict]:
+    """The step's median and p90 per bin of burning cells at the start of the tick (bins with ticks only)."""
+    t, b = np.asarray(step_s) * 1e3, np.asarray(burning)
+    out = []
+    for lo, hi in zip(edges, (*edges[1:], None), strict=True):
+        sel = (b >= lo) & (b < hi) if hi is not None else b >= lo
+        if sel.any():
+            out.append({"burning_lo": lo, "burning_hi": hi, "ticks": int(sel.sum()),
+                        "ms_median": round(float(np.median(t[sel])), 4),
+                        "ms_p90": round(float(np.percentile(t[sel], 90)), 4)})
+    return out
 
 
 def run_bench(cfg: Config, seed: int = 0) -> dict:
@@ -33,8 +49,9 @@ def run_bench(cfg: Config, seed: int = 0) -> dict:
     sim_ticks_per_s = ticks / (time.perf_counter() - start)
 
     state = init_state(cfg, seed)
-    step_s, copy_s = [], []
+    step_s, copy_s, burning = [], [], []
     for actions in recorded:
+        burning.append(int(np.count_nonzero(state.cells == BURNING)))
         t0 = time.perf_counter()
         state, _ = step(state, actions, seed, inplace=True)
         observe(state)
@@ -51,5 +68,6 @@ def run_bench(cfg: Config, seed: int = 0) -> dict:
         "sim_ticks_per_s": round(sim_ticks_per_s, 1),
         "copy_ms": round(copy_ms, 4),
         "ratio_to_copy": round(step_ms / copy_ms, 2) if copy_ms > 0 else None,
+        "by_burning": by_burning(step_s, burning),
     }
 

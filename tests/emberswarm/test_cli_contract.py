@@ -21,6 +21,16 @@ def test_bench_world_prints_the_contract_fields(capsys):
         assert isinstance(out[key], float) and out[key] > 0
     # Both are rounded for printing, so the ratio of the printed numbers agrees to about 1 %.
     assert abs(out["ratio_to_copy"] - out["ms_per_tick_median"] / out["copy_ms"]) <= 0.02 * out["ratio_to_copy"]
+    bins = out["by_burning"]  # the step per burning-cell bin: every tick in exactly one bin
+    assert sum(b["ticks"] for b in bins) == 20 and all(b["ms_p90"] >= b["ms_median"] > 0 for b in bins)
+
+
+def test_burning_bins_split_the_ticks_by_the_fire_at_their_start():
+    from emberswarm.bench_world import by_burning
+
+    bins = by_burning([0.001, 0.002, 0.003, 0.004], [10, 60, 70, 900])
+    assert [(b["burning_lo"], b["burning_hi"], b["ticks"]) for b in bins] == [(0, 50, 1), (50, 150, 2), (500, None, 1)]
+    assert bins[1]["ms_median"] == 2.5 and bins[2]["ms_p90"] == 4.0
 
 
 def test_config_error_exits_2_and_names_the_key(tmp_path, capsys):
