@@ -22,6 +22,10 @@ STREAM_FIRE = 2
 STREAM_WORLD_INIT = 3
 STREAM_TRAINER = 4
 STREAM_TRAIN_EVAL = 5
+# The link model's draws share tag 5 with the evaluation seeds (the value is kept: every link result was
+# drawn with it).  They never meet: the evaluation seeds hash the 2-word key (0, 5), the link draws
+# 8-word keys (seed, 5, direction, tick, sender, receiver, serial, draw).
+STREAM_LINK = 5
 
 
 def _mix(z: np.ndarray) -> np.ndarray:

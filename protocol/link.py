@@ -24,12 +24,11 @@ from functools import lru_cache
 
 import numpy as np
 
-from core.counter_rng import uniform
+from core.counter_rng import STREAM_LINK, uniform
 
 from . import constants as C
 
 DIRECTIONS = ("up", "down", "peer")
-STREAM_LINK = 5  # next to core.counter_rng.STREAM_* (1..4)
 BASE = -1  # the parent id of a drone linked straight to the base
 
 
