@@ -124,6 +124,13 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print(json.dumps({"out": str(args.out), "rows": {k: round(v["paired_mean"], 1)
                                                          for k, v in summary["rows"].items()}}))
         return 0
+    if args.which == "link-train" and args.replot:
+        from .experiment_link_train import tables
+
+        summary = json.loads((Path(args.out) / "summary.json").read_text())
+        (Path(args.out) / "tables.md").write_text(tables(summary))
+        print(json.dumps({"out": str(args.out), "replotted": True}))
+        return 0
     if args.which == "link-train":
         from .experiment_link_train import parse_arms, run_link_train
 
@@ -243,7 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--loss", default="0,0.2,0.5,0.8", help="comms: loss probabilities (link.loss)")
     p.add_argument("--latency", default="0,10", help="comms: latencies in ticks (link.latency)")
     p.add_argument("--replot", action="store_true",
-                   help="comms / paper: redraw figures and tables from DIR/summary.json")
+                   help="comms / paper / link-train: redraw figures and tables from DIR/summary.json")
     _add_scenario_flags(p)
     p.add_argument("--policy", help="policy.safetensors for hg (default: models/hg-madqn.safetensors); "
                                     "comms: for rl and hg")

@@ -103,18 +103,25 @@ def link_label(link: dict) -> str:
 
 
 def tables(summary: dict) -> str:
-    ref, n = summary["reference"], summary["episodes"]
-    lines = [f"Burned cells, mean over the same {n} seeds; paired difference arm − {ref} with its 95 % t "
+    """DIR/tables.md: burned cells per arm and link, paired against the reference arm and (when an arm is
+    the heuristic) against the heuristic, from summary.json alone."""
+    ref, n, conds = summary["reference"], summary["episodes"], summary["conditions"]
+    header = " | ".join(link_label(summary["link"]) if c == "link" else "perfect link" for c in CONDITIONS)
+    lines = [f"Burned cells, mean over the same {n} seeds; in brackets the paired difference with its 95 % t "
              "interval (negative: the arm burned less).", "",
-             "| arm | " + " | ".join(f"{link_label(summary['link']) if c == 'link' else 'perfect link'}"
-                                     for c in CONDITIONS) + " |",
-             "|---|" + "---|" * len(CONDITIONS)]
-    for arm in summary["arms"]:
-        row = []
-        for c in CONDITIONS:
-            cell = summary["conditions"][c][arm]
-            d = cell["minus_reference"]
-            row.append(f"{cell['burned_mean']:.0f}" + ("" if d is None else
-                       f" ({d['mean']:+.0f} [{d['ci95'][0]:+.0f}, {d['ci95'][1]:+.0f}])"))
-        lines.append(f"| {arm} | " + " | ".join(row) + " |")
+             f"Against `{ref}`:", "", f"| arm | {header} |", "|---|" + "---|" * len(CONDITIONS)]
+    lines += [f"| {arm} | " + " | ".join(_cell(conds[c], arm, ref) for c in CONDITIONS) + " |"
+              for arm in summary["arms"]]
+    if HEURISTIC in summary["arms"] and ref != HEURISTIC:
+        lines += ["", "Against the heuristic:", "", f"| arm | {header} |", "|---|" + "---|" * len(CONDITIONS)]
+        lines += [f"| {arm} | " + " | ".join(_cell(conds[c], arm, HEURISTIC) for c in CONDITIONS) + " |"
+                  for arm in summary["arms"] if arm != HEURISTIC]
     return "\n".join(lines) + "\n"
+
+
+def _cell(cond: dict, arm: str, base: str) -> str:
+    mean = f"{cond[arm]['burned_mean']:.0f}"
+    if arm == base:
+        return mean
+    d = paired_difference(cond[arm]["burned"], cond[base]["burned"])
+    return f"{mean} ({d['mean']:+.0f} [{d['ci95'][0]:+.0f}, {d['ci95'][1]:+.0f}])"

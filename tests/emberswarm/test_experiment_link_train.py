@@ -35,6 +35,12 @@ def test_link_train_pairs_every_arm_with_the_first_on_the_same_seeds_under_both_
         assert all(b > 0 for b in h["burned"])
     table = (out / "tables.md").read_text()
     assert "loss=0.5, latency=2" in table and "| again |" in table and "perfect link" in table
+    assert "Against the heuristic:" in table
+    (out / "tables.md").unlink()
+    r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "experiment", "link-train", "--replot", "--out",
+                        str(out)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (out / "tables.md").read_text() == table  # the tables come from summary.json alone
 
 
 @pytest.mark.parametrize("spec, why", [("shipped=" + SHIPPED, "at least two"), ("x", "NAME=POLICY"),
