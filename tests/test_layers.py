@@ -34,9 +34,10 @@ def _tree(tmp_path: Path, imports: dict[str, str]) -> Path:
     for pkg in CONTRACTS["root_packages"]:
         (src / pkg).mkdir(parents=True)
         (src / pkg / "__init__.py").write_text("")
-    for c in CONTRACTS["contracts"]:  # the modules a layers contract names must exist
-        for module in c.get("layers", []):
-            (src / (module.replace(".", "/") + ".py")).write_text("")
+    for c in CONTRACTS["contracts"]:  # the modules a contract names must exist
+        for module in (*c.get("layers", []), *c.get("source_modules", []), *c.get("forbidden_modules", [])):
+            if "." in module:
+                (src / (module.replace(".", "/") + ".py")).write_text("")
     for module, line in imports.items():
         path = src / (module.replace(".", "/") + ".py")
         path.write_text(line + "\n")
@@ -66,6 +67,8 @@ def _config(tmp_path: Path) -> Path:
     ("agent.heuristic", "from emberswarm import cli"),
     ("trainer.dqn", "import emberswarm"),
     ("emberswarm.run", "from emberswarm import cli"),  # the supervisor importing the CLI: the old circle
+    ("world.transport", "from world import engine"),  # a transport reaching into the loop's engine
+    ("agent.transport", "import agent.process"),
 ])
 def test_each_contract_catches_its_forbidden_import(tmp_path, module, line):
     src = _tree(tmp_path, {module: line})
