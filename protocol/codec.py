@@ -329,9 +329,7 @@ class Decoder:
         if not isinstance(frame, (bytes, bytearray, memoryview)):
             raise ProtocolError("bad_type", f"frame must be bytes, got {type(frame).__name__}")
         buf = bytearray(frame)
-        n = len(buf)
         msgid, mlen, flags, lay = frame_header(buf)
-        signed = bool(flags & SIGNED_FLAG)
         if self.reference:
             try:
                 msg = self._mav.decode(buf)
@@ -340,7 +338,7 @@ class Decoder:
             if msg.get_msgId() != msgid or msg.get_type() == "UNKNOWN":
                 raise ProtocolError("unknown_msgid", str(msgid))
         else:
-            msg = _fast_decode(buf, n, mlen, flags, signed, msgid)
+            msg = _fast_decode(buf, mlen, flags, lay)
         if self.checker is not None:
             # after the CRC, so a corrupted frame is reported as bad_crc, before any state is used
             self.checker.check(buf)
@@ -428,10 +426,9 @@ def message_from_payload(lay: Layout, payload: bytes):
         raise ProtocolError("malformed", f"{lay.cls.msgname}: {type(err).__name__}") from None
 
 
-def _fast_decode(buf: bytearray, n: int, mlen: int, flags: int, signed: bool, msgid: int):
-    """What pymavlink's ``MAVLink.decode`` does for a length-checked MAVLink 2 frame, with less overhead
-    (same message object, attributes and header; the tests compare both on random frames)."""
-    lay = layout(msgid)
+def _fast_decode(buf: bytearray, mlen: int, flags: int, lay: Layout):
+    """What pymavlink's ``MAVLink.decode`` does for a frame that passed :func:`frame_header`, with less
+    overhead (same message object, attributes and header; the tests compare both on random frames)."""
     crc = frame_crc(buf, mlen, lay)
     end = HEADER_LEN + mlen
     payload = bytes(buf[HEADER_LEN:end])
@@ -442,7 +439,7 @@ def _fast_decode(buf: bytearray, n: int, mlen: int, flags: int, signed: bool, ms
     m._msgbuf = buf
     m._payload = buf[6:end]
     m._crc = crc
-    m._header = _MAVHeader(msgid, flags, buf[3], mlen, buf[4], buf[5], buf[6])
+    m._header = _MAVHeader(lay.msgid, flags, buf[3], mlen, buf[4], buf[5], buf[6])
     return m
 
 
