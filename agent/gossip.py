@@ -86,8 +86,7 @@ class GossipPeer:
             g.receive(s, Broadcasts.concat(self.heard), own.drone, own.x, own.y)
             learned, learner = g.learn(s)
             self.stats.ticks += 1
-            self.maps.step(Reports.concat([own, learned]), g.row[np.concatenate([own.drone, learner])],
-                           np.concatenate([np.zeros(len(own)), s - learned.tick]))
+            self.maps.advance(own, g.row[own.drone], learned, g.row[learner], s)
             self.heard = []
         rows = np.array([self.row[d] for d in obs.drone_id.tolist()], dtype=np.int64)
         return self.maps.read(obs, rows)

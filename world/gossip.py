@@ -119,8 +119,7 @@ class Gossip:
         bw = self.params.bandwidth
         within = rank < bw if bw > 0 else np.ones(holder.size, dtype=bool)
         sel = order[within]
-        over = np.bincount(self.row[holder[~within]], minlength=self.ids.size)[mine] if holder.size else \
-            np.zeros(len(own), dtype=_I64)
+        over = np.bincount(self.row[holder[~within]], minlength=self.ids.size)[mine]
         self.fresh = {k: v[:0] for k, v in self.fresh.items()}
         return Broadcasts(holder[within], *(cols[k][sel] for k in ("origin", "tick", "hops", "x", "y", "burning")),
                           own.drone.copy(), own.x.copy(), own.y.copy(), over.astype(_I64))

@@ -91,6 +91,17 @@ class OwnMaps:
             self.box_cov[d] = diffuse_evaporate_inplace(self.cov[d], cc[ci], c_amt[ci], pc.mu_cov,
                                                         pc.evap_cov, pc.cap, self.box_cov[d], reflect)
 
+    def advance(self, own: Reports, own_rows: np.ndarray, learned: Reports | None = None,
+                learned_rows: np.ndarray | None = None, t: int = 0) -> None:
+        """One tick of the maps: row ``own_rows[i]`` adds report ``own[i]`` (its own, of tick ``t``) in
+        full and row ``learned_rows[j]`` the learned report ``learned[j]`` (gossip) aged ``t - tick``.
+        In-process (MapLink) and in a drone process (agent.gossip) alike."""
+        if learned is None or not len(learned):
+            self.step(own, own_rows, np.zeros(len(own)))
+            return
+        self.step(Reports.concat([own, learned]), np.concatenate([own_rows, learned_rows]),
+                  np.concatenate([np.zeros(len(own)), t - learned.tick]))
+
     def overwrite(self, d: int, cells: np.ndarray, fire: np.ndarray, cov: np.ndarray) -> None:
         """Map ``d`` takes these values on these flat cells (patches of the world's map that arrived)."""
         self.fire[d].reshape(-1)[cells] = fire
@@ -196,7 +207,8 @@ class MapLink:
             s.ticks += 1
         heard = self._gossip(state, events.reports, t) if self.gossip is not None else None
         if self.own_maps:
-            self._advance_views(events.reports, heard, t)
+            learned, learner = heard if heard is not None else (None, None)
+            self.maps.advance(events.reports, events.reports.drone, learned, learner, t)
         if self.mode == "shared" and self.own_maps:
             self._downlink(state, t)
         elif self.mode == "shared":  # a perfect down link: every patch arrives at once (read from the world map)
@@ -227,14 +239,6 @@ class MapLink:
 
         g.receive(t, b, own.drone, own.x, own.y, smoke)
         return g.learn(t)
-
-    def _advance_views(self, own: Reports, heard: tuple[Reports, np.ndarray] | None, t: int) -> None:
-        if heard is None or not len(heard[0]):
-            self.maps.step(own, own.drone, np.zeros(len(own)))
-            return
-        reports, receiver = heard
-        self.maps.step(Reports.concat([own, reports]), np.concatenate([own.drone, receiver]),
-                       np.concatenate([np.zeros(len(own)), t - reports.tick]))
 
     # ------------------------------------------------------------------ down: the world's patches
     def _downlink(self, state: WorldState, t: int) -> None:

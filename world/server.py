@@ -83,7 +83,6 @@ class WorldServer(WorldTransport):
         self.stop_flag = threading.Event()
         self.enc_world = Encoder(C.SYSID_WORLD, C.COMP_SERVICE, signing_key=self.signing_key)
         self.enc_vehicle = {i: Encoder(i, C.COMP_VEHICLE, signing_key=self.signing_key) for i in range(1, self.n + 1)}
-        self.engine: Engine | None = None
         self.state: WorldState | None = None  # the engine's world, for the Zenoh callbacks
         self.down: dict = {}  # drone id -> its down-key publisher
         self.next_time = 0.0  # realtime: when the current tick's actions are due
@@ -188,7 +187,7 @@ class WorldServer(WorldTransport):
         # The tick engine of `emberswarm sim` (world.engine), with the map link applied here, where the map
         # messages cross this adapter: reports in from the drones, patches out in their observations.
         # In gossip mode the drone processes gossip among themselves (agent.gossip) over drone/<id>/peer.
-        engine = self.engine = Engine(cfg, self.seed, signed=self.signing_key is not None, peer=False)
+        engine = Engine(cfg, self.seed, signed=self.signing_key is not None, peer=False)
         state = self.state = engine.state
         block = zenoh.CongestionControl.BLOCK
         m = self.mission
