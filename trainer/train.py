@@ -40,7 +40,8 @@ from world.engine import Engine
 
 from .dqn import DQN, epsilon
 
-LINK_FIELDS = tuple(f"link_{d}_{k}" for d in DIRECTIONS for k in ("sent", "delivered", "late"))
+LINK_STATS = ("sent", "delivered", "late")  # of each link direction, per episode in train_log.csv
+LINK_FIELDS = tuple(f"link_{d}_{k}" for d in DIRECTIONS for k in LINK_STATS)
 LOG_FIELDS = ("episode", "return", "td_loss", "epsilon", "updates", "wall_s", "burned_total", "q_mean",
               "eval_burned_hg", "eval_burned_rl", "eval_burned_heuristic", *LINK_FIELDS)
 
@@ -100,7 +101,7 @@ def burned(cfg: Config, policy: Policy, seed: int) -> int:
 
 def link_columns(link: dict) -> dict[str, int]:
     """The train_log.csv columns of one episode's link statistics (results.json's ``link`` object)."""
-    return {f"link_{d}_{k}": int(link[d][k]) for d in DIRECTIONS for k in ("sent", "delivered", "late")}
+    return {f"link_{d}_{k}": int(link[d][k]) for d in DIRECTIONS for k in LINK_STATS}
 
 
 def evaluate(cfg: Config, qnet: NumpyQNetwork, seeds: list[int]) -> dict[str, float]:
