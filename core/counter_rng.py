@@ -36,13 +36,30 @@ def _mix(z: np.ndarray) -> np.ndarray:
     return z ^ (z >> np.uint64(31))
 
 
+_MASK = (1 << 64) - 1
+
+
+def _mix_int(z: int) -> int:
+    """:func:`_mix` on a Python int: the same uint64 arithmetic, without numpy's per-call cost."""
+    z = (z + int(_GOLDEN)) & _MASK
+    z = ((z ^ (z >> 30)) * int(_M1)) & _MASK
+    z = ((z ^ (z >> 27)) * int(_M2)) & _MASK
+    return z ^ (z >> 31)
+
+
 def hash64(*parts: int | np.ndarray) -> np.ndarray:
     """Hash any number of integer scalars/arrays (broadcast together) into uint64."""
+    # The leading scalar parts (seed, stream, tick, ...) are folded in Python ints: most calls hash
+    # a few scalars before one or two arrays, and numpy's 0-d arithmetic costs ~1 us an operation.
+    h, i = 0, 0
+    while i < len(parts) and isinstance(parts[i], (int, np.integer)):
+        h = _mix_int(h ^ (int(parts[i]) & _MASK))
+        i += 1
     with np.errstate(over="ignore"):
-        h = np.zeros((), dtype=np.uint64)
-        for p in parts:
+        h = np.uint64(h)
+        for p in parts[i:]:
             h = _mix(h ^ np.asarray(p).astype(np.uint64))
-    return h
+    return np.asarray(h, dtype=np.uint64)
 
 
 def uniform(*parts: int | np.ndarray) -> np.ndarray:

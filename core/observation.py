@@ -22,7 +22,12 @@ ENERGY_QUANTUM = 1.0 / 10000.0  # battery fraction per integer step (uint16)
 
 def quantise_rho(values: np.ndarray) -> np.ndarray:
     """Pheromone -> uint16 steps of RHO_QUANTUM (rounded, clipped to 0..65535): the wire's form."""
-    return np.clip(np.rint(np.asarray(values) / RHO_QUANTUM), 0, np.iinfo(np.uint16).max).astype(np.uint16)
+    steps = np.asarray(np.rint(np.asarray(values) / RHO_QUANTUM))
+    # minimum(maximum()) is np.clip's result (NaN aside, which no field holds) at a third of its cost
+    return np.minimum(np.maximum(steps, 0, out=steps), _U16_MAX, out=steps).astype(np.uint16)
+
+
+_U16_MAX = float(np.iinfo(np.uint16).max)
 
 
 @dataclass

@@ -1,8 +1,15 @@
-"""`emberswarm bench world`: the world step against a memory-bandwidth floor measured in the same run."""
+"""`emberswarm bench world`: the world step against a memory-bandwidth floor measured in the same run,
+and (``--lattice-forest PATH``) against rhaksar/simulators' LatticeForest advanced in alternation."""
 
 from __future__ import annotations
 
+import importlib
+import subprocess
+import sys
 import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -33,21 +40,24 @@ def by_burning(step_s: list[float], burning: list[int], edges: tuple[int, ...] =
     return out
 
 
+def _recorded_actions(cfg: Config, seed: int) -> tuple[list, float]:
+    """A heuristic episode's actions (so that the timed steps replay realistic moves) and its ticks/s."""
+    policy = HeuristicPolicy(cfg)
+    state = init_state(cfg, seed)
+    recorded = []
+    start = time.perf_counter()
+    for _ in range(cfg.world.ticks):
+        actions = policy.act(observe(state), seed)
+        recorded.append(actions)
+        state, _ = step(state, actions, seed, inplace=True)
+    return recorded, cfg.world.ticks / (time.perf_counter() - start)
+
+
 def run_bench(cfg: Config, seed: int = 0) -> dict:
     """Median step time (drones, sensing, rewards, observations; no policy), heuristic ticks/s end to
     end, and the time to copy every state array once."""
     ticks = cfg.world.ticks
-    policy = HeuristicPolicy(cfg)
-    # Record a heuristic episode's actions first, so the timed world steps replay realistic moves.
-    state = init_state(cfg, seed)
-    recorded = []
-    start = time.perf_counter()
-    for _ in range(ticks):
-        actions = policy.act(observe(state), seed)
-        recorded.append(actions)
-        state, _ = step(state, actions, seed, inplace=True)
-    sim_ticks_per_s = ticks / (time.perf_counter() - start)
-
+    recorded, sim_ticks_per_s = _recorded_actions(cfg, seed)
     state = init_state(cfg, seed)
     step_s, copy_s, burning = [], [], []
     for actions in recorded:
@@ -71,3 +81,102 @@ def run_bench(cfg: Config, seed: int = 0) -> dict:
         "by_burning": by_burning(step_s, burning),
     }
 
+
+# --- against LatticeForest --------------------------------------------------------------------------
+
+COMPARE_BINS = (50, 150, 300, 500)  # the burning-cell bins of the comparison: [50, 150), [150, 300), [300, 500)
+TARGET_RATIO = 10.0
+
+
+class FireSimulator(Protocol):
+    """What the comparison needs of the reference: LatticeForest's ``update``, ``reset`` and ``fires``."""
+
+    fires: list
+
+    def update(self) -> None: ...
+
+    def reset(self) -> None: ...
+
+
+def lattice_forest_factory(path: str | Path) -> Callable[[int, int], FireSimulator]:
+    """(grid, seed) -> a LatticeForest of a checkout of github.com/rhaksar/simulators at ``path``
+    (the folder that holds its ``simulators`` package).  It starts from its own default fire, the 4x4
+    square at the centre, handed in as ``initial_fire`` because its own placement adds -1 to a uint8,
+    which numpy 2 refuses."""
+    root = Path(path).expanduser().resolve()
+    if not (root / "simulators" / "fires" / "LatticeForest.py").is_file():
+        raise SystemExit(f"emberswarm bench: --lattice-forest {str(path)!r} holds no "
+                         "simulators/fires/LatticeForest.py (a checkout of github.com/rhaksar/simulators)")
+    sys.path.insert(0, str(root))
+    try:
+        lattice_forest = importlib.import_module("simulators.fires.LatticeForest").LatticeForest
+    finally:
+        sys.path.remove(str(root))
+
+    def make(grid: int, seed: int) -> FireSimulator:
+        c = (grid - 1) // 2
+        square = [(c + dr, c + dc) for dr in range(-1, 3) for dc in range(-1, 3)]
+        return lattice_forest(grid, rng=seed, initial_fire=square)
+
+    return make
+
+
+def _git_commit(path: str | Path) -> str | None:
+    try:
+        out = subprocess.run(["git", "-C", str(path), "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None
+
+
+def compare_reference(cfg: Config, make_reference: Callable[[int, int], FireSimulator], seed: int = 0,
+                      repeats: int = 1, block: int = 1, edges: tuple[int, ...] = COMPARE_BINS) -> dict:
+    """Our step (fire, both fields, drones, observations: what ``run_bench`` times) against a reference
+    fire simulator's ``update``, in one process, the two advanced in alternation so that both see the
+    same state of the machine.  Each is binned by its own burning cells at the start of its tick; the
+    reference is reset (untimed) when it burns out or passes the last bin, so that it keeps sampling
+    the bins.  Per repeat and bin: both medians and their ratio (reference / ours)."""
+    recorded, _ = _recorded_actions(cfg, seed)
+    runs = []
+    for r in range(repeats):
+        ref = make_reference(cfg.world.grid, seed + r)
+        state = init_state(cfg, seed)
+        ours_s, ours_b, ref_s, ref_b = [], [], [], []
+        for start in range(0, len(recorded), block):
+            for _ in range(block):
+                ref_b.append(len(ref.fires))
+                t0 = time.perf_counter()
+                ref.update()
+                ref_s.append(time.perf_counter() - t0)
+                if not ref.fires or len(ref.fires) >= edges[-1]:
+                    ref.reset()
+            for actions in recorded[start:start + block]:
+                ours_b.append(int(np.count_nonzero(state.cells == BURNING)))
+                t0 = time.perf_counter()
+                state, _ = step(state, actions, seed, inplace=True)
+                observe(state)
+                ours_s.append(time.perf_counter() - t0)
+        runs.append(_compare_bins(ours_s, ours_b, ref_s, ref_b, edges))
+    ratios = [[b["ratio"] for b in run if b["ratio"] is not None] for run in runs]
+    worst = min((x for rs in ratios for x in rs), default=None)
+    return {"grid": cfg.world.grid, "drones": cfg.drones.count, "ticks": cfg.world.ticks, "repeats": runs,
+            "min_ratio": worst, "target_ratio": TARGET_RATIO,
+            "target_met": worst is not None and worst >= TARGET_RATIO
+            and all(b["ratio"] is not None for run in runs for b in run)}
+
+
+def _compare_bins(ours_s: list[float], ours_b: list[int], ref_s: list[float], ref_b: list[int],
+                  edges: tuple[int, ...]) -> list[dict]:
+    all_edges = (0, *edges)  # ticks below the first bin and past the last fall into bins left out here
+    ours = {(b["burning_lo"], b["burning_hi"]): b for b in by_burning(ours_s, ours_b, all_edges)}
+    ref = {(b["burning_lo"], b["burning_hi"]): b for b in by_burning(ref_s, ref_b, all_edges)}
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        o, f = ours.get((lo, hi)), ref.get((lo, hi))
+        out.append({"burning_lo": lo, "burning_hi": hi,
+                    "ticks": o["ticks"] if o else 0, "ms_median": o["ms_median"] if o else None,
+                    "ms_p90": o["ms_p90"] if o else None,
+                    "ref_ticks": f["ticks"] if f else 0, "ref_ms_median": f["ms_median"] if f else None,
+                    "ratio": round(f["ms_median"] / o["ms_median"], 2) if o and f else None})
+    return out

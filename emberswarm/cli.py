@@ -172,7 +172,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
         cfg = config_mod.load(args.config, {"world": {"grid": args.grid, "ticks": args.ticks},
                                             "drones": {"count": args.drones}})
-        print(json.dumps(run_bench(cfg)))
+        result = run_bench(cfg)
+        if args.lattice_forest:
+            from emberswarm.bench_world import _git_commit, compare_reference, lattice_forest_factory
+
+            result["lattice_forest"] = {
+                "reference": "github.com/rhaksar/simulators LatticeForest", "path": str(args.lattice_forest),
+                "commit": _git_commit(args.lattice_forest),
+                **compare_reference(cfg, lattice_forest_factory(args.lattice_forest), repeats=args.repeats)}
+        print(json.dumps(result))
     elif args.what == "protocol":
         from protocol.bench import run_bench
 
@@ -269,6 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu")
     p.add_argument("--messages", type=int, default=100_000, help="record: small messages for the throughput run")
     p.add_argument("--no-zenoh", action="store_true", help="record: skip the over-Zenoh runs")
+    p.add_argument("--lattice-forest", metavar="PATH",
+                   help="world: also time rhaksar/simulators' LatticeForest (a checkout at PATH) in alternation "
+                        "with the step, per burning-cell bin (--repeats episodes)")
     p.set_defaults(func=cmd_bench)
 
     from .cli_recording import add_recording_commands

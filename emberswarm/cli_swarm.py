@@ -322,6 +322,7 @@ def _patch_bench(sub) -> None:
                        help="bench distributed: the recorder's widest view, as `run --record-view-max-px`")
     bench.add_argument("--repeats", type=int, default=1,
                        help="bench distributed: missions per layout (and per with/without the recorder); "
+                            "bench world --lattice-forest: episodes of the comparison; "
                             "bench mavlink: mission pairs without/with the bridge")
     bench.add_argument("--rate", type=_positive_float, default=MAVLINK_RATE_HZ,
                        help="bench mavlink: the bridge's telemetry rate")

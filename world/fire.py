@@ -13,6 +13,8 @@ episode, so p is tabulated once per direction (8, N, N) and the step only gather
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from core.actions import MOVE_DX, MOVE_DY
@@ -87,31 +89,30 @@ def burn_ticks_map(cfg: Config, veg: np.ndarray) -> np.ndarray:
 
 
 def fire_step(cells: np.ndarray, fuel_left: np.ndarray, prob_flat: np.ndarray, burn_ticks_flat: np.ndarray,
-              key: int, tick: int) -> np.ndarray:
+              key: int, tick: int) -> tuple[np.ndarray, int]:
     """Advance the fire one tick, in place on ``cells`` and ``fuel_left`` (both [y, x]).
 
     Spread is evaluated only from burning cells (sparse): one draw per (burning cell, direction)
     whose target is unburnt vegetation, keyed by (key, tick, source cell, direction).  Cells burning
     at the start of the tick then lose one tick of fuel and burn out at zero.  Returns the flat
-    indices of the newly ignited cells.
+    indices of the newly ignited cells and the number of cells burning after the tick.
     """
     nn = cells.size
     flat = cells.reshape(-1)
     fuel = fuel_left.reshape(-1)
     burning = np.flatnonzero(flat == BURNING)
     if burning.size == 0:
-        return burning
+        return burning, 0
     # Targets by flat offset.  A move across the east or west edge wraps into the next row, but exactly
     # those wrapped targets have probability 0 in the table (no source beyond the edge), so they never
     # ignite; targets beyond the north or south edge fall outside the array and are masked.
     target = burning[None, :] + _offsets(cells.shape[1])[:, None]
     inside = (target >= 0) & (target < nn)
     target = np.where(inside, target, 0)
-    d_idx = np.broadcast_to(np.arange(DIRS)[:, None], target.shape)
-    p = prob_flat[d_idx * nn + target]
+    p = prob_flat[_dir_starts(nn) + target]
     candidate = inside & (p > 0) & (flat[target] == VEGETATION)
-    d_idx, target, p = d_idx[candidate], target[candidate], p[candidate]
-    source = np.broadcast_to(burning[None, :], candidate.shape)[candidate]
+    d_idx, which = np.nonzero(candidate)  # row-major: the order of boolean indexing
+    target, p, source = target[candidate], p[candidate], burning[which]
     u = uniform(key, STREAM_FIRE, tick, source, d_idx)
     ignited = np.unique(target[u < p])
     fuel[burning] -= 1
@@ -120,9 +121,16 @@ def fire_step(cells: np.ndarray, fuel_left: np.ndarray, prob_flat: np.ndarray, b
     fuel[out] = 0
     flat[ignited] = BURNING
     fuel[ignited] = burn_ticks_flat[ignited]
-    return ignited
+    return ignited, int(burning.size - out.size + ignited.size)  # ignited cells were vegetation, not burning
 
 
+@lru_cache(maxsize=8)
+def _dir_starts(nn: int) -> np.ndarray:
+    """(8, 1): where each direction's plane starts in the flattened (8, N, N) spread table."""
+    return (np.arange(DIRS, dtype=np.int64) * nn)[:, None]
+
+
+@lru_cache(maxsize=8)
 def _offsets(n: int) -> np.ndarray:
     """Flat index offset of the neighbour in each of the 8 directions on an n-wide grid."""
     return MOVE_DY[:DIRS] * n + MOVE_DX[:DIRS]

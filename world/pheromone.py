@@ -5,21 +5,29 @@ from __future__ import annotations
 import numpy as np
 
 
-def _padded_neighbour_sum(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(the Moore neighbour sum, ``a``), both as [h, w + 1] arrays whose last column is a zero
-    separator: shifts on the flat, contiguous array then never carry one row's end into the next."""
+def _neighbour_sums(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the Moore neighbour sum, ``a``) of a [h, w] array, both flat and contiguous.
+
+    Every cell's sum is added in one fixed order, ((W + E) + (W' + E' + N)) + (W'' + E'' + S) with the
+    row above (') and below (''), so that the result does not depend on the box it is computed over:
+    cells outside the array count as exact zeros.  The east/west sums are shifts of the flat array;
+    at row ends they carry the neighbouring row's cell in, and the first and last column are then
+    written again from the array itself (W + 0 and 0 + E are exact), which is cheaper than padding."""
     h, w = a.shape
-    pw = w + 1
-    padded = np.zeros((h, pw), dtype=a.dtype)
-    padded[:, :w] = a
-    f = padded.reshape(-1)
-    total = np.zeros_like(f)
-    total[1:] += f[:-1]
-    total[:-1] += f[1:]
+    f = np.ascontiguousarray(a).reshape(-1)
+    total = np.empty_like(f)
+    if w == 1:
+        total[:] = 0
+    else:
+        np.add(f[:-2], f[2:], out=total[1:-1])
+        total[0], total[-1] = f[1], f[-2]
+        rows = total.reshape(h, w)
+        rows[:, 0] = a[:, 1]
+        rows[:, -1] = a[:, -2]
     col = total + f  # the three cells of each row that the rows above and below see
-    total[pw:] += col[:-pw]
-    total[:-pw] += col[pw:]
-    return total.reshape(h, pw), padded
+    total[w:] += col[:-w]
+    total[:-w] += col[w:]
+    return total, f
 
 
 def neighbour_sum(a: np.ndarray) -> np.ndarray:
@@ -28,7 +36,7 @@ def neighbour_sum(a: np.ndarray) -> np.ndarray:
     non-negative field is non-negative and holds no cancellation error.  (A box sum minus the centre, or a
     shift that wraps across row ends and is undone by a subtraction, loses a small cell beside a large
     one in float32, and Eq. 4 then went below zero.)"""
-    return np.ascontiguousarray(_padded_neighbour_sum(a)[0][:, :-1])
+    return _neighbour_sums(a)[0].reshape(a.shape)
 
 
 def keep_border_share(out: np.ndarray, sub: np.ndarray, box: tuple[slice, slice], shape: tuple[int, int],
@@ -58,17 +66,18 @@ def _diffused(sub: np.ndarray, mu: float, evap: float) -> np.ndarray:
     """evap * [(mu / 8) * sum_N8 + (1 - mu) * centre]: two non-negative weights (mu in [0, 1]) on
     non-negative terms, so a non-negative field stays non-negative whatever the rounding."""
     dtype = sub.dtype.type
-    out, padded = _padded_neighbour_sum(sub)
+    out, flat = _neighbour_sums(sub)
     out *= dtype(evap * mu / 8.0)
-    padded *= dtype(evap * (1.0 - mu))
-    out += padded
-    return np.ascontiguousarray(out[:, :-1])
+    out += flat * dtype(evap * (1.0 - mu))
+    return out.reshape(sub.shape)
 
 
 def _active_box(rho: np.ndarray, cells: np.ndarray | None) -> tuple[slice, slice] | None:
     """Rows and columns that can be non-zero after the update: the non-zero cells and the deposit
     cells, grown by one cell for diffusion.  None when the field stays all zero."""
     h, w = rho.shape
+    if rho[:2].any() and rho[-2:].any() and rho[:, :2].any() and rho[:, -2:].any():
+        return slice(0, h), slice(0, w)  # non-zero within a cell of every edge: the whole grid (no scan)
     y0, y1, x0, x1 = h, -1, w, -1
     if cells is not None and cells.size:
         cy = cells // w

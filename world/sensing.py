@@ -41,12 +41,20 @@ def new_cell_counts(seen: np.ndarray, x: np.ndarray, y: np.ndarray, radius: int)
     n = seen.shape[0]
     flat, valid = window_index(x, y, radius + 1, n)
     unseen = ~gather(seen, flat, valid, True)
-    side = 2 * radius + 1
-    out = np.empty((x.shape[0], N_MOVES), dtype=np.int64)
+    # One matrix product sums all 8 windows; exact: 0/1 terms, counts far below float32's 2^24.
+    counts = unseen.reshape(x.shape[0], (2 * radius + 3) ** 2).astype(np.float32) @ _count_windows(radius)
+    return counts.astype(np.int64)
+
+
+@lru_cache(maxsize=8)
+def _count_windows(radius: int) -> np.ndarray:
+    """((2r+3)^2, 8) float32 0/1: column k marks the count window of move k in the drone's (2r+3)-window."""
+    side, big = 2 * radius + 1, 2 * radius + 3
+    out = np.zeros((N_MOVES, big, big), dtype=np.float32)
     for k in range(N_MOVES):
         r0, c0 = 1 + MOVE_DY[k], 1 + MOVE_DX[k]
-        out[:, k] = unseen[:, r0:r0 + side, c0:c0 + side].sum(axis=(1, 2))
-    return out
+        out[k, r0:r0 + side, c0:c0 + side] = 1
+    return out.reshape(N_MOVES, -1).T.copy()
 
 
 def observe(state: WorldState, drones: np.ndarray | None = None) -> Observations:
@@ -66,7 +74,7 @@ def observe(state: WorldState, drones: np.ndarray | None = None) -> Observations
         & detect_mask(state.static.cfg.drones.detect_radius),
         drones=drones_mask,
         payload=state.payload[idx].copy(),
-        energy=np.rint(np.clip(state.battery[idx], 0, 1) / ENERGY_QUANTUM).astype(np.int64),
+        energy=np.rint(np.minimum(np.maximum(state.battery[idx], 0.0), 1.0) / ENERGY_QUANTUM).astype(np.int64),
         cooldown=state.cooldown[idx].copy(), mode=state.mode[idx].copy(),
         reward=state.reward[idx].copy(),
         n_new=new_cell_counts(state.seen, x, y, state.static.cfg.heuristic.count_radius))

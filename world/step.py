@@ -84,29 +84,33 @@ def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
         s.cooldown[can_drop] = dcfg.cooldown_ticks
 
     # 2. moves
-    move = np.where(s.mode == MODE_RETURN, toward(s.x, s.y, dcfg.base_x, dcfg.base_y), actions.move)
+    returning = s.mode == MODE_RETURN
+    move = np.where(returning, toward(s.x, s.y, dcfg.base_x, dcfg.base_y), actions.move) if returning.any() \
+        else actions.move
     nx, ny, off_grid, blocked = resolve_moves(s.x, s.y, move, s.alive, n)
     moved = (nx != s.x) | (ny != s.y)
     s.battery -= np.where(moved, dcfg.move_cost, dcfg.hover_cost) * s.alive
     s.x, s.y = nx, ny
 
     # 3. fire
-    ignited = fire.fire_step(s.cells, s.fuel_left, s.static.spread_prob, s.static.burn_ticks, seed, s.tick)
+    ignited, burning_after = fire.fire_step(s.cells, s.fuel_left, s.static.spread_prob, s.static.burn_ticks, seed,
+                                            s.tick)
     s.ignited_total += int(ignited.size)
 
     # 4. sensing and deposits (lost drones sense nothing).  One window wide enough for the detection window,
     # the seen footprint and the reward window; the narrower ones are its centred parts.
     fr, rr = dcfg.seen_radius, cfg.reward.window_radius
     wide, wide_valid = window_index(s.x, s.y, max(SENSE_RADIUS, fr, rr), n)
-    wide_valid &= s.alive[:, None, None]
+    wide_valid = wide_valid & s.alive[:, None, None]
     flat, valid = inner(wide, SENSE_RADIUS), inner(wide_valid, SENSE_RADIUS)
     seen_before = gather(s.seen, wide, wide_valid, True)
     fresh = ~seen_before & wide_valid
     newly_in_window = inner(fresh, min(fr, rr)).sum(axis=(1, 2))  # what the footprint reveals, in the window
     already_in_window = inner(seen_before & wide_valid, rr).sum(axis=(1, 2))
     seen_flat = s.seen.reshape(-1)
-    fresh_cells = np.unique(inner(wide, fr)[inner(fresh, fr)])
+    fresh_cells = np.sort(inner(wide, fr)[inner(fresh, fr)])  # overlapping footprints repeat cells
     seen_flat[fresh_cells] = True
+    newly_seen = int(np.count_nonzero(fresh_cells[1:] != fresh_cells[:-1])) + 1 if fresh_cells.size else 0
     burning_seen = (cells_flat[flat] == fire.BURNING) & valid & detect_mask(dcfg.detect_radius)
     detected = burning_seen.any(axis=(1, 2))
     fire_cells = flat[burning_seen]
@@ -142,7 +146,7 @@ def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
     np.maximum(s.cooldown - 1, 0, out=s.cooldown)
     events = StepEvents(
         tick=s.tick, ignited=int(ignited.size), extinguished=int(put_out.size), drops=int(can_drop.sum()),
-        burning=int(np.count_nonzero(cells_flat == fire.BURNING)), newly_seen=int(fresh_cells.size),
+        burning=burning_after, newly_seen=newly_seen,
         dropped=can_drop, put_out_by=put_out_by, detected=detected, blocked=blocked, off_grid=off_grid,
         serviced=serviced, fire_deposits=fire_cells, reports=reports)
     s.tick += 1

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from functools import lru_cache
 
 import numpy as np
@@ -20,8 +21,43 @@ def _span(radius: int) -> np.ndarray:
     return np.arange(-radius, radius + 1)
 
 
+_RECENT = threading.local()  # per thread: {positions: {radius: (flat, valid)}}, the last few computed
+_RECENT_KEPT = 8
+
+
 def window_index(x: np.ndarray, y: np.ndarray, radius: int, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Flat grid indices (M, k, k) of the windows (clipped into the grid) and their in-grid mask."""
+    """Flat grid indices (M, k, k) of the windows (clipped into the grid) and their in-grid mask.
+
+    Read-only arrays.  One tick asks for windows at the same positions several times (the step's
+    sensing, the observation, the heuristic's counts, the link's patches), at radii 2 to 4: the
+    windows of the last few position sets are kept at the widest radius asked so far, and narrower
+    ones are their centred parts (equal values: a window's cells do not depend on its radius)."""
+    recent = getattr(_RECENT, "windows", None)
+    if recent is None:
+        recent = _RECENT.windows = {}
+        _RECENT.widest = 0
+    key = (n, x.shape, x.dtype.str, y.dtype.str, x.tobytes(), y.tobytes())
+    entry = recent.get(key)
+    if entry is None or max(entry) < radius:
+        if len(recent) >= _RECENT_KEPT:
+            recent.clear()
+        _RECENT.widest = wide = max(radius, _RECENT.widest)
+        entry = recent[key] = {wide: _readonly(*_window_index(x, y, wide, n))}
+    if radius not in entry:
+        flat, valid = entry[max(entry)]
+        # contiguous copies: numpy gathers through a strided index array 2-3 times slower
+        entry[radius] = _readonly(np.ascontiguousarray(inner(flat, radius)),
+                                  np.ascontiguousarray(inner(valid, radius)))
+    return entry[radius]
+
+
+def _readonly(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    for a in arrays:
+        a.flags.writeable = False
+    return arrays
+
+
+def _window_index(x: np.ndarray, y: np.ndarray, radius: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     r = _span(radius)
     wy = y[:, None] + r  # rows and columns separately: the window is their outer product
     wx = x[:, None] + r
