@@ -47,19 +47,36 @@ def _mix_int(z: int) -> int:
     return z ^ (z >> 31)
 
 
+def _mix_inplace(z: np.ndarray) -> None:
+    """:func:`_mix` writing into ``z`` (uint64 array): the same values, fewer temporaries."""
+    z += _GOLDEN
+    z ^= z >> _S30
+    z *= _M1
+    z ^= z >> _S27
+    z *= _M2
+    z ^= z >> _S31
+
+
+_S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
+
+
 def hash64(*parts: int | np.ndarray) -> np.ndarray:
-    """Hash any number of integer scalars/arrays (broadcast together) into uint64."""
+    """Hash any number of integer scalars/arrays (broadcast together) into uint64: the parts folded in
+    order, h <- _mix(h ^ part), from h = 0."""
     # The leading scalar parts (seed, stream, tick, ...) are folded in Python ints: most calls hash
     # a few scalars before one or two arrays, and numpy's 0-d arithmetic costs ~1 us an operation.
     h, i = 0, 0
     while i < len(parts) and isinstance(parts[i], (int, np.integer)):
         h = _mix_int(h ^ (int(parts[i]) & _MASK))
         i += 1
-    with np.errstate(over="ignore"):
-        h = np.uint64(h)
-        for p in parts[i:]:
-            h = _mix(h ^ np.asarray(p).astype(np.uint64))
-    return np.asarray(h, dtype=np.uint64)
+    if i == len(parts):
+        return np.uint64(h)
+    z = np.asarray(np.asarray(parts[i]).astype(np.uint64) ^ np.uint64(h))  # an array even when 0-d
+    _mix_inplace(z)
+    for p in parts[i + 1:]:
+        z = np.asarray(z ^ np.asarray(p).astype(np.uint64))  # not in place: a later part may broadcast z wider
+        _mix_inplace(z)
+    return z
 
 
 def uniform(*parts: int | np.ndarray) -> np.ndarray:

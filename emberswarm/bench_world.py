@@ -131,39 +131,48 @@ def _git_commit(path: str | Path) -> str | None:
 
 
 def compare_reference(cfg: Config, make_reference: Callable[[int, int], FireSimulator], seed: int = 0,
-                      repeats: int = 1, block: int = 1, edges: tuple[int, ...] = COMPARE_BINS) -> dict:
+                      repeats: int = 1, blocks: tuple[int, ...] = (1, 50),
+                      edges: tuple[int, ...] = COMPARE_BINS) -> dict:
     """Our step (fire, both fields, drones, observations: what ``run_bench`` times) against a reference
     fire simulator's ``update``, in one process, the two advanced in alternation so that both see the
-    same state of the machine.  Each is binned by its own burning cells at the start of its tick; the
-    reference is reset (untimed) when it burns out or passes the last bin, so that it keeps sampling
-    the bins.  Per repeat and bin: both medians and their ratio (reference / ours)."""
-    recorded, _ = _recorded_actions(cfg, seed)
-    runs = []
-    for r in range(repeats):
-        ref = make_reference(cfg.world.grid, seed + r)
-        state = init_state(cfg, seed)
-        ours_s, ours_b, ref_s, ref_b = [], [], [], []
-        for start in range(0, len(recorded), block):
-            for _ in range(block):
-                ref_b.append(len(ref.fires))
-                t0 = time.perf_counter()
-                ref.update()
-                ref_s.append(time.perf_counter() - t0)
-                if not ref.fires or len(ref.fires) >= edges[-1]:
-                    ref.reset()
-            for actions in recorded[start:start + block]:
-                ours_b.append(int(np.count_nonzero(state.cells == BURNING)))
-                t0 = time.perf_counter()
-                state, _ = step(state, actions, seed, inplace=True)
-                observe(state)
-                ours_s.append(time.perf_counter() - t0)
-        runs.append(_compare_bins(ours_s, ours_b, ref_s, ref_b, edges))
-    ratios = [[b["ratio"] for b in run if b["ratio"] is not None] for run in runs]
-    worst = min((x for rs in ratios for x in rs), default=None)
-    return {"grid": cfg.world.grid, "drones": cfg.drones.count, "ticks": cfg.world.ticks, "repeats": runs,
-            "min_ratio": worst, "target_ratio": TARGET_RATIO,
-            "target_met": worst is not None and worst >= TARGET_RATIO
-            and all(b["ratio"] is not None for run in runs for b in run)}
+    same state of the machine: ``block`` ticks of one, then ``block`` of the other.  Block 1 alternates
+    every tick, which also runs each with its caches cold from the other (it costs our step about
+    0.4 ms here); longer blocks let each run warm, as it would alone.  Each simulator is binned by its
+    own burning cells at the start of its tick; the reference is reset (untimed) when it burns out or
+    passes the last bin, so that it keeps sampling the bins.  Repeat r uses seed + r for both."""
+    out = []
+    for block in blocks:
+        runs = []
+        for r in range(repeats):
+            recorded, _ = _recorded_actions(cfg, seed + r)
+            runs.append(_alternate(cfg, recorded, make_reference(cfg.world.grid, seed + r), seed + r, block, edges))
+        ratios = [b["ratio"] for run in runs for b in run]
+        worst = min((x for x in ratios if x is not None), default=None)
+        out.append({"block": block, "repeats": runs, "min_ratio": worst,
+                    "target_met": worst is not None and None not in ratios and worst >= TARGET_RATIO})
+    return {"grid": cfg.world.grid, "drones": cfg.drones.count, "ticks": cfg.world.ticks, "seed": seed,
+            "target_ratio": TARGET_RATIO, "blocks": out}
+
+
+def _alternate(cfg: Config, recorded: list, ref: FireSimulator, seed: int, block: int,
+               edges: tuple[int, ...]) -> list[dict]:
+    state = init_state(cfg, seed)
+    ours_s, ours_b, ref_s, ref_b = [], [], [], []
+    for start in range(0, len(recorded), block):
+        for _ in range(block):
+            ref_b.append(len(ref.fires))
+            t0 = time.perf_counter()
+            ref.update()
+            ref_s.append(time.perf_counter() - t0)
+            if not ref.fires or len(ref.fires) >= edges[-1]:
+                ref.reset()
+        for actions in recorded[start:start + block]:
+            ours_b.append(int(np.count_nonzero(state.cells == BURNING)))
+            t0 = time.perf_counter()
+            state, _ = step(state, actions, seed, inplace=True)
+            observe(state)
+            ours_s.append(time.perf_counter() - t0)
+    return _compare_bins(ours_s, ours_b, ref_s, ref_b, edges)
 
 
 def _compare_bins(ours_s: list[float], ours_b: list[int], ref_s: list[float], ref_b: list[int],
