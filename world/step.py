@@ -85,8 +85,9 @@ def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
 
     # 2. moves
     returning = s.mode == MODE_RETURN
-    move = np.where(returning, toward(s.x, s.y, dcfg.base_x, dcfg.base_y), actions.move) if returning.any() \
-        else actions.move
+    move = actions.move
+    if returning.any():
+        move = np.where(returning, toward(s.x, s.y, dcfg.base_x, dcfg.base_y), move)
     nx, ny, off_grid, blocked = resolve_moves(s.x, s.y, move, s.alive, n)
     moved = (nx != s.x) | (ny != s.y)
     s.battery -= np.where(moved, dcfg.move_cost, dcfg.hover_cost) * s.alive

@@ -1,9 +1,9 @@
 """docs/results/paper/summary.json is what the code gives today, for the shipped policies.
 
-Regenerating the whole protocol takes ~15 minutes, so a few of its episodes are flown again here and
-compared with the committed per-episode numbers.  The change to Eq. 4 that keeps fields non-negative
-(commit 3f34c09) had changed three of the 200 episodes (hg episode 9: 3756 -> 3445 burned cells) without
-the committed table following; this test would have said so."""
+Regenerating the whole protocol takes ~8 minutes, so a few of its episodes (about a second each) are
+flown again here and compared with the committed per-episode numbers.  The change to Eq. 4 that keeps
+fields non-negative (commit 3f34c09) had changed three of the 200 episodes (hg episode 9: 3756 -> 3445
+burned cells) without the committed table following; this test would have said so."""
 
 from __future__ import annotations
 
@@ -18,7 +18,6 @@ from emberswarm.experiment import Job, _run_job
 SUMMARY = Path(__file__).resolve().parents[2] / "docs" / "results" / "paper" / "summary.json"
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("arm, episode", [("hg", 9), ("rl", 17), ("heuristic", 3)])
 def test_committed_paper_episodes_regenerate(arm, episode):
     summary = json.loads(SUMMARY.read_text())
