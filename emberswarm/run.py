@@ -235,28 +235,39 @@ def run_mission(args) -> int:
                       "--start-timeout", str(args.start_timeout), *_scenario_args(args)]
         sup.spawn("world", "world", world_args)
         common = ["--connect", endpoint, "--mission", mission]
+        # Every process that listens to the drones listens on its own endpoint, and the drone processes
+        # connect to each of them at start.  Peers connected only through the world meet by Zenoh's gossip
+        # a little later, and what a drone publishes before that never reaches them (its first frames lost
+        # to the recording, or its first transitions to the trainer).
+        listeners: list[str] = []
+
+        def listening() -> list[str]:
+            listeners.append(loopback_endpoint(free_port()))
+            return ["--listen", listeners[-1]]
+
         session = open_session("peer", [endpoint])
         if not args.no_record:
             view_px = getattr(args, "record_view_max_px", None)
-            sup.spawn("recorder", "recorder", ["record", *common, "--out", str(out / "mission.mcap"), "--stop-at-end",
-                                               "--nice", str(record_nice), *_record_sched_args(args),
+            sup.spawn("recorder", "recorder", ["record", *common, *listening(), "--out", str(out / "mission.mcap"),
+                                               "--stop-at-end", "--nice", str(record_nice), *_record_sched_args(args),
                                                *([] if view_px is None else ["--view-max-px", str(view_px)])])
             _wait_for_recorder(session, mission, sup.children[-1], timeout=30.0, world=sup.children[0])
         if args.view:
             from emberswarm.recording import web_url
 
-            viewer = sup.spawn("viewer", "viewer", ["view", *common, "--web", "--until-end"])
+            viewer = sup.spawn("viewer", "viewer", ["view", *common, *listening(), "--web", "--until-end"])
             # the drones join once it is subscribed, so the live view starts with the mission's first tick
             _wait_for_token(session, keys.alive_viewer(mission, 1 + viewer.pid % 250), viewer, "viewer",
                             timeout=60.0, world=sup.children[0])
             print(f"emberswarm run: Rerun web viewer on {web_url()}", file=sys.stderr)
         if getattr(args, "mavlink", None):
-            sup.spawn("mavlink", "mavlink", ["mavlink", *common, "--out", args.mavlink, "--until-end",
+            sup.spawn("mavlink", "mavlink", ["mavlink", *common, *listening(), "--out", args.mavlink, "--until-end",
                                              "--rate", str(args.mavlink_rate)])
             print(f"emberswarm run: MAVLink vehicles on {args.mavlink} (a ground station listening there sees "
                   f"{cfg.drones.count} drones and the world, system {C.SYSID_WORLD})", file=sys.stderr)
         if args.train:
-            trainer_args = ["trainer", *common, "--out", str(out), *(["--config", args.config] if args.config else [])]
+            trainer_args = ["trainer", *common, *listening(), "--out", str(out),
+                            *(["--config", args.config] if args.config else [])]
             init = args.policy
             if init is None:
                 from agent.learned import DEFAULT_MODEL
@@ -274,7 +285,8 @@ def run_mission(args) -> int:
         for j, first in enumerate(range(0, n, k)):
             count = min(k, n - first)
             stats = str(out / "logs" / f"agent-{j:03d}.stats.json")
-            sup.spawn(f"agent-{j:03d}", "agent", ["agent", *common, "--count", str(count), *agent_extra,
+            direct = [a for ep in listeners for a in ("--connect", ep)]
+            sup.spawn(f"agent-{j:03d}", "agent", ["agent", *common, *direct, "--count", str(count), *agent_extra,
                                                   "--stats", stats])
         bar = _Bar(cfg.world.ticks, quiet)
         _sub = session.declare_subscriber(keys.world_status(mission), bar.on_status)

@@ -13,6 +13,7 @@ from agent.heuristic import HeuristicPolicy
 from core import config as config_mod
 from core.counter_rng import episode_seed
 from emberswarm.simulate import run_episode
+from protocol import constants as C
 from protocol.codec import Decoder
 
 
@@ -154,3 +155,63 @@ def test_children_of_a_sigkilled_run_stop_too(tmp_path, reaper, survivors):
         assert not alive, f"survived their parent: {alive}"
     finally:
         reaper.add(run.pid, *pids.values())
+
+
+def _cmdline(pid: int) -> list[str]:
+    try:
+        return open(f"/proc/{pid}/cmdline", "rb").read().decode().split("\0")
+    except OSError:
+        return []
+
+
+@pytest.mark.slow
+def test_drone_processes_connect_to_the_recorder_directly_so_no_first_frame_is_lost(tmp_path):
+    """A peer that met the recorder only through the world's gossip loses what it publishes before they
+    meet (measured: 11 of 30 first puts); `run` gives the recorder its own endpoint and every drone
+    process connects to it at start."""
+    import time
+
+    ticks, drones = 150, 4
+    cmd = [sys.executable, "-m", "emberswarm.cli", "run", "--algo", "heuristic", "--drones", str(drones),
+           "--drones-per-process", "2", "--ticks", str(ticks), "--grid", "40", "--seed", "3", "--sync", "realtime",
+           "--hz", "40", "--out", str(tmp_path), "--quiet", "--timeout", "120", "--record-view-max-px", "16"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        lines: dict[str, list[str]] = {}
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(lines) < 3:
+            try:
+                pids = json.loads((tmp_path / "logs" / "pids.json").read_text())
+            except (OSError, ValueError):
+                pids = {}
+            for name, pid in pids.items():
+                if (name.startswith("agent-") or name == "recorder") and name not in lines:
+                    argv = _cmdline(pid)
+                    if argv:
+                        lines[name] = argv
+            time.sleep(0.05)
+        _, err = proc.communicate(timeout=150)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err[-2000:]
+    rec = lines["recorder"]
+    listen = rec[rec.index("--listen") + 1]
+    agents = [argv for name, argv in lines.items() if name.startswith("agent-")]
+    assert len(agents) == 2
+    for argv in agents:
+        connects = [argv[i + 1] for i, a in enumerate(argv) if a == "--connect"]
+        assert listen in connects and len(connects) == 2  # the world's endpoint and the recorder's
+    ups: dict[str, list[int]] = {}
+    dec = Decoder()
+    with (tmp_path / "mission.mcap").open("rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            if channel.topic.endswith("/up"):
+                msg = dec.decode(message.data)
+                if msg.get_msgId() == C.MSG_ACTION:
+                    ups.setdefault(channel.topic, []).append(int(msg.tick))
+    assert len(ups) == drones
+    for topic, seen in ups.items():
+        assert min(seen) == 0, topic  # the first action of every drone is in the recording
+        assert len(seen) >= ticks - 2, topic  # realtime: an agent that runs late may skip a tick
