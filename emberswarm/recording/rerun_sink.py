@@ -97,6 +97,8 @@ class RerunSink:
         self._drones: dict[int, DroneUpdate] = {}
         self._trails: dict[int, deque] = {}
         self._drone_tick: int | None = None
+        self._drones_logged = True  # False while a drone update waits to be logged with its tick's cloud
+        self._counted_tick: int | None = None
         self._tick_times: deque = deque(maxlen=11)
         self._status_seen = False
         self._drops = 0
@@ -139,6 +141,7 @@ class RerunSink:
                     self._log_drones(recv_ns)
                 self._drone_tick = u.tick if self._drone_tick is None else max(self._drone_tick, u.tick)
                 self._drones[u.id] = u
+                self._drones_logged = False
                 tr = self._trails.setdefault(u.id, deque(maxlen=self.trail))
                 if not tr or tr[-1] != (u.x, u.y):
                     tr.append((u.x, u.y))
@@ -186,10 +189,21 @@ class RerunSink:
                 strips.append(np.stack([a[:, 0] + 0.5, self._row(a[:, 1]) + 0.5], axis=1))
                 colors.append(tuple(int(c) for c in MODE_COLORS[min(max(d.mode, 0), len(MODE_COLORS) - 1)]))
         self.rec.log("world/trails", rr.LineStrips2D(strips, colors=colors or None, radii=0.15))
-        self.logged_ticks += 1
+        self._drones_logged = True
+        if self._counted_tick != self._drone_tick:
+            self.logged_ticks += 1
+            self._counted_tick = self._drone_tick
+
+    def _on_end(self, recv_ns: int) -> None:
+        """The mission's last tick: no later tick will flush its drones, so log them now, while the viewer
+        still runs (at close, a live web viewer's server may stop before it has passed them on)."""
+        self.end_seen = True
+        if not self._drones_logged:
+            self._log_drones(recv_ns)
 
     def _on_tick(self, u: TickUpdate, recv_ns: int) -> None:
-        self.end_seen = self.end_seen or u.end
+        if u.end:
+            self._on_end(recv_ns)
         self._tick_times.append((u.tick, recv_ns))
         if len(self._tick_times) >= 2:
             (t0, n0), (t1, n1) = self._tick_times[0], self._tick_times[-1]
@@ -232,13 +246,13 @@ class RerunSink:
         if num("missed") is not None:
             r.log("metrics/dropped/world_missed", rr.Scalars(num("missed")))
         if st.get("end") is True:
-            self.end_seen = True
+            self._on_end(recv_ns)
 
     def close(self) -> None:
         """Log what is still buffered (the drones of the last tick)."""
-        if self._drone_tick is not None and self._drones:
+        if self._drone_tick is not None and not self._drones_logged:
             self._log_drones(self._last_recv)
-            self._drones.clear()
+        self._drones.clear()
 
     def stats(self) -> dict:
         return {"samples": sum(self.wire.counts.values()), "ticks": self.logged_ticks, "last_tick": self.tick,

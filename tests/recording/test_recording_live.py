@@ -225,3 +225,19 @@ def test_run_view_prints_the_url_that_opens_the_stream_and_the_view_starts_with_
     stats = json.loads([ln for ln in log.splitlines() if ln.startswith("{")][-1])
     assert stats["last_tick"] == ticks and stats["ticks"] >= ticks, stats
     assert 0 <= stats["lag_ms"]["p50"] <= stats["lag_ms"]["p99"] <= stats["lag_ms"]["max"]  # how far behind
+
+
+def test_the_last_ticks_drones_are_logged_when_the_mission_ends_not_only_at_close(tmp_path):
+    """At close, a live web viewer's server may stop before it passed the last chunks on (the view then
+    lacked the last tick under load): the sink logs the last tick's drones as soon as the end is seen."""
+    from emberswarm.recording.live import RerunOutput
+    from emberswarm.recording.rerun_sink import RerunSink
+
+    ticks = 6
+    with RerunOutput(save=tmp_path / "v.rrd") as out:
+        sink = RerunSink(out.rec)
+        for key, payload in mission_frames("m", drones=3, ticks=ticks, grid=24):
+            sink.handle(key, payload, time.time_ns())
+        assert sink.end_seen and sink.logged_ticks == ticks  # before close
+        sink.close()
+        assert sink.logged_ticks == ticks  # close logs nothing twice
