@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
+# splitmix64's finaliser (Steele et al. 2014): z += GOLDEN; z = (z ^ z>>30)*M1; z = (z ^ z>>27)*M2; z ^ z>>31,
+# wrapping uint64 arithmetic.  As Python ints for the scalar parts of a key, as numpy for the arrays.
+_GOLDEN_INT, _M1_INT, _M2_INT = 0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
+_GOLDEN, _M1, _M2 = np.uint64(_GOLDEN_INT), np.uint64(_M1_INT), np.uint64(_M2_INT)
+_S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
+_MASK = (1 << 64) - 1
 _TO_UNIT = 2.0**-53
 
 # Stream tags keep independent uses of one key apart.
@@ -28,27 +31,16 @@ STREAM_TRAIN_EVAL = 5
 STREAM_LINK = 5
 
 
-def _mix(z: np.ndarray) -> np.ndarray:
-    """splitmix64 finaliser (Steele et al. 2014), wrapping uint64 arithmetic."""
-    z = z + _GOLDEN
-    z = (z ^ (z >> np.uint64(30))) * _M1
-    z = (z ^ (z >> np.uint64(27))) * _M2
-    return z ^ (z >> np.uint64(31))
-
-
-_MASK = (1 << 64) - 1
-
-
 def _mix_int(z: int) -> int:
-    """:func:`_mix` on a Python int: the same uint64 arithmetic, without numpy's per-call cost."""
-    z = (z + int(_GOLDEN)) & _MASK
-    z = ((z ^ (z >> 30)) * int(_M1)) & _MASK
-    z = ((z ^ (z >> 27)) * int(_M2)) & _MASK
+    """The finaliser on a Python int: the same uint64 arithmetic, without numpy's per-call cost."""
+    z = (z + _GOLDEN_INT) & _MASK
+    z = ((z ^ (z >> 30)) * _M1_INT) & _MASK
+    z = ((z ^ (z >> 27)) * _M2_INT) & _MASK
     return z ^ (z >> 31)
 
 
 def _mix_inplace(z: np.ndarray) -> None:
-    """:func:`_mix` writing into ``z`` (uint64 array): the same values, fewer temporaries."""
+    """The finaliser writing into ``z`` (a uint64 array)."""
     z += _GOLDEN
     z ^= z >> _S30
     z *= _M1
@@ -57,12 +49,9 @@ def _mix_inplace(z: np.ndarray) -> None:
     z ^= z >> _S31
 
 
-_S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
-
-
 def hash64(*parts: int | np.ndarray) -> np.ndarray:
     """Hash any number of integer scalars/arrays (broadcast together) into uint64: the parts folded in
-    order, h <- _mix(h ^ part), from h = 0."""
+    order, h <- finaliser(h ^ part), from h = 0."""
     # The leading scalar parts (seed, stream, tick, ...) are folded in Python ints: most calls hash
     # a few scalars before one or two arrays, and numpy's 0-d arithmetic costs ~1 us an operation.
     h, i = 0, 0

@@ -140,12 +140,11 @@ def compare_reference(cfg: Config, make_reference: Callable[[int, int], FireSimu
     0.4 ms here); longer blocks let each run warm, as it would alone.  Each simulator is binned by its
     own burning cells at the start of its tick; the reference is reset (untimed) when it burns out or
     passes the last bin, so that it keeps sampling the bins.  Repeat r uses seed + r for both."""
+    recorded = [_recorded_actions(cfg, seed + r)[0] for r in range(repeats)]
     out = []
     for block in blocks:
-        runs = []
-        for r in range(repeats):
-            recorded, _ = _recorded_actions(cfg, seed + r)
-            runs.append(_alternate(cfg, recorded, make_reference(cfg.world.grid, seed + r), seed + r, block, edges))
+        runs = [_alternate(cfg, recorded[r], make_reference(cfg.world.grid, seed + r), seed + r, block, edges)
+                for r in range(repeats)]
         ratios = [b["ratio"] for run in runs for b in run]
         worst = min((x for x in ratios if x is not None), default=None)
         out.append({"block": block, "repeats": runs, "min_ratio": worst,

@@ -66,18 +66,24 @@ def spread_table(cfg: Config, elevation: np.ndarray, veg: np.ndarray) -> np.ndar
         rate = r0 * ks * kw * kphi
         p = 1.0 - np.exp(-cfg.fire.spread_scale * rate / dist)
         p = np.minimum(p, f.max_spread_prob)
-        # No source outside the grid: zero the edge row/column the source would come from.
-        if dx > 0:
-            p[:, :dx] = 0
-        if dx < 0:
-            p[:, dx:] = 0
-        if dy > 0:
-            p[:dy, :] = 0
-        if dy < 0:
-            p[dy:, :] = 0
+        zero_sourceless_edges(p, dx, dy)
         prob[d] = p
     prob[:, veg < 0] = 0
     return prob
+
+
+def zero_sourceless_edges(p: np.ndarray, dx: int, dy: int) -> None:
+    """No source outside the grid: zero (in place) the edge rows/columns of a direction's [y, x] plane of
+    spread probabilities whose source cell, at (x - dx, y - dy), would lie off the grid.  fire_step relies
+    on it: its targets that wrap across the east or west edge read exactly these zeros."""
+    if dx > 0:
+        p[:, :dx] = 0
+    if dx < 0:
+        p[:, dx:] = 0
+    if dy > 0:
+        p[:dy, :] = 0
+    if dy < 0:
+        p[dy:, :] = 0
 
 
 def burn_ticks_map(cfg: Config, veg: np.ndarray) -> np.ndarray:

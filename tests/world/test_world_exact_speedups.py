@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from core.actions import MOVE_DX, MOVE_DY, N_MOVES
-from core.counter_rng import STREAM_FIRE, _mix, hash64, uniform
+from core.counter_rng import STREAM_FIRE, hash64, uniform
 from core.observation import quantise_rho
 from world import fire
 from world.pheromone import _diffused
@@ -57,6 +57,14 @@ def test_eq4_diffusion_is_bit_for_bit_the_padded_one(rho, mu, evap):
     new, old = _diffused(rho, mu, evap), _diffused_before(rho, mu, evap)
     assert new.shape == old.shape == rho.shape
     assert np.array_equal(new.view(np.uint32), old.view(np.uint32))
+
+
+def _mix(z: np.ndarray) -> np.ndarray:
+    """The earlier splitmix64 finaliser, on numpy arrays and scalars alike."""
+    z = z + np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
 
 
 def _hash64_before(*parts):
@@ -128,17 +136,8 @@ def test_fire_step_draws_and_burns_as_before_and_counts_what_burns():
     burn_ticks = rng.integers(2, 9, n * n).astype(np.int16)
     fuel = np.where(cells == fire.BURNING, 4, 0).astype(np.int16)
     prob = (rng.random(8 * n * n) * 0.6).astype(np.float32)
-    for d in range(8):  # no source beyond the grid, as fire.spread_table guarantees
-        plane = prob[d * n * n:(d + 1) * n * n].reshape(n, n)
-        dx, dy = int(MOVE_DX[d]), int(MOVE_DY[d])
-        if dx > 0:
-            plane[:, :dx] = 0
-        if dx < 0:
-            plane[:, dx:] = 0
-        if dy > 0:
-            plane[:dy, :] = 0
-        if dy < 0:
-            plane[dy:, :] = 0
+    for d in range(8):  # no source beyond the grid, as fire.spread_table makes its table
+        fire.zero_sourceless_edges(prob[d * n * n:(d + 1) * n * n].reshape(n, n), int(MOVE_DX[d]), int(MOVE_DY[d]))
     a_cells, a_fuel, b_cells, b_fuel = cells.copy(), fuel.copy(), cells.copy(), fuel.copy()
     spread = 0
     for tick in range(40):
