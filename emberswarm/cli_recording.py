@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 
+RECORDER_VIEW_MODES = ("after", "live")  # run --record-views: decode the views after the mission or while it runs
 RECORDER_SCHEDS = ("idle", "normal")  # run --record-sched: SCHED_IDLE on top of the recorder's nice, or nice only
 
 
@@ -42,15 +43,19 @@ def _viewer_out(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from emberswarm.recording.mcap_recorder import record, recover
+    from emberswarm.recording.mcap_recorder import add_views, record, recover
 
+    px = {} if args.view_max_px is None else {"view_max_px": args.view_max_px}
+    if args.recover and args.add_views:
+        raise SystemExit("emberswarm record: --recover and --add-views are two runs (recover first)")
     if args.recover:
         stats = recover(args.recover, args.out)
+    elif args.add_views:
+        stats = add_views(args.add_views, args.out, **px)
     else:
         stats = record(args.mission, args.out, connect=args.connect, listen=args.listen, mode=args.zenoh_mode,
                        duration=args.duration, stop_at_end=args.stop_at_end, views=not args.raw_only,
-                       nice=args.nice, sched_idle=args.sched_idle,
-                       **({} if args.view_max_px is None else {"view_max_px": args.view_max_px}))
+                       nice=args.nice, sched_idle=args.sched_idle, views_after=args.views_after, **px)
     print(json.dumps(stats))
     return 0
 
@@ -101,6 +106,12 @@ def add_recording_commands(subparsers) -> None:
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     p.add_argument("--stop-at-end", action="store_true", help="stop after the mission's last tick (EPISODE_END)")
     p.add_argument("--raw-only", action="store_true", help="record the wire only, no decoded Foxglove views")
+    p.add_argument("--views-after", action="store_true",
+                   help="record the wire only while the mission runs, then add the decoded views in one pass "
+                        "before exiting (the mission does not pay for them; `run` does this by default)")
+    p.add_argument("--add-views", metavar="RAW.mcap",
+                   help="write --out: the wire recording RAW.mcap (--raw-only, or --recover's output) with the "
+                        "decoded views added, and exit")
     p.add_argument("--nice", type=int, default=0, metavar="N",
                    help="lower the recorder's CPU priority by N (0..19): it yields the CPU to the mission and "
                         "catches up when a core is idle; nothing is dropped (`run` uses 19)")

@@ -15,7 +15,7 @@ import threading
 import time
 
 from core.config import POLICIES
-from emberswarm.cli_recording import RECORDER_SCHEDS, view_max_px_arg
+from emberswarm.cli_recording import RECORDER_SCHEDS, RECORDER_VIEW_MODES, view_max_px_arg
 
 SYNC_MODES = ("lockstep", "realtime")
 AGENT_ALGOS = POLICIES  # what a drone process can fly
@@ -213,7 +213,8 @@ def _bench_mission(args, k: int, record: bool) -> dict:
             hz=10.0, deadline_ms=1000.0, start_timeout=300.0, stop_timeout=5.0, timeout=900.0, quiet=True,
             bench=True, no_record=not record, view=False, record_nice=getattr(args, "record_nice", None),
             record_sched=getattr(args, "record_sched", None),
-            record_view_max_px=getattr(args, "record_view_max_px", None))
+            record_view_max_px=getattr(args, "record_view_max_px", None),
+            record_raw_only=getattr(args, "record_raw_only", False), record_views=getattr(args, "record_views", None))
         t0 = time.perf_counter()
         rc = run_mission(ns)
         wall = time.perf_counter() - t0
@@ -249,8 +250,10 @@ def _recorder_stats(out) -> dict:
             stats = json.loads(line)
     mcap, final = out / "mission.mcap", out / "final.npz"
     lag = mcap.stat().st_mtime - final.stat().st_mtime if mcap.exists() and final.exists() else None
+    after = stats.get("views_after") or {}
     return {"messages": stats.get("messages"), "dropped": stats.get("dropped"),
-            "lag_s": None if lag is None else round(max(lag, 0.0), 2), "cpu_s": stats.get("cpu_s")}
+            "lag_s": None if lag is None else round(max(lag, 0.0), 2), "cpu_s": stats.get("cpu_s"),
+            "recording_cpu_s": stats.get("recording_cpu_s"), "views_after_cpu_s": after.get("cpu_s")}
 
 
 def bench_distributed(args) -> dict:
@@ -263,6 +266,7 @@ def bench_distributed(args) -> dict:
     from statistics import median
 
     from emberswarm.experiment_comms import cpu_share_pct, paired_drop_pct, ticking_s
+    from emberswarm.run import recorder_views
 
     layouts = [int(v) for v in str(args.layouts).split(",") if v.strip()]
     repeats = max(1, int(getattr(args, "repeats", 1) or 1))
@@ -285,11 +289,16 @@ def bench_distributed(args) -> dict:
             without, with_ = [a["ticks_per_s"] for a, _ in both], [b["ticks_per_s"] for _, b in both]
             pairs = list(zip(without, with_, strict=True))
             recorder_cpu = [b["recorder"].get("cpu_s") for _, b in both]
+            # with the views decoded after the mission, its CPU while recording is the part the mission shares
+            recording_cpu = [b["recorder"].get("recording_cpu_s") or b["recorder"].get("cpu_s") for _, b in both]
             row["record_cost"] = {
                 "order": "alternating, repeat 0 without first",
+                "recorder_views": recorder_views(args),
                 "recorder_cpu_s": recorder_cpu,
+                "recorder_recording_cpu_s": recording_cpu,
+                "recorder_views_after_cpu_s": [b["recorder"].get("views_after_cpu_s") for _, b in both],
                 "recorder_cpu_pct_of_machine": [cpu_share_pct(c, ticking_s(args.ticks, t))
-                                                for c, t in zip(recorder_cpu, with_, strict=True)],
+                                                for c, t in zip(recording_cpu, with_, strict=True)],
                 "ticks_per_s_without": without, "ticks_per_s_with": with_, **paired_drop_pct(without, with_),
                 "drop_pct_of_medians": round(100.0 * (1.0 - median(with_) / median(without)), 1) if pairs else None}
         out["layouts"].append(row)
@@ -320,6 +329,10 @@ def _patch_bench(sub) -> None:
                        help="bench distributed: the recorder's scheduling, as `run --record-sched` (default normal)")
     bench.add_argument("--record-view-max-px", type=view_max_px_arg, metavar="N",
                        help="bench distributed: the recorder's widest view, as `run --record-view-max-px`")
+    bench.add_argument("--record-raw-only", action="store_true",
+                       help="bench distributed: the recorder writes the wire only, as `run --record-raw-only`")
+    bench.add_argument("--record-views", choices=RECORDER_VIEW_MODES,
+                       help="bench distributed: when the recorder decodes its views, as `run --record-views`")
     bench.add_argument("--repeats", type=int, default=1,
                        help="bench distributed: missions per layout (and per with/without the recorder); "
                             "bench world --lattice-forest: episodes of the comparison; "
@@ -407,6 +420,11 @@ def add_swarm_commands(sub) -> None:
                         "SCHED_IDLE too, any mission thread that wakes takes the core at once")
     p.add_argument("--record-view-max-px", type=view_max_px_arg, metavar="N",
                    help="the recorder's widest image / Grid view (record --view-max-px; default 512, 0 = full size)")
+    p.add_argument("--record-raw-only", action="store_true",
+                   help="the recorder writes the wire only, no decoded views (record --raw-only)")
+    p.add_argument("--record-views", choices=RECORDER_VIEW_MODES,
+                   help="when the recorder decodes its Foxglove views: after the mission (default; record "
+                        "--views-after), or live while it runs")
     p.add_argument("--view", action="store_true", help="also serve the live Rerun web viewer on 127.0.0.1:9090")
     p.add_argument("--mavlink", metavar="URL", nargs="?", const=MAVLINK_OUT,
                    help="also bridge the drones to MAVLink ground stations (`emberswarm mavlink --out URL`; "

@@ -36,6 +36,9 @@ RECORDER_NICE = 19
 RECORDER_SCHED = "normal"
 # After the last tick, the time the recorder may take to write what it still holds before it is stopped.
 RECORDER_DRAIN_S = 120.0
+# The recorder decodes its views after the mission (record --views-after): decoding them live cost the
+# 250-drone mission about 5 points of tick rate (docs/RECORDING.md).
+RECORDER_VIEWS = "after"
 
 
 class Interrupted(Exception):
@@ -250,7 +253,9 @@ def run_mission(args) -> int:
             view_px = getattr(args, "record_view_max_px", None)
             sup.spawn("recorder", "recorder", ["record", *common, *listening(), "--out", str(out / "mission.mcap"),
                                                "--stop-at-end", "--nice", str(record_nice), *_record_sched_args(args),
-                                               *([] if view_px is None else ["--view-max-px", str(view_px)])])
+                                               *([] if view_px is None else ["--view-max-px", str(view_px)]),
+                                               *(["--raw-only"] if getattr(args, "record_raw_only", False) else []),
+                                               *(["--views-after"] if recorder_views(args) == "after" else [])])
             _wait_for_recorder(session, mission, sup.children[-1], timeout=30.0, world=sup.children[0])
         if args.view:
             from emberswarm.recording import web_url
@@ -375,6 +380,10 @@ def _record_sched_args(args) -> list[str]:
     if sched not in RECORDER_SCHEDS:
         raise SystemExit(f"emberswarm run: --record-sched {sched!r} is not one of {', '.join(RECORDER_SCHEDS)}")
     return ["--sched-idle"] if sched == "idle" else []
+
+
+def recorder_views(args) -> str:
+    return getattr(args, "record_views", None) or RECORDER_VIEWS
 
 
 def _record_nice(args) -> int:
@@ -506,7 +515,7 @@ class _Watch:
         self.recordings.append(path)
         self._say(f"{what}; restarted on {path.name}: ticks {gap['from_tick']}..{gap['to_tick']} are missing "
                   f"from the recording ({self.recordings[-2].name} keeps what it held: emberswarm record "
-                  f"--recover)")
+                  f"--recover, then --add-views)")
 
     def report(self, results: dict) -> None:
         """Add the deaths, restarts and lost drones to a summary.json's dict."""

@@ -23,7 +23,7 @@ import hashlib
 import math
 import struct
 import threading
-from collections import Counter
+from collections import Counter, namedtuple
 from collections.abc import Callable, Collection
 
 from protocol import constants as C
@@ -49,7 +49,7 @@ _crc16 = mavlink.mcrf4xx if getattr(mavlink, "mcrf4xx", None) is not None else d
 class Layout:
     """Wire layout of one message type, precomputed from the generated class (fast framing)."""
 
-    __slots__ = ("cls", "msgid", "crc_extra", "struct", "size", "plan", "wire_order")
+    __slots__ = ("cls", "msgid", "crc_extra", "struct", "size", "plan", "wire_order", "fields")
 
     def __init__(self, cls) -> None:
         self.cls = cls
@@ -63,6 +63,8 @@ class Layout:
         self.plan = tuple((tips[o], lengths[o]) for o in cls.orders)
         # declared-field index of each wire position (pack values in this order)
         self.wire_order = tuple(sorted(range(len(cls.orders)), key=lambda i: cls.orders[i]))
+        # the declared fields as a plain named tuple (Decoder.decode_fields)
+        self.fields = namedtuple(cls.msgname, cls.fieldnames)
 
 
 _LAYOUTS: dict[int, Layout] = {}
@@ -325,12 +327,32 @@ class Decoder:
         except ProtocolError:
             return None
 
+    def decode_fields(self, frame: bytes | bytearray | memoryview):
+        """(msgid, source system, declared fields as a named tuple) of exactly one frame, or ProtocolError.
+
+        The same checks and counters as :meth:`decode` (framing, CRC, signing, range checks) without building
+        pymavlink's message object: for a reader that shows a few fields of a high-rate message (the
+        recorder's drone cloud reads every EMBER_OBSERVATION) and needs no ``get_type()`` or ``pack()``."""
+        try:
+            buf, msgid, fields = self._checked(frame, None, None, None, None, _fast_fields)
+        except ProtocolError as err:
+            self.rejected[err.reason] += 1
+            raise
+        except Exception as err:
+            self.rejected["malformed"] += 1
+            raise ProtocolError("malformed", type(err).__name__) from None
+        self.accepted += 1
+        return msgid, buf[5], fields
+
     def _decode(self, frame, expected_sysid, expected_compid, allowed, last_tick):
+        return self._checked(frame, expected_sysid, expected_compid, allowed, last_tick, _fast_decode)[2]
+
+    def _checked(self, frame, expected_sysid, expected_compid, allowed, last_tick, build):
         if not isinstance(frame, (bytes, bytearray, memoryview)):
             raise ProtocolError("bad_type", f"frame must be bytes, got {type(frame).__name__}")
         buf = bytearray(frame)
         msgid, mlen, flags, lay = frame_header(buf)
-        if self.reference:
+        if self.reference and build is _fast_decode:
             try:
                 msg = self._mav.decode(buf)
             except Exception as err:
@@ -338,19 +360,20 @@ class Decoder:
             if msg.get_msgId() != msgid or msg.get_type() == "UNKNOWN":
                 raise ProtocolError("unknown_msgid", str(msgid))
         else:
-            msg = _fast_decode(buf, mlen, flags, lay)
+            msg = build(buf, mlen, flags, lay)
         if self.checker is not None:
             # after the CRC, so a corrupted frame is reported as bad_crc, before any state is used
             self.checker.check(buf)
-            msg._signed = True
-            msg._link_id = buf[-13]
+            if build is _fast_decode:
+                msg._signed = True
+                msg._link_id = buf[-13]
         sysid = buf[5]
         if expected_sysid is not None and sysid != expected_sysid:
             raise ProtocolError("sysid_mismatch", f"system {sysid}, expected {expected_sysid}")
         if expected_compid is not None and buf[6] != expected_compid:
             raise ProtocolError("compid_mismatch", f"component {buf[6]}, expected {expected_compid}")
         if allowed is not None and msgid not in allowed:
-            raise ProtocolError("unexpected_msg", f"{msg.get_type()} not allowed here")
+            raise ProtocolError("unexpected_msg", f"{lay.cls.msgname} not allowed here")
         check = VALIDATORS.get(msgid)
         if check is not None:
             check(msg, sysid)
@@ -358,7 +381,7 @@ class Decoder:
             tick = getattr(msg, "tick", None)
             if tick is not None and tick < last_tick:
                 raise ProtocolError("tick_backwards", f"tick {tick} < last tick {last_tick}")
-        return msg
+        return buf, msgid, msg
 
 
 def frame_header(buf: bytes | bytearray) -> tuple[int, int, int, Layout]:
@@ -408,22 +431,40 @@ def check_frame(frame: bytes | bytearray) -> str | None:
     return None
 
 
-def message_from_payload(lay: Layout, payload: bytes):
-    """The message object of a full-size (zero padded) payload, fields as pymavlink's decode gives them."""
+def _declared_fields(lay: Layout, payload: bytes, text: bool = False) -> list:
+    """The declared fields of a full-size (zero padded) payload: char arrays as the bytes that pymavlink's
+    decode hands its message class, or with ``text`` as the str the class makes of them."""
     t = lay.struct.unpack(payload)
     fields = []
     for tip, length in lay.plan:
         f = t[tip]
         if isinstance(f, bytes):
-            fields.append(f.rstrip(b"\0"))
+            fields.append(f.split(b"\0", 1)[0].decode("ascii", errors="replace") if text else f.rstrip(b"\0"))
         elif length == 1:
             fields.append(f)
         else:
             fields.append(list(t[tip:tip + length]))
+    return fields
+
+
+def message_from_payload(lay: Layout, payload: bytes):
+    """The message object of a full-size (zero padded) payload, fields as pymavlink's decode gives them."""
+    fields = _declared_fields(lay, payload)
     try:
         return lay.cls(*fields)
     except Exception as err:
         raise ProtocolError("malformed", f"{lay.cls.msgname}: {type(err).__name__}") from None
+
+
+def _full_payload(buf: bytearray, mlen: int, lay: Layout) -> bytes:
+    """The payload of a frame that passed :func:`frame_header`, its truncated trailing zeros put back."""
+    payload = bytes(buf[HEADER_LEN:HEADER_LEN + mlen])
+    return payload + bytes(lay.size - mlen) if mlen < lay.size else payload
+
+
+def _fast_fields(buf: bytearray, mlen: int, flags: int, lay: Layout):
+    frame_crc(buf, mlen, lay)
+    return lay.fields._make(_declared_fields(lay, _full_payload(buf, mlen, lay), text=True))
 
 
 def _fast_decode(buf: bytearray, mlen: int, flags: int, lay: Layout):
@@ -431,10 +472,7 @@ def _fast_decode(buf: bytearray, mlen: int, flags: int, lay: Layout):
     overhead (same message object, attributes and header; the tests compare both on random frames)."""
     crc = frame_crc(buf, mlen, lay)
     end = HEADER_LEN + mlen
-    payload = bytes(buf[HEADER_LEN:end])
-    if mlen < lay.size:
-        payload += bytes(lay.size - mlen)
-    m = message_from_payload(lay, payload)
+    m = message_from_payload(lay, _full_payload(buf, mlen, lay))
     m._signed = False
     m._msgbuf = buf
     m._payload = buf[6:end]

@@ -42,11 +42,13 @@ ENV_ZENOH_CONFIG = "EMBERSWARM_ZENOH_CONFIG"
 
 def make_config(mode: str = "peer", connect: Sequence[str] | str = (), listen: Sequence[str] | str = (),
                 multicast: bool = False, *, lease_ms: int | None = None,
-                shared_memory: bool | None = None) -> zenoh.Config:
+                shared_memory: bool | None = None, timestamping: bool | None = None) -> zenoh.Config:
     """A ``zenoh.Config``; with no arguments: peer on loopback, ephemeral port, no multicast scouting.
 
     ``lease_ms`` shortens the transport lease (how fast a frozen peer is declared gone; Zenoh's default
-    is 10 s); ``shared_memory`` switches Zenoh's shared-memory transport on/off (default: Zenoh's).
+    is 10 s); ``shared_memory`` switches Zenoh's shared-memory transport on/off (default: Zenoh's);
+    ``timestamping`` on stamps every sample that enters the session without a timestamp with its arrival
+    time (Zenoh's default: on for routers only).
     """
     if mode not in MODES:
         raise ProtocolError("bad_config", f"zenoh mode {mode!r} must be one of {MODES}")
@@ -67,6 +69,8 @@ def make_config(mode: str = "peer", connect: Sequence[str] | str = (), listen: S
         cfg["transport"] = {"link": {"tx": {"lease": lease_ms}}}
     if shared_memory is not None:
         cfg.setdefault("transport", {})["shared_memory"] = {"enabled": bool(shared_memory)}
+    if timestamping is not None:
+        cfg["timestamping"] = {"enabled": bool(timestamping)}
     base = os.environ.get(ENV_ZENOH_CONFIG)
     try:
         if not base:

@@ -130,7 +130,7 @@ def _over_zenoh(what: str, n: int, tmp: Path, timeout: float = 120.0) -> dict:
     port = free_port()
     ep = loopback_endpoint(port)
     path = tmp / f"zenoh_{what}.mcap"
-    session = open_session("peer", listen=[ep])
+    session = open_session("peer", listen=[ep], timestamping=True)  # as `record` opens it
     proc = None
     try:
         rec = McapRecorder(path, mission, views=True)

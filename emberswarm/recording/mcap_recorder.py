@@ -62,6 +62,8 @@ MAVLINK_SCHEMA_NAME = "emberswarm"
 MAVLINK_INCLUDES = ("common.xml", "standard.xml", "minimal.xml")
 ATTACHMENT_PREFIX = "mavlink/"
 PAYLOAD_SCHEMA_ENCODING = "emberswarm-payload-spec"
+FIFO_CAPACITY = 1 << 20  # samples the live recorder may hold back (LiveRecorder)
+FIFO_IDLE_S = 0.005  # the live recorder's poll period while nothing waits
 
 # topics of the decoded views
 TOPIC_IMAGES = {"fire": "/world/fire", "rho_fire": "/world/rho_fire", "rho_cov": "/world/rho_cov",
@@ -165,7 +167,7 @@ class McapRecorder:
         self.counts: Counter[str] = Counter()  # messages written per topic
         self.messages = 0
         self.bytes = 0
-        self.dropped = 0  # set by the live front end (queue overflow; 0 with the default unbounded queue)
+        self.dropped = 0  # kept for the metrics' recorder_dropped: the live front end drops nothing
         self._seq: Counter[int] = Counter()
         self._last_flush = time.monotonic()
         self._unflushed = 0
@@ -351,37 +353,41 @@ def _check_view_max_px(v: int) -> int:
 class LiveRecorder:
     """Subscribe to ``ember/<mission>/**`` on a Zenoh session and record into an :class:`McapRecorder`.
 
-    The Zenoh callback only time-stamps (log time = receive time) and queues a sample; one writer thread
-    does the rest.  The queue is unbounded by default: a writer that runs behind (``record --nice``)
-    catches up later and drops nothing.  Also asks the ``world/config`` queryable for the resolved config
-    until it answers (every 2 s), and records liveliness changes (``alive/**``) as ``/events`` logs."""
+    The mission's samples wait in a Zenoh FIFO channel until the one writer thread takes them.  Zenoh's
+    receive threads fill it without taking Python's GIL; a Python callback per sample cost the recorder
+    about a fifth more CPU (docs/RECORDING.md).  Log time = receive time: the timestamp a sample got on entering
+    a session with timestamping on (the recorder's, see :func:`record`, or the first router on its way),
+    else the time the writer took it.  A writer that runs behind (``record --nice``) catches up later and
+    drops nothing; should it fall ``FIFO_CAPACITY`` samples behind, Zenoh's receive threads wait for it.
+    Also asks the ``world/config`` queryable for the resolved config until it answers (every 2 s), and
+    records liveliness changes (``alive/**``) as ``/events`` logs; these few go through a Python queue."""
 
-    def __init__(self, session, recorder: McapRecorder, *, stop_at_end: bool = False, max_queue: int = 0) -> None:
+    def __init__(self, session, recorder: McapRecorder, *, stop_at_end: bool = False,
+                 capacity: int = FIFO_CAPACITY) -> None:
         self.session = session
         self.rec = recorder
         self.mission = recorder.mission
-        self.q: queue.Queue = queue.Queue(maxsize=max_queue)
+        self.capacity = int(capacity)
+        self.q: queue.Queue = queue.Queue()  # liveliness changes, the config reply, the end marker
         self.stop_at_end = stop_at_end
         self.ended = threading.Event()
         self._stop = threading.Event()
+        self._fifo = None
         self._subs: list = []
         self._writer = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
         self._config = threading.Thread(target=self._ask_config, name="mcap-config", daemon=True)
         self.error: BaseException | None = None
-
-    def _on_sample(self, sample) -> None:
-        try:
-            self.q.put_nowait((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
-        except queue.Full:
-            self.rec.dropped += 1
 
     def _on_alive(self, sample) -> None:
         what = "joined" if str(sample.kind).endswith("PUT") else "left"
         self.q.put(("__alive__", f"{sample.key_expr} {what}".encode(), time.time_ns()))
 
     def start(self) -> LiveRecorder:
+        import zenoh
+
+        self._fifo = self.session.declare_subscriber(keys.mission_all(self.mission),
+                                                     zenoh.handlers.FifoChannel(self.capacity))
         self._writer.start()
-        self._subs.append(self.session.declare_subscriber(keys.mission_all(self.mission), self._on_sample))
         try:
             self._subs.append(self.session.liveliness().declare_subscriber(keys.alive_all(self.mission),
                                                                            self._on_alive, history=True))
@@ -403,29 +409,43 @@ class LiveRecorder:
             self._stop.wait(2.0)
 
     def _run(self) -> None:
-        rec = self.rec
         try:
             while True:
-                try:
-                    item = self.q.get(timeout=0.1)
-                except queue.Empty:
-                    rec.maybe_flush()
-                    if self._stop.is_set():
-                        return
-                    continue
-                if item is None:
-                    return
-                key, payload, ns = item
-                if key == "__alive__":
-                    rec._write(rec._view_channel(TOPIC_EVENTS, Log), TOPIC_EVENTS,
-                               fv.log(ns, 6, payload.decode(), "liveliness"), ns, ns)
-                    continue
-                rec.handle(key, payload, ns)
-                if self.stop_at_end and rec.end_seen:
-                    self.ended.set()
+                self._drain_fifo()
+                if not self._take_side_items():
+                    break
+                self.rec.maybe_flush()
+                time.sleep(FIFO_IDLE_S)  # polled: the writer waits on two sources, the FIFO and the side queue
+            self._drain_fifo()  # stop(): what the channel still holds
         except BaseException as err:  # surfaced by stop()
             self.error = err
             self.ended.set()
+
+    def _drain_fifo(self) -> None:
+        rec, fifo = self.rec, self._fifo
+        while (sample := fifo.try_recv()) is not None:
+            ts = sample.timestamp
+            ns = time.time_ns() if ts is None else ts.get_time_as_ntp64().as_nanos()
+            rec.handle(str(sample.key_expr), sample.payload.to_bytes(), ns)
+            if self.stop_at_end and rec.end_seen:
+                self.ended.set()
+
+    def _take_side_items(self) -> bool:
+        """Write the queued side items; False once the end marker (None) is taken."""
+        rec = self.rec
+        while True:
+            try:
+                item = self.q.get_nowait()
+            except queue.Empty:
+                return True
+            if item is None:
+                return False
+            key, payload, ns = item
+            if key == "__alive__":
+                rec._write(rec._view_channel(TOPIC_EVENTS, Log), TOPIC_EVENTS,
+                           fv.log(ns, 6, payload.decode(), "liveliness"), ns, ns)
+            else:
+                rec.handle(key, payload, ns)
 
     def stop(self) -> dict:
         """Undeclare, drain the queue, finish the file; returns the recorder's stats."""
@@ -437,6 +457,8 @@ class LiveRecorder:
         # No timeout: the file is closed only after the writer wrote every queued sample (a recorder at low
         # priority may hold a backlog at the end of a mission); a stuck one is SIGKILLed by whoever runs it.
         self._writer.join()
+        if self._fifo is not None:
+            undeclare_all([self._fifo])
         self.rec.close()
         if self.error is not None:
             raise self.error
@@ -468,8 +490,12 @@ def _lower_priority(nice: int, idle: bool = False) -> None:
 
 def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = "peer", duration: float | None = None,
            stop_at_end: bool = False, views: bool = True, nice: int = 0, sched_idle: bool = False, on_ready=None,
-           view_max_px: int = fv.VIEW_MAX_PX) -> dict:
-    """The ``emberswarm record`` command: record until SIGINT/SIGTERM, ``duration`` or the end of the mission."""
+           view_max_px: int = fv.VIEW_MAX_PX, views_after: bool = False) -> dict:
+    """The ``emberswarm record`` command: record until SIGINT/SIGTERM, ``duration`` or the end of the mission.
+
+    ``views_after``: write the wire only while recording and the decoded views in one pass over the
+    finished file after it stops (:func:`add_views`), so the mission does not pay for the decoding.  A
+    recorder killed during that pass leaves the wire-only file (and ``OUT.views.tmp``)."""
     import signal
 
     from protocol.session import open_session
@@ -480,9 +506,10 @@ def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = 
     t0, cpu0 = time.monotonic(), time.process_time()
     if nice or sched_idle:
         _lower_priority(nice, sched_idle)
-    session = open_session(mode, connect=connect, listen=listen)
+    # timestamping: each sample is stamped as it arrives, the log time even when the writer runs behind
+    session = open_session(mode, connect=connect, listen=listen, timestamping=True)
     try:
-        rec = McapRecorder(out, mission, views=views, view_max_px=view_max_px,
+        rec = McapRecorder(out, mission, views=views and not views_after, view_max_px=view_max_px,
                            extra_metadata={"connect": ",".join(connect) if connect else "", "pid": str(os.getpid())})
         live = LiveRecorder(session, rec, stop_at_end=stop_at_end).start()
         # Presence of a subscribed recorder: `emberswarm run` waits for it before the drones join,
@@ -504,9 +531,48 @@ def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = 
         session.close()
         for s, h in old.items():
             signal.signal(s, h)
+    stats["recording_cpu_s"] = round(time.process_time() - cpu0, 3)
+    if views and views_after:
+        tmp = Path(str(out) + ".views.tmp")
+        stats["views_after"] = add_views(out, tmp, view_max_px=view_max_px)
+        os.replace(tmp, out)
+        stats.update(messages=stats["views_after"]["messages"], bytes=stats["views_after"]["bytes"],
+                     channels=stats["views_after"]["channels"])
     stats["wall_s"] = round(time.monotonic() - t0, 3)
     stats["cpu_s"] = round(time.process_time() - cpu0, 3)  # all its threads (Zenoh's and the writer's too)
     return stats
+
+
+# ---------------------------------------------------------------------------------------------- add views
+def add_views(raw: str | Path, out: str | Path, *, view_max_px: int = fv.VIEW_MAX_PX) -> dict:
+    """Write ``out``: the wire recording ``raw`` (``record --raw-only``, or one made with ``--views-after``)
+    with the decoded views, as a live recording with views would hold them.
+
+    Every wire message goes through :meth:`McapRecorder.handle` again, in the order it was written, with its
+    log time as the receive time; the liveliness logs on ``/events`` are copied; the ``emberswarm`` metadata
+    keeps the original start time, connection and pid."""
+    from mcap.reader import make_reader
+
+    raw, out = Path(raw), Path(out)
+    if raw.resolve() == out.resolve():
+        raise ValueError("add_views needs a different output file")
+    c0 = time.process_time()
+    with open(raw, "rb") as f:
+        reader = make_reader(f)
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}.get(PROFILE, {})
+        if "mission" not in meta:
+            raise ValueError(f"{raw} has no {PROFILE!r} metadata with the mission: not an emberswarm recording")
+        keep = {k: meta[k] for k in ("start_time_ns", "start_time", "connect", "pid") if k in meta}
+        rec = McapRecorder(out, meta["mission"], view_max_px=view_max_px,
+                           extra_metadata={**keep, "views_added_from": raw.name})
+        for _schema, channel, message in reader.iter_messages(log_time_order=False):  # the order it was handled
+            if channel.topic.startswith(keys.ROOT + "/"):
+                rec.handle(channel.topic, message.data, message.log_time)
+            elif channel.topic == TOPIC_EVENTS:
+                rec._write(rec._view_channel(TOPIC_EVENTS, Log), TOPIC_EVENTS, message.data, message.log_time,
+                           message.publish_time)
+        rec.close()
+    return {**rec.stats(), "cpu_s": round(time.process_time() - c0, 3)}
 
 
 # ---------------------------------------------------------------------------------------------- recover

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 from protocol import constants as C
 from protocol import keys
-from protocol.codec import Decoder, check_frame
+from protocol.codec import Decoder, check_frame, mavlink
 from protocol.errors import ProtocolError
 from protocol.payloads import Snapshot, decode_gossip_batch, decode_policy, decode_snapshot, decode_transitions
 
@@ -143,11 +143,11 @@ class WireDecoder:
             if reason is not None:
                 return self._reject(out, key, reason, len(payload))
         elif kind in MAVLINK_KINDS:
-            try:
-                msg = self.decoder.decode(payload)
+            try:  # the strict checks without pymavlink's message object: ~2x cheaper per observation frame
+                msgid, sysid, msg = self.decoder.decode_fields(payload)
             except ProtocolError as err:
                 return self._reject(out, key, err.reason, len(payload))
-            self._mavlink(msg, kind, out)
+            self._mavlink(msgid, sysid, msg, out)
         elif kind == keys.WORLD_SNAPSHOT:
             if not self.decode_payloads:
                 return out
@@ -191,9 +191,7 @@ class WireDecoder:
             self.last_tick = out.tick
         return out
 
-    def _mavlink(self, msg, kind: str, out: Decoded) -> None:
-        msgid = msg.get_msgId()
-        sysid = msg.get_srcSystem()
+    def _mavlink(self, msgid: int, sysid: int, msg, out: Decoded) -> None:
         tick = getattr(msg, "tick", None)
         out.tick = int(tick) if tick is not None else None
         if msgid == C.MSG_OBSERVATION:
@@ -210,14 +208,14 @@ class WireDecoder:
             n = bin(int(msg.burning)).count("1")
             out.updates.append(EventUpdate(out.tick, 5, f"drone {sysid} sees {n} burning cells at ({msg.x},{msg.y})",
                                            f"drone/{sysid}", "detection"))
-        elif msg.get_type() == "STATUSTEXT":
+        elif msgid == mavlink.MAVLINK_MSG_ID_STATUSTEXT:
             text = msg.text.decode("ascii", "replace") if isinstance(msg.text, bytes) else str(msg.text)
             out.updates.append(EventUpdate(self.last_tick, int(msg.severity), text.rstrip("\0"),
                                            f"system/{sysid}", "event"))
-        elif msg.get_type() == "COMMAND_LONG":  # a ground station's, forwarded by `emberswarm mavlink`
+        elif msgid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:  # a ground station's, forwarded by `emberswarm mavlink`
             out.updates.append(EventUpdate(self.last_tick, 5, f"command {msg.command} for system {msg.target_system} "
                                            f"from system {sysid}", f"system/{sysid}", "command"))
-        elif msg.get_type() == "COMMAND_ACK":
+        elif msgid == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
             out.updates.append(EventUpdate(self.last_tick, 6, f"system {sysid}: command {msg.command} result "
                                            f"{msg.result}", f"system/{sysid}", "command"))
 

@@ -222,6 +222,7 @@ FRAMING_REASONS = frozenset({"truncated", "too_long", "bad_magic", "bad_flags", 
 def _fuzz(pool, n: int, seed: int) -> None:
     rng = random.Random(seed)
     decoders = (Decoder(), Decoder(reference=True))
+    fields_decoder = Decoder()
     for _ in range(n):
         frame, must_reject = _mutate(rng, rng.choice(pool), pool)
         results = []
@@ -240,6 +241,24 @@ def _fuzz(pool, n: int, seed: int) -> None:
         assert isinstance(results[0], str) == isinstance(results[1], str), (frame.hex(), results)
         if not isinstance(results[0], str):
             assert results[0] == results[1]
+        # decode_fields (no message object) accepts and rejects exactly as decode, with the same content
+        assert _fields_or_reason(fields_decoder, frame) == _message_or_reason(decoders[0], frame), frame.hex()
+
+
+def _message_or_reason(dec: Decoder, frame: bytes):
+    try:
+        msg = dec.decode(frame)
+    except ProtocolError as err:
+        return err.reason
+    return msg.get_msgId(), msg.get_srcSystem(), {k: getattr(msg, k) for k in msg.get_fieldnames()}
+
+
+def _fields_or_reason(dec: Decoder, frame: bytes):
+    try:
+        msgid, sysid, fields = dec.decode_fields(frame)
+    except ProtocolError as err:
+        return err.reason
+    return msgid, sysid, fields._asdict()
 
 
 def test_fuzz_fast(pool):

@@ -143,3 +143,17 @@ def test_key_never_shown():
         SigningKey.from_text("ab" * 31 + "zz")
     except ProtocolError as err:
         assert "ab" * 5 not in str(err)
+
+
+def test_decode_fields_checks_signatures_as_decode_does():
+    dec = Decoder(KEY)
+    signed = encode_action(7, 2, 0, 3, Encoder(4, C.COMP_AGENT, signing_key=KEY))
+    msgid, sysid, fields = dec.decode_fields(signed)
+    assert (msgid, sysid, fields.tick, fields.move) == (C.MSG_ACTION, 4, 7, 2)
+    for frame, reason in ((encode_action(8, 2, 0, 3, Encoder(4, C.COMP_AGENT)), "unsigned"),
+                          (encode_action(8, 2, 0, 3, Encoder(4, C.COMP_AGENT, signing_key=OTHER)), "bad_signature"),
+                          (signed, "replay")):
+        with pytest.raises(ProtocolError) as err:
+            dec.decode_fields(frame)
+        assert err.value.reason == reason
+    assert dec.accepted == 1 and dec.rejected == {"unsigned": 1, "bad_signature": 1, "replay": 1}

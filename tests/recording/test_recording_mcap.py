@@ -10,17 +10,22 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+from foxglove_schemas_protobuf.Log_pb2 import Log
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from emberswarm.recording import foxglove_views as fv
 from emberswarm.recording.mcap_recorder import (
     ATTACHMENT_PREFIX,
     MAVLINK_ENCODING,
     MAVLINK_SCHEMA_ENCODING,
+    TOPIC_EVENTS,
     McapRecorder,
+    add_views,
     recover,
 )
 from emberswarm.recording.synthetic import mission_frames
+from protocol import keys
 
 MISSION = "rec-test"
 
@@ -246,3 +251,48 @@ def test_bench_record_reports_the_views_cost_full_size_and_reduced():
     assert all(r["cpu_ms"] > 0 for r in rows)
     # 4 images (3 rgb8 + 1 mono8) and a 6-byte-per-cell Grid: 16 B per pixel, a quarter of the pixels at k = 2
     assert rows[0]["view_MB"] == pytest.approx(16.0, abs=0.01) and rows[1]["view_MB"] == pytest.approx(4.0, abs=0.01)
+
+
+def _messages(path: Path) -> tuple[dict[str, list[tuple[int, int, bytes]]], dict[str, dict]]:
+    """(topic -> [(log time, publish time, data)] in file order, metadata by name)."""
+    out: dict[str, list[tuple[int, int, bytes]]] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for _s, ch, m in reader.iter_messages(log_time_order=False):
+            out.setdefault(ch.topic, []).append((m.log_time, m.publish_time, m.data))
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    return out, meta
+
+
+def test_views_added_after_the_recording_equal_the_views_recorded_live(tmp_path):
+    """record --views-after (the default of `run`) writes the file a live recording with views writes."""
+    config = json.dumps({"config": {"world": {"grid": 24}}}).encode()
+    frames = [(keys.world_config(MISSION), config),
+              *mission_frames(MISSION, drones=4, ticks=12, grid=24, snapshot_every=5)]
+    base = 1_700_000_000_000_000_000
+
+    def record(path: Path, views: bool) -> None:
+        rec = McapRecorder(path, MISSION, views=views, extra_metadata={"pid": "42"})
+        for i, (k, d) in enumerate(frames):
+            rec.handle(k, d, base + i * 1_000_000)
+            if i == 7:  # a liveliness change, as LiveRecorder writes it in either mode
+                rec._write(rec._view_channel(TOPIC_EVENTS, Log), TOPIC_EVENTS,
+                           fv.log(base + i * 1_000_000, 6, "alive/x joined", "liveliness"), base + i * 1_000_000,
+                           base + i * 1_000_000)
+        rec.close()
+
+    record(tmp_path / "live.mcap", views=True)
+    record(tmp_path / "raw.mcap", views=False)
+    stats = add_views(tmp_path / "raw.mcap", tmp_path / "after.mcap")
+    live, live_meta = _messages(tmp_path / "live.mcap")
+    raw, raw_meta = _messages(tmp_path / "raw.mcap")
+    after, after_meta = _messages(tmp_path / "after.mcap")
+    assert {"/drones", "/world/fire", "/metrics", "/events"} <= set(live) and "/drones" not in raw
+    assert after == live
+    assert stats["messages"] == sum(len(v) for v in live.values())
+    assert after_meta["config"] == live_meta["config"] and "config" not in raw_meta
+    assert after_meta["emberswarm"]["start_time_ns"] == raw_meta["emberswarm"]["start_time_ns"]
+    assert after_meta["emberswarm"]["pid"] == "42"
+    assert after_meta["emberswarm"]["views_added_from"] == "raw.mcap"
+    with pytest.raises(ValueError, match="different output"):
+        add_views(tmp_path / "raw.mcap", tmp_path / "raw.mcap")

@@ -540,17 +540,21 @@ def test_a_killed_recorder_is_restarted_and_the_old_file_recovers(tmp_path, proc
     (gap,) = rec["gaps"]
     assert 0 < gap["from_tick"] <= gap["to_tick"] < 150 and gap["file"] == "mission.1.mcap"
     assert "ticks" in procs.log("run") and "missing from the recording" in procs.log("run")
-    fixed = tmp_path / "fixed.mcap"
-    r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "record", "--recover", str(out / "mission.mcap"),
-                        "--out", str(fixed)], capture_output=True, text=True, timeout=60, cwd=ROOT)
-    assert r.returncode == 0, r.stderr
+    # run's recorder decodes its views after the mission (--views-after): the killed one left the wire only,
+    # and the views come from it in a second step
+    fixed, viewed = tmp_path / "fixed.mcap", tmp_path / "viewed.mcap"
+    for step in (["--recover", str(out / "mission.mcap"), "--out", str(fixed)],
+                 ["--add-views", str(fixed), "--out", str(viewed)]):
+        r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "record", *step], capture_output=True, text=True,
+                           timeout=60, cwd=ROOT)
+        assert r.returncode == 0, r.stderr
 
     def ticks_in(path: Path) -> int:
         with path.open("rb") as f:
             return sum(1 for _, ch, _ in make_reader(f).iter_messages() if ch.topic == "/drones")
 
-    assert ticks_in(fixed) > 0 and ticks_in(out / "mission.1.mcap") > 0
-    assert ticks_in(fixed) + ticks_in(out / "mission.1.mcap") <= 150
+    assert ticks_in(fixed) == 0 and ticks_in(viewed) > 0 and ticks_in(out / "mission.1.mcap") > 0
+    assert ticks_in(viewed) + ticks_in(out / "mission.1.mcap") <= 150
     _assert_no_child_left(out)
 
 
