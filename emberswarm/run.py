@@ -39,6 +39,9 @@ RECORDER_DRAIN_S = 120.0
 # The recorder decodes its views after the mission (record --views-after): decoding them live cost the
 # 250-drone mission about 5 points of tick rate (docs/RECORDING.md).
 RECORDER_VIEWS = "after"
+# ... and run waits for that pass beyond RECORDER_DRAIN_S: it took 1.6-2.0 s of CPU for 250 drones x 100 ticks
+# (75 us a drone-tick, docs/results/record_cost/250x1000_5x50_after.json); four times that is allowed.
+VIEWS_PASS_S_PER_DRONE_TICK = 3e-4
 
 
 class Interrupted(Exception):
@@ -316,10 +319,12 @@ def run_mission(args) -> int:
         bar.close()
         _wait_for_exits([c for c in sup.children if c.role == "agent"], 15.0)
         recorder = [c for c in sup.children if c.role == "recorder"]
+        views_pass = recorder_views(args) == "after" and not getattr(args, "record_raw_only", False)
         if recorder and recorder[0].proc.poll() is None and not quiet:
-            print("emberswarm run: the mission ended; waiting for the recorder to write what it holds",
-                  file=sys.stderr)
-        _wait_for_exits(recorder, RECORDER_DRAIN_S)
+            print("emberswarm run: the mission ended; waiting for the recorder to write what it holds"
+                  + (" and add its views" if views_pass else ""), file=sys.stderr)
+        drone_ticks = cfg.world.ticks * cfg.drones.count
+        _wait_for_exits(recorder, RECORDER_DRAIN_S + (VIEWS_PASS_S_PER_DRONE_TICK * drone_ticks if views_pass else 0.0))
         _wait_for_exits([c for c in sup.children if c.role == "mavlink"], 15.0)
         summary_path = out / "summary.json"
         if not summary_path.exists():
