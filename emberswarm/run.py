@@ -37,7 +37,7 @@ RECORDER_SCHED = "normal"
 # After the last tick, the time the recorder may take to write what it still holds before it is stopped.
 RECORDER_DRAIN_S = 120.0
 # The recorder decodes its views after the mission (record --views-after): decoding them live cost the
-# 250-drone mission about 5 points of tick rate (docs/RECORDING.md).
+# 250-drone mission about 4 points of tick rate (docs/RECORDING.md).
 RECORDER_VIEWS = "after"
 # ... and run waits for that pass beyond RECORDER_DRAIN_S: it took 1.6-2.0 s of CPU for 250 drones x 100 ticks
 # (75 us a drone-tick, docs/results/record_cost/250x1000_5x50_after.json); four times that is allowed.
