@@ -308,17 +308,8 @@ class Decoder:
                expected_compid: int | None = None, allowed: Collection[int] | None = None,
                last_tick: int | None = None):
         """The message of exactly one frame, or ProtocolError (counted in ``rejected``)."""
-        try:
-            msg = self._decode(frame, self.expected_sysid if expected_sysid is None else expected_sysid,
-                               expected_compid, self.allowed if allowed is None else allowed, last_tick)
-        except ProtocolError as err:
-            self.rejected[err.reason] += 1
-            raise
-        except Exception as err:
-            self.rejected["malformed"] += 1
-            raise ProtocolError("malformed", type(err).__name__) from None
-        self.accepted += 1
-        return msg
+        return self._counted(frame, self.expected_sysid if expected_sysid is None else expected_sysid,
+                             expected_compid, self.allowed if allowed is None else allowed, last_tick, _fast_decode)[2]
 
     def try_decode(self, frame, **kwargs):
         """Like :meth:`decode` but returns None for a rejected frame (still counted)."""
@@ -333,8 +324,13 @@ class Decoder:
         The same checks and counters as :meth:`decode` (framing, CRC, signing, range checks) without building
         pymavlink's message object: for a reader that shows a few fields of a high-rate message (the
         recorder's drone cloud reads every EMBER_OBSERVATION) and needs no ``get_type()`` or ``pack()``."""
+        buf, msgid, fields = self._counted(frame, self.expected_sysid, None, self.allowed, None, _fast_fields)
+        return msgid, buf[5], fields
+
+    def _counted(self, *checked_args):
+        """:meth:`_checked` with the accepted and rejected counters."""
         try:
-            buf, msgid, fields = self._checked(frame, None, None, None, None, _fast_fields)
+            out = self._checked(*checked_args)
         except ProtocolError as err:
             self.rejected[err.reason] += 1
             raise
@@ -342,10 +338,7 @@ class Decoder:
             self.rejected["malformed"] += 1
             raise ProtocolError("malformed", type(err).__name__) from None
         self.accepted += 1
-        return msgid, buf[5], fields
-
-    def _decode(self, frame, expected_sysid, expected_compid, allowed, last_tick):
-        return self._checked(frame, expected_sysid, expected_compid, allowed, last_tick, _fast_decode)[2]
+        return out
 
     def _checked(self, frame, expected_sysid, expected_compid, allowed, last_tick, build):
         if not isinstance(frame, (bytes, bytearray, memoryview)):
