@@ -355,10 +355,11 @@ class LiveRecorder:
 
     The mission's samples wait in a Zenoh FIFO channel until the one writer thread takes them.  Zenoh's
     receive threads fill it without taking Python's GIL; a Python callback per sample cost the recorder an
-    eighth to a quarter more CPU (docs/RECORDING.md).  Log time = receive time: the timestamp a sample got on
-    entering a session with timestamping on (the recorder's, see :func:`record`, or the first router on its
-    way), else the time the writer took it.  A writer that runs behind (``record --nice``) catches up later
-    and drops nothing; should it fall ``FIFO_CAPACITY`` samples behind, Zenoh's receive threads wait for it.
+    eighth to a quarter more CPU in missions, twice as much in a flood (docs/RECORDING.md).  Log time =
+    receive time: the timestamp a sample got on entering a session with timestamping on (the recorder's, see
+    :func:`record`, or the first router on its way), else the time the writer took it.  A writer that runs
+    behind (``record --nice``) catches up later and drops nothing; should it fall ``FIFO_CAPACITY`` samples
+    behind, Zenoh's receive threads wait for it.
     Also asks the ``world/config`` queryable for the resolved config until it answers (every 2 s), and
     records liveliness changes (``alive/**``) as ``/events`` logs; these few go through a Python queue."""
 
