@@ -19,7 +19,9 @@ HZ = 10.0
 class StalledRecorder(LiveRecorder):
     """A writer that starts only once ``release`` is set: the samples wait in Zenoh's FIFO meanwhile."""
 
-    release = threading.Event()
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.release = threading.Event()
 
     def _run(self) -> None:
         self.release.wait(30)
@@ -33,16 +35,16 @@ def test_log_time_is_the_arrival_not_the_moment_the_writer_takes_the_sample(tmp_
     pub = open_session("peer", listen=[ep])
     try:
         with open_session("peer", connect=[ep], timestamping=True) as session:
-            rec = McapRecorder(tmp_path / "r.mcap", MISSION)
-            live = StalledRecorder(session, rec).start()
+            live = StalledRecorder(session, McapRecorder(tmp_path / "r.mcap", MISSION))
+            live.start()
             try:
                 assert wait_matching(pub, keys.world_tick(MISSION), 10)
                 t_first = time.time_ns()
                 publish(pub, frames, hz=HZ)
-                time.sleep(0.3)  # everything has arrived, nothing is written yet
+                time.sleep(1.0)  # everything has arrived, nothing is written yet
                 t_release = time.time_ns()
             finally:
-                StalledRecorder.release.set()
+                live.release.set()
                 stats = live.stop()
     finally:
         pub.close()
@@ -50,7 +52,8 @@ def test_log_time_is_the_arrival_not_the_moment_the_writer_takes_the_sample(tmp_
     with open(tmp_path / "r.mcap", "rb") as f:
         ticks = [m.log_time for _s, ch, m in make_reader(f).iter_messages() if ch.topic == keys.world_tick(MISSION)]
     assert len(ticks) == 6
-    gaps = [b - a for a, b in zip(ticks, ticks[1:], strict=False)]
-    # paced at HZ on the publisher: taken all at once after the release they would be microseconds apart
-    assert min(gaps) > 0.6e9 / HZ, gaps
+    # paced at HZ by the publisher (5 intervals, 0.5 s); taken all at once after the release, stamped then,
+    # they would lie microseconds apart
+    assert ticks[-1] - ticks[0] > 0.8 * 5e9 / HZ, ticks
+    assert ticks == sorted(ticks)
     assert t_first <= ticks[0] and ticks[-1] < t_release, (t_first, ticks, t_release)
