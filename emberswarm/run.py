@@ -252,13 +252,15 @@ def run_mission(args) -> int:
             return ["--listen", listeners[-1]]
 
         session = open_session("peer", [endpoint])
+        raw_only = getattr(args, "record_raw_only", False)
+        views_pass = not raw_only and recorder_views(args) == "after"  # the recorder adds its views at the end
         if not args.no_record:
             view_px = getattr(args, "record_view_max_px", None)
             sup.spawn("recorder", "recorder", ["record", *common, *listening(), "--out", str(out / "mission.mcap"),
                                                "--stop-at-end", "--nice", str(record_nice), *_record_sched_args(args),
                                                *([] if view_px is None else ["--view-max-px", str(view_px)]),
-                                               *(["--raw-only"] if getattr(args, "record_raw_only", False) else []),
-                                               *(["--views-after"] if recorder_views(args) == "after" else [])])
+                                               *(["--raw-only"] if raw_only else []),
+                                               *(["--views-after"] if views_pass else [])])
             _wait_for_recorder(session, mission, sup.children[-1], timeout=30.0, world=sup.children[0])
         if args.view:
             from emberswarm.recording import web_url
@@ -319,7 +321,6 @@ def run_mission(args) -> int:
         bar.close()
         _wait_for_exits([c for c in sup.children if c.role == "agent"], 15.0)
         recorder = [c for c in sup.children if c.role == "recorder"]
-        views_pass = recorder_views(args) == "after" and not getattr(args, "record_raw_only", False)
         if recorder and recorder[0].proc.poll() is None and not quiet:
             print("emberswarm run: the mission ended; waiting for the recorder to write what it holds"
                   + (" and add its views" if views_pass else ""), file=sys.stderr)

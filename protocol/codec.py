@@ -308,8 +308,13 @@ class Decoder:
                expected_compid: int | None = None, allowed: Collection[int] | None = None,
                last_tick: int | None = None):
         """The message of exactly one frame, or ProtocolError (counted in ``rejected``)."""
-        return self._counted(frame, self.expected_sysid if expected_sysid is None else expected_sysid,
-                             expected_compid, self.allowed if allowed is None else allowed, last_tick, _fast_decode)[2]
+        buf, _, msg = self._counted(frame, self.expected_sysid if expected_sysid is None else expected_sysid,
+                                    expected_compid, self.allowed if allowed is None else allowed, last_tick,
+                                    self._reference_decode if self.reference else _fast_decode)
+        if self.checker is not None:
+            msg._signed = True
+            msg._link_id = buf[-13]
+        return msg
 
     def try_decode(self, frame, **kwargs):
         """Like :meth:`decode` but returns None for a rejected frame (still counted)."""
@@ -340,26 +345,26 @@ class Decoder:
         self.accepted += 1
         return out
 
+    def _reference_decode(self, buf: bytearray, mlen: int, flags: int, lay: Layout):
+        """pymavlink's own ``MAVLink.decode`` (CRC and unpacking), for ``reference=True``."""
+        try:
+            msg = self._mav.decode(buf)
+        except Exception as err:
+            raise ProtocolError(_reason_of_mavlink_error(err), str(err)[:80]) from None
+        if msg.get_msgId() != lay.msgid or msg.get_type() == "UNKNOWN":
+            raise ProtocolError("unknown_msgid", str(lay.msgid))
+        return msg
+
     def _checked(self, frame, expected_sysid, expected_compid, allowed, last_tick, build):
+        """Every check of one frame, ``build`` (CRC and unpacking) making its message or fields."""
         if not isinstance(frame, (bytes, bytearray, memoryview)):
             raise ProtocolError("bad_type", f"frame must be bytes, got {type(frame).__name__}")
         buf = bytearray(frame)
         msgid, mlen, flags, lay = frame_header(buf)
-        if self.reference and build is _fast_decode:
-            try:
-                msg = self._mav.decode(buf)
-            except Exception as err:
-                raise ProtocolError(_reason_of_mavlink_error(err), str(err)[:80]) from None
-            if msg.get_msgId() != msgid or msg.get_type() == "UNKNOWN":
-                raise ProtocolError("unknown_msgid", str(msgid))
-        else:
-            msg = build(buf, mlen, flags, lay)
+        msg = build(buf, mlen, flags, lay)
         if self.checker is not None:
             # after the CRC, so a corrupted frame is reported as bad_crc, before any state is used
             self.checker.check(buf)
-            if build is _fast_decode:
-                msg._signed = True
-                msg._link_id = buf[-13]
         sysid = buf[5]
         if expected_sysid is not None and sysid != expected_sysid:
             raise ProtocolError("sysid_mismatch", f"system {sysid}, expected {expected_sysid}")

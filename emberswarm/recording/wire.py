@@ -209,9 +209,8 @@ class WireDecoder:
             out.updates.append(EventUpdate(out.tick, 5, f"drone {sysid} sees {n} burning cells at ({msg.x},{msg.y})",
                                            f"drone/{sysid}", "detection"))
         elif msgid == mavlink.MAVLINK_MSG_ID_STATUSTEXT:
-            text = msg.text.decode("ascii", "replace") if isinstance(msg.text, bytes) else str(msg.text)
-            out.updates.append(EventUpdate(self.last_tick, int(msg.severity), text.rstrip("\0"),
-                                           f"system/{sysid}", "event"))
+            # decode_fields gives char fields as pymavlink does: str, cut at the first NUL
+            out.updates.append(EventUpdate(self.last_tick, int(msg.severity), msg.text, f"system/{sysid}", "event"))
         elif msgid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:  # a ground station's, forwarded by `emberswarm mavlink`
             out.updates.append(EventUpdate(self.last_tick, 5, f"command {msg.command} for system {msg.target_system} "
                                            f"from system {sysid}", f"system/{sysid}", "command"))
