@@ -296,3 +296,11 @@ def test_views_added_after_the_recording_equal_the_views_recorded_live(tmp_path)
     assert after_meta["emberswarm"]["views_added_from"] == "raw.mcap"
     with pytest.raises(ValueError, match="different output"):
         add_views(tmp_path / "raw.mcap", tmp_path / "raw.mcap")
+
+
+def test_statustext_reaches_events_as_its_text(tmp_path):
+    _record(tmp_path / "r.mcap", mission_frames(MISSION, drones=2, ticks=4, grid=16, snapshot_every=0))
+    with open(tmp_path / "r.mcap", "rb") as f:
+        texts = [Log.FromString(m.data).message for _s, ch, m in make_reader(f).iter_messages()
+                 if ch.topic == TOPIC_EVENTS]
+    assert "fire detected" in texts
