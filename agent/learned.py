@@ -16,7 +16,7 @@ from core.config import Config
 from core.counter_rng import drone_uniforms
 from core.observation import Observations, features, observation_kind
 
-from .heuristic import HeuristicPolicy
+from .heuristic import HeuristicPolicy, heuristic_scores
 from .policy import STREAM_FUSION, drop_decision
 from .qnetwork import NumpyQNetwork
 
@@ -28,35 +28,49 @@ DEFAULT_RL_MODEL = MODELS / "madqn.safetensors"  # pure MADQN (collect = rl)
 class FusionPolicy:
     """HG-MADQN: RL action with probability ``lam`` (epsilon-greedy), heuristic otherwise."""
 
-    def __init__(self, cfg: Config, qnet: NumpyQNetwork, lam: float, epsilon: float, name: str = "hg"):
+    def __init__(self, cfg: Config, qnet: NumpyQNetwork, lam: float, epsilon: float, name: str = "hg",
+                 keep_heuristic_move: bool = False):
         if not 0.0 <= lam <= 1.0:
             raise ValueError(f"lambda = {lam} is out of range; allowed [0, 1]")
         self.cfg, self.qnet, self.lam, self.epsilon, self.name = cfg, qnet, lam, epsilon, name
         self.heuristic = HeuristicPolicy(cfg)
         self.policy_version = 0
         self.used_rl = np.zeros(0, dtype=bool)  # per drone of the last call: True where the RL action was taken
+        # The heuristic's move of every drone in the last call (training's margin-loss label); with
+        # keep_heuristic_move it is computed even when every drone took the RL action.
+        self.keep_heuristic_move = keep_heuristic_move
+        self.heuristic_move = np.zeros(0, dtype=np.int64)
 
     @property
     def observation_kind(self) -> str:
         """The input the network was trained on (its width says which), whatever the scenario asks for."""
         return observation_kind(self.qnet.obs_dim)
 
-    def features(self, obs: Observations) -> np.ndarray:
-        return features(obs, self.observation_kind, self.cfg.drones.payload, self.cfg.pheromone.cap,
-                        self.cfg.heuristic.count_radius)
+    def features(self, obs: Observations, seed: int) -> np.ndarray:
+        return network_features(obs, self.observation_kind, self.cfg, seed)
 
     def act(self, obs: Observations, seed: int) -> Actions:
         u = drone_uniforms(seed, obs.drone_id, obs.tick, 3, STREAM_FUSION)
         use_rl = u[:, 0] < self.lam
-        move = self.heuristic.act(obs, seed).move if not use_rl.all() else np.zeros(len(obs), dtype=np.int64)
+        need_heuristic = self.keep_heuristic_move or not use_rl.all()
+        move = self.heuristic.act(obs, seed).move if need_heuristic else np.zeros(len(obs), dtype=np.int64)
+        self.heuristic_move = move.copy() if need_heuristic else move
         if use_rl.any():
-            rl = self.qnet.act(self.features(obs.rows(use_rl)), u[use_rl, 1], u[use_rl, 2], self.epsilon)
+            rl = self.qnet.act(self.features(obs.rows(use_rl), seed), u[use_rl, 1], u[use_rl, 2], self.epsilon)
             move[use_rl] = rl
         self.used_rl = use_rl
         return Actions(move.astype(np.int64), drop_decision(obs, self.cfg.drones.suppress_radius))
 
     def reset(self) -> None:
         pass
+
+
+def network_features(obs: Observations, kind: str, cfg: Config, seed: int) -> np.ndarray:
+    """The Q-network's input of ``kind`` (core.observation.features) in the episode of ``seed``.  ``guided``
+    adds the scores the heuristic acts on in that episode, its tie-break included (heuristic_scores): their
+    argmax is the heuristic's move, which the network can then follow exactly."""
+    guide = heuristic_scores(obs, cfg, seed) if kind == "guided" else None
+    return features(obs, kind, cfg.drones.payload, cfg.pheromone.cap, cfg.heuristic.count_radius, guide)
 
 
 def load_qnet(path: str | Path | None, default: Path = DEFAULT_MODEL) -> NumpyQNetwork:

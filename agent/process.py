@@ -29,7 +29,7 @@ import zenoh
 
 from core.actions import MODE_RETURN
 from core.config import from_dict
-from core.observation import Observations, features
+from core.observation import Observations
 from protocol import constants as C
 from protocol import keys, messages, payloads
 from protocol.codec import Decoder, Encoder
@@ -39,6 +39,7 @@ from protocol.runtime import Runtime
 from protocol.signing import SigningKey
 
 from .gossip import Batch, GossipPeer
+from .learned import network_features
 from .transport import AgentTransport, Drone, WorldGone
 
 # How long a drone without a policy file waits for a trainer to appear (it may still be importing torch).
@@ -288,8 +289,7 @@ class AgentProcess(AgentTransport):
         self.stats["cpu_mission_s"] = time.process_time() - self._cpu0
         if self.trainer_alive.is_set():
             cfg = self.cfg
-            feats = features(obs, cfg.observation.kind, cfg.drones.payload, cfg.pheromone.cap,
-                             cfg.heuristic.count_radius)
+            feats = network_features(obs, cfg.observation.kind, cfg, seed)
             for row, i in enumerate(ids):
                 d = by_id[i]
                 if d.prev is not None and d.prev[0] == tick - 1 and d.prev[3]:

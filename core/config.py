@@ -167,8 +167,18 @@ class LevyConfig:
 class RewardConfig:
     kind: str = param(
         "paper", "reading of R_fire: paper (r_fire once per tick in which the drone detects or suppresses fire, "
-        "Table 1) or extinguished (r_fire per burning cell the drone's own drop put out)",
-        choices=("paper", "extinguished"))
+        "Table 1) or extinguished (r_fire per burning cell the drone's own drop put out); team charges each "
+        "drone r_ignite per newly ignited cell (team_scope) plus the paper's terms scaled by shaping",
+        choices=("paper", "extinguished", "team"))
+    team_scope: str = param(
+        "global", "reward.kind = team: global (the swarm's new ignitions divided among the live drones) or local "
+        "(the new ignitions within team_radius of the drone, a difference reward)", choices=("global", "local"))
+    team_radius: int = param(10, "reward.kind = team, team_scope = local: Chebyshev radius R of the charged cells",
+                             lo=0, hi=100_000)
+    r_ignite: float = param(0.1, "reward.kind = team: charge per newly ignited cell (Table 1's per-cell scale)",
+                            lo=0, hi=1e6)
+    shaping: float = param(1.0, "reward.kind = team: scale of the paper's terms (R_new, R_fire, R_overlap, "
+                           "R_collision, R_edge) added to the team charge; 0 = the team charge alone", lo=0, hi=1e6)
     r_new: float = param(0.1, "R_new per newly seen cell in the reward window", lo=-1e6, hi=1e6)
     r_fire: float = param(0.1, "R_fire for detecting or suppressing fire", lo=-1e6, hi=1e6)
     r_overlap: float = param(0.001, "R_overlap per already-seen cell in the reward window", lo=-1e6, hi=1e6)
@@ -185,9 +195,10 @@ class RewardConfig:
 @dataclass
 class ObservationConfig:
     kind: str = param(
-        "paper", "Q-network input: paper (54: position, 5x5 rho_fire, 5x5 rho_cov, payload, energy) or extended "
-        "(+ the 8 candidates' N_new share, the 7x7 burning mask and the 5x5 mask of other drones: 136)",
-        choices=("paper", "extended"))
+        "paper", "Q-network input: paper (54: position, 5x5 rho_fire, 5x5 rho_cov, payload, energy), extended "
+        "(+ the 8 candidates' N_new share, the 7x7 burning mask and the 5x5 mask of other drones: 136) or guided "
+        "(paper + the heuristic's score of each of the 8 moves, its pick and their N_new share: 78)",
+        choices=("paper", "extended", "guided"))
 
 
 @dataclass
@@ -235,6 +246,21 @@ class TrainConfig:
     eval_episodes: int = param(
         3, "evaluation episodes per policy, on fixed seeds disjoint from the training seeds; 0 = no evaluation",
         lo=0, hi=10_000)
+    init: str = param(
+        "none", "how the Q-network starts: none (random weights, the paper) or heuristic (behaviour cloning of the "
+        "heuristic's moves on heuristic rollouts before DQN: DQfD pre-training, Hester et al. 2018)",
+        choices=("none", "heuristic"))
+    bc_episodes: int = param(4, "init = heuristic: heuristic rollouts (training seeds) whose transitions pre-train",
+                             lo=1, hi=10_000)
+    bc_updates: int = param(2000, "init = heuristic: pre-training updates (TD + margin) before the first DQN "
+                            "episode", lo=0, hi=10**7)
+    bc_margin: float = param(1.0, "init = heuristic: weight of the margin loss in the pre-training updates", lo=0,
+                             hi=1e6)
+    margin: float = param(0.0, "weight of DQfD's large-margin loss toward the heuristic's move, "
+                          "max_a[Q(s,a) + l(a_H,a)] - Q(s,a_H); 0 = off (the paper)", lo=0, hi=1e6)
+    margin_decay: float = param(1.0, "factor on the margin weight after each DQN episode (1 = constant)", lo=0,
+                                hi=1)
+    margin_gap: float = param(0.8, "l(a_H, a) for a != a_H in the margin loss (DQfD's 0.8)", lo=0, hi=1e6)
 
 
 LINK_DIRECTIONS = ("up", "down", "peer")

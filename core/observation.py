@@ -89,7 +89,22 @@ def rl_features(obs: Observations, payload_capacity: int, rho_cap: float) -> np.
 
 
 EXTENDED_EXTRA = 8 + WINDOW * WINDOW + PATCH * PATCH  # N_new shares, burning 7x7, other drones 5x5
-OBS_DIMS = {"paper": PAPER_DIM, "extended": PAPER_DIM + EXTENDED_EXTRA}
+GUIDED_EXTRA = 8 + 8 + 8  # the heuristic's score of each move, its pick (one-hot), each move's N_new share
+OBS_DIMS = {"paper": PAPER_DIM, "extended": PAPER_DIM + EXTENDED_EXTRA, "guided": PAPER_DIM + GUIDED_EXTRA}
+GUIDED_SCORES = slice(PAPER_DIM, PAPER_DIM + 8)  # where the guided input holds the heuristic's scores
+GUIDED_PICK = slice(PAPER_DIM + 8, PAPER_DIM + 16)  # and the one-hot of their argmax, the heuristic's move
+OFF_GRID_GAP = 1.0  # a move off the grid reads as the row's lowest on-grid score minus this (it scores -inf)
+
+
+def finite_scores(scores: np.ndarray) -> np.ndarray:
+    """The heuristic's (M, 8) scores with the -inf of moves off the grid replaced by the row's lowest on-grid
+    score minus OFF_GRID_GAP: ranked last, as the heuristic ranks them, on the scale of the others."""
+    scores = np.asarray(scores, dtype=np.float64)
+    off = ~np.isfinite(scores)
+    if not off.any():
+        return scores
+    low = np.where(off, np.inf, scores).min(axis=1, keepdims=True)
+    return np.where(off, low - OFF_GRID_GAP, scores)
 
 
 def observation_kind(obs_dim: int) -> str:
@@ -100,17 +115,27 @@ def observation_kind(obs_dim: int) -> str:
     raise ValueError(f"no observation kind has {obs_dim} features; known: {OBS_DIMS}")
 
 
-def features(obs: Observations, kind: str, payload_capacity: int, rho_cap: float, count_radius: int) -> np.ndarray:
+def features(obs: Observations, kind: str, payload_capacity: int, rho_cap: float, count_radius: int,
+             scores: np.ndarray | None = None) -> np.ndarray:
     """The Q-network's input for ``observation.kind``: ``paper`` = :func:`rl_features` (54); ``extended``
     adds what the heuristic and the reward use and the paper's state lacks: each candidate's N_new as a share
-    of its count window, the 7x7 burning mask and the 5x5 mask of other drones (136)."""
+    of its count window, the 7x7 burning mask and the 5x5 mask of other drones (136); ``guided`` adds the
+    heuristic's guidance: ``scores``, the (M, 8) scores it acts on (agent.heuristic.heuristic_scores, through
+    :func:`finite_scores`), the one-hot of their argmax (its move: near-ties would otherwise take the network
+    many updates to resolve) and each move's N_new share (78)."""
     paper = rl_features(obs, payload_capacity, rho_cap)
     if kind == "paper":
         return paper
+    n_new_share = obs.n_new / float((2 * count_radius + 1) ** 2)
+    if kind == "guided":
+        if scores is None:
+            raise ValueError("observation.kind = 'guided' needs the heuristic's scores of the 8 moves")
+        pick = np.zeros(scores.shape, dtype=np.float32)
+        pick[np.arange(pick.shape[0]), np.argmax(scores, axis=1)] = 1.0
+        return np.concatenate([paper, finite_scores(scores), pick, n_new_share], axis=1, dtype=np.float32)
     if kind != "extended":
         raise ValueError(f"observation.kind = {kind!r} is not one of {sorted(OBS_DIMS)}")
     m = len(obs)
     c, r = WINDOW // 2, PATCH // 2
     near = obs.drones[:, c - r:c + r + 1, c - r:c + r + 1].reshape(m, PATCH * PATCH)
-    return np.concatenate([paper, obs.n_new / float((2 * count_radius + 1) ** 2),
-                           obs.burning.reshape(m, -1), near], axis=1, dtype=np.float32)
+    return np.concatenate([paper, n_new_share, obs.burning.reshape(m, -1), near], axis=1, dtype=np.float32)

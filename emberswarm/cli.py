@@ -12,6 +12,7 @@ from tqdm import tqdm
 
 from core import config as config_mod
 from core.config import ALGOS, ConfigError
+from core.seeds import SEED_SETS
 
 SIM_ALGOS = ALGOS  # `sim --algo`: every policy, and none
 
@@ -158,9 +159,14 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         return 0
     from .experiment import run_paper
 
-    summary = run_paper(cfg, args.out, args.episodes or 20, cfg.world.seed, policy_path=args.policy,
-                        workers=args.workers, progress=not args.quiet, rl_policy_path=args.rl_policy,
-                        command=["emberswarm", *sys.argv[1:]])
+    if args.policy and args.policies:
+        raise ConfigError("experiment paper takes --policy FILE or --policies DIR (a recipe), not both")
+    if args.rl_policy and args.rl_policies:
+        raise ConfigError("experiment paper takes --rl-policy FILE or --rl-policies DIR (a recipe), not both")
+    summary = run_paper(cfg, args.out, args.episodes or 20, cfg.world.seed, policy_path=args.policy or args.policies,
+                        workers=args.workers, progress=not args.quiet,
+                        rl_policy_path=args.rl_policy or args.rl_policies, command=["emberswarm", *sys.argv[1:]],
+                        seed_set_name=args.seed_set)
     print(json.dumps({"out": str(args.out), "arms": {a: v["summary"]["success_rate"]
                                                       for a, v in summary["arms"].items()}}))
     return 0
@@ -250,7 +256,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("which", choices=("paper", "comms", "sensing", "online", "ablation", "link-train"))
     p.add_argument("--arms", help="link-train: NAME=POLICY.safetensors,... or heuristic; the first is the reference "
                                   "(docs/COMMS.md, Training under the link)")
-    p.add_argument("--policies", help="ablation: folder of the trained networks (docs/RESULTS.md, Ablations)")
+    p.add_argument("--policies", help="ablation: folder of the trained networks (docs/RESULTS.md, Ablations); "
+                                      "paper: a recipe's networks for the hg arms (DIR/*.safetensors or "
+                                      "DIR/*/policy.safetensors)")
+    p.add_argument("--rl-policies", help="paper: a recipe's networks for the rl arm (as --policies)")
+    p.add_argument("--seed-set", choices=SEED_SETS, default="paper",
+                   help="paper: the episode seeds (core.seeds): paper (episode_seed(--seed, k)), validation (every "
+                        "choice is made on it) or test (the final numbers, once)")
     p.add_argument("--missions", type=int, default=6, help="online: consecutive `run --train` missions")
     p.add_argument("--episodes", type=int, help="episodes per arm / cell (default: paper 20, comms 10)")
     p.add_argument("--algos", default="heuristic,hg", help="comms: algorithms (heuristic, levy, rl, hg)")

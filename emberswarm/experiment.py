@@ -7,6 +7,7 @@ Table 2 (std of burned cells per interval) beside the paper's numbers.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -21,9 +22,12 @@ from agent.factory import make_policy
 from agent.learned import hg_policy, load_qnet
 from core.config import POLICIES, Config
 from core.counter_rng import episode_seed
+from core.seeds import seed_set
+from core.threads import pin_blas_threads
 from world.metrics import summarise
 
 from .experiment_sensing import FIG7, coverage_at
+from .recipe import recipe_networks, recipe_paired
 from .simulate import config_for_algo, run_episode
 
 PAPER_TABLE2 = {  # std of burned cells per 100 ticks, paper Table 2
@@ -46,17 +50,19 @@ class Job:
     drones: int
     lam: float | None
     episode: int
+    net: int = 0  # which network of the arm's recipe flies it (0 for a single network)
+    seed: int | None = None  # the episode's seed; None = episode_seed(base_seed, episode)
 
 
 def _run_job(args: tuple[Config, str | None, str | None, int, Job]) -> tuple[Job, dict]:
     cfg, policy_path, rl_policy_path, base_seed, job = args
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     cfg = config_for_algo(cfg.replace(drones={"count": job.drones}), job.algo)
     if job.algo == "hg":
         policy = hg_policy(cfg, load_qnet(policy_path), job.lam)
     else:
         policy = make_policy(job.algo, cfg, policy_path=rl_policy_path if job.algo == "rl" else policy_path)
-    return job, run_episode(cfg, policy, episode_seed(base_seed, job.episode)).record
+    seed = episode_seed(base_seed, job.episode) if job.seed is None else job.seed
+    return job, run_episode(cfg, policy, seed).record
 
 
 def bootstrap_ci(diff: np.ndarray, resamples: int = 10_000, seed: int = 0, level: float = 0.95) -> list[float]:
@@ -68,12 +74,18 @@ def bootstrap_ci(diff: np.ndarray, resamples: int = 10_000, seed: int = 0, level
 
 
 def paired(arms: dict, reference: str = "heuristic") -> dict:
-    """Per arm: burned_total(arm) - burned_total(reference) on the same seeds (common random numbers)."""
+    """Per arm: burned_total(arm) - burned_total(reference) on the same seeds (common random numbers).  An arm
+    flown by a recipe's networks is paired network by network, its interval over networks and seeds."""
     ref = np.array(arms[reference]["burned_total"], dtype=np.float64)
     out = {}
     for arm, a in arms.items():
-        if arm == reference or arm.startswith("drones_") or len(a["burned_total"]) != ref.size:
+        if arm == reference or arm.startswith("drones_"):
             continue  # a swarm of another size is not a paired comparison with the reference swarm
+        if "burned_total_by_network" in a and "burned_total_by_network" not in arms[reference]:
+            out[arm] = {"reference": reference, **recipe_paired(a["burned_total_by_network"], ref)}
+            continue
+        if len(a["burned_total"]) != ref.size:
+            continue
         diff = np.array(a["burned_total"], dtype=np.float64) - ref
         out[arm] = {"reference": reference, "mean": float(diff.mean()), "ci95": bootstrap_ci(diff),
                     "n": int(diff.size), "lower_than_reference": int((diff < 0).sum())}
@@ -122,30 +134,47 @@ def snapshots(cfg: Config, policy_path: str | None, seed: int) -> dict[int, dict
     return shots
 
 
+def recipe_jobs(jobs: list[Job], hg_nets: int, rl_nets: int, seeds: list[int]) -> list[Job]:
+    """Every job once per network of its arm's recipe (the hg arms: ``hg_nets``, rl: ``rl_nets``), on ``seeds``."""
+    out = []
+    for j in jobs:
+        nets = hg_nets if j.algo == "hg" else rl_nets if j.algo == "rl" else 1
+        out += [dataclasses.replace(j, net=k, seed=seeds[j.episode]) for k in range(nets)]
+    return out
+
+
 def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, policy_path: str | None = None,
               workers: int | None = None, progress: bool = True, rl_policy_path: str | None = None,
-              command: list[str] | None = None) -> dict:
+              command: list[str] | None = None, seed_set_name: str = "paper") -> dict:
     """``policy_path`` flies the hg arms (default models/hg-madqn.safetensors), ``rl_policy_path`` the rl
-    arm (default models/madqn.safetensors, the separately trained pure MADQN)."""
+    arm (default models/madqn.safetensors, the separately trained pure MADQN).  Either may name a recipe's
+    folder of networks (emberswarm.recipe): its arms are then flown by every network, pooled, and paired
+    against the heuristic with an interval over networks and seeds.  ``seed_set_name`` picks the episode seeds
+    (core.seeds): ``paper`` (episode_seed(base_seed, k)), ``validation`` or ``test``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = plan(cfg, episodes)
-    records: dict[str, list[tuple[int, dict]]] = {}
+    hg_nets = [str(p) for p in recipe_networks(policy_path)] if policy_path else [None]
+    rl_nets = [str(p) for p in recipe_networks(rl_policy_path)] if rl_policy_path else [None]
+    seeds = seed_set(seed_set_name, episodes, base_seed)
+    jobs = recipe_jobs(plan(cfg, episodes), len(hg_nets), len(rl_nets), seeds)
+    records: dict[str, list[tuple[int, int, dict]]] = {}
     workers = workers or os.cpu_count() or 1
     bar = tqdm(total=len(jobs), desc="experiment paper", unit="episode", file=sys.stderr, disable=not progress)
-    args = [(cfg, policy_path, rl_policy_path, base_seed, j) for j in jobs]
+    args = [(cfg, hg_nets[j.net if j.algo == "hg" else 0], rl_nets[j.net if j.algo == "rl" else 0], base_seed, j)
+            for j in jobs]
     if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=pin_blas_threads) as pool:
             for job, rec in pool.map(_run_job, args):
-                records.setdefault(job.arm, []).append((job.episode, rec))
+                records.setdefault(job.arm, []).append((job.net, job.episode, rec))
                 bar.update(1)
     else:
         for a in args:
             job, rec = _run_job(a)
-            records.setdefault(job.arm, []).append((job.episode, rec))
+            records.setdefault(job.arm, []).append((job.net, job.episode, rec))
             bar.update(1)
     bar.close()
-    arms = {arm: [r for _, r in sorted(recs, key=lambda t: t[0])] for arm, recs in records.items()}
+    arms = {arm: [r for _, _, r in sorted(recs, key=lambda t: t[:2])] for arm, recs in records.items()}
+    networks = {arm: max(n for n, _, _ in recs) + 1 for arm, recs in records.items()}
     arm_data = {arm: {"summary": summarise(recs), "burned_total": [r["burned_total"] for r in recs],
                       "success": [r["success"] for r in recs], "seeds": [r["seed"] for r in recs],
                       "burned_per_interval": [r["burned_per_interval"] for r in recs],
@@ -153,9 +182,15 @@ def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, polic
                       "seen_fraction_mean": [round(v, 5) for v in
                                              np.mean([r["seen_fraction"] for r in recs], axis=0).tolist()]}
                 for arm, recs in arms.items()}
+    for arm, k in networks.items():
+        if k > 1:  # a recipe's arm: its networks one after the other, each over the seeds
+            arm_data[arm]["networks"] = k
+            arm_data[arm]["burned_total_by_network"] = np.reshape(arm_data[arm]["burned_total"], (k, -1)).tolist()
     summary = {
         "command": command, "config": cfg.to_dict(), "episodes": episodes, "seed": base_seed,
         "policy": str(policy_path or "default"), "rl_policy": str(rl_policy_path or "default"),
+        **({"seed_set": seed_set_name, "seeds": seeds} if seed_set_name != "paper" else {}),
+        **({"networks": {"hg": hg_nets, "rl": rl_nets}} if len(hg_nets) > 1 or len(rl_nets) > 1 else {}),
         "arms": arm_data,
         "coverage": {arm: coverage_at(a["seen_fraction_mean"]) for arm, a in arm_data.items()},
         "coverage_paper": {str(t): v for t, v in FIG7.items()},
@@ -169,7 +204,7 @@ def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, polic
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     (out / "table2.md").write_text(table2(summary))
     (out / "report.md").write_text(report(summary))
-    figures(summary, snapshots(cfg, policy_path, episode_seed(base_seed, 0)), cfg, out)
+    figures(summary, snapshots(cfg, hg_nets[0], seeds[0]), cfg, out)
     return summary
 
 
@@ -208,7 +243,7 @@ def report(summary: dict) -> str:
         s = arms[a]["summary"]
         lines.append(f"| {LABELS[a]} | " + " | ".join(f"{v:.0f}" for v in s["burned_per_interval_mean"])
                      + f" | {np.mean(arms[a]['burned_total']):.0f} | {sum(s['payload_per_interval_mean']):.1f} | "
-                     f"{sum(arms[a]['success'])}/{n} | {PAPER_SUCCESS[a]}/20 |")
+                     f"{sum(arms[a]['success'])}/{len(arms[a]['success'])} | {PAPER_SUCCESS[a]}/20 |")
     lines += ["", "## Payload (balls dropped) per interval, mean (cf. Fig. 5)", "",
               "| algorithm | " + " | ".join(f"{k * 100}–{(k + 1) * 100}" for k in range(len(
                   arms[main[0]]["summary"]["payload_per_interval_mean"]))) + " |",
@@ -225,6 +260,15 @@ def report(summary: dict) -> str:
         arm = f"{arm} − {p['reference']}"
         lo, hi = p["ci95"]
         lines.append(f"| {arm} | {p['mean']:+.0f} | [{lo:+.0f}, {hi:+.0f}] | {p['lower_than_reference']}/{p['n']} |")
+    recipes = {arm: p for arm, p in summary["paired"].items() if "per_network_mean" in p}
+    if recipes:
+        lines += ["", "## Recipes: each network's mean difference against the heuristic (the training-seed spread)",
+                  "", "| arm | networks | mean | 95 % CI (networks and seeds resampled) | per network |",
+                  "|---|---|---|---|---|"]
+        for arm, p in recipes.items():
+            lo, hi = p["ci95"]
+            per = ", ".join(f"{v:+.0f}" for v in p["per_network_mean"])
+            lines.append(f"| {arm} | {p['networks']} | {p['mean']:+.0f} | [{lo:+.0f}, {hi:+.0f}] | {per} |")
     lines += ["", "## Coverage: seen fraction after t ticks (mean; cf. Fig. 7)", "",
               "| arm | t = 51 | t = 151 | t = 351 |", "|---|---|---|---|"]
     for arm in [*main, "paper"]:
@@ -237,7 +281,7 @@ def report(summary: dict) -> str:
         for value, arm in summary[key].items():
             if arm in arms:
                 lines.append(f"| {study} | {value} | {arm} | {np.mean(arms[arm]['burned_total']):.0f} | "
-                             f"{sum(arms[arm]['success'])}/{n} |")
+                             f"{sum(arms[arm]['success'])}/{len(arms[arm]['success'])} |")
     curve = summary["success_vs_limit"]
     lines += ["", "## Success over the burned-cell limit (share of missions below each limit)", "",
               "| limit | " + " | ".join(LABELS[a] for a in main) + " |", "|---|" + "---|" * len(main)]

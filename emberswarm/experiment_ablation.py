@@ -24,6 +24,7 @@ from agent.heuristic import HeuristicPolicy
 from agent.learned import hg_policy, load_qnet
 from core.config import Config
 from core.counter_rng import episode_seed
+from core.threads import pin_blas_threads
 from trainer.model_card import sha256
 
 from .experiment import bootstrap_ci
@@ -57,7 +58,6 @@ def arm_config(cfg: Config, arm: str) -> Config:
 
 def _job(args: tuple[Config, str, str | None, int]) -> tuple[str, int, int]:
     cfg, arm, policy_path, seed = args
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     c = arm_config(cfg, arm)
     policy = hg_policy(c, load_qnet(policy_path)) if policy_path else HeuristicPolicy(c)
     return arm, seed, run_episode(c, policy, seed).record["burned_total"]
@@ -76,7 +76,7 @@ def run_ablation(cfg: Config, out: str | Path, policies: str | Path, episodes: i
     jobs = [(cfg, a, paths[a], s) for a in arms for s in seeds]
     burned: dict[str, dict[int, int]] = {a: {} for a in arms}
     bar = tqdm(total=len(jobs), desc="experiment ablation", unit="episode", file=sys.stderr, disable=not progress)
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, initializer=pin_blas_threads) as pool:
         for arm, seed, total in pool.map(_job, jobs):
             burned[arm][seed] = total
             bar.update(1)

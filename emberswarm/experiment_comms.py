@@ -23,6 +23,7 @@ from tqdm import tqdm
 from agent.factory import make_policy
 from core.config import Config, ConfigError
 from core.counter_rng import episode_seed
+from core.threads import pin_blas_threads
 from protocol.link import DIRECTIONS, merge_stats
 
 from .simulate import run_episode
@@ -42,7 +43,6 @@ class Cell:
 
 def _run(args: tuple[Config, str | None, int, Cell, int]) -> tuple[Cell, int, dict, float]:
     cfg, policy_path, base_seed, cell, k = args
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     cfg = cfg.replace(link={"mode": cell.mode, "loss": cell.loss, "latency": cell.latency})
     policy = make_policy(cell.algo, cfg, policy_path=policy_path)
     t0 = time.perf_counter()
@@ -100,7 +100,7 @@ def run_comms(cfg: Config, out: str | Path, *, algos: list[str], modes: list[str
         bar.update(1)
 
     if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=pin_blas_threads) as pool:
             for fut in as_completed([pool.submit(_run, t) for t in tasks]):
                 take(*fut.result())
     else:

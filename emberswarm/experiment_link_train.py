@@ -22,6 +22,7 @@ from agent.heuristic import HeuristicPolicy
 from agent.learned import hg_policy, load_qnet
 from core.config import Config, ConfigError, LinkConfig
 from core.counter_rng import episode_seed
+from core.threads import pin_blas_threads
 from trainer.model_card import sha256
 
 from .experiment_comms import paired_difference
@@ -55,7 +56,6 @@ def perfect_link(cfg: Config) -> Config:
 
 def _job(args: tuple[Config, str, str | None, str, int]) -> tuple[str, str, int, int]:
     cfg, arm, path, condition, seed = args
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     c = cfg if condition == "link" else perfect_link(cfg)
     policy = hg_policy(c, load_qnet(path)) if path else HeuristicPolicy(c)
     return arm, condition, seed, run_episode(c, policy, seed).record["burned_total"]
@@ -70,7 +70,7 @@ def run_link_train(cfg: Config, out: str | Path, arms: dict[str, str | None], ep
     jobs = [(cfg, a, p, c, s) for c in CONDITIONS for a, p in arms.items() for s in seeds]
     burned: dict[str, dict[str, dict[int, int]]] = {c: {a: {} for a in arms} for c in CONDITIONS}
     bar = tqdm(total=len(jobs), desc="experiment link-train", unit="episode", file=sys.stderr, disable=not progress)
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, initializer=pin_blas_threads) as pool:
         for arm, condition, seed, total in pool.map(_job, jobs):
             burned[condition][arm][seed] = total
             bar.update(1)

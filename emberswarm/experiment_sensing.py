@@ -32,6 +32,7 @@ from tqdm import tqdm
 from agent.heuristic import HeuristicPolicy
 from core.config import Config
 from core.counter_rng import episode_seed
+from core.threads import pin_blas_threads
 
 from .simulate import run_episode
 
@@ -63,7 +64,6 @@ def coverage_at(seen_fraction: list[float], ticks=tuple(FIG7)) -> dict[str, floa
 
 def _episode(args: tuple[Config, int, str, int]) -> tuple[int, str, list[float]]:
     cfg, radius, boundary, seed = args
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     c = sensing_reading(cfg, radius, boundary)
     return radius, boundary, run_episode(c, HeuristicPolicy(c), seed).record["seen_fraction"]
 
@@ -76,7 +76,7 @@ def run_sensing(cfg: Config, out: str | Path, episodes: int = 4, base_seed: int 
     jobs = [(cfg, r, b, episode_seed(base_seed, k)) for r in RADII for b in BOUNDARIES for k in range(episodes)]
     curves: dict[tuple[int, str], list[list[float]]] = {}
     bar = tqdm(total=len(jobs), desc="experiment sensing", unit="episode", file=sys.stderr, disable=not progress)
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, initializer=pin_blas_threads) as pool:
         for radius, boundary, seen in pool.map(_episode, jobs):
             curves.setdefault((radius, boundary), []).append(seen)
             bar.update(1)

@@ -19,11 +19,12 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from agent.learned import network_features
 from agent.policy import drop_decision
 from core import config as config_mod
 from core.actions import N_MOVES, Actions
 from core.counter_rng import episode_seed
-from core.observation import OBS_DIMS, RHO_QUANTUM, features
+from core.observation import GUIDED_SCORES, OBS_DIMS, RHO_QUANTUM
 from world.engine import Engine
 
 
@@ -35,9 +36,12 @@ class EmberSwarmParallelEnv(ParallelEnv):
         self.possible_agents = [f"drone_{i}" for i in range(cfg.drones.count)]
         self.agents: list[str] = []
         rho_hi = np.iinfo(np.uint16).max * RHO_QUANTUM / cfg.pheromone.cap
-        high = np.ones(OBS_DIMS[cfg.observation.kind], dtype=np.float32)  # observation.kind: 54 or 136 inputs
+        high = np.ones(OBS_DIMS[cfg.observation.kind], dtype=np.float32)  # observation.kind: 54, 136 or 78 inputs
         high[2:52] = rho_hi
-        self._space = spaces.Box(low=0.0, high=high, dtype=np.float32)
+        low = np.zeros_like(high)
+        if cfg.observation.kind == "guided":  # the heuristic's scores are unbounded either way
+            low[GUIDED_SCORES], high[GUIDED_SCORES] = -np.inf, np.inf
+        self._space = spaces.Box(low=low, high=high, dtype=np.float32)
         self._engine: Engine | None = None
 
     @functools.cache  # noqa: B019 - PettingZoo's own idiom; spaces never change
@@ -51,7 +55,7 @@ class EmberSwarmParallelEnv(ParallelEnv):
     def _observations(self) -> tuple[dict, object]:
         obs = self._engine.observe()
         c = self.cfg
-        feats = features(obs, c.observation.kind, c.drones.payload, c.pheromone.cap, c.heuristic.count_radius)
+        feats = network_features(obs, c.observation.kind, c, self._engine.seed)
         return {a: feats[i] for i, a in enumerate(self.agents)}, obs
 
     def reset(self, seed: int | None = None, options: dict | None = None):

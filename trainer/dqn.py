@@ -30,7 +30,7 @@ import torch.nn.functional as F
 from agent.qnetwork import NumpyQNetwork
 from core.config import TrainConfig, from_dict
 from trainer.qnet import N_ACTIONS, OBS_DIM, QNetwork, policy_arrays, policy_metadata, save_policy
-from trainer.replay import Batch, ReplayBuffer
+from trainer.replay import REPLAY_ARRAYS, Batch, ReplayBuffer
 
 CHECKPOINT_VERSION = 1
 
@@ -114,6 +114,10 @@ class DQN:
     def td_loss(self, batch: Batch) -> torch.Tensor:
         """TD loss of ``batch`` (``cfg.loss``: squared or Huber) against the target network, with double-DQN
         targets when ``cfg.double_dqn`` (differentiable in ``online``)."""
+        return self._td_loss(batch)[0]
+
+    def _td_loss(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """The TD loss and Q_online(s, .) of the batch (the margin loss reuses the forward pass)."""
         obs, action, reward, next_obs, done = self._tensors(batch)
         with torch.no_grad():
             target_q = self.target(next_obs)
@@ -123,12 +127,28 @@ class DQN:
             else:
                 next_q = target_q.max(dim=1).values
             y = reward + self.cfg.gamma * (1.0 - done) * next_q
-        q = self.online(obs).gather(1, action.unsqueeze(1)).squeeze(1)
-        return F.smooth_l1_loss(q, y) if self.cfg.loss == "huber" else F.mse_loss(q, y)
+        q_all = self.online(obs)
+        q = q_all.gather(1, action.unsqueeze(1)).squeeze(1)
+        return (F.smooth_l1_loss(q, y) if self.cfg.loss == "huber" else F.mse_loss(q, y)), q_all
 
-    def update(self, batch: Batch) -> float:
-        """One Adam step on the TD loss of ``batch``; syncs the target every ``target_sync`` updates."""
-        loss = self.td_loss(batch)
+    def margin_loss(self, q_all: torch.Tensor, expert: torch.Tensor | object) -> torch.Tensor:
+        """DQfD's large-margin loss (Hester et al. 2018) toward the heuristic's move a_H, over the rows that
+        have one (``expert`` >= 0): mean of max_a [Q(s, a) + l(a_H, a)] - Q(s, a_H), with l = ``margin_gap``
+        for a != a_H and 0 for a_H.  It is 0 once a_H leads every other move by the gap."""
+        expert = torch.as_tensor(expert, dtype=torch.int64, device=q_all.device)
+        keep = expert >= 0
+        if not bool(keep.any()):
+            return torch.zeros((), device=q_all.device)
+        q, a_h = q_all[keep], expert[keep].unsqueeze(1)
+        gap = torch.full_like(q, self.cfg.margin_gap).scatter_(1, a_h, 0.0)
+        return ((q + gap).max(dim=1).values - q.gather(1, a_h).squeeze(1)).mean()
+
+    def update(self, batch: Batch, margin: float = 0.0) -> float:
+        """One Adam step on the TD loss of ``batch`` plus ``margin`` times :meth:`margin_loss` (none at 0:
+        the paper's update); syncs the target every ``target_sync`` updates."""
+        loss, q_all = self._td_loss(batch)
+        if margin > 0 and batch.expert is not None:
+            loss = loss + margin * self.margin_loss(q_all, batch.expert)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if self.cfg.max_grad_norm > 0:
@@ -146,7 +166,7 @@ class DQN:
         """Whether the buffer holds enough transitions to learn (``learning_starts`` and one batch)."""
         return len(self.replay) >= max(self.cfg.learning_starts, 1)
 
-    def train_tick(self) -> list[float]:
+    def train_tick(self, margin: float = 0.0) -> list[float]:
         """``updates_per_tick`` updates on minibatches of ``batch`` sampled from the replay buffer.
 
         Returns the losses (empty until :meth:`ready`).  Call every ``train_every`` simulation ticks, after
@@ -154,7 +174,7 @@ class DQN:
         """
         if not self.ready():
             return []
-        return [self.update(self.replay.sample(self.cfg.batch)) for _ in range(self.cfg.updates_per_tick)]
+        return [self.update(self.replay.sample(self.cfg.batch), margin) for _ in range(self.cfg.updates_per_tick)]
 
     # ------------------------------------------------------------------ policies
     def due(self, tick: int) -> bool:
@@ -180,7 +200,7 @@ class DQN:
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
         replay = self.replay.state_dict()
-        for key in ("obs", "action", "reward", "next_obs", "done"):
+        for key in REPLAY_ARRAYS:
             replay[key] = torch.from_numpy(replay[key])
         rng = {"torch": torch.get_rng_state()}
         if self.device.type == "cuda":
@@ -224,8 +244,9 @@ class DQN:
         self.ticks = int(state["ticks"])
         self.extra = dict(state["extra"])
         replay = dict(state["replay"])
-        for key in ("obs", "action", "reward", "next_obs", "done"):
-            replay[key] = replay[key].cpu().numpy()
+        for key in REPLAY_ARRAYS:
+            if key in replay:
+                replay[key] = replay[key].cpu().numpy()
         self.replay.load_state_dict(replay)
         torch.set_rng_state(state["rng"]["torch"].cpu())
         if self.device.type == "cuda" and "cuda" in state["rng"]:

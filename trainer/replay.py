@@ -1,9 +1,10 @@
 """The shared replay buffer of MADQN (CTDE: every drone's transitions go into one buffer).
 
-A numpy ring buffer of ``(obs, action, reward, next_obs, done)``.  Once full, each new transition
-overwrites the oldest one.  ``done`` means *terminal* (no bootstrapping from ``next_obs``); an episode
-that stops at the tick limit is a truncation, so its last transitions should be stored with
-``done = False`` and their real ``next_obs``.
+A numpy ring buffer of ``(obs, action, reward, next_obs, done, expert)``, where ``expert`` is the
+heuristic's move in ``obs`` (the label of DQfD's large-margin loss; -1 where none was recorded).
+Once full, each new transition overwrites the oldest one.  ``done`` means *terminal* (no bootstrapping
+from ``next_obs``); an episode that stops at the tick limit is a truncation, so its last transitions should be
+stored with ``done = False`` and their real ``next_obs``.
 """
 
 from __future__ import annotations
@@ -12,6 +13,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+NO_EXPERT = -1  # the expert column of a transition without the heuristic's move
+REPLAY_ARRAYS = ("obs", "action", "reward", "next_obs", "done", "expert")
+
 
 class Batch(NamedTuple):
     obs: np.ndarray  # (B, obs_dim) float32
@@ -19,6 +23,7 @@ class Batch(NamedTuple):
     reward: np.ndarray  # (B,) float32
     next_obs: np.ndarray  # (B, obs_dim) float32
     done: np.ndarray  # (B,) bool
+    expert: np.ndarray | None = None  # (B,) int64, the heuristic's move in obs; -1 = none
 
 
 class ReplayBuffer:
@@ -35,6 +40,7 @@ class ReplayBuffer:
         self.action = np.zeros(self.capacity, dtype=np.int64)
         self.reward = np.zeros(self.capacity, dtype=np.float32)
         self.done = np.zeros(self.capacity, dtype=bool)
+        self.expert = np.full(self.capacity, NO_EXPERT, dtype=np.int64)
         self.pos = 0  # next slot to write
         self.size = 0  # filled slots
         self.added = 0  # transitions ever added
@@ -43,10 +49,11 @@ class ReplayBuffer:
         return self.size
 
     def add_batch(self, obs: np.ndarray, action: np.ndarray, reward: np.ndarray, next_obs: np.ndarray,
-                  done: np.ndarray | bool) -> None:
+                  done: np.ndarray | bool, expert: np.ndarray | None = None) -> None:
         """Append M transitions at once (e.g. all drones of one tick), wrapping around when full.
 
-        Shapes: obs/next_obs ``(M, obs_dim)``, action/reward ``(M,)``, done ``(M,)`` or a scalar.
+        Shapes: obs/next_obs ``(M, obs_dim)``, action/reward ``(M,)``, done ``(M,)`` or a scalar, expert
+        ``(M,)`` or None (no label: NO_EXPERT).
         If M exceeds the capacity only the last ``capacity`` transitions are kept.
         """
         obs = np.asarray(obs, dtype=np.float32)
@@ -58,16 +65,19 @@ class ReplayBuffer:
         action = np.asarray(action, dtype=np.int64).reshape(-1)
         reward = np.asarray(reward, dtype=np.float32).reshape(-1)
         done = np.broadcast_to(np.asarray(done, dtype=bool), (m,))
-        if action.shape != (m,) or reward.shape != (m,):
-            raise ValueError(f"action and reward must have shape ({m},); "
-                             f"got {action.shape} and {reward.shape}")
+        expert = (np.full(max(m, 0), NO_EXPERT, dtype=np.int64) if expert is None
+                  else np.asarray(expert, dtype=np.int64).reshape(-1))
+        if action.shape != (m,) or reward.shape != (m,) or expert.shape != (m,):
+            raise ValueError(f"action, reward and expert must have shape ({m},); "
+                             f"got {action.shape}, {reward.shape} and {expert.shape}")
         if m == 0:
             return
         self.added += m
         if m > self.capacity:
             skipped = m - self.capacity
             self.pos = (self.pos + skipped) % self.capacity
-            obs, action, reward, next_obs, done = (a[skipped:] for a in (obs, action, reward, next_obs, done))
+            obs, action, reward, next_obs, done, expert = (a[skipped:] for a in (obs, action, reward, next_obs,
+                                                                                 done, expert))
             m = self.capacity
         idx = (self.pos + np.arange(m)) % self.capacity
         self.obs[idx] = obs
@@ -75,6 +85,7 @@ class ReplayBuffer:
         self.reward[idx] = reward
         self.next_obs[idx] = next_obs
         self.done[idx] = done
+        self.expert[idx] = expert
         self.pos = (self.pos + m) % self.capacity
         self.size = min(self.size + m, self.capacity)
 
@@ -86,7 +97,8 @@ class ReplayBuffer:
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = (self.rng if rng is None else rng).integers(0, self.size, size=batch)
-        return Batch(self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx], self.done[idx])
+        return Batch(self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx], self.done[idx],
+                     self.expert[idx])
 
     def state_dict(self) -> dict:
         """Everything needed to restore the buffer exactly: filled contents, cursor and RNG state."""
@@ -103,6 +115,7 @@ class ReplayBuffer:
             "reward": self.reward[:n].copy(),
             "next_obs": self.next_obs[:n].copy(),
             "done": self.done[:n].copy(),
+            "expert": self.expert[:n].copy(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -110,7 +123,8 @@ class ReplayBuffer:
             raise ValueError(f"replay state is for capacity {state['capacity']}, obs_dim {state['obs_dim']}; "
                              f"this buffer has {self.capacity}, {self.obs_dim}")
         n = int(state["size"])
-        for name in ("obs", "action", "reward", "next_obs", "done"):
+        state = {"expert": np.full(n, NO_EXPERT, dtype=np.int64), **state}  # checkpoints before the column
+        for name in REPLAY_ARRAYS:
             arr = np.asarray(state[name])
             if arr.shape[0] != n:
                 raise ValueError(f"replay state {name} has {arr.shape[0]} rows, expected {n}")

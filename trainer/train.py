@@ -20,6 +20,7 @@ the pheromone their map mode and link deliver, and each episode's link statistic
 from __future__ import annotations
 
 import csv
+import json
 import sys
 import time
 from pathlib import Path
@@ -33,8 +34,10 @@ from agent.policy import Policy
 from agent.qnetwork import NumpyQNetwork
 from core.actions import MODE_RETURN
 from core.config import Config
-from core.counter_rng import STREAM_TRAIN_EVAL, STREAM_TRAINER, episode_seed, hash64
 from core.observation import OBS_DIMS
+from core.seeds import BC_OFFSET_CHECKED, reserved_seeds, validation_seeds
+from core.seeds import training_seed as _training_seed
+from core.threads import one_blas_thread
 from protocol.link import DIRECTIONS
 from world.engine import Engine
 
@@ -46,22 +49,37 @@ LOG_FIELDS = ("episode", "return", "td_loss", "epsilon", "updates", "wall_s", "b
               "eval_burned_hg", "eval_burned_rl", "eval_burned_heuristic", *LINK_FIELDS)
 
 
+BC_EPISODE_OFFSET = BC_OFFSET_CHECKED  # the pre-training rollouts fly training episodes 1e6, 1e6 + 1, ... of the seed
+_RESERVED: frozenset[int] | None = None
+
+
 def training_seed(seed: int, episode: int) -> int:
-    """Training episodes use their own seeds, disjoint in practice from the evaluation seeds of `sim`."""
-    return episode_seed(int(hash64(seed, STREAM_TRAINER) >> np.uint64(1)), episode)
+    """The seed of training episode ``episode`` (core.seeds); never one of the validation, test or paper
+    seeds: a training run that would fly one stops with an error instead."""
+    global _RESERVED
+    if _RESERVED is None:
+        _RESERVED = reserved_seeds()
+    s = _training_seed(seed, episode)
+    if s in _RESERVED:
+        raise ValueError(f"training seed {seed}, episode {episode} draws {s}, a validation/test/paper seed")
+    return s
 
 
 def evaluation_seeds(count: int) -> list[int]:
-    """The fixed evaluation seeds of `train`: the same for every training seed, so runs compare."""
-    base = int(hash64(0, STREAM_TRAIN_EVAL) >> np.uint64(1))
-    return [episode_seed(base, k) for k in range(count)]
+    """The learning curve's seeds: the first ``count`` of the validation set (core.seeds), the same for every
+    training seed, so runs compare."""
+    return validation_seeds(count)
 
 
-def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int, bar: tqdm | None = None) -> dict:
-    """One training episode on the tick engine, under the scenario's link (a perfect one by default)."""
+def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int, bar: tqdm | None = None,
+                         margin: float = 0.0) -> dict:
+    """One training episode on the tick engine, under the scenario's link (a perfect one by default).
+
+    With ``margin`` > 0 every stored transition carries the heuristic's move as its label and each update
+    adds ``margin`` times DQfD's large-margin loss."""
     engine = Engine(cfg, seed)
     obs = engine.observe()
-    feats = policy.features(obs)
+    feats = policy.features(obs, seed)
     returns = np.zeros(engine.state.n_drones)
     losses: list[float] = []
     q_means: list[float] = []
@@ -70,11 +88,13 @@ def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int,
         tick = engine.tick(lambda o: policy.act(o, seed), obs=obs)
         reward = engine.state.reward
         next_obs = engine.observe()
-        next_feats = policy.features(next_obs)
-        dqn.replay.add_batch(feats[acting], tick.actions.move[acting], reward[acting], next_feats[acting], False)
+        next_feats = policy.features(next_obs, seed)
+        expert = policy.heuristic_move[acting] if margin > 0 else None
+        dqn.replay.add_batch(feats[acting], tick.actions.move[acting], reward[acting], next_feats[acting], False,
+                             expert)
         returns += reward
         if dqn.due(dqn.ticks):
-            for loss in dqn.train_tick():
+            for loss in dqn.train_tick(margin):
                 losses.append(loss)
                 if dqn.updates % cfg.train.publish_every == 0:
                     policy.qnet = dqn.numpy_policy()
@@ -87,6 +107,45 @@ def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int,
             "td_loss": float(np.mean(losses)) if losses else float("nan"),
             "q_mean": float(np.mean(q_means)) if q_means else float("nan"),
             "burned_total": engine.state.ignited_total, "link": engine.link.finish()}
+
+
+def pretrain_on_heuristic(cfg: Config, dqn: DQN, progress: bool = True) -> dict:
+    """``train.init = "heuristic"``: DQfD's pre-training (Hester et al. 2018) before the first DQN episode.
+
+    ``bc_episodes`` heuristic rollouts on training seeds of their own (episodes BC_EPISODE_OFFSET + k) fill the
+    replay buffer, each transition labelled with the heuristic's move (the one taken); then ``bc_updates``
+    updates of the TD loss plus ``bc_margin`` times the large-margin loss clone the heuristic's moves while
+    Q learns their returns.  The transitions stay in the buffer, as DQfD keeps its demonstrations."""
+    tc = cfg.train
+    heuristic = HeuristicPolicy(cfg)
+    encoder = FusionPolicy(cfg, dqn.numpy_policy(), 0.0, 0.0)  # its features: the network's input kind
+    start = time.perf_counter()
+    bar = tqdm(total=tc.bc_episodes * cfg.world.ticks + tc.bc_updates, desc="pretrain (heuristic)", unit="step",
+               file=sys.stderr, disable=not progress)
+    for k in range(tc.bc_episodes):
+        seed = training_seed(dqn.seed, BC_EPISODE_OFFSET + k)
+        engine = Engine(cfg, seed)
+        obs = engine.observe()
+        feats = encoder.features(obs, seed)
+        for _ in range(cfg.world.ticks):
+            acting = engine.state.alive & (engine.state.mode != MODE_RETURN)
+            move = engine.tick(lambda o: heuristic.act(o, seed), obs=obs).actions.move  # noqa: B023
+            next_obs = engine.observe()
+            next_feats = encoder.features(next_obs, seed)
+            dqn.replay.add_batch(feats[acting], move[acting], engine.state.reward[acting], next_feats[acting], False,
+                                 move[acting])
+            obs, feats = next_obs, next_feats
+            bar.update(1)
+    losses = []
+    for _ in range(tc.bc_updates):
+        losses.append(dqn.update(dqn.replay.sample(tc.batch), tc.bc_margin))
+        bar.update(1)
+    bar.close()
+    sample = dqn.replay.sample(min(len(dqn.replay), 20_000))
+    agree = float(np.mean(dqn.numpy_policy().greedy(sample.obs) == sample.expert))
+    return {"bc_episodes": tc.bc_episodes, "transitions": len(dqn.replay), "bc_updates": tc.bc_updates,
+            "loss_last_100": float(np.mean(losses[-100:])) if losses else float("nan"),
+            "agreement_with_heuristic_replay": round(agree, 4), "wall_s": round(time.perf_counter() - start, 2)}
 
 
 def burned(cfg: Config, policy: Policy, seed: int) -> int:
@@ -153,6 +212,13 @@ def plot_curve(log_path: Path, png_path: Path) -> None:
 
 def train(cfg: Config, out: str | Path, seed: int = 0, device: str = "cpu", resume: bool = False,
           progress: bool = True) -> DQN:
+    """The training loop (module docstring).  numpy runs one BLAS thread meanwhile: its idle threads spin
+    between the small products of acting and take the cores from torch's update (core.threads)."""
+    with one_blas_thread():
+        return _train(cfg, out, seed, device, resume, progress)
+
+
+def _train(cfg: Config, out: str | Path, seed: int, device: str, resume: bool, progress: bool) -> DQN:
     tc = cfg.train
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -166,7 +232,10 @@ def train(cfg: Config, out: str | Path, seed: int = 0, device: str = "cpu", resu
         with log_path.open("w", newline="") as f:
             csv.writer(f).writerow(LOG_FIELDS)
     lam = tc.fusion_lambda if tc.collect == "hg" else 1.0
-    policy = FusionPolicy(cfg, dqn.numpy_policy(), lam, epsilon(dqn.episode, tc))
+    if tc.init == "heuristic" and "pretrain" not in dqn.extra:
+        dqn.extra["pretrain"] = pretrain_on_heuristic(cfg, dqn, progress)
+        (out / "pretrain.json").write_text(json.dumps(dqn.extra["pretrain"], indent=1))
+    policy = FusionPolicy(cfg, dqn.numpy_policy(), lam, epsilon(dqn.episode, tc), keep_heuristic_move=tc.margin > 0)
     seeds = evaluation_seeds(tc.eval_episodes)
     if "eval_burned_heuristic" not in dqn.extra:  # the heuristic does not learn: evaluate it once
         dqn.extra["eval_burned_heuristic"] = float(np.mean([burned(cfg, HeuristicPolicy(cfg), s) for s in seeds])
@@ -175,12 +244,14 @@ def train(cfg: Config, out: str | Path, seed: int = 0, device: str = "cpu", resu
     remaining = tc.episodes - dqn.episode
     bar = tqdm(total=max(remaining, 0) * cfg.world.ticks, desc="train", unit="tick", file=sys.stderr,
                disable=not progress)
-    meta = {"collect": tc.collect, "observation_kind": cfg.observation.kind, "reward_kind": cfg.reward.kind}
+    meta = {"collect": tc.collect, "observation_kind": cfg.observation.kind, "reward_kind": cfg.reward.kind,
+            "init": tc.init, "margin": tc.margin}
     for ep in range(dqn.episode, tc.episodes):
         start = time.perf_counter()
         updates_before = dqn.updates
         policy.epsilon = epsilon(ep, tc)
-        stats = run_training_episode(cfg, dqn, policy, training_seed(dqn.seed, ep), bar)
+        stats = run_training_episode(cfg, dqn, policy, training_seed(dqn.seed, ep), bar,
+                                     margin=tc.margin * tc.margin_decay ** ep)
         dqn.episode = ep + 1
         row = {"episode": ep, "return": round(stats["return"], 4), "td_loss": round(stats["td_loss"], 6),
                "epsilon": round(policy.epsilon, 5), "updates": dqn.updates, "wall_s": 0.0,

@@ -30,6 +30,7 @@ from .drones import resolve_moves, toward, update_modes
 from .pheromone import diffuse_evaporate
 from .reports import Reports, report_deposits
 from .reward import reward as reward_fn
+from .reward import team_charge
 from .sensing import SENSE_RADIUS, detect_mask, drones_in_windows
 from .state import WorldState
 from .windows import gather, inner, window_index
@@ -137,8 +138,9 @@ def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
     near = drones_in_windows(s, inner(flat, cr), inner(valid, cr)).any(axis=(1, 2))
     m = rc.edge_margin
     edge = off_grid | (s.x < m) | (s.y < m) | (s.x >= n - m) | (s.y >= n - m)
+    charged = team_charge(rc, ignited, s.x, s.y, s.alive, n) if rc.kind == "team" else None
     s.reward = reward_fn(rc, newly_in_window, already_in_window, detected | can_drop, near, edge,
-                         put_out_by) * s.alive
+                         put_out_by, charged) * s.alive
 
     # 7. modes, refuel, cooldown
     serviced = update_modes(cfg, s.x, s.y, s.payload, s.battery, s.mode, s.alive)

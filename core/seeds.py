@@ -1,0 +1,71 @@
+"""The four disjoint seed sets, each fixed by a rule written here before any training (issue 24).
+
+- **training**: episode ``k`` of a run trained with ``--seed S`` flies ``training_seed(S, k)``, hashed from
+  (S, STREAM_TRAINER).  A recipe's networks are trained with S = 1, 2, 3, ...
+- **validation**: ``validation_seeds()``, the first ``VALIDATION_SIZE`` seeds of the (0, STREAM_TRAIN_EVAL)
+  stream.  Every choice (the shipped network, lambda, options) is made on it.  ``train``'s learning curve
+  flies its first ``train.eval_episodes`` (a fixed subset, the same for every run: the seeds it always used).
+- **test**: ``heldout_test_seeds()``, the first ``TEST_SIZE`` seeds of the (0, STREAM_TEST) stream.  Nothing is tuned
+  on it; it gives the final table once.
+- **paper**: ``paper_seeds()``, ``episode_seed(0, k)``, the paper protocol's 20 episodes of ``experiment
+  paper`` and ``sim --seed 0``.  Earlier sessions chose scenarios/train.toml on them (docs/RESULTS.md says so).
+
+``tests/trainer/test_seed_sets.py`` checks that they are disjoint; ``train`` refuses to fly a reserved seed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .counter_rng import STREAM_TRAIN_EVAL, STREAM_TRAINER, episode_seed, hash64
+
+STREAM_TEST = 6  # the test set's stream tag (no other use of tag 6 hashes a 2-word key)
+VALIDATION_SIZE = 20
+TEST_SIZE = 20
+PAPER_SIZE = 20
+PAPER_BASE_SEED = 0  # `experiment paper`'s --seed default
+SEED_SETS = ("paper", "validation", "test")
+BC_OFFSET_CHECKED = 1_000_000  # trainer.train.BC_EPISODE_OFFSET: the pre-training rollouts' episodes, checked here
+
+
+def _stream_base(stream: int) -> int:
+    return int(hash64(0, stream) >> np.uint64(1))
+
+
+def training_seed(seed: int, episode: int) -> int:
+    """The seed of training episode ``episode`` of a run trained with ``--seed seed``."""
+    return episode_seed(int(hash64(seed, STREAM_TRAINER) >> np.uint64(1)), episode)
+
+
+def validation_seeds(count: int = VALIDATION_SIZE) -> list[int]:
+    """The validation set (its first ``count`` seeds): where every choice is made."""
+    base = _stream_base(STREAM_TRAIN_EVAL)
+    return [episode_seed(base, k) for k in range(count)]
+
+
+def heldout_test_seeds(count: int = TEST_SIZE) -> list[int]:
+    """The test set (its first ``count`` seeds): flown once, for the final numbers."""
+    base = _stream_base(STREAM_TEST)
+    return [episode_seed(base, k) for k in range(count)]
+
+
+def paper_seeds(count: int = PAPER_SIZE, base_seed: int = PAPER_BASE_SEED) -> list[int]:
+    """The paper protocol's episode seeds (``experiment paper --seed base_seed``)."""
+    return [episode_seed(base_seed, k) for k in range(count)]
+
+
+def seed_set(name: str, count: int, base_seed: int = PAPER_BASE_SEED) -> list[int]:
+    """The first ``count`` seeds of the set ``name`` (``paper`` starts from ``base_seed``)."""
+    if name == "paper":
+        return paper_seeds(count, base_seed)
+    if name == "validation":
+        return validation_seeds(count)
+    if name == "test":
+        return heldout_test_seeds(count)
+    raise ValueError(f"seed set {name!r} is not one of {SEED_SETS}")
+
+
+def reserved_seeds() -> frozenset[int]:
+    """Every seed a training run must never fly: the validation, test and paper sets (generously sized)."""
+    return frozenset(validation_seeds(4 * VALIDATION_SIZE) + heldout_test_seeds(4 * TEST_SIZE)
+                     + paper_seeds(4 * PAPER_SIZE))

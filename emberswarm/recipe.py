@@ -1,0 +1,70 @@
+"""A recipe (a config plus a collect mode) is trained with several training seeds: it is reported as the
+mean over its networks, with an interval that includes their spread (issue 24, docs/RESULTS.md).
+
+``--policies DIR`` names a recipe: every ``*.safetensors`` in DIR, or every ``DIR/*/policy.safetensors``
+(a folder of `emberswarm train --out` runs).  A file names a recipe of one network.
+
+The interval is a two-level bootstrap of the paired difference against a reference arm flown on the same
+seeds: resample the networks (training seeds) with replacement, then the episode seeds with replacement,
+and take the mean of the resampled (network, seed) differences.  With one network it is the plain
+episode bootstrap of experiment.bootstrap_ci, so one network's numbers are what they always were.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+RESAMPLES = 10_000
+
+
+def recipe_networks(path: str | Path) -> list[Path]:
+    """The networks of the recipe at ``path`` (sorted by path), or ``[path]`` for a single file."""
+    path = Path(path)
+    if path.is_file():
+        return [path]
+    if not path.is_dir():
+        raise FileNotFoundError(f"--policies {str(path)!r} is neither a policy file nor a folder")
+    nets = sorted(path.glob("*.safetensors")) or sorted(path.glob("*/policy.safetensors"))
+    if not nets:
+        raise FileNotFoundError(f"--policies {str(path)!r} holds no *.safetensors and no */policy.safetensors")
+    return nets
+
+
+def hierarchical_ci(diff: np.ndarray, resamples: int = RESAMPLES, seed: int = 0, level: float = 0.95) -> list[float]:
+    """95 % interval of the mean of ``diff`` (K networks x E seeds), resampling networks, then seeds."""
+    from .experiment import bootstrap_ci
+
+    diff = np.asarray(diff, dtype=np.float64)
+    if diff.ndim != 2:
+        raise ValueError(f"diff must be (networks, seeds), got shape {diff.shape}")
+    k, e = diff.shape
+    if k == 1:
+        return bootstrap_ci(diff[0], resamples, seed, level)
+    rng = np.random.default_rng(seed)
+    nets = rng.integers(0, k, (resamples, k))
+    eps = rng.integers(0, e, (resamples, k, e))
+    means = diff[nets[:, :, None], eps].mean(axis=(1, 2))
+    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return [float(lo), float(hi)]
+
+
+def recipe_paired(burned: np.ndarray, reference: np.ndarray) -> dict:
+    """The recipe's burned cells (K networks x E seeds) against the reference's (E,) on the same seeds."""
+    burned = np.asarray(burned, dtype=np.float64)
+    diff = burned - np.asarray(reference, dtype=np.float64)[None, :]
+    per_net = diff.mean(axis=1)
+    return {"mean": float(diff.mean()), "ci95": hierarchical_ci(diff), "networks": int(diff.shape[0]),
+            "n": int(diff.shape[1]), "per_network_mean": [float(v) for v in per_net],
+            "spread": [float(per_net.min()), float(per_net.max())],
+            "lower_than_reference": int((diff.mean(axis=0) < 0).sum())}
+
+
+def closest_to_median(burned_by_network: dict[str, float]) -> str:
+    """The network whose mean burned cells lie closest to the recipe's median (the lower one on a tie): the
+    one to ship.  Chosen on the validation set (core.seeds.validation_seeds)."""
+    values = np.array(list(burned_by_network.values()), dtype=np.float64)
+    median = float(np.median(values))
+    return min(burned_by_network, key=lambda name: (abs(burned_by_network[name] - median), burned_by_network[name]))
+

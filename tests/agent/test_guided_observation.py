@@ -1,0 +1,59 @@
+"""observation.kind = "guided" carries the heuristic's guidance: the scores it acts on, its pick, N_new."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent.heuristic import HeuristicPolicy, heuristic_scores
+from agent.learned import FusionPolicy, network_features
+from agent.qnetwork import NumpyQNetwork
+from core.config import load
+from core.observation import GUIDED_PICK, GUIDED_SCORES, OBS_DIMS, OFF_GRID_GAP, PAPER_DIM, features, rl_features
+from world.engine import Engine
+
+CFG = load(None, {"world": {"grid": 40, "ticks": 60}, "drones": {"count": 12, "base_x": 4, "base_y": 4},
+                  "observation": {"kind": "guided"}})
+
+
+def _episode_observations(seed: int = 11):
+    engine, policy = Engine(CFG, seed), HeuristicPolicy(CFG)
+    for _ in range(CFG.world.ticks):
+        obs = engine.observe()
+        yield obs
+        engine.tick(lambda o: policy.act(o, seed), obs=obs)
+
+
+def test_guided_features_are_the_heuristics_scores_pick_and_n_new():
+    seed, off_seen, heuristic = 11, 0, HeuristicPolicy(CFG)
+    for obs in _episode_observations(seed):
+        x = network_features(obs, "guided", CFG, seed)
+        want = heuristic_scores(obs, CFG, seed)  # what agent/heuristic.py argmaxes, tie-break included
+        assert x.shape == (len(obs), OBS_DIMS["guided"]) == (len(obs), PAPER_DIM + 24)
+        assert np.array_equal(x[:, :PAPER_DIM], rl_features(obs, CFG.drones.payload, CFG.pheromone.cap))
+        on = np.isfinite(want)
+        assert np.array_equal(x[:, GUIDED_SCORES][on], want[on].astype(np.float32))
+        off_seen += int((~on).sum())
+        for row in np.flatnonzero((~on).any(axis=1)):  # a move off the grid ranks last, OFF_GRID_GAP below
+            low = want[row][on[row]].min()
+            assert np.allclose(x[row, GUIDED_SCORES][~on[row]], low - OFF_GRID_GAP)
+        pick = np.argmax(x[:, GUIDED_PICK], axis=1)
+        assert np.array_equal(x[:, GUIDED_PICK].sum(axis=1), np.ones(len(obs)))
+        assert np.array_equal(pick, heuristic.act(obs, seed).move)
+        window = (2 * CFG.heuristic.count_radius + 1) ** 2
+        assert np.allclose(x[:, PAPER_DIM + 16:], obs.n_new / window)
+    assert off_seen > 0  # drones start at the base in a corner: some moves leave the grid
+
+
+def test_guided_needs_the_scores_and_a_fusion_policy_uses_them():
+    obs = next(_episode_observations())
+    try:
+        features(obs, "guided", CFG.drones.payload, CFG.pheromone.cap, CFG.heuristic.count_radius)
+    except ValueError as e:
+        assert "guided" in str(e)
+    else:
+        raise AssertionError("guided features without scores must fail")
+    rng = np.random.default_rng(0)
+    net = NumpyQNetwork([rng.standard_normal((8, OBS_DIMS["guided"])).astype(np.float32)], [np.zeros(8, np.float32)])
+    policy = FusionPolicy(CFG, net, 1.0, 0.0)
+    assert policy.observation_kind == "guided"
+    assert np.array_equal(policy.act(obs, 11).move, net.greedy(network_features(obs, "guided", CFG, 11)))

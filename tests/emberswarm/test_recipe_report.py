@@ -1,0 +1,56 @@
+"""A recipe (several training seeds) is reported as the mean over its networks, with an interval that
+includes their spread, and the network to ship is the one closest to the recipe's median."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core.config import TrainConfig
+from core.seeds import validation_seeds
+from emberswarm.cli import main
+from emberswarm.recipe import closest_to_median, hierarchical_ci, recipe_networks, recipe_paired
+from trainer.dqn import DQN
+
+SCENARIO = Path(__file__).resolve().parent / "tiny_experiment.toml"
+TINY = ["--ticks", "40", "--grid", "40", "--drones", "6", "--config", str(SCENARIO)]
+
+
+def test_the_interval_includes_the_training_seed_spread():
+    # two networks, one +100 and one -100 on every seed: the seeds alone show no spread at all
+    diff = np.array([[100.0] * 10, [-100.0] * 10])
+    lo, hi = hierarchical_ci(diff)
+    assert lo == pytest.approx(-100) and hi == pytest.approx(100)
+    p = recipe_paired(diff + 50, np.full(10, 50.0))
+    assert p["per_network_mean"] == [100.0, -100.0] and p["spread"] == [-100.0, 100.0] and p["mean"] == 0.0
+    one = hierarchical_ci(diff[:1] + np.arange(10))  # one network: the plain episode bootstrap
+    assert one[0] < 104.5 < one[1]
+
+
+def test_the_shipped_network_is_the_closest_to_the_median():
+    assert closest_to_median({"seed1": 4200.0, "seed2": 3900.0, "seed3": 4000.0}) == "seed3"
+    assert closest_to_median({"seed1": 10.0, "seed2": 30.0}) == "seed1"  # even: both equally far, the lower
+
+
+def test_experiment_paper_reports_a_recipe_over_its_networks(tmp_path):
+    nets = tmp_path / "recipe"
+    for s in (1, 2):  # two tiny "training seeds" of one recipe, as `train --out DIR/seedS` leaves them
+        (nets / f"seed{s}").mkdir(parents=True)
+        DQN(TrainConfig(hidden=[16]), seed=s, obs_dim=54).save_policy(nets / f"seed{s}" / "policy.safetensors")
+    assert [p.parent.name for p in recipe_networks(nets)] == ["seed1", "seed2"]
+    out = tmp_path / "out"
+    assert main(["experiment", "paper", "--episodes", "3", *TINY, "--workers", "2", "--quiet", "--seed-set",
+                 "validation", "--policies", str(nets), "--rl-policies", str(nets), "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["seed_set"] == "validation" and s["seeds"] == validation_seeds(3)
+    assert s["arms"]["heuristic"]["seeds"] == validation_seeds(3)
+    heuristic = np.array(s["arms"]["heuristic"]["burned_total"], dtype=float)
+    for arm in ("hg", "rl", "lambda_0.25"):
+        by_net = np.array(s["arms"][arm]["burned_total_by_network"], dtype=float)
+        assert by_net.shape == (2, 3) and s["arms"][arm]["networks"] == 2
+        p = s["paired"][arm]
+        assert p["per_network_mean"] == pytest.approx((by_net - heuristic).mean(axis=1).tolist())
+        assert p["mean"] == pytest.approx((by_net - heuristic).mean())
+        assert p["ci95"][0] <= p["mean"] <= p["ci95"][1] and p["networks"] == 2
+    assert "Recipes: each network's mean difference" in (out / "report.md").read_text()

@@ -1,0 +1,24 @@
+"""Every process pool of the experiments pins its workers to one BLAS thread (core.threads), and the
+training loop runs numpy on one BLAS thread: setting OPENBLAS_NUM_THREADS inside a forked worker did nothing."""
+
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from core.threads import blas_threads, one_blas_thread, pin_blas_threads
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_a_pinned_worker_runs_one_blas_thread():
+    with ProcessPoolExecutor(max_workers=1, initializer=pin_blas_threads) as pool:
+        assert pool.submit(blas_threads).result(timeout=60) == 1
+    with one_blas_thread():
+        assert blas_threads() == 1
+
+
+def test_every_experiment_pool_is_pinned():
+    for path in sorted((ROOT / "emberswarm").glob("experiment*.py")):
+        text = path.read_text()
+        pools = text.count("ProcessPoolExecutor(")
+        assert text.count("initializer=pin_blas_threads") == pools, path.name
+        assert "OPENBLAS_NUM_THREADS" not in text, path.name
