@@ -6,7 +6,8 @@ of Eq. 4) are measured with the heuristic, which needs no training.  The learnin
 with HG-MADQN (lambda = 0.5) flown by networks trained with the same training seed under our extended
 reading (scenarios/ablation/extended.toml, "ours") and under that file with one option, or all of them
 (= scenarios/train.toml), switched back to the paper's reading (scenarios/ablation/*.toml); ``--policies
-DIR`` holds them as ``<name>.safetensors``.
+DIR`` holds them as ``<name>.safetensors``, or as a recipe's folder ``<name>/`` of networks (emberswarm.recipe):
+a row is then the difference of the two recipes' means, its interval over their networks and the seeds.
 """
 
 from __future__ import annotations
@@ -27,8 +28,8 @@ from core.counter_rng import episode_seed
 from core.threads import pin_blas_threads
 from trainer.model_card import sha256
 
-from .experiment import bootstrap_ci
 from .experiment_sensing import sensing_reading
+from .recipe import recipe_difference, recipe_networks
 from .simulate import run_episode
 
 # name: (what the option is, arm with the option on, arm with it off)
@@ -56,11 +57,24 @@ def arm_config(cfg: Config, arm: str) -> Config:
     return cfg
 
 
-def _job(args: tuple[Config, str, str | None, int]) -> tuple[str, int, int]:
-    cfg, arm, policy_path, seed = args
+def _job(args: tuple[Config, str, str | None, int, int]) -> tuple[str, int, int, int]:
+    cfg, arm, policy_path, net, seed = args
     c = arm_config(cfg, arm)
     policy = hg_policy(c, load_qnet(policy_path)) if policy_path else HeuristicPolicy(c)
-    return arm, seed, run_episode(c, policy, seed).record["burned_total"]
+    return arm, net, seed, run_episode(c, policy, seed).record["burned_total"]
+
+
+def arm_networks(policies: Path, arm: str) -> list[str | None]:
+    """The networks that fly ``arm``: [None] (the heuristic), its file, or its recipe folder's networks."""
+    if arm not in POLICY_FILES:
+        return [None]
+    file = policies / POLICY_FILES[arm]
+    folder = file.with_suffix("")
+    if folder.is_dir():
+        return [str(p) for p in recipe_networks(folder)]
+    if not file.exists():
+        raise FileNotFoundError(f"ablation arm {arm!r} needs {file} (or a recipe folder {folder}/)")
+    return [str(file)]
 
 
 def run_ablation(cfg: Config, out: str | Path, policies: str | Path, episodes: int = 20, base_seed: int = 0,
@@ -68,29 +82,30 @@ def run_ablation(cfg: Config, out: str | Path, policies: str | Path, episodes: i
     out, policies = Path(out), Path(policies)
     out.mkdir(parents=True, exist_ok=True)
     arms = sorted({a for _, on, off in ROWS.values() for a in (on, off)})
-    paths = {a: (str(policies / POLICY_FILES[a]) if a in POLICY_FILES else None) for a in arms}
-    for a, p in paths.items():
-        if p is not None and not Path(p).exists():
-            raise FileNotFoundError(f"ablation arm {a!r} needs {p}")
+    nets = {a: arm_networks(policies, a) for a in arms}
     seeds = [episode_seed(base_seed, k) for k in range(episodes)]
-    jobs = [(cfg, a, paths[a], s) for a in arms for s in seeds]
-    burned: dict[str, dict[int, int]] = {a: {} for a in arms}
+    jobs = [(cfg, a, p, k, s) for a in arms for k, p in enumerate(nets[a]) for s in seeds]
+    burned: dict[str, dict[tuple[int, int], int]] = {a: {} for a in arms}
     bar = tqdm(total=len(jobs), desc="experiment ablation", unit="episode", file=sys.stderr, disable=not progress)
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, initializer=pin_blas_threads) as pool:
-        for arm, seed, total in pool.map(_job, jobs):
-            burned[arm][seed] = total
+        for arm, net, seed, total in pool.map(_job, jobs):
+            burned[arm][net, seed] = total
             bar.update(1)
     bar.close()
+    by_net = {a: np.array([[burned[a][k, s] for s in seeds] for k in range(len(nets[a]))]) for a in arms}
     rows = {}
     for name, (what, on, off) in ROWS.items():
-        diff = np.array([burned[on][s] - burned[off][s] for s in seeds], dtype=np.float64)
-        rows[name] = {"what": what, "on": on, "off": off, "mean_on": float(np.mean([burned[on][s] for s in seeds])),
-                      "mean_off": float(np.mean([burned[off][s] for s in seeds])), "paired_mean": float(diff.mean()),
-                      "ci95": bootstrap_ci(diff), "n": len(seeds), "on_lower": int((diff < 0).sum())}
+        rows[name] = {"what": what, "on": on, "off": off, "mean_on": float(by_net[on].mean()),
+                      "mean_off": float(by_net[off].mean()), **recipe_difference(by_net[on], by_net[off]),
+                      "n": len(seeds)}
+    single = all(len(n) == 1 for n in nets.values())
     summary = {"command": command, "episodes": episodes, "seeds": seeds,
-               "policies": {a: {"path": p, "sha256": sha256(p)} for a, p in paths.items() if p},
-               "burned_total": {a: [burned[a][s] for s in seeds] for a in arms}, "rows": rows,
-               "config": cfg.to_dict()}
+               "policies": {a: ({"path": n[0], "sha256": sha256(n[0])} if len(n) == 1 else
+                                [{"path": p, "sha256": sha256(p)} for p in n]) for a, n in nets.items() if n[0]},
+               "burned_total": {a: (by_net[a][0].tolist() if single else by_net[a].mean(axis=0).tolist())
+                                for a in arms}, "rows": rows, "config": cfg.to_dict()}
+    if not single:
+        summary["burned_total_by_network"] = {a: by_net[a].tolist() for a in arms}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     (out / "table.md").write_text(table(summary))
     return summary

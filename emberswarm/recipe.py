@@ -68,3 +68,28 @@ def closest_to_median(burned_by_network: dict[str, float]) -> str:
     median = float(np.median(values))
     return min(burned_by_network, key=lambda name: (abs(burned_by_network[name] - median), burned_by_network[name]))
 
+
+
+def recipe_difference(on: np.ndarray, off: np.ndarray, resamples: int = RESAMPLES, seed: int = 0,
+                      level: float = 0.95) -> dict:
+    """Recipe ``on`` (K1 networks x E seeds) against recipe ``off`` (K2 x E) on the same seeds: the difference of
+    the recipes' means, its interval resampling each recipe's networks and, jointly, the seeds.  With one
+    network on each side it is the plain paired bootstrap."""
+    from .experiment import bootstrap_ci
+
+    on, off = np.asarray(on, dtype=np.float64), np.asarray(off, dtype=np.float64)
+    if on.ndim != 2 or off.ndim != 2 or on.shape[1] != off.shape[1]:
+        raise ValueError(f"on {on.shape} and off {off.shape} must be (networks, seeds) on the same seeds")
+    mean = float(on.mean() - off.mean())
+    if on.shape[0] == off.shape[0] == 1:
+        ci = bootstrap_ci(on[0] - off[0], resamples, seed, level)
+    else:
+        rng = np.random.default_rng(seed)
+        e = on.shape[1]
+        eps = rng.integers(0, e, (resamples, e))
+        a = on[rng.integers(0, on.shape[0], (resamples, on.shape[0]))[:, :, None], eps[:, None, :]].mean(axis=(1, 2))
+        b = off[rng.integers(0, off.shape[0], (resamples, off.shape[0]))[:, :, None], eps[:, None, :]].mean(axis=(1, 2))
+        lo, hi = np.quantile(a - b, [(1 - level) / 2, 1 - (1 - level) / 2])
+        ci = [float(lo), float(hi)]
+    return {"paired_mean": mean, "ci95": ci, "networks_on": int(on.shape[0]), "networks_off": int(off.shape[0]),
+            "on_lower": int((on.mean(axis=0) < off.mean(axis=0)).sum())}

@@ -54,3 +54,23 @@ def test_experiment_paper_reports_a_recipe_over_its_networks(tmp_path):
         assert p["mean"] == pytest.approx((by_net - heuristic).mean())
         assert p["ci95"][0] <= p["mean"] <= p["ci95"][1] and p["networks"] == 2
     assert "Recipes: each network's mean difference" in (out / "report.md").read_text()
+
+
+def test_experiment_ablation_takes_a_recipe_folder_for_an_arm(tmp_path):
+    pol = tmp_path / "pol"
+    (pol / "hg_ours").mkdir(parents=True)  # "ours" as a recipe of two networks, the others single files
+    for s in (1, 2):
+        DQN(TrainConfig(hidden=[16]), seed=s, obs_dim=54).save_policy(pol / "hg_ours" / f"seed{s}.safetensors")
+    for name in ("obs_paper", "reward_paper", "paper_dqn"):
+        DQN(TrainConfig(hidden=[16]), seed=7, obs_dim=54).save_policy(pol / f"{name}.safetensors")
+    out = tmp_path / "out"
+    assert main(["experiment", "ablation", "--policies", str(pol), "--episodes", "2", *TINY, "--workers", "2",
+                 "--quiet", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    ours = np.array(s["burned_total_by_network"]["hg_ours"], dtype=float)
+    assert ours.shape == (2, 2) and len(s["policies"]["hg_ours"]) == 2
+    row = s["rows"]["all"]
+    off = np.array(s["burned_total"]["hg_paper_dqn"], dtype=float)
+    assert row["networks_on"] == 2 and row["networks_off"] == 1
+    assert row["paired_mean"] == pytest.approx(ours.mean() - off.mean())
+    assert row["ci95"][0] <= row["paired_mean"] <= row["ci95"][1]
