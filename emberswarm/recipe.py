@@ -61,15 +61,6 @@ def recipe_paired(burned: np.ndarray, reference: np.ndarray) -> dict:
             "lower_than_reference": int((diff.mean(axis=0) < 0).sum())}
 
 
-def closest_to_median(burned_by_network: dict[str, float]) -> str:
-    """The network whose mean burned cells lie closest to the recipe's median (the lower one on a tie): the
-    one to ship.  Chosen on the validation set (core.seeds.validation_seeds)."""
-    values = np.array(list(burned_by_network.values()), dtype=np.float64)
-    median = float(np.median(values))
-    return min(burned_by_network, key=lambda name: (abs(burned_by_network[name] - median), burned_by_network[name]))
-
-
-
 def recipe_difference(on: np.ndarray, off: np.ndarray, resamples: int = RESAMPLES, seed: int = 0,
                       level: float = 0.95) -> dict:
     """Recipe ``on`` (K1 networks x E seeds) against recipe ``off`` (K2 x E) on the same seeds: the difference of

@@ -10,8 +10,9 @@ import pytest
 from core.config import TrainConfig
 from core.seeds import validation_seeds
 from emberswarm.cli import main
-from emberswarm.recipe import closest_to_median, hierarchical_ci, recipe_networks, recipe_paired
+from emberswarm.recipe import hierarchical_ci, recipe_networks, recipe_paired
 from trainer.dqn import DQN
+from trainer.model_card import closest_to_median
 
 SCENARIO = Path(__file__).resolve().parent / "tiny_experiment.toml"
 TINY = ["--ticks", "40", "--grid", "40", "--drones", "6", "--config", str(SCENARIO)]
@@ -74,3 +75,26 @@ def test_experiment_ablation_takes_a_recipe_folder_for_an_arm(tmp_path):
     assert row["networks_on"] == 2 and row["networks_off"] == 1
     assert row["paired_mean"] == pytest.approx(ours.mean() - off.mean())
     assert row["ci95"][0] <= row["paired_mean"] <= row["ci95"][1]
+
+
+def test_the_model_card_ships_the_run_closest_to_the_validation_median(tmp_path):
+    from trainer.model_card import ship
+
+    runs = []
+    for s in (1, 2, 3):
+        run = tmp_path / f"hg-seed{s}"
+        run.mkdir()
+        DQN(TrainConfig(hidden=[8]), seed=s, obs_dim=54).save_policy(run / "policy.safetensors")
+        (run / "train_log.csv").write_text("episode,wall_s,updates,eval_burned_hg,eval_burned_heuristic\n"
+                                           f"0,1.0,10,{100 * s},50\n1,1.0,20,{90 * s},50\n")
+        runs.append(run)
+    summary = {"seed_set": "validation", "networks": {"hg": [str(r / "policy.safetensors") for r in runs]},
+               "arms": {"hg": {"burned_total_by_network": [[400, 500], [300, 300], [100, 200]]}}}
+    (tmp_path / "val.json").write_text(json.dumps(summary))
+    shipped = ship("hg", runs, models=tmp_path / "models", validation=tmp_path / "val.json")
+    assert shipped["chosen"] == "hg-seed2" and shipped["validation"] == {"hg-seed1": 450.0, "hg-seed2": 300.0,
+                                                                         "hg-seed3": 150.0}
+    summary["seed_set"] = "test"
+    (tmp_path / "test.json").write_text(json.dumps(summary))
+    with pytest.raises(ValueError, match="validation set"):
+        ship("hg", runs, models=tmp_path / "models", validation=tmp_path / "test.json")
