@@ -166,7 +166,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     summary = run_paper(cfg, args.out, args.episodes or 20, cfg.world.seed, policy_path=args.policy or args.policies,
                         workers=args.workers, progress=not args.quiet,
                         rl_policy_path=args.rl_policy or args.rl_policies, command=["emberswarm", *sys.argv[1:]],
-                        seed_set_name=args.seed_set)
+                        seed_set_name=args.seed_set, only_arms=_csv(args.arms, str, "--arms") if args.arms else None)
     print(json.dumps({"out": str(args.out), "arms": {a: v["summary"]["success_rate"]
                                                       for a, v in summary["arms"].items()}}))
     return 0
@@ -255,7 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
                                           "flown under it")
     p.add_argument("which", choices=("paper", "comms", "sensing", "online", "ablation", "link-train"))
     p.add_argument("--arms", help="link-train: NAME=POLICY.safetensors,... or heuristic; the first is the reference "
-                                  "(docs/COMMS.md, Training under the link)")
+                                  "(docs/COMMS.md, Training under the link); paper: only these arms of the protocol, "
+                                  "e.g. hg,lambda_0.25,lambda_0.75 (the heuristic and Lévy always fly)")
     p.add_argument("--policies", help="ablation: folder of the trained networks (docs/RESULTS.md, Ablations); "
                                       "paper: a recipe's networks for the hg arms (DIR/*.safetensors or "
                                       "DIR/*/policy.safetensors)")

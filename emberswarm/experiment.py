@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from agent.factory import make_policy
 from agent.learned import hg_policy, load_qnet
-from core.config import POLICIES, Config
+from core.config import POLICIES, Config, ConfigError
 from core.counter_rng import episode_seed
 from core.seeds import seed_set
 from core.threads import pin_blas_threads
@@ -145,18 +145,27 @@ def recipe_jobs(jobs: list[Job], hg_nets: int, rl_nets: int, seeds: list[int]) -
 
 def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, policy_path: str | None = None,
               workers: int | None = None, progress: bool = True, rl_policy_path: str | None = None,
-              command: list[str] | None = None, seed_set_name: str = "paper") -> dict:
+              command: list[str] | None = None, seed_set_name: str = "paper", only_arms: list[str] | None = None
+              ) -> dict:
     """``policy_path`` flies the hg arms (default models/hg-madqn.safetensors), ``rl_policy_path`` the rl
     arm (default models/madqn.safetensors, the separately trained pure MADQN).  Either may name a recipe's
     folder of networks (emberswarm.recipe): its arms are then flown by every network, pooled, and paired
     against the heuristic with an interval over networks and seeds.  ``seed_set_name`` picks the episode seeds
-    (core.seeds): ``paper`` (episode_seed(base_seed, k)), ``validation`` or ``test``."""
+    (core.seeds): ``paper`` (episode_seed(base_seed, k)), ``validation`` or ``test``.  ``only_arms`` flies those
+    arms of the plan alone (plus the heuristic and Lévy, the references of the paired tables)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     hg_nets = [str(p) for p in recipe_networks(policy_path)] if policy_path else [None]
     rl_nets = [str(p) for p in recipe_networks(rl_policy_path)] if rl_policy_path else [None]
     seeds = seed_set(seed_set_name, episodes, base_seed)
-    jobs = recipe_jobs(plan(cfg, episodes), len(hg_nets), len(rl_nets), seeds)
+    planned = plan(cfg, episodes)
+    if only_arms is not None:
+        unknown = sorted(set(only_arms) - {j.arm for j in planned})
+        if unknown:
+            raise ConfigError(f"--arms {','.join(unknown)}: no such arm; the plan has "
+                             f"{sorted({j.arm for j in planned})}")
+        planned = [j for j in planned if j.arm in {*only_arms, "heuristic", "levy"}]
+    jobs = recipe_jobs(planned, len(hg_nets), len(rl_nets), seeds)
     records: dict[str, list[tuple[int, int, dict]]] = {}
     workers = workers or os.cpu_count() or 1
     bar = tqdm(total=len(jobs), desc="experiment paper", unit="episode", file=sys.stderr, disable=not progress)
@@ -204,7 +213,7 @@ def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, polic
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     (out / "table2.md").write_text(table2(summary))
     (out / "report.md").write_text(report(summary))
-    figures(summary, snapshots(cfg, hg_nets[0], seeds[0]), cfg, out)
+    figures(summary, snapshots(cfg, hg_nets[0], seeds[0]) if "hg" in arm_data else {}, cfg, out)
     return summary
 
 
@@ -365,7 +374,8 @@ def figures(summary: dict, shots: dict, cfg: Config, out: Path) -> None:
         ax.set_xlabel("tick (interval centre)")
         ax.set_ylabel("mean burned cells per 100 ticks")
         ax.set_title(title)
-        ax.legend()
+        if ax.lines:  # a run of some arms only (--arms) may fly none of a study's
+            ax.legend()
         ax.grid(alpha=0.3)
         fig.tight_layout()
         fig.savefig(out / fname, dpi=120)

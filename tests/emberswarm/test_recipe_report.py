@@ -42,8 +42,10 @@ def test_experiment_paper_reports_a_recipe_over_its_networks(tmp_path):
     assert [p.parent.name for p in recipe_networks(nets)] == ["seed1", "seed2"]
     out = tmp_path / "out"
     assert main(["experiment", "paper", "--episodes", "3", *TINY, "--workers", "2", "--quiet", "--seed-set",
-                 "validation", "--policies", str(nets), "--rl-policies", str(nets), "--out", str(out)]) == 0
+                 "validation", "--arms", "hg,rl,lambda_0.25", "--policies", str(nets), "--rl-policies", str(nets),
+                 "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
+    assert sorted(s["arms"]) == ["heuristic", "hg", "lambda_0.25", "levy", "rl"]  # --arms, and the references
     assert s["seed_set"] == "validation" and s["seeds"] == validation_seeds(3)
     assert s["arms"]["heuristic"]["seeds"] == validation_seeds(3)
     heuristic = np.array(s["arms"]["heuristic"]["burned_total"], dtype=float)
@@ -98,3 +100,8 @@ def test_the_model_card_ships_the_run_closest_to_the_validation_median(tmp_path)
     (tmp_path / "test.json").write_text(json.dumps(summary))
     with pytest.raises(ValueError, match="validation set"):
         ship("hg", runs, models=tmp_path / "models", validation=tmp_path / "test.json")
+
+
+def test_experiment_paper_names_an_unknown_arm():
+    assert main(["experiment", "paper", "--episodes", "1", *TINY, "--arms", "hg,lambda_0.3", "--quiet", "--out",
+                 "/tmp/emberswarm-never-written"]) == 2
