@@ -72,11 +72,13 @@ def evaluation_seeds(count: int) -> list[int]:
 
 
 def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int, bar: tqdm | None = None,
-                         margin: float = 0.0) -> dict:
+                         margin: float = 0.0, learn: bool = True) -> dict:
     """One training episode on the tick engine, under the scenario's link (a perfect one by default).
 
     With ``margin`` > 0 every stored transition carries the heuristic's move as its label and each update
-    adds ``margin`` times DQfD's large-margin loss."""
+    adds ``margin`` times DQfD's large-margin loss.  With ``learn = False`` the episode only collects
+    (labelled) transitions: no update, and the update cadence's tick counter stays."""
+    label = margin > 0 or not learn
     engine = Engine(cfg, seed)
     obs = engine.observe()
     feats = policy.features(obs, seed)
@@ -89,17 +91,17 @@ def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int,
         reward = engine.state.reward
         next_obs = engine.observe()
         next_feats = policy.features(next_obs, seed)
-        expert = policy.heuristic_move[acting] if margin > 0 else None
+        expert = policy.heuristic_move[acting] if label else None
         dqn.replay.add_batch(feats[acting], tick.actions.move[acting], reward[acting], next_feats[acting], False,
                              expert)
         returns += reward
-        if dqn.due(dqn.ticks):
+        if learn and dqn.due(dqn.ticks):
             for loss in dqn.train_tick(margin):
                 losses.append(loss)
                 if dqn.updates % cfg.train.publish_every == 0:
                     policy.qnet = dqn.numpy_policy()
                     q_means.append(dqn.q_mean(feats))
-        dqn.ticks += 1
+        dqn.ticks += int(learn)
         obs, feats = next_obs, next_feats
         if bar is not None:
             bar.update(1)
@@ -117,25 +119,12 @@ def pretrain_on_heuristic(cfg: Config, dqn: DQN, progress: bool = True) -> dict:
     updates of the TD loss plus ``bc_margin`` times the large-margin loss clone the heuristic's moves while
     Q learns their returns.  The transitions stay in the buffer, as DQfD keeps its demonstrations."""
     tc = cfg.train
-    heuristic = HeuristicPolicy(cfg)
-    encoder = FusionPolicy(cfg, dqn.numpy_policy(), 0.0, 0.0)  # its features: the network's input kind
+    heuristic = FusionPolicy(cfg, dqn.numpy_policy(), 0.0, 0.0)  # lambda 0: the heuristic, labelling its moves
     start = time.perf_counter()
     bar = tqdm(total=tc.bc_episodes * cfg.world.ticks + tc.bc_updates, desc="pretrain (heuristic)", unit="step",
                file=sys.stderr, disable=not progress)
     for k in range(tc.bc_episodes):
-        seed = training_seed(dqn.seed, BC_EPISODE_OFFSET + k)
-        engine = Engine(cfg, seed)
-        obs = engine.observe()
-        feats = encoder.features(obs, seed)
-        for _ in range(cfg.world.ticks):
-            acting = engine.state.alive & (engine.state.mode != MODE_RETURN)
-            move = engine.tick(lambda o: heuristic.act(o, seed), obs=obs).actions.move  # noqa: B023
-            next_obs = engine.observe()
-            next_feats = encoder.features(next_obs, seed)
-            dqn.replay.add_batch(feats[acting], move[acting], engine.state.reward[acting], next_feats[acting], False,
-                                 move[acting])
-            obs, feats = next_obs, next_feats
-            bar.update(1)
+        run_training_episode(cfg, dqn, heuristic, training_seed(dqn.seed, BC_EPISODE_OFFSET + k), bar, learn=False)
     losses = []
     for _ in range(tc.bc_updates):
         losses.append(dqn.update(dqn.replay.sample(tc.batch), tc.bc_margin))
