@@ -196,9 +196,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
         print(json.dumps(bench_record(messages=args.messages, zenoh=not args.no_zenoh)))
     elif args.what == "trainer":
-        from trainer.bench import run_bench
+        from trainer.bench import run_bench, run_loop_bench
 
-        print(json.dumps(run_bench(config_mod.load(args.config), device=args.device)))
+        cfg = config_mod.load(args.config)
+        print(json.dumps(run_loop_bench(cfg, args.loop_ticks, device=args.device) if args.loop_ticks
+                         else run_bench(cfg, device=args.device)))
     return 0
 
 
@@ -289,6 +291,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ticks", type=int, default=300)
     p.add_argument("--device", default="cpu")
     p.add_argument("--messages", type=int, default=100_000, help="record: small messages for the throughput run")
+    p.add_argument("--loop-ticks", type=int, help="trainer: also time one training episode of this many ticks (one "
+                                                  "update per tick) and report its cost per update against the bench's")
     p.add_argument("--no-zenoh", action="store_true", help="record: skip the over-Zenoh runs")
     p.add_argument("--lattice-forest", metavar="PATH",
                    help="world: also time rhaksar/simulators' LatticeForest (a checkout at PATH) in alternation "

@@ -87,3 +87,23 @@ def run_bench(cfg: Config | TrainConfig, device: str = "cpu", seconds: float = 2
         "forward_ms": 1000.0 * float(np.median(times)),
         "forward_one_ms": 1000.0 * float(np.median(times_one)),
     }
+
+
+def run_loop_bench(cfg: Config, ticks: int, device: str = "cpu", seed: int = 1, seconds: float = 2.0) -> dict:
+    """The training loop's cost per update against :func:`run_bench`'s, in one run: one episode of ``ticks``
+    ticks of `train` (one update per tick from the first tick: ``learning_starts`` 0, no evaluation), its wall
+    time over its updates, beside the bare update of the same network.  Issue 24's target: within 1.3x."""
+    import tempfile
+
+    from trainer.train import train
+
+    c = cfg.replace(world={"ticks": ticks}, train={"episodes": 1, "eval_episodes": 0, "train_every": 1,
+                                                   "updates_per_tick": 1, "learning_starts": 0, "init": "none"})
+    bare = run_bench(c, device=device, seconds=seconds)
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        dqn = train(c, out, seed=seed, device=device, progress=False)
+        wall = time.perf_counter() - start
+    loop_ms = 1000.0 * wall / max(dqn.updates, 1)
+    return {"bench": bare, "loop_ticks": ticks, "loop_updates": dqn.updates, "loop_wall_s": wall,
+            "loop_ms_per_update": loop_ms, "ratio_to_bench": loop_ms / bare["update_ms"]}

@@ -14,3 +14,14 @@ def test_run_bench_smoke():
     assert out["forward_drones"] == cfg.drones.count and out["forward_ms"] > 0 and out["forward_one_ms"] > 0
     assert run_bench(TrainConfig(hidden=[8], batch=4, replay_size=100, learning_starts=0),
                      seconds=0.01)["forward_drones"] == 50
+
+
+def test_loop_bench_times_one_update_per_tick_beside_the_bare_update():
+    from trainer.bench import run_loop_bench
+
+    cfg = Config(train=TrainConfig(hidden=[32, 16], batch=32, replay_size=5000)).replace(
+        world={"grid": 40}, drones={"count": 6, "base_x": 4, "base_y": 4})
+    out = run_loop_bench(cfg, ticks=15, seconds=0.05)
+    assert out["loop_updates"] == 15 and out["loop_ticks"] == 15  # learning from the first tick, one per tick
+    assert out["loop_ms_per_update"] == 1000 * out["loop_wall_s"] / 15
+    assert out["ratio_to_bench"] == out["loop_ms_per_update"] / out["bench"]["update_ms"] > 0
