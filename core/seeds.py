@@ -15,6 +15,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .counter_rng import STREAM_TRAIN_EVAL, STREAM_TRAINER, episode_seed, hash64
@@ -65,6 +67,7 @@ def seed_set(name: str, count: int, base_seed: int = PAPER_BASE_SEED) -> list[in
     raise ValueError(f"seed set {name!r} is not one of {SEED_SETS}")
 
 
+@functools.cache
 def reserved_seeds() -> frozenset[int]:
     """Every seed a training run must never fly: the validation, test and paper sets (generously sized)."""
     return frozenset(validation_seeds(4 * VALIDATION_SIZE) + heldout_test_seeds(4 * TEST_SIZE)

@@ -50,17 +50,13 @@ LOG_FIELDS = ("episode", "return", "td_loss", "epsilon", "updates", "wall_s", "b
 
 
 BC_EPISODE_OFFSET = BC_OFFSET_CHECKED  # the pre-training rollouts fly training episodes 1e6, 1e6 + 1, ... of the seed
-_RESERVED: frozenset[int] | None = None
 
 
 def training_seed(seed: int, episode: int) -> int:
     """The seed of training episode ``episode`` (core.seeds); never one of the validation, test or paper
     seeds: a training run that would fly one stops with an error instead."""
-    global _RESERVED
-    if _RESERVED is None:
-        _RESERVED = reserved_seeds()
     s = _training_seed(seed, episode)
-    if s in _RESERVED:
+    if s in reserved_seeds():
         raise ValueError(f"training seed {seed}, episode {episode} draws {s}, a validation/test/paper seed")
     return s
 
