@@ -156,6 +156,18 @@ def evaluate(cfg: Config, qnet: NumpyQNetwork, seeds: list[int]) -> dict[str, fl
             "eval_burned_rl": float(np.mean([burned(cfg, rl, s) for s in seeds]))}
 
 
+def keep_if_best(dqn: DQN, out: Path, meta: dict, eval_hg: float) -> None:
+    """Early stopping on the learning curve: the network of the lowest ``eval_burned_hg`` so far (the earliest
+    of equals) goes to ``best_policy.safetensors``, its episode and score to ``best.json``.  The learning
+    curve flies validation seeds, so this is a choice made on validation, never on test."""
+    if eval_hg >= dqn.extra.get("best_eval_burned_hg", float("inf")):
+        return
+    dqn.extra["best_eval_burned_hg"] = eval_hg
+    dqn.save_policy(out / "best_policy.safetensors", meta)
+    (out / "best.json").write_text(json.dumps({"episode": dqn.episode - 1, "updates": dqn.updates,
+                                               "eval_burned_hg": eval_hg}, indent=1))
+
+
 def _log_header(log_path: Path) -> list[str]:
     """The columns of an existing train_log.csv: a run resumed from a log written before a column was added
     goes on in its own columns."""
@@ -246,6 +258,7 @@ def _train(cfg: Config, out: str | Path, seed: int, device: str, resume: bool, p
         if seeds and ((ep + 1) % tc.eval_every == 0 or ep + 1 == tc.episodes):
             row.update({k: round(v, 2) for k, v in evaluate(cfg, dqn.numpy_policy(), seeds).items()})
             row["eval_burned_heuristic"] = round(dqn.extra["eval_burned_heuristic"], 2)
+            keep_if_best(dqn, out, meta, row["eval_burned_hg"])
         wall = time.perf_counter() - start
         row["wall_s"] = round(wall, 2)
         with log_path.open("a", newline="") as f:

@@ -91,3 +91,23 @@ def test_the_greedy_evaluation_is_what_the_heuristic_and_the_network_fly(tmp_pat
     assert float(row["eval_burned_heuristic"]) == burned(cfg, HeuristicPolicy(cfg), seed)
     trained = NumpyQNetwork.load(tmp_path / "policy.safetensors")
     assert float(row["eval_burned_rl"]) == burned(cfg, FusionPolicy(cfg, trained, 1.0, 0.0), seed)
+
+
+def test_best_policy_is_the_network_of_the_lowest_evaluation(tmp_path):
+    """Early stopping on the learning curve: best_policy.safetensors flies what its evaluation scored, and
+    that score is the lowest (the earliest of equals) in train_log.csv."""
+    import json
+
+    from trainer.train import burned, evaluation_seeds
+
+    cfg = SMALL.replace(world={"ticks": 30}, train={"episodes": 4, "learning_starts": 64, "eval_every": 1,
+                                                    "eval_episodes": 1})
+    train(cfg, tmp_path, seed=2, progress=False)
+    rows = [r for r in csv.DictReader((tmp_path / "train_log.csv").open()) if r["eval_burned_hg"]]
+    scores = [float(r["eval_burned_hg"]) for r in rows]
+    best = json.loads((tmp_path / "best.json").read_text())
+    assert best["eval_burned_hg"] == min(scores)
+    assert best["episode"] == int(rows[scores.index(min(scores))]["episode"])
+    kept = NumpyQNetwork.load(tmp_path / "best_policy.safetensors")
+    hg = FusionPolicy(cfg, kept, cfg.train.fusion_lambda, 0.0)
+    assert burned(cfg, hg, evaluation_seeds(1)[0]) == best["eval_burned_hg"]
