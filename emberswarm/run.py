@@ -208,8 +208,10 @@ def run_mission(args) -> int:
     from core.config import from_args
     from protocol import keys
     from protocol.session import free_port, loopback_endpoint, open_session
+    from world.state import check_base_fits
 
     cfg = from_args(args)
+    check_base_fits(cfg)  # a config error is printed here, in one line, before any process is spawned
     record_nice = _record_nice(args)
     if args.algo in ("rl", "hg") and not args.train and args.policy is None:
         from agent.learned import DEFAULT_MODEL, DEFAULT_RL_MODEL

@@ -109,6 +109,16 @@ def _ignition_cells(cfg: Config, veg: np.ndarray, rng: np.random.Generator) -> n
     return cells[veg.reshape(-1)[cells] >= 0]
 
 
+def check_base_fits(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """The base's cells (base_cells); a ConfigError naming the values when the swarm does not fit in them."""
+    bx, by = base_cells(cfg)
+    d = cfg.drones
+    if d.count > bx.size:
+        raise ConfigError(f"drones.count = {d.count} does not fit the base: drones.base_radius = "
+                          f"{d.base_radius} holds {bx.size} cells on this grid")
+    return bx, by
+
+
 def init_state(cfg: Config, seed: int, static: StaticMaps | None = None) -> WorldState:
     """The world at t = 0 of an episode: vegetation, ignitions, drones at the base, empty fields."""
     static = static or make_static(cfg, seed)
@@ -119,10 +129,7 @@ def init_state(cfg: Config, seed: int, static: StaticMaps | None = None) -> Worl
     ign = _ignition_cells(cfg, static.vegetation, rng)
     cells.reshape(-1)[ign] = fire.BURNING
     fuel_left.reshape(-1)[ign] = static.burn_ticks[ign]
-    bx, by = base_cells(cfg)
-    if d.count > bx.size:
-        raise ConfigError(f"drones.count = {d.count} does not fit the base: drones.base_radius = "
-                          f"{d.base_radius} holds {bx.size} cells on this grid")
+    bx, by = check_base_fits(cfg)
     count = d.count
     return WorldState(
         static=static, tick=0, cells=cells, fuel_left=fuel_left,

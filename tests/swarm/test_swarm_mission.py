@@ -581,3 +581,13 @@ def test_run_with_train_checkpoints_and_agents_use_new_weights(tmp_path, procs):
     assert got["distributed"]["agent_stats"]["transitions_sent"] > 0
     assert (out / "trainer.pt").exists() and (out / "policy.safetensors").exists()
     assert "stopped:" in (out / "logs" / "trainer.log").read_text()  # SIGTERM -> final checkpoint
+
+
+def test_run_with_a_swarm_too_big_for_its_base_says_why_and_spawns_nothing(tmp_path):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "run", "--drones", "250", "--grid", "60",
+                        "--algo", "heuristic", "--out", str(out), "--quiet"], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "config error: drones.count = 250 does not fit the base" in r.stderr
+    assert not (out / "logs" / "pids.json").exists()

@@ -187,7 +187,7 @@ def test_drone_processes_connect_to_the_recorder_directly_so_no_first_frame_is_l
             for name, pid in pids.items():
                 if (name.startswith("agent-") or name == "recorder") and name not in lines:
                     argv = _cmdline(pid)
-                    if argv:
+                    if argv and argv[:len(cmd)] != cmd:  # between fork and exec a child shows run's argv
                         lines[name] = argv
             time.sleep(0.05)
         _, err = proc.communicate(timeout=150)
