@@ -143,6 +143,16 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print(json.dumps({"out": str(args.out), "burned_mean": {
             c: {a: round(v["burned_mean"], 1) for a, v in arms.items()} for c, arms in summary["conditions"].items()}}))
         return 0
+    if args.which == "reward-terms":
+        from .experiment_reward_terms import parse_arms as reward_arms
+        from .experiment_reward_terms import run_reward_terms
+
+        summary = run_reward_terms(cfg, args.out, reward_arms(args.arms or "heuristic"), episodes=args.episodes or 2,
+                                   train_seed=cfg.world.seed, workers=args.workers, progress=not args.quiet,
+                                   command=["emberswarm", *sys.argv[1:]])
+        print(json.dumps({"out": str(args.out), "return": {a: round(v["return_mean"], 2)
+                                                           for a, v in summary["arms"].items()}}))
+        return 0
     if args.which == "sensing":
         from .experiment_sensing import CALIBRATION_SEED, run_sensing
 
@@ -254,11 +264,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("experiment", help="paper: the paper's evaluation protocol; comms: the link study; "
                                           "sensing: the seen footprint calibrated on Fig. 7; online: the distributed "
                                           "trainer's learning curve; link-train: policies trained under a link, "
-                                          "flown under it")
-    p.add_argument("which", choices=("paper", "comms", "sensing", "online", "ablation", "link-train"))
+                                          "flown under it; reward-terms: each policy's return split into the "
+                                          "reward's terms, on training seeds")
+    p.add_argument("which", choices=("paper", "comms", "sensing", "online", "ablation", "link-train", "reward-terms"))
     p.add_argument("--arms", help="link-train: NAME=POLICY.safetensors,... or heuristic; the first is the reference "
                                   "(docs/COMMS.md, Training under the link); paper: only these arms of the protocol, "
-                                  "e.g. hg,lambda_0.25,lambda_0.75 (the heuristic and Lévy always fly)")
+                                  "e.g. hg,lambda_0.25,lambda_0.75 (the heuristic and Lévy always fly); "
+                                  "reward-terms: heuristic, levy or NAME=POLICY.safetensors (flown as pure RL)")
     p.add_argument("--policies", help="ablation: folder of the trained networks (docs/RESULTS.md, Ablations); "
                                       "paper: a recipe's networks for the hg arms (DIR/*.safetensors or "
                                       "DIR/*/policy.safetensors)")

@@ -43,6 +43,19 @@ def reward(cfg: RewardConfig, newly_seen: np.ndarray, already_seen: np.ndarray, 
     return r.astype(np.float32)
 
 
+TERMS = {"new": "r_new", "fire": "r_fire", "overlap": "r_overlap", "collision": "r_collision", "edge": "r_edge",
+         "ignite": "r_ignite"}  # each term of R and the coefficient that scales it
+
+
+def reward_terms(cfg: RewardConfig, inputs: dict) -> dict[str, np.ndarray]:
+    """R split into its terms (signed, per drone; float32 (D,) each): each is :func:`reward` with every other
+    coefficient 0, so they add up to it (to float32 rounding).  ``inputs`` are :func:`reward`'s keyword
+    arguments (world.step's ``StepEvents.reward_inputs``)."""
+    off = dict.fromkeys(TERMS.values(), 0.0)
+    return {name: reward(dataclasses.replace(cfg, **{**off, coef: getattr(cfg, coef)}), **inputs)
+            for name, coef in TERMS.items()}
+
+
 def team_charge(cfg: RewardConfig, ignited: np.ndarray, x: np.ndarray, y: np.ndarray, alive: np.ndarray,
                 grid: int) -> np.ndarray:
     """Newly ignited cells charged to each drone (float64 (D,)): ``ignited`` holds their flat indices.

@@ -19,7 +19,7 @@ same seed give the same result.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -54,6 +54,7 @@ class StepEvents:
     serviced: np.ndarray  # (D,) bool: refuelled and reloaded at the base
     fire_deposits: np.ndarray  # flat indices of the cells that received a fire deposit (one per detection)
     reports: Reports  # this tick's map reports of the live drones (what each drone deposited)
+    reward_inputs: dict = field(default_factory=dict)  # world.reward.reward's per-drone inputs
 
 
 def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
@@ -139,8 +140,10 @@ def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
     m = rc.edge_margin
     edge = off_grid | (s.x < m) | (s.y < m) | (s.x >= n - m) | (s.y >= n - m)
     charged = team_charge(rc, ignited, s.x, s.y, s.alive, n) if rc.kind == "team" else None
-    s.reward = reward_fn(rc, newly_in_window, already_in_window, detected | can_drop, near, edge,
-                         put_out_by, charged) * s.alive
+    reward_inputs = {"newly_seen": newly_in_window, "already_seen": already_in_window,
+                     "fire_contact": detected | can_drop, "near_drone": near, "edge": edge, "put_out": put_out_by,
+                     "charged": charged}
+    s.reward = reward_fn(rc, **reward_inputs) * s.alive
 
     # 7. modes, refuel, cooldown
     serviced = update_modes(cfg, s.x, s.y, s.payload, s.battery, s.mode, s.alive)
@@ -151,6 +154,6 @@ def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
         tick=s.tick, ignited=int(ignited.size), extinguished=int(put_out.size), drops=int(can_drop.sum()),
         burning=burning_after, newly_seen=newly_seen,
         dropped=can_drop, put_out_by=put_out_by, detected=detected, blocked=blocked, off_grid=off_grid,
-        serviced=serviced, fire_deposits=fire_cells, reports=reports)
+        serviced=serviced, fire_deposits=fire_cells, reports=reports, reward_inputs=reward_inputs)
     s.tick += 1
     return s, events

@@ -1,0 +1,126 @@
+"""`emberswarm experiment reward-terms`: where a policy's return comes from, term by term.
+
+Every arm (``heuristic``, ``levy``, or ``NAME=POLICY.safetensors``, a network flown as pure RL, lambda 1,
+greedy) flies the same training-seed episodes (``training_seed(--seed, k)``: never a validation, test or
+paper seed, so what is learned here informs a choice without touching them).  Per drone and episode it
+sums each term of the scenario's reward (world.reward.reward_terms: R_new, R_fire, R_overlap, R_collision,
+R_edge, the team charge) and the raw counts behind them (cells newly and already seen in the reward window,
+ticks in contact with fire, near another drone and on the border band, cells its drops put out, cells
+charged), beside the burned cells.  It answers whether the reward a network climbs pays for what the
+mission is judged on.  Writes DIR/summary.json and DIR/report.md.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from agent.factory import make_policy
+from agent.learned import FusionPolicy, load_qnet
+from core.config import Config, ConfigError
+from core.seeds import training_seed
+from core.threads import pin_blas_threads
+from trainer.model_card import sha256
+from world.reward import TERMS, reward_terms
+
+from .simulate import run_episode
+
+BUILT_IN = ("heuristic", "levy")
+COUNTS = ("newly_seen", "already_seen", "fire_contact", "near_drone", "edge", "put_out", "charged")
+
+
+def parse_arms(spec: str) -> dict[str, str | None]:
+    """``heuristic,trained=DIR/policy.safetensors`` -> name: path (None for a built-in policy)."""
+    arms: dict[str, str | None] = {}
+    for item in (s.strip() for s in spec.split(",") if s.strip()):
+        name, sep, path = item.partition("=")
+        if not sep and name not in BUILT_IN:
+            raise ConfigError(f"--arms entry {item!r} must be NAME=POLICY.safetensors or one of {BUILT_IN}")
+        if name in arms:
+            raise ConfigError(f"--arms: arm {name!r} is given twice")
+        if sep and not Path(path).exists():
+            raise FileNotFoundError(f"--arms: policy file of arm {name!r} does not exist: {path!r}")
+        arms[name] = path if sep else None
+    if not arms:
+        raise ConfigError("--arms needs at least one arm")
+    return arms
+
+
+def episode_terms(cfg: Config, arm: str, path: str | None, seed: int) -> dict:
+    """One episode of one arm: per drone, the summed reward terms and counts, and the burned cells."""
+    policy = FusionPolicy(cfg, load_qnet(path), 1.0, 0.0, name=arm) if path else make_policy(arm, cfg)
+    terms = dict.fromkeys(TERMS, 0.0)
+    counts = dict.fromkeys(COUNTS, 0.0)
+    n = cfg.drones.count
+
+    def add(state, events) -> None:
+        inputs = events.reward_inputs
+        alive = state.alive
+        for name, value in reward_terms(cfg.reward, inputs).items():
+            terms[name] += float(np.sum(value * alive)) / n
+        for name in COUNTS:
+            if inputs.get(name) is not None:
+                counts[name] += float(np.sum(np.asarray(inputs[name], dtype=np.float64) * alive)) / n
+
+    record = run_episode(cfg, policy, seed, on_tick=add).record
+    return {"seed": seed, "burned": record["burned_total"], "terms": terms, "return": sum(terms.values()),
+            "counts": counts}
+
+
+def _job(args: tuple[Config, str, str | None, int]) -> tuple[str, dict]:
+    cfg, arm, path, seed = args
+    return arm, episode_terms(cfg, arm, path, seed)
+
+
+def run_reward_terms(cfg: Config, out: str | Path, arms: dict[str, str | None], episodes: int = 2,
+                     train_seed: int = 0, workers: int | None = None, progress: bool = True,
+                     command: list[str] | None = None) -> dict:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = [training_seed(train_seed, k) for k in range(episodes)]
+    jobs = [(cfg, a, p, s) for a, p in arms.items() for s in seeds]
+    got: dict[str, dict[int, dict]] = {a: {} for a in arms}
+    bar = tqdm(total=len(jobs), desc="experiment reward-terms", unit="episode", file=sys.stderr,
+               disable=not progress)
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, initializer=pin_blas_threads) as pool:
+        for arm, ep in pool.map(_job, jobs):
+            got[arm][ep["seed"]] = ep
+            bar.update(1)
+    bar.close()
+    summary = {"command": command, "config": cfg.to_dict(), "train_seed": train_seed, "seeds": seeds,
+               "arms": {}}
+    for arm, path in arms.items():
+        eps = [got[arm][s] for s in seeds]
+        summary["arms"][arm] = {
+            "policy": path, "sha256": sha256(path) if path else None, "episodes": eps,
+            "burned_mean": float(np.mean([e["burned"] for e in eps])),
+            "return_mean": float(np.mean([e["return"] for e in eps])),
+            "terms_mean": {t: float(np.mean([e["terms"][t] for e in eps])) for t in TERMS},
+            "counts_mean": {c: float(np.mean([e["counts"][c] for e in eps])) for c in COUNTS}}
+    tmp = out / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=1))
+    os.replace(tmp, out / "summary.json")
+    (out / "report.md").write_text(report(summary))
+    return summary
+
+
+def report(summary: dict) -> str:
+    """DIR/report.md: per arm, the mean per drone and episode of each term and count, from summary.json."""
+    arms = summary["arms"]
+    lines = [f"Per drone and episode, mean over {len(summary['seeds'])} training-seed episodes "
+             f"(training_seed({summary['train_seed']}, k)); networks fly as pure RL, greedy.", "",
+             "| arm | burned | return | " + " | ".join(f"R_{t}" for t in TERMS) + " |",
+             "|---|---|---|" + "---|" * len(TERMS)]
+    for arm, a in arms.items():
+        lines.append(f"| {arm} | {a['burned_mean']:.0f} | {a['return_mean']:+.2f} | "
+                     + " | ".join(f"{a['terms_mean'][t]:+.2f}" for t in TERMS) + " |")
+    lines += ["", "| arm | " + " | ".join(COUNTS) + " |", "|---|" + "---|" * len(COUNTS)]
+    for arm, a in arms.items():
+        lines.append(f"| {arm} | " + " | ".join(f"{a['counts_mean'][c]:.1f}" for c in COUNTS) + " |")
+    return "\n".join(lines) + "\n"
