@@ -23,7 +23,7 @@ from agent.learned import hg_policy, load_qnet
 from core.config import POLICIES, Config, ConfigError
 from core.counter_rng import episode_seed
 from core.seeds import seed_set
-from core.threads import pin_blas_threads
+from core.threads import one_blas_thread, pin_blas_threads
 from world.metrics import summarise
 
 from .experiment_sensing import FIG7, coverage_at
@@ -177,10 +177,11 @@ def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, polic
                 records.setdefault(job.arm, []).append((job.net, job.episode, rec))
                 bar.update(1)
     else:
-        for a in args:
-            job, rec = _run_job(a)
-            records.setdefault(job.arm, []).append((job.net, job.episode, rec))
-            bar.update(1)
+        with one_blas_thread():  # as in a pool's worker: idle BLAS threads would spin between the small products
+            for a in args:
+                job, rec = _run_job(a)
+                records.setdefault(job.arm, []).append((job.net, job.episode, rec))
+                bar.update(1)
     bar.close()
     arms = {arm: [r for _, _, r in sorted(recs, key=lambda t: t[:2])] for arm, recs in records.items()}
     networks = {arm: max(n for n, _, _ in recs) + 1 for arm, recs in records.items()}

@@ -23,7 +23,7 @@ from tqdm import tqdm
 from agent.factory import make_policy
 from core.config import Config, ConfigError
 from core.counter_rng import episode_seed
-from core.threads import pin_blas_threads
+from core.threads import one_blas_thread, pin_blas_threads
 from protocol.link import DIRECTIONS, merge_stats
 
 from .simulate import run_episode
@@ -104,8 +104,9 @@ def run_comms(cfg: Config, out: str | Path, *, algos: list[str], modes: list[str
             for fut in as_completed([pool.submit(_run, t) for t in tasks]):
                 take(*fut.result())
     else:
-        for t in tasks:
-            take(*_run(t))
+        with one_blas_thread():  # as in a pool's worker: idle BLAS threads would spin between the small products
+            for t in tasks:
+                take(*_run(t))
     bar.close()
     summary = {
         "command": command, "config": cfg.to_dict(), "seed": base_seed, "episodes": episodes,

@@ -22,3 +22,22 @@ def test_every_experiment_pool_is_pinned():
         pools = text.count("ProcessPoolExecutor(")
         assert text.count("initializer=pin_blas_threads") == pools, path.name
         assert "OPENBLAS_NUM_THREADS" not in text, path.name
+
+
+def test_an_experiment_without_a_pool_runs_one_blas_thread_too(tmp_path, monkeypatch):
+    """--workers 1 flies the episodes in the calling process: there, too, BLAS runs one thread."""
+    from core.config import load
+    from emberswarm import experiment
+
+    seen: list[int] = []
+    real = experiment._run_job
+
+    def spy(args):
+        seen.append(blas_threads())
+        return real(args)
+
+    monkeypatch.setattr(experiment, "_run_job", spy)
+    cfg = load(ROOT / "tests" / "emberswarm" / "tiny_experiment.toml",
+               {"world": {"grid": 40, "ticks": 10}, "drones": {"count": 4}})
+    experiment.run_paper(cfg, tmp_path, 1, 0, workers=1, progress=False, only_arms=["hg"])
+    assert seen and set(seen) == {1}
