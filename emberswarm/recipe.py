@@ -84,3 +84,47 @@ def recipe_difference(on: np.ndarray, off: np.ndarray, resamples: int = RESAMPLE
         ci = [float(lo), float(hi)]
     return {"paired_mean": mean, "ci95": ci, "networks_on": int(on.shape[0]), "networks_off": int(off.shape[0]),
             "on_lower": int((on.mean(axis=0) < off.mean(axis=0)).sum())}
+
+
+def compare_summaries(on: str | Path, off: str | Path, arms: list[str]) -> dict:
+    """Recipe against recipe from two `experiment paper` summaries flown on the same seeds (for example two
+    ``--seed-set validation`` runs): per arm, :func:`recipe_difference` of their networks' burned cells."""
+    import json
+
+    a, b = (json.loads((Path(p) / "summary.json").read_text()) for p in (on, off))
+    seeds_a, seeds_b = (s["seeds"] if "seeds" in s else ["paper", s.get("seed")] for s in (a, b))
+    if seeds_a != seeds_b:
+        raise ValueError(f"{on} and {off} were not flown on the same seeds")
+
+    def by_net(s: dict, arm: str) -> np.ndarray:
+        if arm not in s["arms"]:
+            raise KeyError(f"arm {arm!r} is not in the summary; it has {sorted(s['arms'])}")
+        x = s["arms"][arm]
+        return np.asarray(x.get("burned_total_by_network", [x["burned_total"]]), dtype=np.float64)
+
+    return {"on": str(on), "off": str(off), "seeds": seeds_a,
+            "arms": {arm: recipe_difference(by_net(a, arm), by_net(b, arm)) for arm in arms}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m emberswarm.recipe ON_DIR OFF_DIR --arms hg,lambda_0.25 [--out FILE]``: prints (and writes)
+    the JSON of :func:`compare_summaries`."""
+    import argparse
+    import json
+
+    p = argparse.ArgumentParser(prog="python -m emberswarm.recipe", description=compare_summaries.__doc__)
+    p.add_argument("on")
+    p.add_argument("off")
+    p.add_argument("--arms", default="hg")
+    p.add_argument("--out")
+    args = p.parse_args(argv)
+    result = compare_summaries(args.on, args.off, [a for a in args.arms.split(",") if a])
+    text = json.dumps(result, indent=1)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

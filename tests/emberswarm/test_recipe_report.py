@@ -105,3 +105,19 @@ def test_the_model_card_ships_the_run_closest_to_the_validation_median(tmp_path)
 def test_experiment_paper_names_an_unknown_arm():
     assert main(["experiment", "paper", "--episodes", "1", *TINY, "--arms", "hg,lambda_0.3", "--quiet", "--out",
                  "/tmp/emberswarm-never-written"]) == 2
+
+
+def test_two_recipe_summaries_compare_on_their_common_seeds(tmp_path):
+    from emberswarm.recipe import compare_summaries, recipe_difference
+
+    on, off = np.array([[10, 12, 9], [11, 13, 8]]), np.array([[12, 12, 12]])
+    for name, arr in (("on", on), ("off", off)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "summary.json").write_text(json.dumps({"seeds": [1, 2, 3], "arms": {
+            "hg": {"burned_total_by_network": arr.tolist(), "burned_total": arr.reshape(-1).tolist()}}}))
+    got = compare_summaries(tmp_path / "on", tmp_path / "off", ["hg"])["arms"]["hg"]
+    assert got == recipe_difference(on, off)
+    assert got["paired_mean"] == pytest.approx(on.mean() - 12) and got["networks_on"] == 2
+    (tmp_path / "off" / "summary.json").write_text(json.dumps({"seeds": [1, 2, 4], "arms": {}}))
+    with pytest.raises(ValueError, match="same seeds"):
+        compare_summaries(tmp_path / "on", tmp_path / "off", ["hg"])
