@@ -32,21 +32,23 @@ HEURISTIC = "heuristic"
 CONDITIONS = ("link", "perfect")  # the scenario's link; the paper's perfect shared map
 
 
-def parse_arms(spec: str) -> dict[str, str | None]:
+def parse_arms(spec: str, built_in: tuple[str, ...] = (HEURISTIC,), at_least: int = 2) -> dict[str, str | None]:
     """``shipped=models/hg-madqn.safetensors,lossy=DIR/policy.safetensors,heuristic`` -> name: path
-    (None for the heuristic)."""
+    (None for a ``built_in`` policy, the heuristic by default)."""
     arms: dict[str, str | None] = {}
     for item in (s.strip() for s in spec.split(",") if s.strip()):
         name, sep, path = item.partition("=")
-        if not sep and name != HEURISTIC:
-            raise ConfigError(f"--arms entry {item!r} must be NAME=POLICY.safetensors or {HEURISTIC!r}")
+        if not sep and name not in built_in:
+            names = " or ".join(repr(b) for b in built_in)
+            raise ConfigError(f"--arms entry {item!r} must be NAME=POLICY.safetensors or {names}")
         if name in arms:
             raise ConfigError(f"--arms: arm {name!r} is given twice")
         if sep and not Path(path).exists():
             raise FileNotFoundError(f"--arms: policy file of arm {name!r} does not exist: {path!r}")
         arms[name] = path if sep else None
-    if len(arms) < 2:
-        raise ConfigError(f"--arms needs at least two arms to compare, got {list(arms)}")
+    if len(arms) < at_least:
+        need = "two arms to compare" if at_least == 2 else f"{at_least} arm(s)"
+        raise ConfigError(f"--arms needs at least {need}, got {list(arms)}")
     return arms
 
 

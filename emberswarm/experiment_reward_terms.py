@@ -23,12 +23,13 @@ from tqdm import tqdm
 
 from agent.factory import make_policy
 from agent.learned import FusionPolicy, load_qnet
-from core.config import Config, ConfigError
+from core.config import Config
 from core.seeds import training_seed
 from core.threads import pin_blas_threads
 from trainer.model_card import sha256
 from world.reward import TERMS, reward_terms
 
+from .experiment_link_train import parse_arms as link_train_arms
 from .simulate import run_episode
 
 BUILT_IN = ("heuristic", "levy")
@@ -37,19 +38,7 @@ COUNTS = ("newly_seen", "already_seen", "fire_contact", "near_drone", "edge", "p
 
 def parse_arms(spec: str) -> dict[str, str | None]:
     """``heuristic,trained=DIR/policy.safetensors`` -> name: path (None for a built-in policy)."""
-    arms: dict[str, str | None] = {}
-    for item in (s.strip() for s in spec.split(",") if s.strip()):
-        name, sep, path = item.partition("=")
-        if not sep and name not in BUILT_IN:
-            raise ConfigError(f"--arms entry {item!r} must be NAME=POLICY.safetensors or one of {BUILT_IN}")
-        if name in arms:
-            raise ConfigError(f"--arms: arm {name!r} is given twice")
-        if sep and not Path(path).exists():
-            raise FileNotFoundError(f"--arms: policy file of arm {name!r} does not exist: {path!r}")
-        arms[name] = path if sep else None
-    if not arms:
-        raise ConfigError("--arms needs at least one arm")
-    return arms
+    return link_train_arms(spec, BUILT_IN, at_least=1)
 
 
 def episode_terms(cfg: Config, arm: str, path: str | None, seed: int) -> dict:
