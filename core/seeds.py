@@ -72,3 +72,12 @@ def reserved_seeds() -> frozenset[int]:
     """Every seed a training run must never fly: the validation, test and paper sets (generously sized)."""
     return frozenset(validation_seeds(4 * VALIDATION_SIZE) + heldout_test_seeds(4 * TEST_SIZE)
                      + paper_seeds(4 * PAPER_SIZE))
+
+
+def unreserved_training_seed(seed: int, episode: int) -> int:
+    """:func:`training_seed`, never one of the validation, test or paper seeds: a run that would fly one stops
+    with an error instead (what `train` and `experiment reward-terms` fly)."""
+    s = training_seed(seed, episode)
+    if s in reserved_seeds():
+        raise ValueError(f"training seed {seed}, episode {episode} draws {s}, a validation/test/paper seed")
+    return s

@@ -24,7 +24,7 @@ from tqdm import tqdm
 from agent.factory import make_policy
 from agent.learned import FusionPolicy, load_qnet
 from core.config import Config
-from core.seeds import training_seed
+from core.seeds import unreserved_training_seed
 from core.threads import pin_blas_threads
 from trainer.model_card import sha256
 from world.reward import TERMS, reward_terms
@@ -72,7 +72,7 @@ def run_reward_terms(cfg: Config, out: str | Path, arms: dict[str, str | None], 
                      command: list[str] | None = None) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    seeds = [training_seed(train_seed, k) for k in range(episodes)]
+    seeds = [unreserved_training_seed(train_seed, k) for k in range(episodes)]
     jobs = [(cfg, a, p, s) for a, p in arms.items() for s in seeds]
     got: dict[str, dict[int, dict]] = {a: {} for a in arms}
     bar = tqdm(total=len(jobs), desc="experiment reward-terms", unit="episode", file=sys.stderr,

@@ -35,8 +35,8 @@ from agent.qnetwork import NumpyQNetwork
 from core.actions import MODE_RETURN
 from core.config import Config
 from core.observation import OBS_DIMS
-from core.seeds import BC_OFFSET_CHECKED, reserved_seeds, validation_seeds
-from core.seeds import training_seed as _training_seed
+from core.seeds import BC_OFFSET_CHECKED, validation_seeds
+from core.seeds import unreserved_training_seed as training_seed  # the seed of training episode k of a run
 from core.threads import one_blas_thread
 from protocol.link import DIRECTIONS
 from world.engine import Engine
@@ -50,15 +50,6 @@ LOG_FIELDS = ("episode", "return", "td_loss", "epsilon", "updates", "wall_s", "b
 
 
 BC_EPISODE_OFFSET = BC_OFFSET_CHECKED  # the pre-training rollouts fly training episodes 1e6, 1e6 + 1, ... of the seed
-
-
-def training_seed(seed: int, episode: int) -> int:
-    """The seed of training episode ``episode`` (core.seeds); never one of the validation, test or paper
-    seeds: a training run that would fly one stops with an error instead."""
-    s = _training_seed(seed, episode)
-    if s in reserved_seeds():
-        raise ValueError(f"training seed {seed}, episode {episode} draws {s}, a validation/test/paper seed")
-    return s
 
 
 def evaluation_seeds(count: int) -> list[int]:

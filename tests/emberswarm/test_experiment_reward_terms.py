@@ -52,3 +52,14 @@ def test_a_bad_arm_is_named():
     r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "experiment", "reward-terms", "--arms", "greedy",
                         "--out", "/tmp/never"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "'greedy'" in r.stderr
+
+
+def test_a_reserved_seed_is_refused_before_anything_flies(tmp_path, monkeypatch):
+    import core.seeds as seeds
+    from core.seeds import validation_seeds
+    from emberswarm.experiment_reward_terms import run_reward_terms
+
+    monkeypatch.setattr(seeds, "training_seed", lambda seed, episode: validation_seeds(1)[0])
+    with pytest.raises(ValueError, match="validation/test/paper seed"):
+        run_reward_terms(load(None), tmp_path, {"heuristic": None}, episodes=1, progress=False)
+    assert not (tmp_path / "summary.json").exists()

@@ -54,6 +54,6 @@ def test_train_flies_only_training_seeds_and_refuses_a_reserved_one(tmp_path, mo
     assert training == [training_seed(3, train_mod.BC_EPISODE_OFFSET), training_seed(3, 0), training_seed(3, 1)]
     assert set(training).isdisjoint(reserved_seeds())
 
-    monkeypatch.setattr(train_mod, "_training_seed", lambda seed, episode: validation_seeds(1)[0])
+    monkeypatch.setattr(seeds, "training_seed", lambda seed, episode: validation_seeds(1)[0])
     with pytest.raises(ValueError, match="validation/test/paper seed"):
         train_mod.train(cfg, tmp_path / "refused", seed=3, progress=False)
