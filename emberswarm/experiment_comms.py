@@ -76,6 +76,13 @@ def check_args(algos: list[str], modes: list[str], losses: list[float], latencie
             raise ConfigError(f"--latency: {v} must be >= 0 ticks")
 
 
+def write_summary(out: Path, summary: dict) -> None:
+    """DIR/summary.json, written whole or not at all: a reader never sees half a file."""
+    tmp = out / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=1))
+    os.replace(tmp, out / "summary.json")
+
+
 def run_comms(cfg: Config, out: str | Path, *, algos: list[str], modes: list[str], losses: list[float],
               latencies: list[int], episodes: int, base_seed: int, policy_path: str | None = None,
               workers: int | None = None, progress: bool = True, command: list[str] | None = None) -> dict:
@@ -115,9 +122,7 @@ def run_comms(cfg: Config, out: str | Path, *, algos: list[str], modes: list[str
         "cells": [_cell_summary(c, [results[c][k] for k in range(episodes)], seconds[c], cfg) for c in cells],
         "timing": {"wall_s": time.perf_counter() - t0, "workers": workers},
     }
-    tmp = out / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, out / "summary.json")
+    write_summary(out, summary)
     report(summary, out)
     return summary
 

@@ -9,7 +9,6 @@ DIR/tables.md.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -25,7 +24,7 @@ from core.counter_rng import episode_seed
 from core.threads import pin_blas_threads
 from trainer.model_card import sha256
 
-from .experiment_comms import paired_difference
+from .experiment_comms import paired_difference, write_summary
 from .simulate import run_episode
 
 HEURISTIC = "heuristic"
@@ -89,9 +88,7 @@ def run_link_train(cfg: Config, out: str | Path, arms: dict[str, str | None], ep
                                    [burned[c][a][s] for s in seeds], [burned[c][first][s] for s in seeds]))}
                            for a in arms} for c in CONDITIONS},
     }
-    tmp = out / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, out / "summary.json")
+    write_summary(out, summary)
     (out / "tables.md").write_text(tables(summary))
     return summary
 

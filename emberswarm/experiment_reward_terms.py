@@ -12,7 +12,6 @@ mission is judged on.  Writes DIR/summary.json and DIR/report.md.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -29,6 +28,7 @@ from core.threads import pin_blas_threads
 from trainer.model_card import sha256
 from world.reward import TERMS, reward_terms
 
+from .experiment_comms import write_summary
 from .experiment_link_train import parse_arms as link_train_arms
 from .simulate import run_episode
 
@@ -92,9 +92,7 @@ def run_reward_terms(cfg: Config, out: str | Path, arms: dict[str, str | None], 
             "return_mean": float(np.mean([e["return"] for e in eps])),
             "terms_mean": {t: float(np.mean([e["terms"][t] for e in eps])) for t in TERMS},
             "counts_mean": {c: float(np.mean([e["counts"][c] for e in eps])) for c in COUNTS}}
-    tmp = out / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, out / "summary.json")
+    write_summary(out, summary)
     (out / "report.md").write_text(report(summary))
     return summary
 
