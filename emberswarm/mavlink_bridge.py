@@ -23,6 +23,7 @@ from protocol import constants as C
 from protocol import keys
 from protocol.codec import Decoder
 from protocol.errors import ProtocolError
+from protocol.framing import FrameReader
 from protocol.gcs import GeoOrigin, GroundView
 from protocol.payloads import decode_snapshot
 from protocol.session import undeclare_all
@@ -41,6 +42,9 @@ OBS_WINDOW_MIN_S = 0.05
 # The loop's longest sleep: a command or its COMMAND_ACK waits at most this long in the bridge, each way
 # (20 ms made the round trip's p99 reach 2 ticks at 20 ticks/s; an idle turn costs some 10 us).
 POLL_S = 0.005
+# One read takes what the link has, up to this: pymavlink's recv() would otherwise ask its own parser how
+# many bytes it needs, and that parser is not fed here (a TCP read would then be one byte).
+RECV_BYTES = 65536
 END_SNAPSHOT_WAIT_S = 1.0  # after the last tick, how long to wait for the world's last snapshot (final cells)
 
 
@@ -54,13 +58,16 @@ def geo_from_config(cfg: dict) -> GeoOrigin:
 class Bridge:
     """Zenoh → GroundView → MAVLink, at ``rate`` Hz; ``run()`` returns the stats."""
 
-    def __init__(self, session, mission: str, conn, *, rate: float = DEFAULT_RATE_HZ, signing_key=None) -> None:
+    def __init__(self, session, mission: str, conn, *, rate: float = DEFAULT_RATE_HZ, signing_key=None,
+                 stream: bool | None = None) -> None:
         if not rate > 0:
             raise ValueError(f"rate must be > 0 Hz, got {rate!r}")
         self.session, self.mission, self.conn, self.rate = session, keys.check_mission(mission), conn, float(rate)
         self.signing_key = signing_key
         self.decoder = Decoder()  # the world's frames (their signatures were checked by the drones)
         self.gcs_decoder = Decoder(signing_key=signing_key)  # what ground stations send
+        # TCP and serial deliver a byte stream, UDP whole datagrams (``stream``: None asks the connection)
+        self.reader = FrameReader(is_stream(conn) if stream is None else stream)
         self.view: GroundView | None = None
         self.q: queue.Queue = queue.Queue()
         self.time_ms = 0  # the world's clock, from EMBER_TICK
@@ -192,23 +199,26 @@ class Bridge:
         self.intervals += 1
 
     def _receive(self) -> None:
-        """What ground stations sent: each datagram (or TCP read) decoded as one frame, counted by reason."""
+        """What ground stations sent, cut into frames (protocol.framing) and decoded; rejections counted by reason."""
         for _ in range(1000):  # bounded per loop turn: a flood cannot starve the telemetry
-            data = self.conn.recv()
+            data = self.conn.recv(RECV_BYTES)
             if not data:
                 return
             self.received += 1
-            data = bytes(data)
-            try:
-                msg = self.gcs_decoder.decode(data)
-            except ProtocolError:
-                continue  # counted in gcs_decoder.rejected
-            frames, forward = self.view.command(msg)
-            if forward:
-                self.command_pub.put(data)  # as sent, signature and all: the world checks it again
-            for frame in frames:
-                self.conn.write(frame)
-                self.sent += 1
+            for frame in self.reader.feed(data):
+                if isinstance(frame, ProtocolError):
+                    self.gcs_decoder.rejected[frame.reason] += 1  # dropped while cutting the stream
+                    continue
+                try:
+                    msg = self.gcs_decoder.decode(frame)
+                except ProtocolError:
+                    continue  # counted in gcs_decoder.rejected
+                frames, forward = self.view.command(msg)
+                if forward:
+                    self.command_pub.put(frame)  # as sent, signature and all: the world checks it again
+                for reply in frames:
+                    self.conn.write(reply)
+                    self.sent += 1
 
     def run(self, duration: float | None = None, until_end: bool = False, stop: threading.Event | None = None) -> dict:
         stop = stop or threading.Event()
@@ -260,6 +270,13 @@ class Bridge:
         self._listen_observations(False)
         undeclare_all([*self._subs, self.command_pub])
         self._subs.clear()
+
+
+def is_stream(conn) -> bool:
+    """Whether a pymavlink connection delivers a byte stream (TCP, serial, files) rather than datagrams (UDP)."""
+    from pymavlink import mavutil
+
+    return not isinstance(conn, (mavutil.mavudp, mavutil.mavmcast))
 
 
 def bridge(mission: str, out: str = DEFAULT_OUT, *, connect=(), listen=(), mode: str = "peer",

@@ -30,13 +30,20 @@ def _udp_port() -> int:
         return s.getsockname()[1]
 
 
-class Gcs(threading.Thread):
-    """A ground station on udpin:127.0.0.1:PORT: heartbeats per system, last positions, acks and texts."""
+def _tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
-    def __init__(self, port: int) -> None:
+
+class Gcs(threading.Thread):
+    """A ground station on ``url`` (udpin:127.0.0.1:PORT, tcp:…): heartbeats per system, last positions, acks
+    and texts."""
+
+    def __init__(self, url: str) -> None:
         super().__init__(daemon=True)
-        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190,
-                                               dialect="common")
+        self.conn = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="common",
+                                               **({"retries": 0} if url.startswith("tcp:") else {}))
         self.heartbeats: dict[int, int] = {}
         self.positions: dict[int, tuple[float, float]] = {}
         self.acks: list[tuple[int, int, int]] = []
@@ -75,7 +82,7 @@ class Gcs(threading.Thread):
 
 @pytest.fixture
 def gcs():
-    g = Gcs(_udp_port())
+    g = Gcs(f"udpin:127.0.0.1:{_udp_port()}")
     g.start()
     try:
         yield g
@@ -85,9 +92,9 @@ def gcs():
         g.conn.close()
 
 
-def _run(tmp_path, port: int, reaper, env: dict | None = None) -> subprocess.Popen:
+def _run(tmp_path, port: int, reaper, env: dict | None = None, mavlink: str = "udpout") -> subprocess.Popen:
     cmd = [sys.executable, "-m", "emberswarm.cli", "run", *FLAGS, "--sync", "lockstep", "--out", str(tmp_path),
-           "--quiet", "--timeout", "240", "--mavlink", f"udpout:127.0.0.1:{port}", "--mavlink-rate", "5"]
+           "--quiet", "--timeout", "240", "--mavlink", f"{mavlink}:127.0.0.1:{port}", "--mavlink-rate", "5"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, process_group=0,
                          env={**os.environ, **(env or {})})
     reaper.add(p.pid)
@@ -147,6 +154,56 @@ def test_a_ground_station_sees_every_drone_flies_an_rtl_and_bad_input_changes_no
     assert all(np.array_equal(final[k], again[k]) for k in final), "run != sim --commands"
     plain = _sim_final(tmp_path / "plain", None)
     assert not all(np.array_equal(final[k], plain[k]) for k in final)
+
+
+def _tcp_gcs(port: int, timeout: float) -> Gcs:
+    """A ground station connecting with pymavlink's own ``tcp:`` client, as soon as the bridge listens."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            g = Gcs(f"tcp:127.0.0.1:{port}")
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+            continue
+        g.start()
+        return g
+
+
+@pytest.mark.slow
+def test_over_tcp_a_ground_station_sees_every_drone_and_its_rtl_is_flown(tmp_path, reaper):
+    """`run --mavlink tcpin:…`: the commands come as a byte stream, in pieces and with noise between frames
+    (issue 26: over TCP no command was acknowledged); each is cut out, acknowledged and flown."""
+    port = _tcp_port()
+    p = _run(tmp_path / "run", port, reaper, mavlink="tcpin")
+    gcs = _tcp_gcs(port, 90)
+    try:
+        gcs.wait(lambda g: set(range(1, DRONES + 1)) | {251} <= set(g.heartbeats), 90, "every drone and the world")
+        rtl = gcs.conn.mav.command_long_encode(3, 1, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0,
+                                               0, 0).pack(gcs.conn.mav)
+        nobody = gcs.conn.mav.command_long_encode(9, 1, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0,
+                                                  0, 0, 0).pack(gcs.conn.mav)
+        stream = b"\x55" * 7 + nobody + rtl  # noise, then two frames back to back, written 5 bytes at a time
+        for i in range(0, len(stream), 5):
+            gcs.raw(stream[i:i + 5])
+            time.sleep(0.01)
+        gcs.wait(lambda g: any(a[0] == 3 for a in g.acks), 60, "the COMMAND_ACK of drone 3")
+        _, err = p.communicate(timeout=240)
+    finally:
+        gcs.stop.set()
+        gcs.join(5)
+        gcs.conn.close()
+    assert p.returncode == 0, err[-3000:]
+    run = tmp_path / "run"
+    assert gcs.acks == [(3, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavutil.mavlink.MAV_RESULT_ACCEPTED)]
+    summary = json.loads((run / "summary.json").read_text())
+    assert [(c["drone"], c["command"]) for c in summary["commands"]] == [(3, "rtl")]
+    assert summary["mavlink"]["commands"] == {"forwarded": 1, "unknown_system": 1}
+    assert summary["mavlink"]["rejected"] == {"bad_magic": 1}
+    again = _sim_final(tmp_path, str(run / "commands.jsonl"))
+    final = _final(run / "final.npz")
+    assert all(np.array_equal(final[k], again[k]) for k in final), "run != sim --commands"
 
 
 @pytest.mark.slow
