@@ -23,7 +23,7 @@ from pathlib import Path
 
 from protocol import constants as C
 from protocol.codec import Encoder, mavlink
-from protocol.gcs import GroundView
+from protocol.gcs import COPTER_AUTO, GroundView
 
 INTERVAL_DRONES = (50, 250)
 
@@ -133,7 +133,7 @@ def round_trip(args, hz: float = 20.0, drones: int = 10, commands: int = 40) -> 
             if i % 2 == 0:
                 gcs.mav.command_long_send(d, 1, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0)
             else:
-                gcs.mav.command_long_send(d, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 0, 0, 0, 0, 0, 0)
+                gcs.mav.command_long_send(d, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, COPTER_AUTO, 0, 0, 0, 0, 0)
             time.sleep(0.25)
 
     threads = [threading.Thread(target=listen, daemon=True), threading.Thread(target=command, daemon=True)]

@@ -30,6 +30,9 @@ SYSID_GCS = 255  # a human ground-control station (MAVLink convention)
 COMP_VEHICLE = 1  # MAV_COMP_ID_AUTOPILOT1
 COMP_AGENT = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 COMP_SERVICE = 1  # world / trainer / viewer processes
+# The world as ground stations see it (protocol.gcs): not component 1, which MAVSDK and QGroundControl take
+# for an autopilot whatever the heartbeat's type says (MAVSDK attached to the world instead of a drone).
+COMP_WORLD_GCS = 190  # MAV_COMP_ID_MISSIONPLANNER: a ground-station component, as the world's MAV_TYPE_GCS says
 
 # Private message id range of emberswarm.xml (checked against every dialect pymavlink ships).
 MSG_ID_FIRST = 43000

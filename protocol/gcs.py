@@ -4,13 +4,17 @@
 frames and the world's status, and sends what :meth:`GroundView.interval` returns over UDP or TCP.
 Conventions (docs/MAVLINK.md):
 
-* each drone is its own vehicle: system id = drone id, component 1 (MAV_COMP_ID_AUTOPILOT1),
-  MAV_TYPE_QUADROTOR; the world is system 251 (MAV_TYPE_GCS);
-* per interval and drone: HEARTBEAT (custom_mode = EMBER_MODE: 0 search, 1 suppress, 2 return, 3 lost),
-  GLOBAL_POSITION_INT, LOCAL_POSITION_NED (origin: the base cell), SYS_STATUS and BATTERY_STATUS;
-  per interval the world's HEARTBEAT and a STATUSTEXT with the tick, burning and burned counts;
+* each drone is its own vehicle: system id = drone id, component 1 (MAV_COMP_ID_AUTOPILOT1), an ArduPilot
+  copter (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA) whose custom mode is ArduCopter's: search AUTO,
+  suppress GUIDED, return RTL, lost (out of battery) LAND; the world is system 251, component 190, a GCS
+  (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID), so no ground station takes it for a vehicle;
+* per interval and drone: HEARTBEAT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED (origin: the base cell),
+  SYS_STATUS and BATTERY_STATUS; per interval the world's HEARTBEAT and a STATUSTEXT with the tick, burning
+  and burned counts;
 * STATUSTEXT on a drone's events: fire detected, payload empty, returning, lost, rejoined (a restarted
-  agent's drone flies again: it reappears with its next observation).
+  agent's drone flies again: it reappears with its next observation);
+* commands: MAV_CMD_NAV_RETURN_TO_LAUNCH, and the modes AUTO (search) and RTL (return) by
+  MAV_CMD_DO_SET_MODE or SET_MODE, in COMMAND_LONG or COMMAND_INT, to one drone or (target system 0) to all.
 """
 
 from __future__ import annotations
@@ -24,28 +28,52 @@ from protocol.codec import Encoder, mavlink
 
 M = mavlink
 EARTH_RADIUS_M = 6_371_008.8  # mean Earth radius (IUGG): a local equirectangular map, metre-exact over km
-MODE_RETURN, MODE_LOST = 2, 3  # EMBER_MODE values (protocol/emberswarm.xml)
+MODE_SEARCH, MODE_SUPPRESS, MODE_RETURN, MODE_LOST = (M.EMBER_MODE_SEARCH, M.EMBER_MODE_SUPPRESS, M.EMBER_MODE_RETURN,
+                                                      M.EMBER_MODE_LOST)
 UNKNOWN_HEADING = 65535  # GLOBAL_POSITION_INT.hdg "unknown"
-# The commands a drone takes, and the custom modes MAV_CMD_DO_SET_MODE may set (EMBER_MODE values).
-COMMANDS = (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_DO_SET_MODE)
-SETTABLE_MODES = {0: "search", MODE_RETURN: "return"}
+BROADCAST = 0  # target system 0: every drone
+# ArduCopter's flight modes (its custom_mode numbers), which ground stations name for an ArduPilot copter.
+COPTER_AUTO, COPTER_GUIDED, COPTER_RTL, COPTER_LAND = 3, 4, 6, 9
+# The one table of modes (docs/MAVLINK.md, "Modes"): what each EMBER_MODE reads as in a ground station ...
+COPTER_MODE_OF = {MODE_SEARCH: COPTER_AUTO, MODE_SUPPRESS: COPTER_GUIDED, MODE_RETURN: COPTER_RTL,
+                  MODE_LOST: COPTER_LAND}
+# ... and the ones a ground station may set, as the world commands (world/commands.py) they are.
+SETTABLE_MODES = {COPTER_AUTO: "search", COPTER_RTL: "return"}
+COMMAND_TYPES = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
+COMMANDS = (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_DO_SET_MODE)  # what COMMAND_LONG / COMMAND_INT may ask
 
 
 def command_name(msg) -> str | None:
-    """The world command (world/commands.py) of a COMMAND_LONG: ``rtl``, ``search``, ``return``; else None."""
-    cmd = int(msg.command)
-    if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+    """The world command (world/commands.py) of a COMMAND_LONG, COMMAND_INT or SET_MODE: ``rtl``, ``search``,
+    ``return``; else None."""
+    if msg.get_type() not in COMMAND_TYPES:
+        return None
+    if msg.get_type() != "SET_MODE" and int(msg.command) == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         return "rtl"
-    if cmd == M.MAV_CMD_DO_SET_MODE:
+    if msg.get_type() == "SET_MODE" or int(msg.command) == M.MAV_CMD_DO_SET_MODE:
         return SETTABLE_MODES.get(custom_mode(msg))
     return None
 
 
 def custom_mode(msg) -> int | None:
-    """The custom mode (``param2``) of a MAV_CMD_DO_SET_MODE as an int; None when it is none (NaN, inf or a
-    fraction: a float field anyone can fill)."""
+    """The custom mode a SET_MODE or MAV_CMD_DO_SET_MODE (``param2``) asks for, as an int; None when it is none
+    (NaN, inf or a fraction: a float field anyone can fill)."""
+    if msg.get_type() == "SET_MODE":
+        return int(msg.custom_mode)
     p = float(msg.param2)
     return int(p) if math.isfinite(p) and p == int(p) else None
+
+
+def targets(msg, drones) -> list[int]:
+    """The drones a command is for: its target system, or every one of ``drones`` for target system 0."""
+    target = int(msg.target_system)
+    return sorted(drones) if target == BROADCAST else [target]
+
+
+def mode_names() -> str:
+    """The settable modes as a STATUSTEXT names them: ``AUTO (3) search, RTL (6) return``."""
+    names = {COPTER_AUTO: "AUTO", COPTER_RTL: "RTL"}
+    return ", ".join(f"{names[m]} ({m}) {what}" for m, what in SETTABLE_MODES.items())
 
 
 def _cm_s(metres_per_s: float) -> int:
@@ -115,9 +143,11 @@ class GroundView:
     _pending: list[bytes] = field(default_factory=list)  # STATUSTEXTs of events, sent with the next interval
 
     def encoder(self, sysid: int) -> Encoder:
+        """Frames of drone ``sysid`` come from its autopilot component, the world's from a GCS component."""
         enc = self._encoders.get(sysid)
         if enc is None:
-            enc = self._encoders[sysid] = Encoder(sysid, C.COMP_VEHICLE, signing_key=self.signing_key)
+            comp = C.COMP_WORLD_GCS if sysid == C.SYSID_WORLD else C.COMP_VEHICLE
+            enc = self._encoders[sysid] = Encoder(sysid, comp, signing_key=self.signing_key)
         return enc
 
     def count(self, reason: str) -> None:
@@ -181,36 +211,39 @@ class GroundView:
     # ------------------------------------------------------------------------------------- commands
     def command(self, msg) -> tuple[list[bytes], bool]:
         """A decoded frame from a ground station: (frames to answer it with now, whether to forward it to
-        the world).  A COMMAND_LONG for a known drone and a supported command goes on to the world, which
-        applies it at its next tick and answers with the COMMAND_ACK; anything else is answered here
-        (UNSUPPORTED, DENIED with a STATUSTEXT naming why) or, for an unknown system, only counted."""
-        if msg.get_type() != "COMMAND_LONG":
+        the world).  A command for a known drone (or for all, target system 0) that the drones take goes on
+        to the world, which applies it at its next tick and answers with each drone's COMMAND_ACK; anything
+        else is answered here, from each drone it was for (UNSUPPORTED, DENIED with a STATUSTEXT naming why),
+        or, for an unknown system, only counted."""
+        if msg.get_type() not in COMMAND_TYPES:
             return [], False  # heartbeats and the like of the ground station itself
-        target, comp, cmd = int(msg.target_system), int(msg.target_component), int(msg.command)
-        v = self.vehicles.get(target)
-        if v is None or v.lost:
+        live = [i for i, v in self.vehicles.items() if not v.lost]
+        to = targets(msg, live)
+        if not to or any(t not in live for t in to):
             self._counted("unknown_system")
             return [], False
+        comp = int(getattr(msg, "target_component", 0))  # SET_MODE has none: the system's autopilot
         if comp not in (0, C.COMP_VEHICLE):
             self._counted("unknown_component")
             return [], False
-        if cmd not in COMMANDS:
+        if msg.get_type() != "SET_MODE" and int(msg.command) not in COMMANDS:
             self._counted("unsupported")
-            return [self.ack(msg, M.MAV_RESULT_UNSUPPORTED)], False
-        if cmd == M.MAV_CMD_DO_SET_MODE and custom_mode(msg) not in SETTABLE_MODES:
+            return [self.ack(msg, M.MAV_RESULT_UNSUPPORTED, t) for t in to], False
+        if command_name(msg) is None:  # a mode that cannot be set
             self._counted("denied")
-            return [self.ack(msg, M.MAV_RESULT_DENIED),
-                    messages.statustext_frame(self.encoder(target), f"mode {msg.param2:g}: only 0 search, "
-                                              "2 return"[:50], M.MAV_SEVERITY_WARNING)], False
+            mode = custom_mode(msg)
+            text = f"mode {'?' if mode is None else mode}: only {mode_names()}"[:50]
+            return [f for t in to for f in (self.ack(msg, M.MAV_RESULT_DENIED, t), messages.statustext_frame(
+                self.encoder(t), text, M.MAV_SEVERITY_WARNING))], False
         self._counted("forwarded")
         return [], True
 
     def _counted(self, outcome: str) -> None:
         self.commands[outcome] = self.commands.get(outcome, 0) + 1
 
-    def ack(self, msg, result: int) -> bytes:
-        """COMMAND_ACK of ``msg`` from the drone it was addressed to, back to the sender."""
-        return messages.command_ack_frame(self.encoder(int(msg.target_system)), msg, result)
+    def ack(self, msg, result: int, drone: int) -> bytes:
+        """COMMAND_ACK of ``msg`` from ``drone``, back to the sender."""
+        return messages.command_ack_frame(self.encoder(drone), msg, result)
 
     # ---------------------------------------------------------------------------------------- output
     def interval(self, time_boot_ms: int) -> list[bytes]:
@@ -243,7 +276,8 @@ class GroundView:
         battery = int(round(100 * v.energy / C.MAX_ENERGY))
         alt_mm = int(round((self.geo.base_alt_m + self.geo.cruise_alt_m) * 1000))
         return [
-            messages.heartbeat_frame(enc, v.mode),
+            messages.copter_heartbeat_frame(enc, COPTER_MODE_OF.get(v.mode, COPTER_LAND), v.mode != MODE_LOST,
+                                            M.MAV_STATE_CRITICAL if v.mode == MODE_LOST else M.MAV_STATE_ACTIVE),
             enc.pack(M.MAVLink_global_position_int_message(
                 t, int(round(lat * 1e7)), int(round(lon * 1e7)), alt_mm, int(round(self.geo.cruise_alt_m * 1000)),
                 _cm_s(v.vy_north), _cm_s(v.vx_east), 0, hdg)),

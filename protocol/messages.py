@@ -59,9 +59,24 @@ def statustext_frame(enc: Encoder, text: str, severity: int = M.MAV_SEVERITY_INF
     return enc.pack(M.MAVLink_statustext_message(int(severity), raw, 0, 0))
 
 
+def copter_heartbeat_frame(enc: Encoder, custom_mode: int, flying: bool, status: int) -> bytes:
+    """A drone's HEARTBEAT for ground stations: an ArduPilot copter (the convention MAVProxy, MAVSDK and
+    QGroundControl all map modes for), ``custom_mode`` one of ArduCopter's flight modes (protocol.gcs)."""
+    base_mode = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if flying else 0)
+    return enc.pack(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base_mode,
+                                                int(custom_mode), int(status), 3))
+
+
+def commanded_id(command) -> int:
+    """What a COMMAND_ACK of ``command`` names: a COMMAND_LONG's or COMMAND_INT's command, or for SET_MODE
+    (which has none) its message id, as ArduPilot answers it."""
+    return int(command.get_msgId()) if command.get_type() == "SET_MODE" else int(command.command)
+
+
 def command_ack_frame(enc: Encoder, command, result: int) -> bytes:
-    """COMMAND_ACK of a decoded COMMAND_LONG ``command``, from ``enc``'s system back to its sender."""
-    return enc.pack(M.MAVLink_command_ack_message(int(command.command), int(result), 0, 0, command.get_srcSystem(),
+    """COMMAND_ACK of a decoded COMMAND_LONG, COMMAND_INT or SET_MODE ``command``, from ``enc``'s system back
+    to its sender."""
+    return enc.pack(M.MAVLink_command_ack_message(commanded_id(command), int(result), 0, 0, command.get_srcSystem(),
                                                   command.get_srcComponent()))
 
 

@@ -87,7 +87,7 @@ class WorldServer(WorldTransport):
         self.down: dict = {}  # drone id -> its down-key publisher
         self.next_time = 0.0  # realtime: when the current tick's actions are due
         self.detecting = np.zeros(self.n, dtype=bool)  # drones that saw fire last tick (EMBER_FIRE_DETECTION)
-        self.pending_commands: list = []  # COMMAND_LONG frames from ground stations, applied at the next tick
+        self.pending_commands: list = []  # protocol.gcs.COMMAND_TYPES from ground stations, for the next tick
         self.commands: list[dict] = []  # the applied ones: {"tick", "drone", "command"} (DIR/commands.jsonl)
 
     def _apply_commands(self, state: WorldState, events_pub) -> None:
@@ -96,17 +96,21 @@ class WorldServer(WorldTransport):
         with self.lock:
             pending, self.pending_commands = self.pending_commands, []
         for msg in pending:
-            drone, name = int(msg.target_system), gcs.command_name(msg)
-            why = apply_command(state, drone, name)
-            enc = self.enc_vehicle.get(drone, self.enc_world)
-            result = messages.M.MAV_RESULT_ACCEPTED if why is None else messages.M.MAV_RESULT_DENIED
-            self._put(events_pub, messages.command_ack_frame(enc, msg, result))
-            if why is None:
-                self.commands.append({"tick": int(state.tick), "drone": drone, "command": name})
-                self.log(f"tick {state.tick}: drone {drone} {name} (from system {msg.get_srcSystem()})")
-            else:
-                self._put(events_pub, messages.statustext_frame(enc, f"{name} denied: {why}"[:50],
-                                                                messages.M.MAV_SEVERITY_WARNING))
+            name = gcs.command_name(msg)
+            for drone in gcs.targets(msg, np.flatnonzero(state.alive) + 1):  # target system 0: every live drone
+                self._apply_command(state, events_pub, msg, int(drone), name)
+
+    def _apply_command(self, state: WorldState, events_pub, msg, drone: int, name: str) -> None:
+        why = apply_command(state, drone, name)
+        enc = self.enc_vehicle.get(drone, self.enc_world)
+        result = messages.M.MAV_RESULT_ACCEPTED if why is None else messages.M.MAV_RESULT_DENIED
+        self._put(events_pub, messages.command_ack_frame(enc, msg, result))
+        if why is None:
+            self.commands.append({"tick": int(state.tick), "drone": drone, "command": name})
+            self.log(f"tick {state.tick}: drone {drone} {name} (from system {msg.get_srcSystem()})")
+        else:
+            self._put(events_pub, messages.statustext_frame(enc, f"{name} denied: {why}"[:50],
+                                                            messages.M.MAV_SEVERITY_WARNING))
 
     # ------------------------------------------------------------------ membership (main thread)
     def _apply_membership(self, state: WorldState) -> None:

@@ -29,7 +29,8 @@ from world.state import WorldState
 from world.step import StepEvents
 
 UP_ALLOWED = frozenset({C.MSG_ACTION, 0})  # EMBER_ACTION, HEARTBEAT (msgid 0)
-COMMAND_ALLOWED = frozenset({messages.M.MAVLINK_MSG_ID_COMMAND_LONG})
+COMMAND_ALLOWED = frozenset({messages.M.MAVLINK_MSG_ID_COMMAND_LONG, messages.M.MAVLINK_MSG_ID_COMMAND_INT,
+                             messages.M.MAVLINK_MSG_ID_SET_MODE})
 
 
 @dataclass

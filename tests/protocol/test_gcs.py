@@ -5,11 +5,12 @@ from __future__ import annotations
 import math
 
 import pytest
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavcommon
 
 from protocol import constants as C
 from protocol.codec import Encoder, mavlink
-from protocol.gcs import GeoOrigin, GroundView, command_name
+from protocol.gcs import COPTER_AUTO, COPTER_RTL, GeoOrigin, GroundView, command_name
 
 GEO = GeoOrigin(base_lat=45.65, base_lon=25.60, base_alt_m=600.0, cruise_alt_m=30.0, cell_size_m=10.0, base_x=8,
                 base_y=8)
@@ -52,9 +53,12 @@ def test_each_drone_is_its_own_vehicle_and_the_world_is_system_251():
         view.on_observation(_obs(d, 5, x, y, energy=7500), time_ms=500)
     msgs = _decode_all(view.interval(500))
     hb = {(m.get_srcSystem(), m.get_srcComponent()): m for m in msgs if m.get_type() == "HEARTBEAT"}
-    assert set(hb) == {(1, 1), (2, 1), (3, 1), (251, 1)}
-    assert all(hb[(d, 1)].type == mavcommon.MAV_TYPE_QUADROTOR for d in (1, 2, 3))
-    assert hb[(251, 1)].type == mavcommon.MAV_TYPE_GCS
+    # the world is a ground station on a ground-station component: nothing takes it for an autopilot
+    assert set(hb) == {(1, 1), (2, 1), (3, 1), (251, mavcommon.MAV_COMP_ID_MISSIONPLANNER)}
+    assert all((hb[(d, 1)].type, hb[(d, 1)].autopilot) == (mavcommon.MAV_TYPE_QUADROTOR,
+                                                           mavcommon.MAV_AUTOPILOT_ARDUPILOTMEGA) for d in (1, 2, 3))
+    world = hb[(251, mavcommon.MAV_COMP_ID_MISSIONPLANNER)]
+    assert (world.type, world.autopilot) == (mavcommon.MAV_TYPE_GCS, mavcommon.MAV_AUTOPILOT_INVALID)
     pos = {m.get_srcSystem(): m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"}
     for d, (x, y) in {1: (8, 8), 2: (20, 9), 3: (5, 30)}.items():
         assert GEO.to_cell(pos[d].lat / 1e7, pos[d].lon / 1e7) == pytest.approx((x, y), abs=0.02)
@@ -91,9 +95,27 @@ def test_events_become_status_texts_once_and_a_lost_drone_goes_quiet():
                 m.get_srcSystem() == 4]
 
 
-def _command(target: int, command: int, param2: float = 0.0, comp: int = 1):
+@pytest.mark.parametrize(("mode", "name"), [(0, "AUTO"), (1, "GUIDED"), (2, "RTL"), (3, "LAND")])
+def test_a_ground_station_names_each_mode_as_an_arducopter_mode(mode, name):
+    """pymavlink (MAVProxy's mode names) reads each drone's heartbeat as ArduCopter's mode of the same meaning."""
+    view = GroundView(GEO)
+    view.on_observation(_obs(2, 5, 8, 8, mode=mode), time_ms=500)
+    (hb,) = [m for m in _decode_all(view.interval(500)) if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 2]
+    assert mavutil.mode_string_v10(hb) == name
+    assert bool(hb.base_mode & mavcommon.MAV_MODE_FLAG_SAFETY_ARMED) == (name != "LAND")  # lost: out of battery
+
+
+def _command(target: int, command: int, param2: float = 0.0, comp: int = 1, kind: str = "long"):
     gcs = Encoder(255, 190)
-    frame = gcs.pack(mavlink.MAVLink_command_long_message(target, comp, command, 0, 1.0, param2, 0, 0, 0, 0, 0))
+    if kind == "int":
+        msg = mavlink.MAVLink_command_int_message(target, comp, 0, command, 0, 0, 1.0, param2, 0, 0, 0, 0, 0)
+    else:
+        msg = mavlink.MAVLink_command_long_message(target, comp, command, 0, 1.0, param2, 0, 0, 0, 0, 0)
+    return mavlink.MAVLink(None).decode(bytearray(gcs.pack(msg)))
+
+
+def _set_mode(target: int, mode: int):
+    frame = Encoder(255, 190).pack(mavlink.MAVLink_set_mode_message(target, 1, mode))
     return mavlink.MAVLink(None).decode(bytearray(frame))
 
 
@@ -102,9 +124,9 @@ def test_commands_are_forwarded_answered_or_counted():
     view.on_observation(_obs(3, 1, 10, 10), 100)
     assert view.command(_command(3, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH)) == ([], True)
     assert command_name(_command(3, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH)) == "rtl"
-    assert command_name(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, 0)) == "search"
-    assert command_name(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, 2)) == "return"
-    assert view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, 0, comp=0)) == ([], True)  # component 0: all
+    assert command_name(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, COPTER_AUTO)) == "search"
+    assert command_name(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, COPTER_RTL)) == "return"
+    assert view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, COPTER_AUTO, comp=0)) == ([], True)  # comp. 0: all
     # a system the mission does not have: no effect, no answer, counted
     assert view.command(_command(9, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH)) == ([], False)
     # not a command the drones take: UNSUPPORTED, from the drone, to the sender
@@ -112,10 +134,10 @@ def test_commands_are_forwarded_answered_or_counted():
     (ack,) = _decode_all(frames)
     assert not fwd and ack.get_type() == "COMMAND_ACK" and ack.result == mavcommon.MAV_RESULT_UNSUPPORTED
     assert (ack.get_srcSystem(), ack.target_system, ack.target_component) == (3, 255, 190)
-    # a custom mode that cannot be set: DENIED, with the reason
-    frames, fwd = view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, 3))
+    # a custom mode that cannot be set (ArduCopter's ALT_HOLD, our old number for return): DENIED, with the reason
+    frames, fwd = view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, 2))
     ack, text = _decode_all(frames)
-    assert not fwd and ack.result == mavcommon.MAV_RESULT_DENIED and "only 0 search, 2 return" in text.text
+    assert not fwd and ack.result == mavcommon.MAV_RESULT_DENIED and "only AUTO (3) search, RTL (6) return" in text.text
     for junk in (float("nan"), float("inf"), 2.5):  # a float field anyone can fill: never a crash
         frames, fwd = view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, junk))
         assert not fwd and _decode_all(frames)[0].result == mavcommon.MAV_RESULT_DENIED
@@ -123,3 +145,23 @@ def test_commands_are_forwarded_answered_or_counted():
     assert view.command(_command(3, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH, comp=42)) == ([], False)
     assert view.commands == {"forwarded": 2, "unknown_system": 1, "unsupported": 1, "denied": 4,
                              "unknown_component": 1}
+
+
+def test_set_mode_command_int_and_the_whole_swarm():
+    """What MAVProxy's `mode RTL`, MAVSDK and QGroundControl send: SET_MODE and COMMAND_INT as well as
+    COMMAND_LONG, and target system 0 for every drone; refusals are answered by every drone they were for."""
+    view = GroundView(GEO)
+    for d in (1, 2, 3):
+        view.on_observation(_obs(d, 1, 10, 10), 100)
+    assert command_name(_set_mode(3, COPTER_RTL)) == "return" and command_name(_set_mode(3, COPTER_AUTO)) == "search"
+    assert view.command(_set_mode(3, COPTER_RTL)) == ([], True)
+    assert command_name(_command(3, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH, kind="int")) == "rtl"
+    assert view.command(_command(0, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH, kind="int")) == ([], True)
+    frames, fwd = view.command(_set_mode(0, 5))  # LOITER for all: each drone says no
+    msgs = _decode_all(frames)
+    acks = [m for m in msgs if m.get_type() == "COMMAND_ACK"]
+    assert not fwd and [a.get_srcSystem() for a in acks] == [1, 2, 3]
+    assert {(a.command, a.result) for a in acks} == {(mavcommon.MAVLINK_MSG_ID_SET_MODE, mavcommon.MAV_RESULT_DENIED)}
+    view.on_lost(2)
+    assert view.command(_set_mode(2, COPTER_RTL)) == ([], False)  # a lost drone is no longer a system here
+    assert view.commands == {"forwarded": 2, "denied": 1, "unknown_system": 1}

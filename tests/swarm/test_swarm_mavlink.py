@@ -45,6 +45,7 @@ class Gcs(threading.Thread):
         self.conn = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="common",
                                                **({"retries": 0} if url.startswith("tcp:") else {}))
         self.heartbeats: dict[int, int] = {}
+        self.modes: dict[int, set[str]] = {}  # every mode name each system's heartbeats showed (as MAVProxy names it)
         self.positions: dict[int, tuple[float, float]] = {}
         self.acks: list[tuple[int, int, int]] = []
         self.texts: list[tuple[int, str]] = []
@@ -60,6 +61,7 @@ class Gcs(threading.Thread):
             with self.lock:
                 if t == "HEARTBEAT":
                     self.heartbeats[s] = self.heartbeats.get(s, 0) + 1
+                    self.modes.setdefault(s, set()).add(mavutil.mode_string_v10(m))
                 elif t == "GLOBAL_POSITION_INT":
                     self.positions[s] = (m.lat / 1e7, m.lon / 1e7)
                 elif t == "COMMAND_ACK":
@@ -172,9 +174,10 @@ def _tcp_gcs(port: int, timeout: float) -> Gcs:
 
 
 @pytest.mark.slow
-def test_over_tcp_a_ground_station_sees_every_drone_and_its_rtl_is_flown(tmp_path, reaper):
+def test_over_tcp_a_ground_station_sees_every_drone_and_its_rtl_and_mode_rtl_are_flown(tmp_path, reaper):
     """`run --mavlink tcpin:…`: the commands come as a byte stream, in pieces and with noise between frames
-    (issue 26: over TCP no command was acknowledged); each is cut out, acknowledged and flown."""
+    (issue 26: over TCP no command was acknowledged); each is cut out, acknowledged and flown.  The drones
+    read as ArduCopter's modes, so pymavlink's `set_mode("RTL")` (MAVProxy's `mode RTL`) returns one."""
     port = _tcp_port()
     p = _run(tmp_path / "run", port, reaper, mavlink="tcpin")
     gcs = _tcp_gcs(port, 90)
@@ -189,6 +192,10 @@ def test_over_tcp_a_ground_station_sees_every_drone_and_its_rtl_is_flown(tmp_pat
             gcs.raw(stream[i:i + 5])
             time.sleep(0.01)
         gcs.wait(lambda g: any(a[0] == 3 for a in g.acks), 60, "the COMMAND_ACK of drone 3")
+        gcs.conn.target_system = 2
+        gcs.conn.set_mode("RTL")  # what MAVProxy's `mode RTL` sends: ArduCopter's mode number, by name
+        gcs.wait(lambda g: any(a[0] == 2 for a in g.acks), 60, "the COMMAND_ACK of drone 2")
+        gcs.wait(lambda g: "RTL" in g.modes.get(2, ()), 60, "drone 2 in RTL")
         _, err = p.communicate(timeout=240)
     finally:
         gcs.stop.set()
@@ -196,10 +203,13 @@ def test_over_tcp_a_ground_station_sees_every_drone_and_its_rtl_is_flown(tmp_pat
         gcs.conn.close()
     assert p.returncode == 0, err[-3000:]
     run = tmp_path / "run"
-    assert gcs.acks == [(3, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavutil.mavlink.MAV_RESULT_ACCEPTED)]
+    accepted = mavutil.mavlink.MAV_RESULT_ACCEPTED
+    assert gcs.acks == [(3, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, accepted),
+                        (2, mavutil.mavlink.MAV_CMD_DO_SET_MODE, accepted)]
+    assert {"AUTO", "RTL"} <= gcs.modes[3] and not gcs.modes[251] & {"AUTO", "RTL"}  # the world is no vehicle
     summary = json.loads((run / "summary.json").read_text())
-    assert [(c["drone"], c["command"]) for c in summary["commands"]] == [(3, "rtl")]
-    assert summary["mavlink"]["commands"] == {"forwarded": 1, "unknown_system": 1}
+    assert [(c["drone"], c["command"]) for c in summary["commands"]] == [(3, "rtl"), (2, "return")]
+    assert summary["mavlink"]["commands"] == {"forwarded": 2, "unknown_system": 1}
     assert summary["mavlink"]["rejected"] == {"bad_magic": 1}
     again = _sim_final(tmp_path, str(run / "commands.jsonl"))
     final = _final(run / "final.npz")

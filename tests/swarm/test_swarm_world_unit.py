@@ -100,3 +100,27 @@ def test_bad_frames_are_counted_per_reason_and_never_raise():
     for reason in ("bad_magic", "sysid_mismatch", "bad_key", "unknown_id", "stale_tick", "future_tick",
                    "duplicate", "truncated"):
         assert rej.get(reason, 0) >= 1, (reason, rej)
+
+
+def test_a_command_to_system_0_is_applied_to_every_flying_drone_and_acknowledged_by_each():
+    """A ground station's broadcast (target system 0), as SET_MODE RTL and COMMAND_INT: each live drone
+    returns, answers with its own COMMAND_ACK, and gets its own commands.jsonl line; a dead one is skipped."""
+    srv = _server(drones=3)
+    state = init_state(srv.cfg, seed=1)
+    state.alive[1] = False
+    gcs = Encoder(255, 190)
+    frames = [gcs.pack(messages.M.MAVLink_set_mode_message(0, 1, 6)),  # SET_MODE RTL (ArduCopter's 6)
+              gcs.pack(messages.M.MAVLink_command_int_message(3, 1, 0, messages.M.MAV_CMD_DO_SET_MODE, 0, 0, 1, 3,
+                                                              0, 0, 0, 0, 0))]  # AUTO (3) for drone 3
+    for f in frames:
+        srv._on_command(_Sample("ember/t/world/command", f))
+    sent = []
+    srv._put = lambda pub, data: sent.append(data)
+    srv._apply_commands(state, None)
+    assert srv.commands == [{"tick": 0, "drone": 1, "command": "return"}, {"tick": 0, "drone": 3, "command": "return"},
+                            {"tick": 0, "drone": 3, "command": "search"}]
+    acks = [m for m in map(Decoder().decode, sent) if m.get_type() == "COMMAND_ACK"]
+    assert [(a.get_srcSystem(), a.command, a.result) for a in acks] == [
+        (1, messages.M.MAVLINK_MSG_ID_SET_MODE, messages.M.MAV_RESULT_ACCEPTED),
+        (3, messages.M.MAVLINK_MSG_ID_SET_MODE, messages.M.MAV_RESULT_ACCEPTED),
+        (3, messages.M.MAV_CMD_DO_SET_MODE, messages.M.MAV_RESULT_ACCEPTED)]
