@@ -291,13 +291,20 @@ class LinkConfig:
 
 @dataclass
 class GeoConfig:
-    """Where the grid is on Earth, for ground stations (`emberswarm mavlink`): the base cell's centre is at
-    (base_lat, base_lon); north is +y and east is +x, one cell = terrain.cell_size_m.  The default origin
-    is an arbitrary one; set yours."""
+    """Where the grid is on Earth, and in time and volts, for ground stations (`emberswarm mavlink`): the base
+    cell's centre is at (base_lat, base_lon); north is +y and east is +x, one cell = terrain.cell_size_m.  The
+    default origin is an arbitrary one; set yours."""
     base_lat: float = param(45.65, "latitude of the base cell's centre (degrees, WGS 84)", lo=-90, hi=90)
     base_lon: float = param(25.60, "longitude of the base cell's centre (degrees, WGS 84)", lo=-180, hi=180)
     base_alt_m: float = param(600.0, "ground altitude at the base above mean sea level (m)", lo=-500, hi=9000)
     cruise_alt_m: float = param(30.0, "flight altitude above the ground (m)", lo=0, hi=1000)
+    # The paper gives no tick length; 1 s makes a drone's one cell a tick 10 m/s on the default 10 m cells.
+    tick_s: float = param(1.0, "simulated seconds one tick stands for: ground stations' speeds are cells per tick "
+                               "x terrain.cell_size_m / tick_s (m/s)", lo=1e-3, hi=3600)
+    # A 4S LiPo (4.2 V a cell full, 3.3 V empty), the voltage linear in the drone's energy.
+    battery_full_v: float = param(16.8, "battery voltage at full energy, as ground stations read it (V)", lo=0.1,
+                                  hi=1000)
+    battery_empty_v: float = param(13.2, "battery voltage at zero energy (V); below battery_full_v", lo=0, hi=1000)
 
 
 @dataclass
@@ -431,6 +438,9 @@ def _check_cross(cfg: Config) -> None:
     if cfg.train.eps_end > cfg.train.eps_start:
         raise ConfigError(f"train.eps_end = {cfg.train.eps_end} must not exceed train.eps_start = "
                           f"{cfg.train.eps_start}")
+    if cfg.geo.battery_empty_v >= cfg.geo.battery_full_v:
+        raise ConfigError(f"geo.battery_empty_v = {cfg.geo.battery_empty_v} must be below geo.battery_full_v = "
+                          f"{cfg.geo.battery_full_v}")
 
 
 def _check_link(link: LinkConfig) -> None:

@@ -52,7 +52,8 @@ def geo_from_config(cfg: dict) -> GeoOrigin:
     """The geo origin of a resolved config (``config`` of the world's ``world/config`` reply; Config.to_dict())."""
     g, d = cfg["geo"], cfg["drones"]
     return GeoOrigin(float(g["base_lat"]), float(g["base_lon"]), float(g["base_alt_m"]), float(g["cruise_alt_m"]),
-                     float(cfg["terrain"]["cell_size_m"]), int(d["base_x"]), int(d["base_y"]))
+                     float(cfg["terrain"]["cell_size_m"]), int(d["base_x"]), int(d["base_y"]), float(g["tick_s"]),
+                     float(g["battery_full_v"]), float(g["battery_empty_v"]))
 
 
 class Bridge:

@@ -32,6 +32,11 @@ MODE_SEARCH, MODE_SUPPRESS, MODE_RETURN, MODE_LOST = (M.EMBER_MODE_SEARCH, M.EMB
                                                       M.EMBER_MODE_LOST)
 UNKNOWN_HEADING = 65535  # GLOBAL_POSITION_INT.hdg "unknown"
 BROADCAST = 0  # target system 0: every drone
+# SYS_STATUS: what a simulated copter has, all present, enabled and healthy (the battery not once it is lost).
+# No geofence bit: a ground station reads a fence present but unhealthy as a breach.
+SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+           | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS
+           | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_SENSOR_BATTERY)
 # ArduCopter's flight modes (its custom_mode numbers), which ground stations name for an ArduPilot copter.
 COPTER_AUTO, COPTER_GUIDED, COPTER_RTL, COPTER_LAND = 3, 4, 6, 9
 # The one table of modes (docs/MAVLINK.md, "Modes"): what each EMBER_MODE reads as in a ground station ...
@@ -83,7 +88,8 @@ def _cm_s(metres_per_s: float) -> int:
 
 @dataclass(frozen=True)
 class GeoOrigin:
-    """Cells to the Earth: the base cell (base_x, base_y) is at (base_lat, base_lon); +y north, +x east."""
+    """Cells to the Earth: the base cell (base_x, base_y) is at (base_lat, base_lon); +y north, +x east; a tick
+    to seconds, energy to volts."""
 
     base_lat: float
     base_lon: float
@@ -92,6 +98,13 @@ class GeoOrigin:
     cell_size_m: float
     base_x: int
     base_y: int
+    tick_s: float  # simulated seconds a tick stands for (speeds in m/s)
+    battery_full_v: float  # the battery's voltage at full and at zero energy
+    battery_empty_v: float
+
+    def volts(self, energy: int) -> float:
+        """The battery voltage of a drone with ``energy`` (ENERGY_QUANTUM steps of C.MAX_ENERGY), linear."""
+        return self.battery_empty_v + (self.battery_full_v - self.battery_empty_v) * energy / C.MAX_ENERGY
 
     def to_ned(self, x: float, y: float) -> tuple[float, float]:
         """(north, east) metres of cell (x, y) from the base cell."""
@@ -124,7 +137,7 @@ class Vehicle:
     energy: int  # ENERGY_QUANTUM steps, 0..MAX_ENERGY
     burning: int  # the 7x7 mask of burning cells around it
     time_ms: int = 0
-    vx_east: float = 0.0  # m/s over the last move
+    vx_east: float = 0.0  # m/s over the last move (cells over ticks x GeoOrigin.tick_s)
     vy_north: float = 0.0
     lost: bool = False
 
@@ -169,8 +182,8 @@ class GroundView:
                 return
             if old.lost:  # a restarted agent: the drone flies again, from the base (no velocity from the jump)
                 self._say(vid, M.MAV_SEVERITY_NOTICE, f"rejoined at ({new.x},{new.y})")
-            else:
-                dt = (new.time_ms - old.time_ms) / 1000.0
+            else:  # over simulated time, not the world's clock (a lockstep mission ticks as fast as it can)
+                dt = (new.tick - old.tick) * self.geo.tick_s
                 if dt > 0:
                     new.vx_east = (new.x - old.x) * self.geo.cell_size_m / dt
                     new.vy_north = (new.y - old.y) * self.geo.cell_size_m / dt
@@ -274,6 +287,7 @@ class GroundView:
         hdg = int(round(math.degrees(math.atan2(v.vx_east, v.vy_north)) % 360 * 100)) % 36000 if speed else \
             UNKNOWN_HEADING
         battery = int(round(100 * v.energy / C.MAX_ENERGY))
+        volts_mv = int(round(1000 * self.geo.volts(v.energy)))
         alt_mm = int(round((self.geo.base_alt_m + self.geo.cruise_alt_m) * 1000))
         return [
             messages.copter_heartbeat_frame(enc, COPTER_MODE_OF.get(v.mode, COPTER_LAND), v.mode != MODE_LOST,
@@ -283,6 +297,8 @@ class GroundView:
                 _cm_s(v.vy_north), _cm_s(v.vx_east), 0, hdg)),
             enc.pack(M.MAVLink_local_position_ned_message(t, north, east, -self.geo.cruise_alt_m, v.vy_north,
                                                           v.vx_east, 0.0)),
-            enc.pack(M.MAVLink_sys_status_message(0, 0, 0, 0, 65535, -1, battery, 0, 0, 0, 0, 0, 0)),
-            messages.battery_frame(enc, v.energy),
+            enc.pack(M.MAVLink_sys_status_message(SENSORS, SENSORS, SENSORS if v.mode != MODE_LOST else
+                                                  SENSORS & ~M.MAV_SYS_STATUS_SENSOR_BATTERY, 0, volts_mv, -1,
+                                                  battery, 0, 0, 0, 0, 0, 0)),
+            messages.battery_frame(enc, v.energy, volts_mv),
         ]

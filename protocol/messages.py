@@ -43,12 +43,16 @@ def local_position_frame(enc: Encoder, time_boot_ms: int, x: int, y: int, cell_s
         int(time_boot_ms) & 0xFFFFFFFF, y * cell_size_m, x * cell_size_m, -altitude_m, vy_north, vx_east, 0.0))
 
 
-def battery_frame(enc: Encoder, energy: int) -> bytes:
-    """BATTERY_STATUS of a drone; ``energy`` in ENERGY_QUANTUM steps (0..10000)."""
+def battery_frame(enc: Encoder, energy: int, volts_mv: int | None = None) -> bytes:
+    """BATTERY_STATUS of a drone; ``energy`` in ENERGY_QUANTUM steps (0..10000); ``volts_mv`` the whole
+    battery's voltage, in cell 0 as MAVLink asks when cells are not measured (unknown: all UINT16_MAX)."""
     if not 0 <= energy <= C.MAX_ENERGY:
         raise ProtocolError("out_of_range", f"energy {energy} outside 0..{C.MAX_ENERGY}")
+    cells = [0xFFFF] * 10
+    if volts_mv is not None:
+        cells[0] = min(int(volts_mv), 0xFFFE)
     return enc.pack(M.MAVLink_battery_status_message(
-        0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 0x7FFF, [0xFFFF] * 10, -1, -1, -1,
+        0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 0x7FFF, cells, -1, -1, -1,
         int(round(energy / 100)), 0, 0, [0, 0, 0, 0], 0, 0))
 
 

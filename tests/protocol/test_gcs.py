@@ -13,7 +13,7 @@ from protocol.codec import Encoder, mavlink
 from protocol.gcs import COPTER_AUTO, COPTER_RTL, GeoOrigin, GroundView, command_name
 
 GEO = GeoOrigin(base_lat=45.65, base_lon=25.60, base_alt_m=600.0, cruise_alt_m=30.0, cell_size_m=10.0, base_x=8,
-                base_y=8)
+                base_y=8, tick_s=0.5, battery_full_v=16.8, battery_empty_v=13.2)
 
 
 def _decode_all(frames: list[bytes]) -> list:
@@ -69,6 +69,29 @@ def test_each_drone_is_its_own_vehicle_and_the_world_is_system_251():
     assert batt == {1: 75, 2: 75, 3: 75}
     texts = [m.text for m in msgs if m.get_type() == "STATUSTEXT" and m.get_srcSystem() == 251]
     assert texts == ["tick 5: burning 7, burned 30"]
+    # the voltage of the battery model at 75 % (13.2 V empty, 16.8 V full), in SYS_STATUS and BATTERY_STATUS
+    status = {m.get_srcSystem(): m for m in msgs if m.get_type() == "SYS_STATUS"}
+    volts = {m.get_srcSystem(): m.voltages[0] for m in msgs if m.get_type() == "BATTERY_STATUS"}
+    assert {d: s.voltage_battery for d, s in status.items()} == volts == {1: 15900, 2: 15900, 3: 15900}
+    # every sensor a copter has is present, enabled and healthy; no geofence, which would read as breached
+    for s in status.values():
+        assert s.onboard_control_sensors_present == s.onboard_control_sensors_enabled == \
+            s.onboard_control_sensors_health and s.onboard_control_sensors_present & mavcommon.MAV_SYS_STATUS_SENSOR_GPS
+        assert not s.onboard_control_sensors_present & mavcommon.MAV_SYS_STATUS_GEOFENCE
+
+
+@pytest.mark.parametrize("time_ms", [(100, 200), (100, 101), (100, 100_000)])
+def test_speeds_are_cells_over_simulated_time_whatever_the_worlds_clock(time_ms):
+    """One cell east and one north in one tick of 0.5 s on 10 m cells: 20 m/s each way, at any tick rate (a
+    lockstep mission read 100 m/s before: issue 26)."""
+    view = GroundView(GEO)
+    view.on_observation(_obs(5, 7, 10, 10), time_ms[0])
+    view.on_observation(_obs(5, 8, 11, 11), time_ms[1])
+    msgs = _decode_all(view.interval(time_ms[1]))
+    (pos,) = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
+    (ned,) = [m for m in msgs if m.get_type() == "LOCAL_POSITION_NED"]
+    assert (pos.vx, pos.vy) == (2000, 2000) and (ned.vx, ned.vy) == pytest.approx((20.0, 20.0))
+    assert pos.hdg == 4500  # north-east
 
 
 def test_events_become_status_texts_once_and_a_lost_drone_goes_quiet():
