@@ -25,6 +25,7 @@ from protocol.codec import Decoder
 from protocol.errors import ProtocolError
 from protocol.framing import FrameReader
 from protocol.gcs import GeoOrigin, GroundView
+from protocol.gcs_services import params_from_config
 from protocol.payloads import decode_snapshot
 from protocol.session import undeclare_all
 
@@ -214,7 +215,7 @@ class Bridge:
                     msg = self.gcs_decoder.decode(frame)
                 except ProtocolError:
                     continue  # counted in gcs_decoder.rejected
-                frames, forward = self.view.command(msg)
+                frames, forward = self.view.handle(msg, time.monotonic_ns())
                 if forward:
                     self.command_pub.put(frame)  # as sent, signature and all: the world checks it again
                 for reply in frames:
@@ -234,7 +235,8 @@ class Bridge:
                 if cfg is None:
                     stop.wait(0.2)  # no world yet (a get without a queryable returns at once)
                     continue
-                self.view = GroundView(geo_from_config(cfg), signing_key=self.signing_key)
+                self.view = GroundView(geo_from_config(cfg), signing_key=self.signing_key,
+                                       params=params_from_config(cfg))
             self._take_tick()  # before the liveliness changes: drones that leave after the end are not lost
             self._drain()
             self._receive()

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass, field
 
 from protocol import constants as C
+from protocol import gcs_services as svc
 from protocol import messages
 from protocol.codec import Encoder, mavlink
 
@@ -46,6 +47,13 @@ COPTER_MODE_OF = {MODE_SEARCH: COPTER_AUTO, MODE_SUPPRESS: COPTER_GUIDED, MODE_R
 SETTABLE_MODES = {COPTER_AUTO: "search", COPTER_RTL: "return"}
 COMMAND_TYPES = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 COMMANDS = (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_DO_SET_MODE)  # what COMMAND_LONG / COMMAND_INT may ask
+# Requests answered here, with COMMAND_ACK ACCEPTED and the message asked for (protocol.gcs_services)
+REQUESTS = {M.MAV_CMD_REQUEST_MESSAGE: None,  # param1 names the message
+            M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+            M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}
+# The connect-time services (protocol.gcs_services) a drone answers, by message type
+SERVICES = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "MISSION_REQUEST_LIST", "MISSION_COUNT",
+            "MISSION_CLEAR_ALL", "FILE_TRANSFER_PROTOCOL")
 
 
 def command_name(msg) -> str | None:
@@ -63,9 +71,13 @@ def command_name(msg) -> str | None:
 def custom_mode(msg) -> int | None:
     """The custom mode a SET_MODE or MAV_CMD_DO_SET_MODE (``param2``) asks for, as an int; None when it is none
     (NaN, inf or a fraction: a float field anyone can fill)."""
-    if msg.get_type() == "SET_MODE":
-        return int(msg.custom_mode)
-    p = float(msg.param2)
+    return int(msg.custom_mode) if msg.get_type() == "SET_MODE" else whole_number(msg.param2)
+
+
+def whole_number(param: float) -> int | None:
+    """A command's float parameter as the integer it stands for; None for NaN, inf or a fraction (a float field
+    anyone can fill)."""
+    p = float(param)
     return int(p) if math.isfinite(p) and p == int(p) else None
 
 
@@ -148,6 +160,7 @@ class GroundView:
 
     geo: GeoOrigin
     signing_key: bytes | None = None
+    params: tuple[svc.Param, ...] = ()  # every drone's parameters (gcs_services.params_from_config)
     vehicles: dict[int, Vehicle] = field(default_factory=dict)
     status: dict = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)  # ignored input, by reason
@@ -222,24 +235,71 @@ class GroundView:
         self._pending.append(messages.statustext_frame(self.encoder(sysid), text[:50], severity))
 
     # ------------------------------------------------------------------------------------- commands
-    def command(self, msg) -> tuple[list[bytes], bool]:
-        """A decoded frame from a ground station: (frames to answer it with now, whether to forward it to
-        the world).  A command for a known drone (or for all, target system 0) that the drones take goes on
-        to the world, which applies it at its next tick and answers with each drone's COMMAND_ACK; anything
-        else is answered here, from each drone it was for (UNSUPPORTED, DENIED with a STATUSTEXT naming why),
-        or, for an unknown system, only counted."""
-        if msg.get_type() not in COMMAND_TYPES:
+    def handle(self, msg, now_ns: int) -> tuple[list[bytes], bool]:
+        """A decoded frame from a ground station: (frames to answer it with now, whether to forward it to the
+        world).  Commands go to :meth:`command`; the connect-time services (parameters, mission, MAVFTP,
+        TIMESYNC at clock ``now_ns``) are answered here by each drone they were for."""
+        kind = msg.get_type()
+        if kind in COMMAND_TYPES:
+            return self.command(msg)
+        if kind == "TIMESYNC":  # to every system: each drone answers a request with its clock
+            replies = [svc.timesync_frame(self.encoder(v), msg, now_ns) for v in self._live()]
+            return [r for r in replies if r is not None], False
+        if kind not in SERVICES:
             return [], False  # heartbeats and the like of the ground station itself
-        live = [i for i, v in self.vehicles.items() if not v.lost]
+        to = self._addressed(msg)
+        if to is None:
+            return [], False
+        out = []
+        for drone in to:
+            enc = self.encoder(drone)
+            if kind.startswith("PARAM_"):
+                frames = svc.parameters(enc, self.params, msg)
+                if frames is None:
+                    self._counted("unknown_param")
+                    return [], False
+            elif kind.startswith("MISSION_"):
+                frames = svc.mission(enc, msg)
+            else:
+                frames = [svc.ftp_reply_frame(enc, msg)]
+            out += frames
+        self._counted("answered")
+        return out, False
+
+    def _live(self) -> list[int]:
+        return sorted(i for i, v in self.vehicles.items() if not v.lost)
+
+    def _addressed(self, msg) -> list[int] | None:
+        """The drones a request is for (target system 0: all), or None (counted) when it names a system the
+        mission does not have or a component other than the autopilot."""
+        live = self._live()
         to = targets(msg, live)
         if not to or any(t not in live for t in to):
             self._counted("unknown_system")
-            return [], False
-        comp = int(getattr(msg, "target_component", 0))  # SET_MODE has none: the system's autopilot
-        if comp not in (0, C.COMP_VEHICLE):
+            return None
+        if int(getattr(msg, "target_component", 0)) not in (0, C.COMP_VEHICLE):  # SET_MODE has none
             self._counted("unknown_component")
+            return None
+        return to
+
+    def command(self, msg) -> tuple[list[bytes], bool]:
+        """A decoded COMMAND_LONG, COMMAND_INT or SET_MODE: (frames to answer it with now, whether to forward it
+        to the world).  A command for a known drone (or for all, target system 0) that the drones take goes on
+        to the world, which applies it at its next tick and answers with each drone's COMMAND_ACK; a request
+        for a message (AUTOPILOT_VERSION, HOME_POSITION) is answered here with its ACK and the message; anything
+        else is answered here, from each drone it was for (UNSUPPORTED, DENIED with a STATUSTEXT naming why),
+        or, for an unknown system, only counted."""
+        to = self._addressed(msg)
+        if to is None:
             return [], False
-        if msg.get_type() != "SET_MODE" and int(msg.command) not in COMMANDS:
+        cmd = None if msg.get_type() == "SET_MODE" else int(msg.command)
+        if cmd in REQUESTS:
+            answers = [self._requested(msg, t) for t in to]
+            if all(a is not None for a in answers):
+                self._counted("answered")
+                return [f for t, a in zip(to, answers, strict=True) for f in (self.ack(msg, M.MAV_RESULT_ACCEPTED, t),
+                                                                              a)], False
+        if cmd is not None and cmd not in COMMANDS:
             self._counted("unsupported")
             return [self.ack(msg, M.MAV_RESULT_UNSUPPORTED, t) for t in to], False
         if command_name(msg) is None:  # a mode that cannot be set
@@ -250,6 +310,19 @@ class GroundView:
                 self.encoder(t), text, M.MAV_SEVERITY_WARNING))], False
         self._counted("forwarded")
         return [], True
+
+    def _requested(self, msg, drone: int) -> bytes | None:
+        """The message a request command asks ``drone`` for, or None when it is not one the drones send."""
+        want = REQUESTS[int(msg.command)]
+        if want is None:  # MAV_CMD_REQUEST_MESSAGE: param1 is the message id
+            want = whole_number(msg.param1)
+        enc = self.encoder(drone)
+        if want == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return svc.autopilot_version_frame(enc)
+        if want == M.MAVLINK_MSG_ID_HOME_POSITION:
+            lat, lon = self.geo.to_global(self.geo.base_x, self.geo.base_y)
+            return svc.home_position_frame(enc, lat, lon, self.geo.base_alt_m)
+        return None
 
     def _counted(self, outcome: str) -> None:
         self.commands[outcome] = self.commands.get(outcome, 0) + 1

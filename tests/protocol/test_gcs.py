@@ -1,16 +1,21 @@
-"""protocol.gcs: what a ground station sees of a mission, decoded with pymavlink's own common dialect."""
+"""protocol.gcs: what a ground station sees of a mission, and the answers it gets (protocol.gcs_services: what
+it asks each drone at connect), decoded with pymavlink's own common dialect."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import struct
 
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavcommon
 
+from core.config import Config, DroneConfig
 from protocol import constants as C
 from protocol.codec import Encoder, mavlink
 from protocol.gcs import COPTER_AUTO, COPTER_RTL, GeoOrigin, GroundView, command_name
+from protocol.gcs_services import FTP_HEADER, PARAMS, SWARM_WIDE, params_from_config
 
 GEO = GeoOrigin(base_lat=45.65, base_lon=25.60, base_alt_m=600.0, cruise_alt_m=30.0, cell_size_m=10.0, base_x=8,
                 base_y=8, tick_s=0.5, battery_full_v=16.8, battery_empty_v=13.2)
@@ -188,3 +193,102 @@ def test_set_mode_command_int_and_the_whole_swarm():
     view.on_lost(2)
     assert view.command(_set_mode(2, COPTER_RTL)) == ([], False)  # a lost drone is no longer a system here
     assert view.commands == {"forwarded": 2, "denied": 1, "unknown_system": 1}
+
+
+# ------------------------------------------------------------ connect-time services (protocol.gcs_services)
+
+CFG = Config().replace(drones={"count": 3, "payload": 12, "return_battery": 0.3})
+
+
+def _view() -> GroundView:
+    view = GroundView(GEO, params=params_from_config(CFG.to_dict()))
+    for d in (1, 2, 3):
+        view.on_observation(_obs(d, 1, 10, 10), 100)
+    return view
+
+
+def _from_gcs(msg):
+    return mavlink.MAVLink(None).decode(bytearray(Encoder(255, 190).pack(msg)))
+
+
+def test_every_per_drone_setting_is_a_parameter_with_a_name_a_ground_station_can_hold():
+    per_drone = {f.name for f in dataclasses.fields(DroneConfig)} - set(SWARM_WIDE)
+    assert set(PARAMS.values()) == per_drone
+    assert all(len(name) <= 16 for name in PARAMS)  # MAVLink's param_id
+
+
+def test_the_parameter_list_arrives_whole_each_index_once_with_the_configs_values():
+    view = _view()
+    frames, forward = view.handle(_from_gcs(mavlink.MAVLink_param_request_list_message(2, 1)), 0)
+    values = _decode_all(frames)
+    assert not forward and {m.get_srcSystem() for m in values} == {2}
+    assert sorted(m.param_index for m in values) == list(range(len(PARAMS)))
+    assert {m.param_count for m in values} == {len(PARAMS)}
+    got = {m.param_id: m.param_value for m in values}
+    assert got["PAYLOAD"] == 12 and got["RTL_BATTERY"] == pytest.approx(0.3)
+    assert {m.param_id: m.param_type for m in values}["PAYLOAD"] == mavcommon.MAV_PARAM_TYPE_INT32
+
+
+def test_read_by_name_or_index_and_a_set_answers_the_value_as_it_stays():
+    view = _view()
+    (by_name,) = _decode_all(view.handle(_from_gcs(mavlink.MAVLink_param_request_read_message(
+        3, 1, b"RTL_BATTERY", -1)), 0)[0])
+    (by_index,) = _decode_all(view.handle(_from_gcs(mavlink.MAVLink_param_request_read_message(
+        3, 1, b"", by_name.param_index)), 0)[0])
+    assert by_name.param_id == by_index.param_id == "RTL_BATTERY"
+    (after_set,) = _decode_all(view.handle(_from_gcs(mavlink.MAVLink_param_set_message(
+        3, 1, b"PAYLOAD", 99.0, mavcommon.MAV_PARAM_TYPE_INT32)), 0)[0])
+    assert (after_set.param_id, after_set.param_value) == ("PAYLOAD", 12.0)  # read-only: unchanged
+    assert view.handle(_from_gcs(mavlink.MAVLink_param_request_read_message(3, 1, b"NOPE", -1)), 0) == ([], False)
+    assert view.commands == {"answered": 3, "unknown_param": 1}
+
+
+def test_the_mission_is_empty_and_an_upload_is_refused():
+    view = _view()
+    (count,) = _decode_all(view.handle(_from_gcs(mavlink.MAVLink_mission_request_list_message(1, 1, 0)), 0)[0])
+    assert (count.get_type(), count.count, count.target_system, count.target_component) == ("MISSION_COUNT", 0, 255,
+                                                                                           190)
+    (ack,) = _decode_all(view.handle(_from_gcs(mavlink.MAVLink_mission_count_message(1, 1, 4, 0)), 0)[0])
+    assert (ack.get_type(), ack.type) == ("MISSION_ACK", mavcommon.MAV_MISSION_UNSUPPORTED)
+
+
+def _request(target: int, command: int, param1: float = 0.0):
+    return _from_gcs(mavlink.MAVLink_command_long_message(target, 1, command, 0, param1, 0, 0, 0, 0, 0, 0))
+
+
+def test_autopilot_version_and_home_position_come_with_their_ack():
+    view = _view()
+    ack, version = _decode_all(view.handle(_request(2, mavcommon.MAV_CMD_REQUEST_MESSAGE,
+                                                    mavcommon.MAVLINK_MSG_ID_AUTOPILOT_VERSION), 0)[0])
+    assert (ack.result, version.get_type(), version.uid) == (mavcommon.MAV_RESULT_ACCEPTED, "AUTOPILOT_VERSION", 2)
+    assert version.capabilities & mavcommon.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    ack, home = _decode_all(view.handle(_request(2, mavcommon.MAV_CMD_GET_HOME_POSITION), 0)[0])
+    assert ack.result == mavcommon.MAV_RESULT_ACCEPTED and home.get_type() == "HOME_POSITION"
+    lat, lon = GEO.to_global(GEO.base_x, GEO.base_y)
+    assert (home.latitude, home.longitude, home.altitude) == (round(lat * 1e7), round(lon * 1e7), 600_000)
+    (no,) = _decode_all(view.handle(_request(2, mavcommon.MAV_CMD_REQUEST_MESSAGE, 9999), 0)[0])
+    assert no.result == mavcommon.MAV_RESULT_UNSUPPORTED
+    # the whole swarm asked at once: each drone answers for itself
+    frames, _ = view.handle(_request(0, mavcommon.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES), 0)
+    assert [m.uid for m in _decode_all(frames) if m.get_type() == "AUTOPILOT_VERSION"] == [1, 2, 3]
+
+
+def test_timesync_requests_are_answered_by_every_drone_and_answers_are_not():
+    view = _view()
+    replies = _decode_all(view.handle(_from_gcs(mavlink.MAVLink_timesync_message(0, 777)), 123_456)[0])
+    assert [(m.get_srcSystem(), m.tc1, m.ts1) for m in replies] == [(d, 123_456, 777) for d in (1, 2, 3)]
+    assert view.handle(_from_gcs(mavlink.MAVLink_timesync_message(5, 777)), 123_456) == ([], False)
+
+
+@pytest.mark.parametrize(("opcode", "reply"), [(mavcommon.MAV_FTP_OPCODE_LISTDIRECTORY, mavcommon.MAV_FTP_OPCODE_NAK),
+                                               (mavcommon.MAV_FTP_OPCODE_OPENFILERO, mavcommon.MAV_FTP_OPCODE_NAK),
+                                               (mavcommon.MAV_FTP_OPCODE_RESETSESSION, mavcommon.MAV_FTP_OPCODE_ACK)])
+def test_mavftp_gets_a_nak_instead_of_silence(opcode, reply):
+    view = _view()
+    payload = FTP_HEADER.pack(41, 0, opcode, 9, 0, 0, 0, 0) + b"@PARAM/p\0"
+    req = _from_gcs(mavlink.MAVLink_file_transfer_protocol_message(0, 1, 1, list(payload.ljust(251, b"\0"))))
+    (ans,) = _decode_all(view.handle(req, 0)[0])
+    seq, _, op, size, req_op = struct.unpack_from("<HBBBB", bytes(ans.payload))
+    assert (ans.target_system, seq, op, req_op) == (255, 42, reply, opcode)
+    if reply == mavcommon.MAV_FTP_OPCODE_NAK:
+        assert size == 1 and ans.payload[FTP_HEADER.size] == mavcommon.MAV_FTP_ERR_UNKNOWNCOMMAND

@@ -18,6 +18,7 @@ from pymavlink import mavutil
 
 from core.config import Config
 from emberswarm.mavlink_bridge import geo_from_config
+from protocol.gcs_services import PARAMS
 
 TICKS, DRONES, GRID, SEED = 1500, 4, 60, 5
 FLAGS = ["--algo", "heuristic", "--drones", str(DRONES), "--ticks", str(TICKS), "--grid", str(GRID), "--seed",
@@ -48,6 +49,7 @@ class Gcs(threading.Thread):
         self.modes: dict[int, set[str]] = {}  # every mode name each system's heartbeats showed (as MAVProxy names it)
         self.positions: dict[int, tuple[float, float]] = {}
         self.acks: list[tuple[int, int, int]] = []
+        self.params: dict[int, dict[int, tuple[str, int]]] = {}  # system -> index -> (name, count)
         self.texts: list[tuple[int, str]] = []
         self.stop = threading.Event()
         self.lock = threading.Lock()
@@ -66,6 +68,8 @@ class Gcs(threading.Thread):
                     self.positions[s] = (m.lat / 1e7, m.lon / 1e7)
                 elif t == "COMMAND_ACK":
                     self.acks.append((s, m.command, m.result))
+                elif t == "PARAM_VALUE":
+                    self.params.setdefault(s, {})[m.param_index] = (m.param_id, m.param_count)
                 elif t == "STATUSTEXT":
                     self.texts.append((s, m.text))
 
@@ -131,6 +135,15 @@ def test_a_ground_station_sees_every_drone_flies_an_rtl_and_bad_input_changes_no
     gcs.conn.mav.command_long_send(9, 1, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0)
     gcs.raw(good)
     gcs.wait(lambda g: any(a[0] == 3 for a in g.acks), 60, "the COMMAND_ACK of drone 3")
+    # QGroundControl's first request at connect: drone 2's whole parameter list (issue 26's target: within 2 s;
+    # the bound here leaves room for a loaded machine, the time is printed)
+    gcs.conn.target_system, gcs.conn.target_component = 2, 1
+    t0 = time.monotonic()
+    gcs.conn.param_fetch_all()
+    gcs.wait(lambda g: len(g.params.get(2, {})) == len(PARAMS), 10, "drone 2's parameters")
+    print(f"\n[mavlink] {len(PARAMS)} parameters of drone 2 in {time.monotonic() - t0:.3f} s")
+    assert {count for _, count in gcs.params[2].values()} == {len(PARAMS)}
+    assert {name for name, _ in gcs.params[2].values()} == set(PARAMS)
     _, err = p.communicate(timeout=240)
     assert p.returncode == 0, err[-3000:]
     run = tmp_path / "run"
@@ -140,7 +153,7 @@ def test_a_ground_station_sees_every_drone_flies_an_rtl_and_bad_input_changes_no
     assert [(c["drone"], c["command"]) for c in commands] == [(3, "rtl")] and 0 <= commands[0]["tick"] < TICKS
     assert summary["commands"] == commands
     bridge = summary["mavlink"]
-    assert bridge["commands"] == {"forwarded": 1, "unknown_system": 1}
+    assert bridge["commands"] == {"forwarded": 1, "unknown_system": 1, "answered": 1}
     assert bridge["rejected"].get("bad_crc") == 1 and bridge["rejected"].get("truncated") == 1
     assert sum(bridge["rejected"].values()) == 4 and bridge["vehicles"] == DRONES
     # it listened to the drones only around its intervals: far fewer frames than the world sent
