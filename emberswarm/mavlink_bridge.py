@@ -46,6 +46,7 @@ POLL_S = 0.005
 # One read takes what the link has, up to this: pymavlink's recv() would otherwise ask its own parser how
 # many bytes it needs, and that parser is not fed here (a TCP read would then be one byte).
 RECV_BYTES = 65536
+MAX_RATE_HZ = 50.0  # the fastest a ground station may ask a message to come (the loop polls every POLL_S)
 END_SNAPSHOT_WAIT_S = 1.0  # after the last tick, how long to wait for the world's last snapshot (final cells)
 
 
@@ -161,6 +162,12 @@ class Bridge:
         self.view.on_positions(int(snap.tick), snap.drone_id, snap.drone_xy)
         self.snapshot_tick = max(self.snapshot_tick, int(snap.tick))
 
+    def _period(self) -> float:
+        """Seconds between two intervals: ``rate``'s, or shorter where a ground station asked a message to come
+        more often (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM), down to MAX_RATE_HZ."""
+        asked = self.view.fastest_interval_s() if self.view is not None else float("inf")
+        return min(1.0 / self.rate, max(1.0 / MAX_RATE_HZ, asked))
+
     def _observation_window_s(self, period: float) -> float:
         """How long before an interval the bridge listens to the drones' observations (``period``: always)."""
         if not self.tick_period_s > 0:
@@ -189,13 +196,16 @@ class Bridge:
                 self.view.on_observation(msg, self.time_ms)
 
     # ---------------------------------------------------------------------------------------- mavlink
-    def _send(self) -> None:
+    def _send(self, last: bool = False) -> None:
+        """One interval; the ``last`` one (after the mission's end) sends every message not switched off, however
+        recently it went (the drones' final cells)."""
         self._observe()
         self._take_snapshot()
         status = self._status.try_recv()
         if status is not None:
             self.view.on_status(json.loads(status.payload.to_bytes()))
-        for frame in self.view.interval(self.time_ms):
+        now = float("inf") if last else time.monotonic()
+        for frame in self.view.interval(self.time_ms, now, 1.0 / self.rate):
             self.conn.write(frame)
             self.sent += 1
         self.intervals += 1
@@ -226,7 +236,6 @@ class Bridge:
         stop = stop or threading.Event()
         t0 = self._t0 = time.monotonic()
         self._cpu0 = time.process_time()  # this process's CPU (its Zenoh threads too) from here on
-        period = 1.0 / self.rate
         next_send = t0
         ended_at = None
         while not stop.is_set() and (duration is None or time.monotonic() - t0 < duration):
@@ -246,8 +255,9 @@ class Bridge:
                 # the last interval holds the cells the drones ended in: those of the world's last snapshot
                 self._take_snapshot()
                 if self.snapshot_tick >= self.end_tick or now - ended_at > END_SNAPSHOT_WAIT_S:
-                    self._send()
+                    self._send(last=True)
                     break
+            period = self._period()
             window = self._observation_window_s(period)
             if now >= next_send - window:
                 self._listen_observations(True)

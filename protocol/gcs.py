@@ -48,12 +48,22 @@ SETTABLE_MODES = {COPTER_AUTO: "search", COPTER_RTL: "return"}
 COMMAND_TYPES = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 COMMANDS = (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_DO_SET_MODE)  # what COMMAND_LONG / COMMAND_INT may ask
 # Requests answered here, with COMMAND_ACK ACCEPTED and the message asked for (protocol.gcs_services)
-REQUESTS = {M.MAV_CMD_REQUEST_MESSAGE: None,  # param1 names the message
+REQUESTS = {M.MAV_CMD_REQUEST_MESSAGE: None,  # param1 names the message (also MESSAGE_INTERVAL's command below)
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
             M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}
+# Telemetry whose rate a ground station may set (MAV_CMD_SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM); the
+# heartbeat keeps the bridge's rate, so that a drone is never taken for lost.
+RATED = (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_SYS_STATUS,
+         M.MAVLINK_MSG_ID_BATTERY_STATUS)
+# REQUEST_DATA_STREAM's legacy streams, as the messages above they hold
+STREAMS = {M.MAV_DATA_STREAM_ALL: RATED,
+           M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+           M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_BATTERY_STATUS)}
+OFF = math.inf  # the interval of a message switched off
+INTERVAL_SLACK_S = 0.0005  # a rated message due this much early still goes (the bridge's clock jitters)
 # The connect-time services (protocol.gcs_services) a drone answers, by message type
 SERVICES = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "MISSION_REQUEST_LIST", "MISSION_COUNT",
-            "MISSION_CLEAR_ALL", "FILE_TRANSFER_PROTOCOL")
+            "MISSION_CLEAR_ALL", "FILE_TRANSFER_PROTOCOL", "REQUEST_DATA_STREAM")
 
 
 def command_name(msg) -> str | None:
@@ -167,6 +177,9 @@ class GroundView:
     commands: dict[str, int] = field(default_factory=dict)  # ground-station commands, by outcome
     _encoders: dict[int, Encoder] = field(default_factory=dict)
     _pending: list[bytes] = field(default_factory=list)  # STATUSTEXTs of events, sent with the next interval
+    # (drone, message id) -> seconds between two of them, as a ground station set it (absent: every interval)
+    rates: dict[tuple[int, int], float] = field(default_factory=dict)
+    _next_due: dict[tuple[int, int], float] = field(default_factory=dict)  # by the bridge's clock
 
     def encoder(self, sysid: int) -> Encoder:
         """Frames of drone ``sysid`` come from its autopilot component, the world's from a GCS component."""
@@ -260,6 +273,11 @@ class GroundView:
                     return [], False
             elif kind.startswith("MISSION_"):
                 frames = svc.mission(enc, msg)
+            elif kind == "REQUEST_DATA_STREAM":  # legacy, and answered by nothing in the protocol
+                rate = float(msg.req_message_rate)
+                for msgid in STREAMS.get(int(msg.req_stream_id), ()):
+                    self.set_interval(drone, msgid, 1.0 / rate if msg.start_stop and rate > 0 else OFF)
+                frames = []
             else:
                 frames = [svc.ftp_reply_frame(enc, msg)]
             out += frames
@@ -293,6 +311,8 @@ class GroundView:
         if to is None:
             return [], False
         cmd = None if msg.get_type() == "SET_MODE" else int(msg.command)
+        if cmd in (M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_GET_MESSAGE_INTERVAL):
+            return self._message_interval(msg, to)
         if cmd in REQUESTS:
             answers = [self._requested(msg, t) for t in to]
             if all(a is not None for a in answers):
@@ -310,6 +330,57 @@ class GroundView:
                 self.encoder(t), text, M.MAV_SEVERITY_WARNING))], False
         self._counted("forwarded")
         return [], True
+
+    def _message_interval(self, msg, to: list[int]) -> tuple[list[bytes], bool]:
+        """MAV_CMD_SET_MESSAGE_INTERVAL (param2 in us: -1 off, 0 the default) and GET_MESSAGE_INTERVAL, for the
+        RATED telemetry: ACCEPTED (and MESSAGE_INTERVAL with the interval now); another message: UNSUPPORTED."""
+        msgid, interval_us = whole_number(msg.param1), whole_number(msg.param2)
+        setting = int(msg.command) == M.MAV_CMD_SET_MESSAGE_INTERVAL
+        if msgid not in RATED or (setting and (interval_us is None or interval_us < -1)):
+            self._counted("unsupported")
+            return [self.ack(msg, M.MAV_RESULT_UNSUPPORTED, t) for t in to], False
+        out = []
+        for t in to:
+            if setting:
+                self.set_interval(t, msgid, OFF if interval_us == -1 else None if interval_us == 0 else
+                                  interval_us / 1e6)
+            out.append(self.ack(msg, M.MAV_RESULT_ACCEPTED, t))
+            if not setting:
+                out.append(self.encoder(t).pack(M.MAVLink_message_interval_message(msgid, self.interval_us(t, msgid))))
+        self._counted("answered")
+        return out, False
+
+    def set_interval(self, drone: int, msgid: int, seconds: float | None) -> None:
+        """``drone``'s interval for message ``msgid``: seconds, OFF, or None for the bridge's own rate."""
+        if seconds is None:
+            self.rates.pop((drone, msgid), None)
+        else:
+            self.rates[(drone, msgid)] = seconds
+
+    def interval_us(self, drone: int, msgid: int, default_s: float = 0.0) -> int:
+        """MESSAGE_INTERVAL's value: -1 when off, else the interval in us (``default_s`` when none was set)."""
+        seconds = self.rates.get((drone, msgid), default_s)
+        return -1 if seconds == OFF else int(round(seconds * 1e6))
+
+    def fastest_interval_s(self) -> float:
+        """The shortest interval a ground station asked for (inf when none): the bridge sends at least that often."""
+        return min((r for r in self.rates.values() if r != OFF), default=math.inf)
+
+    def _due(self, sysid: int, msgid: int, now_s: float | None, default_s: float) -> bool:
+        """Whether message ``msgid`` of system ``sysid`` goes out in the interval at ``now_s`` (None: every
+        message, every interval), at the interval a ground station set for it or else ``default_s``.  Each
+        message keeps its own schedule, so its mean rate is the one asked for however the intervals fall."""
+        if now_s is None:
+            return True
+        seconds = self.rates.get((sysid, msgid), default_s)
+        if seconds == OFF:
+            return False
+        due = self._next_due.get((sysid, msgid), now_s)
+        if now_s < due - INTERVAL_SLACK_S:
+            return False
+        # the next one an interval on; after a stall, an interval from now (no burst to catch up)
+        self._next_due[(sysid, msgid)] = due + seconds if due + seconds > now_s else now_s + seconds
+        return True
 
     def _requested(self, msg, drone: int) -> bytes | None:
         """The message a request command asks ``drone`` for, or None when it is not one the drones send."""
@@ -332,26 +403,31 @@ class GroundView:
         return messages.command_ack_frame(self.encoder(drone), msg, result)
 
     # ---------------------------------------------------------------------------------------- output
-    def interval(self, time_boot_ms: int) -> list[bytes]:
-        """One interval's frames: every live drone's telemetry, the world's heartbeat and status text, and
-        the STATUSTEXTs of the events since the last interval."""
+    def interval(self, time_boot_ms: int, now_s: float | None = None, default_s: float = 0.0) -> list[bytes]:
+        """One interval's frames: every live drone's telemetry, the world's heartbeat and status text, and the
+        STATUSTEXTs of the events since the last interval.  With the bridge's clock ``now_s``, each message
+        goes at the interval a ground station set for it (RATED), the others every ``default_s`` (the
+        bridge's own rate, which its intervals may run faster than); None sends everything."""
         out = []
         for vid in sorted(self.vehicles):
             v = self.vehicles[vid]
             if not v.lost:
-                out += self.vehicle_frames(v, time_boot_ms)
-        world = self.encoder(C.SYSID_WORLD)
-        out.append(messages.heartbeat_frame(world))
-        if self.status:
-            s = self.status
-            out.append(messages.statustext_frame(
-                world, f"tick {s.get('tick', 0)}: burning {s.get('burning', 0)}, burned {s.get('burned', 0)}"[:50],
-                M.MAV_SEVERITY_INFO))
+                out += [f for msgid, f in self.vehicle_frames(v, time_boot_ms)
+                        if self._due(vid, msgid, now_s, default_s)]
+        if self._due(C.SYSID_WORLD, M.MAVLINK_MSG_ID_HEARTBEAT, now_s, default_s):
+            world = self.encoder(C.SYSID_WORLD)
+            out.append(messages.heartbeat_frame(world))
+            if self.status:
+                s = self.status
+                out.append(messages.statustext_frame(
+                    world, f"tick {s.get('tick', 0)}: burning {s.get('burning', 0)}, burned {s.get('burned', 0)}"[:50],
+                    M.MAV_SEVERITY_INFO))
         out += self._pending
         self._pending = []
         return out
 
-    def vehicle_frames(self, v: Vehicle, time_boot_ms: int) -> list[bytes]:
+    def vehicle_frames(self, v: Vehicle, time_boot_ms: int) -> list[tuple[int, bytes]]:
+        """(message id, frame) of each telemetry message of ``v``."""
         enc = self.encoder(v.id)
         t = int(time_boot_ms) & 0xFFFFFFFF
         lat, lon = self.geo.to_global(v.x, v.y)
@@ -363,15 +439,16 @@ class GroundView:
         volts_mv = int(round(1000 * self.geo.volts(v.energy)))
         alt_mm = int(round((self.geo.base_alt_m + self.geo.cruise_alt_m) * 1000))
         return [
-            messages.copter_heartbeat_frame(enc, COPTER_MODE_OF.get(v.mode, COPTER_LAND), v.mode != MODE_LOST,
-                                            M.MAV_STATE_CRITICAL if v.mode == MODE_LOST else M.MAV_STATE_ACTIVE),
-            enc.pack(M.MAVLink_global_position_int_message(
+            (M.MAVLINK_MSG_ID_HEARTBEAT, messages.copter_heartbeat_frame(
+                enc, COPTER_MODE_OF.get(v.mode, COPTER_LAND), v.mode != MODE_LOST,
+                M.MAV_STATE_CRITICAL if v.mode == MODE_LOST else M.MAV_STATE_ACTIVE)),
+            (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, enc.pack(M.MAVLink_global_position_int_message(
                 t, int(round(lat * 1e7)), int(round(lon * 1e7)), alt_mm, int(round(self.geo.cruise_alt_m * 1000)),
-                _cm_s(v.vy_north), _cm_s(v.vx_east), 0, hdg)),
-            enc.pack(M.MAVLink_local_position_ned_message(t, north, east, -self.geo.cruise_alt_m, v.vy_north,
-                                                          v.vx_east, 0.0)),
-            enc.pack(M.MAVLink_sys_status_message(SENSORS, SENSORS, SENSORS if v.mode != MODE_LOST else
-                                                  SENSORS & ~M.MAV_SYS_STATUS_SENSOR_BATTERY, 0, volts_mv, -1,
-                                                  battery, 0, 0, 0, 0, 0, 0)),
-            messages.battery_frame(enc, v.energy, volts_mv),
+                _cm_s(v.vy_north), _cm_s(v.vx_east), 0, hdg))),
+            (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, enc.pack(M.MAVLink_local_position_ned_message(
+                t, north, east, -self.geo.cruise_alt_m, v.vy_north, v.vx_east, 0.0))),
+            (M.MAVLINK_MSG_ID_SYS_STATUS, enc.pack(M.MAVLink_sys_status_message(
+                SENSORS, SENSORS, SENSORS if v.mode != MODE_LOST else SENSORS & ~M.MAV_SYS_STATUS_SENSOR_BATTERY, 0,
+                volts_mv, -1, battery, 0, 0, 0, 0, 0, 0))),
+            (M.MAVLINK_MSG_ID_BATTERY_STATUS, messages.battery_frame(enc, v.energy, volts_mv)),
         ]

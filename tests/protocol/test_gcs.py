@@ -7,6 +7,7 @@ import dataclasses
 import math
 import struct
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavcommon
@@ -292,3 +293,48 @@ def test_mavftp_gets_a_nak_instead_of_silence(opcode, reply):
     assert (ans.target_system, seq, op, req_op) == (255, 42, reply, opcode)
     if reply == mavcommon.MAV_FTP_OPCODE_NAK:
         assert size == 1 and ans.payload[FTP_HEADER.size] == mavcommon.MAV_FTP_ERR_UNKNOWNCOMMAND
+
+
+def _interval_types(view: GroundView, now_s: float, drone: int = 1) -> list[str]:
+    return [m.get_type() for m in _decode_all(view.interval(100, now_s, 0.5)) if m.get_srcSystem() == drone]
+
+
+def test_set_message_interval_changes_that_messages_rate_and_get_reads_it_back():
+    view = _view()
+    set_gpi = _from_gcs(mavlink.MAVLink_command_long_message(1, 1, mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                             mavcommon.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 2e6, 0, 0,
+                                                             0, 0, 0))  # every 2 s
+    (ack,) = _decode_all(view.handle(set_gpi, 0)[0])
+    assert ack.result == mavcommon.MAV_RESULT_ACCEPTED and view.fastest_interval_s() == 2.0
+    sent = [("GLOBAL_POSITION_INT" in (ts := _interval_types(view, t)), "HEARTBEAT" in ts)
+            for t in (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)]
+    assert [g for g, _ in sent] == [True, False, False, False, True, False, False, False, True]
+    assert all(h for _, h in sent)  # the heartbeat keeps the bridge's rate (every 0.5 s here)
+    get = _from_gcs(mavlink.MAVLink_command_long_message(1, 1, mavcommon.MAV_CMD_GET_MESSAGE_INTERVAL, 0,
+                                                         mavcommon.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 0, 0, 0, 0, 0,
+                                                         0))
+    ack, interval = _decode_all(view.handle(get, 0)[0])
+    assert (interval.message_id, interval.interval_us) == (mavcommon.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 2_000_000)
+    off = _from_gcs(mavlink.MAVLink_command_long_message(0, 1, mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                         mavcommon.MAVLINK_MSG_ID_SYS_STATUS, -1, 0, 0, 0, 0, 0))
+    assert len(_decode_all(view.handle(off, 0)[0])) == 3  # every drone ACKs
+    assert not any("SYS_STATUS" in _interval_types(view, t, d) for t in (5.0, 6.0) for d in (1, 2, 3))
+    # the bridge's last interval (its clock at inf) sends what is on, however recently it went, and not what is off
+    assert [("SYS_STATUS" in (ts := _interval_types(view, math.inf)), "GLOBAL_POSITION_INT" in ts)] == [(False, True)]
+    # a message the drones do not stream: UNSUPPORTED
+    other = _from_gcs(mavlink.MAVLink_command_long_message(1, 1, mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                           mavcommon.MAVLINK_MSG_ID_ATTITUDE, 1e5, 0, 0, 0, 0, 0))
+    assert _decode_all(view.handle(other, 0)[0])[0].result == mavcommon.MAV_RESULT_UNSUPPORTED
+
+
+def test_request_data_stream_sets_the_rate_of_its_stream():
+    view = _view()
+    req = _from_gcs(mavlink.MAVLink_request_data_stream_message(2, 1, mavcommon.MAV_DATA_STREAM_POSITION, 10, 1))
+    assert view.handle(req, 0) == ([], False)  # the protocol answers it with the stream itself
+    assert view.fastest_interval_s() == pytest.approx(0.1)
+    got = [_interval_types(view, t, 2).count("LOCAL_POSITION_NED") for t in np.arange(0.0, 1.0, 0.1)]
+    assert got == [1] * 10  # 10 Hz, while the heartbeat stays at the bridge's 2 Hz
+    assert sum(_interval_types(view, t, 2).count("HEARTBEAT") for t in np.arange(1.0, 2.0, 0.1)) == 2
+    stop = _from_gcs(mavlink.MAVLink_request_data_stream_message(2, 1, mavcommon.MAV_DATA_STREAM_POSITION, 0, 0))
+    view.handle(stop, 0)
+    assert "GLOBAL_POSITION_INT" not in _interval_types(view, 3.0, 2)
