@@ -129,7 +129,10 @@ class Bridge:
             if not kind.endswith("PUT") and view is not None and not self.ended:  # not the mission's end
                 view.on_lost(int(k.rsplit("/", 1)[1]))
             return
-        if self.decoder.try_decode(payload) is not None:  # world/events: its COMMAND_ACKs and STATUSTEXTs
+        msg = self.decoder.try_decode(payload)
+        # world/events: its COMMAND_ACKs and STATUSTEXTs go on; the project's own EMBER_FIRE_DETECTION and
+        # EMBER_PAYLOAD_DROP stay on Zenoh (no ground station knows them; it reads them as STATUSTEXTs)
+        if msg is not None and msg.get_msgId() < C.MSG_ID_FIRST:
             self.conn.write(payload)
             self.sent += 1
 

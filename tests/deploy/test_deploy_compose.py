@@ -297,7 +297,7 @@ def test_compose_mission_writes_summary_and_mcap_and_shows_every_drone_to_a_grou
     command, `up --abort-on-container-exit --exit-code-from world`, with --profile gcs: the mission ends
     with exit 0 and leaves summary.json and mission.mcap; meanwhile the `mavlink` service, published on
     loopback, shows a ground station (pymavlink's mavutil) a HEARTBEAT of every drone (component 1) and
-    of the world (system 251)."""
+    of the world (system 251, component 190)."""
     drones = 10
     p = Project(engine, tmp_path, MISSION="ci", DRONES=str(drones), AGENTS="5", DRONES_PER_AGENT="2", TICKS="400",
                 SYNC="realtime", HZ="20", MAVLINK_PUBLISH="127.0.0.1:")
@@ -327,7 +327,9 @@ def test_compose_mission_writes_summary_and_mcap_and_shows_every_drone_to_a_grou
         frames = _mcap_drone_frames(out / "mission.mcap", "ci")
         assert sorted(frames) == list(range(1, drones + 1)), frames
         assert all(n >= 390 for n in frames.values()), frames
-        want = {(d, 1) for d in range(1, drones + 1)} | {(251, 1)}
+        # every drone's autopilot (component 1), and the world as a ground station (component 190: not one a
+        # ground station takes for an autopilot)
+        want = {(d, 1) for d in range(1, drones + 1)} | {(251, 190)}
         assert want <= gcs.seen, (gcs.seen, p.logs(p.container("mavlink"))[-3000:])
     finally:
         gcs.stop.set()

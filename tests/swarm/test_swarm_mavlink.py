@@ -46,6 +46,7 @@ class Gcs(threading.Thread):
         self.conn = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="common",
                                                **({"retries": 0} if url.startswith("tcp:") else {}))
         self.heartbeats: dict[int, int] = {}
+        self.types: set[str] = set()  # every message type it received (pymavlink's common dialect)
         self.modes: dict[int, set[str]] = {}  # every mode name each system's heartbeats showed (as MAVProxy names it)
         self.positions: dict[int, tuple[float, float]] = {}
         self.acks: list[tuple[int, int, int]] = []
@@ -61,6 +62,7 @@ class Gcs(threading.Thread):
                 continue
             t, s = m.get_type(), m.get_srcSystem()
             with self.lock:
+                self.types.add(t)
                 if t == "HEARTBEAT":
                     self.heartbeats[s] = self.heartbeats.get(s, 0) + 1
                     self.modes.setdefault(s, set()).add(mavutil.mode_string_v10(m))
@@ -156,6 +158,8 @@ def test_a_ground_station_sees_every_drone_flies_an_rtl_and_bad_input_changes_no
     assert bridge["commands"] == {"forwarded": 1, "unknown_system": 1, "answered": 1}
     assert bridge["rejected"].get("bad_crc") == 1 and bridge["rejected"].get("truncated") == 1
     assert sum(bridge["rejected"].values()) == 4 and bridge["vehicles"] == DRONES
+    # only the common dialect reaches a ground station: not the world's EMBER_FIRE_DETECTION / PAYLOAD_DROP
+    assert not [t for t in gcs.types if t.startswith("UNKNOWN")], gcs.types
     # it listened to the drones only around its intervals: far fewer frames than the world sent
     assert 0 < bridge["observations_read"] < 0.6 * TICKS * DRONES, bridge
     # the ground station's last positions are where the drones ended, through the geo origin
