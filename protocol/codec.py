@@ -382,6 +382,17 @@ class Decoder:
         return buf, msgid, msg
 
 
+LENGTH_BYTES = 3  # magic, payload length, incompatibility flags: what a frame's length is read from
+
+
+def frame_length(buf: bytes | bytearray) -> int | None:
+    """The length of the MAVLink 2 frame that starts at ``buf[0]`` by its header (payload, CRC, signature), or
+    None while fewer than LENGTH_BYTES have arrived; the magic byte is the caller's to check."""
+    if len(buf) < LENGTH_BYTES:
+        return None
+    return HEADER_LEN + buf[1] + CRC_LEN + (SIGNATURE_LEN if buf[2] & SIGNED_FLAG else 0)
+
+
 def frame_header(buf: bytes | bytearray) -> tuple[int, int, int, Layout]:
     """The header checks of exactly one MAVLink 2 frame: (msgid, payload length, flags, layout), or
     ProtocolError (truncated, too_long, bad_magic, bad_flags, unknown_msgid).  The one framer of the
@@ -396,7 +407,7 @@ def frame_header(buf: bytes | bytearray) -> tuple[int, int, int, Layout]:
     mlen, flags = buf[1], buf[2]
     if flags & ~SIGNED_FLAG:
         raise ProtocolError("bad_flags", f"incompatibility flags {flags:#04x}")
-    want = HEADER_LEN + mlen + CRC_LEN + (SIGNATURE_LEN if flags & SIGNED_FLAG else 0)
+    want = frame_length(buf)
     if n < want:
         raise ProtocolError("truncated", f"{n} bytes, header says {want}")
     if n > want:

@@ -11,18 +11,8 @@ costs one frame, not the rest of the connection.  What it drops is reported with
 
 from __future__ import annotations
 
-from protocol.codec import CRC_LEN, HEADER_LEN, MAVLINK_V2_MAGIC, SIGNATURE_LEN, SIGNED_FLAG, check_frame
+from protocol.codec import MAVLINK_V2_MAGIC, check_frame, frame_length
 from protocol.errors import ProtocolError
-
-_LENGTH_BYTES = 3  # magic, payload length, incompatibility flags: enough to know a frame's length
-
-
-def frame_length(buf: bytes | bytearray) -> int | None:
-    """The length of the frame that starts at ``buf[0]`` by its header, or None while fewer than the
-    bytes that say it have arrived (the caller checks the magic byte first)."""
-    if len(buf) < _LENGTH_BYTES:
-        return None
-    return HEADER_LEN + buf[1] + CRC_LEN + (SIGNATURE_LEN if buf[2] & SIGNED_FLAG else 0)
 
 
 class FrameReader:
