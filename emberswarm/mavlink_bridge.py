@@ -61,16 +61,14 @@ def geo_from_config(cfg: dict) -> GeoOrigin:
 class Bridge:
     """Zenoh → GroundView → MAVLink, at ``rate`` Hz; ``run()`` returns the stats."""
 
-    def __init__(self, session, mission: str, conn, *, rate: float = DEFAULT_RATE_HZ, signing_key=None,
-                 stream: bool | None = None) -> None:
+    def __init__(self, session, mission: str, conn, *, rate: float = DEFAULT_RATE_HZ, signing_key=None) -> None:
         if not rate > 0:
             raise ValueError(f"rate must be > 0 Hz, got {rate!r}")
         self.session, self.mission, self.conn, self.rate = session, keys.check_mission(mission), conn, float(rate)
         self.signing_key = signing_key
         self.decoder = Decoder()  # the world's frames (their signatures were checked by the drones)
         self.gcs_decoder = Decoder(signing_key=signing_key)  # what ground stations send
-        # TCP and serial deliver a byte stream, UDP whole datagrams (``stream``: None asks the connection)
-        self.reader = FrameReader(is_stream(conn) if stream is None else stream)
+        self.reader = FrameReader(is_stream(conn))  # TCP and serial deliver a byte stream, UDP whole datagrams
         self.view: GroundView | None = None
         self.q: queue.Queue = queue.Queue()
         self.time_ms = 0  # the world's clock, from EMBER_TICK
@@ -208,7 +206,7 @@ class Bridge:
         if status is not None:
             self.view.on_status(json.loads(status.payload.to_bytes()))
         now = float("inf") if last else time.monotonic()
-        for frame in self.view.interval(self.time_ms, now, 1.0 / self.rate):
+        for frame in self.view.interval(self.time_ms, now):
             self.conn.write(frame)
             self.sent += 1
         self.intervals += 1
@@ -248,7 +246,7 @@ class Bridge:
                     stop.wait(0.2)  # no world yet (a get without a queryable returns at once)
                     continue
                 self.view = GroundView(geo_from_config(cfg), signing_key=self.signing_key,
-                                       params=params_from_config(cfg))
+                                       params=params_from_config(cfg), default_interval_s=1.0 / self.rate)
             self._take_tick()  # before the liveliness changes: drones that leave after the end are not lost
             self._drain()
             self._receive()

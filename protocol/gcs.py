@@ -55,6 +55,7 @@ REQUESTS = {M.MAV_CMD_REQUEST_MESSAGE: None,  # param1 names the message (also M
 # heartbeat keeps the bridge's rate, so that a drone is never taken for lost.
 RATED = (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_SYS_STATUS,
          M.MAVLINK_MSG_ID_BATTERY_STATUS)
+TELEMETRY = (M.MAVLINK_MSG_ID_HEARTBEAT, *RATED)  # what a drone sends each interval, in this order
 # REQUEST_DATA_STREAM's legacy streams, as the messages above they hold
 STREAMS = {M.MAV_DATA_STREAM_ALL: RATED,
            M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
@@ -177,7 +178,10 @@ class GroundView:
     commands: dict[str, int] = field(default_factory=dict)  # ground-station commands, by outcome
     _encoders: dict[int, Encoder] = field(default_factory=dict)
     _pending: list[bytes] = field(default_factory=list)  # STATUSTEXTs of events, sent with the next interval
-    # (drone, message id) -> seconds between two of them, as a ground station set it (absent: every interval)
+    # seconds between two of each message that no ground station set a rate for: the bridge's 1 / --rate
+    # (0: every interval)
+    default_interval_s: float = 0.0
+    # (drone, message id) -> seconds between two of them, as a ground station set it (absent: the default)
     rates: dict[tuple[int, int], float] = field(default_factory=dict)
     _next_due: dict[tuple[int, int], float] = field(default_factory=dict)  # by the bridge's clock
 
@@ -357,22 +361,22 @@ class GroundView:
         else:
             self.rates[(drone, msgid)] = seconds
 
-    def interval_us(self, drone: int, msgid: int, default_s: float = 0.0) -> int:
-        """MESSAGE_INTERVAL's value: -1 when off, else the interval in us (``default_s`` when none was set)."""
-        seconds = self.rates.get((drone, msgid), default_s)
+    def interval_us(self, drone: int, msgid: int) -> int:
+        """MESSAGE_INTERVAL's value: -1 when off, else the interval in us (the default when none was set)."""
+        seconds = self.rates.get((drone, msgid), self.default_interval_s)
         return -1 if seconds == OFF else int(round(seconds * 1e6))
 
     def fastest_interval_s(self) -> float:
         """The shortest interval a ground station asked for (inf when none): the bridge sends at least that often."""
         return min((r for r in self.rates.values() if r != OFF), default=math.inf)
 
-    def _due(self, sysid: int, msgid: int, now_s: float | None, default_s: float) -> bool:
+    def _due(self, sysid: int, msgid: int, now_s: float | None) -> bool:
         """Whether message ``msgid`` of system ``sysid`` goes out in the interval at ``now_s`` (None: every
-        message, every interval), at the interval a ground station set for it or else ``default_s``.  Each
+        message, every interval), at the interval a ground station set for it or else the default.  Each
         message keeps its own schedule, so its mean rate is the one asked for however the intervals fall."""
         if now_s is None:
             return True
-        seconds = self.rates.get((sysid, msgid), default_s)
+        seconds = self.rates.get((sysid, msgid), self.default_interval_s)
         if seconds == OFF:
             return False
         due = self._next_due.get((sysid, msgid), now_s)
@@ -403,18 +407,19 @@ class GroundView:
         return messages.command_ack_frame(self.encoder(drone), msg, result)
 
     # ---------------------------------------------------------------------------------------- output
-    def interval(self, time_boot_ms: int, now_s: float | None = None, default_s: float = 0.0) -> list[bytes]:
+    def interval(self, time_boot_ms: int, now_s: float | None = None) -> list[bytes]:
         """One interval's frames: every live drone's telemetry, the world's heartbeat and status text, and the
         STATUSTEXTs of the events since the last interval.  With the bridge's clock ``now_s``, each message
-        goes at the interval a ground station set for it (RATED), the others every ``default_s`` (the
-        bridge's own rate, which its intervals may run faster than); None sends everything."""
+        goes at the interval a ground station set for it (RATED), the others every ``default_interval_s`` (the
+        bridge's own rate, which its intervals may run faster than); None sends everything.  Only the frames
+        that go are built."""
         out = []
         for vid in sorted(self.vehicles):
             v = self.vehicles[vid]
             if not v.lost:
-                out += [f for msgid, f in self.vehicle_frames(v, time_boot_ms)
-                        if self._due(vid, msgid, now_s, default_s)]
-        if self._due(C.SYSID_WORLD, M.MAVLINK_MSG_ID_HEARTBEAT, now_s, default_s):
+                due = [m for m in TELEMETRY if self._due(vid, m, now_s)]
+                out += [f for _, f in self.vehicle_frames(v, time_boot_ms, due)] if due else []
+        if self._due(C.SYSID_WORLD, M.MAVLINK_MSG_ID_HEARTBEAT, now_s):
             world = self.encoder(C.SYSID_WORLD)
             out.append(messages.heartbeat_frame(world))
             if self.status:
@@ -426,29 +431,37 @@ class GroundView:
         self._pending = []
         return out
 
-    def vehicle_frames(self, v: Vehicle, time_boot_ms: int) -> list[tuple[int, bytes]]:
-        """(message id, frame) of each telemetry message of ``v``."""
+    def vehicle_frames(self, v: Vehicle, time_boot_ms: int, which=None) -> list[tuple[int, bytes]]:
+        """(message id, frame) of each TELEMETRY message of ``v`` in ``which`` (None: all), in TELEMETRY's order."""
         enc = self.encoder(v.id)
         t = int(time_boot_ms) & 0xFFFFFFFF
-        lat, lon = self.geo.to_global(v.x, v.y)
-        north, east = self.geo.to_ned(v.x, v.y)
-        speed = math.hypot(v.vx_east, v.vy_north)
-        hdg = int(round(math.degrees(math.atan2(v.vx_east, v.vy_north)) % 360 * 100)) % 36000 if speed else \
-            UNKNOWN_HEADING
         battery = int(round(100 * v.energy / C.MAX_ENERGY))
         volts_mv = int(round(1000 * self.geo.volts(v.energy)))
-        alt_mm = int(round((self.geo.base_alt_m + self.geo.cruise_alt_m) * 1000))
-        return [
-            (M.MAVLINK_MSG_ID_HEARTBEAT, messages.copter_heartbeat_frame(
-                enc, COPTER_MODE_OF.get(v.mode, COPTER_LAND), v.mode != MODE_LOST,
-                M.MAV_STATE_CRITICAL if v.mode == MODE_LOST else M.MAV_STATE_ACTIVE)),
-            (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, enc.pack(M.MAVLink_global_position_int_message(
+
+        def global_position() -> bytes:
+            lat, lon = self.geo.to_global(v.x, v.y)
+            speed = math.hypot(v.vx_east, v.vy_north)
+            hdg = int(round(math.degrees(math.atan2(v.vx_east, v.vy_north)) % 360 * 100)) % 36000 if speed else \
+                UNKNOWN_HEADING
+            alt_mm = int(round((self.geo.base_alt_m + self.geo.cruise_alt_m) * 1000))
+            return enc.pack(M.MAVLink_global_position_int_message(
                 t, int(round(lat * 1e7)), int(round(lon * 1e7)), alt_mm, int(round(self.geo.cruise_alt_m * 1000)),
-                _cm_s(v.vy_north), _cm_s(v.vx_east), 0, hdg))),
-            (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, enc.pack(M.MAVLink_local_position_ned_message(
-                t, north, east, -self.geo.cruise_alt_m, v.vy_north, v.vx_east, 0.0))),
-            (M.MAVLINK_MSG_ID_SYS_STATUS, enc.pack(M.MAVLink_sys_status_message(
+                _cm_s(v.vy_north), _cm_s(v.vx_east), 0, hdg))
+
+        def local_position() -> bytes:
+            north, east = self.geo.to_ned(v.x, v.y)
+            return enc.pack(M.MAVLink_local_position_ned_message(t, north, east, -self.geo.cruise_alt_m, v.vy_north,
+                                                                 v.vx_east, 0.0))
+
+        build = {
+            M.MAVLINK_MSG_ID_HEARTBEAT: lambda: messages.copter_heartbeat_frame(
+                enc, COPTER_MODE_OF.get(v.mode, COPTER_LAND), v.mode != MODE_LOST,
+                M.MAV_STATE_CRITICAL if v.mode == MODE_LOST else M.MAV_STATE_ACTIVE),
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position,
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position,
+            M.MAVLINK_MSG_ID_SYS_STATUS: lambda: enc.pack(M.MAVLink_sys_status_message(
                 SENSORS, SENSORS, SENSORS if v.mode != MODE_LOST else SENSORS & ~M.MAV_SYS_STATUS_SENSOR_BATTERY, 0,
-                volts_mv, -1, battery, 0, 0, 0, 0, 0, 0))),
-            (M.MAVLINK_MSG_ID_BATTERY_STATUS, messages.battery_frame(enc, v.energy, volts_mv)),
-        ]
+                volts_mv, -1, battery, 0, 0, 0, 0, 0, 0)),
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: lambda: messages.battery_frame(enc, v.energy, volts_mv),
+        }
+        return [(m, build[m]()) for m in TELEMETRY if which is None or m in which]

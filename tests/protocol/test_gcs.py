@@ -201,8 +201,8 @@ def test_set_mode_command_int_and_the_whole_swarm():
 CFG = Config().replace(drones={"count": 3, "payload": 12, "return_battery": 0.3})
 
 
-def _view() -> GroundView:
-    view = GroundView(GEO, params=params_from_config(CFG.to_dict()))
+def _view(default_interval_s: float = 0.0) -> GroundView:
+    view = GroundView(GEO, params=params_from_config(CFG.to_dict()), default_interval_s=default_interval_s)
     for d in (1, 2, 3):
         view.on_observation(_obs(d, 1, 10, 10), 100)
     return view
@@ -296,11 +296,11 @@ def test_mavftp_gets_a_nak_instead_of_silence(opcode, reply):
 
 
 def _interval_types(view: GroundView, now_s: float, drone: int = 1) -> list[str]:
-    return [m.get_type() for m in _decode_all(view.interval(100, now_s, 0.5)) if m.get_srcSystem() == drone]
+    return [m.get_type() for m in _decode_all(view.interval(100, now_s)) if m.get_srcSystem() == drone]
 
 
 def test_set_message_interval_changes_that_messages_rate_and_get_reads_it_back():
-    view = _view()
+    view = _view(default_interval_s=0.5)  # the bridge at 2 Hz
     set_gpi = _from_gcs(mavlink.MAVLink_command_long_message(1, 1, mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                              mavcommon.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 2e6, 0, 0,
                                                              0, 0, 0))  # every 2 s
@@ -315,6 +315,10 @@ def test_set_message_interval_changes_that_messages_rate_and_get_reads_it_back()
                                                          0))
     ack, interval = _decode_all(view.handle(get, 0)[0])
     assert (interval.message_id, interval.interval_us) == (mavcommon.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 2_000_000)
+    get_ned = _from_gcs(mavlink.MAVLink_command_long_message(1, 1, mavcommon.MAV_CMD_GET_MESSAGE_INTERVAL, 0,
+                                                             mavcommon.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 0, 0, 0, 0,
+                                                             0, 0))
+    assert _decode_all(view.handle(get_ned, 0)[0])[1].interval_us == 500_000  # not set: the bridge's own rate
     off = _from_gcs(mavlink.MAVLink_command_long_message(0, 1, mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                          mavcommon.MAVLINK_MSG_ID_SYS_STATUS, -1, 0, 0, 0, 0, 0))
     assert len(_decode_all(view.handle(off, 0)[0])) == 3  # every drone ACKs
@@ -328,7 +332,7 @@ def test_set_message_interval_changes_that_messages_rate_and_get_reads_it_back()
 
 
 def test_request_data_stream_sets_the_rate_of_its_stream():
-    view = _view()
+    view = _view(default_interval_s=0.5)
     req = _from_gcs(mavlink.MAVLink_request_data_stream_message(2, 1, mavcommon.MAV_DATA_STREAM_POSITION, 10, 1))
     assert view.handle(req, 0) == ([], False)  # the protocol answers it with the stream itself
     assert view.fastest_interval_s() == pytest.approx(0.1)
