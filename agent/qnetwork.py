@@ -2,7 +2,9 @@
 
 Reads the ``policy.safetensors`` written by ``trainer.qnet.save_policy`` (keys ``layers.{i}.weight`` /
 ``layers.{i}.bias`` of an MLP with ReLU between layers, weight shape ``(out, in)`` as in torch) or the
-same arrays received over the wire (:meth:`NumpyQNetwork.from_arrays`).  All math is float32.
+same arrays received over the wire (:meth:`NumpyQNetwork.from_arrays`).  All math is float32.  A file with
+a ``residual_scale`` tensor is a ``policy.residual`` network: core.observation.residual_prior is added to the
+MLP's output.
 This module sets no thread counts: the process that imports it decides (e.g. OMP_NUM_THREADS).
 """
 
@@ -14,14 +16,17 @@ from pathlib import Path
 
 import numpy as np
 
+from core.observation import OBS_DIMS, RESIDUAL_KEY, residual_prior
+
 _KEY = re.compile(r"^layers\.(\d+)\.(weight|bias)$")
 
 
 class NumpyQNetwork:
-    """A float32 MLP: ``q = W_L relu(... relu(W_1 x + b_1) ...) + b_L``."""
+    """A float32 MLP: ``q = W_L relu(... relu(W_1 x + b_1) ...) + b_L`` (+ the heuristic prior when
+    ``residual_scale`` > 0)."""
 
     def __init__(self, weights: list[np.ndarray], biases: list[np.ndarray],
-                 metadata: dict[str, str] | None = None):
+                 metadata: dict[str, str] | None = None, residual_scale: float = 0.0):
         if not weights or len(weights) != len(biases):
             raise ValueError("a Q-network needs at least one layer and one bias per weight")
         self._wt: list[np.ndarray] = []  # transposed (in, out) so that q = x @ W.T is one contiguous matmul
@@ -43,6 +48,12 @@ class NumpyQNetwork:
         self.n_actions = int(self._wt[-1].shape[1])
         self.hidden = [int(w.shape[1]) for w in self._wt[:-1]]
         self.metadata = dict(metadata or {})
+        self.residual_scale = np.float32(residual_scale)
+        if not (np.isfinite(self.residual_scale) and self.residual_scale >= 0):
+            raise ValueError(f"residual_scale = {residual_scale} must be a finite number >= 0")
+        if self.residual_scale > 0 and (self.obs_dim, self.n_actions) != (OBS_DIMS["guided"], 8):
+            raise ValueError(f"a residual network needs the guided input ({OBS_DIMS['guided']}) and 8 moves, "
+                             f"not {self.obs_dim} inputs and {self.n_actions} outputs")
         for key, value in (("obs_dim", self.obs_dim), ("n_actions", self.n_actions)):
             if key in self.metadata and int(self.metadata[key]) != value:
                 raise ValueError(f"metadata {key} = {self.metadata[key]} but the weights give {value}")
@@ -55,6 +66,10 @@ class NumpyQNetwork:
                     metadata: dict[str, str] | None = None) -> NumpyQNetwork:
         """Build from ``{"layers.0.weight": ..., "layers.0.bias": ..., ...}`` (torch state_dict layout)."""
         layers: dict[int, dict[str, np.ndarray]] = {}
+        arrays = dict(arrays)
+        residual = arrays.pop(RESIDUAL_KEY, None)
+        if residual is not None and np.shape(residual) != (1,):
+            raise ValueError(f"{RESIDUAL_KEY} must be one number, got shape {np.shape(residual)}")
         for key, value in arrays.items():
             m = _KEY.match(key)
             if m is None:
@@ -64,7 +79,8 @@ class NumpyQNetwork:
         for i in order:
             if set(layers[i]) != {"weight", "bias"}:
                 raise ValueError(f"layer {i} needs both a weight and a bias, got {sorted(layers[i])}")
-        return cls([layers[i]["weight"] for i in order], [layers[i]["bias"] for i in order], metadata)
+        return cls([layers[i]["weight"] for i in order], [layers[i]["bias"] for i in order], metadata,
+                   0.0 if residual is None else float(residual[0]))
 
     @classmethod
     def load(cls, path: str | Path) -> NumpyQNetwork:
@@ -83,6 +99,8 @@ class NumpyQNetwork:
         for i, (wt, b) in enumerate(zip(self._wt, self._b, strict=True)):
             out[f"layers.{2 * i}.weight"] = np.ascontiguousarray(wt.T)
             out[f"layers.{2 * i}.bias"] = b.copy()
+        if self.residual_scale > 0:
+            out[RESIDUAL_KEY] = np.array([self.residual_scale], dtype=np.float32)
         return out
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
@@ -94,12 +112,15 @@ class NumpyQNetwork:
         if x.ndim != 2 or x.shape[1] != self.obs_dim:
             raise ValueError(f"observations must have shape (M, {self.obs_dim}), got {np.shape(obs)}")
         last = len(self._wt) - 1
+        q = x
         for i, (wt, b) in enumerate(zip(self._wt, self._b, strict=True)):
-            x = x @ wt
-            x += b
+            q = q @ wt
+            q += b
             if i < last:
-                np.maximum(x, 0.0, out=x)
-        return x[0] if single else x
+                np.maximum(q, 0.0, out=q)
+        if self.residual_scale > 0:
+            q += residual_prior(x, self.residual_scale)
+        return q[0] if single else q
 
     def greedy(self, obs: np.ndarray) -> np.ndarray:
         """argmax_a Q(s, a) per row, ``(M,)`` int64 (ties go to the lowest action id)."""

@@ -202,6 +202,21 @@ class ObservationConfig:
 
 
 @dataclass
+class PolicyConfig:
+    residual: bool = param(
+        False, "Q = residual_scale x (the heuristic's score - the row's best score) + a learned correction, the "
+        "correction's last layer starting at zero: the network starts as the heuristic and TD learns where to "
+        "leave it (needs observation.kind = guided, whose inputs carry the scores); false = the paper's plain MLP")
+    residual_scale: float = param(
+        1.0, "policy.residual: Q units per unit of heuristic score (1 = a score point is worth one unit of "
+        "reward, e.g. one cell put out under reward.kind = extinguished)", lo=0, hi=1e6, lo_open=True)
+
+    def prior_scale(self) -> float:
+        """The Q-network's residual_scale: ``residual_scale`` with policy.residual on, 0 (the plain MLP) off."""
+        return self.residual_scale if self.residual else 0.0
+
+
+@dataclass
 class MetricsConfig:
     interval: int = param(100, "ticks per reporting interval", lo=1, hi=1_000_000)
     success_burned_limit: int = param(
@@ -319,6 +334,7 @@ class Config:
     levy: LevyConfig = field(default_factory=LevyConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
@@ -438,6 +454,9 @@ def _check_cross(cfg: Config) -> None:
     if cfg.train.eps_end > cfg.train.eps_start:
         raise ConfigError(f"train.eps_end = {cfg.train.eps_end} must not exceed train.eps_start = "
                           f"{cfg.train.eps_start}")
+    if cfg.policy.residual and cfg.observation.kind != "guided":
+        raise ConfigError(f"policy.residual = true needs observation.kind = 'guided' (the heuristic's scores are "
+                          f"its inputs), not {cfg.observation.kind!r}")
     if cfg.geo.battery_empty_v >= cfg.geo.battery_full_v:
         raise ConfigError(f"geo.battery_empty_v = {cfg.geo.battery_empty_v} must be below geo.battery_full_v = "
                           f"{cfg.geo.battery_full_v}")

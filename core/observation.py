@@ -93,6 +93,7 @@ GUIDED_EXTRA = 8 + 8 + 8  # the heuristic's score of each move, its pick (one-ho
 OBS_DIMS = {"paper": PAPER_DIM, "extended": PAPER_DIM + EXTENDED_EXTRA, "guided": PAPER_DIM + GUIDED_EXTRA}
 GUIDED_SCORES = slice(PAPER_DIM, PAPER_DIM + 8)  # where the guided input holds the heuristic's scores
 GUIDED_PICK = slice(PAPER_DIM + 8, PAPER_DIM + 16)  # and the one-hot of their argmax, the heuristic's move
+RESIDUAL_KEY = "residual_scale"  # a policy file's (1,) tensor of policy.residual_scale; absent = the plain MLP
 OFF_GRID_GAP = 1.0  # a move off the grid reads as the row's lowest on-grid score minus this (it scores -inf)
 
 
@@ -105,6 +106,14 @@ def finite_scores(scores: np.ndarray) -> np.ndarray:
         return scores
     low = np.where(off, np.inf, scores).min(axis=1, keepdims=True)
     return np.where(off, low - OFF_GRID_GAP, scores)
+
+
+def residual_prior(x: np.ndarray, scale: float | np.ndarray) -> np.ndarray:
+    """policy.residual's fixed part of Q, (M, 8): ``scale`` x (each move's heuristic score - the row's best),
+    read from a guided input ``x`` (M, 78).  0 on the heuristic's move, below 0 on the others: with a learned
+    correction of 0 the network's argmax is the heuristic's move."""
+    s = x[:, GUIDED_SCORES]
+    return scale * (s - s.max(axis=1, keepdims=True))
 
 
 def observation_kind(obs_dim: int) -> str:

@@ -73,7 +73,7 @@ class DQN:
     """Online + target Q-networks, Adam, the shared replay buffer and the counters."""
 
     def __init__(self, cfg: TrainConfig, seed: int = 0, device: str = "cpu", obs_dim: int = OBS_DIM,
-                 n_actions: int = N_ACTIONS, deterministic: bool = True):
+                 n_actions: int = N_ACTIONS, deterministic: bool = True, residual_scale: float = 0.0):
         self.cfg = cfg
         self.seed = int(seed)
         self.device = resolve_device(device)
@@ -81,7 +81,8 @@ class DQN:
             set_determinism(self.seed, self.device)
         else:
             torch.manual_seed(self.seed)
-        self.online = QNetwork(obs_dim, n_actions, cfg.hidden).to(self.device)
+        self.residual_scale = float(residual_scale)  # > 0: policy.residual (trainer.qnet.QNetwork)
+        self.online = QNetwork(obs_dim, n_actions, cfg.hidden, self.residual_scale).to(self.device)
         self.target = copy.deepcopy(self.online)
         self.target.requires_grad_(False)
         self.optimizer = torch.optim.Adam(self.online.parameters(), lr=cfg.lr)
@@ -211,6 +212,7 @@ class DQN:
             "seed": self.seed,
             "obs_dim": self.obs_dim,
             "n_actions": self.n_actions,
+            "residual_scale": self.residual_scale,
             "online": self.online.state_dict(),
             "target": self.target.state_dict(),
             "optimizer": self.optimizer.state_dict(),
@@ -267,6 +269,7 @@ class DQN:
             raise ValueError(f"checkpoint has hidden={state['cfg']['hidden']}, replay_size="
                              f"{state['cfg']['replay_size']}; cfg asks for {cfg.hidden}, {cfg.replay_size}")
         dqn = cls(cfg, seed=state["seed"], device=device, obs_dim=state["obs_dim"],
-                  n_actions=state["n_actions"], deterministic=deterministic)
+                  n_actions=state["n_actions"], deterministic=deterministic,
+                  residual_scale=float(state.get("residual_scale", 0.0)))
         dqn.load_state_dict(state)
         return dqn

@@ -3,7 +3,8 @@
 The network is an ``nn.Sequential`` stored as ``self.layers``, so the state_dict keys are stable:
 ``layers.0.weight``, ``layers.0.bias``, ``layers.2.weight``, ... (odd indices are the ReLUs).
 :func:`save_policy` writes exactly those float32 tensors to ``policy.safetensors``; the numpy
-runtime in :mod:`agent.qnetwork` reads them without torch.
+runtime in :mod:`agent.qnetwork` reads them without torch.  A ``policy.residual`` network adds the buffer
+``residual_scale`` (core.observation.RESIDUAL_KEY) and the heuristic prior to its output.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import torch
 from torch import nn
 
 from core.actions import N_MOVES
-from core.observation import PAPER_DIM
+from core.observation import GUIDED_SCORES, OBS_DIMS, PAPER_DIM, RESIDUAL_KEY
 
 OBS_DIM = PAPER_DIM  # the 54-dim state of core.observation.rl_features
 N_ACTIONS = N_MOVES
@@ -27,9 +28,15 @@ POLICY_VERSION = "1"
 
 
 class QNetwork(nn.Module):
-    """MLP ``obs_dim -> hidden[0] -> ... -> hidden[-1] -> n_actions``, ReLU between layers."""
+    """MLP ``obs_dim -> hidden[0] -> ... -> hidden[-1] -> n_actions``, ReLU between layers.
 
-    def __init__(self, obs_dim: int, n_actions: int, hidden: list[int] | tuple[int, ...]):
+    With ``residual_scale`` > 0 (policy.residual) the output is the MLP's plus core.observation.residual_prior
+    of the guided input (the same formula in torch), and the last layer starts at zero: the untrained network
+    ranks moves as the heuristic does.
+    """
+
+    def __init__(self, obs_dim: int, n_actions: int, hidden: list[int] | tuple[int, ...],
+                 residual_scale: float = 0.0):
         super().__init__()
         self.obs_dim = int(obs_dim)
         self.n_actions = int(n_actions)
@@ -41,9 +48,21 @@ class QNetwork(nn.Module):
             if i < len(widths) - 2:
                 mods.append(nn.ReLU())
         self.layers = nn.Sequential(*mods)
+        self.residual = residual_scale > 0
+        if self.residual:
+            if (self.obs_dim, self.n_actions) != (OBS_DIMS["guided"], N_MOVES):
+                raise ValueError(f"policy.residual needs the guided input ({OBS_DIMS['guided']}) and {N_MOVES} "
+                                 f"moves, not {self.obs_dim} inputs and {self.n_actions} outputs")
+            self.register_buffer(RESIDUAL_KEY, torch.tensor([float(residual_scale)], dtype=torch.float32))
+            nn.init.zeros_(self.layers[-1].weight)  # after the default init, so the RNG draws are unchanged
+            nn.init.zeros_(self.layers[-1].bias)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.layers(obs)
+        q = self.layers(obs)
+        if not self.residual:
+            return q
+        s = obs[:, GUIDED_SCORES]
+        return q + getattr(self, RESIDUAL_KEY) * (s - s.max(dim=1, keepdim=True).values)
 
 
 def policy_arrays(net: QNetwork) -> dict[str, np.ndarray]:
@@ -65,6 +84,7 @@ def policy_metadata(net: QNetwork, metadata: dict | None = None) -> dict[str, st
         "obs_dim": str(net.obs_dim),
         "n_actions": str(net.n_actions),
         "hidden": json.dumps(net.hidden),
+        **({"residual_scale": str(float(getattr(net, RESIDUAL_KEY)))} if net.residual else {}),
         "activation": "relu",
     }
     return meta

@@ -71,7 +71,8 @@ class TrainerServer:
             dqn = DQN.resume(ckpt, cfg.train, device=self.device)
             self.log(f"resumed from {ckpt}: {dqn.updates} updates, {len(dqn.replay)} transitions in replay")
             return dqn
-        dqn = DQN(cfg.train, seed=cfg.world.seed, device=self.device, obs_dim=OBS_DIMS[cfg.observation.kind])
+        dqn = DQN(cfg.train, seed=cfg.world.seed, device=self.device, obs_dim=OBS_DIMS[cfg.observation.kind],
+                  residual_scale=cfg.policy.prior_scale())
         if self.init_policy:
             from agent.qnetwork import NumpyQNetwork
 
