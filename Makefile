@@ -6,9 +6,14 @@ STAMP   := $(VENV)/.installed
 
 .PHONY: run test test-fast lint venv
 
-$(STAMP): pyproject.toml constraints.txt
+# The ground-station clients the tests drive (MAVProxy, MAVSDK-Python) come without their declared dependencies:
+# MAVProxy lists its 3D map's vtk and opencv (about 250 MB) as required on Linux; its console needs none of them.
+GCS_CLIENTS := MAVProxy mavsdk grpcio pynmeagps defusedxml pyserial
+
+$(STAMP): pyproject.toml constraints.txt Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q -c constraints.txt -e ".[dev,train,pettingzoo]"
+	$(BIN)/pip install -q -c constraints.txt --no-deps $(GCS_CLIENTS)
 	touch $(STAMP)
 
 venv: $(STAMP)

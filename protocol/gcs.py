@@ -34,10 +34,12 @@ MODE_SEARCH, MODE_SUPPRESS, MODE_RETURN, MODE_LOST = (M.EMBER_MODE_SEARCH, M.EMB
 UNKNOWN_HEADING = 65535  # GLOBAL_POSITION_INT.hdg "unknown"
 BROADCAST = 0  # target system 0: every drone
 # SYS_STATUS: what a simulated copter has, all present, enabled and healthy (the battery not once it is lost).
-# No geofence bit: a ground station reads a fence present but unhealthy as a breach.
 SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
            | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS
            | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_SENSOR_BATTERY)
+# No fence is present, and none is breached: ArduPilot sets the geofence's health bit whenever its fence has not
+# failed, present or not, and MAVProxy reads a clear bit as "fence breach" even with no fence present.
+HEALTHY = SENSORS | M.MAV_SYS_STATUS_GEOFENCE
 # ArduCopter's flight modes (its custom_mode numbers), which ground stations name for an ArduPilot copter.
 COPTER_AUTO, COPTER_GUIDED, COPTER_RTL, COPTER_LAND = 3, 4, 6, 9
 # The one table of modes (docs/MAVLINK.md, "Modes"): what each EMBER_MODE reads as in a ground station ...
@@ -460,7 +462,7 @@ class GroundView:
             M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position,
             M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position,
             M.MAVLINK_MSG_ID_SYS_STATUS: lambda: enc.pack(M.MAVLink_sys_status_message(
-                SENSORS, SENSORS, SENSORS if v.mode != MODE_LOST else SENSORS & ~M.MAV_SYS_STATUS_SENSOR_BATTERY, 0,
+                SENSORS, SENSORS, HEALTHY if v.mode != MODE_LOST else HEALTHY & ~M.MAV_SYS_STATUS_SENSOR_BATTERY, 0,
                 volts_mv, -1, battery, 0, 0, 0, 0, 0, 0)),
             M.MAVLINK_MSG_ID_BATTERY_STATUS: lambda: messages.battery_frame(enc, v.energy, volts_mv),
         }

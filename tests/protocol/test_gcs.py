@@ -79,11 +79,14 @@ def test_each_drone_is_its_own_vehicle_and_the_world_is_system_251():
     status = {m.get_srcSystem(): m for m in msgs if m.get_type() == "SYS_STATUS"}
     volts = {m.get_srcSystem(): m.voltages[0] for m in msgs if m.get_type() == "BATTERY_STATUS"}
     assert {d: s.voltage_battery for d, s in status.items()} == volts == {1: 15900, 2: 15900, 3: 15900}
-    # every sensor a copter has is present, enabled and healthy; no geofence, which would read as breached
+    # every sensor a copter has is present, enabled and healthy; no geofence present, and none breached (a clear
+    # health bit is what MAVProxy prints as "fence breach")
+    fence = mavcommon.MAV_SYS_STATUS_GEOFENCE
     for s in status.values():
-        assert s.onboard_control_sensors_present == s.onboard_control_sensors_enabled == \
-            s.onboard_control_sensors_health and s.onboard_control_sensors_present & mavcommon.MAV_SYS_STATUS_SENSOR_GPS
-        assert not s.onboard_control_sensors_present & mavcommon.MAV_SYS_STATUS_GEOFENCE
+        present = s.onboard_control_sensors_present
+        assert present == s.onboard_control_sensors_enabled == s.onboard_control_sensors_health & ~fence
+        assert present & mavcommon.MAV_SYS_STATUS_SENSOR_GPS
+        assert not s.onboard_control_sensors_present & fence and s.onboard_control_sensors_health & fence
 
 
 @pytest.mark.parametrize("time_ms", [(100, 200), (100, 101), (100, 100_000)])

@@ -1,5 +1,6 @@
-"""`emberswarm run --mavlink`: a ground station that we did not write (pymavlink's mavutil) sees every drone
-and the world, its RTL is acknowledged and flown, and what it sends wrong changes nothing."""
+"""`emberswarm run --mavlink`: ground stations that we did not write (pymavlink's mavutil, MAVProxy,
+MAVSDK-Python) see every drone and the world, their RTL is acknowledged and flown, and what they send wrong
+changes nothing."""
 
 from __future__ import annotations
 
@@ -322,3 +323,201 @@ def test_a_flood_on_the_bridges_port_is_counted_and_changes_nothing(tmp_path, gc
     final = _final(tmp_path / "run" / "final.npz")
     plain = _sim_final(tmp_path, None)
     assert all(np.array_equal(final[k], plain[k]) for k in final)
+
+
+# ------------------------------------------------------------------ real ground-station programs (issue 26, item 5)
+# MAVProxy and MAVSDK-Python (with its mavsdk_server), pinned in constraints.txt and installed by `make venv`,
+# each against `run --mavlink` over UDP and over TCP.  The mission runs in real time, as a user's would.
+REALTIME = ["--algo", "heuristic", "--drones", str(DRONES), "--ticks", "3000", "--grid", str(GRID), "--seed",
+            str(SEED), "--sync", "realtime", "--hz", "20", "--drones-per-process", "2"]
+GEO = geo_from_config(Config().replace(world={"grid": GRID}, drones={"count": DRONES}).to_dict())
+RTL_FROM = 8  # cells from the base a drone must have flown before the test returns it (so its return shows)
+
+
+def _mission(tmp_path, mavlink: str, reaper) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "emberswarm.cli", "run", *REALTIME, "--out", str(tmp_path / "run"), "--quiet",
+           "--no-record", "--timeout", "300", "--mavlink", mavlink]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, process_group=0)
+    reaper.add(p.pid)
+    return p
+
+
+def _stop_mission(p: subprocess.Popen) -> None:
+    """Ctrl-C, as a user ends a mission: `run` stops every process it started."""
+    if p.poll() is None:
+        os.killpg(p.pid, signal.SIGINT)
+    p.communicate(timeout=60)
+
+
+def _bridge_up(transport: str, port: int, timeout: float = 120) -> None:
+    """Wait until the bridge sends (UDP: a datagram arrives on ``port``) or listens (TCP: a connect succeeds), so
+    that a client starts against a flying swarm, as when one connects to a vehicle in the air."""
+    deadline = time.monotonic() + timeout
+    kind = socket.SOCK_DGRAM if transport == "udp" else socket.SOCK_STREAM
+    while time.monotonic() < deadline:
+        with socket.socket(socket.AF_INET, kind) as s:
+            s.settimeout(1.0)
+            try:
+                if transport == "udp":
+                    s.bind(("127.0.0.1", port))
+                    s.recv(4096)
+                else:
+                    s.connect(("127.0.0.1", port))
+                return
+            except (TimeoutError, ConnectionRefusedError):
+                time.sleep(0.2)
+    raise AssertionError(f"the bridge did not come up on {transport} port {port} within {timeout} s")
+
+
+def _from_base(position: tuple[float, float]) -> float:
+    """Cells (Chebyshev: the drones' Moore moves) from the base cell, of a (lat, lon)."""
+    x, y = GEO.to_cell(*position)
+    return max(abs(x - GEO.base_x), abs(y - GEO.base_y))
+
+
+def _wait_far(watch: Gcs, system: int) -> float:
+    watch.wait(lambda g: system in g.positions and _from_base(g.positions[system]) >= RTL_FROM, 90,
+               f"drone {system} {RTL_FROM} cells from the base")
+    with watch.lock:
+        return _from_base(watch.positions[system])
+
+
+class MavProxy:
+    """MAVProxy's console on a pipe: the lines it printed, and commands typed into it."""
+
+    def __init__(self, master: str, out: str, state_dir, reaper) -> None:
+        exe = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
+        assert os.path.exists(exe), "MAVProxy is not installed: run `make venv` (constraints.txt pins it)"
+        self.p = subprocess.Popen([sys.executable, exe, f"--master={master}", f"--out={out}", "--nowait",
+                                   f"--state-basedir={state_dir}"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True, bufsize=1, process_group=0)
+        reaper.add(self.p.pid)
+        self.lines: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.p.stdout:
+            self.lines.append(line.rstrip())
+
+    def type(self, command: str) -> None:
+        self.p.stdin.write(command + "\n")
+        self.p.stdin.flush()
+
+    def wait(self, pred, timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if pred(list(self.lines)):
+                return
+            time.sleep(0.1)
+        raise AssertionError(f"MAVProxy did not show {what} within {timeout} s; its console:\n" +
+                             "\n".join(self.lines[-40:]))
+
+    def close(self) -> None:
+        self.p.kill()  # MAVProxy ignores SIGTERM while its input thread waits
+        self.p.wait(10)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("transport", ["udp", "tcp"])
+def test_mavproxy_detects_every_drone_and_its_mode_rtl_brings_one_home(tmp_path, reaper, transport):
+    """MAVProxy 1.8.75 as the ground station: every drone detected, `mode RTL` on drone 3 → ACCEPTED and its
+    distance to the base falls; its parameters download; no request of MAVProxy's goes unanswered (it prints
+    "timed out" for those) and no "fence breach"."""
+    port = _udp_port() if transport == "udp" else _tcp_port()
+    mission = _mission(tmp_path, f"{'udpout' if transport == 'udp' else 'tcpin'}:127.0.0.1:{port}", reaper)
+    watch = Gcs(f"udpin:127.0.0.1:{_udp_port()}")  # what MAVProxy forwards (--out), as a second screen would show
+    watch.start()
+    mpx = None
+    try:
+        _bridge_up(transport, port)
+        master = f"udpin:127.0.0.1:{port}" if transport == "udp" else f"tcp:127.0.0.1:{port}"
+        mpx = MavProxy(master, f"udpout:127.0.0.1:{watch.conn.port.getsockname()[1]}", tmp_path / "mpx", reaper)
+        detected = [f"Detected vehicle {d}:1 on link 0" for d in range(1, DRONES + 1)]
+        mpx.wait(lambda lines: all(d in "\n".join(lines) for d in detected), 90, "every drone detected")
+        far = _wait_far(watch, 3)
+        mpx.type("vehicle 3")
+        mpx.wait(lambda lines: "Set vehicle 3 (link 1)" in " ".join(lines), 30, "vehicle 3 selected")
+        mpx.type("mode RTL")
+        watch.wait(lambda g: (3, mavutil.mavlink.MAV_CMD_DO_SET_MODE, mavutil.mavlink.MAV_RESULT_ACCEPTED) in g.acks,
+                   30, "drone 3's ACCEPTED DO_SET_MODE")
+        watch.wait(lambda g: _from_base(g.positions[3]) <= far - 3, 30, "drone 3 flying home")
+        mpx.wait(lambda lines: "Got COMMAND_ACK: DO_SET_MODE: ACCEPTED" in "\n".join(lines), 10, "the ACK")
+        received = f"Received {len(PARAMS)} parameters"  # once at connect, then once per fetch
+        mpx.wait(lambda lines: received in "\n".join(lines), 30, "the parameters at connect")
+        before = "\n".join(mpx.lines).count(received)
+        mpx.type("param fetch")
+        mpx.wait(lambda lines: "\n".join(lines).count(received) > before, 30, f"the {len(PARAMS)} parameters again")
+    finally:
+        if mpx is not None:
+            mpx.close()
+        watch.stop.set()
+        watch.join(5)
+        watch.conn.close()
+        _stop_mission(mission)
+    console = "\n".join(mpx.lines)
+    assert "timed out" not in console and "fence breach" not in console, console
+    assert "RTL" in watch.modes[3] and not [a for a in watch.acks if a[2] != mavutil.mavlink.MAV_RESULT_ACCEPTED]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert [(c["drone"], c["command"]) for c in summary["commands"]] == [(3, "return")]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("transport", ["udp", "tcp"])
+def test_mavsdk_attaches_to_a_drone_reads_its_position_and_returns_it(tmp_path, reaper, transport, caplog):
+    """MAVSDK-Python 3.x: `System().connect()` attaches to a drone (not the world), `telemetry.position()` gives
+    that drone's position within 10 s, `action.return_to_launch()` succeeds and `telemetry.flight_mode()` then
+    reads RETURN_TO_LAUNCH; mavsdk_server logs no request that timed out."""
+    import asyncio
+    import logging
+
+    from mavsdk import System
+
+    caplog.set_level(logging.DEBUG, logger="mavsdk_server")  # System() pipes mavsdk_server's console there
+    port = _udp_port() if transport == "udp" else _tcp_port()
+    mission = _mission(tmp_path, f"{'udpout' if transport == 'udp' else 'tcpin'}:127.0.0.1:{port}", reaper)
+    _bridge_up(transport, port)
+    address = f"udpin://127.0.0.1:{port}" if transport == "udp" else f"tcpout://127.0.0.1:{port}"
+    seen: dict = {}
+
+    async def fly() -> None:
+        drone = System(port=_tcp_port())  # mavsdk_server's own gRPC port: free, not the fixed 50051
+        await drone.connect(system_address=address)
+        try:
+            async for state in drone.core.connection_state():
+                if state.is_connected:
+                    break
+            t0 = time.monotonic()
+            async for pos in drone.telemetry.position():
+                seen["position"], seen["position_s"] = pos, time.monotonic() - t0
+                break
+            async for pos in drone.telemetry.position():  # out far enough that a return shows
+                if _from_base((pos.latitude_deg, pos.longitude_deg)) >= RTL_FROM:
+                    seen["far"] = _from_base((pos.latitude_deg, pos.longitude_deg))
+                    break
+            await drone.action.return_to_launch()
+            async for mode in drone.telemetry.flight_mode():
+                if mode.name == "RETURN_TO_LAUNCH":
+                    seen["mode"] = mode.name
+                    break
+            async for pos in drone.telemetry.position():
+                if _from_base((pos.latitude_deg, pos.longitude_deg)) <= seen["far"] - 3:
+                    seen["home_bound"] = True
+                    break
+        finally:
+            drone._stop_mavsdk_server()
+
+    try:
+        asyncio.run(asyncio.wait_for(fly(), 120))
+    finally:
+        _stop_mission(mission)
+    pos = seen["position"]
+    print(f"\n[mavsdk {transport}] first position {seen['position_s']:.2f} s after connecting")
+    assert seen["position_s"] <= 10 and pos.relative_altitude_m == pytest.approx(GEO.cruise_alt_m, abs=0.01)
+    assert _from_base((pos.latitude_deg, pos.longitude_deg)) <= GRID
+    assert seen["mode"] == "RETURN_TO_LAUNCH" and seen["home_bound"]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    commands = [(c["drone"], c["command"]) for c in summary["commands"]]
+    # one command, to a drone: MAVSDK attached to a vehicle, not to the world (system 251)
+    assert len(commands) == 1 and 1 <= commands[0][0] <= DRONES and commands[0][1] in ("return", "rtl"), commands
+    server = [r.getMessage() for r in caplog.records if r.name == "mavsdk_server"]
+    assert server and not [m for m in server if "time" in m.lower() and "out" in m.lower()], server
