@@ -4,7 +4,7 @@ Reads the ``policy.safetensors`` written by ``trainer.qnet.save_policy`` (keys `
 ``layers.{i}.bias`` of an MLP with ReLU between layers, weight shape ``(out, in)`` as in torch) or the
 same arrays received over the wire (:meth:`NumpyQNetwork.from_arrays`).  All math is float32.  A file with
 a ``residual_scale`` tensor is a ``policy.residual`` network: core.observation.residual_prior is added to the
-MLP's output.
+MLP's output (Q), or, with a ``residual_choice`` tensor too, only where a move is chosen (:meth:`greedy`).
 This module sets no thread counts: the process that imports it decides (e.g. OMP_NUM_THREADS).
 """
 
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.observation import OBS_DIMS, RESIDUAL_KEY, residual_prior
+from core.observation import OBS_DIMS, RESIDUAL_CHOICE_KEY, RESIDUAL_KEY, residual_prior
 
 _KEY = re.compile(r"^layers\.(\d+)\.(weight|bias)$")
 
@@ -26,7 +26,7 @@ class NumpyQNetwork:
     ``residual_scale`` > 0)."""
 
     def __init__(self, weights: list[np.ndarray], biases: list[np.ndarray],
-                 metadata: dict[str, str] | None = None, residual_scale: float = 0.0):
+                 metadata: dict[str, str] | None = None, residual_scale: float = 0.0, residual_in: str = "q"):
         if not weights or len(weights) != len(biases):
             raise ValueError("a Q-network needs at least one layer and one bias per weight")
         self._wt: list[np.ndarray] = []  # transposed (in, out) so that q = x @ W.T is one contiguous matmul
@@ -49,6 +49,9 @@ class NumpyQNetwork:
         self.hidden = [int(w.shape[1]) for w in self._wt[:-1]]
         self.metadata = dict(metadata or {})
         self.residual_scale = np.float32(residual_scale)
+        if residual_in not in ("q", "choice"):
+            raise ValueError(f"residual_in = {residual_in!r} is not 'q' or 'choice'")
+        self.residual_in = residual_in
         if not (np.isfinite(self.residual_scale) and self.residual_scale >= 0):
             raise ValueError(f"residual_scale = {residual_scale} must be a finite number >= 0")
         if self.residual_scale > 0 and (self.obs_dim, self.n_actions) != (OBS_DIMS["guided"], 8):
@@ -68,8 +71,11 @@ class NumpyQNetwork:
         layers: dict[int, dict[str, np.ndarray]] = {}
         arrays = dict(arrays)
         residual = arrays.pop(RESIDUAL_KEY, None)
+        choice = arrays.pop(RESIDUAL_CHOICE_KEY, None)
         if residual is not None and np.shape(residual) != (1,):
             raise ValueError(f"{RESIDUAL_KEY} must be one number, got shape {np.shape(residual)}")
+        if choice is not None and residual is None:
+            raise ValueError(f"{RESIDUAL_CHOICE_KEY} without {RESIDUAL_KEY}")
         for key, value in arrays.items():
             m = _KEY.match(key)
             if m is None:
@@ -80,7 +86,7 @@ class NumpyQNetwork:
             if set(layers[i]) != {"weight", "bias"}:
                 raise ValueError(f"layer {i} needs both a weight and a bias, got {sorted(layers[i])}")
         return cls([layers[i]["weight"] for i in order], [layers[i]["bias"] for i in order], metadata,
-                   0.0 if residual is None else float(residual[0]))
+                   0.0 if residual is None else float(residual[0]), "q" if choice is None else "choice")
 
     @classmethod
     def load(cls, path: str | Path) -> NumpyQNetwork:
@@ -101,6 +107,8 @@ class NumpyQNetwork:
             out[f"layers.{2 * i}.bias"] = b.copy()
         if self.residual_scale > 0:
             out[RESIDUAL_KEY] = np.array([self.residual_scale], dtype=np.float32)
+            if self.residual_in == "choice":
+                out[RESIDUAL_CHOICE_KEY] = np.ones(1, dtype=np.float32)
         return out
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
@@ -118,13 +126,18 @@ class NumpyQNetwork:
             q += b
             if i < last:
                 np.maximum(q, 0.0, out=q)
-        if self.residual_scale > 0:
+        if self.residual_scale > 0 and self.residual_in == "q":
             q += residual_prior(x, self.residual_scale)
         return q[0] if single else q
 
     def greedy(self, obs: np.ndarray) -> np.ndarray:
-        """argmax_a Q(s, a) per row, ``(M,)`` int64 (ties go to the lowest action id)."""
-        return np.argmax(self.q_values(np.atleast_2d(obs)), axis=1).astype(np.int64)
+        """argmax_a Q(s, a) per row, ``(M,)`` int64 (ties go to the lowest action id); with the prior outside Q
+        (residual_in = choice), argmax_a [Q(s, a) + prior(s, a)]."""
+        x = np.atleast_2d(obs)
+        q = self.q_values(x)
+        if self.residual_scale > 0 and self.residual_in == "choice":
+            q = q + residual_prior(np.asarray(x, dtype=np.float32), self.residual_scale)
+        return np.argmax(q, axis=1).astype(np.int64)
 
     def act(self, features: np.ndarray, u_explore: np.ndarray, u_action: np.ndarray,
             epsilon: float) -> np.ndarray:

@@ -211,6 +211,12 @@ class PolicyConfig:
         1.0, "policy.residual: Q units per unit of heuristic score (1 = a score point is worth one unit of "
         "reward, e.g. one cell put out under reward.kind = extinguished)", lo=0, hi=1e6, lo_open=True)
 
+    residual_in: str = param(
+        "q", "policy.residual: where the heuristic prior goes.  q = inside Q (the issue's reading: TD fits the "
+        "sum, so the correction can learn to cancel the prior on every move it sees taken); choice = only where a "
+        "move is chosen (acting, and a' of the TD target): Q is the MLP alone and learns the values of the "
+        "anchored policy, and the prior stays an anchor", choices=("q", "choice"))
+
     def prior_scale(self) -> float:
         """The Q-network's residual_scale: ``residual_scale`` with policy.residual on, 0 (the plain MLP) off."""
         return self.residual_scale if self.residual else 0.0

@@ -94,6 +94,7 @@ OBS_DIMS = {"paper": PAPER_DIM, "extended": PAPER_DIM + EXTENDED_EXTRA, "guided"
 GUIDED_SCORES = slice(PAPER_DIM, PAPER_DIM + 8)  # where the guided input holds the heuristic's scores
 GUIDED_PICK = slice(PAPER_DIM + 8, PAPER_DIM + 16)  # and the one-hot of their argmax, the heuristic's move
 RESIDUAL_KEY = "residual_scale"  # a policy file's (1,) tensor of policy.residual_scale; absent = the plain MLP
+RESIDUAL_CHOICE_KEY = "residual_choice"  # present (= [1]): policy.residual_in = choice, the prior outside Q
 OFF_GRID_GAP = 1.0  # a move off the grid reads as the row's lowest on-grid score minus this (it scores -inf)
 
 

@@ -38,8 +38,8 @@ def run_online(cfg: Config, config_path: str, out: str | Path, missions: int, dr
     seeds = evaluation_seeds(cfg.train.eval_episodes)
     heuristic = sum(burned(cfg, HeuristicPolicy(cfg), s) for s in seeds) / max(len(seeds), 1)
     init = live / "init.safetensors"
-    DQN(cfg.train, seed=seed, obs_dim=OBS_DIMS[cfg.observation.kind],
-        residual_scale=cfg.policy.prior_scale()).save_policy(init, {"collect": cfg.train.collect})
+    DQN(cfg.train, seed=seed, obs_dim=OBS_DIMS[cfg.observation.kind], policy=cfg.policy).save_policy(
+        init, {"collect": cfg.train.collect})
     rows = [{"mission": -1, "transitions": 0, "updates": 0, **evaluate(cfg, NumpyQNetwork.load(init), seeds),
              "eval_burned_heuristic": heuristic}]
     log_path = out / "online_log.csv"

@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from agent.qnetwork import NumpyQNetwork
-from core.config import TrainConfig, from_dict
+from core.config import PolicyConfig, TrainConfig, from_dict
 from trainer.qnet import N_ACTIONS, OBS_DIM, QNetwork, policy_arrays, policy_metadata, save_policy
 from trainer.replay import REPLAY_ARRAYS, Batch, ReplayBuffer
 
@@ -73,7 +73,7 @@ class DQN:
     """Online + target Q-networks, Adam, the shared replay buffer and the counters."""
 
     def __init__(self, cfg: TrainConfig, seed: int = 0, device: str = "cpu", obs_dim: int = OBS_DIM,
-                 n_actions: int = N_ACTIONS, deterministic: bool = True, residual_scale: float = 0.0):
+                 n_actions: int = N_ACTIONS, deterministic: bool = True, policy: PolicyConfig | None = None):
         self.cfg = cfg
         self.seed = int(seed)
         self.device = resolve_device(device)
@@ -81,8 +81,10 @@ class DQN:
             set_determinism(self.seed, self.device)
         else:
             torch.manual_seed(self.seed)
-        self.residual_scale = float(residual_scale)  # > 0: policy.residual (trainer.qnet.QNetwork)
-        self.online = QNetwork(obs_dim, n_actions, cfg.hidden, self.residual_scale).to(self.device)
+        policy = policy or PolicyConfig()
+        self.residual_scale = policy.prior_scale()  # > 0: policy.residual (trainer.qnet.QNetwork)
+        self.residual_in = policy.residual_in
+        self.online = QNetwork(obs_dim, n_actions, cfg.hidden, self.residual_scale, self.residual_in).to(self.device)
         self.target = copy.deepcopy(self.online)
         self.target.requires_grad_(False)
         self.optimizer = torch.optim.Adam(self.online.parameters(), lr=cfg.lr)
@@ -123,7 +125,10 @@ class DQN:
         with torch.no_grad():
             target_q = self.target(next_obs)
             if self.cfg.double_dqn:
-                best = self.online(next_obs).argmax(dim=1, keepdim=True)
+                best = self.online.choice(next_obs, self.online(next_obs)).argmax(dim=1, keepdim=True)
+                next_q = target_q.gather(1, best).squeeze(1)
+            elif self.online.residual and self.residual_in == "choice":  # a' as the anchored policy picks it
+                best = self.target.choice(next_obs, target_q).argmax(dim=1, keepdim=True)
                 next_q = target_q.gather(1, best).squeeze(1)
             else:
                 next_q = target_q.max(dim=1).values
@@ -213,6 +218,7 @@ class DQN:
             "obs_dim": self.obs_dim,
             "n_actions": self.n_actions,
             "residual_scale": self.residual_scale,
+            "residual_in": self.residual_in,
             "online": self.online.state_dict(),
             "target": self.target.state_dict(),
             "optimizer": self.optimizer.state_dict(),
@@ -270,6 +276,14 @@ class DQN:
                              f"{state['cfg']['replay_size']}; cfg asks for {cfg.hidden}, {cfg.replay_size}")
         dqn = cls(cfg, seed=state["seed"], device=device, obs_dim=state["obs_dim"],
                   n_actions=state["n_actions"], deterministic=deterministic,
-                  residual_scale=float(state.get("residual_scale", 0.0)))
+                  policy=_policy_of(state))
         dqn.load_state_dict(state)
         return dqn
+
+
+def _policy_of(state: dict) -> PolicyConfig:
+    """The [policy] a checkpoint's network was built with (none before policy.residual existed)."""
+    scale = float(state.get("residual_scale", 0.0))
+    if scale <= 0:
+        return PolicyConfig()
+    return PolicyConfig(residual=True, residual_scale=scale, residual_in=state.get("residual_in", "q"))

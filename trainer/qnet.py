@@ -4,7 +4,8 @@ The network is an ``nn.Sequential`` stored as ``self.layers``, so the state_dict
 ``layers.0.weight``, ``layers.0.bias``, ``layers.2.weight``, ... (odd indices are the ReLUs).
 :func:`save_policy` writes exactly those float32 tensors to ``policy.safetensors``; the numpy
 runtime in :mod:`agent.qnetwork` reads them without torch.  A ``policy.residual`` network adds the buffer
-``residual_scale`` (core.observation.RESIDUAL_KEY) and the heuristic prior to its output.
+``residual_scale`` (core.observation.RESIDUAL_KEY) and the heuristic prior to its output, or (with the buffer
+``residual_choice``) to the values its moves are chosen by (:meth:`QNetwork.choice`).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import torch
 from torch import nn
 
 from core.actions import N_MOVES
-from core.observation import GUIDED_SCORES, OBS_DIMS, PAPER_DIM, RESIDUAL_KEY
+from core.observation import GUIDED_SCORES, OBS_DIMS, PAPER_DIM, RESIDUAL_CHOICE_KEY, RESIDUAL_KEY
 
 OBS_DIM = PAPER_DIM  # the 54-dim state of core.observation.rl_features
 N_ACTIONS = N_MOVES
@@ -32,11 +33,12 @@ class QNetwork(nn.Module):
 
     With ``residual_scale`` > 0 (policy.residual) the output is the MLP's plus core.observation.residual_prior
     of the guided input (the same formula in torch), and the last layer starts at zero: the untrained network
-    ranks moves as the heuristic does.
+    ranks moves as the heuristic does.  With ``residual_in = "choice"`` the output is the MLP's alone and the
+    prior is added by :meth:`choice`, where a move is chosen.
     """
 
     def __init__(self, obs_dim: int, n_actions: int, hidden: list[int] | tuple[int, ...],
-                 residual_scale: float = 0.0):
+                 residual_scale: float = 0.0, residual_in: str = "q"):
         super().__init__()
         self.obs_dim = int(obs_dim)
         self.n_actions = int(n_actions)
@@ -49,20 +51,31 @@ class QNetwork(nn.Module):
                 mods.append(nn.ReLU())
         self.layers = nn.Sequential(*mods)
         self.residual = residual_scale > 0
+        self.residual_in = residual_in
+        if residual_in not in ("q", "choice"):
+            raise ValueError(f"residual_in = {residual_in!r} is not 'q' or 'choice'")
         if self.residual:
             if (self.obs_dim, self.n_actions) != (OBS_DIMS["guided"], N_MOVES):
                 raise ValueError(f"policy.residual needs the guided input ({OBS_DIMS['guided']}) and {N_MOVES} "
                                  f"moves, not {self.obs_dim} inputs and {self.n_actions} outputs")
             self.register_buffer(RESIDUAL_KEY, torch.tensor([float(residual_scale)], dtype=torch.float32))
+            if residual_in == "choice":
+                self.register_buffer(RESIDUAL_CHOICE_KEY, torch.ones(1, dtype=torch.float32))
             nn.init.zeros_(self.layers[-1].weight)  # after the default init, so the RNG draws are unchanged
             nn.init.zeros_(self.layers[-1].bias)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         q = self.layers(obs)
-        if not self.residual:
-            return q
+        return q + self._prior(obs) if self.residual and self.residual_in == "q" else q
+
+    def choice(self, obs: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        """What a move is chosen by, from this network's ``q = self(obs)``: q itself, or q + the prior when the
+        prior stays outside Q (residual_in = choice)."""
+        return q + self._prior(obs) if self.residual and self.residual_in == "choice" else q
+
+    def _prior(self, obs: torch.Tensor) -> torch.Tensor:
         s = obs[:, GUIDED_SCORES]
-        return q + getattr(self, RESIDUAL_KEY) * (s - s.max(dim=1, keepdim=True).values)
+        return getattr(self, RESIDUAL_KEY) * (s - s.max(dim=1, keepdim=True).values)
 
 
 def policy_arrays(net: QNetwork) -> dict[str, np.ndarray]:
@@ -84,7 +97,8 @@ def policy_metadata(net: QNetwork, metadata: dict | None = None) -> dict[str, st
         "obs_dim": str(net.obs_dim),
         "n_actions": str(net.n_actions),
         "hidden": json.dumps(net.hidden),
-        **({"residual_scale": str(float(getattr(net, RESIDUAL_KEY)))} if net.residual else {}),
+        **({"residual_scale": str(float(getattr(net, RESIDUAL_KEY))), "residual_in": net.residual_in}
+           if net.residual else {}),
         "activation": "relu",
     }
     return meta

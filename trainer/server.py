@@ -72,7 +72,7 @@ class TrainerServer:
             self.log(f"resumed from {ckpt}: {dqn.updates} updates, {len(dqn.replay)} transitions in replay")
             return dqn
         dqn = DQN(cfg.train, seed=cfg.world.seed, device=self.device, obs_dim=OBS_DIMS[cfg.observation.kind],
-                  residual_scale=cfg.policy.prior_scale())
+                  policy=cfg.policy)
         if self.init_policy:
             from agent.qnetwork import NumpyQNetwork
 

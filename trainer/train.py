@@ -217,7 +217,7 @@ def _train(cfg: Config, out: str | Path, seed: int, device: str, resume: bool, p
         dqn = DQN.resume(ckpt, tc, device=device)
     else:
         dqn = DQN(tc, seed=seed, device=device, obs_dim=OBS_DIMS[cfg.observation.kind],
-                  residual_scale=cfg.policy.prior_scale())
+                  policy=cfg.policy)
         with log_path.open("w", newline="") as f:
             csv.writer(f).writerow(LOG_FIELDS)
     lam = tc.fusion_lambda if tc.collect == "hg" else 1.0
