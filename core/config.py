@@ -210,7 +210,6 @@ class PolicyConfig:
     residual_scale: float = param(
         1.0, "policy.residual: Q units per unit of heuristic score (1 = a score point is worth one unit of "
         "reward, e.g. one cell put out under reward.kind = extinguished)", lo=0, hi=1e6, lo_open=True)
-
     residual_in: str = param(
         "q", "policy.residual: where the heuristic prior goes.  q = inside Q (the issue's reading: TD fits the "
         "sum, so the correction can learn to cancel the prior on every move it sees taken); choice = only where a "
