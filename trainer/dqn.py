@@ -29,6 +29,7 @@ import torch.nn.functional as F
 
 from agent.qnetwork import NumpyQNetwork
 from core.config import PolicyConfig, TrainConfig, from_dict
+from core.observation import RESIDUAL_KEY
 from trainer.qnet import N_ACTIONS, OBS_DIM, QNetwork, policy_arrays, policy_metadata, save_policy
 from trainer.replay import REPLAY_ARRAYS, Batch, ReplayBuffer
 
@@ -82,9 +83,8 @@ class DQN:
         else:
             torch.manual_seed(self.seed)
         policy = policy or PolicyConfig()
-        self.residual_scale = policy.prior_scale()  # > 0: policy.residual (trainer.qnet.QNetwork)
-        self.residual_in = policy.residual_in
-        self.online = QNetwork(obs_dim, n_actions, cfg.hidden, self.residual_scale, self.residual_in).to(self.device)
+        self.online = QNetwork(obs_dim, n_actions, cfg.hidden, policy.prior_scale(), policy.residual_in
+                               ).to(self.device)
         self.target = copy.deepcopy(self.online)
         self.target.requires_grad_(False)
         self.optimizer = torch.optim.Adam(self.online.parameters(), lr=cfg.lr)
@@ -103,6 +103,15 @@ class DQN:
     @property
     def n_actions(self) -> int:
         return self.online.n_actions
+
+    @property
+    def residual_scale(self) -> float:
+        """policy.residual's scale of the network (0: the plain MLP)."""
+        return float(getattr(self.online, RESIDUAL_KEY)) if self.online.residual else 0.0
+
+    @property
+    def residual_in(self) -> str:
+        return self.online.residual_in
 
     # ------------------------------------------------------------------ learning
     def _tensors(self, batch: Batch):
@@ -127,7 +136,7 @@ class DQN:
             if self.cfg.double_dqn:
                 best = self.online.choice(next_obs, self.online(next_obs)).argmax(dim=1, keepdim=True)
                 next_q = target_q.gather(1, best).squeeze(1)
-            elif self.online.residual and self.residual_in == "choice":  # a' as the anchored policy picks it
+            elif self.online.residual and self.online.residual_in == "choice":  # a' as the anchored policy picks it
                 best = self.target.choice(next_obs, target_q).argmax(dim=1, keepdim=True)
                 next_q = target_q.gather(1, best).squeeze(1)
             else:

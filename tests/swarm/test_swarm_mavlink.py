@@ -101,8 +101,11 @@ def gcs():
         g.conn.close()
 
 
-def _run(tmp_path, port: int, reaper, env: dict | None = None, mavlink: str = "udpout") -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "emberswarm.cli", "run", *FLAGS, "--sync", "lockstep", "--out", str(tmp_path),
+def _run(tmp_path, port: int, reaper, env: dict | None = None, mavlink: str = "udpout",
+         flags: list[str] | None = None) -> subprocess.Popen:
+    """`run --mavlink MAVLINK:127.0.0.1:PORT` of ``flags`` (default: FLAGS in lockstep) into ``tmp_path``."""
+    flags = [*FLAGS, "--sync", "lockstep"] if flags is None else flags
+    cmd = [sys.executable, "-m", "emberswarm.cli", "run", *flags, "--out", str(tmp_path),
            "--quiet", "--timeout", "240", "--mavlink", f"{mavlink}:127.0.0.1:{port}", "--mavlink-rate", "5"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, process_group=0,
                          env={**os.environ, **(env or {})})
@@ -329,17 +332,9 @@ def test_a_flood_on_the_bridges_port_is_counted_and_changes_nothing(tmp_path, gc
 # MAVProxy and MAVSDK-Python (with its mavsdk_server), pinned in constraints.txt and installed by `make venv`,
 # each against `run --mavlink` over UDP and over TCP.  The mission runs in real time, as a user's would.
 REALTIME = ["--algo", "heuristic", "--drones", str(DRONES), "--ticks", "3000", "--grid", str(GRID), "--seed",
-            str(SEED), "--sync", "realtime", "--hz", "20", "--drones-per-process", "2"]
+            str(SEED), "--sync", "realtime", "--hz", "20", "--drones-per-process", "2", "--no-record"]
 GEO = geo_from_config(Config().replace(world={"grid": GRID}, drones={"count": DRONES}).to_dict())
 RTL_FROM = 8  # cells from the base a drone must have flown before the test returns it (so its return shows)
-
-
-def _mission(tmp_path, mavlink: str, reaper) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "emberswarm.cli", "run", *REALTIME, "--out", str(tmp_path / "run"), "--quiet",
-           "--no-record", "--timeout", "300", "--mavlink", mavlink]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, process_group=0)
-    reaper.add(p.pid)
-    return p
 
 
 def _stop_mission(p: subprocess.Popen) -> None:
@@ -424,7 +419,8 @@ def test_mavproxy_detects_every_drone_and_its_mode_rtl_brings_one_home(tmp_path,
     distance to the base falls; its parameters download; no request of MAVProxy's goes unanswered (it prints
     "timed out" for those) and no "fence breach"."""
     port = _udp_port() if transport == "udp" else _tcp_port()
-    mission = _mission(tmp_path, f"{'udpout' if transport == 'udp' else 'tcpin'}:127.0.0.1:{port}", reaper)
+    mission = _run(tmp_path / "run", port, reaper, mavlink="udpout" if transport == "udp" else "tcpin",
+                   flags=REALTIME)
     watch = Gcs(f"udpin:127.0.0.1:{_udp_port()}")  # what MAVProxy forwards (--out), as a second screen would show
     watch.start()
     mpx = None
@@ -474,7 +470,8 @@ def test_mavsdk_attaches_to_a_drone_reads_its_position_and_returns_it(tmp_path, 
 
     caplog.set_level(logging.DEBUG, logger="mavsdk_server")  # System() pipes mavsdk_server's console there
     port = _udp_port() if transport == "udp" else _tcp_port()
-    mission = _mission(tmp_path, f"{'udpout' if transport == 'udp' else 'tcpin'}:127.0.0.1:{port}", reaper)
+    mission = _run(tmp_path / "run", port, reaper, mavlink="udpout" if transport == "udp" else "tcpin",
+                   flags=REALTIME)
     _bridge_up(transport, port)
     address = f"udpin://127.0.0.1:{port}" if transport == "udp" else f"tcpout://127.0.0.1:{port}"
     seen: dict = {}
