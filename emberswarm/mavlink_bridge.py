@@ -206,9 +206,13 @@ class Bridge:
         if status is not None:
             self.view.on_status(json.loads(status.payload.to_bytes()))
         now = float("inf") if last else time.monotonic()
-        for frame in self.view.interval(self.time_ms, now):
-            self.conn.write(frame)
-            self.sent += 1
+        frames = self.view.interval(self.time_ms, now)
+        if self.reader.stream and frames:  # a byte stream takes the interval in one write; a datagram holds one frame
+            self.conn.write(b"".join(frames))
+        else:
+            for frame in frames:
+                self.conn.write(frame)
+        self.sent += len(frames)
         self.intervals += 1
 
     def _receive(self) -> None:

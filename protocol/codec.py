@@ -20,6 +20,7 @@ Receivers count and carry on: ``Decoder.rejected`` is a ``collections.Counter`` 
 from __future__ import annotations
 
 import hashlib
+import inspect
 import math
 import struct
 import threading
@@ -49,7 +50,8 @@ _crc16 = mavlink.mcrf4xx if getattr(mavlink, "mcrf4xx", None) is not None else d
 class Layout:
     """Wire layout of one message type, precomputed from the generated class (fast framing)."""
 
-    __slots__ = ("cls", "msgid", "crc_extra", "struct", "size", "plan", "wire_order", "fields")
+    __slots__ = ("cls", "msgid", "crc_extra", "struct", "size", "plan", "wire_order", "fields", "packing",
+                 "flat", "defaults")
 
     def __init__(self, cls) -> None:
         self.cls = cls
@@ -65,6 +67,35 @@ class Layout:
         self.wire_order = tuple(sorted(range(len(cls.orders)), key=lambda i: cls.orders[i]))
         # the declared fields as a plain named tuple (Decoder.decode_fields)
         self.fields = namedtuple(cls.msgname, cls.fieldnames)
+        # payload(): (declared index, is an array of numbers) of each wire position; char arrays are one
+        # struct item ("50s"), other arrays as many as their length
+        self.packing = tuple((i, lengths[cls.orders[i]] > 1) for i in self.wire_order)
+        self.flat = not any(array for _, array in self.packing)
+        # the generated constructor's defaults (MAVLink 2 extension fields), None where a value is required
+        params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+        self.defaults = tuple(None if p.default is inspect.Parameter.empty else p.default for p in params)
+
+    def payload(self, values) -> bytes:
+        """The payload of the declared field ``values`` (the XML's order, as the message class takes them;
+        trailing fields that have defaults may be left out), packed in wire order: what the generated
+        ``pack`` hands to the framing, without building the message object.  Raises struct.error for values
+        that do not fit their wire type, TypeError for a missing one."""
+        n = len(values)
+        if n < len(self.defaults):
+            missing = self.defaults[n:]
+            if None in missing:
+                name = self.cls.fieldnames[n + missing.index(None)]
+                raise TypeError(f"{self.cls.msgname}: no value for {name!r}")
+            values = (*values, *missing)
+        if self.flat:
+            return self.struct.pack(*map(values.__getitem__, self.wire_order))
+        items = []
+        for i, array in self.packing:
+            if array:
+                items.extend(values[i])
+            else:
+                items.append(values[i])
+        return self.struct.pack(*items)
 
 
 _LAYOUTS: dict[int, Layout] = {}
@@ -238,11 +269,27 @@ class Encoder:
             if now > self.mav.signing.timestamp:
                 self.mav.signing.timestamp = now
         try:
-            return bytes(msg.pack(self.mav))
+            frame = bytes(msg.pack(self.mav))
         except ProtocolError:
             raise
         except Exception as err:  # struct.error for values that do not fit their wire type
             raise ProtocolError("out_of_range", f"{msg.get_type()}: {err}") from None
+        self.mav.seq = (self.mav.seq + 1) & 0xFF  # pymavlink counts it in MAVLink.send, which we do not call
+        return frame
+
+    def pack_fields(self, msgid: int, *values) -> bytes:
+        """``pack(<message class of msgid>(*values))`` byte for byte, at about a quarter of its cost (the
+        ground-station telemetry of a whole swarm goes through here): ``values`` are the declared fields in
+        the XML's order (Layout.payload).  For common.xml messages only: our own messages keep their range
+        checks, which need the message object (``pack``)."""
+        if msgid in VALIDATORS:
+            raise ValueError(f"message {msgid} has range checks of its own: build it and use pack()")
+        lay = layout(msgid)
+        try:
+            payload = lay.payload(values)
+        except struct.error as err:
+            raise ProtocolError("out_of_range", f"{lay.cls.msgname}: {err}") from None
+        return self.frame(lay, payload)
 
     def frame(self, lay: Layout, payload: bytes) -> bytes:
         """Fast framing of an already packed payload (``lay.struct.pack(...)`` in wire order).

@@ -446,14 +446,14 @@ class GroundView:
             hdg = int(round(math.degrees(math.atan2(v.vx_east, v.vy_north)) % 360 * 100)) % 36000 if speed else \
                 UNKNOWN_HEADING
             alt_mm = int(round((self.geo.base_alt_m + self.geo.cruise_alt_m) * 1000))
-            return enc.pack(M.MAVLink_global_position_int_message(
+            return enc.pack_fields(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
                 t, int(round(lat * 1e7)), int(round(lon * 1e7)), alt_mm, int(round(self.geo.cruise_alt_m * 1000)),
-                _cm_s(v.vy_north), _cm_s(v.vx_east), 0, hdg))
+                _cm_s(v.vy_north), _cm_s(v.vx_east), 0, hdg)
 
         def local_position() -> bytes:
             north, east = self.geo.to_ned(v.x, v.y)
-            return enc.pack(M.MAVLink_local_position_ned_message(t, north, east, -self.geo.cruise_alt_m, v.vy_north,
-                                                                 v.vx_east, 0.0))
+            return enc.pack_fields(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, t, north, east, -self.geo.cruise_alt_m,
+                                   v.vy_north, v.vx_east, 0.0)
 
         build = {
             M.MAVLINK_MSG_ID_HEARTBEAT: lambda: messages.copter_heartbeat_frame(
@@ -461,9 +461,10 @@ class GroundView:
                 M.MAV_STATE_CRITICAL if v.mode == MODE_LOST else M.MAV_STATE_ACTIVE),
             M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position,
             M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position,
-            M.MAVLINK_MSG_ID_SYS_STATUS: lambda: enc.pack(M.MAVLink_sys_status_message(
+            M.MAVLINK_MSG_ID_SYS_STATUS: lambda: enc.pack_fields(
+                M.MAVLINK_MSG_ID_SYS_STATUS,
                 SENSORS, SENSORS, HEALTHY if v.mode != MODE_LOST else HEALTHY & ~M.MAV_SYS_STATUS_SENSOR_BATTERY, 0,
-                volts_mv, -1, battery, 0, 0, 0, 0, 0, 0)),
+                volts_mv, -1, battery, 0, 0, 0, 0, 0, 0),
             M.MAVLINK_MSG_ID_BATTERY_STATUS: lambda: messages.battery_frame(enc, v.energy, volts_mv),
         }
         return [(m, build[m]()) for m in TELEMETRY if which is None or m in which]

@@ -33,7 +33,7 @@ def heartbeat_frame(enc: Encoder, mode: int = 0, status: int | None = None) -> b
     if status is None:
         status = M.MAV_STATE_CRITICAL if mode == 3 else M.MAV_STATE_ACTIVE
     base_mode = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED if mav_type == M.MAV_TYPE_QUADROTOR else 0
-    return enc.pack(M.MAVLink_heartbeat_message(mav_type, autopilot, base_mode, int(mode), int(status), 3))
+    return enc.pack_fields(M.MAVLINK_MSG_ID_HEARTBEAT, mav_type, autopilot, base_mode, int(mode), int(status), 3)
 
 
 def local_position_frame(enc: Encoder, time_boot_ms: int, x: int, y: int, cell_size_m: float,
@@ -51,24 +51,24 @@ def battery_frame(enc: Encoder, energy: int, volts_mv: int | None = None) -> byt
     cells = [0xFFFF] * 10
     if volts_mv is not None:
         cells[0] = min(int(volts_mv), 0xFFFE)
-    return enc.pack(M.MAVLink_battery_status_message(
-        0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 0x7FFF, cells, -1, -1, -1,
-        int(round(energy / 100)), 0, 0, [0, 0, 0, 0], 0, 0))
+    return enc.pack_fields(M.MAVLINK_MSG_ID_BATTERY_STATUS,
+                           0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 0x7FFF, cells, -1, -1, -1,
+                           int(round(energy / 100)), 0, 0, [0, 0, 0, 0], 0, 0)
 
 
 def statustext_frame(enc: Encoder, text: str, severity: int = M.MAV_SEVERITY_INFO) -> bytes:
     raw = text.encode("ascii", "replace")
     if len(raw) > 50:
         raise ProtocolError("too_long", "STATUSTEXT holds at most 50 characters")
-    return enc.pack(M.MAVLink_statustext_message(int(severity), raw, 0, 0))
+    return enc.pack_fields(M.MAVLINK_MSG_ID_STATUSTEXT, int(severity), raw, 0, 0)
 
 
 def copter_heartbeat_frame(enc: Encoder, custom_mode: int, flying: bool, status: int) -> bytes:
     """A drone's HEARTBEAT for ground stations: an ArduPilot copter (the convention MAVProxy, MAVSDK and
     QGroundControl all map modes for), ``custom_mode`` one of ArduCopter's flight modes (protocol.gcs)."""
     base_mode = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if flying else 0)
-    return enc.pack(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base_mode,
-                                                int(custom_mode), int(status), 3))
+    return enc.pack_fields(M.MAVLINK_MSG_ID_HEARTBEAT, M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base_mode,
+                           int(custom_mode), int(status), 3)
 
 
 def commanded_id(command) -> int:
@@ -80,8 +80,8 @@ def commanded_id(command) -> int:
 def command_ack_frame(enc: Encoder, command, result: int) -> bytes:
     """COMMAND_ACK of a decoded COMMAND_LONG, COMMAND_INT or SET_MODE ``command``, from ``enc``'s system back
     to its sender."""
-    return enc.pack(M.MAVLink_command_ack_message(commanded_id(command), int(result), 0, 0, command.get_srcSystem(),
-                                                  command.get_srcComponent()))
+    return enc.pack_fields(M.MAVLINK_MSG_ID_COMMAND_ACK, commanded_id(command), int(result), 0, 0,
+                           command.get_srcSystem(), command.get_srcComponent())
 
 
 def fire_detection_frame(enc: Encoder, tick: int, x: int, y: int, burning: int, radius: int = 3) -> bytes:

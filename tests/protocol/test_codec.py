@@ -144,6 +144,53 @@ def test_values_not_fitting_the_wire_type():
     assert err.value.reason == "out_of_range"
 
 
+# what the ground-station bridge sends through Encoder.pack_fields: plain, arrays, a char array, extensions
+i16 = st.integers(-2**15, 2**15 - 1)
+i32 = st.integers(-2**31, 2**31 - 1)
+_FAST = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: st.tuples(u8, u8, u8, u32, u8, st.just(3)),
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: st.tuples(u32, i32, i32, i32, i32, i16, i16, i16, u16),
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: st.tuples(u32, f32, f32, f32, f32, f32, f32),
+    M.MAVLINK_MSG_ID_SYS_STATUS: st.tuples(u32, u32, u32, u16, u16, i16, st.integers(-128, 127),
+                                           u16, u16, u16, u16, u16, u16),  # extensions left out
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: st.tuples(u8, u8, u8, i16, st.lists(u16, min_size=10, max_size=10), i16, i32,
+                                               i32, st.integers(-128, 127), i32, u8,
+                                               st.lists(u16, min_size=4, max_size=4), u8, u32),
+    M.MAVLINK_MSG_ID_STATUSTEXT: st.tuples(u8, st.binary(max_size=50), u16, u8),
+    M.MAVLINK_MSG_ID_COMMAND_ACK: st.tuples(u16, u8, u8, i32, u8, u8),
+}
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from(sorted(_FAST)).flatmap(lambda m: st.tuples(st.just(m), _FAST[m])), drone_ids,
+       st.booleans())
+def test_pack_fields_is_pack_byte_for_byte(msg_values, sysid, signed):
+    msgid, values = msg_values
+    key = b"k" * 32 if signed else None
+    fast, slow = Encoder(sysid, 1, signing_key=key), Encoder(sysid, 1, signing_key=key)
+    for _ in range(2):  # the sequence number and the signing clock advance alike
+        a = fast.pack_fields(msgid, *values)
+        b = slow.pack(layout(msgid).cls(*values))
+        if signed:  # the same but for the 6-byte timestamp (a clock read) and the signature over it
+            assert a[:-13] == b[:-13] and a[-13] == b[-13]
+            decoded = Decoder(signing_key=key).decode(a)
+        else:
+            assert a == b
+            decoded = decode(a)
+        assert decoded.to_dict() == layout(msgid).cls(*values).to_dict()
+
+
+def test_pack_fields_names_what_is_wrong():
+    enc = Encoder(3)
+    with pytest.raises(TypeError, match="'battery_remaining'"):
+        enc.pack_fields(M.MAVLINK_MSG_ID_SYS_STATUS, 0, 0, 0, 0, 0, 0)
+    with pytest.raises(ProtocolError) as err:
+        enc.pack_fields(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 2**32, 0, 0, 0, 0, 0, 0, 0, 0)
+    assert err.value.reason == "out_of_range"
+    with pytest.raises(ValueError, match="range checks"):  # our own messages keep theirs
+        enc.pack_fields(C.MSG_ACTION, 1, 0, 0, 0)
+
+
 def _act(sysid=3, tick=5):
     return Encoder(sysid, C.COMP_AGENT).pack(M.MAVLink_ember_action_message(tick, 1, 0, 0))
 
