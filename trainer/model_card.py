@@ -89,14 +89,17 @@ def ship(kind: str, runs: list[Path], models: Path = MODELS, validation: Path | 
     seeds = []
     for run in runs:
         rows = read_log(run)
-        keep = models / "runs" / run.name
-        keep.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(run / "train_log.csv", keep / "train_log.csv")
+        if run.resolve().is_relative_to(models.resolve()):  # a run kept in models/ (recipes/) has its log there
+            log = run.resolve().relative_to(models.resolve()) / "train_log.csv"
+        else:
+            log = Path("runs") / run.name / "train_log.csv"
+            (models / log).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(run / "train_log.csv", models / log)
         ev = evaluations(rows, key)
         heur = evaluations(rows, "eval_burned_heuristic")
         seeds.append({"run": run.name, "first": ev[0], "last": ev[-1], "heuristic": heur[-1][1] if heur else None,
                       "wall_min": sum(float(r["wall_s"]) for r in rows) / 60, "updates": int(rows[-1]["updates"]),
-                      "chosen": run == chosen})
+                      "chosen": run == chosen, "log": str(log)})
     return {"kind": kind, "name": name, "key": key, "chosen": chosen.name, "seeds": seeds,
             "sha256": sha256(models / name), "validation": {Path(k).name: v for k, v in (means or {}).items()},
             "validation_file": str(validation) if validation else None}
@@ -121,7 +124,8 @@ def card(shipped: list[dict], command: str, commit: str | None = None, kept: str
         _, key, what = SHIPPED[s["kind"]]
         stem = s["name"].removesuffix(".safetensors")
         lines += [f"## `{s['name']}`: {what}", "",
-                  f"Log `{stem}.train_log.csv`, curve `{stem}.training_curve.png`; every seed's log in `runs/`.", ""]
+                  f"Log `{stem}.train_log.csv`, curve `{stem}.training_curve.png`; every seed's log: "
+                  + ", ".join(f"`{r['log']}`" for r in s["seeds"]) + ".", ""]
         if s.get("validation_file"):
             lines += [f"Validation: `{s['validation_file']}` (mean burned cells of each network as the λ fusion).", ""]
         lines += [f"| run | first evaluation (episode: {key}) | last evaluation | heuristic, same seeds | "

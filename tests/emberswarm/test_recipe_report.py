@@ -96,6 +96,10 @@ def test_the_model_card_ships_the_run_closest_to_the_validation_median(tmp_path)
     shipped = ship("hg", runs, models=tmp_path / "models", validation=tmp_path / "val.json")
     assert shipped["chosen"] == "hg-seed2" and shipped["validation"] == {"hg-seed1": 450.0, "hg-seed2": 300.0,
                                                                          "hg-seed3": 150.0}
+    assert (tmp_path / "models" / shipped["seeds"][0]["log"]).read_text() == (runs[0] / "train_log.csv").read_text()
+    # runs kept inside models/ (a recipe's folder) are named where they are, not copied into models/runs/
+    kept = ship("hg", runs, models=tmp_path)
+    assert [r["log"] for r in kept["seeds"]] == [f"hg-seed{s}/train_log.csv" for s in (1, 2, 3)]
     summary["seed_set"] = "test"
     (tmp_path / "test.json").write_text(json.dumps(summary))
     with pytest.raises(ValueError, match="validation set"):
