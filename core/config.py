@@ -245,7 +245,9 @@ class TrainConfig:
     replay_size: int = param(200_000, "shared replay buffer capacity (transitions)", lo=1, hi=10**9)
     eps_start: float = param(0.25, "epsilon at the first episode", lo=0, hi=1)
     eps_end: float = param(0.05, "epsilon at the last episode (exponential decay)", lo=0, hi=1)
-    eval_epsilon: float = param(0.05, "epsilon of the rl/hg policies at evaluation", lo=0, hi=1)
+    # greedy: chosen on the validation set (docs/results/eval_epsilon/: 0.05 alone cost +902 cells at lambda 0.5)
+    eval_epsilon: float = param(0.0, "epsilon of the rl/hg policies at evaluation (sim, run, experiment)",
+                                lo=0, hi=1)
     fusion_lambda: float = param(0.5, "lambda: probability of the RL action in HG-MADQN", lo=0, hi=1)
     hidden: list = param([1024, 512], "hidden layer widths of the Q-network MLP")
     updates_per_tick: int = param(1, "gradient updates per simulation tick", lo=0, hi=1000)

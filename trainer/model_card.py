@@ -127,7 +127,8 @@ def card(shipped: list[dict], command: str, commit: str | None = None, kept: str
                   f"Log `{stem}.train_log.csv`, curve `{stem}.training_curve.png`; every seed's log: "
                   + ", ".join(f"`{r['log']}`" for r in s["seeds"]) + ".", ""]
         if s.get("validation_file"):
-            lines += [f"Validation: `{s['validation_file']}` (mean burned cells of each network as the λ fusion).", ""]
+            flown = "as the λ fusion" if s["kind"] == "hg" else "alone (λ = 1)"
+            lines += [f"Validation: `{s['validation_file']}` (mean burned cells of each network {flown}).", ""]
         lines += [f"| run | first evaluation (episode: {key}) | last evaluation | heuristic, same seeds | "
                   "updates | wall (min) | validation (mean burned) | shipped |", "|---|---|---|---|---|---|---|---|"]
         for r in s["seeds"]:
