@@ -46,6 +46,11 @@ POLL_S = 0.005
 # One read takes what the link has, up to this: pymavlink's recv() would otherwise ask its own parser how
 # many bytes it needs, and that parser is not fed here (a TCP read would then be one byte).
 RECV_BYTES = 65536
+# An interval's frames go out together: a byte stream (TCP, serial) in one write, UDP in datagrams of whole
+# frames up to this size (one Ethernet MTU less the IP and UDP headers, so none is fragmented).  Ground
+# stations parse a datagram as bytes, frame after frame (pymavlink, MAVSDK, QGroundControl); at 250 drones
+# one datagram per frame was 1,250 sendto calls an interval.
+DATAGRAM_BYTES = 1500 - 28
 MAX_RATE_HZ = 50.0  # the fastest a ground station may ask a message to come (the loop polls every POLL_S)
 END_SNAPSHOT_WAIT_S = 1.0  # after the last tick, how long to wait for the world's last snapshot (final cells)
 
@@ -207,11 +212,8 @@ class Bridge:
             self.view.on_status(json.loads(status.payload.to_bytes()))
         now = float("inf") if last else time.monotonic()
         frames = self.view.interval(self.time_ms, now)
-        if self.reader.stream and frames:  # a byte stream takes the interval in one write; a datagram holds one frame
-            self.conn.write(b"".join(frames))
-        else:
-            for frame in frames:
-                self.conn.write(frame)
+        for chunk in write_chunks(frames, None if self.reader.stream else DATAGRAM_BYTES):
+            self.conn.write(chunk)
         self.sent += len(frames)
         self.intervals += 1
 
@@ -288,6 +290,23 @@ class Bridge:
         self._listen_observations(False)
         undeclare_all([*self._subs, self.command_pub])
         self._subs.clear()
+
+
+def write_chunks(frames: list[bytes], limit: int | None) -> list[bytes]:
+    """``frames`` joined into writes: all in one (``limit`` None), else runs of whole frames of at most
+    ``limit`` bytes (a frame longer than that goes alone)."""
+    if limit is None:
+        return [b"".join(frames)] if frames else []
+    chunks, run, size = [], [], 0
+    for f in frames:
+        if run and size + len(f) > limit:
+            chunks.append(b"".join(run))
+            run, size = [], 0
+        run.append(f)
+        size += len(f)
+    if run:
+        chunks.append(b"".join(run))
+    return chunks
 
 
 def is_stream(conn) -> bool:
