@@ -32,7 +32,7 @@ def test_chunks_are_whole_frames_in_order_within_the_limit(texts, limit):
         assert len(c) <= limit or any(c == f for f in frames)
     reader, dec = FrameReader(stream=False), Decoder()
     got = [dec.decode(f).text for c in chunks for f in reader.feed(c)]
-    assert got == [t for t in texts]
+    assert got == texts
 
 
 def test_pymavlink_parses_every_frame_of_one_datagram():
