@@ -29,7 +29,7 @@ import zenoh
 
 from core.actions import MODE_RETURN
 from core.config import from_dict
-from core.observation import Observations
+from core.observation import OBS_DIMS, Observations, observation_kind
 from protocol import constants as C
 from protocol import keys, messages, payloads
 from protocol.codec import Decoder, Encoder
@@ -132,9 +132,19 @@ class AgentProcess(AgentTransport):
             return
         if version <= getattr(self.policy, "policy_version", 0):
             return
-        if (qnet.obs_dim, qnet.n_actions) != (self.policy.qnet.obs_dim, self.policy.qnet.n_actions):
-            self.log("rejected policy payload: shape mismatch")
+        if qnet.n_actions != self.policy.qnet.n_actions or qnet.obs_dim not in OBS_DIMS.values():
+            self.log(f"rejected policy payload: {qnet.obs_dim} inputs and {qnet.n_actions} actions fit no "
+                     f"observation kind {OBS_DIMS} with {self.policy.qnet.n_actions} actions")
             return
+        if qnet.obs_dim != self.policy.qnet.obs_dim:
+            # the trainer trains another input than the network flown so far (e.g. the shipped network reads
+            # "guided" features, a fresh trainer the scenario's observation.kind): the transitions in flight
+            # hold the old features, which the trainer cannot learn from
+            self.log(f"the trainer's network reads {observation_kind(qnet.obs_dim)!r} features, not "
+                     f"{observation_kind(self.policy.qnet.obs_dim)!r}: transitions in flight dropped")
+            for d in self.drones:
+                d.buf.clear()
+                d.prev = None
         self.policy.qnet = qnet
         self.policy.policy_version = version
         self.stats["policy_swaps"] += 1
@@ -288,8 +298,9 @@ class AgentProcess(AgentTransport):
         self.stats["policy_version"] = version
         self.stats["cpu_mission_s"] = time.process_time() - self._cpu0
         if self.trainer_alive.is_set():
-            cfg = self.cfg
-            feats = network_features(obs, cfg.observation.kind, cfg, seed)
+            # the features of the network flown (what the trainer learns), else the scenario's
+            kind = self.policy.observation_kind if hasattr(self.policy, "qnet") else self.cfg.observation.kind
+            feats = network_features(obs, kind, self.cfg, seed)
             for row, i in enumerate(ids):
                 d = by_id[i]
                 if d.prev is not None and d.prev[0] == tick - 1 and d.prev[3]:

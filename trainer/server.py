@@ -63,7 +63,7 @@ class TrainerServer:
     def _dqn(self, cfg: Config):
         import torch
 
-        from core.observation import OBS_DIMS
+        from core.observation import OBS_DIMS, observation_kind
         from trainer.dqn import DQN
 
         ckpt = self.out / "trainer.pt"
@@ -71,8 +71,8 @@ class TrainerServer:
             dqn = DQN.resume(ckpt, cfg.train, device=self.device)
             self.log(f"resumed from {ckpt}: {dqn.updates} updates, {len(dqn.replay)} transitions in replay")
             return dqn
-        dqn = DQN(cfg.train, seed=cfg.world.seed, device=self.device, obs_dim=OBS_DIMS[cfg.observation.kind],
-                  policy=cfg.policy)
+        obs_dim = OBS_DIMS[cfg.observation.kind]
+        init = None
         if self.init_policy:
             from agent.qnetwork import NumpyQNetwork
 
@@ -81,7 +81,15 @@ class TrainerServer:
                 # e.g. the shipped paper-size model under a scenario with a smaller train.hidden
                 self.log(f"not starting from {self.init_policy}: its hidden layers {init.hidden} are not "
                          f"train.hidden = {cfg.train.hidden}; starting from fresh weights")
-                return dqn
+                init = None
+            elif init.obs_dim != obs_dim:
+                # the network keeps its input (the drones send the features of the network they fly)
+                self.log(f"{self.init_policy} reads {observation_kind(init.obs_dim)!r} features "
+                         f"({init.obs_dim} inputs): training it on those, not on observation.kind = "
+                         f"{cfg.observation.kind!r}")
+                obs_dim = init.obs_dim
+        dqn = DQN(cfg.train, seed=cfg.world.seed, device=self.device, obs_dim=obs_dim, policy=cfg.policy)
+        if init is not None:
             dqn.online.load_state_dict({k: torch.from_numpy(v) for k, v in init.arrays().items()})
             dqn.sync_target()
             self.log(f"initial weights from {self.init_policy}")
@@ -101,6 +109,8 @@ class TrainerServer:
                 self.drones_seen.add(t.drone_id)
             except ProtocolError as err:
                 self.rejected[err.reason] = self.rejected.get(err.reason, 0) + 1
+            except ValueError:  # well-formed, but of another network's input width (e.g. sent before a swap)
+                self.rejected["obs_dim"] = self.rejected.get("obs_dim", 0) + 1
             try:
                 raw = self.inbox.get_nowait()
             except queue.Empty:
