@@ -14,6 +14,8 @@ from core import config as config_mod
 from core.config import ALGOS, ConfigError
 from core.seeds import SEED_SETS
 
+from .sweep import EXECUTORS, Sweep
+
 SIM_ALGOS = ALGOS  # `sim --algo`: every policy, and none
 
 
@@ -65,15 +67,47 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_train(args: argparse.Namespace) -> int:
+def train_seed_job(job: tuple[config_mod.Config, str, str]) -> dict:
+    """One training seed of `train --seeds` (a sweep's job): one torch thread, as every seed of the sweep and
+    as the recipes in models/recipes ran side by side, so that the executor does not change the floats."""
+    import torch
+
     from trainer.train import train
 
+    cfg, out, device = job
+    torch.set_num_threads(1)
+    dqn = train(cfg, out, seed=cfg.world.seed, device=device, progress=False)
+    return {"seed": cfg.world.seed, "out": out, "episodes": dqn.episode, "updates": dqn.updates}
+
+
+def _train_sweep(cfg: config_mod.Config, args: argparse.Namespace) -> int:
+    seeds = _csv(args.seeds, int, "--seeds")
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds {args.seeds!r} must name distinct training seeds, e.g. 1,2,3")
+    if args.seed is not None or args.resume:
+        raise ConfigError("train --seeds trains fresh runs DIR/seedS: it takes neither --seed nor --resume")
+    jobs = [(cfg.replace(world={"seed": s}), str(Path(args.out) / f"seed{s}"), args.device) for s in seeds]
+    done = []
+    bar = tqdm(total=len(jobs), desc=f"train seeds {args.seeds}", unit="seed", file=sys.stderr, disable=args.quiet)
+    for result in _sweep(args).map(train_seed_job, jobs):
+        done.append(result)
+        bar.update(1)
+    bar.close()
+    print(json.dumps({"out": str(args.out), "executor": args.executor, "seeds": done}))
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
     train_overrides = {"episodes": args.episodes, "collect": args.collect}
     cfg = config_mod.from_args(args).replace(train={k: v for k, v in train_overrides.items() if v is not None})
     out = args.resume or args.out
     if out is None:
         print("emberswarm: error: train needs --out DIR (or --resume DIR)", file=sys.stderr)
         return 2
+    if args.seeds is not None:
+        return _train_sweep(cfg, args)  # torch is loaded by the sweep's jobs, not before their processes fork
+    from trainer.train import train
+
     dqn = train(cfg, out, seed=cfg.world.seed, device=args.device, resume=args.resume is not None,
                 progress=not args.quiet)
     print(json.dumps({"out": str(args.out or args.resume), "episodes": dqn.episode, "updates": dqn.updates}))
@@ -101,7 +135,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         summary = run_comms(
             cfg, args.out, algos=_csv(args.algos, str, "--algos"), modes=_csv(args.modes, str, "--modes"),
             losses=_csv(args.loss, float, "--loss"), latencies=_csv(args.latency, int, "--latency"),
-            episodes=args.episodes or 10, base_seed=cfg.world.seed, policy_path=args.policy, workers=args.workers,
+            episodes=args.episodes or 10, base_seed=cfg.world.seed, policy_path=args.policy, sweep=_sweep(args),
             progress=not args.quiet, command=["emberswarm", *sys.argv[1:]])
         print(json.dumps({"out": str(args.out), "cells": len(summary["cells"]),
                           "wall_s": round(summary["timing"]["wall_s"], 1)}))
@@ -121,7 +155,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         if args.policies is None:
             raise ConfigError("experiment ablation needs --policies DIR (hg_ours, obs_paper, reward_paper, paper_dqn)")
         summary = run_ablation(cfg, args.out, args.policies, episodes=args.episodes or 20, base_seed=cfg.world.seed,
-                               workers=args.workers, progress=not args.quiet, command=["emberswarm", *sys.argv[1:]])
+                               sweep=_sweep(args), progress=not args.quiet, command=["emberswarm", *sys.argv[1:]])
         print(json.dumps({"out": str(args.out), "rows": {k: round(v["paired_mean"], 1)
                                                          for k, v in summary["rows"].items()}}))
         return 0
@@ -138,7 +172,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         if args.arms is None:
             raise ConfigError("experiment link-train needs --arms NAME=POLICY.safetensors,... (at least two)")
         summary = run_link_train(cfg, args.out, parse_arms(args.arms), episodes=args.episodes or 10,
-                                 base_seed=cfg.world.seed, workers=args.workers, progress=not args.quiet,
+                                 base_seed=cfg.world.seed, sweep=_sweep(args), progress=not args.quiet,
                                  command=["emberswarm", *sys.argv[1:]])
         print(json.dumps({"out": str(args.out), "burned_mean": {
             c: {a: round(v["burned_mean"], 1) for a, v in arms.items()} for c, arms in summary["conditions"].items()}}))
@@ -148,7 +182,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         from .experiment_reward_terms import run_reward_terms
 
         summary = run_reward_terms(cfg, args.out, reward_arms(args.arms or "heuristic"), episodes=args.episodes or 2,
-                                   train_seed=cfg.world.seed, workers=args.workers, progress=not args.quiet,
+                                   train_seed=cfg.world.seed, sweep=_sweep(args), progress=not args.quiet,
                                    command=["emberswarm", *sys.argv[1:]])
         print(json.dumps({"out": str(args.out), "return": {a: round(v["return_mean"], 2)
                                                            for a, v in summary["arms"].items()}}))
@@ -158,7 +192,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
         summary = run_sensing(cfg, args.out, episodes=args.episodes or 4,
                               base_seed=CALIBRATION_SEED if args.seed is None else cfg.world.seed,
-                              workers=args.workers, progress=not args.quiet, command=["emberswarm", *sys.argv[1:]])
+                              sweep=_sweep(args), progress=not args.quiet, command=["emberswarm", *sys.argv[1:]])
         print(json.dumps({"out": str(args.out), "chosen": summary["chosen"]}))
         return 0
     if args.which == "paper" and args.replot:
@@ -174,7 +208,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.rl_policy and args.rl_policies:
         raise ConfigError("experiment paper takes --rl-policy FILE or --rl-policies DIR (a recipe), not both")
     summary = run_paper(cfg, args.out, args.episodes or 20, cfg.world.seed, policy_path=args.policy or args.policies,
-                        workers=args.workers, progress=not args.quiet,
+                        sweep=_sweep(args), progress=not args.quiet,
                         rl_policy_path=args.rl_policy or args.rl_policies, command=["emberswarm", *sys.argv[1:]],
                         seed_set_name=args.seed_set, only_arms=_csv(args.arms, str, "--arms") if args.arms else None)
     print(json.dumps({"out": str(args.out), "arms": {a: v["summary"]["success_rate"]
@@ -233,6 +267,19 @@ def _add_scenario_flags(p: argparse.ArgumentParser, defaults: bool = False) -> N
                         "section; see docs/COMMS.md)")
 
 
+def _add_sweep_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, help="parallel processes, or a local Ray's CPUs (default: all cores)")
+    p.add_argument("--executor", choices=EXECUTORS, default="local",
+                   help="where the jobs run: local processes, or Ray tasks (docs/DISTRIBUTED.md, Sweeps on a cluster)")
+    p.add_argument("--ray-address", metavar="HOST:PORT",
+                   help="--executor ray: the cluster to use (host:port, ray://host:port or auto); default: a local "
+                        "Ray started for this call")
+
+
+def _sweep(args: argparse.Namespace) -> Sweep:
+    return Sweep(args.executor, args.workers, args.ray_address)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="emberswarm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -258,6 +305,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="cpu, cuda or auto")
     p.add_argument("--out", help="output folder: policy.safetensors, trainer.pt, train_log.csv, training_curve.png")
     p.add_argument("--resume", help="continue the run saved in this folder")
+    p.add_argument("--seeds", metavar="S,S,...",
+                   help="train these training seeds as one sweep, into --out DIR/seedS (one torch thread each)")
+    _add_sweep_flags(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)
 
@@ -290,7 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", help="policy.safetensors for hg (default: models/hg-madqn.safetensors); "
                                     "comms: for rl and hg")
     p.add_argument("--rl-policy", help="paper: policy.safetensors for the rl arm (default: models/madqn.safetensors)")
-    p.add_argument("--workers", type=int, help="parallel processes (default: all cores)")
+    _add_sweep_flags(p)
     p.add_argument("--out", required=True)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_experiment)

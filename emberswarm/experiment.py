@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,12 +21,12 @@ from agent.learned import hg_policy, load_qnet
 from core.config import POLICIES, Config, ConfigError
 from core.counter_rng import episode_seed
 from core.seeds import seed_set
-from core.threads import one_blas_thread, pin_blas_threads
 from world.metrics import summarise
 
 from .experiment_sensing import FIG7, coverage_at
 from .recipe import recipe_networks, recipe_paired
 from .simulate import config_for_algo, run_episode
+from .sweep import Sweep
 
 PAPER_TABLE2 = {  # std of burned cells per 100 ticks, paper Table 2
     "heuristic": [24.9, 625.1, 1014.3, 1116.4, 754.1, 621.8],
@@ -144,7 +142,7 @@ def recipe_jobs(jobs: list[Job], hg_nets: int, rl_nets: int, seeds: list[int]) -
 
 
 def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, policy_path: str | None = None,
-              workers: int | None = None, progress: bool = True, rl_policy_path: str | None = None,
+              sweep: Sweep | None = None, progress: bool = True, rl_policy_path: str | None = None,
               command: list[str] | None = None, seed_set_name: str = "paper", only_arms: list[str] | None = None
               ) -> dict:
     """``policy_path`` flies the hg arms (default models/hg-madqn.safetensors), ``rl_policy_path`` the rl
@@ -167,21 +165,12 @@ def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, polic
         planned = [j for j in planned if j.arm in {*only_arms, "heuristic", "levy"}]
     jobs = recipe_jobs(planned, len(hg_nets), len(rl_nets), seeds)
     records: dict[str, list[tuple[int, int, dict]]] = {}
-    workers = workers or os.cpu_count() or 1
     bar = tqdm(total=len(jobs), desc="experiment paper", unit="episode", file=sys.stderr, disable=not progress)
     args = [(cfg, hg_nets[j.net if j.algo == "hg" else 0], rl_nets[j.net if j.algo == "rl" else 0], base_seed, j)
             for j in jobs]
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers, initializer=pin_blas_threads) as pool:
-            for job, rec in pool.map(_run_job, args):
-                records.setdefault(job.arm, []).append((job.net, job.episode, rec))
-                bar.update(1)
-    else:
-        with one_blas_thread():  # as in a pool's worker: idle BLAS threads would spin between the small products
-            for a in args:
-                job, rec = _run_job(a)
-                records.setdefault(job.arm, []).append((job.net, job.episode, rec))
-                bar.update(1)
+    for job, rec in (sweep or Sweep()).map(_run_job, args):
+        records.setdefault(job.arm, []).append((job.net, job.episode, rec))
+        bar.update(1)
     bar.close()
     arms = {arm: [r for _, _, r in sorted(recs, key=lambda t: t[:2])] for arm, recs in records.items()}
     networks = {arm: max(n for n, _, _ in recs) + 1 for arm, recs in records.items()}

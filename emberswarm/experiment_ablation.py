@@ -13,9 +13,7 @@ a row is then the difference of the two recipes' means, its interval over their 
 from __future__ import annotations
 
 import json
-import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -25,12 +23,12 @@ from agent.heuristic import HeuristicPolicy
 from agent.learned import hg_policy, load_qnet
 from core.config import Config
 from core.counter_rng import episode_seed
-from core.threads import pin_blas_threads
 from trainer.model_card import sha256
 
 from .experiment_sensing import sensing_reading
 from .recipe import recipe_difference, recipe_networks
 from .simulate import run_episode
+from .sweep import Sweep
 
 # name: (what the option is, arm with the option on, arm with it off)
 ROWS = {
@@ -78,7 +76,7 @@ def arm_networks(policies: Path, arm: str) -> list[str | None]:
 
 
 def run_ablation(cfg: Config, out: str | Path, policies: str | Path, episodes: int = 20, base_seed: int = 0,
-                 workers: int | None = None, progress: bool = True, command: list[str] | None = None) -> dict:
+                 sweep: Sweep | None = None, progress: bool = True, command: list[str] | None = None) -> dict:
     out, policies = Path(out), Path(policies)
     out.mkdir(parents=True, exist_ok=True)
     arms = sorted({a for _, on, off in ROWS.values() for a in (on, off)})
@@ -87,10 +85,9 @@ def run_ablation(cfg: Config, out: str | Path, policies: str | Path, episodes: i
     jobs = [(cfg, a, p, k, s) for a in arms for k, p in enumerate(nets[a]) for s in seeds]
     burned: dict[str, dict[tuple[int, int], int]] = {a: {} for a in arms}
     bar = tqdm(total=len(jobs), desc="experiment ablation", unit="episode", file=sys.stderr, disable=not progress)
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, initializer=pin_blas_threads) as pool:
-        for arm, net, seed, total in pool.map(_job, jobs):
-            burned[arm][net, seed] = total
-            bar.update(1)
+    for arm, net, seed, total in (sweep or Sweep()).map(_job, jobs):
+        burned[arm][net, seed] = total
+        bar.update(1)
     bar.close()
     by_net = {a: np.array([[burned[a][k, s] for s in seeds] for k in range(len(nets[a]))]) for a in arms}
     rows = {}

@@ -13,7 +13,6 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -23,10 +22,10 @@ from tqdm import tqdm
 from agent.factory import make_policy
 from core.config import Config, ConfigError
 from core.counter_rng import episode_seed
-from core.threads import one_blas_thread, pin_blas_threads
 from protocol.link import DIRECTIONS, merge_stats
 
 from .simulate import run_episode
+from .sweep import Sweep
 
 MODES = ("shared", "gossip", "local")
 LABELS = {"heuristic": "Heuristic", "levy": "Lévy", "rl": "RL", "hg": "HG-MADQN"}
@@ -85,7 +84,7 @@ def write_summary(out: Path, summary: dict) -> None:
 
 def run_comms(cfg: Config, out: str | Path, *, algos: list[str], modes: list[str], losses: list[float],
               latencies: list[int], episodes: int, base_seed: int, policy_path: str | None = None,
-              workers: int | None = None, progress: bool = True, command: list[str] | None = None) -> dict:
+              sweep: Sweep | None = None, progress: bool = True, command: list[str] | None = None) -> dict:
     check_args(algos, modes, losses, latencies)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -96,7 +95,7 @@ def run_comms(cfg: Config, out: str | Path, *, algos: list[str], modes: list[str
     tasks = [(cfg, policy_path, base_seed, c, k) for c, k in order]
     results: dict[Cell, dict[int, dict]] = {c: {} for c in cells}
     seconds: dict[Cell, float] = {c: 0.0 for c in cells}
-    workers = max(1, workers or os.cpu_count() or 1)
+    sweep = sweep or Sweep()
     bar = tqdm(total=len(tasks), desc="experiment comms", unit="episode", file=sys.stderr, disable=not progress)
     t0 = time.perf_counter()
 
@@ -106,21 +105,15 @@ def run_comms(cfg: Config, out: str | Path, *, algos: list[str], modes: list[str
         bar.set_postfix_str(f"{cell.algo} {cell.mode} loss={cell.loss:g} lat={cell.latency}", refresh=False)
         bar.update(1)
 
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers, initializer=pin_blas_threads) as pool:
-            for fut in as_completed([pool.submit(_run, t) for t in tasks]):
-                take(*fut.result())
-    else:
-        with one_blas_thread():  # as in a pool's worker: idle BLAS threads would spin between the small products
-            for t in tasks:
-                take(*_run(t))
+    for result in sweep.map(_run, tasks):
+        take(*result)
     bar.close()
     summary = {
         "command": command, "config": cfg.to_dict(), "seed": base_seed, "episodes": episodes,
         "algos": algos, "modes": modes, "loss": losses, "latency": latencies,
         "policy": str(policy_path or "default"),
         "cells": [_cell_summary(c, [results[c][k] for k in range(episodes)], seconds[c], cfg) for c in cells],
-        "timing": {"wall_s": time.perf_counter() - t0, "workers": workers},
+        "timing": {"wall_s": time.perf_counter() - t0, "workers": sweep.processes, "executor": sweep.executor},
     }
     write_summary(out, summary)
     report(summary, out)

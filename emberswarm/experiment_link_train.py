@@ -9,9 +9,7 @@ DIR/tables.md.
 
 from __future__ import annotations
 
-import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import fields
 from pathlib import Path
 
@@ -21,11 +19,11 @@ from agent.heuristic import HeuristicPolicy
 from agent.learned import hg_policy, load_qnet
 from core.config import Config, ConfigError, LinkConfig
 from core.counter_rng import episode_seed
-from core.threads import pin_blas_threads
 from trainer.model_card import sha256
 
 from .experiment_comms import paired_difference, write_summary
 from .simulate import run_episode
+from .sweep import Sweep
 
 HEURISTIC = "heuristic"
 CONDITIONS = ("link", "perfect")  # the scenario's link; the paper's perfect shared map
@@ -63,7 +61,7 @@ def _job(args: tuple[Config, str, str | None, str, int]) -> tuple[str, str, int,
 
 
 def run_link_train(cfg: Config, out: str | Path, arms: dict[str, str | None], episodes: int = 10,
-                   base_seed: int = 0, workers: int | None = None, progress: bool = True,
+                   base_seed: int = 0, sweep: Sweep | None = None, progress: bool = True,
                    command: list[str] | None = None) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -71,10 +69,9 @@ def run_link_train(cfg: Config, out: str | Path, arms: dict[str, str | None], ep
     jobs = [(cfg, a, p, c, s) for c in CONDITIONS for a, p in arms.items() for s in seeds]
     burned: dict[str, dict[str, dict[int, int]]] = {c: {a: {} for a in arms} for c in CONDITIONS}
     bar = tqdm(total=len(jobs), desc="experiment link-train", unit="episode", file=sys.stderr, disable=not progress)
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, initializer=pin_blas_threads) as pool:
-        for arm, condition, seed, total in pool.map(_job, jobs):
-            burned[condition][arm][seed] = total
-            bar.update(1)
+    for arm, condition, seed, total in (sweep or Sweep()).map(_job, jobs):
+        burned[condition][arm][seed] = total
+        bar.update(1)
     bar.close()
     first = next(iter(arms))
     summary = {

@@ -12,9 +12,7 @@ mission is judged on.  Writes DIR/summary.json and DIR/report.md.
 
 from __future__ import annotations
 
-import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -24,13 +22,13 @@ from agent.factory import make_policy
 from agent.learned import FusionPolicy, load_qnet
 from core.config import Config
 from core.seeds import unreserved_training_seed
-from core.threads import pin_blas_threads
 from trainer.model_card import sha256
 from world.reward import TERMS, reward_terms
 
 from .experiment_comms import write_summary
 from .experiment_link_train import parse_arms as link_train_arms
 from .simulate import run_episode
+from .sweep import Sweep
 
 BUILT_IN = ("heuristic", "levy")
 COUNTS = ("newly_seen", "already_seen", "fire_contact", "near_drone", "edge", "put_out", "charged")
@@ -68,7 +66,7 @@ def _job(args: tuple[Config, str, str | None, int]) -> tuple[str, dict]:
 
 
 def run_reward_terms(cfg: Config, out: str | Path, arms: dict[str, str | None], episodes: int = 2,
-                     train_seed: int = 0, workers: int | None = None, progress: bool = True,
+                     train_seed: int = 0, sweep: Sweep | None = None, progress: bool = True,
                      command: list[str] | None = None) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -77,10 +75,9 @@ def run_reward_terms(cfg: Config, out: str | Path, arms: dict[str, str | None], 
     got: dict[str, dict[int, dict]] = {a: {} for a in arms}
     bar = tqdm(total=len(jobs), desc="experiment reward-terms", unit="episode", file=sys.stderr,
                disable=not progress)
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, initializer=pin_blas_threads) as pool:
-        for arm, ep in pool.map(_job, jobs):
-            got[arm][ep["seed"]] = ep
-            bar.update(1)
+    for arm, ep in (sweep or Sweep()).map(_job, jobs):
+        got[arm][ep["seed"]] = ep
+        bar.update(1)
     bar.close()
     summary = {"command": command, "config": cfg.to_dict(), "train_seed": train_seed, "seeds": seeds,
                "arms": {}}

@@ -21,9 +21,7 @@ base + base_radius + t + r + 1 at the base's corner.
 from __future__ import annotations
 
 import json
-import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -32,9 +30,9 @@ from tqdm import tqdm
 from agent.heuristic import HeuristicPolicy
 from core.config import Config
 from core.counter_rng import episode_seed
-from core.threads import pin_blas_threads
 
 from .simulate import run_episode
+from .sweep import Sweep
 
 FIG7 = {51: 0.18, 151: 0.78, 351: 0.96}  # the paper's coverage points (tick: seen fraction)
 RADII = (2, 3, 4, 5, 6, 7)
@@ -69,17 +67,16 @@ def _episode(args: tuple[Config, int, str, int]) -> tuple[int, str, list[float]]
 
 
 def run_sensing(cfg: Config, out: str | Path, episodes: int = 4, base_seed: int = CALIBRATION_SEED,
-                workers: int | None = None, progress: bool = True, command: list[str] | None = None) -> dict:
+                sweep: Sweep | None = None, progress: bool = True, command: list[str] | None = None) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = cfg.replace(world={"ticks": max(cfg.world.ticks, max(FIG7))})
     jobs = [(cfg, r, b, episode_seed(base_seed, k)) for r in RADII for b in BOUNDARIES for k in range(episodes)]
     curves: dict[tuple[int, str], list[list[float]]] = {}
     bar = tqdm(total=len(jobs), desc="experiment sensing", unit="episode", file=sys.stderr, disable=not progress)
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, initializer=pin_blas_threads) as pool:
-        for radius, boundary, seen in pool.map(_episode, jobs):
-            curves.setdefault((radius, boundary), []).append(seen)
-            bar.update(1)
+    for radius, boundary, seen in (sweep or Sweep()).map(_episode, jobs):
+        curves.setdefault((radius, boundary), []).append(seen)
+        bar.update(1)
     bar.close()
     readings = []
     for (radius, boundary), runs in sorted(curves.items()):

@@ -28,6 +28,7 @@ def test_an_experiment_without_a_pool_runs_one_blas_thread_too(tmp_path, monkeyp
     """--workers 1 flies the episodes in the calling process: there, too, BLAS runs one thread."""
     from core.config import load
     from emberswarm import experiment
+    from emberswarm.sweep import Sweep
 
     seen: list[int] = []
     real = experiment._run_job
@@ -39,5 +40,5 @@ def test_an_experiment_without_a_pool_runs_one_blas_thread_too(tmp_path, monkeyp
     monkeypatch.setattr(experiment, "_run_job", spy)
     cfg = load(ROOT / "tests" / "emberswarm" / "tiny_experiment.toml",
                {"world": {"grid": 40, "ticks": 10}, "drones": {"count": 4}})
-    experiment.run_paper(cfg, tmp_path, 1, 0, workers=1, progress=False, only_arms=["hg"])
+    experiment.run_paper(cfg, tmp_path, 1, 0, sweep=Sweep(workers=1), progress=False, only_arms=["hg"])
     assert seen and set(seen) == {1}
