@@ -25,11 +25,13 @@ run: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
+	$(BIN)/vulture
 
 # The whole suite (slow tests included), after the linter and the layer contracts (pyproject.toml).
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
+	$(BIN)/vulture
 	$(BIN)/python -m pytest -q --durations=15
 
 test-fast: $(STAMP)

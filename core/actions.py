@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# moves 0..8: E, NE, N, NW, W, SW, S, SE, stay (x grows east, y grows north)
 MOVE_DX = np.array([1, 1, 0, -1, -1, -1, 0, 1, 0], dtype=np.int64)
 MOVE_DY = np.array([0, 1, 1, 1, 0, -1, -1, -1, 0], dtype=np.int64)
-MOVE_NAMES = ("E", "NE", "N", "NW", "W", "SW", "S", "SE", "STAY")
 N_MOVES = 8
 STAY = 8
 

@@ -15,9 +15,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-INF = math.inf
-
-
 # The policies a drone can fly (agent.factory builds them), and `sim` may also fly none: declared once, here
 # in the numpy-free bottom layer, because the CLI lists them before any numpy is imported.
 POLICIES = ("heuristic", "levy", "rl", "hg")
@@ -505,9 +502,6 @@ def parse_link_spec(spec: str) -> dict:
         else:
             out[name] = value
     return out
-
-
-SECTIONS = {f.name: f.type for f in dataclasses.fields(Config)}
 
 
 def from_dict(data: dict) -> Config:

@@ -60,11 +60,6 @@ class WorldState:
     def copy(self) -> WorldState:
         return dataclasses.replace(self, **{k: getattr(self, k).copy() for k in self.ARRAYS})
 
-    def intensity(self) -> np.ndarray:
-        """Fire intensity in [0, 1]: the share of fuel still to burn in burning cells."""
-        total = self.static.burn_ticks.reshape(self.cells.shape).astype(np.float32)
-        return np.where(self.cells == fire.BURNING, self.fuel_left / np.maximum(total, 1), 0).astype(np.float32)
-
 
 def base_cells(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
     """Cells inside the circular base, nearest the centre first (ties by y, then x)."""

@@ -9,14 +9,6 @@ import numpy as np
 
 
 @lru_cache(maxsize=16)
-def offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
-    """(dy, dx) of a (2r+1, 2r+1) window; row index = dy + r (dy grows north), col = dx + r."""
-    r = np.arange(-radius, radius + 1)
-    dy, dx = np.meshgrid(r, r, indexing="ij")
-    return dy, dx
-
-
-@lru_cache(maxsize=16)
 def _span(radius: int) -> np.ndarray:
     return np.arange(-radius, radius + 1)
 

@@ -124,8 +124,12 @@ def reduced(s: Snapshot, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
 
 
 def snapshot_views(s: Snapshot, ns: int, max_px: int = VIEW_MAX_PX) -> tuple[dict[str, bytes], bytes]:
-    """The image views (:func:`snapshot_images`) and the Grid view (:func:`snapshot_grid`) of one snapshot,
-    reducing its grid once for both."""
+    """The image views and the Grid view of one snapshot, its grid reduced once for both to at most ``max_px``
+    pixels (cells) per side.
+
+    Images (foxglove.RawImage): fire (rgb8, colour-mapped states), rho_fire and rho_cov (rgb8 heat maps),
+    seen (mono8, 255 = seen).  Grid (foxglove.Grid): per cell state (uint8), rho_fire, rho_cov (uint16,
+    0.001 steps), seen; each Grid cell is k x k world cells (cell size k)."""
     k = reduction(s.grid, max_px)
     cells = reduced(s, k)
     return _images(cells, ns), _grid(cells, k, ns)
@@ -153,12 +157,6 @@ def map_camera(n: int, k: int, ns: int) -> tuple[bytes, bytes]:
     return tf.SerializeToString(), cal.SerializeToString()
 
 
-def snapshot_images(s: Snapshot, ns: int, max_px: int = VIEW_MAX_PX) -> dict[str, bytes]:
-    """foxglove.RawImage bytes of one snapshot: fire (rgb8, colour-mapped states), rho_fire and rho_cov
-    (rgb8 heat maps), seen (mono8, 255 = seen); reduced to at most ``max_px`` pixels per side."""
-    return _images(reduced(s, reduction(s.grid, max_px)), ns)
-
-
 def _images(cells: tuple[np.ndarray, ...], ns: int) -> dict[str, bytes]:
     state, rho_fire, rho_cov, seen = cells
     return {
@@ -173,13 +171,6 @@ _F = PackedElementField
 _GRID_DTYPE = np.dtype([("state", "u1"), ("rho_fire", "<u2"), ("rho_cov", "<u2"), ("seen", "u1")])
 _GRID_FIELDS = [_F(name="state", offset=0, type=_F.UINT8), _F(name="rho_fire", offset=1, type=_F.UINT16),
                 _F(name="rho_cov", offset=3, type=_F.UINT16), _F(name="seen", offset=5, type=_F.UINT8)]
-
-
-def snapshot_grid(s: Snapshot, ns: int, max_px: int = VIEW_MAX_PX) -> bytes:
-    """foxglove.Grid of one snapshot: per cell state (uint8), rho_fire, rho_cov (uint16, 0.001 steps), seen;
-    reduced to at most ``max_px`` cells per side (then each Grid cell is k x k world cells, cell size k)."""
-    k = reduction(s.grid, max_px)
-    return _grid(reduced(s, k), k, ns)
 
 
 def _grid(cells: tuple[np.ndarray, ...], k: int, ns: int) -> bytes:

@@ -24,8 +24,6 @@ PAYLOAD_KINDS = {keys.WORLD_SNAPSHOT: "snapshot", keys.TRAINER_TRANSITIONS: "tra
                  keys.TRAINER_POLICY: "policy", keys.DRONE_PEER: "gossip"}
 JSON_KINDS = frozenset({keys.WORLD_STATUS, keys.WORLD_CONFIG})
 
-_SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
-
 
 @dataclass
 class DroneUpdate:
@@ -96,10 +94,6 @@ class Decoded:
     kind: str | None
     tick: int | None = None
     updates: list = field(default_factory=list)
-
-
-def severity_name(sev: int) -> str:
-    return _SEVERITY_NAMES[sev] if 0 <= sev < len(_SEVERITY_NAMES) else str(sev)
 
 
 class WireDecoder:

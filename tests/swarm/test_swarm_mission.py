@@ -419,7 +419,7 @@ def _tcp_peers_of(port: int) -> set[str]:
         return out
     for line in lines:
         local, remote, st = line.split()[1:4]
-        rip, rport = remote.split(":")
+        _, rport = remote.split(":")
         if int(rport, 16) == port and st == "01":
             lip = local.split(":")[0]
             out.add(".".join(str(b) for b in reversed(bytes.fromhex(lip))))

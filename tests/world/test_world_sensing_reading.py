@@ -86,7 +86,7 @@ def test_reward_kind_changes_only_r_fire():
         acts = policy.act(observe(sa), 3)
         put_out_cells = (sa.cells == 2)
         sa, ea = step(sa, acts, 3)
-        sb, eb = step(sb, acts, 3)
+        sb, _ = step(sb, acts, 3)
         for f in ("cells", "rho_fire", "rho_cov", "seen", "x", "y", "payload", "battery"):
             assert np.array_equal(getattr(sa, f), getattr(sb, f)), f
         contact = (ea.detected | ea.dropped).astype(np.float64)
