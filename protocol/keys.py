@@ -1,24 +1,9 @@
 """The Zenoh key space: every key expression of a mission is built (and parsed) here, nowhere else.
 
-::
-
-    ember/<mission>/drone/<id>/up          MAVLink frames drone -> world (EMBER_ACTION, HEARTBEAT, ...)
-    ember/<mission>/drone/<id>/down        MAVLink frames world -> drone (EMBER_OBSERVATION, ...)
-    ember/<mission>/drone/<id>/peer        payloads.encode_gossip_batch: EMBER_MAP_GOSSIP frames the drone
-                                           broadcasts to the other drones (link.mode = gossip)
-    ember/<mission>/world/tick             EMBER_TICK frames (the lockstep clock)
-    ember/<mission>/world/snapshot         payloads.encode_snapshot bytes
-    ember/<mission>/world/join             queryable: EMBER_JOIN_REQUEST in, EMBER_JOIN_REPLY out
-    ember/<mission>/world/events           STATUSTEXT / EMBER_PAYLOAD_DROP / EMBER_FIRE_DETECTION frames
-    ember/<mission>/world/status           JSON progress of the mission (one message per tick)
-    ember/<mission>/world/config           queryable: the resolved config + episode seed (JSON)
-    ember/<mission>/trainer/transitions    payloads.encode_transitions bytes
-    ember/<mission>/trainer/policy         payloads.encode_policy bytes
-    ember/<mission>/alive/drone/<id>       liveliness tokens
-    ember/<mission>/alive/world
-    ember/<mission>/alive/trainer
-    ember/<mission>/alive/viewer/<id>      (id = any 1..250, chosen by the viewer)
-    ember/<mission>/**                     everything of one mission (recorders)
+:data:`KEYS` is the one table of it: each kind of key, its path under ``ember/<mission>/`` (``{id}`` = a drone
+or viewer id) and what it carries.  The builders, :func:`parse` and docs/PROTOCOL.md's table
+(:func:`markdown_table`, checked by tests/protocol/test_keys.py) all read it; ``ember/<mission>/**`` is
+everything of one mission (recorders).
 
 Mission names are ``[A-Za-z0-9_-]+`` (at most 64 characters); drone ids are 1..250.  Builders raise
 ``ProtocolError("bad_key")`` / ``ProtocolError("out_of_range")``; :func:`parse` turns a concrete key back
@@ -55,20 +40,46 @@ ALIVE_WORLD = "alive_world"
 ALIVE_TRAINER = "alive_trainer"
 ALIVE_VIEWER = "alive_viewer"
 
-_FIXED = {
-    ("world", "tick"): WORLD_TICK,
-    ("world", "snapshot"): WORLD_SNAPSHOT,
-    ("world", "join"): WORLD_JOIN,
-    ("world", "events"): WORLD_EVENTS,
-    ("world", "status"): WORLD_STATUS,
-    ("world", "config"): WORLD_CONFIG,
-    ("world", "command"): WORLD_COMMAND,
-    ("trainer", "transitions"): TRAINER_TRANSITIONS,
-    ("trainer", "policy"): TRAINER_POLICY,
-    ("alive", "world"): ALIVE_WORLD,
-    ("alive", "trainer"): ALIVE_TRAINER,
-}
-_FIXED_PATH = {kind: path for path, kind in _FIXED.items()}
+
+class Key(NamedTuple):
+    kind: str
+    path: str  # under ember/<mission>/; "{id}" is a drone (or viewer) id
+    carries: str
+
+
+KEYS = (
+    Key(DRONE_UP, "drone/{id}/up", "MAVLink frames drone -> world (EMBER_ACTION, HEARTBEAT, deposits, ...)"),
+    Key(DRONE_DOWN, "drone/{id}/down", "MAVLink frames world -> drone (EMBER_OBSERVATION, vehicle heartbeat, ...)"),
+    Key(DRONE_PEER, "drone/{id}/peer", "gossip batch payload (payloads.encode_gossip_batch): the EMBER_MAP_GOSSIP "
+        "frames drone `<id>` broadcasts to the other drones in one tick (link.mode = gossip)"),
+    Key(WORLD_TICK, "world/tick", "EMBER_TICK frames (the lockstep clock)"),
+    Key(WORLD_SNAPSHOT, "world/snapshot", "snapshot payload (payloads.encode_snapshot)"),
+    Key(WORLD_JOIN, "world/join", "queryable: EMBER_JOIN_REQUEST in, EMBER_JOIN_REPLY out"),
+    Key(WORLD_EVENTS, "world/events", "STATUSTEXT, EMBER_PAYLOAD_DROP, EMBER_FIRE_DETECTION; COMMAND_ACK of "
+        "ground-station commands (from the drone's system)"),
+    Key(WORLD_STATUS, "world/status", "JSON progress of the mission, one message per tick (tick, burning, burned, "
+        "payload, seen, rates, rejected frames)"),
+    Key(WORLD_CONFIG, "world/config", "queryable: the world's resolved config, algorithm and episode seed (JSON)"),
+    Key(WORLD_COMMAND, "world/command", "COMMAND_LONG frames of ground stations, as `emberswarm mavlink` received "
+        "them (signed with the mission key when the mission is signed); docs/MAVLINK.md"),
+    Key(TRAINER_TRANSITIONS, "trainer/transitions", "transitions payload (payloads.encode_transitions)"),
+    Key(TRAINER_POLICY, "trainer/policy", "policy payload (payloads.encode_policy)"),
+    Key(ALIVE_DRONE, "alive/drone/{id}", "liveliness token of a drone"),
+    Key(ALIVE_WORLD, "alive/world", "liveliness token of the world"),
+    Key(ALIVE_TRAINER, "alive/trainer", "liveliness token of the trainer"),
+    Key(ALIVE_VIEWER, "alive/viewer/{id}", "liveliness token of a recorder or viewer (id = any 1..250, its choice)"),
+)
+_PATH = {k.kind: k.path for k in KEYS}
+_ID = "{id}"
+# parse(): a key's segments after the mission, any id replaced by "{id}" -> its kind
+_KIND_OF_SHAPE = {tuple(k.path.split("/")): k.kind for k in KEYS}
+
+
+def markdown_table() -> str:
+    """docs/PROTOCOL.md's table of the key space."""
+    rows = [f"| `{ROOT}/<mission>/{k.path.replace(_ID, '<id>')}` | {k.carries} |" for k in KEYS]
+    return "\n".join(["| key | content |", "|---|---|", *rows,
+                      f"| `{ROOT}/<mission>/**` | everything of one mission (recorders) |"])
 
 
 class KeyInfo(NamedTuple):
@@ -98,118 +109,117 @@ def mission_all(mission: str) -> str:
     return f"{mission_prefix(mission)}/**"
 
 
+def build(mission: str, kind: str, id: int | None = None) -> str:
+    """The key of ``kind`` (one of the kind constants), the inverse of :func:`parse`."""
+    if kind not in _PATH:
+        raise ProtocolError("bad_key", f"unknown key kind {kind!r}")
+    path = _PATH[kind]
+    if _ID in path:
+        if id is None:
+            raise ProtocolError("bad_key", f"{kind} needs an id")
+        path = path.replace(_ID, str(check_id(id)))
+    elif id is not None:
+        raise ProtocolError("bad_key", f"{kind} takes no id")
+    return f"{mission_prefix(mission)}/{path}"
+
+
+def every(mission: str, kind: str) -> str:
+    """Wildcard of the keys of a per-id ``kind``, every id (e.g. the world subscribes to every drone's up)."""
+    if _ID not in _PATH.get(kind, ""):
+        raise ProtocolError("bad_key", f"{kind!r} is not a per-id kind")
+    return f"{mission_prefix(mission)}/{_PATH[kind].replace(_ID, '*')}"
+
+
 def drone_up(mission: str, drone_id: int) -> str:
-    return f"{mission_prefix(mission)}/drone/{check_id(drone_id)}/up"
+    return build(mission, DRONE_UP, drone_id)
 
 
 def drone_down(mission: str, drone_id: int) -> str:
-    return f"{mission_prefix(mission)}/drone/{check_id(drone_id)}/down"
+    return build(mission, DRONE_DOWN, drone_id)
 
 
 def drone_peer(mission: str, drone_id: int) -> str:
-    return f"{mission_prefix(mission)}/drone/{check_id(drone_id)}/peer"
+    return build(mission, DRONE_PEER, drone_id)
 
 
 def drones_peer(mission: str) -> str:
     """Wildcard of every drone's gossip broadcasts (every drone process subscribes to this)."""
-    return f"{mission_prefix(mission)}/drone/*/peer"
+    return every(mission, DRONE_PEER)
 
 
 def drones_up(mission: str) -> str:
     """Wildcard of every drone's up channel (the world subscribes to this)."""
-    return f"{mission_prefix(mission)}/drone/*/up"
+    return every(mission, DRONE_UP)
 
 
 def drones_down(mission: str) -> str:
-    return f"{mission_prefix(mission)}/drone/*/down"
+    return every(mission, DRONE_DOWN)
 
 
 def world_tick(mission: str) -> str:
-    return f"{mission_prefix(mission)}/world/tick"
+    return build(mission, WORLD_TICK)
 
 
 def world_snapshot(mission: str) -> str:
-    return f"{mission_prefix(mission)}/world/snapshot"
+    return build(mission, WORLD_SNAPSHOT)
 
 
 def world_join(mission: str) -> str:
-    return f"{mission_prefix(mission)}/world/join"
+    return build(mission, WORLD_JOIN)
 
 
 def world_events(mission: str) -> str:
-    return f"{mission_prefix(mission)}/world/events"
+    return build(mission, WORLD_EVENTS)
 
 
 def world_status(mission: str) -> str:
-    """JSON status of the world (tick, burning, burned, payload, seen, rates, rejected frames)."""
-    return f"{mission_prefix(mission)}/world/status"
+    return build(mission, WORLD_STATUS)
 
 
 def world_command(mission: str) -> str:
-    """Ground-station commands for the world (COMMAND_LONG frames, forwarded by `emberswarm mavlink`)."""
-    return f"{mission_prefix(mission)}/world/command"
+    return build(mission, WORLD_COMMAND)
 
 
 def world_config(mission: str) -> str:
-    """Queryable: the world's resolved config, algorithm and episode seed as JSON (agents, trainer)."""
-    return f"{mission_prefix(mission)}/world/config"
+    return build(mission, WORLD_CONFIG)
 
 
 def trainer_transitions(mission: str) -> str:
-    return f"{mission_prefix(mission)}/trainer/transitions"
+    return build(mission, TRAINER_TRANSITIONS)
 
 
 def trainer_policy(mission: str) -> str:
-    return f"{mission_prefix(mission)}/trainer/policy"
+    return build(mission, TRAINER_POLICY)
 
 
 def alive_drone(mission: str, drone_id: int) -> str:
-    return f"{mission_prefix(mission)}/alive/drone/{check_id(drone_id)}"
+    return build(mission, ALIVE_DRONE, drone_id)
 
 
 def alive_drones(mission: str) -> str:
     """Wildcard of all drone liveliness tokens."""
-    return f"{mission_prefix(mission)}/alive/drone/*"
+    return every(mission, ALIVE_DRONE)
 
 
 def alive_world(mission: str) -> str:
-    return f"{mission_prefix(mission)}/alive/world"
+    return build(mission, ALIVE_WORLD)
 
 
 def alive_trainer(mission: str) -> str:
-    return f"{mission_prefix(mission)}/alive/trainer"
+    return build(mission, ALIVE_TRAINER)
 
 
 def alive_viewer(mission: str, viewer_id: int) -> str:
-    return f"{mission_prefix(mission)}/alive/viewer/{check_id(viewer_id)}"
+    return build(mission, ALIVE_VIEWER, viewer_id)
 
 
 def alive_viewers(mission: str) -> str:
     """Wildcard of the liveliness tokens of recorders and viewers."""
-    return f"{mission_prefix(mission)}/alive/viewer/*"
+    return every(mission, ALIVE_VIEWER)
 
 
 def alive_all(mission: str) -> str:
     return f"{mission_prefix(mission)}/alive/**"
-
-
-def build(mission: str, kind: str, id: int | None = None) -> str:
-    """The key of ``kind`` (one of the kind constants), the inverse of :func:`parse`."""
-    if kind in _FIXED_PATH:
-        if id is not None:
-            raise ProtocolError("bad_key", f"{kind} takes no id")
-        a, b = _FIXED_PATH[kind]
-        return f"{mission_prefix(mission)}/{a}/{b}"
-    builders = {DRONE_UP: drone_up, DRONE_DOWN: drone_down, DRONE_PEER: drone_peer, ALIVE_DRONE: alive_drone,
-                ALIVE_VIEWER: alive_viewer}
-    if kind not in builders:
-        raise ProtocolError("bad_key", f"unknown key kind {kind!r}")
-    if id is None:
-        raise ProtocolError("bad_key", f"{kind} needs an id")
-    return builders[kind](mission, id)
-
-
-_DRONE_CHANNELS = {"up": DRONE_UP, "down": DRONE_DOWN, "peer": DRONE_PEER}
 
 
 def _parse_id(text: str) -> int:
@@ -227,10 +237,9 @@ def parse(key: str) -> KeyInfo:
         raise ProtocolError("bad_key", f"{key[:80]!r} is not under {ROOT}/<mission>/")
     mission = check_mission(parts[1])
     rest = parts[2:]
-    if len(rest) == 2 and (rest[0], rest[1]) in _FIXED:
-        return KeyInfo(mission, _FIXED[(rest[0], rest[1])], None)
-    if len(rest) == 3 and rest[0] == "drone" and rest[2] in _DRONE_CHANNELS:
-        return KeyInfo(mission, _DRONE_CHANNELS[rest[2]], _parse_id(rest[1]))
-    if len(rest) == 3 and rest[0] == "alive" and rest[1] in ("drone", "viewer"):
-        return KeyInfo(mission, ALIVE_DRONE if rest[1] == "drone" else ALIVE_VIEWER, _parse_id(rest[2]))
-    raise ProtocolError("bad_key", f"{key[:80]!r} is not an EmberSwarm key")
+    ids = [i for i, seg in enumerate(rest) if seg[:1].isdigit() or seg[:1] in ("+", "-")]  # where an id can stand
+    shape = tuple(_ID if i in ids else seg for i, seg in enumerate(rest))
+    kind = _KIND_OF_SHAPE.get(shape)
+    if kind is None or len(ids) > 1:
+        raise ProtocolError("bad_key", f"{key[:80]!r} is not an EmberSwarm key")
+    return KeyInfo(mission, kind, _parse_id(rest[ids[0]]) if ids else None)

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -29,11 +31,17 @@ def test_layout():
 
 @given(missions, ids)
 def test_roundtrip(mission, drone):
-    for kind in (keys.DRONE_UP, keys.DRONE_DOWN, keys.ALIVE_DRONE, keys.ALIVE_VIEWER):
-        assert keys.parse(keys.build(mission, kind, drone)) == (mission, kind, drone)
-    for kind in (keys.WORLD_TICK, keys.WORLD_SNAPSHOT, keys.WORLD_JOIN, keys.WORLD_EVENTS,
-                 keys.TRAINER_TRANSITIONS, keys.TRAINER_POLICY, keys.ALIVE_WORLD, keys.ALIVE_TRAINER):
-        assert keys.parse(keys.build(mission, kind)) == (mission, kind, None)
+    for k in keys.KEYS:  # every kind of the table
+        per_id = "{id}" in k.path
+        built = keys.build(mission, k.kind, drone if per_id else None)
+        assert built == f"ember/{mission}/" + k.path.replace("{id}", str(drone))
+        assert keys.parse(built) == (mission, k.kind, drone if per_id else None)
+
+
+def test_the_docs_table_is_the_key_table():
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "PROTOCOL.md").read_text()
+    assert keys.markdown_table() in doc, "docs/PROTOCOL.md's key table is stale: print keys.markdown_table()"
+    assert len({k.kind for k in keys.KEYS}) == len(keys.KEYS) == len({k.path for k in keys.KEYS})
 
 
 @pytest.mark.parametrize("mission", ["", "a/b", "a*", "a b", "ä", "x" * 65, None, "**", "a$"])
@@ -55,7 +63,8 @@ def test_bad_ids(drone):
 @pytest.mark.parametrize("key", [
     "ember/m/drone/0/up", "ember/m/drone/251/up", "ember/m/drone/07/up", "ember/m/drone/x/up", "ember/m/drone/3",
     "ember/m/drone/3/sideways", "ember/m/world/tock", "other/m/world/tick", "ember/m/world/tick/extra",
-    "ember/m/**", "ember//world/tick", "", "ember/m/alive/drone/+1", 42])
+    "ember/m/**", "ember//world/tick", "", "ember/m/alive/drone/+1", 42, "ember/m/drone//up",
+    "ember/m/drone/3/4", "ember/m/alive/world/3"])
 def test_parse_rejects(key):
     with pytest.raises(ProtocolError):
         keys.parse(key)
