@@ -18,11 +18,10 @@ from functools import lru_cache
 import numpy as np
 
 from core.actions import MOVE_DX, MOVE_DY
+from core.cells import BURNED, BURNING, EMPTY, VEGETATION  # noqa: F401  (fire.EMPTY: the world speaks of them so)
 from core.config import VEGETATION_TYPES, Config
 from core.counter_rng import STREAM_FIRE, uniform
 
-EMPTY, VEGETATION, BURNING, BURNED = 0, 1, 2, 3
-CELL_NAMES = ("empty", "vegetation", "burning", "burned")
 DIRS = 8  # moves 0..7 of core.actions are also the 8 spread directions
 
 

@@ -27,8 +27,8 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from google.protobuf.timestamp_pb2 import Timestamp
 
 from core.actions import MODE_NAMES
+from core.cells import CELL_NAMES
 from protocol.payloads import Snapshot
-from world.fire import CELL_NAMES
 
 FRAME = "world"
 CAMERA_FRAME = "map_camera"

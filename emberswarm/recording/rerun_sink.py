@@ -23,7 +23,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from core.actions import MODE_NAMES
-from world.fire import CELL_NAMES
+from core.cells import CELL_NAMES
 
 from .foxglove_views import CELL_COLORS, MODE_COLORS, heat_range
 from .wire import (
