@@ -16,12 +16,11 @@ import time
 
 from core.config import POLICIES
 from emberswarm.cli_recording import RECORDER_SCHEDS, RECORDER_VIEW_MODES, view_max_px_arg
+from emberswarm.mavlink import DEFAULT_OUT as MAVLINK_OUT
+from emberswarm.mavlink import DEFAULT_RATE_HZ as MAVLINK_RATE_HZ
 
 SYNC_MODES = ("lockstep", "realtime")
 AGENT_ALGOS = POLICIES  # what a drone process can fly
-# `emberswarm mavlink` / `run --mavlink`: where a ground station listens by default, and the telemetry rate
-MAVLINK_OUT = "udpout:127.0.0.1:14550"
-MAVLINK_RATE_HZ = 2.0
 
 
 def die_with_parent() -> None:
@@ -182,7 +181,7 @@ def cmd_trainer(args) -> int:
 
 
 def cmd_mavlink(args) -> int:
-    from emberswarm.mavlink_bridge import bridge
+    from emberswarm.mavlink.bridge import bridge
 
     stats = bridge(args.mission, args.out, connect=args.connect, listen=args.listen, mode=args.mode, rate=args.rate,
                    duration=args.duration, until_end=args.until_end, lease_ms=args.lease_ms)
@@ -350,7 +349,7 @@ def _patch_bench(sub) -> None:
             print(json.dumps(bench_distributed(args)))
             return 0
         if args.what == "mavlink":
-            from emberswarm.mavlink_bench import run_bench
+            from emberswarm.mavlink.bench import run_bench
 
             print(json.dumps(run_bench(args)))
             return 0

@@ -18,7 +18,7 @@ import pytest
 from pymavlink import mavutil
 
 from core.config import Config
-from emberswarm.mavlink_bridge import geo_from_config
+from emberswarm.mavlink.bridge import geo_from_config
 from protocol.gcs_services import PARAMS
 
 TICKS, DRONES, GRID, SEED = 1500, 4, 60, 5
@@ -285,7 +285,7 @@ def test_a_signed_mission_rejects_an_unsigned_command(tmp_path, gcs, reaper):
 
 
 def test_bench_mavlink_intervals_count_five_frames_per_drone_and_the_worlds_two():
-    from emberswarm.mavlink_bench import intervals
+    from emberswarm.mavlink.bench import intervals
 
     rows = intervals(repeats=1)
     assert [r["drones"] for r in rows] == [50, 250]

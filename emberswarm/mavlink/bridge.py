@@ -16,9 +16,7 @@ import time
 
 import zenoh
 
-# declared once, beside the CLI flags whose defaults they are
-from emberswarm.cli_swarm import MAVLINK_OUT as DEFAULT_OUT
-from emberswarm.cli_swarm import MAVLINK_RATE_HZ as DEFAULT_RATE_HZ
+from emberswarm.mavlink import DEFAULT_OUT, DEFAULT_RATE_HZ
 from protocol import constants as C
 from protocol import keys
 from protocol.codec import Decoder
