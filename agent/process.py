@@ -299,8 +299,8 @@ class AgentProcess(AgentTransport):
         self.stats["cpu_mission_s"] = time.process_time() - self._cpu0
         if self.trainer_alive.is_set():
             # the features of the network flown (what the trainer learns), else the scenario's
-            kind = self.policy.observation_kind if hasattr(self.policy, "qnet") else self.cfg.observation.kind
-            feats = network_features(obs, kind, self.cfg, seed)
+            feats = (self.policy.features(obs, seed) if hasattr(self.policy, "qnet")
+                     else network_features(obs, self.cfg.observation.kind, self.cfg, seed))
             for row, i in enumerate(ids):
                 d = by_id[i]
                 if d.prev is not None and d.prev[0] == tick - 1 and d.prev[3]:
