@@ -280,6 +280,11 @@ class TrainConfig:
     margin_decay: float = param(1.0, "factor on the margin weight after each DQN episode (1 = constant)", lo=0,
                                 hi=1)
     margin_gap: float = param(0.8, "l(a_H, a) for a != a_H in the margin loss (DQfD's 0.8)", lo=0, hi=1e6)
+    precision: str = param(
+        "fp32", "the update's arithmetic: fp32 (the paper's) or bf16 (torch.autocast: the matrix products in "
+        "bfloat16 with fp32 sums; weights, loss and Adam stay fp32; acting is unchanged)", choices=("fp32", "bf16"))
+    fused_adam: bool = param(False, "Adam as one fused kernel over all weights (torch's fused=True: the same "
+                             "algorithm, other float rounding; False = the reference loop)")
 
 
 LINK_DIRECTIONS = ("up", "down", "peer")

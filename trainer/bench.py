@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from core.config import Config, TrainConfig
+from core.observation import OBS_DIMS
 from trainer.dqn import DQN
 
 
@@ -38,7 +39,8 @@ def run_bench(cfg: Config | TrainConfig, device: str = "cpu", seconds: float = 2
     full = cfg if isinstance(cfg, Config) else Config(train=cfg)
     tc = full.train
     drones = full.drones.count
-    dqn = DQN(tc, seed=seed, device=device, deterministic=False)
+    dqn = DQN(tc, seed=seed, device=device, deterministic=False, obs_dim=OBS_DIMS[full.observation.kind],
+              policy=full.policy)
     rng = np.random.default_rng(seed)
     fill = min(tc.replay_size, max(4 * tc.batch, tc.learning_starts, 1))
     dqn.replay.add_batch(

@@ -87,7 +87,7 @@ class DQN:
                                ).to(self.device)
         self.target = copy.deepcopy(self.online)
         self.target.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=cfg.lr)
+        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=cfg.lr, fused=cfg.fused_adam or None)
         self.replay = ReplayBuffer(cfg.replay_size, obs_dim, seed=self.seed)
         self.updates = 0  # gradient steps taken
         self.episode = 0  # free for the training loop to advance; saved in checkpoints
@@ -128,13 +128,20 @@ class DQN:
         targets when ``cfg.double_dqn`` (differentiable in ``online``)."""
         return self._td_loss(batch)[0]
 
+    def _forward(self, net: torch.nn.Module, obs: torch.Tensor) -> torch.Tensor:
+        """``net(obs)`` in the update's precision (``cfg.precision``), returned as fp32."""
+        if self.cfg.precision == "fp32":
+            return net(obs)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16):
+            return net(obs).float()
+
     def _td_loss(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
         """The TD loss and Q_online(s, .) of the batch (the margin loss reuses the forward pass)."""
         obs, action, reward, next_obs, done = self._tensors(batch)
         with torch.no_grad():
-            target_q = self.target(next_obs)
+            target_q = self._forward(self.target, next_obs)
             if self.cfg.double_dqn:
-                best = self.online.choice(next_obs, self.online(next_obs)).argmax(dim=1, keepdim=True)
+                best = self.online.choice(next_obs, self._forward(self.online, next_obs)).argmax(dim=1, keepdim=True)
                 next_q = target_q.gather(1, best).squeeze(1)
             elif self.online.residual and self.online.residual_in == "choice":  # a' as the anchored policy picks it
                 best = self.target.choice(next_obs, target_q).argmax(dim=1, keepdim=True)
@@ -142,7 +149,7 @@ class DQN:
             else:
                 next_q = target_q.max(dim=1).values
             y = reward + self.cfg.gamma * (1.0 - done) * next_q
-        q_all = self.online(obs)
+        q_all = self._forward(self.online, obs)
         q = q_all.gather(1, action.unsqueeze(1)).squeeze(1)
         return (F.smooth_l1_loss(q, y) if self.cfg.loss == "huber" else F.mse_loss(q, y)), q_all
 

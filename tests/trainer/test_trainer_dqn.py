@@ -192,3 +192,33 @@ def test_device_selection():
     if not torch.cuda.is_available():
         with pytest.raises(RuntimeError, match="CUDA"):
             resolve_device("cuda")
+
+
+# ---------------------------------------------------------------- precision and the fused Adam (issue 24, speed)
+def test_bf16_update_learns_and_its_loss_stays_close_to_fp32():
+    """bf16 computes the products in bfloat16 (8 bits of mantissa): its loss is within a few per cent of the fp32
+    loss on the same weights, it differs from it (the option does something), and it still fits a fixed batch."""
+    b = random_batch(32, seed=4)
+    ref, low = DQN(small_cfg(target_sync=10**6), seed=0), DQN(small_cfg(target_sync=10**6, precision="bf16"), seed=0)
+    assert params_equal(ref.online, low.online)
+    l32, l16 = ref.td_loss(b).item(), low.td_loss(b).item()
+    assert l16 != l32 and abs(l16 - l32) < 0.05 * l32, (l32, l16)
+    losses = [low.update(b) for _ in range(400)]
+    assert all(np.isfinite(losses)) and losses[-1] < 0.1 * losses[0], (losses[0], losses[-1])
+    assert all(p.dtype == torch.float32 for p in low.online.parameters())  # master weights stay fp32
+
+
+def test_fused_adam_takes_the_reference_adam_step_to_float_rounding():
+    ref, fused = DQN(small_cfg(), seed=0), DQN(small_cfg(fused_adam=True), seed=0)
+    for k in range(5):
+        b = random_batch(32, seed=10 + k)
+        ref.update(b), fused.update(b)
+    for (name, a), c in zip(ref.online.state_dict().items(), fused.online.state_dict().values(), strict=True):
+        torch.testing.assert_close(c, a, rtol=1e-5, atol=1e-6, msg=name)
+
+
+def test_precision_must_be_named():
+    from core.config import ConfigError, load
+
+    with pytest.raises(ConfigError, match="precision"):
+        load(None, {"train": {"precision": "fp16"}})
