@@ -46,7 +46,8 @@ from .dqn import DQN, epsilon
 LINK_STATS = ("sent", "delivered", "late")  # of each link direction, per episode in train_log.csv
 LINK_FIELDS = tuple(f"link_{d}_{k}" for d in DIRECTIONS for k in LINK_STATS)
 LOG_FIELDS = ("episode", "return", "td_loss", "epsilon", "updates", "wall_s", "burned_total", "q_mean",
-              "eval_burned_hg", "eval_burned_rl", "eval_burned_heuristic", *LINK_FIELDS)
+              "eval_burned_hg", "eval_burned_rl", "eval_burned_heuristic", *LINK_FIELDS,
+              "eval_s")  # eval_s: the seconds of wall_s that the episode's evaluation took (0 without one)
 
 
 BC_EPISODE_OFFSET = BC_OFFSET_CHECKED  # the pre-training rollouts fly training episodes 1e6, 1e6 + 1, ... of the seed
@@ -246,11 +247,13 @@ def _train(cfg: Config, out: str | Path, seed: int, device: str, resume: bool, p
                "epsilon": round(policy.epsilon, 5), "updates": dqn.updates, "wall_s": 0.0,
                "burned_total": stats["burned_total"], "q_mean": round(stats["q_mean"], 4),
                "eval_burned_hg": "", "eval_burned_rl": "", "eval_burned_heuristic": "",
-               **link_columns(stats["link"])}
+               **link_columns(stats["link"]), "eval_s": 0.0}
         if seeds and ((ep + 1) % tc.eval_every == 0 or ep + 1 == tc.episodes):
+            eval_start = time.perf_counter()
             row.update({k: round(v, 2) for k, v in evaluate(cfg, dqn.numpy_policy(), seeds).items()})
             row["eval_burned_heuristic"] = round(dqn.extra["eval_burned_heuristic"], 2)
             keep_if_best(dqn, out, meta, row["eval_burned_hg"])
+            row["eval_s"] = round(time.perf_counter() - eval_start, 2)
         wall = time.perf_counter() - start
         row["wall_s"] = round(wall, 2)
         with log_path.open("a", newline="") as f:

@@ -71,6 +71,8 @@ def test_evaluation_columns_on_seeds_disjoint_from_training(tmp_path):
         if r["eval_burned_hg"]:
             assert float(r["eval_burned_hg"]) >= 0 and float(r["eval_burned_rl"]) >= 0
             assert float(r["eval_burned_heuristic"]) >= 0
+        # the evaluation's own seconds: inside the episode's wall time, and 0 where none ran
+        assert (0 < float(r["eval_s"]) <= float(r["wall_s"])) if r["eval_burned_hg"] else float(r["eval_s"]) == 0
     evals = set(evaluation_seeds(50))
     assert len(evals) == 50
     for s in range(4):
