@@ -6,6 +6,7 @@ by default) on random data; it measures speed only, nothing is learned.
 
 from __future__ import annotations
 
+import dataclasses
 import platform
 import time
 
@@ -15,6 +16,8 @@ import torch
 from core.config import Config, TrainConfig
 from core.observation import OBS_DIMS
 from trainer.dqn import DQN
+
+REFERENCE_ROUNDS = 3  # alternating rounds of (reference, config) when the config's arithmetic is not the reference's
 
 
 def _timed(fn, seconds: float, min_calls: int) -> tuple[int, float]:
@@ -39,22 +42,38 @@ def run_bench(cfg: Config | TrainConfig, device: str = "cpu", seconds: float = 2
     full = cfg if isinstance(cfg, Config) else Config(train=cfg)
     tc = full.train
     drones = full.drones.count
-    dqn = DQN(tc, seed=seed, device=device, deterministic=False, obs_dim=OBS_DIMS[full.observation.kind],
-              policy=full.policy)
     rng = np.random.default_rng(seed)
-    fill = min(tc.replay_size, max(4 * tc.batch, tc.learning_starts, 1))
-    dqn.replay.add_batch(
-        rng.random((fill, dqn.obs_dim), dtype=np.float32), rng.integers(0, dqn.n_actions, fill),
-        rng.standard_normal(fill).astype(np.float32) * 0.1, rng.random((fill, dqn.obs_dim), dtype=np.float32),
-        rng.random(fill) < 0.01)
 
-    def step() -> None:
-        dqn.update(dqn.replay.sample(tc.batch))
+    def timed_dqn(train_cfg: TrainConfig) -> tuple[DQN, int, float]:
+        """A DQN of ``train_cfg`` on a random replay, and (calls, elapsed s) of its updates."""
+        dqn = DQN(train_cfg, seed=seed, device=device, deterministic=False, obs_dim=OBS_DIMS[full.observation.kind],
+                  policy=full.policy)
+        data = np.random.default_rng(seed)
+        fill = min(train_cfg.replay_size, max(4 * train_cfg.batch, train_cfg.learning_starts, 1))
+        dqn.replay.add_batch(
+            data.random((fill, dqn.obs_dim), dtype=np.float32), data.integers(0, dqn.n_actions, fill),
+            data.standard_normal(fill).astype(np.float32) * 0.1, data.random((fill, dqn.obs_dim), dtype=np.float32),
+            data.random(fill) < 0.01)
 
-    for _ in range(3):  # warm-up (allocator, Adam state)
-        step()
-    calls, elapsed = _timed(step, seconds, min_calls=5)  # update() reads the loss back: each call syncs
+        def step() -> None:
+            dqn.update(dqn.replay.sample(train_cfg.batch))
 
+        for _ in range(3):  # warm-up (allocator, Adam state)
+            step()
+        return dqn, *_timed(step, seconds, min_calls=5)  # update() reads the loss back: each call syncs
+
+    # The update's arithmetic against the reference (fp32, Adam's loop) in the same run, alternating, when the
+    # config asks for another (train.precision, train.fused_adam): this machine's speed drifts between runs.
+    reference = dataclasses.replace(tc, precision="fp32", fused_adam=False)
+    compare = reference != tc
+    reference_ms, update_ms = [], []
+    for _ in range(REFERENCE_ROUNDS if compare else 1):
+        if compare:
+            _, ref_calls, ref_elapsed = timed_dqn(reference)
+            reference_ms.append(1000.0 * ref_elapsed / ref_calls)
+        dqn, calls, elapsed = timed_dqn(tc)
+        update_ms.append(1000.0 * elapsed / calls)
+    ms = float(np.median(update_ms))
     policy = dqn.numpy_policy()
     feats = rng.random((max(drones, 1), dqn.obs_dim), dtype=np.float32)
     u = rng.random((2, feats.shape[0]))
@@ -83,8 +102,11 @@ def run_bench(cfg: Config | TrainConfig, device: str = "cpu", seconds: float = 2
         "hidden": list(tc.hidden),
         "batch": tc.batch,
         "updates": calls,
-        "updates_per_s": calls / elapsed,
-        "update_ms": 1000.0 * elapsed / calls,
+        "updates_per_s": 1000.0 / ms,
+        "update_ms": ms,
+        **({"precision": tc.precision, "fused_adam": tc.fused_adam,
+            "reference_update_ms": float(np.median(reference_ms)),
+            "speedup_vs_reference": float(np.median(reference_ms)) / ms} if compare else {}),
         "forward_drones": feats.shape[0],
         "forward_ms": 1000.0 * float(np.median(times)),
         "forward_one_ms": 1000.0 * float(np.median(times_one)),

@@ -25,3 +25,15 @@ def test_loop_bench_times_one_update_per_tick_beside_the_bare_update():
     assert out["loop_updates"] == 15 and out["loop_ticks"] == 15  # learning from the first tick, one per tick
     assert out["loop_ms_per_update"] == 1000 * out["loop_wall_s"] / 15
     assert out["ratio_to_bench"] == out["loop_ms_per_update"] / out["bench"]["update_ms"] > 0
+
+
+def test_another_arithmetic_is_timed_beside_the_reference_in_the_same_run():
+    base = TrainConfig(hidden=[32, 16], batch=32, replay_size=1000, learning_starts=64)
+    assert "speedup_vs_reference" not in run_bench(Config(train=base), seconds=0.01)
+    out = run_bench(Config(train=TrainConfig(**{**base.__dict__, "precision": "bf16", "fused_adam": True})),
+                    seconds=0.01)
+    assert (out["precision"], out["fused_adam"]) == ("bf16", True)
+    assert out["reference_update_ms"] > 0
+    assert out["speedup_vs_reference"] == out["reference_update_ms"] / out["update_ms"]
+    assert out["obs_dim"] == 54  # the config's own input width (paper)
+    assert run_bench(Config(train=base).replace(observation={"kind": "guided"}), seconds=0.01)["obs_dim"] == 78
