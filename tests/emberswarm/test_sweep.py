@@ -76,7 +76,9 @@ def test_experiment_paper_on_ray_equals_local(tmp_path):
 
 
 def _log(run: Path) -> list[dict]:
-    return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader((run / "train_log.csv").open())]
+    """The training log without its clock columns (wall_s, eval_s)."""
+    return [{k: v for k, v in row.items() if k not in ("wall_s", "eval_s")}
+            for row in csv.DictReader((run / "train_log.csv").open())]
 
 
 @pytest.mark.slow
