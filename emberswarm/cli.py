@@ -217,35 +217,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    if args.what == "world":
-        from emberswarm.bench_world import run_bench
+    from emberswarm.bench import cmd_bench as run
 
-        cfg = config_mod.load(args.config, {"world": {"grid": args.grid, "ticks": args.ticks},
-                                            "drones": {"count": args.drones}})
-        result = run_bench(cfg)
-        if args.lattice_forest:
-            from emberswarm.bench_world import _git_commit, compare_reference, lattice_forest_factory
-
-            result["lattice_forest"] = {
-                "reference": "github.com/rhaksar/simulators LatticeForest", "path": str(args.lattice_forest),
-                "commit": _git_commit(args.lattice_forest),
-                **compare_reference(cfg, lattice_forest_factory(args.lattice_forest), repeats=args.repeats)}
-        print(json.dumps(result))
-    elif args.what == "protocol":
-        from protocol.bench import run_bench
-
-        print(json.dumps(run_bench()))
-    elif args.what == "record":
-        from .cli_recording import bench_record
-
-        print(json.dumps(bench_record(messages=args.messages, zenoh=not args.no_zenoh)))
-    elif args.what == "trainer":
-        from trainer.bench import run_bench, run_loop_bench
-
-        cfg = config_mod.load(args.config)
-        print(json.dumps(run_loop_bench(cfg, args.loop_ticks, device=args.device) if args.loop_ticks
-                         else run_bench(cfg, device=args.device)))
-    return 0
+    return run(args)
 
 
 def cmd_config(args: argparse.Namespace) -> int:

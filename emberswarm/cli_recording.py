@@ -79,25 +79,6 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
-def bench_record(messages: int = 100_000, size: int = 40, zenoh: bool = True) -> dict:
-    """Recorder throughput (msgs/s, MB/s) for small messages and the zero-drop check; see recording.bench."""
-    from emberswarm.recording.bench import run_bench
-
-    return run_bench(messages=messages, size=size, zenoh=zenoh)
-
-
-def cmd_bench_record(args: argparse.Namespace) -> int:
-    print(json.dumps(bench_record(messages=args.messages, size=args.size, zenoh=not args.no_zenoh), indent=1))
-    return 0
-
-
-def add_bench_record_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--messages", type=int, default=100_000, help="small messages for the throughput run")
-    p.add_argument("--size", type=int, default=40, help="bytes per small message")
-    p.add_argument("--no-zenoh", action="store_true", help="skip the over-Zenoh runs")
-    p.set_defaults(func=cmd_bench_record)
-
-
 def add_recording_commands(subparsers) -> None:
     p = subparsers.add_parser("record", help="record a mission's wire traffic into an MCAP file")
     _connection(p)
@@ -143,8 +124,6 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="emberswarm")
     sub = parser.add_subparsers(dest="command", required=True)
     add_recording_commands(sub)
-    bench = sub.add_parser("bench-record", help="recorder benchmark")
-    add_bench_record_arguments(bench)
     args = parser.parse_args(argv)
     return args.func(args)
 

@@ -1,5 +1,5 @@
 """`emberswarm mavlink`: a mission's drones as MAVLink vehicles for ground stations (``bridge``), and what that
-costs (``bench``); docs/MAVLINK.md.
+costs (``emberswarm.bench.mavlink``); docs/MAVLINK.md.
 
 The bridge's defaults are declared here, with no imports, so that the CLI can name them in its flags without
 loading numpy or zenoh (the agent command pins BLAS threads before numpy loads).

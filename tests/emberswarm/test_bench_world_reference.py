@@ -9,7 +9,7 @@ import time
 import pytest
 
 from core import config
-from emberswarm.bench_world import compare_reference, lattice_forest_factory
+from emberswarm.bench.world import compare_reference, lattice_forest_factory
 from emberswarm.cli import main
 
 
@@ -66,7 +66,7 @@ def test_lattice_forest_path_without_the_simulator_is_refused_naming_it(tmp_path
 
 
 def test_bench_world_with_a_reference_adds_its_section(tmp_path, capsys, monkeypatch):
-    import emberswarm.bench_world as bw
+    import emberswarm.bench.world as bw
 
     monkeypatch.setattr(bw, "lattice_forest_factory", lambda path: GrowingFire)
     assert main(["bench", "world", "--grid", "40", "--drones", "5", "--ticks", "30",

@@ -26,7 +26,7 @@ def test_bench_world_prints_the_contract_fields(capsys):
 
 
 def test_burning_bins_split_the_ticks_by_the_fire_at_their_start():
-    from emberswarm.bench_world import by_burning
+    from emberswarm.bench.world import by_burning
 
     bins = by_burning([0.001, 0.002, 0.003, 0.004], [10, 60, 70, 900])
     assert [(b["burning_lo"], b["burning_hi"], b["ticks"]) for b in bins] == [(0, 50, 1), (50, 150, 2), (500, None, 1)]

@@ -6,9 +6,9 @@ import random
 
 import pytest
 
+from emberswarm.bench.protocol import sample_observations
 from protocol import constants as C
 from protocol import messages as msgs
-from protocol.bench import sample_observations
 from protocol.codec import Encoder
 from protocol.observation_codec import encode_action, encode_observation
 

@@ -1,6 +1,6 @@
 import json
 
-from protocol.bench import run_bench
+from emberswarm.bench.protocol import run_bench
 
 
 def test_run_bench_is_json():

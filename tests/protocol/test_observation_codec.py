@@ -6,8 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.observation import _ARRAY_FIELDS, Observations
+from emberswarm.bench.protocol import sample_observations
 from protocol import constants as C
-from protocol.bench import sample_observations
 from protocol.codec import Decoder, Encoder, ProtocolError
 from protocol.observation_codec import (
     decode_action,

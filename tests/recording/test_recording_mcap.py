@@ -244,7 +244,7 @@ def test_record_rejects_a_negative_view_size():
 
 
 def test_bench_record_reports_the_views_cost_full_size_and_reduced():
-    from emberswarm.recording.bench import _snapshot_views
+    from emberswarm.bench.recording import _snapshot_views
 
     rows = _snapshot_views(grids=(1000,), repeats=1)
     assert [(r["grid"], r["view_max_px"], r["k"]) for r in rows] == [(1000, 0, 1), (1000, 512, 2)]

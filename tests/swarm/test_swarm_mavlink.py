@@ -285,7 +285,7 @@ def test_a_signed_mission_rejects_an_unsigned_command(tmp_path, gcs, reaper):
 
 
 def test_bench_mavlink_intervals_count_five_frames_per_drone_and_the_worlds_two():
-    from emberswarm.mavlink.bench import intervals
+    from emberswarm.bench.mavlink import intervals
 
     rows = intervals(repeats=1)
     assert [r["drones"] for r in rows] == [50, 250]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from core.config import Config, TrainConfig
-from trainer.bench import run_bench
+from emberswarm.bench.trainer import run_bench
 
 
 def test_run_bench_smoke():
@@ -17,7 +17,7 @@ def test_run_bench_smoke():
 
 
 def test_loop_bench_times_one_update_per_tick_beside_the_bare_update():
-    from trainer.bench import run_loop_bench
+    from emberswarm.bench.trainer import run_loop_bench
 
     cfg = Config(train=TrainConfig(hidden=[32, 16], batch=32, replay_size=5000)).replace(
         world={"grid": 40}, drones={"count": 6, "base_x": 4, "base_y": 4})

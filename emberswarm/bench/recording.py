@@ -23,12 +23,11 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
+from emberswarm.recording.mcap_recorder import LiveRecorder, McapRecorder
 from protocol import constants as C
 from protocol import keys
 from protocol.codec import Encoder
 from protocol.observation_codec import encode_action
-
-from .mcap_recorder import LiveRecorder, McapRecorder
 
 
 def _action_frames(n: int, mission: str, drones: int = 50) -> list[tuple[str, bytes]]:
@@ -60,9 +59,8 @@ def _snapshot_views(grids=(300, 1000), repeats: int = 5) -> list[dict]:
     """Best-of-``repeats`` CPU time of ``foxglove_views.snapshot_views`` on a synthetic mid-mission snapshot."""
     import numpy as np
 
+    from emberswarm.recording import foxglove_views as fv
     from protocol.payloads import Snapshot
-
-    from . import foxglove_views as fv
 
     rows = []
     for n in grids:
@@ -88,7 +86,7 @@ def _counts(path: Path) -> dict[str, int]:
 
 
 def _publisher(endpoint: str, what: str, n: int, mission: str) -> subprocess.Popen:
-    code = ("import sys; from emberswarm.recording.bench import _publish_main; "
+    code = ("import sys; from emberswarm.bench.recording import _publish_main; "
             f"_publish_main({endpoint!r}, {what!r}, {n}, {mission!r})")
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     return subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
@@ -99,9 +97,8 @@ def _publish_main(endpoint: str, what: str, n: int, mission: str) -> None:
     """Child process: connect, wait for the recorder's subscriber, publish, print {"published": {...}}."""
     import sys
 
+    from emberswarm.recording.synthetic import mission_frames, publish, wait_matching
     from protocol.session import open_session
-
-    from .synthetic import mission_frames, publish, wait_matching
 
     with open_session("peer", connect=[endpoint], listen=[]) as s:
         if not wait_matching(s, keys.world_tick(mission), 20.0):
@@ -194,7 +191,3 @@ def run_bench(messages: int = 100_000, size: int = 40, zenoh: bool = True, missi
             out["zenoh_flood"] = _over_zenoh("flood", messages, tmp)
             out["zenoh_mission"] = _over_zenoh("mission", mission_ticks, tmp)
     return out
-
-
-if __name__ == "__main__":
-    print(json.dumps(run_bench(), indent=1))

@@ -7,7 +7,6 @@ with signing on, the bulk per-tick observation encoder, and the bytes on the wir
 
 from __future__ import annotations
 
-import json
 import platform
 import time
 
@@ -106,7 +105,3 @@ def run_bench(seconds: float = 1.0) -> dict:
         "target_roundtrips_per_s": 50_000,
     }
     return result
-
-
-if __name__ == "__main__":
-    print(json.dumps(run_bench(), indent=2))

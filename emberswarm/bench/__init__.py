@@ -1,0 +1,60 @@
+"""`emberswarm bench WHAT`: every benchmark of the project, one module each, each printing one JSON object.
+
+- ``world`` (:mod:`.world`): the world step (fire, both fields, drones, observations), against a reference
+- ``protocol`` (:mod:`.protocol`): MAVLink encode / decode / sign of the project's messages
+- ``trainer`` (:mod:`.trainer`): a DQN update and the numpy forward pass; the training loop's cost per update
+- ``record`` (:mod:`.recording`): the MCAP recorder's throughput and its zero-drop check
+- ``distributed`` (:mod:`.distributed`): lockstep missions over Zenoh per process layout; the recorder's cost
+- ``mavlink`` (:mod:`.mavlink`): the ground-station bridge's cost and its command round trip
+
+Timing lives here, not in pass/fail tests: each reports ratios against a baseline measured in the same run
+where it compares.  The modules are imported only for the bench asked for (torch only for ``trainer``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Run the bench ``args.what`` with the flags of `emberswarm bench` and print its JSON object."""
+    from core import config as config_mod
+
+    if args.what == "world":
+        from .world import _git_commit, compare_reference, lattice_forest_factory, run_bench
+
+        cfg = config_mod.load(args.config, {"world": {"grid": args.grid, "ticks": args.ticks},
+                                            "drones": {"count": args.drones}})
+        result = run_bench(cfg)
+        if args.lattice_forest:
+            result["lattice_forest"] = {
+                "reference": "github.com/rhaksar/simulators LatticeForest", "path": str(args.lattice_forest),
+                "commit": _git_commit(args.lattice_forest),
+                **compare_reference(cfg, lattice_forest_factory(args.lattice_forest), repeats=args.repeats)}
+    elif args.what == "protocol":
+        from .protocol import run_bench
+
+        result = run_bench()
+    elif args.what == "record":
+        from .recording import run_bench
+
+        result = run_bench(messages=args.messages, zenoh=not args.no_zenoh)
+    elif args.what == "trainer":
+        from .trainer import run_bench, run_loop_bench
+
+        cfg = config_mod.load(args.config)
+        result = (run_loop_bench(cfg, args.loop_ticks, device=args.device) if args.loop_ticks
+                  else run_bench(cfg, device=args.device))
+    elif args.what == "distributed":
+        from .distributed import bench_distributed
+
+        result = bench_distributed(args)
+    elif args.what == "mavlink":
+        from .mavlink import run_bench
+
+        result = run_bench(args)
+    else:
+        raise ValueError(f"bench {args.what!r}: no such benchmark")
+    print(json.dumps(result))
+    return 0
