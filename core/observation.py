@@ -73,6 +73,12 @@ _ARRAY_FIELDS = ("drone_id", "x", "y", "rho_fire", "rho_cov", "seen", "burning",
 PAPER_DIM = 2 + 2 * PATCH * PATCH + 2  # 54: position, two rho patches, payload, energy
 
 
+# Where the paper's 54 inputs hold each part (after x, y): the 5x5 rho_fire patch, then the 5x5 rho_cov patch
+RHO_FIRE_FEATURES = slice(2, 2 + PATCH * PATCH)
+RHO_COV_FEATURES = slice(2 + PATCH * PATCH, 2 + 2 * PATCH * PATCH)
+RHO_FEATURES = slice(RHO_FIRE_FEATURES.start, RHO_COV_FEATURES.stop)  # both patches
+
+
 def rl_features(obs: Observations, payload_capacity: int, rho_cap: float) -> np.ndarray:
     """The paper's 54-dim state: (x, y)/N, 5x5 rho_fire/cap, 5x5 rho_cov/cap, payload/capacity, energy."""
     m, p2 = len(obs), PATCH * PATCH
@@ -81,8 +87,8 @@ def rl_features(obs: Observations, payload_capacity: int, rho_cap: float) -> np.
     out[:, 0] = obs.x / denom
     out[:, 1] = obs.y / denom
     scale = RHO_QUANTUM / rho_cap if rho_cap > 0 else 0.0
-    out[:, 2:2 + p2] = obs.rho_fire.reshape(m, p2) * scale
-    out[:, 2 + p2:2 + 2 * p2] = obs.rho_cov.reshape(m, p2) * scale
+    out[:, RHO_FIRE_FEATURES] = obs.rho_fire.reshape(m, p2) * scale
+    out[:, RHO_COV_FEATURES] = obs.rho_cov.reshape(m, p2) * scale
     out[:, -2] = obs.payload / max(payload_capacity, 1)
     out[:, -1] = obs.energy * ENERGY_QUANTUM
     return out

@@ -24,7 +24,7 @@ from agent.policy import drop_decision
 from core import config as config_mod
 from core.actions import N_MOVES, Actions
 from core.counter_rng import episode_seed
-from core.observation import GUIDED_SCORES, OBS_DIMS, RHO_QUANTUM
+from core.observation import GUIDED_SCORES, OBS_DIMS, RHO_FEATURES, RHO_QUANTUM
 from world.engine import Engine
 
 
@@ -37,7 +37,7 @@ class EmberSwarmParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         rho_hi = np.iinfo(np.uint16).max * RHO_QUANTUM / cfg.pheromone.cap
         high = np.ones(OBS_DIMS[cfg.observation.kind], dtype=np.float32)  # observation.kind: 54, 136 or 78 inputs
-        high[2:52] = rho_hi
+        high[RHO_FEATURES] = rho_hi  # the two quantised 5x5 patches, up to the field cap
         low = np.zeros_like(high)
         if cfg.observation.kind == "guided":  # the heuristic's scores are unbounded either way
             low[GUIDED_SCORES], high[GUIDED_SCORES] = -np.inf, np.inf
