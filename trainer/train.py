@@ -235,7 +235,7 @@ def _train(cfg: Config, out: str | Path, seed: int, device: str, resume: bool, p
     bar = tqdm(total=max(remaining, 0) * cfg.world.ticks, desc="train", unit="tick", file=sys.stderr,
                disable=not progress)
     meta = {"collect": tc.collect, "observation_kind": cfg.observation.kind, "reward_kind": cfg.reward.kind,
-            "init": tc.init, "margin": tc.margin}
+            "init": tc.init, "margin": tc.margin, "precision": tc.precision}
     for ep in range(dqn.episode, tc.episodes):
         start = time.perf_counter()
         updates_before = dqn.updates
