@@ -12,7 +12,7 @@ GCS_CLIENTS := MAVProxy mavsdk grpcio pynmeagps defusedxml pyserial
 
 $(STAMP): pyproject.toml constraints.txt Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/pip install -q -c constraints.txt -e ".[dev,train,pettingzoo,ray]"
+	$(BIN)/pip install -q -c constraints.txt -e ".[dev,train,pettingzoo,ray,fast]"
 	$(BIN)/pip install -q -c constraints.txt --no-deps $(GCS_CLIENTS)
 	touch $(STAMP)
 

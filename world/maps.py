@@ -38,12 +38,12 @@ from protocol.link import (
 
 from . import fire
 from .gossip import Gossip
-from .pheromone import EMPTY_BOX, diffuse_evaporate_inplace, grow_box
+from .pheromone import EMPTY_BOX, diffuse_evaporate_stack, grow_box, warm_kernel
 from .reports import Reports, report_deposits
 from .sensing import PATCH_RADIUS
 from .state import WorldState
 from .step import StepEvents
-from .windows import gather, window_index
+from .windows import window_index
 
 
 @dataclass
@@ -68,11 +68,12 @@ class OwnMaps:
 
     def __init__(self, cfg: Config, n: int) -> None:
         self.cfg, self.n, self.grid = cfg, int(n), cfg.world.grid
-        shape = (self.grid, self.grid)
-        self.fire = [np.zeros(shape, dtype=np.float32) for _ in range(self.n)]
-        self.cov = [np.zeros(shape, dtype=np.float32) for _ in range(self.n)]
-        self.box_fire = [EMPTY_BOX] * self.n  # where each map can be non-zero
-        self.box_cov = [EMPTY_BOX] * self.n
+        shape = (self.n, self.grid, self.grid)
+        self.fire = np.zeros(shape, dtype=np.float32)  # map d is fire[d]
+        self.cov = np.zeros(shape, dtype=np.float32)
+        self.box_fire = np.tile(np.array(EMPTY_BOX, dtype=np.int64), (self.n, 1))  # where map d can be non-zero
+        self.box_cov = self.box_fire.copy()
+        warm_kernel()
 
     def step(self, reports: Reports, owner: np.ndarray, age: np.ndarray) -> None:
         """One tick of Eq. 4 on every map; report i adds its deposits to map ``owner[i]``, times
@@ -82,14 +83,12 @@ class OwnMaps:
         age = np.asarray(age, dtype=np.float64)
         f_amt = (pc.fire_deposit * pc.evap_fire ** age[frow]).astype(np.float32)
         c_amt = (pc.cov_deposit * pc.evap_cov ** age[crow]).astype(np.float32)
-        f_split, c_split = _split_by_owner(owner[frow], self.n), _split_by_owner(owner[crow], self.n)
         reflect = pc.boundary == "reflecting"
-        for d in range(self.n):
-            fi, ci = f_split[d], c_split[d]
-            self.box_fire[d] = diffuse_evaporate_inplace(self.fire[d], fc[fi], f_amt[fi], pc.mu_fire,
-                                                         pc.evap_fire, pc.cap, self.box_fire[d], reflect)
-            self.box_cov[d] = diffuse_evaporate_inplace(self.cov[d], cc[ci], c_amt[ci], pc.mu_cov,
-                                                        pc.evap_cov, pc.cap, self.box_cov[d], reflect)
+        for fields, boxes, cells, amounts, rows, mu, evap in (
+                (self.fire, self.box_fire, fc, f_amt, frow, pc.mu_fire, pc.evap_fire),
+                (self.cov, self.box_cov, cc, c_amt, crow, pc.mu_cov, pc.evap_cov)):
+            order, starts = _group_by_owner(owner[rows], self.n)
+            diffuse_evaporate_stack(fields, boxes, cells[order], amounts[order], starts, mu, evap, pc.cap, reflect)
 
     def advance(self, own: Reports, own_rows: np.ndarray, learned: Reports | None = None,
                 learned_rows: np.ndarray | None = None, t: int = 0) -> None:
@@ -106,17 +105,17 @@ class OwnMaps:
         """Map ``d`` takes these values on these flat cells (patches of the world's map that arrived)."""
         self.fire[d].reshape(-1)[cells] = fire
         self.cov[d].reshape(-1)[cells] = cov
-        self.box_fire[d] = grow_box(self.box_fire[d], cells, self.grid)
-        self.box_cov[d] = grow_box(self.box_cov[d], cells, self.grid)
+        self.box_fire[d] = grow_box(tuple(self.box_fire[d]), cells, self.grid)
+        self.box_cov[d] = grow_box(tuple(self.box_cov[d]), cells, self.grid)
 
     def read(self, obs: Observations, rows: np.ndarray) -> Observations:
         """``obs`` with its rho patches read from maps ``rows`` (one per observation row)."""
         flat, valid = window_index(obs.x, obs.y, PATCH_RADIUS, self.grid)
-        fire_p = np.empty(flat.shape, dtype=np.float32)
-        cov_p = np.empty(flat.shape, dtype=np.float32)
-        for k, d in enumerate(np.asarray(rows).tolist()):
-            fire_p[k] = gather(self.fire[d], flat[k], valid[k], 0.0)
-            cov_p[k] = gather(self.cov[d], flat[k], valid[k], 0.0)
+        rows = np.asarray(rows, dtype=np.int64)[:, None, None]
+        fire_p = self.fire.reshape(self.n, -1)[rows, flat]
+        cov_p = self.cov.reshape(self.n, -1)[rows, flat]
+        fire_p[~valid] = 0.0  # outside the grid
+        cov_p[~valid] = 0.0
         obs.rho_fire, obs.rho_cov = quantise_rho(fire_p), quantise_rho(cov_p)
         return obs
 
@@ -272,8 +271,8 @@ class MapLink:
         self.down_queue = kept
 
 
-def _split_by_owner(owner: np.ndarray, n: int) -> list[np.ndarray]:
-    """Indices of ``owner`` grouped by owner 0..n-1 (each group keeps its order)."""
+def _group_by_owner(owner: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(order, starts): ``owner[order]`` is grouped by owner 0..n-1, each group in its original order;
+    group d is ``order[starts[d]:starts[d + 1]]``."""
     order = np.argsort(owner, kind="stable")
-    bounds = np.searchsorted(owner[order], np.arange(n + 1))
-    return [order[bounds[d]:bounds[d + 1]] for d in range(n)]
+    return order, np.searchsorted(owner[order], np.arange(n + 1))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 
@@ -144,7 +146,8 @@ def diffuse_evaporate_inplace(rho: np.ndarray, cells: np.ndarray, amounts: np.nd
                               cap: float | None, box: Box, reflect: bool = False) -> Box:
     """Eq. 4 on ``rho`` in place, for fields whose non-zero cells the caller tracks in ``box`` (many small
     fields, e.g. every drone's own map: no scan for non-zero cells).  The same arithmetic per cell as
-    :func:`diffuse_evaporate`; returns the box of the result."""
+    :func:`diffuse_evaporate`; returns the tight box of the result.  The reference of the compiled kernel
+    (world.pheromone_kernel.eq4_box)."""
     h, w = rho.shape
     y0, y1, x0, x1 = box
     if cells.size:
@@ -166,7 +169,20 @@ def diffuse_evaporate_inplace(rho: np.ndarray, cells: np.ndarray, amounts: np.nd
     if cap is not None and out.max() > cap:
         np.copyto(out, dtype(cap), where=out > cap)
     sub[...] = out
-    return y0, y1, x0, x1
+    return _nonzero_box(out, y0, x0)
+
+
+def _nonzero_box(out: np.ndarray, y0: int, x0: int) -> Box:
+    """The tight box of the non-zero cells of ``out`` (placed at row ``y0``, column ``x0`` of its field).
+
+    The box must shrink where pheromone has underflowed to exact zero: grown by a cell each tick for
+    diffusion and never shrunk, every drone's map covered the whole grid within 300 ticks, though most of
+    it held zeros (a 5x slower comms study, issue 25).  Two boolean scans cost far less than Eq. 4."""
+    rows = np.flatnonzero(out.any(axis=1))
+    if rows.size == 0:
+        return EMPTY_BOX
+    cols = np.flatnonzero(out[rows[0]:rows[-1] + 1].any(axis=0))
+    return y0 + int(rows[0]), y0 + int(rows[-1]), x0 + int(cols[0]), x0 + int(cols[-1])
 
 
 def grow_box(box: Box, cells: np.ndarray, width: int) -> Box:
@@ -177,3 +193,64 @@ def grow_box(box: Box, cells: np.ndarray, width: int) -> Box:
     cx = cells - cy * width
     y0, y1, x0, x1 = box
     return min(y0, int(cy.min())), max(y1, int(cy.max())), min(x0, int(cx.min())), max(x1, int(cx.max()))
+
+
+def diffuse_evaporate_stack(fields: np.ndarray, boxes: np.ndarray, cells: np.ndarray, amounts: np.ndarray,
+                            starts: np.ndarray, mu: float, evap: float, cap: float | None, reflect: bool = False,
+                            compiled: bool = True) -> None:
+    """:func:`diffuse_evaporate_inplace` on every field of a stack (n, H, W): field ``d`` has the box
+    ``boxes[d]`` (an (n, 4) int64 array, updated in place) and the deposits ``cells[starts[d]:starts[d + 1]]``
+    with ``amounts`` (in order).  ``compiled``: one call of the numba kernel for the whole stack
+    (world.pheromone_kernel.eq4_maps, the same bits) unless :func:`use_kernel` chose the numpy reference."""
+    kernels = compiled_kernels() if compiled else None
+    if kernels is not None:
+        dtype = fields.dtype.type
+        gains = np.asarray(amounts, dtype=fields.dtype) * dtype(evap)
+        kernels.eq4_maps(fields, boxes, cells.astype(np.int64), gains, starts.astype(np.int64),
+                         dtype(evap * mu / 8.0), dtype(evap * (1.0 - mu)), dtype(0.0 if cap is None else cap),
+                         cap is not None, reflect, dtype(evap * mu / 8.0))
+        return
+    for d in range(fields.shape[0]):
+        lo, hi = int(starts[d]), int(starts[d + 1])
+        boxes[d] = diffuse_evaporate_inplace(fields[d], cells[lo:hi], amounts[lo:hi], mu, evap, cap,
+                                             tuple(int(v) for v in boxes[d]), reflect)
+
+
+KERNELS = ("numba", "numpy")
+_KERNELS: list = []  # [world.pheromone_kernel or None], filled on first use or by use_kernel
+
+
+def use_kernel(name: str) -> None:
+    """Run the drones' maps on the compiled kernel (``numba``, when installed) or the ``numpy`` reference;
+    the environment's ``EMBERSWARM_KERNEL`` chooses at start (default numba).  Both give the same bits."""
+    if name not in KERNELS:
+        raise ValueError(f"kernel {name!r} is not one of {', '.join(KERNELS)}")
+    _KERNELS[:] = [_load(name)]
+
+
+def _load(name: str):
+    if name == "numpy":
+        return None
+    try:
+        from . import pheromone_kernel
+    except ImportError:  # numba is optional (the `fast` extra): the reference runs instead
+        return None
+    return pheromone_kernel
+
+
+def warm_kernel() -> None:
+    """Load (or compile) the kernel now: its first call takes about a second, which a drone process must
+    not spend inside a tick (the other drones would stop waiting for its gossip)."""
+    kernels = compiled_kernels()
+    if kernels is not None:
+        diffuse_evaporate_stack(np.zeros((1, 1, 1), dtype=np.float32), np.array([EMPTY_BOX], dtype=np.int64),
+                                np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.float32), np.zeros(2, dtype=np.int64),
+                                0.0, 0.5, None)
+
+
+def compiled_kernels():
+    """The module world.pheromone_kernel, or None (numba is not installed, or the numpy reference was
+    asked for).  Imported on first use, so a process that never needs it never loads numba."""
+    if not _KERNELS:
+        use_kernel(os.environ.get("EMBERSWARM_KERNEL", "numba"))
+    return _KERNELS[0]

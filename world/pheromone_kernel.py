@@ -1,0 +1,157 @@
+"""Eq. 4 on a box of one field, compiled (numba): the same float32 operations, in the same order, as the
+numpy reference ``world.pheromone.diffuse_evaporate_inplace``, fused into one pass over the box.
+
+Why it earns its place: the drones' own maps (world.maps.OwnMaps: 50 drones x 2 fields) made every
+episode under a degraded link or in gossip mode 30-40x slower than one with the paper's perfect map; numpy
+runs about fifteen passes over each box, the compiled loop one (``emberswarm bench world --own-maps``).
+The numpy path stays the reference: ``tests/world/test_pheromone_kernel.py`` compares the two bit for bit,
+and ``EMBERSWARM_KERNEL=numpy`` runs it instead.
+
+Bit for bit means IEEE float32 additions and multiplications with no reassociation and no fused
+multiply-add, which is numba's default (``fastmath`` off): each cell's sum is ((W + E) + (W' + E' + N))
++ (W'' + E'' + S) as in ``world.pheromone._neighbour_sums``.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+# Indices: a loop over ``range`` of unsigned bounds compiles to plain loads; a signed index that numba
+# cannot prove non-negative gets a wraparound check per access, which was 10-20x slower here.
+_U = numba.uint64
+
+
+@numba.njit(cache=True, nogil=True)
+def _load_row(rho: np.ndarray, y: int, x0: int, w: int, src: np.ndarray, we: np.ndarray) -> None:
+    """Row ``y`` of the box (``w`` cells from column ``x0``) into ``src``, and the west + east sum of each
+    of its cells into ``we`` (0 + E and W + 0 are exact, so the ends copy a neighbour)."""
+    row = rho[y]
+    lo = _U(x0)
+    for c in range(_U(0), _U(w)):
+        src[c] = row[lo + c]
+    if w == 1:
+        we[0] = np.float32(0.0)
+        return
+    we[0] = src[1]
+    we[w - 1] = src[w - 2]
+    for c in range(_U(1), _U(w - 1)):
+        we[c] = src[c - _U(1)] + src[c + _U(1)]
+
+
+@numba.njit(cache=True, nogil=True)
+def _border_cell(rho: np.ndarray, src: np.ndarray, y: int, x: int, r: int, h: int, c: int, w: int,
+                 at: tuple[bool, bool, bool, bool], w_border: np.float32) -> None:
+    """world.pheromone.keep_border_share for one cell of the box's outer ring (``src`` = its row as it
+    was; ``at`` = the box touches the grid's top, bottom, west, east edge)."""
+    m = 0
+    if at[0] and r == 0:
+        m += 3
+    if at[1] and r == h - 1:
+        m += 3
+    if at[2] and c == 0:
+        m += 3
+    if at[3] and c == w - 1:
+        m += 3
+    if m == 6 and (r == 0 or r == h - 1) and (c == 0 or c == w - 1):
+        m = 5  # a corner is on two edges (3 + 3) but misses 5 neighbours
+    if m:
+        rho[y, x] = rho[y, x] + (np.float32(m) * w_border) * src[c]
+
+
+@numba.njit(cache=True, nogil=True)
+def eq4_box(rho: np.ndarray, y0: int, y1: int, x0: int, x1: int, cells: np.ndarray, gains: np.ndarray,
+            c_neigh: np.float32, c_centre: np.float32, cap: np.float32, has_cap: bool, reflect: bool,
+            w_border: np.float32) -> tuple[int, int, int, int]:
+    """Eq. 4 in place on ``rho[y0:y1 + 1, x0:x1 + 1]`` (``rho`` C-contiguous; the box holds every cell
+    that can be non-zero after the update); ``gains[i]`` (deposit x evap, float32) is added at flat grid
+    cell ``cells[i]``, in order.  Returns the tight box of the non-zero cells (y1 < y0: none).
+
+    Row by row, in one pass over memory: the row above, the row and the row below, as they were, are kept
+    in three buffers, and each row is finished (deposits, cap, its non-zero ends) before the next."""
+    grid_h, grid_w = rho.shape
+    h, w = y1 - y0 + 1, x1 - x0 + 1
+    at = (y0 == 0, y1 == grid_h - 1, x0 == 0, x1 == grid_w - 1)
+    src_a, src_h, src_b = np.empty(w, np.float32), np.empty(w, np.float32), np.empty(w, np.float32)
+    we_a, we_h, we_b = np.empty(w, np.float32), np.empty(w, np.float32), np.empty(w, np.float32)
+    lo = _U(x0)
+    ty0, ty1, tx0, tx1 = 1 << 30, -1, 1 << 30, -1
+    # the deposits grouped by row, each row's in their order (a stable counting sort)
+    by_row = np.zeros(h + 1, dtype=np.int64)
+    for i in range(cells.size):
+        by_row[cells[i] // grid_w - y0 + 1] += 1
+    for r in range(h):
+        by_row[r + 1] += by_row[r]
+    order = np.empty(cells.size, dtype=np.int64)
+    filled = by_row[:h].copy()
+    for i in range(cells.size):
+        r = cells[i] // grid_w - y0
+        order[filled[r]] = i
+        filled[r] += 1
+    _load_row(rho, y0, x0, w, src_h, we_h)
+    for r in range(h):
+        if r < h - 1:
+            _load_row(rho, y0 + r + 1, x0, w, src_b, we_b)
+        row = rho[y0 + r]
+        if r > 0 and r < h - 1:
+            for c in range(_U(0), _U(w)):
+                row[lo + c] = ((we_h[c] + (we_a[c] + src_a[c])) + (we_b[c] + src_b[c])) * c_neigh + src_h[c] * c_centre
+        elif r > 0:
+            for c in range(_U(0), _U(w)):
+                row[lo + c] = (we_h[c] + (we_a[c] + src_a[c])) * c_neigh + src_h[c] * c_centre
+        elif r < h - 1:
+            for c in range(_U(0), _U(w)):
+                row[lo + c] = (we_h[c] + (we_b[c] + src_b[c])) * c_neigh + src_h[c] * c_centre
+        else:
+            for c in range(_U(0), _U(w)):
+                row[lo + c] = we_h[c] * c_neigh + src_h[c] * c_centre
+        if reflect:  # only the box's outer ring can lie on the grid's border
+            ring = r == 0 or r == h - 1
+            for c in range(w):
+                if ring or c == 0 or c == w - 1:
+                    _border_cell(rho, src_h, y0 + r, x0 + c, r, h, c, w, at, w_border)
+        # Then, while the row is in cache: its deposits (in their order), the cap, its non-zero ends.
+        y = y0 + r
+        for j in range(_U(by_row[r]), _U(by_row[r + 1])):
+            i = order[j]
+            k = _U(cells[i] - y * grid_w)
+            row[k] = row[k] + gains[i]
+        if has_cap:
+            for c in range(lo, lo + _U(w)):
+                if row[c] > cap:
+                    row[c] = cap
+        first = lo  # scanned from both ends to the first non-zero cell: branches cost here
+        while first < lo + _U(w) and row[first] == 0:
+            first += _U(1)
+        if first < lo + _U(w):
+            last = lo + _U(w - 1)
+            while row[last] == 0:
+                last -= _U(1)
+            ty0, ty1 = min(ty0, y), max(ty1, y)
+            tx0, tx1 = min(tx0, np.int64(first)), max(tx1, np.int64(last))
+        src_a, src_h, src_b = src_h, src_b, src_a
+        we_a, we_h, we_b = we_h, we_b, we_a
+    return ty0, ty1, tx0, tx1
+
+
+@numba.njit(cache=True, nogil=True)
+def eq4_maps(fields: np.ndarray, boxes: np.ndarray, cells: np.ndarray, gains: np.ndarray, starts: np.ndarray,
+             c_neigh: np.float32, c_centre: np.float32, cap: np.float32, has_cap: bool, reflect: bool,
+             w_border: np.float32) -> None:
+    """Eq. 4 on every field of a stack (n, H, W), each with the box of its non-zero cells ``boxes[d]``
+    (y0, y1, x0, x1; updated in place) and its deposits ``cells[starts[d]:starts[d + 1]]`` (flat, in
+    order) with ``gains`` (deposit x evap): one call a tick for all the drones' maps, the box arithmetic of
+    world.pheromone.diffuse_evaporate_inplace."""
+    n, grid_h, grid_w = fields.shape
+    for d in range(n):
+        y0, y1, x0, x1 = boxes[d, 0], boxes[d, 1], boxes[d, 2], boxes[d, 3]
+        for i in range(starts[d], starts[d + 1]):
+            cy, cx = cells[i] // grid_w, cells[i] % grid_w
+            y0, y1, x0, x1 = min(y0, cy), max(y1, cy), min(x0, cx), max(x1, cx)
+        if y1 < y0:
+            continue
+        y0, y1, x0, x1 = max(y0 - 1, 0), min(y1 + 1, grid_h - 1), max(x0 - 1, 0), min(x1 + 1, grid_w - 1)
+        lo, hi = starts[d], starts[d + 1]
+        box = eq4_box(fields[d], y0, y1, x0, x1, cells[lo:hi], gains[lo:hi], c_neigh, c_centre, cap, has_cap,
+                      reflect, w_border)
+        boxes[d, 0], boxes[d, 1], boxes[d, 2], boxes[d, 3] = box
