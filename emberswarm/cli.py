@@ -124,13 +124,13 @@ def _csv(text: str, kind: type, flag: str) -> list:
 def cmd_experiment(args: argparse.Namespace) -> int:
     cfg = config_mod.from_args(args)
     if args.which == "comms" and args.replot:
-        from .experiment_comms import report
+        from .experiments.comms import report
 
         report(json.loads((Path(args.out) / "summary.json").read_text()), args.out)
         print(json.dumps({"out": str(args.out), "replotted": True}))
         return 0
     if args.which == "comms":
-        from .experiment_comms import run_comms
+        from .experiments.comms import run_comms
 
         summary = run_comms(
             cfg, args.out, algos=_csv(args.algos, str, "--algos"), modes=_csv(args.modes, str, "--modes"),
@@ -141,7 +141,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                           "wall_s": round(summary["timing"]["wall_s"], 1)}))
         return 0
     if args.which == "online":
-        from .experiment_online import run_online
+        from .experiments.online import run_online
 
         if args.config is None:
             raise ConfigError("experiment online needs --config FILE (the run and the trainer read the same scenario)")
@@ -150,7 +150,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print(json.dumps({"out": str(args.out), "online": [round(r["eval_burned_rl"], 1) for r in summary["online"]]}))
         return 0
     if args.which == "ablation":
-        from .experiment_ablation import run_ablation
+        from .experiments.ablation import run_ablation
 
         if args.policies is None:
             raise ConfigError("experiment ablation needs --policies DIR (hg_ours, obs_paper, reward_paper, paper_dqn)")
@@ -160,14 +160,14 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                                                          for k, v in summary["rows"].items()}}))
         return 0
     if args.which == "link-train" and args.replot:
-        from .experiment_link_train import tables
+        from .experiments.link_train import tables
 
         summary = json.loads((Path(args.out) / "summary.json").read_text())
         (Path(args.out) / "tables.md").write_text(tables(summary))
         print(json.dumps({"out": str(args.out), "replotted": True}))
         return 0
     if args.which == "link-train":
-        from .experiment_link_train import parse_arms, run_link_train
+        from .experiments.link_train import parse_arms, run_link_train
 
         if args.arms is None:
             raise ConfigError("experiment link-train needs --arms NAME=POLICY.safetensors,... (at least two)")
@@ -178,8 +178,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             c: {a: round(v["burned_mean"], 1) for a, v in arms.items()} for c, arms in summary["conditions"].items()}}))
         return 0
     if args.which == "reward-terms":
-        from .experiment_reward_terms import parse_arms as reward_arms
-        from .experiment_reward_terms import run_reward_terms
+        from .experiments.reward_terms import parse_arms as reward_arms
+        from .experiments.reward_terms import run_reward_terms
 
         summary = run_reward_terms(cfg, args.out, reward_arms(args.arms or "heuristic"), episodes=args.episodes or 2,
                                    train_seed=cfg.world.seed, sweep=_sweep(args), progress=not args.quiet,
@@ -188,7 +188,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                                                            for a, v in summary["arms"].items()}}))
         return 0
     if args.which == "sensing":
-        from .experiment_sensing import CALIBRATION_SEED, run_sensing
+        from .experiments.sensing import CALIBRATION_SEED, run_sensing
 
         summary = run_sensing(cfg, args.out, episodes=args.episodes or 4,
                               base_seed=CALIBRATION_SEED if args.seed is None else cfg.world.seed,
@@ -196,12 +196,12 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print(json.dumps({"out": str(args.out), "chosen": summary["chosen"]}))
         return 0
     if args.which == "paper" and args.replot:
-        from .experiment import replot
+        from .experiments.paper import replot
 
         replot(args.out)
         print(json.dumps({"out": str(args.out), "replotted": True}))
         return 0
-    from .experiment import run_paper
+    from .experiments.paper import run_paper
 
     if args.policy and args.policies:
         raise ConfigError("experiment paper takes --policy FILE or --policies DIR (a recipe), not both")
@@ -320,8 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_experiment)
 
     p = sub.add_parser("bench", help="benchmarks that print one JSON object")
-    p.add_argument("what", choices=("world", "protocol", "trainer", "record"))
+    p.add_argument("what", choices=("world", "maps", "protocol", "trainer", "record"))
     p.add_argument("--config")
+    p.add_argument("--link", metavar="SPEC", help="maps: the link the drones' maps fly under (default loss=0.5)")
     p.add_argument("--grid", type=int, default=300)
     p.add_argument("--drones", type=int, default=50)
     p.add_argument("--ticks", type=int, default=300)

@@ -230,7 +230,8 @@ def _patch_bench(sub) -> None:
     bench.add_argument("--repeats", type=int, default=1,
                        help="bench distributed: missions per layout (and per with/without the recorder); "
                             "bench world --lattice-forest: episodes of the comparison; "
-                            "bench mavlink: mission pairs without/with the bridge")
+                            "bench mavlink: mission pairs without/with the bridge; "
+                            "bench maps: rounds of one episode on each kernel")
     bench.add_argument("--rate", type=_positive_float, default=MAVLINK_RATE_HZ,
                        help="bench mavlink: the bridge's telemetry rate")
     known = {a.dest for a in bench._actions}

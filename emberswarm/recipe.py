@@ -34,7 +34,7 @@ def recipe_networks(path: str | Path) -> list[Path]:
 
 def hierarchical_ci(diff: np.ndarray, resamples: int = RESAMPLES, seed: int = 0, level: float = 0.95) -> list[float]:
     """95 % interval of the mean of ``diff`` (K networks x E seeds), resampling networks, then seeds."""
-    from .experiment import bootstrap_ci
+    from .experiments.paper import bootstrap_ci
 
     diff = np.asarray(diff, dtype=np.float64)
     if diff.ndim != 2:
@@ -66,7 +66,7 @@ def recipe_difference(on: np.ndarray, off: np.ndarray, resamples: int = RESAMPLE
     """Recipe ``on`` (K1 networks x E seeds) against recipe ``off`` (K2 x E) on the same seeds: the difference of
     the recipes' means, its interval resampling each recipe's networks and, jointly, the seeds.  With one
     network on each side it is the plain paired bootstrap."""
-    from .experiment import bootstrap_ci
+    from .experiments.paper import bootstrap_ci
 
     on, off = np.asarray(on, dtype=np.float64), np.asarray(off, dtype=np.float64)
     if on.ndim != 2 or off.ndim != 2 or on.shape[1] != off.shape[1]:

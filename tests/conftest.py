@@ -69,3 +69,13 @@ def survivors():
         return alive
 
     return wait
+
+
+@pytest.fixture
+def kernel_restored():
+    """world.pheromone's kernel choice as it was before the test (tests switch it with use_kernel)."""
+    from world import pheromone
+
+    saved = list(pheromone._KERNELS)
+    yield
+    pheromone._KERNELS[:] = saved

@@ -1,6 +1,7 @@
 """`emberswarm bench WHAT`: every benchmark of the project, one module each, each printing one JSON object.
 
 - ``world`` (:mod:`.world`): the world step (fire, both fields, drones, observations), against a reference
+- ``maps`` (:mod:`.maps`): the drones' own maps under a degraded link, compiled kernel against numpy
 - ``protocol`` (:mod:`.protocol`): MAVLink encode / decode / sign of the project's messages
 - ``trainer`` (:mod:`.trainer`): a DQN update and the numpy forward pass; the training loop's cost per update
 - ``record`` (:mod:`.recording`): the MCAP recorder's throughput and its zero-drop check
@@ -32,6 +33,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
                 "reference": "github.com/rhaksar/simulators LatticeForest", "path": str(args.lattice_forest),
                 "commit": _git_commit(args.lattice_forest),
                 **compare_reference(cfg, lattice_forest_factory(args.lattice_forest), repeats=args.repeats)}
+    elif args.what == "maps":
+        from .maps import run_bench
+
+        cfg = config_mod.load(args.config, {"world": {"grid": args.grid, "ticks": args.ticks},
+                                            "drones": {"count": args.drones}})
+        result = run_bench(cfg, link=args.link or "loss=0.5", repeats=args.repeats)
     elif args.what == "protocol":
         from .protocol import run_bench
 

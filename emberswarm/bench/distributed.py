@@ -74,7 +74,7 @@ def bench_distributed(args) -> dict:
     machine; the layout's other fields are the median repeat with the recorder."""
     from statistics import median
 
-    from emberswarm.experiment_comms import cpu_share_pct, paired_drop_pct, ticking_s
+    from emberswarm.experiments.comms import cpu_share_pct, paired_drop_pct, ticking_s
     from emberswarm.run import recorder_views
 
     layouts = [int(v) for v in str(args.layouts).split(",") if v.strip()]

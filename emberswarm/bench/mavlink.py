@@ -74,7 +74,7 @@ def _mission(args, mavlink_out: str | None, out: str, sync: str = "lockstep", hz
 
 
 def mission_cost(args) -> dict:
-    from emberswarm.experiment_comms import cpu_share_pct, paired_drop_pct, ticking_s
+    from emberswarm.experiments.comms import cpu_share_pct, paired_drop_pct, ticking_s
     from protocol.session import free_port
 
     pairs = []

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from core.config import ConfigError
-from emberswarm.experiment_link_train import parse_arms
+from emberswarm.experiments.link_train import parse_arms
 
 SHIPPED = "models/hg-madqn.safetensors"
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from emberswarm.cli import main
-from emberswarm.experiment import bootstrap_ci, paired
+from emberswarm.experiments.paper import bootstrap_ci, paired
 from trainer.dqn import DQN
 
 SCENARIO = Path(__file__).resolve().parent / "tiny_experiment.toml"

@@ -57,7 +57,7 @@ def test_a_bad_arm_is_named():
 def test_a_reserved_seed_is_refused_before_anything_flies(tmp_path, monkeypatch):
     import core.seeds as seeds
     from core.seeds import validation_seeds
-    from emberswarm.experiment_reward_terms import run_reward_terms
+    from emberswarm.experiments.reward_terms import run_reward_terms
 
     monkeypatch.setattr(seeds, "training_seed", lambda seed, episode: validation_seeds(1)[0])
     with pytest.raises(ValueError, match="validation/test/paper seed"):

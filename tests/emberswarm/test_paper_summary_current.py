@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from core.config import load
-from emberswarm.experiment import Job, _run_job
+from emberswarm.experiments.paper import Job, _run_job
 
 SUMMARY = Path(__file__).resolve().parents[2] / "docs" / "results" / "paper" / "summary.json"
 

@@ -19,13 +19,6 @@ pytest.importorskip("numba")
 TINY = float(np.finfo(np.float32).tiny)  # below it float32 values are subnormal: the kernel must keep them
 
 
-@pytest.fixture
-def kernel_restored():
-    saved = list(pheromone._KERNELS)
-    yield
-    pheromone._KERNELS[:] = saved
-
-
 def _tight_box(field: np.ndarray) -> tuple[int, int, int, int]:
     nz = np.argwhere(field)
     if nz.size == 0:
@@ -103,3 +96,4 @@ def test_an_episode_is_the_same_on_either_kernel(link, boundary):
 def test_an_unknown_kernel_is_named():
     with pytest.raises(ValueError, match="'fortran'"):
         pheromone.use_kernel("fortran")
+

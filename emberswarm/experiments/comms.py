@@ -24,8 +24,8 @@ from core.config import Config, ConfigError
 from core.counter_rng import episode_seed
 from protocol.link import DIRECTIONS, merge_stats
 
-from .simulate import run_episode
-from .sweep import Sweep
+from ..simulate import run_episode
+from ..sweep import Sweep
 
 MODES = ("shared", "gossip", "local")
 LABELS = {"heuristic": "Heuristic", "levy": "Lévy", "rl": "RL", "hg": "HG-MADQN"}

@@ -31,8 +31,8 @@ from agent.heuristic import HeuristicPolicy
 from core.config import Config
 from core.counter_rng import episode_seed
 
-from .simulate import run_episode
-from .sweep import Sweep
+from ..simulate import run_episode
+from ..sweep import Sweep
 
 FIG7 = {51: 0.18, 151: 0.78, 351: 0.96}  # the paper's coverage points (tick: seen fraction)
 RADII = (2, 3, 4, 5, 6, 7)

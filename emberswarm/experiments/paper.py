@@ -23,10 +23,10 @@ from core.counter_rng import episode_seed
 from core.seeds import seed_set
 from world.metrics import summarise
 
-from .experiment_sensing import FIG7, coverage_at
-from .recipe import recipe_networks, recipe_paired
-from .simulate import config_for_algo, run_episode
-from .sweep import Sweep
+from ..recipe import recipe_networks, recipe_paired
+from ..simulate import config_for_algo, run_episode
+from ..sweep import Sweep
+from .sensing import FIG7, coverage_at
 
 PAPER_TABLE2 = {  # std of burned cells per 100 ticks, paper Table 2
     "heuristic": [24.9, 625.1, 1014.3, 1116.4, 754.1, 621.8],

@@ -25,10 +25,10 @@ from core.seeds import unreserved_training_seed
 from trainer.model_card import sha256
 from world.reward import TERMS, reward_terms
 
-from .experiment_comms import write_summary
-from .experiment_link_train import parse_arms as link_train_arms
-from .simulate import run_episode
-from .sweep import Sweep
+from ..simulate import run_episode
+from ..sweep import Sweep
+from .comms import write_summary
+from .link_train import parse_arms as link_train_arms
 
 BUILT_IN = ("heuristic", "levy")
 COUNTS = ("newly_seen", "already_seen", "fire_contact", "near_drone", "edge", "put_out", "charged")

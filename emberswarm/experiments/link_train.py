@@ -21,9 +21,9 @@ from core.config import Config, ConfigError, LinkConfig
 from core.counter_rng import episode_seed
 from trainer.model_card import sha256
 
-from .experiment_comms import paired_difference, write_summary
-from .simulate import run_episode
-from .sweep import Sweep
+from ..simulate import run_episode
+from ..sweep import Sweep
+from .comms import paired_difference, write_summary
 
 HEURISTIC = "heuristic"
 CONDITIONS = ("link", "perfect")  # the scenario's link; the paper's perfect shared map

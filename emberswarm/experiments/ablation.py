@@ -25,10 +25,10 @@ from core.config import Config
 from core.counter_rng import episode_seed
 from trainer.model_card import sha256
 
-from .experiment_sensing import sensing_reading
-from .recipe import recipe_difference, recipe_networks
-from .simulate import run_episode
-from .sweep import Sweep
+from ..recipe import recipe_difference, recipe_networks
+from ..simulate import run_episode
+from ..sweep import Sweep
+from .sensing import sensing_reading
 
 # name: (what the option is, arm with the option on, arm with it off)
 ROWS = {
