@@ -17,16 +17,14 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
+from emberswarm.supervisor import Child, Interrupted, Supervisor, wait_for_exits, wait_for_recorder, wait_for_token
 from protocol import constants as C
 from protocol.link import merge_stats
 
-AGENT_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 # The recorder runs at the lowest CPU priority: on a machine as busy as the mission makes it, it writes in
 # the idle gaps of the lockstep (and after the last tick) instead of taking cycles from the world and the
 # drones.  Its queue is unbounded, so nothing is dropped; docs/RECORDING.md has the measured cost.
@@ -42,105 +40,6 @@ RECORDER_VIEWS = "after"
 # ... and run waits for that pass beyond RECORDER_DRAIN_S: it took 1.6-2.0 s of CPU for 250 drones x 100 ticks
 # (75 us a drone-tick, docs/results/record_cost/250x1000_5x50_after.json); four times that is allowed.
 VIEWS_PASS_S_PER_DRONE_TICK = 3e-4
-
-
-class Interrupted(Exception):
-    def __init__(self, signum: int):
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-@dataclass
-class Child:
-    name: str
-    role: str
-    proc: subprocess.Popen
-    log_path: Path
-    args: list[str] = field(default_factory=list)
-    env_extra: dict | None = None
-    restarts: int = 0
-    handled: bool = False  # its exit has been dealt with
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-
-class Supervisor:
-    """Starts children in their own process groups and stops them all, whatever happens."""
-
-    def __init__(self, logs: Path, stop_timeout: float = 5.0) -> None:
-        self.logs = logs
-        self.children: list[Child] = []
-        self.retired: list[Child] = []  # earlier lives of restarted children
-        self.stop_timeout = stop_timeout
-        logs.mkdir(parents=True, exist_ok=True)
-
-    def _popen(self, args: list[str], env_extra: dict | None, log_path: Path, mode: str) -> subprocess.Popen:
-        env = dict(os.environ)
-        env.update(AGENT_ENV)
-        env.update(env_extra or {})
-        env["EMBERSWARM_PARENT_PID"] = str(os.getpid())
-        env.setdefault("PYTHONUNBUFFERED", "1")
-        with log_path.open(mode) as log:
-            return subprocess.Popen([sys.executable, "-m", "emberswarm.cli", *args], stdout=log,
-                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                                    process_group=0, close_fds=True)
-
-    def spawn(self, name: str, role: str, args: list[str], env_extra: dict | None = None) -> Child:
-        log_path = self.logs / f"{name}.log"
-        child = Child(name, role, self._popen(args, env_extra, log_path, "wb"), log_path, list(args), env_extra)
-        self.children.append(child)
-        self._write_pids()
-        return child
-
-    def respawn(self, child: Child, args: list[str] | None = None) -> Child:
-        """Start a dead child again under its name (its log goes on); the old life is kept in pids.json
-        as ``<name>@<life>``."""
-        args = child.args if args is None else args
-        with child.log_path.open("ab") as log:
-            log.write(f"\n--- restarted by emberswarm run (life {child.restarts + 2}) ---\n".encode())
-        new = Child(child.name, child.role, self._popen(args, child.env_extra, child.log_path, "ab"),
-                    child.log_path, list(args), child.env_extra, child.restarts + 1)
-        self.children[self.children.index(child)] = new
-        self.retired.append(child)
-        self._write_pids()
-        return new
-
-    def _write_pids(self) -> None:
-        data = {f"{c.name}@{c.restarts + 1}": c.pid for c in self.retired}
-        data.update({c.name: c.pid for c in self.children})
-        tmp = self.logs / "pids.json.tmp"
-        tmp.write_text(json.dumps(data))
-        os.replace(tmp, self.logs / "pids.json")
-
-    def _signal(self, child: Child, sig: int) -> None:
-        try:
-            os.killpg(child.pid, sig)
-        except (ProcessLookupError, PermissionError):
-            pass
-
-    def stop(self, children: list[Child] | None = None, timeout: float | None = None) -> None:
-        """SIGTERM every process group, wait up to ``timeout``, then SIGKILL what is left; reap all."""
-        children = self.children + self.retired if children is None else children
-        timeout = self.stop_timeout if timeout is None else timeout
-        for c in children:
-            if c.proc.poll() is None:
-                self._signal(c, signal.SIGTERM)
-        deadline = time.monotonic() + timeout
-        for c in children:
-            left = max(deadline - time.monotonic(), 0.0)
-            try:
-                c.proc.wait(left)
-            except subprocess.TimeoutExpired:
-                pass
-        for c in children:
-            self._signal(c, signal.SIGKILL)  # also grandchildren left in the group
-            if c.proc.poll() is None:
-                try:
-                    c.proc.wait(5)
-                except subprocess.TimeoutExpired:
-                    pass
 
 
 def _scenario_args(args) -> list[str]:
@@ -206,26 +105,18 @@ class _Bar:
 def run_mission(args) -> int:
     """The body of `emberswarm run` (``args`` as parsed by cli_swarm); returns the exit code."""
     from core.config import from_args
-    from protocol import keys
-    from protocol.session import free_port, loopback_endpoint, open_session
     from world.state import check_base_fits
 
     cfg = from_args(args)
     check_base_fits(cfg)  # a config error is printed here, in one line, before any process is spawned
     record_nice = _record_nice(args)
-    if args.algo in ("rl", "hg") and not args.train and args.policy is None:
-        from agent.learned import DEFAULT_MODEL, DEFAULT_RL_MODEL
-
-        shipped = DEFAULT_RL_MODEL if args.algo == "rl" else DEFAULT_MODEL
-        if not shipped.exists():
-            print(f"emberswarm run: --algo {args.algo} needs --policy PATH (no shipped model at {shipped}) "
-                  "or --train", file=sys.stderr)
-            return 2
+    missing = _missing_policy(args)
+    if missing is not None:
+        print(missing, file=sys.stderr)
+        return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").unlink(missing_ok=True)
-    endpoint = loopback_endpoint(free_port())
-    mission = args.mission
     sup = Supervisor(out / "logs", stop_timeout=args.stop_timeout)
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
 
@@ -234,77 +125,149 @@ def run_mission(args) -> int:
 
     for s in old:
         signal.signal(s, on_signal)
-    bar = None
-    session = None
-    quiet = getattr(args, "quiet", False)
+    mission = _Mission(args, cfg, out, sup)
     try:
-        world_args = ["world", "--listen", endpoint, "--mission", mission, "--out", str(out), "--algo", args.algo,
-                      "--sync", args.sync, "--hz", str(args.hz), "--deadline-ms", str(args.deadline_ms),
-                      "--start-timeout", str(args.start_timeout), *_scenario_args(args)]
-        sup.spawn("world", "world", world_args)
-        common = ["--connect", endpoint, "--mission", mission]
+        mission.start(record_nice)
+        rc = mission.follow()
+        return rc if rc is not None else mission.finish()
+    except Interrupted as err:
+        if mission.bar is not None:
+            mission.bar.close()
+        print(f"emberswarm run: {err}: stopping {len(sup.children)} processes", file=sys.stderr)
+        return 128 + err.signum
+    finally:
+        # a second Ctrl-C must not interrupt the cleanup
+        for s in old:
+            signal.signal(s, signal.SIG_IGN)
+        sup.stop()
+        mission.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _missing_policy(args) -> str | None:
+    """The error line when ``--algo rl|hg`` has no network to fly (no --policy, no --train, none shipped)."""
+    if args.algo not in ("rl", "hg") or args.train or args.policy is not None:
+        return None
+    from agent.learned import DEFAULT_MODEL, DEFAULT_RL_MODEL
+
+    shipped = DEFAULT_RL_MODEL if args.algo == "rl" else DEFAULT_MODEL
+    if shipped.exists():
+        return None
+    return f"emberswarm run: --algo {args.algo} needs --policy PATH (no shipped model at {shipped}) or --train"
+
+
+class _Mission:
+    """One `run`: its processes in the order they must come up, the wait for the world, the summary."""
+
+    def __init__(self, args, cfg, out: Path, sup: Supervisor) -> None:
+        from protocol.session import free_port, loopback_endpoint
+
+        self.args, self.cfg, self.out, self.sup = args, cfg, out, sup
+        self.quiet = getattr(args, "quiet", False)
+        self.endpoint = loopback_endpoint(free_port())
+        self.common = ["--connect", self.endpoint, "--mission", args.mission]
         # Every process that listens to the drones listens on its own endpoint, and the drone processes
         # connect to each of them at start.  Peers connected only through the world meet by Zenoh's gossip
         # a little later, and what a drone publishes before that never reaches them (its first frames lost
         # to the recording, or its first transitions to the trainer).
-        listeners: list[str] = []
-
-        def listening() -> list[str]:
-            listeners.append(loopback_endpoint(free_port()))
-            return ["--listen", listeners[-1]]
-
-        session = open_session("peer", [endpoint])
+        self.listeners: list[str] = []
         raw_only = getattr(args, "record_raw_only", False)
-        views_pass = not raw_only and recorder_views(args) == "after"  # the recorder adds its views at the end
+        self.views_pass = not raw_only and recorder_views(args) == "after"  # the recorder adds its views at the end
+        self.bar: _Bar | None = None
+        self.watch: _Watch | None = None
+        self.session = None  # this process's own Zenoh session: liveliness waits and the world's status
+        self._status = None  # its subscriber to the world's status (the progress bar)
+
+    def _listening(self) -> list[str]:
+        from protocol.session import free_port, loopback_endpoint
+
+        self.listeners.append(loopback_endpoint(free_port()))
+        return ["--listen", self.listeners[-1]]
+
+    @property
+    def world(self) -> Child:
+        return self.sup.children[0]
+
+    def start(self, record_nice: int) -> None:
+        """The world, then every listener (each up before the drones join), then the drone processes."""
+        from protocol import keys
+        from protocol.session import open_session
+
+        args, sup, mission = self.args, self.sup, self.args.mission
+        sup.spawn("world", "world", ["world", "--listen", self.endpoint, "--mission", mission, "--out", str(self.out),
+                                     "--algo", args.algo, "--sync", args.sync, "--hz", str(args.hz),
+                                     "--deadline-ms", str(args.deadline_ms), "--start-timeout",
+                                     str(args.start_timeout), *_scenario_args(args)])
+        self.session = open_session("peer", [self.endpoint])
         if not args.no_record:
-            view_px = getattr(args, "record_view_max_px", None)
-            sup.spawn("recorder", "recorder", ["record", *common, *listening(), "--out", str(out / "mission.mcap"),
-                                               "--stop-at-end", "--nice", str(record_nice), *_record_sched_args(args),
-                                               *([] if view_px is None else ["--view-max-px", str(view_px)]),
-                                               *(["--raw-only"] if raw_only else []),
-                                               *(["--views-after"] if views_pass else [])])
-            _wait_for_recorder(session, mission, sup.children[-1], timeout=30.0, world=sup.children[0])
+            self._start_recorder(record_nice)
         if args.view:
             from emberswarm.recording import web_url
 
-            viewer = sup.spawn("viewer", "viewer", ["view", *common, *listening(), "--web", "--until-end"])
+            viewer = sup.spawn("viewer", "viewer", ["view", *self.common, *self._listening(), "--web", "--until-end"])
             # the drones join once it is subscribed, so the live view starts with the mission's first tick
-            _wait_for_token(session, keys.alive_viewer(mission, 1 + viewer.pid % 250), viewer, "viewer",
-                            timeout=60.0, world=sup.children[0])
+            wait_for_token(self.session, keys.alive_viewer(mission, 1 + viewer.pid % 250), viewer, "viewer",
+                           timeout=60.0, world=self.world)
             print(f"emberswarm run: Rerun web viewer on {web_url()}", file=sys.stderr)
         if getattr(args, "mavlink", None):
-            sup.spawn("mavlink", "mavlink", ["mavlink", *common, *listening(), "--out", args.mavlink, "--until-end",
-                                             "--rate", str(args.mavlink_rate)])
+            sup.spawn("mavlink", "mavlink", ["mavlink", *self.common, *self._listening(), "--out", args.mavlink,
+                                             "--until-end", "--rate", str(args.mavlink_rate)])
             print(f"emberswarm run: MAVLink vehicles on {args.mavlink} (a ground station listening there sees "
-                  f"{cfg.drones.count} drones and the world, system {C.SYSID_WORLD})", file=sys.stderr)
+                  f"{self.cfg.drones.count} drones and the world, system {C.SYSID_WORLD})", file=sys.stderr)
         if args.train:
-            trainer_args = ["trainer", *common, *listening(), "--out", str(out),
-                            *(["--config", args.config] if args.config else [])]
-            init = args.policy
-            if init is None:
-                from agent.learned import DEFAULT_MODEL
+            self._start_trainer()
+        self._start_agents()
+        self.bar = _Bar(self.cfg.world.ticks, self.quiet)
+        self._status = self.session.declare_subscriber(keys.world_status(mission), self.bar.on_status)
+        self.watch = _Watch(sup, self.out, self.bar, self.session, mission,
+                            restart_agents=getattr(args, "restart_agents", False),
+                            max_restarts=getattr(args, "max_restarts", 5))
 
-                init = str(DEFAULT_MODEL) if DEFAULT_MODEL.exists() else None
-            if init:
-                trainer_args += ["--init-policy", init]
-            sup.spawn("trainer", "trainer", trainer_args)
-            # no transition may be lost before the trainer listens: the drones join once it is up
-            _wait_for_token(session, keys.alive_trainer(mission), sup.children[-1], "trainer", timeout=60.0,
-                            world=sup.children[0])
-        n = cfg.drones.count if args.algo != "none" else 0
+    def _start_recorder(self, record_nice: int) -> None:
+        args = self.args
+        raw_only = getattr(args, "record_raw_only", False)
+        view_px = getattr(args, "record_view_max_px", None)
+        self.sup.spawn("recorder", "recorder", [
+            "record", *self.common, *self._listening(), "--out", str(self.out / "mission.mcap"), "--stop-at-end",
+            "--nice", str(record_nice), *_record_sched_args(args),
+            *([] if view_px is None else ["--view-max-px", str(view_px)]), *(["--raw-only"] if raw_only else []),
+            *(["--views-after"] if self.views_pass else [])])
+        wait_for_recorder(self.session, args.mission, self.sup.children[-1], timeout=30.0, world=self.world)
+
+    def _start_trainer(self) -> None:
+        from protocol import keys
+
+        args = self.args
+        trainer_args = ["trainer", *self.common, *self._listening(), "--out", str(self.out),
+                        *(["--config", args.config] if args.config else [])]
+        init = args.policy
+        if init is None:
+            from agent.learned import DEFAULT_MODEL
+
+            init = str(DEFAULT_MODEL) if DEFAULT_MODEL.exists() else None
+        if init:
+            trainer_args += ["--init-policy", init]
+        self.sup.spawn("trainer", "trainer", trainer_args)
+        # no transition may be lost before the trainer listens: the drones join once it is up
+        wait_for_token(self.session, keys.alive_trainer(args.mission), self.sup.children[-1], "trainer",
+                       timeout=60.0, world=self.world)
+
+    def _start_agents(self) -> None:
+        args = self.args
+        n = self.cfg.drones.count if args.algo != "none" else 0
         k = max(1, args.drones_per_process)
         agent_extra = ["--algo", args.algo] + (["--policy", args.policy] if args.policy else [])
+        direct = [a for ep in self.listeners for a in ("--connect", ep)]
         for j, first in enumerate(range(0, n, k)):
-            count = min(k, n - first)
-            stats = str(out / "logs" / f"agent-{j:03d}.stats.json")
-            direct = [a for ep in listeners for a in ("--connect", ep)]
-            sup.spawn(f"agent-{j:03d}", "agent", ["agent", *common, *direct, "--count", str(count), *agent_extra,
-                                                  "--stats", stats])
-        bar = _Bar(cfg.world.ticks, quiet)
-        _sub = session.declare_subscriber(keys.world_status(mission), bar.on_status)
-        world = sup.children[0]
-        watch = _Watch(sup, out, bar, session, mission, restart_agents=getattr(args, "restart_agents", False),
-                       max_restarts=getattr(args, "max_restarts", 5))
+            stats = str(self.out / "logs" / f"agent-{j:03d}.stats.json")
+            self.sup.spawn(f"agent-{j:03d}", "agent", ["agent", *self.common, *direct, "--count",
+                                                       str(min(k, n - first)), *agent_extra, "--stats", stats])
+
+    def follow(self) -> int | None:
+        """Until the world exits: the progress bar, deaths and restarts.  None when it ended the mission
+        (exit 0); otherwise the exit code of `run`."""
+        bar, world, args = self.bar, self.world, self.args
         deadline = time.monotonic() + args.timeout if args.timeout else None
         while True:
             bar.refresh()
@@ -313,7 +276,7 @@ def run_mission(args) -> int:
                 if rc != 0:
                     return _world_died(world, rc, bar)
                 break
-            watch.check()
+            self.watch.check()
             if deadline is not None and time.monotonic() > deadline:
                 bar.close()
                 print(f"emberswarm run: timed out after {args.timeout} s", file=sys.stderr)
@@ -321,14 +284,20 @@ def run_mission(args) -> int:
             time.sleep(0.1)
         bar.refresh()
         bar.close()
-        _wait_for_exits([c for c in sup.children if c.role == "agent"], 15.0)
+        return None
+
+    def finish(self) -> int:
+        """Wait for the processes that end by themselves, then complete the world's summary.json."""
+        sup, cfg, out = self.sup, self.cfg, self.out
+        wait_for_exits([c for c in sup.children if c.role == "agent"], 15.0)
         recorder = [c for c in sup.children if c.role == "recorder"]
-        if recorder and recorder[0].proc.poll() is None and not quiet:
+        if recorder and recorder[0].proc.poll() is None and not self.quiet:
             print("emberswarm run: the mission ended; waiting for the recorder to write what it holds"
-                  + (" and add its views" if views_pass else ""), file=sys.stderr)
+                  + (" and add its views" if self.views_pass else ""), file=sys.stderr)
         drone_ticks = cfg.world.ticks * cfg.drones.count
-        _wait_for_exits(recorder, RECORDER_DRAIN_S + (VIEWS_PASS_S_PER_DRONE_TICK * drone_ticks if views_pass else 0.0))
-        _wait_for_exits([c for c in sup.children if c.role == "mavlink"], 15.0)
+        wait_for_exits(recorder, RECORDER_DRAIN_S
+                       + (VIEWS_PASS_S_PER_DRONE_TICK * drone_ticks if self.views_pass else 0.0))
+        wait_for_exits([c for c in sup.children if c.role == "mavlink"], 15.0)
         summary_path = out / "summary.json"
         if not summary_path.exists():
             print("emberswarm run: the world exited without writing summary.json", file=sys.stderr)
@@ -336,43 +305,35 @@ def run_mission(args) -> int:
         results = json.loads(summary_path.read_text())
         results.setdefault("distributed", {})["processes"] = {c.name: c.pid for c in sup.children}
         results["distributed"]["agent_stats"] = _agent_stats(out / "logs")
-        watch.check(after_end=True)
-        watch.report(results)
-        if getattr(args, "mavlink", None):
+        self.watch.check(after_end=True)
+        self.watch.report(results)
+        if getattr(self.args, "mavlink", None):
             results["mavlink"] = _last_json_line(out / "logs" / "mavlink.log")
         if results.get("map_mode") == "gossip":  # the drones gossiped: their processes counted the peer link
             results["link"]["peer"] = _peer_stats(out / "logs", cfg.world.ticks, cfg.drones.count)
         tmp = summary_path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(results, indent=1))
         os.replace(tmp, summary_path)
-        d = results["distributed"]
-        if not getattr(args, "bench", False):
-            ep = results["episodes"][0]
-            print(json.dumps({"algo": results["algo"], "ticks": ep["ticks"],
-                              "burned_per_interval": ep["burned_per_interval"],
-                              "payload_per_interval": ep["payload_per_interval"], "success": ep["success"],
-                              "burned_total": ep["burned_total"],
-                              "ticks_per_s": round(results["timing"]["ticks_per_s"], 2),
-                              "missed_actions": d["missed_actions"], "rejected_total": d["rejected_total"],
-                              "lost_drones": d["lost_drones"], "out": str(summary_path)}))
+        if not getattr(self.args, "bench", False):
+            print(json.dumps(_headline(results, summary_path)))
         return 0
-    except Interrupted as err:
-        if bar is not None:
-            bar.close()
-        print(f"emberswarm run: {err}: stopping {len(sup.children)} processes", file=sys.stderr)
-        return 128 + err.signum
-    finally:
-        # a second Ctrl-C must not interrupt the cleanup
-        for s in old:
-            signal.signal(s, signal.SIG_IGN)
-        sup.stop()
-        if session is not None:
+
+    def close(self) -> None:
+        if self.session is not None:
             try:
-                session.close()
+                self.session.close()
             except Exception:
                 pass
-        for s, h in old.items():
-            signal.signal(s, h)
+
+
+def _headline(results: dict, summary_path: Path) -> dict:
+    """The one JSON line `run` prints at the end."""
+    ep, d = results["episodes"][0], results["distributed"]
+    return {"algo": results["algo"], "ticks": ep["ticks"], "burned_per_interval": ep["burned_per_interval"],
+            "payload_per_interval": ep["payload_per_interval"], "success": ep["success"],
+            "burned_total": ep["burned_total"], "ticks_per_s": round(results["timing"]["ticks_per_s"], 2),
+            "missed_actions": d["missed_actions"], "rejected_total": d["rejected_total"],
+            "lost_drones": d["lost_drones"], "out": str(summary_path)}
 
 
 def _last_json_line(log: Path) -> dict:
@@ -400,37 +361,6 @@ def _record_nice(args) -> int:
     if not 0 <= nice <= 19:
         raise SystemExit(f"emberswarm run: --record-nice {nice} is outside 0..19")
     return nice
-
-
-def _wait_for_exits(children: list[Child], timeout: float) -> None:
-    """Wait up to ``timeout`` s in all for children that end by themselves at the end of the mission."""
-    end = time.monotonic() + timeout
-    for c in children:
-        try:
-            c.proc.wait(max(end - time.monotonic(), 0.1))
-        except subprocess.TimeoutExpired:
-            pass
-
-
-def _wait_for_recorder(session, mission: str, recorder: Child, timeout: float, world: Child | None = None) -> None:
-    """Block until a recorder's liveliness token is up (it is subscribed), or its process died."""
-    from protocol import keys
-
-    _wait_for_token(session, keys.alive_viewers(mission), recorder, "recorder", timeout, world)
-
-
-def _wait_for_token(session, pattern: str, child, what: str, timeout: float, world: Child | None = None) -> None:
-    """Block until a liveliness token matching ``pattern`` is up, or ``child``'s process (or the world:
-    then the caller reports that) died."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and child.proc.poll() is None:
-        if world is not None and world.proc.poll() is not None:
-            return
-        if any(r.ok is not None for r in session.liveliness().get(pattern, timeout=0.5)):
-            return
-        time.sleep(0.1)
-    print(f"emberswarm run: the {what} did not come up within {timeout:.0f} s; see {child.log_path}",
-          file=sys.stderr)
 
 
 def _agent_stats(logs: Path) -> dict:
@@ -517,7 +447,7 @@ class _Watch:
         args[args.index("--out") + 1] = str(path)
         new = self.sup.respawn(c, args)
         death["restarted"] = True
-        _wait_for_recorder(self.session, self.mission, new, timeout=30.0)
+        wait_for_recorder(self.session, self.mission, new, timeout=30.0)
         gap = {"from_tick": death["tick"], "to_tick": self.bar.tick, "file": path.name}
         self.gaps.append(gap)
         self.recordings.append(path)
