@@ -351,7 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from .cli_swarm import die_with_parent
+    from .supervisor import die_with_parent
 
     die_with_parent()  # children of `emberswarm run` (recorder and viewer too) must not outlive it
     episodes = getattr(args, "episodes", None)

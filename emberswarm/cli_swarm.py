@@ -12,7 +12,6 @@ import os
 import signal
 import sys
 import threading
-import time
 
 from core.config import POLICIES
 from emberswarm.cli_recording import RECORDER_SCHEDS, RECORDER_VIEW_MODES, view_max_px_arg
@@ -21,35 +20,6 @@ from emberswarm.mavlink import DEFAULT_RATE_HZ as MAVLINK_RATE_HZ
 
 SYNC_MODES = ("lockstep", "realtime")
 AGENT_ALGOS = POLICIES  # what a drone process can fly
-
-
-def die_with_parent() -> None:
-    """Children of `emberswarm run` follow their parent: SIGTERM when it dies, even by SIGKILL."""
-    ppid = os.environ.get("EMBERSWARM_PARENT_PID")
-    if not ppid or not sys.platform.startswith("linux"):
-        return
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        return
-    if os.getppid() != int(ppid):
-        sys.exit(1)  # the parent is already gone
-    # SIGTERM asks for a clean stop (a recorder finishes its file); on a loaded machine that stop may
-    # hang, and no SIGKILL would follow with the parent gone.  So an orphan exits ORPHAN_GRACE_S later.
-    threading.Thread(target=_exit_when_orphaned, args=(int(ppid),), name="orphan-watchdog", daemon=True).start()
-
-
-ORPHAN_GRACE_S = 10.0
-
-
-def _exit_when_orphaned(ppid: int) -> None:
-    while os.getppid() == ppid:
-        time.sleep(0.5)
-    time.sleep(ORPHAN_GRACE_S)
-    os._exit(128 + signal.SIGTERM)
 
 
 def _on_stop(stop_flag: threading.Event) -> None:

@@ -4,6 +4,7 @@
 child runs ``python -m emberswarm.cli ROLE ...`` in its own process group with its log in
 ``LOGS/<name>.log`` (pids in ``LOGS/pids.json``); :meth:`Supervisor.stop` sends each group SIGTERM, then
 SIGKILL after the timeout, and reaps them.  The helpers wait for a child's exit or for its liveliness token.
+A child calls :func:`die_with_parent` at start, so that it never outlives `run`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -149,3 +151,35 @@ def wait_for_token(session, pattern: str, child, what: str, timeout: float, worl
         time.sleep(0.1)
     print(f"emberswarm run: the {what} did not come up within {timeout:.0f} s; see {child.log_path}",
           file=sys.stderr)
+
+
+# ------------------------------------------------------------------ the child's side
+
+
+def die_with_parent() -> None:
+    """Children of `emberswarm run` follow their parent: SIGTERM when it dies, even by SIGKILL."""
+    ppid = os.environ.get("EMBERSWARM_PARENT_PID")
+    if not ppid or not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != int(ppid):
+        sys.exit(1)  # the parent is already gone
+    # SIGTERM asks for a clean stop (a recorder finishes its file); on a loaded machine that stop may
+    # hang, and no SIGKILL would follow with the parent gone.  So an orphan exits ORPHAN_GRACE_S later.
+    threading.Thread(target=_exit_when_orphaned, args=(int(ppid),), name="orphan-watchdog", daemon=True).start()
+
+
+ORPHAN_GRACE_S = 10.0
+
+
+def _exit_when_orphaned(ppid: int) -> None:
+    while os.getppid() == ppid:
+        time.sleep(0.5)
+    time.sleep(ORPHAN_GRACE_S)
+    os._exit(128 + signal.SIGTERM)

@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 CHILD = """
 import signal, time
-from emberswarm.cli_swarm import die_with_parent
+from emberswarm.supervisor import die_with_parent
 die_with_parent()
 signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a clean stop that hangs
 print('ready', flush=True)
@@ -30,7 +30,7 @@ time.sleep(600)
 
 @pytest.mark.slow
 def test_an_orphan_that_ignores_sigterm_exits_after_the_grace(reaper, survivors):
-    from emberswarm.cli_swarm import ORPHAN_GRACE_S
+    from emberswarm.supervisor import ORPHAN_GRACE_S
 
     parent = subprocess.Popen([sys.executable, "-c", PARENT, CHILD], stdout=subprocess.PIPE, text=True, cwd=ROOT,
                               process_group=0)
