@@ -10,9 +10,6 @@ import argparse
 import json
 import sys
 
-RECORDER_VIEW_MODES = ("after", "live")  # run --record-views: decode the views after the mission or while it runs
-RECORDER_SCHEDS = ("idle", "normal")  # run --record-sched: SCHED_IDLE on top of the recorder's nice, or nice only
-
 
 def _connection(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mission", default="default", help="mission name (keys ember/<mission>/**)")

@@ -14,9 +14,10 @@ import sys
 import threading
 
 from core.config import POLICIES
-from emberswarm.cli_recording import RECORDER_SCHEDS, RECORDER_VIEW_MODES, view_max_px_arg
+from emberswarm.cli_recording import view_max_px_arg
 from emberswarm.mavlink import DEFAULT_OUT as MAVLINK_OUT
 from emberswarm.mavlink import DEFAULT_RATE_HZ as MAVLINK_RATE_HZ
+from emberswarm.recording import RECORDER_SCHEDS, RECORDER_VIEW_MODES
 
 SYNC_MODES = ("lockstep", "realtime")
 AGENT_ALGOS = POLICIES  # what a drone process can fly

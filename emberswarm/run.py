@@ -343,7 +343,7 @@ def _last_json_line(log: Path) -> dict:
 
 
 def _record_sched_args(args) -> list[str]:
-    from emberswarm.cli_recording import RECORDER_SCHEDS
+    from emberswarm.recording import RECORDER_SCHEDS
 
     sched = getattr(args, "record_sched", None) or RECORDER_SCHED
     if sched not in RECORDER_SCHEDS:
