@@ -29,7 +29,8 @@ def _write_json(path: str | Path, data: dict) -> None:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     from agent.factory import make_policy
-    from emberswarm.simulate import config_for_algo, run, save_state
+    from emberswarm.simulate import config_for_algo, run
+    from world.episode import save_state
 
     cfg = config_for_algo(config_mod.from_args(args), args.algo)
     policy = make_policy(args.algo, cfg, policy_path=args.policy)

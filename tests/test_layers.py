@@ -64,9 +64,11 @@ def _config(tmp_path: Path) -> Path:
     ("protocol.codec", "from world import step"),     # the wire knowing the simulation
     ("world.bench", "import agent"),                  # the core knowing a policy
     ("world.fire", "import emberswarm"),              # the core importing the face
-    ("agent.heuristic", "from emberswarm import cli"),
+    ("world.server", "import emberswarm.simulate"),   # ... even its server adapter (world.episode has the episode)
+    ("agent.heuristic", "import emberswarm.simulate"),
     ("trainer.dqn", "import emberswarm"),
-    ("emberswarm.run", "from emberswarm import cli"),  # the supervisor importing the CLI: the old circle
+    ("emberswarm.supervisor", "import emberswarm.run"),  # the process supervisor importing the mission above it
+    ("emberswarm.sweep", "import emberswarm.cli_recording"),  # a library module importing a CLI module
     ("world.transport", "from world import engine"),  # a transport reaching into the loop's engine
     ("agent.transport", "import agent.process"),
 ])
@@ -76,9 +78,3 @@ def test_each_contract_catches_its_forbidden_import(tmp_path, module, line):
     assert r.returncode != 0 and "1 broken" in r.stdout, r.stdout[-2000:] + r.stderr[-2000:]
     clean = _lint(_tree(tmp_path / "clean", {}), _config(tmp_path), pythonpath=tmp_path / "clean" / "src")
     assert clean.returncode == 0, clean.stdout[-2000:] + clean.stderr[-2000:]
-
-
-def test_the_server_adapter_may_reach_the_face(tmp_path):
-    src = _tree(tmp_path, {"world.server": "import emberswarm.simulate", "emberswarm.simulate": ""})
-    r = _lint(src, _config(tmp_path), pythonpath=src)
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]

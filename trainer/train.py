@@ -40,6 +40,7 @@ from core.seeds import unreserved_training_seed as training_seed  # the seed of 
 from core.threads import one_blas_thread
 from protocol.link import DIRECTIONS
 from world.engine import Engine
+from world.episode import run_episode
 
 from .dqn import DQN, epsilon
 
@@ -128,11 +129,7 @@ def pretrain_on_heuristic(cfg: Config, dqn: DQN, progress: bool = True) -> dict:
 def burned(cfg: Config, policy: Policy, seed: int) -> int:
     """Cells burned in one episode flown by ``policy``, under the scenario's link (by default the perfect
     shared map of the paper)."""
-    engine = Engine(cfg, seed)
-    policy.reset()
-    for _ in range(cfg.world.ticks):
-        engine.tick(lambda o: policy.act(o, seed))
-    return engine.state.ignited_total
+    return run_episode(cfg, policy, seed).final.ignited_total
 
 
 def link_columns(link: dict) -> dict[str, int]:

@@ -37,12 +37,11 @@ from core.counter_rng import episode_seed
 from protocol import constants as C
 from protocol import gcs, keys, messages
 from protocol.codec import Decoder, Encoder
-from protocol.link import merge_stats
 from protocol.runtime import Runtime
 from protocol.signing import SigningKey
 from world.commands import apply_command
 from world.engine import Engine
-from world.metrics import summarise
+from world.episode import results_record, save_state
 from world.state import WorldState, base_cells
 from world.transport import Slot, Stats, WorldTransport
 
@@ -262,16 +261,11 @@ class WorldServer(WorldTransport):
         rejected = Counter(self.decoder.rejected)
         rejected.update(self.stats.rejected)
         st = self.stats
-        results = {
-            "config": self.cfg.to_dict(),
-            "algo": self.algo,
-            "episodes": [record],
-            "summary": summarise([record]),
-            "map_mode": self.cfg.link.mode,
-            "link": merge_stats([record["link"]]),
-            "timing": {"ticks_per_s": len(tick_times) / max(elapsed, 1e-9),
-                       "tick_ms_p50": float(np.percentile(tick_times, 50) * 1000) if tick_times else 0.0,
-                       "tick_ms_p99": float(np.percentile(tick_times, 99) * 1000) if tick_times else 0.0},
+        timing = {"ticks_per_s": len(tick_times) / max(elapsed, 1e-9),
+                  "tick_ms_p50": float(np.percentile(tick_times, 50) * 1000) if tick_times else 0.0,
+                  "tick_ms_p99": float(np.percentile(tick_times, 99) * 1000) if tick_times else 0.0}
+        results = results_record(self.cfg, self.algo, [record], timing)
+        results.update({
             "distributed": {
                 "sync": self.sync, "mission": self.mission, "drones_configured": self.n,
                 "drones_alive_at_end": int(state.alive.sum()), "missed_actions": st.missed_actions,
@@ -290,10 +284,8 @@ class WorldServer(WorldTransport):
                 "cpu_s": time.process_time(),
             },
             "commands": list(self.commands),
-        }
+        })
         if self.out is not None:
-            from emberswarm.simulate import save_state
-
             self.out.mkdir(parents=True, exist_ok=True)
             tmp = self.out / "summary.json.tmp"
             tmp.write_text(json.dumps(results, indent=1))

@@ -24,9 +24,9 @@ from agent.learned import hg_policy, load_qnet
 from core.config import Config
 from core.counter_rng import episode_seed
 from trainer.model_card import sha256
+from world.episode import run_episode
 
 from ..recipe import recipe_difference, recipe_networks
-from ..simulate import run_episode
 from ..sweep import Sweep
 from .sensing import sensing_reading
 

@@ -23,8 +23,8 @@ from agent.factory import make_policy
 from core.config import Config, ConfigError
 from core.counter_rng import episode_seed
 from protocol.link import DIRECTIONS, merge_stats
+from world.episode import run_episode
 
-from ..simulate import run_episode
 from ..sweep import Sweep
 
 MODES = ("shared", "gossip", "local")

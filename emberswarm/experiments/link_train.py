@@ -20,8 +20,8 @@ from agent.learned import hg_policy, load_qnet
 from core.config import Config, ConfigError, LinkConfig
 from core.counter_rng import episode_seed
 from trainer.model_card import sha256
+from world.episode import run_episode
 
-from ..simulate import run_episode
 from ..sweep import Sweep
 from .comms import paired_difference, write_summary
 

@@ -21,10 +21,11 @@ from agent.learned import hg_policy, load_qnet
 from core.config import POLICIES, Config, ConfigError
 from core.counter_rng import episode_seed
 from core.seeds import seed_set
+from world.episode import run_episode
 from world.metrics import summarise
 
 from ..recipe import recipe_networks, recipe_paired
-from ..simulate import config_for_algo, run_episode
+from ..simulate import config_for_algo
 from ..sweep import Sweep
 from .sensing import FIG7, coverage_at
 

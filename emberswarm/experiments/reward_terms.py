@@ -23,9 +23,9 @@ from agent.learned import FusionPolicy, load_qnet
 from core.config import Config
 from core.seeds import unreserved_training_seed
 from trainer.model_card import sha256
+from world.episode import run_episode
 from world.reward import TERMS, reward_terms
 
-from ..simulate import run_episode
 from ..sweep import Sweep
 from .comms import write_summary
 from .link_train import parse_arms as link_train_arms

@@ -30,8 +30,8 @@ from tqdm import tqdm
 from agent.heuristic import HeuristicPolicy
 from core.config import Config
 from core.counter_rng import episode_seed
+from world.episode import run_episode
 
-from ..simulate import run_episode
 from ..sweep import Sweep
 
 FIG7 = {51: 0.18, 151: 0.78, 351: 0.96}  # the paper's coverage points (tick: seen fraction)

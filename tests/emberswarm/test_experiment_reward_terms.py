@@ -12,7 +12,7 @@ import pytest
 from agent.heuristic import HeuristicPolicy
 from core.config import load
 from core.seeds import reserved_seeds, training_seed
-from emberswarm.simulate import run_episode
+from world.episode import run_episode
 from world.reward import TERMS
 
 

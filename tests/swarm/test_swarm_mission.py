@@ -142,7 +142,7 @@ def test_run_matches_sim_exactly(tmp_path, procs, algo, per_process):
     from agent.factory import make_policy
     from core import config
     from core.counter_rng import episode_seed
-    from emberswarm.simulate import run_episode
+    from world.episode import run_episode
 
     drones, ticks, grid, seed = 10, 100, 60, 7
     out = tmp_path / "run"
@@ -214,8 +214,8 @@ def test_hostile_traffic_is_counted_by_reason_and_changes_nothing(tmp_path, proc
     from agent.factory import make_policy
     from core import config
     from core.counter_rng import episode_seed
-    from emberswarm.simulate import run_episode
     from protocol import keys
+    from world.episode import run_episode
 
     drones, ticks, n, joins = 4, 1000, 12, 6
     ep, out = endpoint(), tmp_path / "w"

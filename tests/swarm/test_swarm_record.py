@@ -12,9 +12,9 @@ from mcap.reader import make_reader
 from agent.heuristic import HeuristicPolicy
 from core import config as config_mod
 from core.counter_rng import episode_seed
-from emberswarm.simulate import run_episode
 from protocol import constants as C
 from protocol.codec import Decoder
+from world.episode import run_episode
 
 
 @pytest.mark.slow

@@ -8,8 +8,8 @@ import pytest
 from agent.learned import FusionPolicy
 from agent.qnetwork import NumpyQNetwork
 from core.config import Config
-from emberswarm.simulate import run_episode
 from trainer.train import train
+from world.episode import run_episode
 
 SMALL = Config().replace(
     world={"grid": 40, "ticks": 100}, drones={"count": 8, "base_radius": 3.0, "base_x": 4, "base_y": 4},

@@ -10,7 +10,8 @@ from agent.levy import LevyPolicy
 from core.actions import Actions
 from core.config import Config
 from core.counter_rng import drone_uniforms, episode_seed, uniform
-from emberswarm.simulate import config_for_algo, run, run_episode
+from emberswarm.simulate import config_for_algo, run
+from world.episode import run_episode
 from world.sensing import observe
 from world.state import init_state
 from world.step import step

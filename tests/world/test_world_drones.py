@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 from agent.factory import make_policy
 from core.actions import MODE_RETURN, MODE_SEARCH, MOVE_DX, MOVE_DY, STAY, Actions
 from core.config import Config
-from emberswarm.simulate import run_episode
 from world import fire
 from world.drones import in_base, resolve_moves, toward
+from world.episode import run_episode
 from world.sensing import observe
 from world.state import base_cells, init_state
 from world.step import step

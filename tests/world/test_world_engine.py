@@ -85,7 +85,7 @@ def counted(monkeypatch):
 
 
 def test_the_simulator_runs_its_ticks_through_the_engine(counted):
-    from emberswarm.simulate import run_episode
+    from world.episode import run_episode
 
     cfg = small()
     run_episode(cfg, HeuristicPolicy(cfg), SEED)

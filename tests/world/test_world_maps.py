@@ -12,7 +12,7 @@ import pytest
 from agent.factory import make_policy
 from core.actions import Actions
 from core.config import load, parse_link_spec
-from emberswarm.simulate import run_episode
+from world.episode import run_episode
 from world.maps import MapLink
 from world.metrics import EpisodeMetrics
 from world.pheromone import diffuse_evaporate
@@ -44,7 +44,7 @@ class Stay:
 
 
 def _loop(cfg, seed, policy, ticks, place=None, dead=()):
-    """The simulator's loop (emberswarm.simulate.run_episode), with drones placed by hand."""
+    """The simulator's loop (world.episode.run_episode), with drones placed by hand."""
     state = init_state(cfg, seed)
     if place is not None:
         state.x[:], state.y[:] = np.array(place).T

@@ -1,0 +1,88 @@
+"""One episode, whoever flies it, and the records it leaves.
+
+`emberswarm sim`, every experiment and `train`'s evaluations fly their episodes through
+:func:`run_episode`; the world server, whose act stage is the Zenoh round trip, writes the same
+``results.json`` schema through :func:`results_record` and the same ``final.npz`` through :func:`save_state`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from core.actions import Actions
+from core.config import Config
+from core.observation import Observations
+from protocol.link import merge_stats
+
+from .commands import apply_command
+from .engine import Engine
+from .metrics import summarise
+from .state import WorldState
+from .step import StepEvents
+
+Commands = dict[int, list[tuple[int, str]]]  # tick -> [(drone id, world.commands name)], applied before it
+
+
+class Actor(Protocol):
+    """What flies an episode: every drone's actions from this tick's observations (agent.policy.Policy)."""
+
+    def reset(self) -> None: ...
+
+    def act(self, obs: Observations, seed: int) -> Actions: ...
+
+
+@dataclass
+class Episode:
+    record: dict  # the per-episode entry of results.json
+    final: WorldState
+    ticks_per_s: float
+
+
+def run_episode(cfg: Config, policy: Actor, seed: int,
+                on_tick: Callable[[WorldState, StepEvents], None] | None = None,
+                commands: Commands | None = None) -> Episode:
+    """Episode ``seed`` flown by ``policy`` on the tick engine; ``commands`` (ground-station commands by
+    tick, as `run` wrote them) apply before each tick's observations, where the world server applies them."""
+    engine = Engine(cfg, seed)
+    policy.reset()
+    start = time.perf_counter()
+    for _ in range(cfg.world.ticks):
+        state = engine.state
+        for drone, name in (commands or {}).get(state.tick, ()):
+            why = apply_command(state, drone, name)
+            if why is not None:
+                raise ValueError(f"tick {state.tick}: drone {drone} {name} could not be applied here: {why}")
+        events = engine.tick(lambda obs: policy.act(obs, seed)).events
+        if on_tick is not None:
+            on_tick(engine.state, events)
+    elapsed = time.perf_counter() - start
+    return Episode(engine.result(), engine.state, cfg.world.ticks / max(elapsed, 1e-9))
+
+
+def results_record(cfg: Config, algo: str, records: list[dict], timing: dict) -> dict:
+    """The results.json (sim) / summary.json (run) object of some episodes: the scenario, each episode's
+    record, their summary, the link's statistics merged; ``timing`` as the runner measured it."""
+    return {
+        "config": cfg.to_dict(),
+        "algo": algo,
+        "episodes": records,
+        "summary": summarise(records) if records else {},
+        "map_mode": cfg.link.mode,
+        "link": merge_stats([r["link"] for r in records]),
+        "timing": timing,
+    }
+
+
+def save_state(path, state: WorldState) -> None:
+    """The final world as ``final.npz`` (the CLI contract: array names and dtypes are fixed)."""
+    np.savez_compressed(
+        path, state=state.cells.astype(np.uint8), rho_fire=state.rho_fire.astype(np.float32),
+        rho_cov=state.rho_cov.astype(np.float32), seen=state.seen.astype(bool),
+        elevation=state.static.elevation, vegetation=state.static.vegetation,
+        drone_xy=np.stack([state.x, state.y], axis=1).astype(np.int64).reshape(-1, 2),
+        tick=np.int64(state.tick))
