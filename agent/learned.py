@@ -44,7 +44,7 @@ class FusionPolicy:
     @property
     def observation_kind(self) -> str:
         """The input the network was trained on (its width says which), whatever the scenario asks for."""
-        return observation_kind(self.qnet.obs_dim)
+        return input_kind(self.cfg, self.qnet)
 
     def features(self, obs: Observations, seed: int) -> np.ndarray:
         return network_features(obs, self.observation_kind, self.cfg, seed)
@@ -63,6 +63,13 @@ class FusionPolicy:
 
     def reset(self) -> None:
         pass
+
+
+def input_kind(cfg: Config, qnet: NumpyQNetwork | None = None) -> str:
+    """What a Q-network reads, decided here only: a network reads the input it was trained on (its width
+    says which, core.observation.observation_kind); without one (a drone flying the heuristic for a
+    trainer, the PettingZoo env) the scenario's ``observation.kind``."""
+    return observation_kind(qnet.obs_dim) if qnet is not None else cfg.observation.kind
 
 
 def network_features(obs: Observations, kind: str, cfg: Config, seed: int) -> np.ndarray:

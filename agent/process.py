@@ -39,7 +39,7 @@ from protocol.runtime import Runtime
 from protocol.signing import SigningKey
 
 from .gossip import Batch, GossipPeer
-from .learned import network_features
+from .learned import input_kind, network_features
 from .transport import AgentTransport, Drone, WorldGone
 
 # How long a drone without a policy file waits for a trainer to appear (it may still be importing torch).
@@ -299,8 +299,7 @@ class AgentProcess(AgentTransport):
         self.stats["cpu_mission_s"] = time.process_time() - self._cpu0
         if self.trainer_alive.is_set():
             # the features of the network flown (what the trainer learns), else the scenario's
-            feats = (self.policy.features(obs, seed) if hasattr(self.policy, "qnet")
-                     else network_features(obs, self.cfg.observation.kind, self.cfg, seed))
+            feats = network_features(obs, input_kind(self.cfg, getattr(self.policy, "qnet", None)), self.cfg, seed)
             for row, i in enumerate(ids):
                 d = by_id[i]
                 if d.prev is not None and d.prev[0] == tick - 1 and d.prev[3]:

@@ -19,7 +19,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from agent.learned import network_features
+from agent.learned import input_kind, network_features
 from agent.policy import drop_decision
 from core import config as config_mod
 from core.actions import N_MOVES, Actions
@@ -36,10 +36,11 @@ class EmberSwarmParallelEnv(ParallelEnv):
         self.possible_agents = [f"drone_{i}" for i in range(cfg.drones.count)]
         self.agents: list[str] = []
         rho_hi = np.iinfo(np.uint16).max * RHO_QUANTUM / cfg.pheromone.cap
-        high = np.ones(OBS_DIMS[cfg.observation.kind], dtype=np.float32)  # observation.kind: 54, 136 or 78 inputs
+        self.kind = input_kind(cfg)  # what the agents read: observation.kind (54, 136 or 78 inputs)
+        high = np.ones(OBS_DIMS[self.kind], dtype=np.float32)
         high[RHO_FEATURES] = rho_hi  # the two quantised 5x5 patches, up to the field cap
         low = np.zeros_like(high)
-        if cfg.observation.kind == "guided":  # the heuristic's scores are unbounded either way
+        if self.kind == "guided":  # the heuristic's scores are unbounded either way
             low[GUIDED_SCORES], high[GUIDED_SCORES] = -np.inf, np.inf
         self._space = spaces.Box(low=low, high=high, dtype=np.float32)
         self._engine: Engine | None = None
@@ -54,8 +55,7 @@ class EmberSwarmParallelEnv(ParallelEnv):
 
     def _observations(self) -> tuple[dict, object]:
         obs = self._engine.observe()
-        c = self.cfg
-        feats = network_features(obs, c.observation.kind, c, self._engine.seed)
+        feats = network_features(obs, self.kind, self.cfg, self._engine.seed)
         return {a: feats[i] for i, a in enumerate(self.agents)}, obs
 
     def reset(self, seed: int | None = None, options: dict | None = None):
