@@ -321,12 +321,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_experiment)
 
     p = sub.add_parser("bench", help="benchmarks that print one JSON object")
-    p.add_argument("what", choices=("world", "maps", "protocol", "trainer", "record"))
+    p.add_argument("what", choices=("world", "maps", "experiment", "protocol", "trainer", "record"))
     p.add_argument("--config")
     p.add_argument("--link", metavar="SPEC", help="maps: the link the drones' maps fly under (default loss=0.5)")
-    p.add_argument("--grid", type=int, default=300)
-    p.add_argument("--drones", type=int, default=50)
-    p.add_argument("--ticks", type=int, default=300)
+    p.add_argument("--against", default="HEAD~1", metavar="REF",
+                   help="experiment: the earlier commit to time `experiment paper` against (git ref)")
+    p.add_argument("--episodes", type=int, default=20, help="experiment: episodes per arm")
+    p.add_argument("--workers", type=int, default=2, help="experiment: worker processes of each run")
+    p.add_argument("--grid", type=int, help="grid side (default 300; experiment: the scenario's)")
+    p.add_argument("--drones", type=int, help="drones (default 50; experiment: the scenario's)")
+    p.add_argument("--ticks", type=int, help="ticks (default 300; experiment: the scenario's, the paper's 600)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--messages", type=int, default=100_000, help="record: small messages for the throughput run")
     p.add_argument("--loop-ticks", type=int, help="trainer: also time one training episode of this many ticks (one "

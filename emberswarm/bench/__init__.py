@@ -2,6 +2,7 @@
 
 - ``world`` (:mod:`.world`): the world step (fire, both fields, drones, observations), against a reference
 - ``maps`` (:mod:`.maps`): the drones' own maps under a degraded link, compiled kernel against numpy
+- ``experiment`` (:mod:`.experiment`): the paper protocol's wall time, this checkout against an earlier commit
 - ``protocol`` (:mod:`.protocol`): MAVLink encode / decode / sign of the project's messages
 - ``trainer`` (:mod:`.trainer`): a DQN update and the numpy forward pass; the training loop's cost per update
 - ``record`` (:mod:`.recording`): the MCAP recorder's throughput and its zero-drop check
@@ -17,10 +18,19 @@ from __future__ import annotations
 import argparse
 import json
 
+# The scenario every bench but ``experiment`` runs unless told otherwise (``experiment`` passes on only what
+# was given, so that the protocol runs on its own scenario).
+BENCH_SCENARIO = {"grid": 300, "drones": 50, "ticks": 300}
+
 
 def cmd_bench(args: argparse.Namespace) -> int:
     """Run the bench ``args.what`` with the flags of `emberswarm bench` and print its JSON object."""
     from core import config as config_mod
+
+    if args.what != "experiment":
+        for name, default in BENCH_SCENARIO.items():
+            if getattr(args, name, None) is None:
+                setattr(args, name, default)
 
     if args.what == "world":
         from .world import _git_commit, compare_reference, lattice_forest_factory, run_bench
@@ -39,6 +49,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
         cfg = config_mod.load(args.config, {"world": {"grid": args.grid, "ticks": args.ticks},
                                             "drones": {"count": args.drones}})
         result = run_bench(cfg, link=args.link or "loss=0.5", repeats=args.repeats)
+    elif args.what == "experiment":
+        from .experiment import run_bench
+
+        flags = ["--episodes", str(args.episodes), "--workers", str(args.workers)]
+        for flag, value in (("--config", args.config), ("--grid", args.grid), ("--drones", args.drones),
+                            ("--ticks", args.ticks)):
+            if value is not None:
+                flags += [flag, str(value)]
+        result = run_bench(args.against, flags, repeats=args.repeats)
     elif args.what == "protocol":
         from .protocol import run_bench
 
