@@ -1,9 +1,10 @@
 """Eq. 4 on a box of one field, compiled (numba): the same float32 operations, in the same order, as the
 numpy reference ``world.pheromone.diffuse_evaporate_inplace``, fused into one pass over the box.
 
-Why it earns its place: the drones' own maps (world.maps.OwnMaps: 50 drones x 2 fields) made every
-episode under a degraded link or in gossip mode 30-40x slower than one with the paper's perfect map; numpy
-runs about fifteen passes over each box, the compiled loop one (``emberswarm bench world --own-maps``).
+Why it earns its place: the drones' own maps (world.maps.OwnMaps: 50 drones x 2 fields) make every
+episode under a degraded link or in gossip mode several times slower than one with the paper's perfect
+map; numpy runs about fifteen passes over each box, the compiled loop one.  ``emberswarm bench maps``
+times both in one run: 2.07x at loss 0.5, 1.87x in gossip mode (docs/COMMS.md, What it costs).
 The numpy path stays the reference: ``tests/world/test_pheromone_kernel.py`` compares the two bit for bit,
 and ``EMBERSWARM_KERNEL=numpy`` runs it instead.
 
