@@ -118,6 +118,7 @@ def run_mission(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").unlink(missing_ok=True)
     sup = Supervisor(out / "logs", stop_timeout=args.stop_timeout)
+    mission = _Mission(args, cfg, out, sup)
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
 
     def on_signal(signum, frame):
@@ -125,7 +126,6 @@ def run_mission(args) -> int:
 
     for s in old:
         signal.signal(s, on_signal)
-    mission = _Mission(args, cfg, out, sup)
     try:
         mission.start(record_nice)
         rc = mission.follow()

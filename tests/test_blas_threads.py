@@ -17,17 +17,20 @@ def test_a_pinned_worker_runs_one_blas_thread():
 
 
 def test_every_experiment_pool_is_pinned():
-    for path in sorted((ROOT / "emberswarm").glob("experiment*.py")):
+    experiments = sorted((ROOT / "emberswarm" / "experiments").glob("*.py"))
+    assert len(experiments) > 2
+    for path in [*experiments, ROOT / "emberswarm" / "sweep.py"]:  # the experiments' pools are the sweep's
         text = path.read_text()
         pools = text.count("ProcessPoolExecutor(")
         assert text.count("initializer=pin_blas_threads") == pools, path.name
-        assert "OPENBLAS_NUM_THREADS" not in text, path.name
+    for path in experiments:  # an environment variable set in a worker comes too late: numpy is loaded
+        assert "OPENBLAS_NUM_THREADS" not in path.read_text(), path.name
 
 
 def test_an_experiment_without_a_pool_runs_one_blas_thread_too(tmp_path, monkeypatch):
     """--workers 1 flies the episodes in the calling process: there, too, BLAS runs one thread."""
     from core.config import load
-    from emberswarm import experiment
+    from emberswarm.experiments import paper as experiment
     from emberswarm.sweep import Sweep
 
     seen: list[int] = []

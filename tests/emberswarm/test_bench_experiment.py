@@ -26,11 +26,12 @@ def test_only_the_command_line_is_left_out_of_the_comparison():
 
 @pytest.mark.slow
 def test_the_protocol_at_the_last_commit_is_timed_beside_this_one():
-    if subprocess.run(["git", "-C", str(REPO), "rev-parse", "--verify", "HEAD"], capture_output=True).returncode:
+    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--verify", "HEAD"], capture_output=True, text=True)
+    if head.returncode:
         pytest.skip("not a git checkout")
-    out = run_bench("HEAD", TINY, repeats=1)
-    assert out["commit"] == subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True,
-                                           text=True).stdout.strip()
+    commit = head.stdout.strip()  # a fixed commit: HEAD may move while the test runs
+    out = run_bench(commit, TINY, repeats=1)
+    assert out["commit"] == commit
     assert len(out["seconds"]["this"]) == len(out["seconds"]["before"]) == 1
     assert out["speedup"] == pytest.approx(out["wall_s_before"] / out["wall_s_this"], rel=0.01)
     assert out["identical"] is True  # the protocol's results do not depend on which tree ran them
