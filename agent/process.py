@@ -27,7 +27,6 @@ import time
 
 import zenoh
 
-from core.actions import MODE_RETURN
 from core.config import from_dict
 from core.observation import OBS_DIMS, Observations, observation_kind
 from protocol import constants as C
@@ -38,6 +37,7 @@ from protocol.observation_codec import decode_observation, encode_action
 from protocol.runtime import Runtime
 from protocol.signing import SigningKey
 
+from .experience import TransitionBuilder
 from .gossip import Batch, GossipPeer
 from .learned import input_kind, network_features
 from .transport import AgentTransport, Drone, WorldGone
@@ -77,6 +77,7 @@ class AgentProcess(AgentTransport):
         self.tick_decoder = Decoder(signing_key=self.signing_key)
         self.peer_decoder = Decoder(signing_key=self.signing_key)
         self.drones: list[Drone] = []
+        self.experience = TransitionBuilder()  # each drone's chosen move, waiting for its reward
         self.gossip: GossipPeer | None = None
         self.gossip_cv = threading.Condition()
         self.batches: dict[int, dict[int, Batch]] = {}  # send tick -> sender -> batch (link.mode = gossip)
@@ -144,7 +145,7 @@ class AgentProcess(AgentTransport):
                      f"{observation_kind(self.policy.qnet.obs_dim)!r}: transitions in flight dropped")
             for d in self.drones:
                 d.buf.clear()
-                d.prev = None
+            self.experience.clear()
         self.policy.qnet = qnet
         self.policy.policy_version = version
         self.stats["policy_swaps"] += 1
@@ -300,16 +301,15 @@ class AgentProcess(AgentTransport):
         if self.trainer_alive.is_set():
             # the features of the network flown (what the trainer learns), else the scenario's
             feats = network_features(obs, input_kind(self.cfg, getattr(self.policy, "qnet", None)), self.cfg, seed)
-            for row, i in enumerate(ids):
+            done = self.experience.close(obs, feats)
+            self.experience.open(obs, feats, actions.move)
+            for k, i in enumerate(done.drone_id.tolist()):
                 d = by_id[i]
-                if d.prev is not None and d.prev[0] == tick - 1 and d.prev[3]:
-                    d.buf.append((d.prev[1], d.prev[2], float(obs.reward[row]), feats[row]))
-                d.prev = (tick, feats[row], int(actions.move[row]), int(obs.mode[row]) != MODE_RETURN)
+                d.buf.append((done.obs[k], int(done.action[k]), float(done.reward[k]), done.next_obs[k]))
                 if len(d.buf) >= self.batch:
                     self._flush(d, version)
         else:
-            for i in ids:
-                by_id[i].prev = None
+            self.experience.clear()
 
     def _gossip(self, obs: Observations, by_id: dict[int, Drone]) -> Observations:
         """Broadcast our drones' reports of the last tick, take everyone's, and read our own maps."""
@@ -339,7 +339,7 @@ class AgentProcess(AgentTransport):
         for d in self.drones:
             if self.trainer_alive.is_set():
                 self._flush(d, version)
-            d.prev = None
+        self.experience.clear()
 
     def _write_stats(self) -> None:
         """The counters as JSON (also right after joining, so that a supervisor knows a killed process's

@@ -37,7 +37,6 @@ class Drone:
     peer_pub: object = None
     token: object = None
     last_tick: int = -1
-    prev: tuple | None = None  # (tick, features, move, acting) of the last action
     buf: list = field(default_factory=list)  # pending transitions
 
 

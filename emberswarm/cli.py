@@ -292,7 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
                                           "flown under it; reward-terms: each policy's return split into the "
                                           "reward's terms, on training seeds")
     p.add_argument("which", choices=("paper", "comms", "sensing", "online", "ablation", "link-train", "reward-terms"))
-    p.add_argument("--arms", help="link-train: NAME=POLICY.safetensors,... or heuristic; the first is the reference "
+    p.add_argument("--arms", help="link-train: NAME=POLICY.safetensors, NAME=DIR (a recipe's networks, as --policies "
+                                  "reads them) or heuristic; the first is the reference "
                                   "(docs/COMMS.md, Training under the link); paper: only these arms of the protocol, "
                                   "e.g. hg,lambda_0.25,lambda_0.75 (the heuristic and Lévy always fly); "
                                   "reward-terms: heuristic, levy or NAME=POLICY.safetensors (flown as pure RL)")

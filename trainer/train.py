@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from agent.experience import TransitionBuilder
 from agent.heuristic import HeuristicPolicy
 from agent.learned import FusionPolicy
 from agent.policy import Policy
 from agent.qnetwork import NumpyQNetwork
-from core.actions import MODE_RETURN
 from core.config import Config
 from core.observation import OBS_DIMS
 from core.seeds import BC_OFFSET_CHECKED, validation_seeds
@@ -74,16 +74,15 @@ def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int,
     returns = np.zeros(engine.state.n_drones)
     losses: list[float] = []
     q_means: list[float] = []
+    experience = TransitionBuilder()
     for _ in range(cfg.world.ticks):
-        acting = engine.state.alive & (engine.state.mode != MODE_RETURN)
         tick = engine.tick(lambda o: policy.act(o, seed), obs=obs)
-        reward = engine.state.reward
+        experience.open(obs, feats, tick.actions.move, policy.heuristic_move if label else None)
         next_obs = engine.observe()
         next_feats = policy.features(next_obs, seed)
-        expert = policy.heuristic_move[acting] if label else None
-        dqn.replay.add_batch(feats[acting], tick.actions.move[acting], reward[acting], next_feats[acting], False,
-                             expert)
-        returns += reward
+        t = experience.close(next_obs, next_feats)
+        dqn.replay.add_batch(t.obs, t.action, t.reward, t.next_obs, False, t.expert)
+        returns += engine.state.reward
         if learn and dqn.due(dqn.ticks):
             for loss in dqn.train_tick(margin):
                 losses.append(loss)

@@ -252,5 +252,8 @@ def compiled_kernels():
     """The module world.pheromone_kernel, or None (numba is not installed, or the numpy reference was
     asked for).  Imported on first use, so a process that never needs it never loads numba."""
     if not _KERNELS:
-        use_kernel(os.environ.get("EMBERSWARM_KERNEL", "numba"))
+        name = os.environ.get("EMBERSWARM_KERNEL", "numba")
+        if name not in KERNELS:
+            raise ValueError(f"EMBERSWARM_KERNEL={name!r} is not one of {', '.join(KERNELS)}")
+        use_kernel(name)
     return _KERNELS[0]

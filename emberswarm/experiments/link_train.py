@@ -5,6 +5,10 @@ episode_seed(seed, k) in every arm: common random numbers) twice: under the scen
 e.g. ``loss=0.5``) and under the perfect link of the paper.  Each arm is compared with the first one by the
 paired difference of burned cells (arm - first) with a 95 % t interval.  Writes DIR/summary.json and
 DIR/tables.md.
+
+An arm may be a recipe, ``NAME=DIR`` (its networks as `experiment paper --policies` reads them,
+emberswarm.recipe): every network flies every seed, the arm's ``burned`` is the mean over its networks per
+seed, and its differences also get the recipe's interval, which resamples networks and seeds.
 """
 
 from __future__ import annotations
@@ -22,16 +26,18 @@ from core.counter_rng import episode_seed
 from trainer.model_card import sha256
 from world.episode import run_episode
 
+from ..recipe import recipe_networks, recipe_paired
 from ..sweep import Sweep
 from .comms import paired_difference, write_summary
 
 HEURISTIC = "heuristic"
 CONDITIONS = ("link", "perfect")  # the scenario's link; the paper's perfect shared map
+RECIPE_MARK = "†"  # tables.md: the interval of a recipe arm (networks and seeds resampled)
 
 
 def parse_arms(spec: str, built_in: tuple[str, ...] = (HEURISTIC,), at_least: int = 2) -> dict[str, str | None]:
     """``shipped=models/hg-madqn.safetensors,lossy=DIR/policy.safetensors,heuristic`` -> name: path
-    (None for a ``built_in`` policy, the heuristic by default)."""
+    (None for a ``built_in`` policy, the heuristic by default; a path may be a recipe's folder)."""
     arms: dict[str, str | None] = {}
     for item in (s.strip() for s in spec.split(",") if s.strip()):
         name, sep, path = item.partition("=")
@@ -41,7 +47,9 @@ def parse_arms(spec: str, built_in: tuple[str, ...] = (HEURISTIC,), at_least: in
         if name in arms:
             raise ConfigError(f"--arms: arm {name!r} is given twice")
         if sep and not Path(path).exists():
-            raise FileNotFoundError(f"--arms: policy file of arm {name!r} does not exist: {path!r}")
+            raise FileNotFoundError(f"--arms: policy file (or recipe folder) of arm {name!r} does not exist: {path!r}")
+        if sep:
+            recipe_networks(path)  # a folder must hold networks
         arms[name] = path if sep else None
     if len(arms) < at_least:
         need = "two arms to compare" if at_least == 2 else f"{at_least} arm(s)"
@@ -53,11 +61,11 @@ def perfect_link(cfg: Config) -> Config:
     return cfg.replace(link={f.name: getattr(LinkConfig(), f.name) for f in fields(LinkConfig)})
 
 
-def _job(args: tuple[Config, str, str | None, str, int]) -> tuple[str, str, int, int]:
-    cfg, arm, path, condition, seed = args
+def _job(args: tuple[Config, str, int, str | None, str, int]) -> tuple[str, str, int, int, int]:
+    cfg, arm, net, path, condition, seed = args
     c = cfg if condition == "link" else perfect_link(cfg)
     policy = hg_policy(c, load_qnet(path)) if path else HeuristicPolicy(c)
-    return arm, condition, seed, run_episode(c, policy, seed).record["burned_total"]
+    return arm, condition, net, seed, run_episode(c, policy, seed).record["burned_total"]
 
 
 def run_link_train(cfg: Config, out: str | Path, arms: dict[str, str | None], episodes: int = 10,
@@ -66,28 +74,48 @@ def run_link_train(cfg: Config, out: str | Path, arms: dict[str, str | None], ep
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = [episode_seed(base_seed, k) for k in range(episodes)]
-    jobs = [(cfg, a, p, c, s) for c in CONDITIONS for a, p in arms.items() for s in seeds]
-    burned: dict[str, dict[str, dict[int, int]]] = {c: {a: {} for a in arms} for c in CONDITIONS}
+    nets = {a: [str(n) for n in recipe_networks(p)] if p else [None] for a, p in arms.items()}
+    jobs = [(cfg, a, k, n, c, s) for c in CONDITIONS for a in arms for k, n in enumerate(nets[a]) for s in seeds]
+    # condition -> arm -> (networks x seeds) burned cells
+    by_net = {c: {a: [[0] * episodes for _ in nets[a]] for a in arms} for c in CONDITIONS}
     bar = tqdm(total=len(jobs), desc="experiment link-train", unit="episode", file=sys.stderr, disable=not progress)
-    for arm, condition, seed, total in (sweep or Sweep()).map(_job, jobs):
-        burned[condition][arm][seed] = total
+    for arm, condition, net, seed, total in (sweep or Sweep()).map(_job, jobs):
+        by_net[condition][arm][net][seeds.index(seed)] = total
         bar.update(1)
     bar.close()
     first = next(iter(arms))
     summary = {
         "command": command, "config": cfg.to_dict(), "link": cfg.to_dict()["link"], "seed": base_seed,
         "episodes": episodes, "seeds": seeds,
-        "arms": {a: {"policy": p, "sha256": sha256(p) if p else None} for a, p in arms.items()},
+        "arms": {a: {"policy": p, "sha256": sha256(p) if p and len(nets[a]) == 1 and Path(p).is_file() else None,
+                     "networks": [{"policy": n, "sha256": sha256(n) if n else None} for n in nets[a]]}
+                 for a, p in arms.items()},
         "reference": first,
-        "conditions": {c: {a: {"burned": [burned[c][a][s] for s in seeds],
-                               "burned_mean": sum(burned[c][a].values()) / episodes,
-                               "minus_reference": (None if a == first else paired_difference(
-                                   [burned[c][a][s] for s in seeds], [burned[c][first][s] for s in seeds]))}
-                           for a in arms} for c in CONDITIONS},
+        "conditions": {c: {a: _arm_result(by_net[c], a, first) for a in arms} for c in CONDITIONS},
     }
     write_summary(out, summary)
     (out / "tables.md").write_text(tables(summary))
     return summary
+
+
+def _arm_result(by_net: dict[str, list[list[int]]], arm: str, first: str) -> dict:
+    """One arm's burned cells under one condition, and its paired differences against the reference arm (and,
+    for a recipe, the recipe's interval over networks and seeds against the reference and the heuristic)."""
+    runs = by_net[arm]
+    burned = _mean_burned(runs)
+    reference = _mean_burned(by_net[first])
+    out = {"burned": burned, "burned_mean": sum(burned) / len(burned),
+           "minus_reference": None if arm == first else paired_difference(burned, reference)}
+    if len(runs) > 1:
+        out["burned_by_network"] = runs
+        out["recipe_minus_reference"] = None if arm == first else recipe_paired(runs, reference)
+        if HEURISTIC in by_net:
+            out["recipe_minus_heuristic"] = recipe_paired(runs, by_net[HEURISTIC][0])
+    return out
+
+
+def _mean_burned(runs: list[list[int]]) -> list[float] | list[int]:
+    return runs[0] if len(runs) == 1 else [sum(col) / len(runs) for col in zip(*runs, strict=True)]
 
 
 def link_label(link: dict) -> str:
@@ -106,18 +134,24 @@ def tables(summary: dict) -> str:
     lines = [f"Burned cells, mean over the same {n} seeds; in brackets the paired difference with its 95 % t "
              "interval (negative: the arm burned less).", "",
              f"Against `{ref}`:", "", f"| arm | {header} |", "|---|" + "---|" * len(CONDITIONS)]
-    lines += [f"| {arm} | " + " | ".join(_cell(conds[c], arm, ref) for c in CONDITIONS) + " |"
+    recipes = {a: len(v["networks"]) for a, v in summary["arms"].items() if len(v.get("networks", [])) > 1}
+    if recipes:
+        named = ", ".join(f"`{a}` ({k} networks)" for a, k in recipes.items())
+        lines[1:1] = ["", f"Recipes: {named}; their burned cells are the mean over their networks, and "
+                      f"{RECIPE_MARK} marks the recipe's 95 % bootstrap interval, which resamples networks and seeds."]
+    lines += [f"| {arm} | " + " | ".join(_cell(conds[c], arm, ref, ref) for c in CONDITIONS) + " |"
               for arm in summary["arms"]]
     if HEURISTIC in summary["arms"] and ref != HEURISTIC:
         lines += ["", "Against the heuristic:", "", f"| arm | {header} |", "|---|" + "---|" * len(CONDITIONS)]
-        lines += [f"| {arm} | " + " | ".join(_cell(conds[c], arm, HEURISTIC) for c in CONDITIONS) + " |"
+        lines += [f"| {arm} | " + " | ".join(_cell(conds[c], arm, HEURISTIC, ref) for c in CONDITIONS) + " |"
                   for arm in summary["arms"] if arm != HEURISTIC]
     return "\n".join(lines) + "\n"
 
 
-def _cell(cond: dict, arm: str, base: str) -> str:
+def _cell(cond: dict, arm: str, base: str, reference: str) -> str:
     mean = f"{cond[arm]['burned_mean']:.0f}"
     if arm == base:
         return mean
-    d = paired_difference(cond[arm]["burned"], cond[base]["burned"])
-    return f"{mean} ({d['mean']:+.0f} [{d['ci95'][0]:+.0f}, {d['ci95'][1]:+.0f}])"
+    recipe = cond[arm].get("recipe_minus_reference" if base == reference else "recipe_minus_heuristic")
+    d = recipe or paired_difference(cond[arm]["burned"], cond[base]["burned"])
+    return f"{mean} ({d['mean']:+.0f} [{d['ci95'][0]:+.0f}, {d['ci95'][1]:+.0f}]{RECIPE_MARK if recipe else ''})"

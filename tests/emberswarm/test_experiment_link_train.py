@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -12,12 +13,17 @@ from core.config import ConfigError
 from emberswarm.experiments.link_train import parse_arms
 
 SHIPPED = "models/hg-madqn.safetensors"
+OTHER = "models/madqn.safetensors"  # another network, as a second training seed would be
 
 
 def test_link_train_pairs_every_arm_with_the_first_on_the_same_seeds_under_both_links(tmp_path):
-    out = tmp_path / "lt"
+    out, recipe = tmp_path / "lt", tmp_path / "recipe"
+    recipe.mkdir()
+    shutil.copy(SHIPPED, recipe / "a.safetensors")
+    shutil.copy(OTHER, recipe / "b.safetensors")
     cmd = [sys.executable, "-m", "emberswarm.cli", "experiment", "link-train", "--arms",
-           f"shipped={SHIPPED},again={SHIPPED},heuristic", "--link", "loss=0.5,latency=2", "--episodes", "3",
+           f"shipped={SHIPPED},again={SHIPPED},other={OTHER},recipe={recipe},heuristic",
+           "--link", "loss=0.5,latency=2", "--episodes", "3",
            "--config", "tests/emberswarm/tiny_experiment.toml", "--grid", "40", "--drones", "4", "--ticks", "40",
            "--workers", "2", "--out", str(out), "--quiet"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
@@ -33,9 +39,21 @@ def test_link_train_pairs_every_arm_with_the_first_on_the_same_seeds_under_both_
         h = cond["heuristic"]
         assert h["minus_reference"]["mean"] == pytest.approx(h["burned_mean"] - cond["shipped"]["burned_mean"])
         assert all(b > 0 for b in h["burned"])
+        # a recipe arm: each of its networks flies every seed, and its burned cells are their mean per seed
+        r = cond["recipe"]
+        assert r["burned_by_network"] == [cond["shipped"]["burned"], cond["other"]["burned"]]
+        pairs = zip(cond["shipped"]["burned"], cond["other"]["burned"], strict=True)
+        assert r["burned"] == [(a + b) / 2 for a, b in pairs]
+        assert r["recipe_minus_heuristic"]["networks"] == 2
+        assert r["recipe_minus_heuristic"]["mean"] == pytest.approx(r["burned_mean"] - h["burned_mean"])
+        lo, hi = r["recipe_minus_reference"]["spread"]
+        assert lo == 0 or hi == 0  # one of its networks is the reference's
+    assert [n["sha256"] for n in s["arms"]["recipe"]["networks"]] == [s["arms"]["shipped"]["sha256"],
+                                                                     s["arms"]["other"]["sha256"]]
     table = (out / "tables.md").read_text()
     assert "loss=0.5, latency=2" in table and "| again |" in table and "perfect link" in table
     assert "Against the heuristic:" in table
+    assert "`recipe` (2 networks)" in table and table.count("]†") == 4  # its two rows, under both links
     (out / "tables.md").unlink()
     r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "experiment", "link-train", "--replot", "--out",
                         str(out)], capture_output=True, text=True, timeout=120)

@@ -97,3 +97,10 @@ def test_an_unknown_kernel_is_named():
     with pytest.raises(ValueError, match="'fortran'"):
         pheromone.use_kernel("fortran")
 
+
+
+def test_a_bad_kernel_in_the_environment_names_the_variable(monkeypatch, kernel_restored):
+    monkeypatch.setenv("EMBERSWARM_KERNEL", "fortran")
+    pheromone._KERNELS.clear()
+    with pytest.raises(ValueError, match="EMBERSWARM_KERNEL='fortran'"):
+        pheromone.compiled_kernels()
