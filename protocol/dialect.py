@@ -20,6 +20,7 @@ import importlib
 import importlib.util
 import io
 import os
+import py_compile
 import shutil
 import sys
 import tempfile
@@ -120,12 +121,30 @@ def _ensure_package_init() -> None:
 
 
 def ensure_generated(force: bool = False) -> Path:
-    """Generate the module if it is missing, stale (XML or pymavlink changed), or ``force``."""
+    """Generate the module if it is missing, stale (XML or pymavlink changed), or ``force``; and its bytecode."""
     if force or _stamp_of(MODULE_PATH) != source_hash():
         _ensure_package_init()
         generate(MODULE_PATH)
         importlib.invalidate_caches()
+    _ensure_bytecode(MODULE_PATH)
     return MODULE_PATH
+
+
+def _ensure_bytecode(source: Path) -> None:
+    """Compile the module's .pyc even where Python writes none (PYTHONDONTWRITEBYTECODE, as on this project's
+    machines): compiling its 1.8 MB of source took about 1 s in every process that imports the wire, and a
+    mission starts dozens of them.  py_compile writes atomically, so processes starting together are safe; the
+    import checks the .pyc against the source's mtime and size, as always."""
+    cache = Path(importlib.util.cache_from_source(str(source)))
+    try:
+        if cache.stat().st_mtime >= source.stat().st_mtime:
+            return
+    except FileNotFoundError:
+        pass
+    try:
+        py_compile.compile(str(source), cfile=str(cache), doraise=True)
+    except (OSError, py_compile.PyCompileError):  # a read-only install: import compiles it, as before
+        pass
 
 
 def load() -> ModuleType:

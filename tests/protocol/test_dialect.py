@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import importlib.util
 import multiprocessing as mp
 import re
 import shutil
@@ -42,6 +43,22 @@ def test_generated_module_is_stamped_with_the_xml_hash():
     first = dialect.MODULE_PATH.read_text().splitlines()[0]
     assert first.endswith(dialect.source_hash())
     assert dialect.load() is mavlink
+
+
+def test_the_generated_module_gets_its_bytecode_even_where_python_writes_none(tmp_path):
+    """PYTHONDONTWRITEBYTECODE (set on this project's machines) would make every process compile 1.8 MB."""
+    out = tmp_path / "gen" / "mod.py"
+    dialect.generate(out)
+    script = (f"import sys; sys.path.insert(0, {str(dialect.XML_PATH.parents[1])!r}); from pathlib import Path; "
+              f"from protocol import dialect; dialect._ensure_bytecode(Path({str(out)!r}))")
+    subprocess.run([sys.executable, "-c", script], check=True, timeout=120,
+                   env={"PYTHONDONTWRITEBYTECODE": "1", "PATH": "/usr/bin:/bin"})
+    header = Path(importlib.util.cache_from_source(str(out))).read_bytes()[:16]
+    st = out.stat()
+    # what the import checks before it takes a .pyc: this Python's magic, and the source's mtime and size
+    assert header[:4] == importlib.util.MAGIC_NUMBER and int.from_bytes(header[4:8], "little") == 0
+    assert int.from_bytes(header[8:12], "little") == int(st.st_mtime) & 0xFFFFFFFF
+    assert int.from_bytes(header[12:16], "little") == st.st_size & 0xFFFFFFFF
 
 
 def test_regenerates_when_the_xml_changes(tmp_path):
