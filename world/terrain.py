@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import gaussian_filter
 
 from core.config import VEGETATION_TYPES, Config
 
@@ -38,6 +37,10 @@ def vegetation(cfg: Config, rng: np.random.Generator) -> np.ndarray:
     vegetation.patch_cells) so that bare ground forms firebreak-like clearings, not salt-and-pepper.
     """
     v, n = cfg.vegetation, cfg.world.grid
+
+    # imported here: scipy.ndimage takes about 0.5 s to load, which a drone process (it imports world's
+    # state through the maps but never draws a terrain) need not pay
+    from scipy.ndimage import gaussian_filter
 
     def field() -> np.ndarray:
         noise = rng.standard_normal((n, n))
