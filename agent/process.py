@@ -44,8 +44,13 @@ from .transport import AgentTransport, Drone, WorldGone
 
 # How long a drone without a policy file waits for a trainer to appear (it may still be importing torch).
 TRAINER_WAIT_S = 60.0
-# How long a drone waits for the other drones' gossip of a tick (link.mode = gossip) before it goes on.
-GOSSIP_WAIT_S = 0.5
+# In gossip mode (link.mode = gossip) a drone acts when the rest of its group and every other drone's gossip of
+# the tick have come, or at the latest this long after the tick's first observation: in lockstep a share of the
+# world's deadline for actions (an action after it is missed, and the world goes on without it), in realtime a
+# fixed wait.  Only a drone that is gone should make the others wait it out: a busy machine delivers the gossip
+# of a tick up to several hundred ms apart, and a missed batch changes the maps.
+GOSSIP_DEADLINE_SHARE = 0.8
+GOSSIP_WAIT_S = 1.0
 
 
 class AgentProcess(AgentTransport):
@@ -79,6 +84,8 @@ class AgentProcess(AgentTransport):
         self.drones: list[Drone] = []
         self.experience = TransitionBuilder()  # each drone's chosen move, waiting for its reward
         self.gossip: GossipPeer | None = None
+        self.gossip_wait = GOSSIP_WAIT_S  # seconds from a tick's first observation to act by (gossip mode)
+        self.act_by = 0.0  # the monotonic time of that, for the tick being acted on
         self.gossip_cv = threading.Condition()
         self.batches: dict[int, dict[int, Batch]] = {}  # send tick -> sender -> batch (link.mode = gossip)
         self.live_drones = 0  # live drones of the last tick (EMBER_TICK)
@@ -222,6 +229,8 @@ class AgentProcess(AgentTransport):
             self.batches = {}
         if cfg.link.mode == "gossip":
             self.gossip = GossipPeer(cfg, seed, ids, int(conf["drones"]), signed=self.signing_key is not None)
+            self.gossip_wait = (GOSSIP_DEADLINE_SHARE * float(conf["deadline_ms"]) / 1000.0
+                                if conf.get("sync") == "lockstep" and "deadline_ms" in conf else GOSSIP_WAIT_S)
             if cfg.link.peer.get("smoke", cfg.link.smoke) > 0:
                 self.log("peer smoke is applied in-process only: drones do not know the fire grid")
             for d in self.drones:
@@ -271,8 +280,9 @@ class AgentProcess(AgentTransport):
                     # Gossip needs the whole group: every drone of ours that flew the last tick (a drone the
                     # world lost sends nothing more); a busy machine may deliver them tens of ms apart.
                     expected = sum(1 for i, d in by_id.items() if i in group or d.last_tick == tick - 1)
-                    complete, wait = len(group) >= expected, GOSSIP_WAIT_S
+                    complete, wait = len(group) >= expected, self.gossip_wait
                 if complete or newer or now - first_seen[tick] >= wait:
+                    self.act_by = first_seen[tick] + self.gossip_wait
                     self._act(tick, group, by_id, seed)
                     del pending[tick]
                     del first_seen[tick]
@@ -320,7 +330,7 @@ class AgentProcess(AgentTransport):
                 frames = [messages.map_gossip_frame(d.enc, r.tick, r.origin, r.hops, r.x, r.y, r.burning)
                           for r in b.reports]
                 d.peer_pub.put(payloads.encode_gossip_batch(frames, b.over_bandwidth))
-            deadline = time.monotonic() + GOSSIP_WAIT_S
+            deadline = self.act_by
             with self.gossip_cv:
                 while (len(self.batches.get(s, {})) + len(obs) < self.live_drones and not self.ended.is_set()
                        and time.monotonic() < deadline):

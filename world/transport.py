@@ -202,7 +202,8 @@ class WorldTransport:
         return json.dumps({
             "protocol_version": C.PROTOCOL_VERSION, "mission": self.mission, "algo": self.algo,
             "config": self.cfg.to_dict(), "seed": self.cfg.world.seed, "episode_seed": self.seed,
-            "sync": self.sync, "drones": self.n, "ticks": self.cfg.world.ticks, "tick": self.tick,
+            "sync": self.sync, "deadline_ms": self.deadline_s * 1000.0, "drones": self.n,
+            "ticks": self.cfg.world.ticks, "tick": self.tick,
         }).encode()
 
     def _on_config(self, query) -> None:
