@@ -99,7 +99,8 @@ def test_an_unknown_kernel_is_named():
 
 
 
-def test_a_bad_kernel_in_the_environment_names_the_variable(monkeypatch, kernel_restored):
+@pytest.mark.usefixtures("kernel_restored")
+def test_a_bad_kernel_in_the_environment_names_the_variable(monkeypatch):
     monkeypatch.setenv("EMBERSWARM_KERNEL", "fortran")
     pheromone._KERNELS.clear()
     with pytest.raises(ValueError, match="EMBERSWARM_KERNEL='fortran'"):
