@@ -59,7 +59,8 @@ KEYS = (
         "ground-station commands (from the drone's system)"),
     Key(WORLD_STATUS, "world/status", "JSON progress of the mission, one message per tick (tick, burning, burned, "
         "payload, seen, rates, rejected frames)"),
-    Key(WORLD_CONFIG, "world/config", "queryable: the world's resolved config, algorithm and episode seed (JSON)"),
+    Key(WORLD_CONFIG, "world/config", "queryable: the world's resolved config, algorithm, episode seed, sync and "
+        "deadline for actions, `deadline_ms` (JSON)"),
     Key(WORLD_COMMAND, "world/command", "COMMAND_LONG frames of ground stations, as `emberswarm mavlink` received "
         "them (signed with the mission key when the mission is signed); docs/MAVLINK.md"),
     Key(TRAINER_TRANSITIONS, "trainer/transitions", "transitions payload (payloads.encode_transitions)"),
