@@ -80,6 +80,18 @@ RUN set -eu; \
         find /opt/emberswarm \( \( -type d ! -perm -a+rx \) -o \( -type f ! -perm -a+r \) \) -exec chmod a+rX {} +; \
     fi; \
     rm -rf /tmp/train
+# What does not depend on the code comes before it: the classic builder writes every instruction as a layer,
+# about 10 s each on this project's fuse-overlayfs, so the metadata after the code cost a code change minutes.
+COPY scenarios /scenarios
+COPY deploy/healthcheck.sh /usr/local/bin/emberswarm-health
+ENV PATH=/opt/emberswarm/bin:$PATH \
+    PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 \
+    OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 \
+    HOME=/home/ember MPLCONFIGDIR=/tmp/matplotlib
+WORKDIR /runs
+EXPOSE 7447 9090 9876
+ENTRYPOINT ["emberswarm"]
+CMD ["--help"]
 # ... then the application (small layers: a code change rebuilds only these). The MAVLink dialect module
 # is generated here, because site-packages is read-only for the non-root user at run time.
 COPY pyproject.toml README.md /src/
@@ -98,15 +110,8 @@ RUN set -eu; \
     /opt/emberswarm/bin/python -c "import protocol.codec, world.server, agent.process, emberswarm.cli"; \
     SP=/opt/emberswarm/lib/python3.11/site-packages; \
     /opt/emberswarm/bin/python -m compileall -q $SP/core $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol >/dev/null; \
-    chmod -R a+rX $SP/core $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol   # mkstemp wrote the dialect 0600
-COPY scenarios /scenarios
-COPY deploy/healthcheck.sh /usr/local/bin/emberswarm-health
-ENV PATH=/opt/emberswarm/bin:$PATH \
-    PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 \
-    OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 \
-    HOME=/home/ember MPLCONFIGDIR=/tmp/matplotlib
+    chmod -R a+rX $SP/core $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol; \
+    rm -rf /tmp/matplotlib /home/ember/.cache /home/ember/.config
+# (chmod: mkstemp wrote the dialect 0600; rm: what the imports above wrote as root under the user's HOME and
+# MPLCONFIGDIR, which the user must own)
 USER 10001:10001
-WORKDIR /runs
-EXPOSE 7447 9090 9876
-ENTRYPOINT ["emberswarm"]
-CMD ["--help"]
