@@ -40,6 +40,7 @@ LABELS = {"heuristic": "Heuristic", "levy": "Lévy", "rl": "RL", "hg": "HG-MADQN
 LAMBDAS = (0.0, 0.25, 0.5, 0.75, 1.0)
 SWARM_SIZES = (10, 20, 30, 40, 50)
 SNAPSHOT_TICKS = (100, 200, 300)
+FIG9_JOB = "fig9"  # the sweep job of Fig. 9's snapshot episode (run_paper)
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,14 @@ def _run_job(args: tuple[Config, str | None, str | None, int, Job]) -> tuple[Job
         policy = make_policy(job.algo, cfg, policy_path=rl_policy_path if job.algo == "rl" else policy_path)
     seed = episode_seed(base_seed, job.episode) if job.seed is None else job.seed
     return job, run_episode(cfg, policy, seed).record
+
+
+def _sweep_job(args: tuple) -> tuple[Job | None, dict]:
+    """One job of the protocol's sweep: an episode (``_run_job``), or Fig. 9's snapshot episode (``FIG9_JOB``,
+    first in the sweep, so that a worker flies it beside the protocol's episodes instead of after them)."""
+    if args[0] == FIG9_JOB:
+        return None, snapshots(*args[1:])
+    return _run_job(args)
 
 
 def bootstrap_ci(diff: np.ndarray, resamples: int = 10_000, seed: int = 0, level: float = 0.95) -> list[float]:
@@ -167,9 +176,15 @@ def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, polic
     jobs = recipe_jobs(planned, len(hg_nets), len(rl_nets), seeds)
     records: dict[str, list[tuple[int, int, dict]]] = {}
     bar = tqdm(total=len(jobs), desc="experiment paper", unit="episode", file=sys.stderr, disable=not progress)
-    args = [(cfg, hg_nets[j.net if j.algo == "hg" else 0], rl_nets[j.net if j.algo == "rl" else 0], base_seed, j)
-            for j in jobs]
-    for job, rec in (sweep or Sweep()).map(_run_job, args):
+    args: list[tuple] = [(cfg, hg_nets[j.net if j.algo == "hg" else 0], rl_nets[j.net if j.algo == "rl" else 0],
+                          base_seed, j) for j in jobs]
+    if any(j.arm == "hg" for j in jobs):
+        args.insert(0, (FIG9_JOB, cfg, hg_nets[0], seeds[0]))
+    shots: dict = {}
+    for job, rec in (sweep or Sweep()).map(_sweep_job, args):
+        if job is None:
+            shots = rec
+            continue
         records.setdefault(job.arm, []).append((job.net, job.episode, rec))
         bar.update(1)
     bar.close()
@@ -204,7 +219,7 @@ def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, polic
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     (out / "table2.md").write_text(table2(summary))
     (out / "report.md").write_text(report(summary))
-    figures(summary, snapshots(cfg, hg_nets[0], seeds[0]) if "hg" in arm_data else {}, cfg, out)
+    figures(summary, shots, cfg, out)
     return summary
 
 
