@@ -201,6 +201,13 @@ class AgentProcess(AgentTransport):
                 break
 
     def _mission(self, rt: Runtime) -> None:
+        if self.policy is None:
+            # The first policy is built before joining: the world frees a joined drone that sends nothing within
+            # its join timeout (10 s), and a drone with no policy file waits here for the trainer's first weights,
+            # which a trainer still starting (torch, its config) can take longer than that to publish.
+            early = self._fetch_config(rt, wait_s=self.join_wait)
+            self._algo = self.algo_arg or early["algo"]
+            self.policy = self._make_policy(from_dict(early["config"]), self._algo)
         ids = [self._join_one(rt, r) for r in self.requested]
         self.stats["joins"] += len(ids)
         self.stats["ids"] = ids

@@ -145,8 +145,8 @@ class AgentTransport:
             raise RuntimeError(f"join refused: {status}")
         raise KeyboardInterrupt
 
-    def _fetch_config(self, rt: Runtime) -> dict:
-        conf = rt.ask(keys.world_config(self.mission), wait_s=30, accept=json.loads, stop=self.stop_flag)
+    def _fetch_config(self, rt: Runtime, wait_s: float = 30.0) -> dict:
+        conf = rt.ask(keys.world_config(self.mission), wait_s=wait_s, accept=json.loads, stop=self.stop_flag)
         if conf is None:
             raise TimeoutError("the world did not serve its config")
         return conf
