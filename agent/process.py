@@ -85,7 +85,6 @@ class AgentProcess(AgentTransport):
         self.experience = TransitionBuilder()  # each drone's chosen move, waiting for its reward
         self.gossip: GossipPeer | None = None
         self.gossip_wait = GOSSIP_WAIT_S  # seconds from a tick's first observation to act by (gossip mode)
-        self.act_by = 0.0  # the monotonic time of that, for the tick being acted on
         self.gossip_cv = threading.Condition()
         self.batches: dict[int, dict[int, Batch]] = {}  # send tick -> sender -> batch (link.mode = gossip)
         self.live_drones = 0  # live drones of the last tick (EMBER_TICK)
@@ -289,8 +288,7 @@ class AgentProcess(AgentTransport):
                     expected = sum(1 for i, d in by_id.items() if i in group or d.last_tick == tick - 1)
                     complete, wait = len(group) >= expected, self.gossip_wait
                 if complete or newer or now - first_seen[tick] >= wait:
-                    self.act_by = first_seen[tick] + self.gossip_wait
-                    self._act(tick, group, by_id, seed)
+                    self._act(tick, group, by_id, seed, act_by=first_seen[tick] + self.gossip_wait)
                     del pending[tick]
                     del first_seen[tick]
             if now - last_hb > 1.0:
@@ -298,14 +296,17 @@ class AgentProcess(AgentTransport):
                     d.pub.put(messages.heartbeat_frame(d.enc))
                 last_hb = now
 
-    def _act(self, tick: int, group: dict[int, Observations], by_id: dict[int, Drone], seed: int) -> None:
+    def _act(self, tick: int, group: dict[int, Observations], by_id: dict[int, Drone], seed: int,
+             act_by: float) -> None:
+        """Act for the drones of ``group`` (in gossip mode after the others' gossip, waited for until the
+        monotonic time ``act_by``)."""
         if self._cpu0 is None:
             self._cpu0 = time.process_time()
         self._maybe_swap()
         ids = sorted(group)
         obs = Observations.concat([group[i] for i in ids]) if len(ids) > 1 else group[ids[0]]
         if self.gossip is not None:
-            obs = self._gossip(obs, by_id)
+            obs = self._gossip(obs, by_id, act_by)
         actions = self.policy.act(obs, seed)
         version = int(getattr(self.policy, "policy_version", 0))
         for row, i in enumerate(ids):
@@ -328,7 +329,7 @@ class AgentProcess(AgentTransport):
         else:
             self.experience.clear()
 
-    def _gossip(self, obs: Observations, by_id: dict[int, Drone]) -> Observations:
+    def _gossip(self, obs: Observations, by_id: dict[int, Drone], act_by: float) -> Observations:
         """Broadcast our drones' reports of the last tick, take everyone's, and read our own maps."""
         g, s = self.gossip, obs.tick - 1
         if s > g.last_tick:  # not a late part of a group already gossiped
@@ -337,11 +338,10 @@ class AgentProcess(AgentTransport):
                 frames = [messages.map_gossip_frame(d.enc, r.tick, r.origin, r.hops, r.x, r.y, r.burning)
                           for r in b.reports]
                 d.peer_pub.put(payloads.encode_gossip_batch(frames, b.over_bandwidth))
-            deadline = self.act_by
             with self.gossip_cv:
                 while (len(self.batches.get(s, {})) + len(obs) < self.live_drones and not self.ended.is_set()
-                       and time.monotonic() < deadline):
-                    self.gossip_cv.wait(max(deadline - time.monotonic(), 0.001))
+                       and time.monotonic() < act_by):
+                    self.gossip_cv.wait(max(act_by - time.monotonic(), 0.001))
                 got = self.batches.pop(s, {})
                 stale = [t for t in self.batches if t < s]
                 for t in stale:

@@ -87,15 +87,21 @@ def run_link_train(cfg: Config, out: str | Path, arms: dict[str, str | None], ep
     summary = {
         "command": command, "config": cfg.to_dict(), "link": cfg.to_dict()["link"], "seed": base_seed,
         "episodes": episodes, "seeds": seeds,
-        "arms": {a: {"policy": p, "sha256": sha256(p) if p and len(nets[a]) == 1 and Path(p).is_file() else None,
-                     "networks": [{"policy": n, "sha256": sha256(n) if n else None} for n in nets[a]]}
-                 for a, p in arms.items()},
+        "arms": {a: _arm_files(p, nets[a]) for a, p in arms.items()},
         "reference": first,
         "conditions": {c: {a: _arm_result(by_net[c], a, first) for a in arms} for c in CONDITIONS},
     }
     write_summary(out, summary)
     (out / "tables.md").write_text(tables(summary))
     return summary
+
+
+def _arm_files(path: str | None, nets: list[str | None]) -> dict:
+    """An arm's policy as given and each of its networks with its sha256 (each file read once); ``sha256`` of the
+    arm is its file's when it names one file."""
+    networks = [{"policy": n, "sha256": sha256(n) if n else None} for n in nets]
+    single = path is not None and Path(path).is_file()
+    return {"policy": path, "sha256": networks[0]["sha256"] if single else None, "networks": networks}
 
 
 def _arm_result(by_net: dict[str, list[list[int]]], arm: str, first: str) -> dict:
