@@ -13,7 +13,7 @@ import numpy as np
 
 from core.actions import Actions
 from core.observation import Observations
-from world.windows import inner
+from core.windows import inner
 
 # Slots of the per-drone random stream, one per user, so that policies never share draws.
 STREAM_HEURISTIC = 0

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 PATCH = 5  # rho patch side (the paper's 5x5 window)
+PATCH_RADIUS = PATCH // 2
 WINDOW = 7  # sensing window side (detection radius 3)
 RHO_QUANTUM = 1.0 / 1000.0  # pheromone units per integer step on the wire (uint16, cap 65.535)
 ENERGY_QUANTUM = 1.0 / 10000.0  # battery fraction per integer step (uint16)

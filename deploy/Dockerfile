@@ -101,16 +101,18 @@ COPY world /src/world
 COPY agent /src/agent
 COPY trainer /src/trainer
 COPY protocol /src/protocol
+COPY comms /src/comms
+COPY nodes /src/nodes
 RUN set -eu; \
     rm -rf /src/protocol/_generated; \
     PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 PIP_ROOT_USER_ACTION=ignore \
         /opt/emberswarm/bin/pip install --no-index --no-deps --no-build-isolation -q /src; \
     rm -rf /src; \
     cd / && /opt/emberswarm/bin/python -m protocol.dialect >/dev/null; \
-    /opt/emberswarm/bin/python -c "import protocol.codec, world.server, agent.process, emberswarm.cli"; \
+    /opt/emberswarm/bin/python -c "import protocol.codec, nodes.world, nodes.agent, emberswarm.cli"; \
     SP=/opt/emberswarm/lib/python3.11/site-packages; \
-    /opt/emberswarm/bin/python -m compileall -q $SP/core $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol >/dev/null; \
-    chmod -R a+rX $SP/core $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol; \
+    /opt/emberswarm/bin/python -m compileall -q $SP/core $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol $SP/comms $SP/nodes >/dev/null; \
+    chmod -R a+rX $SP/core $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol $SP/comms $SP/nodes; \
     rm -rf /tmp/matplotlib /home/ember/.cache /home/ember/.config
 # (chmod: mkstemp wrote the dialect 0600; rm: what the imports above wrote as root under the user's HOME and
 # MPLCONFIGDIR, which the user must own)

@@ -93,13 +93,13 @@ def cmd_world(args) -> int:
     from agent.factory import ALGOS
     from core.config import from_args
     from emberswarm.simulate import config_for_algo
-    from world.server import WorldServer
+    from nodes.world import WorldNode
 
     if args.algo not in ALGOS:
         print(f"emberswarm world: unknown --algo {args.algo!r}", file=sys.stderr)
         return 2
     cfg = config_for_algo(from_args(args), args.algo)
-    srv = WorldServer(cfg, args.algo, mission=args.mission, mode=args.mode, connect=args.connect,
+    srv = WorldNode(cfg, args.algo, mission=args.mission, mode=args.mode, connect=args.connect,
                       listen=args.listen, sync=args.sync, hz=args.hz, deadline_ms=args.deadline_ms,
                       start_timeout=args.start_timeout, out=args.out, snapshot_every=args.snapshot_every,
                       lease_ms=args.lease_ms)
@@ -116,13 +116,13 @@ def cmd_world(args) -> int:
 def cmd_agent(args) -> int:
     for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(k, "1")
-    from agent.process import AgentProcess
+    from nodes.agent import AgentNode
 
     if args.id is not None and args.count not in (None, 1):
         print("emberswarm agent: --id and --count exclude each other", file=sys.stderr)
         return 2
     ids = [args.id] if args.id is not None else None
-    agent = AgentProcess(mission=args.mission, mode=args.mode, connect=args.connect, listen=args.listen, ids=ids,
+    agent = AgentNode(mission=args.mission, mode=args.mode, connect=args.connect, listen=args.listen, ids=ids,
                          count=args.count or 1, algo=args.algo, policy_path=args.policy, stay=args.stay,
                          batch=args.batch, lease_ms=args.lease_ms, stats_path=args.stats)
     _on_stop(agent.stop_flag)
@@ -137,14 +137,14 @@ def cmd_agent(args) -> int:
 
 def cmd_trainer(args) -> int:
     from core import config as config_mod
-    from trainer.server import TrainerServer
+    from nodes.trainer import TrainerNode
 
     if args.threads:
         import torch
 
         torch.set_num_threads(args.threads)
     cfg = config_mod.load(args.config) if args.config else None
-    srv = TrainerServer(args.out, cfg=cfg, mission=args.mission, mode=args.mode, connect=args.connect,
+    srv = TrainerNode(args.out, cfg=cfg, mission=args.mission, mode=args.mode, connect=args.connect,
                         listen=args.listen, init_policy=args.init_policy, device=args.device,
                         checkpoint_s=args.checkpoint_s, lease_ms=args.lease_ms)
     _on_stop(srv.stop_flag)

@@ -21,9 +21,9 @@ import sys
 import time
 from pathlib import Path
 
+from comms.link import merge_stats
 from emberswarm.supervisor import Child, Interrupted, Supervisor, wait_for_exits, wait_for_recorder, wait_for_token
 from protocol import constants as C
-from protocol.link import merge_stats
 
 # The recorder runs at the lowest CPU priority: on a machine as busy as the mission makes it, it writes in
 # the idle gaps of the lockstep (and after the last tick) instead of taking cycles from the world and the

@@ -73,8 +73,8 @@ def survivors():
 
 @pytest.fixture
 def kernel_restored():
-    """world.pheromone's kernel choice as it was before the test (tests switch it with use_kernel)."""
-    from world import pheromone
+    """core.pheromone's kernel choice as it was before the test (tests switch it with use_kernel)."""
+    from core import pheromone
 
     saved = list(pheromone._KERNELS)
     yield

@@ -39,6 +39,11 @@ def _tree(tmp_path: Path, imports: dict[str, str]) -> Path:
             if "." in module:
                 (src / (module.replace(".", "/") + ".py")).write_text("")
     for module, line in imports.items():
+        # "# other.module: line" after the import line writes that module too (an indirect import)
+        line, *others = line.split("\n# ")
+        for other in others:
+            name, other_line = other.split(": ", 1)
+            (src / (name.replace(".", "/") + ".py")).write_text(other_line + "\n")
         path = src / (module.replace(".", "/") + ".py")
         path.write_text(line + "\n")
     return src
@@ -46,6 +51,8 @@ def _tree(tmp_path: Path, imports: dict[str, str]) -> Path:
 
 def _config(tmp_path: Path) -> Path:
     lines = ["[importlinter]", "root_packages =\n    " + "\n    ".join(CONTRACTS["root_packages"])]
+    lines += [f"{key} = {CONTRACTS[key]}" for key in ("include_external_packages", "exclude_type_checking_imports")
+              if key in CONTRACTS]
     for i, c in enumerate(CONTRACTS["contracts"]):
         lines += ["", f"[importlinter:contract:{i}]", f"name = {c['name']}", f"type = {c['type']}"]
         for key in ("source_modules", "forbidden_modules", "layers"):
@@ -64,13 +71,17 @@ def _config(tmp_path: Path) -> Path:
     ("protocol.codec", "from world import step"),     # the wire knowing the simulation
     ("world.bench", "import agent"),                  # the core knowing a policy
     ("world.fire", "import emberswarm"),              # the core importing the face
-    ("world.server", "import emberswarm.simulate"),   # ... even its server adapter (world.episode has the episode)
+    ("nodes.world", "import emberswarm.simulate"),    # ... even the world's process (world.episode has the episode)
     ("agent.heuristic", "import emberswarm.simulate"),
+    ("agent.policy", "from world import step"),       # a drone process loading the fire and the step
+    ("comms.maps", "import world.state"),             # the link model reaching up into the simulation
+    ("protocol.codec", "import comms.link"),          # the wire knowing the link model
+    ("world.step", "import zenoh"),                   # the pure core doing I/O ...
+    ("agent.policy", "import protocol.runtime\n# protocol.runtime: import zenoh"),  # ... or through the wire
     ("trainer.dqn", "import emberswarm"),
+    ("trainer.train", "import nodes.trainer"),
     ("emberswarm.supervisor", "import emberswarm.run"),  # the process supervisor importing the mission above it
     ("emberswarm.sweep", "import emberswarm.cli_recording"),  # a library module importing a CLI module
-    ("world.transport", "from world import engine"),  # a transport reaching into the loop's engine
-    ("agent.transport", "import agent.process"),
 ])
 def test_each_contract_catches_its_forbidden_import(tmp_path, module, line):
     src = _tree(tmp_path, {module: line})

@@ -33,12 +33,12 @@ from agent.heuristic import HeuristicPolicy
 from agent.learned import FusionPolicy
 from agent.policy import Policy
 from agent.qnetwork import NumpyQNetwork
+from comms.link import DIRECTIONS
 from core.config import Config
 from core.observation import OBS_DIMS
 from core.seeds import BC_OFFSET_CHECKED, validation_seeds
 from core.seeds import unreserved_training_seed as training_seed  # the seed of training episode k of a run
 from core.threads import one_blas_thread
-from protocol.link import DIRECTIONS
 from world.engine import Engine
 from world.episode import run_episode
 

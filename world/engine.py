@@ -20,11 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from comms.maps import MapLink
 from core.actions import Actions
 from core.config import Config
 from core.observation import Observations
 
-from .maps import MapLink
 from .metrics import EpisodeMetrics
 from .sensing import observe
 from .state import WorldState, init_state
@@ -46,7 +46,7 @@ class Sim:
 
 def init_sim(cfg: Config, seed: int, *, signed: bool = False, peer: bool = True) -> Sim:
     """Episode ``seed``'s initial world and link.  ``peer = False``: the drone processes gossip among
-    themselves (world.maps.MapLink); ``signed``: link frames are counted with their signature bytes."""
+    themselves (comms.maps.MapLink); ``signed``: link frames are counted with their signature bytes."""
     world = init_state(cfg, seed)
     return Sim(world, MapLink(cfg, seed, world.n_drones, signed=signed, peer=peer))
 

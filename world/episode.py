@@ -14,10 +14,10 @@ from typing import Protocol
 
 import numpy as np
 
+from comms.link import merge_stats
 from core.actions import Actions
 from core.config import Config
 from core.observation import Observations
-from protocol.link import merge_stats
 
 from .commands import apply_command
 from .engine import Engine

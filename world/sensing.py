@@ -7,14 +7,13 @@ from functools import lru_cache
 import numpy as np
 
 from core.actions import MOVE_DX, MOVE_DY, N_MOVES
-from core.observation import ENERGY_QUANTUM, PATCH, WINDOW, Observations, quantise_rho
+from core.observation import ENERGY_QUANTUM, PATCH_RADIUS, WINDOW, Observations, quantise_rho
+from core.windows import gather, inner, window_index
 
 from . import fire
 from .state import WorldState
-from .windows import gather, inner, window_index
 
 SENSE_RADIUS = WINDOW // 2
-PATCH_RADIUS = PATCH // 2
 
 
 def drones_in_windows(state: WorldState, flat: np.ndarray, valid: np.ndarray) -> np.ndarray:

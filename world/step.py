@@ -23,17 +23,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from comms.reports import Reports, report_deposits
 from core.actions import MODE_RETURN, MODE_SEARCH, MODE_SUPPRESS, Actions
+from core.pheromone import diffuse_evaporate
+from core.windows import gather, inner, window_index
 
 from . import fire
 from .drones import resolve_moves, toward, update_modes
-from .pheromone import diffuse_evaporate
-from .reports import Reports, report_deposits
 from .reward import reward as reward_fn
 from .reward import team_charge
 from .sensing import SENSE_RADIUS, detect_mask, drones_in_windows
 from .state import WorldState
-from .windows import gather, inner, window_index
 
 
 @dataclass
@@ -59,7 +59,7 @@ class StepEvents:
 
 def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
          map_reports: Callable[[WorldState, Reports], Reports] | None = None) -> tuple[WorldState, StepEvents]:
-    """One tick.  ``map_reports`` (the link, world.maps) turns this tick's map reports into those that
+    """One tick.  ``map_reports`` (the link, comms.maps) turns this tick's map reports into those that
     reach the world's map now (some lost, some late ones from earlier ticks); None = a perfect link."""
     s = state if inplace else state.copy()
     cfg = s.static.cfg

@@ -24,7 +24,8 @@ from core.config import ConfigError
 
 REPO = Path(__file__).resolve().parents[2]
 # What `experiment paper` needs from a tree: its code, the shipped networks and the scenarios.
-TREE = ("core", "world", "agent", "trainer", "protocol", "emberswarm", "models", "scenarios", "pyproject.toml")
+TREE = ("core", "world", "agent", "trainer", "protocol", "comms", "nodes", "emberswarm", "models", "scenarios",
+        "pyproject.toml")
 
 
 def _export(ref: str, dest: Path) -> str:

@@ -1,5 +1,5 @@
 """`emberswarm bench maps`: the drones' own pheromone maps (a degraded link, gossip, local maps), on the
-compiled Eq. 4 (world.pheromone_kernel) against the numpy reference, alternating in one run.
+compiled Eq. 4 (core.pheromone_kernel) against the numpy reference, alternating in one run.
 
 Each round flies the same heuristic episode under the link with either kernel, the order alternating, and
 the perfect link's episode beside them: what the maps cost and what the kernel saves.  Both kernels must
@@ -13,8 +13,8 @@ import time
 import numpy as np
 
 from agent.heuristic import HeuristicPolicy
+from core import pheromone
 from core.config import Config, ConfigError, parse_link_spec
-from world import pheromone
 from world.engine import Engine
 
 

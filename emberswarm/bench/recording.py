@@ -7,7 +7,7 @@
 3. ``snapshot_views``: CPU ms of the decoded views of one snapshot (images + Grid) at 300 x 300 and
    1000 x 1000, full size (``view_max_px`` 0) against the default block reduction.
 4. ``zenoh_mission``: a synthetic mission at a default rate (50 drones, 300x300 grid, 10 ticks/s,
-   snapshot every 10 ticks, as ``world/server.py`` defaults) is recorded; every published message must
+   snapshot every 10 ticks, as ``nodes/world.py`` defaults) is recorded; every published message must
    be in the file (``dropped`` = published - recorded = 0).
 """
 

@@ -2,7 +2,7 @@
 
 Every (algorithm, map mode, loss, latency) cell runs the same episodes (episode k uses
 episode_seed(seed, k) in every cell: common random numbers), in-process, with the link model of
-protocol.link.  ``--loss`` and ``--latency`` set ``link.loss`` / ``link.latency`` (every direction);
+comms.link.  ``--loss`` and ``--latency`` set ``link.loss`` / ``link.latency`` (every direction);
 other link keys come from the scenario or ``--link``.  ``local`` sends no map messages, so it runs once
 per algorithm and stands for every loss and latency.  Writes DIR/summary.json and the figures.
 """
@@ -20,9 +20,9 @@ import numpy as np
 from tqdm import tqdm
 
 from agent.factory import make_policy
+from comms.link import DIRECTIONS, merge_stats
 from core.config import Config, ConfigError
 from core.counter_rng import episode_seed
-from protocol.link import DIRECTIONS, merge_stats
 from world.episode import run_episode
 
 from ..sweep import Sweep

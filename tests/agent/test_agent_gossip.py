@@ -1,4 +1,4 @@
-"""Drone processes gossiping (agent.gossip) compute what the in-process gossip (world.maps) computes."""
+"""Drone processes gossiping (comms.peer) compute what the in-process gossip (comms.maps) computes."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from agent.factory import make_policy
-from agent.gossip import GossipPeer
+from comms.maps import MapLink
+from comms.peer import GossipPeer
 from core.config import load, parse_link_spec
 from core.observation import Observations
-from world.maps import MapLink
 from world.sensing import observe
 from world.state import init_state
 from world.step import step
@@ -73,7 +73,7 @@ def test_drone_processes_read_the_same_maps_as_the_in_process_gossip(spec):
 
 
 def test_one_gossip_model_in_process_and_in_the_drone_processes(monkeypatch):
-    from world import gossip as gossip_mod
+    from comms import gossip as gossip_mod
 
     learned_by: list[int] = []
     real = gossip_mod.Gossip.learn

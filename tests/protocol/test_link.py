@@ -9,8 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.config import ConfigError, load, parse_link_spec
-from protocol.link import (
+from comms.link import (
     BASE,
     LinkParams,
     LinkStats,
@@ -21,6 +20,7 @@ from protocol.link import (
     merge_stats,
     smoke_on_line,
 )
+from core.config import ConfigError, load, parse_link_spec
 
 
 @pytest.mark.parametrize("loss", [0.0, 0.1, 0.3, 0.5, 0.8, 1.0])

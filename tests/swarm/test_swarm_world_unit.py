@@ -6,11 +6,11 @@ import zenoh
 
 from core import config
 from core.actions import MODE_LOST
+from nodes.world import WorldNode
 from protocol import constants as C
 from protocol import keys, messages
 from protocol.codec import Decoder, Encoder
 from protocol.observation_codec import encode_action
-from world.server import WorldServer
 from world.state import init_state
 
 
@@ -37,12 +37,12 @@ class _Sample:
         self.key_expr, self.payload, self.kind = key, _Bytes(data), kind
 
 
-def _server(drones: int = 3) -> WorldServer:
+def _server(drones: int = 3) -> WorldNode:
     cfg = config.load(None, {"world": {"grid": 40, "ticks": 10}, "drones": {"count": drones}})
-    return WorldServer(cfg, "heuristic", mission="t", log=lambda m: None)
+    return WorldNode(cfg, "heuristic", mission="t", log=lambda m: None)
 
 
-def _join(srv: WorldServer, requested: int = 0, role: int = 1):
+def _join(srv: WorldNode, requested: int = 0, role: int = 1):
     q = _Query(messages.join_request_frame(Encoder(C.SYSID_UNASSIGNED, C.COMP_AGENT), 42, role, requested, "x"))
     srv._on_join(q)
     return Decoder().decode(q.replies[0], expected_sysid=C.SYSID_WORLD)

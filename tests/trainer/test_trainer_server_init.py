@@ -5,9 +5,9 @@ import numpy as np
 
 from core.config import Config, TrainConfig
 from core.observation import OBS_DIMS
+from nodes.trainer import TrainerNode
 from protocol import payloads
 from trainer.dqn import DQN
-from trainer.server import TrainerServer
 
 
 def _guided_network(tmp_path, hidden):
@@ -28,7 +28,7 @@ def test_a_guided_network_is_trained_on_guided_features_under_a_paper_scenario(t
     assert cfg.observation.kind == "paper"
     init = _guided_network(tmp_path, [16, 8])
     logs: list[str] = []
-    server = TrainerServer(tmp_path / "t", cfg=cfg, init_policy=str(init), log=logs.append)
+    server = TrainerNode(tmp_path / "t", cfg=cfg, init_policy=str(init), log=logs.append)
     dqn = server._dqn(cfg)
     assert dqn.obs_dim == OBS_DIMS["guided"] != OBS_DIMS["paper"]
     assert any("'guided' features" in m for m in logs), logs
@@ -52,7 +52,7 @@ def test_another_hidden_size_starts_fresh_on_the_scenarios_input(tmp_path):
     cfg = Config()
     cfg.train.hidden = [16, 8]
     logs: list[str] = []
-    server = TrainerServer(tmp_path / "t", cfg=cfg, init_policy=str(_guided_network(tmp_path, [32])),
+    server = TrainerNode(tmp_path / "t", cfg=cfg, init_policy=str(_guided_network(tmp_path, [32])),
                            log=logs.append)
     assert server._dqn(cfg).obs_dim == OBS_DIMS["paper"]
     assert any("starting from fresh weights" in m for m in logs), logs

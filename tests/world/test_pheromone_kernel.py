@@ -1,4 +1,4 @@
-"""The compiled Eq. 4 of the drones' own maps (world.pheromone_kernel) gives the numpy reference's bits."""
+"""The compiled Eq. 4 of the drones' own maps (core.pheromone_kernel) gives the numpy reference's bits."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agent.factory import make_policy
+from core import pheromone
 from core.config import load, parse_link_spec
-from world import pheromone
 from world.engine import Engine
 
 pytest.importorskip("numba")

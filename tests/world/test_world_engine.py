@@ -114,11 +114,11 @@ def test_the_pettingzoo_env_runs_its_ticks_through_the_engine(counted):
 
 
 def test_the_world_server_runs_its_ticks_through_the_engine(counted):
-    from world.server import WorldServer
+    from nodes.world import WorldNode
 
     cfg = small().replace(world={"ticks": 4})
     # no drone joins: the mission starts after its start timeout with every drone absent and still ticks
-    server = WorldServer(cfg, "heuristic", mission="engine-test", listen=["tcp/127.0.0.1:0"], start_timeout=0.2,
+    server = WorldNode(cfg, "heuristic", mission="engine-test", listen=["tcp/127.0.0.1:0"], start_timeout=0.2,
                          linger_s=0.0, log=lambda m: None)
     result: dict = {}
     t = threading.Thread(target=lambda: result.update(server.run()), daemon=True)

@@ -16,10 +16,10 @@ from hypothesis.extra.numpy import arrays
 from core.actions import MOVE_DX, MOVE_DY, N_MOVES
 from core.counter_rng import STREAM_FIRE, hash64, uniform
 from core.observation import quantise_rho
+from core.pheromone import _diffused
+from core.windows import _window_index, gather, inner, window_index
 from world import fire
-from world.pheromone import _diffused
 from world.sensing import new_cell_counts
-from world.windows import _window_index, gather, inner, window_index
 
 
 def _padded_neighbour_sum(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

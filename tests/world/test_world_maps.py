@@ -1,4 +1,4 @@
-"""Map modes over the link: shared (degraded), local, gossip (world.maps) in the in-process simulator."""
+"""Map modes over the link: shared (degraded), local, gossip (comms.maps) in the in-process simulator."""
 
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from agent.factory import make_policy
+from comms.maps import MapLink
+from comms.reports import report_deposits
 from core.actions import Actions
 from core.config import load, parse_link_spec
+from core.pheromone import diffuse_evaporate
 from world.episode import run_episode
-from world.maps import MapLink
 from world.metrics import EpisodeMetrics
-from world.pheromone import diffuse_evaporate
-from world.reports import report_deposits
 from world.sensing import observe
 from world.state import init_state
 from world.step import step

@@ -1,4 +1,4 @@
-"""Eq. 4 (world/pheromone.py) against a hand-written per-cell loop, and the mass behaviour of diffusion."""
+"""Eq. 4 (core/pheromone.py) against a hand-written per-cell loop, and the mass behaviour of diffusion."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from world.pheromone import diffuse_evaporate, neighbour_sum
+from core.pheromone import diffuse_evaporate, neighbour_sum
 
 
 def reference_eq4(rho: np.ndarray, deposit: np.ndarray, mu: float, evap: float, cap: float | None) -> np.ndarray:

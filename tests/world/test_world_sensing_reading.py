@@ -10,8 +10,8 @@ from agent.heuristic import HeuristicPolicy
 from core.actions import MOVE_DX, MOVE_DY, N_MOVES, Actions
 from core.config import ConfigError, load
 from core.observation import OBS_DIMS, features
+from core.pheromone import diffuse_evaporate
 from emberswarm.experiments.sensing import reach_bound, sensing_reading
-from world.pheromone import diffuse_evaporate
 from world.sensing import new_cell_counts, observe
 from world.state import init_state
 from world.step import step

@@ -1,7 +1,7 @@
 """Eq. 4 on a box of one field, compiled (numba): the same float32 operations, in the same order, as the
-numpy reference ``world.pheromone.diffuse_evaporate_inplace``, fused into one pass over the box.
+numpy reference ``core.pheromone.diffuse_evaporate_inplace``, fused into one pass over the box.
 
-Why it earns its place: the drones' own maps (world.maps.OwnMaps: 50 drones x 2 fields) make every
+Why it earns its place: the drones' own maps (comms.maps.OwnMaps: 50 drones x 2 fields) make every
 episode under a degraded link or in gossip mode several times slower than one with the paper's perfect
 map; numpy runs about fifteen passes over each box, the compiled loop one.  ``emberswarm bench maps``
 times both in one run: 2.07x at loss 0.5, 1.87x in gossip mode (docs/COMMS.md, What it costs).
@@ -10,7 +10,7 @@ and ``EMBERSWARM_KERNEL=numpy`` runs it instead.
 
 Bit for bit means IEEE float32 additions and multiplications with no reassociation and no fused
 multiply-add, which is numba's default (``fastmath`` off): each cell's sum is ((W + E) + (W' + E' + N))
-+ (W'' + E'' + S) as in ``world.pheromone._neighbour_sums``.
++ (W'' + E'' + S) as in ``core.pheromone._neighbour_sums``.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def _load_row(rho: np.ndarray, y: int, x0: int, w: int, src: np.ndarray, we: np.
 @numba.njit(cache=True, nogil=True)
 def _border_cell(rho: np.ndarray, src: np.ndarray, y: int, x: int, r: int, h: int, c: int, w: int,
                  at: tuple[bool, bool, bool, bool], w_border: np.float32) -> None:
-    """world.pheromone.keep_border_share for one cell of the box's outer ring (``src`` = its row as it
+    """core.pheromone.keep_border_share for one cell of the box's outer ring (``src`` = its row as it
     was; ``at`` = the box touches the grid's top, bottom, west, east edge)."""
     m = 0
     if at[0] and r == 0:
@@ -142,7 +142,7 @@ def eq4_maps(fields: np.ndarray, boxes: np.ndarray, cells: np.ndarray, gains: np
     """Eq. 4 on every field of a stack (n, H, W), each with the box of its non-zero cells ``boxes[d]``
     (y0, y1, x0, x1; updated in place) and its deposits ``cells[starts[d]:starts[d + 1]]`` (flat, in
     order) with ``gains`` (deposit x evap): one call a tick for all the drones' maps, the box arithmetic of
-    world.pheromone.diffuse_evaporate_inplace."""
+    core.pheromone.diffuse_evaporate_inplace."""
     n, grid_h, grid_w = fields.shape
     for d in range(n):
         y0, y1, x0, x1 = boxes[d, 0], boxes[d, 1], boxes[d, 2], boxes[d, 3]

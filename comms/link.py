@@ -25,8 +25,7 @@ from functools import lru_cache
 import numpy as np
 
 from core.counter_rng import STREAM_LINK, uniform
-
-from . import constants as C
+from protocol import constants as C
 
 DIRECTIONS = ("up", "down", "peer")
 BASE = -1  # the parent id of a drone linked straight to the base
@@ -146,7 +145,7 @@ _MESSAGE_OF = {"up": C.MSG_FIRE_DETECTION, "down": C.MSG_OBSERVATION, "peer": C.
 def frame_bytes(direction: str, signed: bool = False) -> int:
     """Bytes of one map message of ``direction`` on the wire: the MAVLink 2 frame of its message at full
     payload length (MAVLink 2 trims trailing zero bytes, so real frames may be shorter)."""
-    from .codec import layout  # the generated dialect: imported only when bytes are counted
+    from protocol.codec import layout  # the generated dialect: imported only when bytes are counted
 
     return layout(_MESSAGE_OF[direction]).size + MAVLINK2_OVERHEAD + (MAVLINK2_SIGNATURE if signed else 0)
 

@@ -1,6 +1,6 @@
 """Gossip between drone processes (``link.mode = gossip`` in ``emberswarm run``): the gossip model of
-world.gossip, the same one the in-process simulator runs, for the drones of one process.  Pure: reports
-and batches in, batches out; the Zenoh and MAVLink I/O is agent.process's.
+comms.gossip, the same one the in-process simulator runs, for the drones of one process.  Pure: reports
+and batches in, batches out; the Zenoh and MAVLink I/O is nodes.agent's.
 
 Per tick ``t`` (a drone's observation of tick t is the state after step t - 1) the process:
 1. makes its drones' reports of tick ``s = t - 1`` from their observations (cell + detected burning cells)
@@ -18,9 +18,10 @@ import numpy as np
 
 from core.config import Config
 from core.observation import Observations
-from world.gossip import Broadcasts, Gossip
-from world.maps import OwnMaps
-from world.reports import Reports
+
+from .gossip import Broadcasts, Gossip
+from .maps import OwnMaps
+from .reports import Reports
 
 
 @dataclass(frozen=True)
@@ -49,7 +50,7 @@ class Batch:
 
 
 class GossipPeer:
-    """The gossip of the drones of one process (ids ``ids`` of a mission of ``n_drones``): world.gossip's
+    """The gossip of the drones of one process (ids ``ids`` of a mission of ``n_drones``): comms.gossip's
     model for those drones, their own maps, and the conversion of broadcasts to and from wire batches."""
 
     def __init__(self, cfg: Config, seed: int, ids: list[int], n_drones: int, signed: bool = False) -> None:

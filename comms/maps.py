@@ -1,4 +1,4 @@
-"""Whose pheromone map a drone reads: the three map modes over the link model (protocol.link).
+"""Whose pheromone map a drone reads: the three map modes over the link model (comms.link).
 
 - ``shared`` (the paper): the world owns one map.  Each tick every drone's map report goes *up*; the
   world adds the reports that arrive (late ones when they arrive) to its map.  The world sends every
@@ -13,18 +13,24 @@
 The world's own map (``state.rho_*``) is what policies read only in ``shared`` mode; in ``local`` and
 ``gossip`` it still receives every deposit, as the reference of what a perfect shared map would hold.
 With a perfect link, ``shared`` reads exactly the world's map, so results equal those without a link bit
-for bit.  Everything here is deterministic (counter-based draws, protocol.link); no I/O.
+for bit.  Everything here is deterministic (counter-based draws, comms.link); no I/O.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from core.cells import BURNING
 from core.config import Config
-from core.observation import Observations, quantise_rho
-from protocol.link import (
+from core.observation import PATCH_RADIUS, Observations, quantise_rho
+from core.pheromone import EMPTY_BOX, diffuse_evaporate_stack, grow_box, warm_kernel
+from core.windows import window_index
+
+from .gossip import Gossip
+from .link import (
     DIRECTIONS,
     LinkParams,
     LinkStats,
@@ -35,15 +41,11 @@ from protocol.link import (
     link_points,
     smoke_on_line,
 )
-
-from . import fire
-from .gossip import Gossip
-from .pheromone import EMPTY_BOX, diffuse_evaporate_stack, grow_box, warm_kernel
 from .reports import Reports, report_deposits
-from .sensing import PATCH_RADIUS
-from .state import WorldState
-from .step import StepEvents
-from .windows import window_index
+
+if TYPE_CHECKING:  # the world's state and events, read duck-typed: comms sits below world
+    from world.state import WorldState
+    from world.step import StepEvents
 
 
 @dataclass
@@ -94,7 +96,7 @@ class OwnMaps:
                 learned_rows: np.ndarray | None = None, t: int = 0) -> None:
         """One tick of the maps: row ``own_rows[i]`` adds report ``own[i]`` (its own, of tick ``t``) in
         full and row ``learned_rows[j]`` the learned report ``learned[j]`` (gossip) aged ``t - tick``.
-        In-process (MapLink) and in a drone process (agent.gossip) alike."""
+        In-process (MapLink) and in a drone process (comms.peer) alike."""
         if learned is None or not len(learned):
             self.step(own, own_rows, np.zeros(len(own)))
             return
@@ -124,7 +126,7 @@ class MapLink:
     """The pheromone maps of one episode's drones and the link that feeds them."""
 
     def __init__(self, cfg: Config, seed: int, n_drones: int, signed: bool = False, peer: bool = True) -> None:
-        """``peer = False``: the drones gossip themselves (drone processes, agent.gossip), so in gossip mode
+        """``peer = False``: the drones gossip themselves (drone processes, comms.peer), so in gossip mode
         this keeps no drone maps and the observations carry the world's (reference) patches."""
         self.cfg, self.seed, self.n = cfg, int(seed), int(n_drones)
         self.mode = cfg.link.mode
@@ -195,7 +197,7 @@ class MapLink:
             linked = parent != -2
             if p.smoke > 0:
                 lx, ly = link_points(parent, state.x, state.y, d.base_x, d.base_y)
-                smoke = smoke_on_line(state.cells, state.x[drones], state.y[drones], lx, ly, fire.BURNING)
+                smoke = smoke_on_line(state.cells, state.x[drones], state.y[drones], lx, ly, BURNING)
         return linked, smoke
 
     # ------------------------------------------------------------------ after the world's step
@@ -227,14 +229,14 @@ class MapLink:
         return {d: self.stats[d].to_dict() for d in DIRECTIONS}
 
     def _gossip(self, state: WorldState, own: Reports, t: int) -> tuple[Reports, np.ndarray]:
-        """This tick's gossip among all the drones (world.gossip): the reports each learned, and who."""
+        """This tick's gossip among all the drones (comms.gossip): the reports each learned, and who."""
         g = self.gossip
         b = g.broadcast(t, own)
         cells = state.cells
 
         def smoke(x0, y0, x1, y1):
             return smoke_on_line(cells, x0.astype(np.float64), y0.astype(np.float64), x1.astype(np.float64),
-                                 y1.astype(np.float64), fire.BURNING)
+                                 y1.astype(np.float64), BURNING)
 
         g.receive(t, b, own.drone, own.x, own.y, smoke)
         return g.learn(t)

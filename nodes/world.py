@@ -1,4 +1,4 @@
-"""The world server of a distributed mission: the pure core (init_state / observe / step) behind Zenoh.
+"""The world node of a distributed mission: the pure core (init_state / observe / step) behind Zenoh.
 
 One process owns the grids, the drone bodies, occupancy and rewards.  Drone processes join through the
 ``world/join`` queryable (EMBER_JOIN_REQUEST -> EMBER_JOIN_REPLY), fetch the resolved config from the
@@ -14,9 +14,13 @@ One process owns the grids, the drone bodies, occupancy and rewards.  Drone proc
 5. publish the tick's world events (EMBER_PAYLOAD_DROP per drop, EMBER_FIRE_DETECTION when a drone starts
    to see fire), EMBER_TICK, a JSON status and (every ``snapshot_every`` ticks) a grid snapshot.
 
-This file is the loop; steps 2, 3 and 5 and every Zenoh callback are its transport (world.transport).
-A drone counts as *ready* once its first valid frame (the agent's HEARTBEAT, sent after it subscribed to
-its down key) arrives, so no observation is published into the void.
+The node owns its Zenoh runtime, publishers and subscribers and composes the pure parts: the tick engine
+(world.engine) and the membership bookkeeping (world.membership).  Every received frame goes through
+:class:`protocol.codec.Decoder`; rejections are counted per reason and never raise.  Zenoh calls the
+``_on_*`` callbacks from its threads; they and the loop share the slots, the actions being collected and
+the statistics under ``self.lock`` / ``self.cv``.  A drone counts as *ready* once its first valid frame
+(the agent's HEARTBEAT, sent after it subscribed to its down key) arrives, so no observation is published
+into the void.
 """
 
 from __future__ import annotations
@@ -31,23 +35,31 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from core.actions import MODE_LOST, MODE_SEARCH
+from core.actions import MODE_LOST, STAY, Actions
 from core.config import Config
 from core.counter_rng import episode_seed
+from core.observation import Observations
 from protocol import constants as C
-from protocol import gcs, keys, messages
+from protocol import gcs, keys, messages, payloads
 from protocol.codec import Decoder, Encoder
+from protocol.errors import ProtocolError
+from protocol.observation_codec import decode_action, encode_observations, pack_masks
 from protocol.runtime import Runtime
 from protocol.signing import SigningKey
 from world.commands import apply_command
 from world.engine import Engine
 from world.episode import results_record, save_state
-from world.state import WorldState, base_cells
-from world.transport import Slot, Stats, WorldTransport
+from world.membership import Slot, Stats, action_refusal, admit, reset_body
+from world.state import WorldState
+from world.step import StepEvents
+
+UP_ALLOWED = frozenset({C.MSG_ACTION, 0})  # EMBER_ACTION, HEARTBEAT (msgid 0)
+COMMAND_ALLOWED = frozenset({messages.M.MAVLINK_MSG_ID_COMMAND_LONG, messages.M.MAVLINK_MSG_ID_COMMAND_INT,
+                             messages.M.MAVLINK_MSG_ID_SET_MODE})
 
 
-class WorldServer(WorldTransport):
-    """The loop of a distributed mission: membership, the tick engine with the Zenoh act stage, results."""
+class WorldNode:
+    """The world process: membership, the tick engine with the Zenoh act stage, world events, results."""
 
     def __init__(self, cfg: Config, algo: str, *, mission: str = "default", mode: str = "peer",
                  connect=(), listen=(), sync: str = "lockstep", hz: float = 10.0, deadline_ms: float = 1000.0,
@@ -89,6 +101,179 @@ class WorldServer(WorldTransport):
         self.pending_commands: list = []  # protocol.gcs.COMMAND_TYPES from ground stations, for the next tick
         self.commands: list[dict] = []  # the applied ones: {"tick", "drone", "command"} (DIR/commands.jsonl)
 
+    # ------------------------------------------------------------------ inbound (Zenoh threads)
+    def _reject(self, reason: str) -> None:
+        self.stats.rejected[reason] += 1
+
+    def _on_up(self, sample) -> None:
+        data = sample.payload.to_bytes()
+        with self.cv:
+            self.stats.messages_in += 1
+            self.stats.bytes_in += len(data)
+            self.stats.drone_messages += 1
+            self.stats.drone_bytes += len(data)
+            try:
+                info = keys.parse(str(sample.key_expr))
+            except ProtocolError:
+                self._reject("bad_key")
+                return
+            drone = info.id
+            try:
+                msg = self.decoder.decode(data, expected_sysid=drone, expected_compid=C.COMP_AGENT,
+                                          allowed=UP_ALLOWED)
+            except ProtocolError:
+                return  # counted in decoder.rejected
+            slot = self.slots.get(drone)
+            if slot is None:
+                self._reject("unknown_id")
+                return
+            if not slot.ready:
+                slot.ready = True
+                self.cv.notify_all()
+            if msg.get_msgId() != C.MSG_ACTION:
+                return
+            act = decode_action(msg)
+            why = action_refusal(self.current_tick, self.tick, act.tick, drone, self.expected, self.actions)
+            if why is not None:
+                self.stats.late_actions += why == "stale_tick"
+                self._reject(why)
+                return
+            self.actions[drone] = (act.move, act.drop)
+            slot.policy_version = act.policy_version
+            self.stats.policy_version_max = max(self.stats.policy_version_max, act.policy_version)
+            if self.expected.issubset(self.actions):
+                self.cv.notify_all()
+
+    def _on_command(self, sample) -> None:
+        data = sample.payload.to_bytes()
+        try:
+            msg = self.decoder.decode(data, allowed=COMMAND_ALLOWED)
+        except ProtocolError:
+            return  # counted in decoder.rejected
+        if gcs.command_name(msg) is None:
+            self._reject("unsupported_command")
+            return
+        with self.lock:
+            self.pending_commands.append(msg)
+
+    def _on_alive(self, sample) -> None:
+        try:
+            info = keys.parse(str(sample.key_expr))
+        except ProtocolError:
+            return
+        if info.kind != keys.ALIVE_DRONE:
+            return
+        with self.cv:
+            slot = self.slots.get(info.id)
+            if slot is None:
+                return
+            if sample.kind == zenoh.SampleKind.PUT:
+                return
+            del self.slots[info.id]
+            self.expected.discard(info.id)
+            self.lost_events.append(info.id)
+            self.cv.notify_all()
+
+    def _on_join(self, query) -> None:
+        raw = query.payload.to_bytes() if query.payload is not None else b""
+        with self.lock:
+            msg = self.decoder.try_decode(raw, allowed={C.MSG_JOIN_REQUEST})
+            if msg is None:
+                return
+            drone, status = admit(self.slots, self.n, version=msg.protocol_version, role=msg.role,
+                                  requested=int(msg.requested_id))
+            if drone:
+                self.slots[drone] = Slot(time.monotonic())
+                self.stats.joins += 1
+            reply = messages.join_reply_frame(self.enc_world, msg.nonce, self.tick, self.cfg.world.grid, drone,
+                                              status, len(self.slots))
+        query.reply(query.key_expr, reply)
+        if drone:
+            name = msg.name.decode("ascii", "replace") if isinstance(msg.name, bytes) else str(msg.name)
+            self.log(f"drone {drone} joined ({name.rstrip(chr(0))})")
+
+    def config_json(self) -> bytes:
+        return json.dumps({
+            "protocol_version": C.PROTOCOL_VERSION, "mission": self.mission, "algo": self.algo,
+            "config": self.cfg.to_dict(), "seed": self.cfg.world.seed, "episode_seed": self.seed,
+            "sync": self.sync, "deadline_ms": self.deadline_s * 1000.0, "drones": self.n,
+            "ticks": self.cfg.world.ticks, "tick": self.tick,
+        }).encode()
+
+    def _on_config(self, query) -> None:
+        query.reply(query.key_expr, self.config_json())
+
+    # ------------------------------------------------------------------ outbound (the loop's thread)
+    def _put(self, pub, data: bytes) -> None:
+        pub.put(data)
+        self.stats.messages_out += 1
+        self.stats.bytes_out += len(data)
+
+    def _send_events(self, state: WorldState, events: StepEvents, events_pub) -> None:
+        """World events on world/events, each from the drone it is about: EMBER_PAYLOAD_DROP for every drop,
+        EMBER_FIRE_DETECTION in the tick a drone starts to see fire."""
+        t, d = events.tick, self.cfg.drones
+        for i in np.flatnonzero(events.dropped).tolist():
+            self._put(events_pub, messages.payload_drop_frame(
+                self.enc_vehicle[i + 1], t, int(state.x[i]), int(state.y[i]), d.suppress_radius,
+                int(state.payload[i]), min(int(events.put_out_by[i]), 0xFFFF)))
+        r = events.reports
+        starts = events.detected[r.drone] & ~self.detecting[r.drone]
+        if starts.any():
+            rows = np.flatnonzero(starts)
+            for k, bits in zip(rows.tolist(), pack_masks(r.burning[rows]), strict=True):
+                self._put(events_pub, messages.fire_detection_frame(
+                    self.enc_vehicle[int(r.drone[k]) + 1], t, int(r.x[k]), int(r.y[k]), bits, d.detect_radius))
+        self.detecting = events.detected.copy()
+
+    def _act(self, obs: Observations) -> Actions:
+        """The act stage of the tick engine over Zenoh: every live drone's observation out on its down key,
+        then its action back (lockstep: all of them, up to the deadline; realtime: what came by the tick's
+        time).  A drone whose action did not come holds position."""
+        live = obs.drone_id.tolist()
+        with self.lock:
+            self.current_tick = obs.tick
+            self.expected = set(live)
+            self.actions = {}
+        if live:
+            for d, fr in zip(live, encode_observations(obs, self.enc_vehicle), strict=True):
+                self._put(self.down[d], fr)
+                self.stats.drone_messages += 1
+                self.stats.drone_bytes += len(fr)
+        self.next_time += 1.0 / self.hz if self.hz > 0 else 0.0
+        with self.cv:
+            if self.sync == "lockstep":
+                deadline = time.monotonic() + self.deadline_s
+                while not self.expected.issubset(self.actions):
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    self.cv.wait(left)
+            else:
+                while True:
+                    left = self.next_time - time.monotonic()
+                    if left <= 0:
+                        break
+                    self.cv.wait(left)
+            got = dict(self.actions)
+            expected = set(self.expected)
+            self.current_tick = None
+        self.stats.missed_actions += len(expected - set(got))
+        actions = Actions.stay(self.n)
+        alive = self.state.alive
+        for d, (move, drop) in got.items():
+            if alive[d - 1]:
+                actions.move[d - 1] = move if move <= STAY else STAY
+                actions.drop[d - 1] = drop
+        return actions
+
+    def _snapshot(self, state: WorldState) -> bytes:
+        alive = np.flatnonzero(state.alive)
+        return payloads.encode_snapshot(payloads.Snapshot(
+            state.tick, state.grid, state.cells, state.rho_fire, state.rho_cov, state.seen,
+            (alive + 1).astype(np.int64), np.stack([state.x[alive], state.y[alive]], axis=1)))
+
+    # ------------------------------------------------------------------ commands (main thread)
     def _apply_commands(self, state: WorldState, events_pub) -> None:
         """The ground stations' commands received since the last tick, each answered with a COMMAND_ACK
         from the drone it was for (and a STATUSTEXT naming why, when denied) on world/events."""
@@ -134,22 +319,9 @@ class WorldServer(WorldTransport):
                 self.log(f"drone {drone} lost at tick {state.tick}: cell freed")
         for drone in ready:
             if self.started and not state.alive[drone - 1]:
-                self._reset_body(state, drone - 1)
+                reset_body(self.cfg, state, drone - 1)
                 self.stats.rejoined.append({"drone": drone, "tick": int(state.tick)})
                 self.log(f"drone {drone} (re)joined at tick {state.tick}: starts at the base")
-
-    def _reset_body(self, state: WorldState, i: int) -> None:
-        bx, by = base_cells(self.cfg)
-        taken = {(int(x), int(y)) for x, y, a in zip(state.x, state.y, state.alive, strict=True) if a}
-        cell = next(((int(x), int(y)) for x, y in zip(bx, by, strict=True) if (int(x), int(y)) not in taken),
-                    (int(bx[0]), int(by[0])))
-        state.x[i], state.y[i] = cell
-        state.payload[i] = self.cfg.drones.payload
-        state.battery[i] = 1.0
-        state.cooldown[i] = 0
-        state.mode[i] = MODE_SEARCH
-        state.reward[i] = 0.0
-        state.alive[i] = True
 
     def _live(self, state: WorldState) -> list[int]:
         with self.lock:

@@ -147,7 +147,7 @@ def diffuse_evaporate_inplace(rho: np.ndarray, cells: np.ndarray, amounts: np.nd
     """Eq. 4 on ``rho`` in place, for fields whose non-zero cells the caller tracks in ``box`` (many small
     fields, e.g. every drone's own map: no scan for non-zero cells).  The same arithmetic per cell as
     :func:`diffuse_evaporate`; returns the tight box of the result.  The reference of the compiled kernel
-    (world.pheromone_kernel.eq4_box)."""
+    (core.pheromone_kernel.eq4_box)."""
     h, w = rho.shape
     y0, y1, x0, x1 = box
     if cells.size:
@@ -201,7 +201,7 @@ def diffuse_evaporate_stack(fields: np.ndarray, boxes: np.ndarray, cells: np.nda
     """:func:`diffuse_evaporate_inplace` on every field of a stack (n, H, W): field ``d`` has the box
     ``boxes[d]`` (an (n, 4) int64 array, updated in place) and the deposits ``cells[starts[d]:starts[d + 1]]``
     with ``amounts`` (in order).  ``compiled``: one call of the numba kernel for the whole stack
-    (world.pheromone_kernel.eq4_maps, the same bits) unless :func:`use_kernel` chose the numpy reference."""
+    (core.pheromone_kernel.eq4_maps, the same bits) unless :func:`use_kernel` chose the numpy reference."""
     kernels = compiled_kernels() if compiled else None
     if kernels is not None:
         dtype = fields.dtype.type
@@ -217,7 +217,7 @@ def diffuse_evaporate_stack(fields: np.ndarray, boxes: np.ndarray, cells: np.nda
 
 
 KERNELS = ("numba", "numpy")
-_KERNELS: list = []  # [world.pheromone_kernel or None], filled on first use or by use_kernel
+_KERNELS: list = []  # [core.pheromone_kernel or None], filled on first use or by use_kernel
 
 
 def use_kernel(name: str) -> None:
@@ -249,7 +249,7 @@ def warm_kernel() -> None:
 
 
 def compiled_kernels():
-    """The module world.pheromone_kernel, or None (numba is not installed, or the numpy reference was
+    """The module core.pheromone_kernel, or None (numba is not installed, or the numpy reference was
     asked for).  Imported on first use, so a process that never needs it never loads numba."""
     if not _KERNELS:
         name = os.environ.get("EMBERSWARM_KERNEL", "numba")

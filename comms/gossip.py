@@ -1,7 +1,7 @@
 """The gossip model (``link.mode = gossip``): drones pass their map reports to the drones in range.
 
-One model for both runs.  In-process, world.maps.MapLink holds one :class:`Gossip` for every drone; in
-``emberswarm run`` each drone process holds one for its own drones (agent.gossip carries the broadcasts
+One model for both runs.  In-process, comms.maps.MapLink holds one :class:`Gossip` for every drone; in
+``emberswarm run`` each drone process holds one for its own drones (comms.peer carries the broadcasts
 over Zenoh).  Per tick ``t``, for the drones it simulates:
 
 1. :meth:`Gossip.broadcast` - each live drone broadcasts its report of tick ``t`` and then the reports it
@@ -14,7 +14,7 @@ over Zenoh).  Per tick ``t``, for the drones it simulates:
    and passed on next tick.  Reports older than the horizon (:func:`gossip_horizon`) are never learned.
 
 Ties are broken by drone index, never by arrival order over the network: broadcasts are taken sorted by
-sender.  Pure and deterministic (counter-based draws, protocol.link); no I/O.
+sender.  Pure and deterministic (counter-based draws, comms.link); no I/O.
 """
 
 from __future__ import annotations
@@ -25,9 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.config import Config
-from protocol.link import LinkParams, LinkStats, direction_params, draw, frame_bytes
 from protocol.observation_codec import pack_masks, unpack_masks
 
+from .link import LinkParams, LinkStats, direction_params, draw, frame_bytes
 from .reports import Reports
 
 _I64 = np.int64

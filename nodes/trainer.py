@@ -26,7 +26,9 @@ from protocol.errors import ProtocolError
 from protocol.runtime import Runtime
 
 
-class TrainerServer:
+class TrainerNode:
+    """The trainer process: transitions in from the drones, weights out, checkpoints on disk."""
+
     def __init__(self, out: str | Path, *, cfg: Config | None = None, mission: str = "default", mode: str = "peer",
                  connect=(), listen=(), init_policy: str | None = None, device: str = "cpu",
                  checkpoint_s: float = 30.0, republish_s: float = 5.0, config_wait_s: float = 10.0,

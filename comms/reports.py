@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .windows import inner, window_index
+from core.windows import inner, window_index
 
 
 @dataclass
