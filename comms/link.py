@@ -25,7 +25,7 @@ from functools import lru_cache
 import numpy as np
 
 from core.counter_rng import STREAM_LINK, uniform
-from protocol import constants as C
+from protocol import specs
 
 DIRECTIONS = ("up", "down", "peer")
 BASE = -1  # the parent id of a drone linked straight to the base
@@ -138,16 +138,16 @@ def link_points(parent: np.ndarray, x: np.ndarray, y: np.ndarray, base_x: float,
 
 MAVLINK2_OVERHEAD = 12  # header 10 + checksum 2
 MAVLINK2_SIGNATURE = 13
-_MESSAGE_OF = {"up": C.MSG_FIRE_DETECTION, "down": C.MSG_OBSERVATION, "peer": C.MSG_MAP_GOSSIP}
 
 
 @lru_cache(maxsize=8)
 def frame_bytes(direction: str, signed: bool = False) -> int:
-    """Bytes of one map message of ``direction`` on the wire: the MAVLink 2 frame of its message at full
-    payload length (MAVLink 2 trims trailing zero bytes, so real frames may be shorter)."""
+    """Bytes of one map message of ``direction`` on the wire: the MAVLink 2 frame of its message (the spec whose
+    ``link`` is that direction, protocol.specs) at full payload length (MAVLink 2 trims trailing zero bytes, so
+    real frames may be shorter)."""
     from protocol.codec import layout  # the generated dialect: imported only when bytes are counted
 
-    return layout(_MESSAGE_OF[direction]).size + MAVLINK2_OVERHEAD + (MAVLINK2_SIGNATURE if signed else 0)
+    return layout(specs.by_link(direction).msgid).size + MAVLINK2_OVERHEAD + (MAVLINK2_SIGNATURE if signed else 0)
 
 
 @dataclass

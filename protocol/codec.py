@@ -21,14 +21,13 @@ from __future__ import annotations
 
 import hashlib
 import inspect
-import math
 import struct
 import threading
 from collections import Counter, namedtuple
-from collections.abc import Callable, Collection
+from collections.abc import Collection
 
 from protocol import constants as C
-from protocol import dialect
+from protocol import dialect, specs
 from protocol.errors import ProtocolError
 from protocol.signing import SignatureChecker, SigningKey, as_key, timestamp_now
 
@@ -106,129 +105,20 @@ def layout(msgid: int) -> Layout:
     if lay is None:
         lay = _LAYOUTS[msgid] = Layout(_MAP[msgid])
     return lay
-_MASK_LIMIT = 1 << C.MASK_BITS
-_DRONE_CENTRE_BIT = 1 << (3 * 7 + 3)
 
 
-def _outside_radius_mask(radius: int) -> int:
-    m = 0
-    for row in range(7):
-        for col in range(7):
-            if max(abs(row - 3), abs(col - 3)) > radius:
-                m |= 1 << (row * 7 + col)
-    return m
+# The range checks of our own messages, from their specs (protocol.specs); common.xml messages have none.
+CHECKED: dict[int, specs.MessageSpec] = {s.msgid: s for s in specs.SPECS}
 
 
-_OUTSIDE = {r: _outside_radius_mask(r) for r in range(4)}
-
-
-def _bad(detail: str) -> ProtocolError:
-    return ProtocolError("out_of_range", detail)
-
-
-def _drone_source(sysid: int, name: str) -> None:
-    if not C.DRONE_ID_MIN <= sysid <= C.DRONE_ID_MAX:
-        raise _bad(f"{name} from system {sysid}: drone messages need a drone id 1..250")
-
-
-def _v_observation(m, sysid: int) -> None:
-    _drone_source(sysid, "EMBER_OBSERVATION")
-    if not C.GRID_MIN <= m.grid <= C.GRID_MAX:
-        raise _bad(f"grid {m.grid} outside {C.GRID_MIN}..{C.GRID_MAX}")
-    if m.x >= m.grid or m.y >= m.grid:
-        raise _bad(f"cell ({m.x}, {m.y}) outside the {m.grid}x{m.grid} grid")
-    if m.mode > C.MAX_MODE:
-        raise _bad(f"mode {m.mode} > {C.MAX_MODE}")
-    if m.energy > C.MAX_ENERGY:
-        raise _bad(f"energy {m.energy} > {C.MAX_ENERGY}")
-    if m.seen >= _MASK_LIMIT or m.burning >= _MASK_LIMIT or m.drones >= _MASK_LIMIT:
-        raise _bad("mask uses bits above 48")
-    if m.drones & _DRONE_CENTRE_BIT:
-        raise _bad("drones mask has the centre bit set")
-    if not math.isfinite(m.reward):
-        raise _bad("reward is not finite")
-
-
-def _v_action(m, sysid: int) -> None:
-    _drone_source(sysid, "EMBER_ACTION")
-    if m.move > C.MAX_MOVE:
-        raise _bad(f"move {m.move} > {C.MAX_MOVE}")
-    if m.drop > 1:
-        raise _bad(f"drop {m.drop} > 1")
-
-
-def _v_fire(m, sysid: int) -> None:
-    _drone_source(sysid, "EMBER_FIRE_DETECTION")
-    if not 1 <= m.radius <= 3:
-        raise _bad(f"detection radius {m.radius} outside 1..3")
-    if m.burning >= _MASK_LIMIT or m.burning & _OUTSIDE[m.radius]:
-        raise _bad("burning mask has bits outside the detection radius")
-    if m.x >= C.GRID_MAX or m.y >= C.GRID_MAX:
-        raise _bad("cell outside the largest grid")
-
-
-def _v_gossip(m, sysid: int) -> None:
-    _drone_source(sysid, "EMBER_MAP_GOSSIP")
-    if not C.DRONE_ID_MIN <= m.origin <= C.DRONE_ID_MAX:
-        raise _bad(f"gossip origin {m.origin} is not a drone id 1..250")
-    if m.burning >= _MASK_LIMIT:
-        raise _bad("mask uses bits above 48")
-    if m.x >= C.GRID_MAX or m.y >= C.GRID_MAX:
-        raise _bad("cell outside the largest grid")
-
-
-def _v_drop(m, sysid: int) -> None:
-    _drone_source(sysid, "EMBER_PAYLOAD_DROP")
-    if m.radius > 3:
-        raise _bad(f"suppression radius {m.radius} > 3")
-    if m.x >= C.GRID_MAX or m.y >= C.GRID_MAX:
-        raise _bad("cell outside the largest grid")
-
-
-def _v_join_request(m, sysid: int) -> None:
-    if not 1 <= m.role <= 3:
-        raise _bad(f"role {m.role} outside 1..3")
-    if m.requested_id > C.DRONE_ID_MAX:
-        raise _bad(f"requested drone id {m.requested_id} > {C.DRONE_ID_MAX}")
-    raw = getattr(m, "_name_raw", b"")
-    name = (raw if isinstance(raw, bytes) else str(raw).encode("utf-8")).split(b"\0", 1)[0]
-    if any(b < 0x20 or b > 0x7E for b in name):
-        raise _bad("name is not printable ASCII")
-
-
-def _v_join_reply(m, sysid: int) -> None:
-    if sysid != C.SYSID_WORLD:
-        raise _bad(f"join reply from system {sysid}, not the world ({C.SYSID_WORLD})")
-    if m.status > 4:
-        raise _bad(f"join status {m.status} > 4")
-    if m.drone_id > C.DRONE_ID_MAX or (m.status != 0 and m.drone_id != 0):
-        raise _bad(f"drone id {m.drone_id} with status {m.status}")
-
-
-def _v_tick(m, sysid: int) -> None:
-    if sysid != C.SYSID_WORLD:
-        raise _bad(f"tick from system {sysid}, not the world ({C.SYSID_WORLD})")
-    if m.flags > 3:
-        raise _bad(f"tick flags {m.flags:#x} has unknown bits")
-
-
-VALIDATORS: dict[int, Callable] = {
-    C.MSG_OBSERVATION: _v_observation,
-    C.MSG_ACTION: _v_action,
-    C.MSG_FIRE_DETECTION: _v_fire,
-    C.MSG_PAYLOAD_DROP: _v_drop,
-    C.MSG_JOIN_REQUEST: _v_join_request,
-    C.MSG_JOIN_REPLY: _v_join_reply,
-    C.MSG_TICK: _v_tick,
-    C.MSG_MAP_GOSSIP: _v_gossip,
-}
-
-
-def validate_message(msg, sysid: int) -> None:
-    """Range checks of our custom messages (no-op for common.xml messages); raises ProtocolError."""
-    check = VALIDATORS.get(msg.get_msgId())
-    if check is not None:
-        check(msg, sysid)
+def validate_message(msg, sysid: int, msgid: int | None = None) -> None:
+    """Range checks of our custom messages (no-op for common.xml messages); raises ProtocolError.  ``msg``:
+    a message object, or any object with its fields as attributes when ``msgid`` is given."""
+    spec = CHECKED.get(msg.get_msgId() if msgid is None else msgid)
+    if spec is not None:
+        why = spec.error(msg, sysid)
+        if why is not None:
+            raise ProtocolError("out_of_range", why)
 
 
 class Encoder:
@@ -282,7 +172,7 @@ class Encoder:
         ground-station telemetry of a whole swarm goes through here): ``values`` are the declared fields in
         the XML's order (Layout.payload).  For common.xml messages only: our own messages keep their range
         checks, which need the message object (``pack``)."""
-        if msgid in VALIDATORS:
+        if msgid in CHECKED:
             raise ValueError(f"message {msgid} has range checks of its own: build it and use pack()")
         lay = layout(msgid)
         try:
@@ -419,9 +309,7 @@ class Decoder:
             raise ProtocolError("compid_mismatch", f"component {buf[6]}, expected {expected_compid}")
         if allowed is not None and msgid not in allowed:
             raise ProtocolError("unexpected_msg", f"{lay.cls.msgname} not allowed here")
-        check = VALIDATORS.get(msgid)
-        if check is not None:
-            check(msg, sysid)
+        validate_message(msg, sysid, msgid)
         if last_tick is not None:
             tick = getattr(msg, "tick", None)
             if tick is not None and tick < last_tick:

@@ -76,9 +76,14 @@ _ID = "{id}"
 _KIND_OF_SHAPE = {tuple(k.path.split("/")): k.kind for k in KEYS}
 
 
+def template(kind: str) -> str:
+    """The key of ``kind`` as the docs write it: ``ember/<mission>/drone/<id>/up``."""
+    return f"{ROOT}/<mission>/{_PATH[kind].replace(_ID, '<id>')}"
+
+
 def markdown_table() -> str:
     """docs/PROTOCOL.md's table of the key space."""
-    rows = [f"| `{ROOT}/<mission>/{k.path.replace(_ID, '<id>')}` | {k.carries} |" for k in KEYS]
+    rows = [f"| `{template(k.kind)}` | {k.carries} |" for k in KEYS]
     return "\n".join(["| key | content |", "|---|---|", *rows,
                       f"| `{ROOT}/<mission>/**` | everything of one mission (recorders) |"])
 

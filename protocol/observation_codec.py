@@ -10,32 +10,41 @@ ProtocolError("out_of_range").
 
 from __future__ import annotations
 
+from collections import namedtuple
 from collections.abc import Mapping
-from typing import NamedTuple
 
 import numpy as np
 
-from core.observation import PATCH, WINDOW, Observations
+from core.observation import WINDOW, Observations
 from protocol import constants as C
-from protocol.codec import Encoder, layout, mavlink
+from protocol import specs
+from protocol.codec import Encoder, layout
 from protocol.errors import ProtocolError
+from protocol.messages import frame
 
-_OBS_CLS = mavlink.MAVLink_ember_observation_message
-_ACT_CLS = mavlink.MAVLink_ember_action_message
 _CELLS = WINDOW * WINDOW
-_I64 = np.int64
-
-
-
+_OBS = specs.BY_NAME["EMBER_OBSERVATION"]
+_ACT = specs.BY_NAME["EMBER_ACTION"]
 _OBS_LAY = layout(C.MSG_OBSERVATION)
 _ACT_LAY = layout(C.MSG_ACTION)
-_OBS_WIRE = ("seen", "burning", "drones", "tick", "reward", "x", "y", "grid", "rho_fire", "rho_cov", "energy",
-             "payload", "cooldown", "mode", "n_new")
-_ACT_WIRE = ("tick", "policy_version", "move", "drop")
-# The fast packers below spell out MAVLink's wire order (fields sorted by type size); fail at import if
-# emberswarm.xml changes it, rather than send garbage.
-assert tuple(_OBS_CLS.fieldnames[i] for i in _OBS_LAY.wire_order) == _OBS_WIRE
-assert tuple(_ACT_CLS.fieldnames[i] for i in _ACT_LAY.wire_order) == _ACT_WIRE
+_NUMPY_OF = {"uint8_t": "u1", "int8_t": "i1", "uint16_t": "<u2", "int16_t": "<i2", "uint32_t": "<u4",
+             "int32_t": "<i4", "uint64_t": "<u8", "int64_t": "<i8", "float": "<f4", "double": "<f8"}
+
+
+def _wire_dtype(lay) -> np.dtype:
+    """The payload of a message as a numpy record, fields in wire order (packed, little-endian): the bytes of
+    a row are the bytes ``lay.struct.pack`` gives."""
+    cls = lay.cls
+    parts = []
+    for i in lay.wire_order:
+        n = cls.array_lengths[cls.orders[i]]
+        parts.append((cls.fieldnames[i], _NUMPY_OF[cls.fieldtypes[i]], (n,) if n else ()))
+    return np.dtype(parts)
+
+
+_OBS_DTYPE = _wire_dtype(_OBS_LAY)
+assert _OBS_DTYPE.itemsize == _OBS_LAY.size
+assert set(_OBS.rows) == set(_OBS_LAY.cls.fieldnames), "every EMBER_OBSERVATION field needs its Row in protocol.specs"
 
 
 def pack_masks(masks: np.ndarray) -> list[int]:
@@ -67,75 +76,74 @@ def unpack_mask(bits: int) -> np.ndarray:
     return unpack_masks([bits])[0]
 
 
-def _check(name: str, arr: np.ndarray, hi: int) -> None:
-    if arr.size and (int(arr.min()) < 0 or int(arr.max()) > hi):
-        raise ProtocolError("out_of_range", f"{name} outside 0..{hi}")
+def _type_range(ftype: str) -> tuple[int, int] | None:
+    if ftype in ("float", "double", "char"):
+        return None
+    info = np.iinfo(_NUMPY_OF[ftype])
+    return int(info.min), int(info.max)
+
+
+def _column(obs: Observations, row: specs.Row, index, m: int) -> np.ndarray:
+    """One field's wire values for the rows ``index`` of ``obs`` (masks packed into bit fields)."""
+    value = getattr(obs, row.attr)
+    if row.per_message:
+        return np.full(m, int(value), dtype=np.int64)
+    a = np.asarray(value[index])
+    if row.mask:
+        return np.asarray(pack_masks(a.reshape(m, WINDOW, WINDOW)), dtype=np.uint64)
+    return a.reshape(m, -1) if row.shape else a.reshape(m)
 
 
 class _Rows:
-    """The wire values of some rows of an Observations, checked and converted in bulk."""
+    """The wire payloads of some rows of an Observations, checked and converted in bulk: each field's column
+    (protocol.specs' Row), its wire type's range and its checks, then one numpy record per row."""
 
     def __init__(self, obs: Observations, index) -> None:
+        cls = _OBS_LAY.cls
         try:
-            self.tick = int(obs.tick)
-            self.grid = int(obs.grid)
-            if not 0 <= self.tick <= 0xFFFFFFFF:
-                raise ProtocolError("out_of_range", f"tick {self.tick} does not fit uint32")
-            if not C.GRID_MIN <= self.grid <= C.GRID_MAX:
-                raise ProtocolError("out_of_range", f"grid {self.grid} outside {C.GRID_MIN}..{C.GRID_MAX}")
-            cols = {}
-            for name, hi in (("drone_id", C.DRONE_ID_MAX), ("x", self.grid - 1), ("y", self.grid - 1),
-                             ("payload", 255), ("energy", C.MAX_ENERGY), ("cooldown", 255),
-                             ("mode", C.MAX_MODE)):
-                a = np.asarray(getattr(obs, name)[index]).reshape(-1)
-                _check(name, a, hi)
-                cols[name] = a.tolist()
-            if int(np.min(cols["drone_id"], initial=1)) < C.DRONE_ID_MIN:
-                raise ProtocolError("out_of_range", "drone id 0")
-            m = len(cols["x"])
-            patches = []
-            for name in ("rho_fire", "rho_cov"):
-                a = np.asarray(getattr(obs, name)[index]).reshape(m, PATCH * PATCH)
-                if a.dtype != np.uint16:
-                    _check(name, a, 0xFFFF)
-                patches.append(a.astype(np.uint16, copy=False).tolist())
-            masks = []
-            for name in ("seen", "burning", "drones"):
-                a = np.asarray(getattr(obs, name)[index]).reshape(m, WINDOW, WINDOW).astype(bool, copy=False)
-                masks.append(pack_masks(a))
-            if any(v & _CENTRE for v in masks[2]):
-                raise ProtocolError("out_of_range", "drones mask has the centre cell set")
-            n_new = np.asarray(obs.n_new[index]).reshape(m, 8)
-            _check("n_new", n_new, 255)
-            reward = np.asarray(obs.reward[index], dtype=np.float32).reshape(m)
-            if not np.isfinite(reward).all():
-                raise ProtocolError("out_of_range", "reward is not finite")
-        except ProtocolError:
-            raise
+            drone_id = np.asarray(getattr(obs, _OBS.source_row)[index]).reshape(-1)
+            m = len(drone_id)
+            cols = {name: _column(obs, _OBS.rows[name], index, m) for name in cls.fieldnames}
         except (IndexError, TypeError, ValueError, OverflowError, AttributeError) as err:
             raise ProtocolError("out_of_range", f"observation rows: {type(err).__name__}: {err}") from None
-        self.cols = cols
-        self.rho_fire, self.rho_cov = patches
-        self.seen, self.burning, self.drones = masks
-        self.reward = reward.tolist()
-        self.n_new = n_new.astype(np.uint8).tolist()
+        if m and (drone_id.min() < C.DRONE_ID_MIN or drone_id.max() > C.DRONE_ID_MAX):
+            raise ProtocolError("out_of_range", f"drone ids outside {C.DRONE_ID_MIN}..{C.DRONE_ID_MAX}")
+        for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+            values = cols[name]
+            limits = _type_range(ftype)
+            if m and limits is not None and values.size and (values.min() < limits[0] or values.max() > limits[1]):
+                raise ProtocolError("out_of_range", f"{name} outside {limits[0]}..{limits[1]}")
+            for check in _OBS.checks.get(name, ()):
+                bad = check.rows(values, cols)
+                if bad.any():
+                    k = int(np.flatnonzero(bad.reshape(m, -1).any(axis=1))[0])
+                    first = values[k].tolist() if values.ndim > 1 else values[k].item()
+                    raise ProtocolError("out_of_range", check.error(name, first, _RowView(cols, k)))
+        record = np.empty(m, dtype=_OBS_DTYPE)
+        for name in cls.fieldnames:
+            record[name] = cols[name]
+        self.drone_id = drone_id.tolist()
+        self.record = record
+        self.bytes = record.tobytes()
         self.m = m
 
     def payload(self, k: int) -> bytes:
-        c = self.cols
-        return _OBS_LAY.struct.pack(self.seen[k], self.burning[k], self.drones[k], self.tick, self.reward[k],
-                                    c["x"][k], c["y"][k], self.grid, *self.rho_fire[k], *self.rho_cov[k],
-                                    c["energy"][k], c["payload"][k], c["cooldown"][k], c["mode"][k],
-                                    *self.n_new[k])
+        size = _OBS_DTYPE.itemsize
+        return self.bytes[k * size:(k + 1) * size]
 
     def message(self, k: int):
-        c = self.cols
-        return _OBS_CLS(self.tick, c["x"][k], c["y"][k], self.grid, self.rho_fire[k], self.rho_cov[k],
-                        self.seen[k], self.burning[k], self.drones[k], c["payload"][k], c["energy"][k],
-                        c["cooldown"][k], c["mode"][k], self.reward[k], self.n_new[k])
+        r = self.record[k]
+        return _OBS_LAY.cls(*(r[name].tolist() for name in _OBS_LAY.cls.fieldnames))
 
 
-_CENTRE = 1 << (3 * WINDOW + 3)
+class _RowView:
+    """Row ``k`` of the columns, read as a message's attributes (a check's message names the value)."""
+
+    def __init__(self, cols: dict, k: int) -> None:
+        self._cols, self._k = cols, k
+
+    def __getattr__(self, name: str):
+        return self._cols[name][self._k].item()
 
 
 def observation_message(obs: Observations, row: int):
@@ -157,7 +165,7 @@ def encode_observation(obs: Observations, row: int, mav: Encoder) -> bytes:
     """One EMBER_OBSERVATION frame for drone ``obs.drone_id[row]``; ``mav`` is that drone's Encoder
     (system id = drone id, component COMP_VEHICLE), or a pymavlink MAVLink object with that srcSystem."""
     rows = _Rows(obs, [row])
-    return _frame_with(mav, rows, 0, rows.cols["drone_id"][0])
+    return _frame_with(mav, rows, 0, rows.drone_id[0])
 
 
 def encode_observations(obs: Observations, encoders: Mapping[int, Encoder]) -> list[bytes]:
@@ -165,7 +173,7 @@ def encode_observations(obs: Observations, encoders: Mapping[int, Encoder]) -> l
     ``encoders[drone_id]`` is the Encoder of each drone."""
     rows = _Rows(obs, slice(None))
     out = []
-    for k, drone in enumerate(rows.cols["drone_id"]):
+    for k, drone in enumerate(rows.drone_id):
         enc = encoders.get(drone)
         if enc is None:
             raise ProtocolError("sysid_mismatch", f"no encoder for drone {drone}")
@@ -173,45 +181,54 @@ def encode_observations(obs: Observations, encoders: Mapping[int, Encoder]) -> l
     return out
 
 
+# decode_observation's groups: the bit fields unpacked in one call, the per-message scalars, and the other fields
+# by (dtype, row shape), each group one array (the cost of a numpy call counts more than its arithmetic here)
+_MASKS = tuple((name, row.attr) for name, row in _OBS.rows.items() if row.mask)
+_SCALARS = tuple((name, row.attr) for name, row in _OBS.rows.items() if row.per_message)
+_GROUPS: dict[tuple, list[tuple[str, str]]] = {}
+for _name, _row in _OBS.rows.items():
+    if not _row.mask and not _row.per_message:
+        _GROUPS.setdefault((np.dtype(_row.dtype), (-1, 1, *_row.shape)), []).append((_name, _row.attr))
+_GROUPS_FLAT = tuple((dtype, shape, tuple(n for n, _ in fields), tuple(a for _, a in fields))
+                     for (dtype, shape), fields in _GROUPS.items())
+_MASK_NAMES = tuple(name for name, _ in _MASKS)
+
+
 def decode_observation(msg) -> Observations:
-    """The one-row Observations of a decoded EMBER_OBSERVATION (from :meth:`Decoder.decode`)."""
+    """The one-row Observations of a decoded EMBER_OBSERVATION (from :meth:`Decoder.decode`): each field
+    into its array (protocol.specs' Row), the source system into ``drone_id``."""
     if msg.get_msgId() != C.MSG_OBSERVATION:
         raise ProtocolError("unexpected_msg", f"{msg.get_type()} is not EMBER_OBSERVATION")
-    masks = unpack_masks([msg.seen, msg.burning, msg.drones]).reshape(3, 1, WINDOW, WINDOW)
-    rho = np.array(msg.rho_fire + msg.rho_cov, dtype=np.uint16).reshape(2, 1, PATCH, PATCH)
-    ints = np.array([msg.get_srcSystem(), msg.x, msg.y, msg.payload, msg.energy, msg.cooldown, msg.mode],
-                    dtype=_I64).reshape(7, 1)
-    return Observations(
-        tick=int(msg.tick), grid=int(msg.grid), drone_id=ints[0], x=ints[1], y=ints[2],
-        rho_fire=rho[0], rho_cov=rho[1], seen=masks[0], burning=masks[1], drones=masks[2],
-        payload=ints[3], energy=ints[4], cooldown=ints[5], mode=ints[6],
-        reward=np.array([msg.reward], dtype=np.float32), n_new=np.array([msg.n_new], dtype=_I64))
+    arrays = {_OBS.source_row: np.array([msg.get_srcSystem()], dtype=np.int64)}
+    for name, attr in _SCALARS:
+        arrays[attr] = int(getattr(msg, name))
+    masks = unpack_masks([getattr(msg, name) for name in _MASK_NAMES])
+    for k, (_, attr) in enumerate(_MASKS):
+        arrays[attr] = masks[k:k + 1]
+    for dtype, shape, names, attrs in _GROUPS_FLAT:
+        group = np.array([getattr(msg, name) for name in names], dtype=dtype).reshape(shape)
+        for k, attr in enumerate(attrs):
+            arrays[attr] = group[k]
+    return Observations(**arrays)
 
 
-class Action(NamedTuple):
-    drone_id: int
-    tick: int
-    move: int
-    drop: bool
-    policy_version: int
+# (drone_id, then EMBER_ACTION's fields in the XML's order)
+Action = namedtuple("Action", ("drone_id", *_ACT_LAY.cls.fieldnames))
 
 
 def encode_action(tick: int, move: int, drop: bool | int, policy_version: int, mav: Encoder) -> bytes:
-    """One EMBER_ACTION frame from a drone's Encoder (system id = drone id, component COMP_AGENT)."""
-    tick, move, drop, policy_version = int(tick), int(move), int(drop), int(policy_version)
-    if not 0 <= move <= C.MAX_MOVE or drop not in (0, 1):
-        raise ProtocolError("out_of_range", f"move {move} / drop {drop}")
-    if not 0 <= tick <= 0xFFFFFFFF or not 0 <= policy_version <= 0xFFFFFFFF:
-        raise ProtocolError("out_of_range", "tick and policy_version must fit uint32")
-    if isinstance(mav, Encoder):
-        if not C.DRONE_ID_MIN <= mav.sysid <= C.DRONE_ID_MAX:
-            raise ProtocolError("out_of_range", f"actions come from drone ids 1..250, not {mav.sysid}")
-        return mav.frame(_ACT_LAY, _ACT_LAY.struct.pack(tick, policy_version, move, drop))
-    return bytes(_ACT_CLS(tick, move, drop, policy_version).pack(mav))
+    """One EMBER_ACTION frame from a drone's Encoder (system id = drone id, component COMP_AGENT), or from
+    a pymavlink MAVLink object with that srcSystem; checked against its spec (protocol.specs)."""
+    return frame(mav, _ACT.name, tick=int(tick), move=int(move), drop=int(drop), policy_version=int(policy_version))
 
 
 def decode_action(msg) -> Action:
-    """(drone_id, tick, move, drop, policy_version) of a decoded EMBER_ACTION."""
+    """(drone_id, tick, move, drop, policy_version) of a decoded EMBER_ACTION, each field as its Row's type."""
     if msg.get_msgId() != C.MSG_ACTION:
         raise ProtocolError("unexpected_msg", f"{msg.get_type()} is not EMBER_ACTION")
-    return Action(msg.get_srcSystem(), int(msg.tick), int(msg.move), bool(msg.drop), int(msg.policy_version))
+    return Action(msg.get_srcSystem(), *(convert(getattr(msg, name)) for name, convert in _ACT_FIELDS))
+
+
+# each EMBER_ACTION field as the Python type of its Row's dtype (drop: a bool)
+_ACT_FIELDS = tuple((name, type(np.dtype(_ACT.rows[name].dtype).type(0).item()))
+                    for name in _ACT_LAY.cls.fieldnames)

@@ -13,6 +13,11 @@ from protocol.codec import Encoder
 from protocol.observation_codec import encode_action, encode_observation
 
 
+def _local_position(enc: Encoder, time_boot_ms: int, x: int, y: int, cell_m: float) -> bytes:
+    return enc.pack(msgs.M.MAVLink_local_position_ned_message(time_boot_ms, y * cell_m, x * cell_m, -30.0, 0.0, 0.0,
+                                                               0.0))
+
+
 def frame_pool(seed: int = 0, signing_key=None) -> list[bytes]:
     """Valid frames of every message kind we send (the seeds of the malformed-input tests)."""
     rng = random.Random(seed)
@@ -27,7 +32,8 @@ def frame_pool(seed: int = 0, signing_key=None) -> list[bytes]:
             encode_observation(obs, row, vehicle),
             encode_action(rng.randrange(2**32), rng.randrange(9), rng.randrange(2), rng.randrange(2**32), agent),
             msgs.heartbeat_frame(agent), msgs.heartbeat_frame(vehicle, mode=rng.randrange(4)),
-            msgs.local_position_frame(vehicle, rng.randrange(2**32), rng.randrange(300), rng.randrange(300), 10.0),
+            # LOCAL_POSITION_NED of cell (x, y) on 10 m cells, as the golden file was written (gcs.GroundView sends it)
+            _local_position(vehicle, rng.randrange(2**32), rng.randrange(300), rng.randrange(300), 10.0),
             msgs.battery_frame(vehicle, rng.randrange(10001)),
             msgs.fire_detection_frame(vehicle, 5, 10, 10, 1 << 24, 3),
             msgs.payload_drop_frame(vehicle, 5, 10, 10, 2, 3, 4),
