@@ -156,6 +156,13 @@ def test_run_matches_sim_exactly(tmp_path, procs, algo, per_process):
     e = got["episodes"][0]
     for key in ("burned_per_interval", "payload_per_interval", "seen_fraction", "burning_per_tick", "burned_total"):
         assert e[key] == ref.record[key], key
+    # sim, the world node and train all go through world.episode: the same record, the same results schema
+    from emberswarm.simulate import run as simulate
+    from trainer.train import burned
+
+    sim, _ = simulate(cfg, algo, make_policy(algo, cfg), 1, seed)
+    assert {k: v for k, v in sim.items() if k != "timing"} == {k: got[k] for k in sim if k != "timing"}
+    assert burned(cfg, make_policy(algo, cfg), episode_seed(seed, 0)) == e["burned_total"]
     assert got["config"] == cfg.to_dict() and got["algo"] == algo
     assert set(got) >= {"config", "algo", "episodes", "summary", "timing"}
     assert got["distributed"]["missed_actions"] == 0
