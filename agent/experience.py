@@ -1,10 +1,10 @@
 """The drones' experience as DQN transitions (s, a, r, s'): one rule for ``train`` and the drone process.
 
-A drone's move of tick t becomes a transition when its policy chose it (the drone was not returning to base:
-that path is the world's, not the policy's) and the same drone is observed at tick t + 1, whose observation
-carries the move's reward and the next state.  A drone that is not observed at t + 1 (its process was lost)
-leaves no transition.  Transitions never end an episode (done = False): the paper's episodes stop at a tick
-limit, not at a terminal state.
+A drone's move of tick t becomes a transition when its policy chose it (the drone was neither returning to
+base nor holding its cell: that move is the world's, not the policy's) and the same drone is observed at
+tick t + 1, whose observation carries the move's reward and the next state.  A drone that is not observed
+at t + 1 (its process was lost) leaves no transition.  Transitions never end an episode (done = False): the
+paper's episodes stop at a tick limit, not at a terminal state.
 
 ``train`` feeds every drone of the in-process world; a drone process feeds the drones it flies, in whatever
 groups their observations arrive.  Both call ``close`` with a tick's observations, then ``open`` with the
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.actions import MODE_RETURN
+from core.actions import MODE_HOLD, MODE_RETURN
 from core.observation import Observations
 
 NO_TICK = -1  # a drone with no move waiting for its reward
@@ -63,7 +63,7 @@ class TransitionBuilder:
         to label the transitions with, as DQfD's margin loss needs)."""
         ids = np.asarray(obs.drone_id, dtype=np.int64)
         self._fit(ids, feats)
-        chose = obs.mode != MODE_RETURN
+        chose = (obs.mode != MODE_RETURN) & (obs.mode != MODE_HOLD)
         mine = ids[chose]
         self._tick[ids] = NO_TICK
         self._tick[mine] = obs.tick

@@ -16,12 +16,14 @@ MOVE_DY = np.array([0, 1, 1, 1, 0, -1, -1, -1, 0], dtype=np.int64)
 N_MOVES = 8
 STAY = 8
 
-# Flight modes a drone reports (the world decides them from battery, payload and drops).
+# Flight modes a drone reports (the world decides them from battery, payload and drops; a ground station's
+# command may set return, search or hold: world/commands.py).
 MODE_SEARCH = 0
 MODE_SUPPRESS = 1
 MODE_RETURN = 2
 MODE_LOST = 3
-MODE_NAMES = ("search", "suppress", "return", "lost")
+MODE_HOLD = 4  # hovering on its cell, dropping nothing, until commanded on (or its battery sends it home)
+MODE_NAMES = ("search", "suppress", "return", "lost", "hold")
 
 
 @dataclass

@@ -7,7 +7,7 @@ ground-control station, as MAVLink convention has it.  0 is the MAVLink broadcas
 
 from __future__ import annotations
 
-from core.actions import MODE_LOST, STAY
+from core.actions import MODE_NAMES, STAY
 from core.observation import ENERGY_QUANTUM
 from protocol import dialect
 
@@ -57,7 +57,7 @@ JOIN_STATUS_NAMES = {value: e.name.removeprefix("EMBER_JOIN_STATUS_")
 TICK_EPISODE_END, TICK_RESET = _M.EMBER_TICK_FLAGS_EPISODE_END, _M.EMBER_TICK_FLAGS_RESET
 
 MAX_MOVE = STAY
-MAX_MODE = MODE_LOST
+MAX_MODE = len(MODE_NAMES) - 1
 MAX_ENERGY = round(1.0 / ENERGY_QUANTUM)  # battery 100 % in ENERGY_QUANTUM steps
 GRID_MIN = 8
 GRID_MAX = 4096

@@ -16,6 +16,7 @@
       <entry value="1" name="EMBER_MODE_SUPPRESS"><description>Suppressing a detected fire.</description></entry>
       <entry value="2" name="EMBER_MODE_RETURN"><description>Returning to base (battery or payload).</description></entry>
       <entry value="3" name="EMBER_MODE_LOST"><description>Out of battery away from base.</description></entry>
+      <entry value="4" name="EMBER_MODE_HOLD"><description>Holding its cell (a ground station's hold): hovers and drops nothing until commanded to search or return, or its battery sends it home.</description></entry>
     </enum>
     <enum name="EMBER_ROLE">
       <description>Role of a process asking to join a mission.</description>

@@ -6,14 +6,14 @@ Conventions (docs/MAVLINK.md):
 
 * each drone is its own vehicle: system id = drone id, component 1 (MAV_COMP_ID_AUTOPILOT1), an ArduPilot
   copter (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA) whose custom mode is ArduCopter's: search AUTO,
-  suppress GUIDED, return RTL, lost (out of battery) LAND; the world is system 251, component 190, a GCS
+  suppress GUIDED, return RTL, hold LOITER, lost (out of battery) LAND; the world is system 251, component 190, a GCS
   (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID), so no ground station takes it for a vehicle;
 * per interval and drone: HEARTBEAT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED (origin: the base cell),
   SYS_STATUS and BATTERY_STATUS; per interval the world's HEARTBEAT and a STATUSTEXT with the tick, burning
   and burned counts;
 * STATUSTEXT on a drone's events: fire detected, payload empty, returning, lost, rejoined (a restarted
   agent's drone flies again: it reappears with its next observation);
-* commands: MAV_CMD_NAV_RETURN_TO_LAUNCH, and the modes AUTO (search) and RTL (return) by
+* commands: MAV_CMD_NAV_RETURN_TO_LAUNCH, and the modes AUTO (search), RTL (return) and LOITER (hold) by
   MAV_CMD_DO_SET_MODE or SET_MODE, in COMMAND_LONG or COMMAND_INT, to one drone or (target system 0) to all.
 """
 
@@ -29,8 +29,8 @@ from protocol.codec import Encoder, mavlink
 
 M = mavlink
 EARTH_RADIUS_M = 6_371_008.8  # mean Earth radius (IUGG): a local equirectangular map, metre-exact over km
-MODE_SEARCH, MODE_SUPPRESS, MODE_RETURN, MODE_LOST = (M.EMBER_MODE_SEARCH, M.EMBER_MODE_SUPPRESS, M.EMBER_MODE_RETURN,
-                                                      M.EMBER_MODE_LOST)
+MODE_SEARCH, MODE_SUPPRESS, MODE_RETURN, MODE_LOST, MODE_HOLD = (
+    M.EMBER_MODE_SEARCH, M.EMBER_MODE_SUPPRESS, M.EMBER_MODE_RETURN, M.EMBER_MODE_LOST, M.EMBER_MODE_HOLD)
 UNKNOWN_HEADING = 65535  # GLOBAL_POSITION_INT.hdg "unknown"
 BROADCAST = 0  # target system 0: every drone
 # SYS_STATUS: what a simulated copter has, all present, enabled and healthy (the battery not once it is lost).
@@ -41,12 +41,13 @@ SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | 
 # failed, present or not, and MAVProxy reads a clear bit as "fence breach" even with no fence present.
 HEALTHY = SENSORS | M.MAV_SYS_STATUS_GEOFENCE
 # ArduCopter's flight modes (its custom_mode numbers), which ground stations name for an ArduPilot copter.
-COPTER_AUTO, COPTER_GUIDED, COPTER_RTL, COPTER_LAND = 3, 4, 6, 9
+COPTER_AUTO, COPTER_GUIDED, COPTER_LOITER, COPTER_RTL, COPTER_LAND = 3, 4, 5, 6, 9
 # The one table of modes (docs/MAVLINK.md, "Modes"): what each EMBER_MODE reads as in a ground station ...
 COPTER_MODE_OF = {MODE_SEARCH: COPTER_AUTO, MODE_SUPPRESS: COPTER_GUIDED, MODE_RETURN: COPTER_RTL,
-                  MODE_LOST: COPTER_LAND}
-# ... and the ones a ground station may set, as the world commands (world/commands.py) they are.
-SETTABLE_MODES = {COPTER_AUTO: "search", COPTER_RTL: "return"}
+                  MODE_LOST: COPTER_LAND, MODE_HOLD: COPTER_LOITER}
+# ... and the ones a ground station may set, as the world commands (world/commands.py) they are (MAVSDK's
+# action.hold() asks an ArduPilot copter for LOITER)
+SETTABLE_MODES = {COPTER_AUTO: "search", COPTER_RTL: "return", COPTER_LOITER: "hold"}
 COMMAND_TYPES = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 COMMANDS = (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_DO_SET_MODE)  # what COMMAND_LONG / COMMAND_INT may ask
 # Requests answered here, with COMMAND_ACK ACCEPTED and the message asked for (protocol.gcs_services)
@@ -71,7 +72,7 @@ SERVICES = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "MISSION_RE
 
 def command_name(msg) -> str | None:
     """The world command (world/commands.py) of a COMMAND_LONG, COMMAND_INT or SET_MODE: ``rtl``, ``search``,
-    ``return``; else None."""
+    ``return``, ``hold``; else None."""
     if msg.get_type() not in COMMAND_TYPES:
         return None
     if msg.get_type() != "SET_MODE" and int(msg.command) == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -101,9 +102,10 @@ def targets(msg, drones) -> list[int]:
 
 
 def mode_names() -> str:
-    """The settable modes as a STATUSTEXT names them: ``AUTO (3) search, RTL (6) return``."""
-    names = {COPTER_AUTO: "AUTO", COPTER_RTL: "RTL"}
-    return ", ".join(f"{names[m]} ({m}) {what}" for m, what in SETTABLE_MODES.items())
+    """The settable modes as a STATUSTEXT names them, within its 50 characters: ``AUTO 3, RTL 6, LOITER 5``
+    (search, return, hold: docs/MAVLINK.md's table)."""
+    names = {COPTER_AUTO: "AUTO", COPTER_RTL: "RTL", COPTER_LOITER: "LOITER"}
+    return ", ".join(f"{names[m]} {m}" for m in SETTABLE_MODES)
 
 
 def _cm_s(metres_per_s: float) -> int:
@@ -229,6 +231,8 @@ class GroundView:
             self._say(new.id, M.MAV_SEVERITY_NOTICE, "payload empty")
         if new.mode == MODE_RETURN and old.mode != MODE_RETURN:
             self._say(new.id, M.MAV_SEVERITY_INFO, "returning to base")
+        if new.mode == MODE_HOLD and old.mode != MODE_HOLD:
+            self._say(new.id, M.MAV_SEVERITY_INFO, f"holding at ({new.x},{new.y})")
         if new.mode == MODE_LOST and old.mode != MODE_LOST:
             self._say(new.id, M.MAV_SEVERITY_ERROR, "link lost")
 

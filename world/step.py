@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from comms.reports import Reports, report_deposits
-from core.actions import MODE_RETURN, MODE_SEARCH, MODE_SUPPRESS, Actions
+from core.actions import MODE_HOLD, MODE_RETURN, MODE_SEARCH, MODE_SUPPRESS, STAY, Actions
 from core.pheromone import diffuse_evaporate
 from core.windows import gather, inner, window_index
 
@@ -68,8 +68,9 @@ def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
     actions.validate(nd)
     cells_flat = s.cells.reshape(-1)
 
-    # 1. drops (windows only for the drones that may drop: most ticks none asks)
-    can_drop = actions.drop & s.alive & (s.payload > 0) & (s.cooldown == 0)
+    # 1. drops (windows only for the drones that may drop: most ticks none asks); a holding drone drops nothing
+    holding = s.mode == MODE_HOLD
+    can_drop = actions.drop & s.alive & (s.payload > 0) & (s.cooldown == 0) & ~holding
     put_out = np.zeros(0, dtype=np.int64)
     put_out_by = np.zeros(nd, dtype=np.int64)  # burning cells in each dropping drone's window
     if can_drop.any():
@@ -90,6 +91,8 @@ def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
     move = actions.move
     if returning.any():
         move = np.where(returning, toward(s.x, s.y, dcfg.base_x, dcfg.base_y), move)
+    if holding.any():
+        move = np.where(holding, STAY, move)
     nx, ny, off_grid, blocked = resolve_moves(s.x, s.y, move, s.alive, n)
     moved = (nx != s.x) | (ny != s.y)
     s.battery -= np.where(moved, dcfg.move_cost, dcfg.hover_cost) * s.alive
@@ -147,7 +150,7 @@ def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
 
     # 7. modes, refuel, cooldown
     serviced = update_modes(cfg, s.x, s.y, s.payload, s.battery, s.mode, s.alive)
-    active = s.alive & (s.mode != MODE_RETURN)
+    active = s.alive & (s.mode != MODE_RETURN) & (s.mode != MODE_HOLD)  # return and hold last until they end
     s.mode[active] = np.where(detected[active], MODE_SUPPRESS, MODE_SEARCH)
     np.maximum(s.cooldown - 1, 0, out=s.cooldown)
     events = StepEvents(

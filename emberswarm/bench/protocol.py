@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from core.actions import MODE_LOST
 from core.observation import Observations
 from protocol import constants as C
 from protocol.codec import Decoder, Encoder
@@ -38,7 +39,7 @@ def sample_observations(m: int = 50, grid: int = 300, seed: int = 0) -> Observat
         rho_cov=rng.integers(0, 5001, (m, 5, 5)).astype(np.uint16),
         seen=rng.random((m, 7, 7)) < 0.5, burning=rng.random((m, 7, 7)) < 0.1, drones=drones,
         payload=rng.integers(0, 41, m), energy=rng.integers(0, C.MAX_ENERGY + 1, m),
-        cooldown=rng.integers(0, 6, m), mode=rng.integers(0, C.MAX_MODE + 1, m),
+        cooldown=rng.integers(0, 6, m), mode=rng.integers(0, MODE_LOST + 1, m),  # what the world sets (not hold)
         reward=rng.normal(size=m).astype(np.float32), n_new=rng.integers(0, 26, (m, 8)))
 
 

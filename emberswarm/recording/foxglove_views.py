@@ -36,7 +36,7 @@ VIEW_MAX_PX = 512  # widest view image / Grid, in pixels (cells); 0 = always ful
 
 # colours of the fire states (index = state code) and of the drone modes (index = EMBER_MODE)
 CELL_COLORS = np.array([(40, 40, 40), (46, 139, 57), (255, 90, 0), (120, 60, 60)], dtype=np.uint8)
-MODE_COLORS = np.array([(60, 160, 255), (255, 220, 0), (200, 120, 255), (255, 40, 40)], dtype=np.uint8)
+MODE_COLORS = np.array([(60, 160, 255), (255, 220, 0), (200, 120, 255), (255, 40, 40), (80, 230, 160)], dtype=np.uint8)
 assert len(CELL_COLORS) == len(CELL_NAMES) and len(MODE_COLORS) == len(MODE_NAMES)
 
 

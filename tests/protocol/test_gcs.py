@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mavcommon
 from core.config import Config, DroneConfig
 from protocol import constants as C
 from protocol.codec import Encoder, mavlink
-from protocol.gcs import COPTER_AUTO, COPTER_RTL, GeoOrigin, GroundView, command_name
+from protocol.gcs import COPTER_AUTO, COPTER_LOITER, COPTER_RTL, GeoOrigin, GroundView, command_name
 from protocol.gcs_services import FTP_HEADER, PARAMS, SWARM_WIDE, params_from_config
 
 GEO = GeoOrigin(base_lat=45.65, base_lon=25.60, base_alt_m=600.0, cruise_alt_m=30.0, cell_size_m=10.0, base_x=8,
@@ -158,6 +158,7 @@ def test_commands_are_forwarded_answered_or_counted():
     assert command_name(_command(3, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH)) == "rtl"
     assert command_name(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, COPTER_AUTO)) == "search"
     assert command_name(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, COPTER_RTL)) == "return"
+    assert command_name(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, COPTER_LOITER)) == "hold"  # MAVSDK hold()
     assert view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, COPTER_AUTO, comp=0)) == ([], True)  # comp. 0: all
     # a system the mission does not have: no effect, no answer, counted
     assert view.command(_command(9, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH)) == ([], False)
@@ -169,7 +170,7 @@ def test_commands_are_forwarded_answered_or_counted():
     # a custom mode that cannot be set (ArduCopter's ALT_HOLD, our old number for return): DENIED, with the reason
     frames, fwd = view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, 2))
     ack, text = _decode_all(frames)
-    assert not fwd and ack.result == mavcommon.MAV_RESULT_DENIED and "only AUTO (3) search, RTL (6) return" in text.text
+    assert not fwd and ack.result == mavcommon.MAV_RESULT_DENIED and "only AUTO 3, RTL 6, LOITER 5" in text.text
     for junk in (float("nan"), float("inf"), 2.5):  # a float field anyone can fill: never a crash
         frames, fwd = view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, junk))
         assert not fwd and _decode_all(frames)[0].result == mavcommon.MAV_RESULT_DENIED
@@ -189,7 +190,7 @@ def test_set_mode_command_int_and_the_whole_swarm():
     assert view.command(_set_mode(3, COPTER_RTL)) == ([], True)
     assert command_name(_command(3, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH, kind="int")) == "rtl"
     assert view.command(_command(0, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH, kind="int")) == ([], True)
-    frames, fwd = view.command(_set_mode(0, 5))  # LOITER for all: each drone says no
+    frames, fwd = view.command(_set_mode(0, 17))  # BRAKE for all: each drone says no
     msgs = _decode_all(frames)
     acks = [m for m in msgs if m.get_type() == "COMMAND_ACK"]
     assert not fwd and [a.get_srcSystem() for a in acks] == [1, 2, 3]

@@ -98,7 +98,7 @@ def test_one_mask_packer_for_every_message_49_bits_both_ways():
 
 
 @pytest.mark.parametrize("field, value", [
-    ("x", 300), ("y", -1), ("payload", 256), ("energy", C.MAX_ENERGY + 1), ("cooldown", 256), ("mode", 4),
+    ("x", 300), ("y", -1), ("payload", 256), ("energy", C.MAX_ENERGY + 1), ("cooldown", 256), ("mode", C.MAX_MODE + 1),
     ("drone_id", 0), ("drone_id", 251), ("reward", np.inf)])
 def test_encode_rejects_out_of_range(field, value):
     obs = sample_observations(2)

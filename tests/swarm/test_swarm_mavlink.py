@@ -335,6 +335,7 @@ REALTIME = ["--algo", "heuristic", "--drones", str(DRONES), "--ticks", "3000", "
             str(SEED), "--sync", "realtime", "--hz", "20", "--drones-per-process", "2", "--no-record"]
 GEO = geo_from_config(Config().replace(world={"grid": GRID}, drones={"count": DRONES}).to_dict())
 RTL_FROM = 8  # cells from the base a drone must have flown before the test returns it (so its return shows)
+HOLD_POSITIONS = 10  # positions MAVSDK reports of a held drone (at the bridge's 5 Hz, 2 s): all the same
 
 
 def _stop_mission(p: subprocess.Popen) -> None:
@@ -461,8 +462,9 @@ def test_mavproxy_detects_every_drone_and_its_mode_rtl_brings_one_home(tmp_path,
 @pytest.mark.parametrize("transport", ["udp", "tcp"])
 def test_mavsdk_attaches_to_a_drone_reads_its_position_and_returns_it(tmp_path, reaper, transport, caplog):
     """MAVSDK-Python 3.x: `System().connect()` attaches to a drone (not the world), `telemetry.position()` gives
-    that drone's position within 10 s, `action.return_to_launch()` succeeds and `telemetry.flight_mode()` then
-    reads RETURN_TO_LAUNCH; mavsdk_server logs no request that timed out."""
+    that drone's position within 10 s, `action.hold()` succeeds, `telemetry.flight_mode()` reads HOLD and the
+    drone stays where it is, then `action.return_to_launch()` succeeds and the flight mode reads
+    RETURN_TO_LAUNCH; mavsdk_server logs no request that timed out."""
     import asyncio
     import logging
 
@@ -491,6 +493,17 @@ def test_mavsdk_attaches_to_a_drone_reads_its_position_and_returns_it(tmp_path, 
                 if _from_base((pos.latitude_deg, pos.longitude_deg)) >= RTL_FROM:
                     seen["far"] = _from_base((pos.latitude_deg, pos.longitude_deg))
                     break
+            await drone.action.hold()
+            async for mode in drone.telemetry.flight_mode():
+                if mode.name == "HOLD":
+                    seen["hold"] = mode.name
+                    break
+            held = []
+            async for pos in drone.telemetry.position():  # 2 s of positions once it reads HOLD
+                held.append((pos.latitude_deg, pos.longitude_deg))
+                if len(held) >= HOLD_POSITIONS:
+                    break
+            seen["held"] = held
             await drone.action.return_to_launch()
             async for mode in drone.telemetry.flight_mode():
                 if mode.name == "RETURN_TO_LAUNCH":
@@ -511,10 +524,12 @@ def test_mavsdk_attaches_to_a_drone_reads_its_position_and_returns_it(tmp_path, 
     print(f"\n[mavsdk {transport}] first position {seen['position_s']:.2f} s after connecting")
     assert seen["position_s"] <= 10 and pos.relative_altitude_m == pytest.approx(GEO.cruise_alt_m, abs=0.01)
     assert _from_base((pos.latitude_deg, pos.longitude_deg)) <= GRID
+    assert seen["hold"] == "HOLD" and len(set(seen["held"])) == 1, seen["held"]  # held its cell
     assert seen["mode"] == "RETURN_TO_LAUNCH" and seen["home_bound"]
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     commands = [(c["drone"], c["command"]) for c in summary["commands"]]
-    # one command, to a drone: MAVSDK attached to a vehicle, not to the world (system 251)
-    assert len(commands) == 1 and 1 <= commands[0][0] <= DRONES and commands[0][1] in ("return", "rtl"), commands
+    # two commands, to one drone: MAVSDK attached to a vehicle, not to the world (system 251)
+    assert len(commands) == 2 and commands[0][0] == commands[1][0] and 1 <= commands[0][0] <= DRONES, commands
+    assert commands[0][1] == "hold" and commands[1][1] in ("return", "rtl"), commands
     server = [r.getMessage() for r in caplog.records if r.name == "mavsdk_server"]
     assert server and not [m for m in server if "time" in m.lower() and "out" in m.lower()], server

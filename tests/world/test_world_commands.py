@@ -4,7 +4,7 @@ battery or the payload would send the drone straight back."""
 import numpy as np
 import pytest
 
-from core.actions import MODE_RETURN, MODE_SEARCH, Actions
+from core.actions import MODE_HOLD, MODE_RETURN, MODE_SEARCH, Actions
 from core.config import Config
 from world.commands import apply_command
 from world.drones import in_base
@@ -45,3 +45,28 @@ def test_search_is_denied_on_a_low_battery_or_an_empty_payload_and_unknown_drone
     assert apply_command(s, 3, "rtl") == "not flying"
     with pytest.raises(ValueError, match="unknown command 'land'"):
         apply_command(s, 1, "land")
+
+
+def test_hold_keeps_the_drone_on_its_cell_dropping_nothing_until_search_and_a_low_battery_still_sends_it_home():
+    cfg = Config().replace(world={"grid": 40, "ticks": 200, "ignitions": 3}, drones={"count": 3})
+    s = init_state(cfg, 1)
+    far = Actions(np.full(3, 1, dtype=np.int64), np.ones(3, dtype=bool))  # fly one way, ask to drop every tick
+    for _ in range(10):
+        s, _ = step(s, far, 1)
+    assert apply_command(s, 2, "hold") is None and s.mode[1] == MODE_HOLD
+    cell, payload, x0 = (int(s.x[1]), int(s.y[1])), int(s.payload[1]), int(s.x[0])
+    for _ in range(20):
+        battery = float(s.battery[1])
+        s, events = step(s, far, 1)
+        assert (int(s.x[1]), int(s.y[1])) == cell and s.mode[1] == MODE_HOLD and not events.dropped[1]
+        assert np.isclose(battery - s.battery[1], cfg.drones.hover_cost)  # hovering, at the hover cost
+    assert s.payload[1] == payload and s.x[0] != x0  # the others flew on
+    assert apply_command(s, 2, "search") is None and s.mode[1] == MODE_SEARCH
+    s, _ = step(s, far, 1)
+    assert (int(s.x[1]), int(s.y[1])) != cell  # flying again
+    assert apply_command(s, 2, "hold") is None
+    s.battery[1] = cfg.drones.return_battery + cfg.drones.hover_cost / 2  # below the threshold after one hover
+    s, _ = step(s, far, 1)
+    assert s.mode[1] == MODE_RETURN
+    s.battery[2] = 0.0
+    assert apply_command(s, 3, "hold") == "battery low" and s.mode[2] != MODE_HOLD
