@@ -26,6 +26,8 @@ import threading
 from collections import Counter, namedtuple
 from collections.abc import Collection
 
+import numpy as np
+
 from protocol import constants as C
 from protocol import dialect, specs
 from protocol.errors import ProtocolError
@@ -42,6 +44,8 @@ CRC_LEN = 2
 SIGNED_FLAG = 0x01
 SIGNATURE_LEN = 13  # link id, 48-bit timestamp, 48-bit signature
 _MAP = mavlink.mavlink_map
+_NUMPY_OF = {"uint8_t": "u1", "int8_t": "i1", "uint16_t": "<u2", "int16_t": "<i2", "uint32_t": "<u4",
+             "int32_t": "<i4", "uint64_t": "<u8", "int64_t": "<i8", "float": "<f4", "double": "<f8"}
 _HEADER = struct.Struct("<BBBBBBBHB")
 _crc16 = mavlink.mcrf4xx if getattr(mavlink, "mcrf4xx", None) is not None else dialect.crc_x25
 
@@ -50,7 +54,7 @@ class Layout:
     """Wire layout of one message type, precomputed from the generated class (fast framing)."""
 
     __slots__ = ("cls", "msgid", "crc_extra", "struct", "size", "plan", "wire_order", "fields", "packing",
-                 "flat", "defaults")
+                 "flat", "defaults", "record")
 
     def __init__(self, cls) -> None:
         self.cls = cls
@@ -73,6 +77,24 @@ class Layout:
         # the generated constructor's defaults (MAVLink 2 extension fields), None where a value is required
         params = list(inspect.signature(cls.__init__).parameters.values())[1:]
         self.defaults = tuple(None if p.default is inspect.Parameter.empty else p.default for p in params)
+        # the payload as a numpy record (fields in wire order, packed, little-endian): the bytes of a row are the
+        # bytes ``struct`` packs, so many payloads of one message are built as one array (Layout.payloads)
+        self.record = np.dtype([(cls.fieldnames[i], _NUMPY_OF[cls.fieldtypes[i]] if cls.fieldtypes[i] != "char"
+                                 else f"S{cls.array_lengths[cls.orders[i]]}",
+                                 (cls.array_lengths[cls.orders[i]],)
+                                 if cls.array_lengths[cls.orders[i]] and cls.fieldtypes[i] != "char" else ())
+                                for i in self.wire_order])
+        assert self.record.itemsize == self.size, cls.msgname
+
+    def payloads(self, n: int, **columns) -> list[bytes]:
+        """``n`` payloads at once, each field a column (a value for all, or one per payload; fields not given are
+        0): byte for byte :meth:`payload` of each row.  The caller keeps the values in their wire types' ranges
+        (numpy wraps what struct would refuse)."""
+        rec = np.zeros(n, dtype=self.record)
+        for name, column in columns.items():
+            rec[name] = column
+        raw, size = rec.tobytes(), self.size
+        return [raw[k:k + size] for k in range(0, n * size, size)]
 
     def payload(self, values) -> bytes:
         """The payload of the declared field ``values`` (the XML's order, as the message class takes them;

@@ -22,10 +22,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from protocol import constants as C
 from protocol import gcs_services as svc
 from protocol import messages
-from protocol.codec import Encoder, mavlink
+from protocol.codec import Encoder, layout, mavlink
 
 M = mavlink
 EARTH_RADIUS_M = 6_371_008.8  # mean Earth radius (IUGG): a local equirectangular map, metre-exact over km
@@ -59,6 +61,8 @@ REQUESTS = {M.MAV_CMD_REQUEST_MESSAGE: None,  # param1 names the message (also M
 RATED = (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_SYS_STATUS,
          M.MAVLINK_MSG_ID_BATTERY_STATUS)
 TELEMETRY = (M.MAVLINK_MSG_ID_HEARTBEAT, *RATED)  # what a drone sends each interval, in this order
+_LAYOUTS = {m: layout(m) for m in TELEMETRY}
+CUSTOM = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 # REQUEST_DATA_STREAM's legacy streams, as the messages above they hold
 STREAMS = {M.MAV_DATA_STREAM_ALL: RATED,
            M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
@@ -108,9 +112,10 @@ def mode_names() -> str:
     return ", ".join(f"{names[m]} {m}" for m in SETTABLE_MODES)
 
 
-def _cm_s(metres_per_s: float) -> int:
-    """GLOBAL_POSITION_INT's int16 cm/s, saturated (a lockstep mission's ticks can be milliseconds apart)."""
-    return max(-32767, min(32767, int(round(metres_per_s * 100))))
+def _cm_s(metres_per_s: np.ndarray) -> np.ndarray:
+    """GLOBAL_POSITION_INT's int16 cm/s, rounded half to even as round() does, saturated (a lockstep mission's ticks
+    can be milliseconds apart)."""
+    return np.clip(np.rint(np.asarray(metres_per_s) * 100), -32767, 32767)
 
 
 @dataclass(frozen=True)
@@ -137,11 +142,11 @@ class GeoOrigin:
         """(north, east) metres of cell (x, y) from the base cell."""
         return (y - self.base_y) * self.cell_size_m, (x - self.base_x) * self.cell_size_m
 
-    def to_global(self, x: float, y: float) -> tuple[float, float]:
-        """(latitude, longitude) in degrees of cell (x, y)."""
+    def to_global(self, x, y):
+        """(latitude, longitude) in degrees of cell (x, y); of every cell at once for arrays."""
         north, east = self.to_ned(x, y)
-        lat = self.base_lat + math.degrees(north / EARTH_RADIUS_M)
-        lon = self.base_lon + math.degrees(east / (EARTH_RADIUS_M * math.cos(math.radians(self.base_lat))))
+        lat = self.base_lat + np.degrees(north / EARTH_RADIUS_M)
+        lon = self.base_lon + np.degrees(east / (EARTH_RADIUS_M * math.cos(math.radians(self.base_lat))))
         return lat, lon
 
     def to_cell(self, lat: float, lon: float) -> tuple[float, float]:
@@ -201,9 +206,10 @@ class GroundView:
         self.counts[reason] = self.counts.get(reason, 0) + 1
 
     # ----------------------------------------------------------------------------------------- input
-    def on_observation(self, msg, time_ms: int) -> None:
-        """A decoded EMBER_OBSERVATION of drone ``msg.get_srcSystem()`` at world time ``time_ms``."""
-        vid = msg.get_srcSystem()
+    def on_observation(self, msg, time_ms: int, sysid: int | None = None) -> None:
+        """A decoded EMBER_OBSERVATION of drone ``sysid`` (None: ``msg.get_srcSystem()``) at world time
+        ``time_ms``; ``msg``: the message, or its fields by name (Decoder.decode_fields)."""
+        vid = msg.get_srcSystem() if sysid is None else sysid
         if not C.DRONE_ID_MIN <= vid <= C.DRONE_ID_MAX:
             self.count("not_a_drone")
             return
@@ -420,11 +426,15 @@ class GroundView:
         bridge's own rate, which its intervals may run faster than); None sends everything.  Only the frames
         that go are built."""
         out = []
-        for vid in sorted(self.vehicles):
-            v = self.vehicles[vid]
-            if not v.lost:
-                due = [m for m in TELEMETRY if self._due(vid, m, now_s)]
-                out += [f for _, f in self.vehicle_frames(v, time_boot_ms, due)] if due else []
+        live = [self.vehicles[vid] for vid in sorted(self.vehicles) if not self.vehicles[vid].lost]
+        due = {m: [v for v in live if self._due(v.id, m, now_s)] for m in TELEMETRY}
+        # each message's payloads for all the vehicles it is due for at once; then framed vehicle by vehicle, in
+        # TELEMETRY's order, so that each drone's sequence numbers run as they would frame by frame
+        built = {m: dict(zip((v.id for v in vs), self.telemetry_payloads(m, vs, time_boot_ms), strict=True))
+                 for m, vs in due.items() if vs}
+        for v in live:
+            enc = self.encoder(v.id)
+            out += [enc.frame(_LAYOUTS[m], built[m][v.id]) for m in TELEMETRY if v.id in built.get(m, ())]
         if self._due(C.SYSID_WORLD, M.MAVLINK_MSG_ID_HEARTBEAT, now_s):
             world = self.encoder(C.SYSID_WORLD)
             out.append(messages.heartbeat_frame(world))
@@ -437,38 +447,44 @@ class GroundView:
         self._pending = []
         return out
 
-    def vehicle_frames(self, v: Vehicle, time_boot_ms: int, which=None) -> list[tuple[int, bytes]]:
-        """(message id, frame) of each TELEMETRY message of ``v`` in ``which`` (None: all), in TELEMETRY's order."""
-        enc = self.encoder(v.id)
+    def telemetry_payloads(self, msgid: int, vs: list[Vehicle], time_boot_ms: int) -> list[bytes]:
+        """The payloads of TELEMETRY message ``msgid`` of vehicles ``vs``, built as one numpy record per message
+        (the whole swarm's telemetry goes through here each interval)."""
+        g, n, lay = self.geo, len(vs), _LAYOUTS[msgid]
+        lost = np.array([v.mode == MODE_LOST for v in vs], dtype=bool)
+        if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:  # an ArduPilot copter, ArduCopter's mode (COPTER_MODE_OF)
+            return lay.payloads(
+                n, type=M.MAV_TYPE_QUADROTOR, autopilot=M.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                base_mode=np.where(lost, CUSTOM, CUSTOM | M.MAV_MODE_FLAG_SAFETY_ARMED),
+                custom_mode=[COPTER_MODE_OF.get(v.mode, COPTER_LAND) for v in vs],
+                system_status=np.where(lost, M.MAV_STATE_CRITICAL, M.MAV_STATE_ACTIVE), mavlink_version=3)
         t = int(time_boot_ms) & 0xFFFFFFFF
-        battery = int(round(100 * v.energy / C.MAX_ENERGY))
-        volts_mv = int(round(1000 * self.geo.volts(v.energy)))
-
-        def global_position() -> bytes:
-            lat, lon = self.geo.to_global(v.x, v.y)
-            speed = math.hypot(v.vx_east, v.vy_north)
-            hdg = int(round(math.degrees(math.atan2(v.vx_east, v.vy_north)) % 360 * 100)) % 36000 if speed else \
-                UNKNOWN_HEADING
-            alt_mm = int(round((self.geo.base_alt_m + self.geo.cruise_alt_m) * 1000))
-            return enc.pack_fields(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-                t, int(round(lat * 1e7)), int(round(lon * 1e7)), alt_mm, int(round(self.geo.cruise_alt_m * 1000)),
-                _cm_s(v.vy_north), _cm_s(v.vx_east), 0, hdg)
-
-        def local_position() -> bytes:
-            north, east = self.geo.to_ned(v.x, v.y)
-            return enc.pack_fields(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, t, north, east, -self.geo.cruise_alt_m,
-                                   v.vy_north, v.vx_east, 0.0)
-
-        build = {
-            M.MAVLINK_MSG_ID_HEARTBEAT: lambda: messages.copter_heartbeat_frame(
-                enc, COPTER_MODE_OF.get(v.mode, COPTER_LAND), v.mode != MODE_LOST,
-                M.MAV_STATE_CRITICAL if v.mode == MODE_LOST else M.MAV_STATE_ACTIVE),
-            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position,
-            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position,
-            M.MAVLINK_MSG_ID_SYS_STATUS: lambda: enc.pack_fields(
-                M.MAVLINK_MSG_ID_SYS_STATUS,
-                SENSORS, SENSORS, HEALTHY if v.mode != MODE_LOST else HEALTHY & ~M.MAV_SYS_STATUS_SENSOR_BATTERY, 0,
-                volts_mv, -1, battery, 0, 0, 0, 0, 0, 0),
-            M.MAVLINK_MSG_ID_BATTERY_STATUS: lambda: messages.battery_frame(enc, v.energy, volts_mv),
-        }
-        return [(m, build[m]()) for m in TELEMETRY if which is None or m in which]
+        if msgid in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+            x = np.array([v.x for v in vs], dtype=np.int64)
+            y = np.array([v.y for v in vs], dtype=np.int64)
+            ve = np.array([v.vx_east for v in vs], dtype=np.float64)
+            vn = np.array([v.vy_north for v in vs], dtype=np.float64)
+            north, east = g.to_ned(x, y)
+            if msgid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+                return lay.payloads(n, time_boot_ms=t, x=north, y=east, z=-g.cruise_alt_m, vx=vn, vy=ve)
+            lat, lon = g.to_global(x, y)
+            hdg = [int(round(math.degrees(math.atan2(v.vx_east, v.vy_north)) % 360 * 100)) % 36000
+                   if v.vx_east or v.vy_north else UNKNOWN_HEADING for v in vs]
+            return lay.payloads(
+                n, time_boot_ms=t, lat=np.rint(lat * 1e7), lon=np.rint(lon * 1e7),
+                alt=int(round((g.base_alt_m + g.cruise_alt_m) * 1000)), relative_alt=int(round(g.cruise_alt_m * 1000)),
+                vx=_cm_s(vn), vy=_cm_s(ve), hdg=hdg)
+        energy = np.array([v.energy for v in vs], dtype=np.int64)
+        volts_mv = np.rint(1000 * g.volts(energy))
+        if msgid == M.MAVLINK_MSG_ID_SYS_STATUS:
+            return lay.payloads(
+                n, onboard_control_sensors_present=SENSORS, onboard_control_sensors_enabled=SENSORS,
+                onboard_control_sensors_health=np.where(lost, HEALTHY & ~M.MAV_SYS_STATUS_SENSOR_BATTERY, HEALTHY),
+                voltage_battery=volts_mv, current_battery=-1, battery_remaining=np.rint(100 * energy / C.MAX_ENERGY))
+        # BATTERY_STATUS (messages.battery_frame): the whole battery's voltage in cell 0, the others unknown
+        cells = np.full((n, 10), 0xFFFF, dtype=np.int64)
+        cells[:, 0] = np.minimum(volts_mv, 0xFFFE)
+        return lay.payloads(
+            n, battery_function=M.MAV_BATTERY_FUNCTION_ALL, type=M.MAV_BATTERY_TYPE_LIPO, temperature=0x7FFF,
+            voltages=cells, current_battery=-1, current_consumed=-1, energy_consumed=-1,
+            battery_remaining=np.rint(energy / 100))

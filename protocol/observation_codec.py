@@ -27,23 +27,7 @@ _OBS = specs.BY_NAME["EMBER_OBSERVATION"]
 _ACT = specs.BY_NAME["EMBER_ACTION"]
 _OBS_LAY = layout(C.MSG_OBSERVATION)
 _ACT_LAY = layout(C.MSG_ACTION)
-_NUMPY_OF = {"uint8_t": "u1", "int8_t": "i1", "uint16_t": "<u2", "int16_t": "<i2", "uint32_t": "<u4",
-             "int32_t": "<i4", "uint64_t": "<u8", "int64_t": "<i8", "float": "<f4", "double": "<f8"}
-
-
-def _wire_dtype(lay) -> np.dtype:
-    """The payload of a message as a numpy record, fields in wire order (packed, little-endian): the bytes of
-    a row are the bytes ``lay.struct.pack`` gives."""
-    cls = lay.cls
-    parts = []
-    for i in lay.wire_order:
-        n = cls.array_lengths[cls.orders[i]]
-        parts.append((cls.fieldnames[i], _NUMPY_OF[cls.fieldtypes[i]], (n,) if n else ()))
-    return np.dtype(parts)
-
-
-_OBS_DTYPE = _wire_dtype(_OBS_LAY)
-assert _OBS_DTYPE.itemsize == _OBS_LAY.size
+_OBS_DTYPE = _OBS_LAY.record
 assert set(_OBS.rows) == set(_OBS_LAY.cls.fieldnames), "every EMBER_OBSERVATION field needs its Row in protocol.specs"
 
 
@@ -76,10 +60,12 @@ def unpack_mask(bits: int) -> np.ndarray:
     return unpack_masks([bits])[0]
 
 
-def _type_range(ftype: str) -> tuple[int, int] | None:
-    if ftype in ("float", "double", "char"):
+def _type_range(name: str) -> tuple[int, int] | None:
+    """The range of an integer field's wire type (None for a float)."""
+    base = _OBS_DTYPE[name].base
+    if base.kind not in "iu":
         return None
-    info = np.iinfo(_NUMPY_OF[ftype])
+    info = np.iinfo(base)
     return int(info.min), int(info.max)
 
 
@@ -108,9 +94,11 @@ class _Rows:
             raise ProtocolError("out_of_range", f"observation rows: {type(err).__name__}: {err}") from None
         if m and (drone_id.min() < C.DRONE_ID_MIN or drone_id.max() > C.DRONE_ID_MAX):
             raise ProtocolError("out_of_range", f"drone ids outside {C.DRONE_ID_MIN}..{C.DRONE_ID_MAX}")
-        for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+        for name in cls.fieldnames:
+            if _OBS_DTYPE[name].base.kind == "f":  # checked as sent: a float64 may overflow float32
+                cols[name] = cols[name].astype(_OBS_DTYPE[name].base)
             values = cols[name]
-            limits = _type_range(ftype)
+            limits = _type_range(name)
             if m and limits is not None and values.size and (values.min() < limits[0] or values.max() > limits[1]):
                 raise ProtocolError("out_of_range", f"{name} outside {limits[0]}..{limits[1]}")
             for check in _OBS.checks.get(name, ()):

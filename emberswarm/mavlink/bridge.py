@@ -195,9 +195,12 @@ class Bridge:
             newest[str(sample.key_expr)] = sample.payload
             self.observations_read += 1
         for payload in newest.values():
-            msg = self.decoder.try_decode(payload.to_bytes())
-            if msg is not None and msg.get_msgId() == C.MSG_OBSERVATION:
-                self.view.on_observation(msg, self.time_ms)
+            try:  # the fields only: no pymavlink message object (a quarter of the decoding)
+                msgid, sysid, fields = self.decoder.decode_fields(payload.to_bytes())
+            except ProtocolError:
+                continue  # counted in decoder.rejected
+            if msgid == C.MSG_OBSERVATION:
+                self.view.on_observation(fields, self.time_ms, sysid)
 
     # ---------------------------------------------------------------------------------------- mavlink
     def _send(self, last: bool = False) -> None:

@@ -346,3 +346,62 @@ def test_request_data_stream_sets_the_rate_of_its_stream():
     stop = _from_gcs(mavlink.MAVLink_request_data_stream_message(2, 1, mavcommon.MAV_DATA_STREAM_POSITION, 0, 0))
     view.handle(stop, 0)
     assert "GLOBAL_POSITION_INT" not in _interval_types(view, 3.0, 2)
+
+
+def _telemetry_one_by_one(view: GroundView, v, time_boot_ms: int) -> list[bytes]:
+    """The code the batched interval replaced, kept as its reference: each of a vehicle's five frames packed on
+    its own from pymavlink's field order (Encoder.pack_fields, messages.*), with Python's own math."""
+    from protocol import messages
+    from protocol.gcs import COPTER_LAND, COPTER_MODE_OF, HEALTHY, MODE_LOST, SENSORS, UNKNOWN_HEADING
+
+    M, g = mavlink, view.geo
+    enc = Encoder(v.id, C.COMP_VEHICLE)
+    t = int(time_boot_ms) & 0xFFFFFFFF
+    battery = int(round(100 * v.energy / C.MAX_ENERGY))
+    volts_mv = int(round(1000 * (g.battery_empty_v + (g.battery_full_v - g.battery_empty_v) * v.energy
+                                 / C.MAX_ENERGY)))
+    north, east = (v.y - g.base_y) * g.cell_size_m, (v.x - g.base_x) * g.cell_size_m
+    lat = g.base_lat + math.degrees(north / 6_371_008.8)
+    lon = g.base_lon + math.degrees(east / (6_371_008.8 * math.cos(math.radians(g.base_lat))))
+    speed = math.hypot(v.vx_east, v.vy_north)
+    hdg = int(round(math.degrees(math.atan2(v.vx_east, v.vy_north)) % 360 * 100)) % 36000 if speed else \
+        UNKNOWN_HEADING
+
+    def cm_s(m: float) -> int:
+        return max(-32767, min(32767, int(round(m * 100))))
+
+    return [
+        messages.copter_heartbeat_frame(enc, COPTER_MODE_OF.get(v.mode, COPTER_LAND), v.mode != MODE_LOST,
+                                        M.MAV_STATE_CRITICAL if v.mode == MODE_LOST else M.MAV_STATE_ACTIVE),
+        enc.pack_fields(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, t, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                        int(round((g.base_alt_m + g.cruise_alt_m) * 1000)), int(round(g.cruise_alt_m * 1000)),
+                        cm_s(v.vy_north), cm_s(v.vx_east), 0, hdg),
+        enc.pack_fields(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, t, north, east, -g.cruise_alt_m, v.vy_north, v.vx_east,
+                        0.0),
+        enc.pack_fields(M.MAVLINK_MSG_ID_SYS_STATUS, SENSORS, SENSORS,
+                        HEALTHY if v.mode != MODE_LOST else HEALTHY & ~M.MAV_SYS_STATUS_SENSOR_BATTERY, 0, volts_mv,
+                        -1, battery, 0, 0, 0, 0, 0, 0),
+        messages.battery_frame(enc, v.energy, volts_mv),
+    ]
+
+
+def test_the_batched_telemetry_is_the_frame_by_frame_one_byte_for_byte():
+    """A swarm of every mode, battery level, cell and speed: GroundView.interval packs each message for all the
+    vehicles at once; each frame equals the one packed on its own (the reference above)."""
+    from protocol.gcs import Vehicle
+
+    rng = np.random.default_rng(4)
+    vehicles = {}
+    for vid in range(1, 251):
+        speed = [0.0, 0.5, -3.25, 1e-9, 400.0, -400.0, 2.675, -2.665][vid % 8]  # saturating, halves, tiny
+        vehicles[vid] = Vehicle(
+            vid, 7, int(rng.integers(0, 4096)), int(rng.integers(0, 4096)), int(rng.integers(0, C.MAX_MODE + 1)),
+            int(rng.integers(0, 41)), int(rng.choice([0, 1, 50, 150, 9999, 10000, int(rng.integers(0, 10001))])), 0,
+            vx_east=speed * rng.choice([0.0, 1.0, -1.0]), vy_north=float(rng.normal() * 3) if vid % 3 else 0.0)
+    assert {v.mode for v in vehicles.values()} == set(range(C.MAX_MODE + 1))
+    for t in (0, 123_456, 2**32 + 5):
+        view = GroundView(GEO, vehicles=dict(vehicles))  # fresh encoders: sequence numbers from 0, as below
+        got = view.interval(t)[:-1]  # the drones' telemetry, then the world's heartbeat
+        want = [f for vid in sorted(vehicles) for f in _telemetry_one_by_one(view, vehicles[vid], t)]
+        assert len(got) == len(want) == 5 * 250
+        assert got == want
