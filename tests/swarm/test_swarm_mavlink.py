@@ -227,7 +227,10 @@ def test_over_tcp_a_ground_station_sees_every_drone_and_its_rtl_and_mode_rtl_are
     accepted = mavutil.mavlink.MAV_RESULT_ACCEPTED
     assert gcs.acks == [(3, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, accepted),
                         (2, mavutil.mavlink.MAV_CMD_DO_SET_MODE, accepted)]
-    assert {"AUTO", "RTL"} <= gcs.modes[3] and not gcs.modes[251] & {"AUTO", "RTL"}  # the world is no vehicle
+    # drone 2's RTL was waited for above; drone 3's came early, near the base, and may end between two of the
+    # bridge's intervals (5 Hz, the world ticking far faster): that it was flown is the summary and sim below
+    assert {"AUTO", "RTL"} <= gcs.modes[2] and "AUTO" in gcs.modes[3]
+    assert not gcs.modes[251] & {"AUTO", "RTL"}  # the world is no vehicle
     summary = json.loads((run / "summary.json").read_text())
     assert [(c["drone"], c["command"]) for c in summary["commands"]] == [(3, "rtl"), (2, "return")]
     assert summary["mavlink"]["commands"] == {"forwarded": 2, "unknown_system": 1}
