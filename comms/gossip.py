@@ -1,8 +1,8 @@
 """The gossip model (``link.mode = gossip``): drones pass their map reports to the drones in range.
 
 One model for both runs.  In-process, comms.maps.MapLink holds one :class:`Gossip` for every drone; in
-``emberswarm run`` each drone process holds one for its own drones (comms.peer carries the broadcasts
-over Zenoh).  Per tick ``t``, for the drones it simulates:
+``emberswarm run`` each drone process holds one for its own drones (comms.peer; nodes.agent carries the
+broadcasts over Zenoh).  Per tick ``t``, for the drones it simulates:
 
 1. :meth:`Gossip.broadcast` - each live drone broadcasts its report of tick ``t`` and then the reports it
    learned in the tick before (those that have not yet made ``link.gossip_hops`` transmissions), cut to
