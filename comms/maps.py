@@ -26,7 +26,7 @@ import numpy as np
 from core.cells import BURNING
 from core.config import Config
 from core.observation import PATCH_RADIUS, Observations, quantise_rho
-from core.pheromone import EMPTY_BOX, diffuse_evaporate_stack, grow_box, warm_kernel
+from core.pheromone import EMPTY_BOX, diffuse_evaporate_stack, warm_kernel
 from core.windows import window_index
 
 from .gossip import Gossip
@@ -103,12 +103,29 @@ class OwnMaps:
         self.step(Reports.concat([own, learned]), np.concatenate([own_rows, learned_rows]),
                   np.concatenate([np.zeros(len(own)), t - learned.tick]))
 
-    def overwrite(self, d: int, cells: np.ndarray, fire: np.ndarray, cov: np.ndarray) -> None:
-        """Map ``d`` takes these values on these flat cells (patches of the world's map that arrived)."""
-        self.fire[d].reshape(-1)[cells] = fire
-        self.cov[d].reshape(-1)[cells] = cov
-        self.box_fire[d] = grow_box(tuple(self.box_fire[d]), cells, self.grid)
-        self.box_cov[d] = grow_box(tuple(self.box_cov[d]), cells, self.grid)
+    def overwrite(self, drones: np.ndarray, cells: np.ndarray, valid: np.ndarray, fire: np.ndarray,
+                  cov: np.ndarray) -> None:
+        """Map ``drones[k]`` takes the values ``fire[k]``, ``cov[k]`` on its flat ``cells[k]`` where ``valid[k]``
+        (patches of the world's map that arrived; each drone at most once), its boxes grown to hold them: one
+        call for all of a tick's patches, as grow_box would grow each box on its own."""
+        if len(drones) == 0:
+            return
+        rows = np.broadcast_to(np.asarray(drones, dtype=np.int64)[:, None, None], cells.shape)[valid]
+        flat = cells[valid]
+        self.fire.reshape(self.n, -1)[rows, flat] = fire[valid]
+        self.cov.reshape(self.n, -1)[rows, flat] = cov[valid]
+        big = np.int64(EMPTY_BOX[0])
+        cy, cx = np.divmod(cells, self.grid)
+        has = valid.any(axis=(1, 2))
+        d = np.asarray(drones, dtype=np.int64)[has]
+        v = valid[has]
+        lo_y, hi_y = np.where(v, cy[has], big).min(axis=(1, 2)), np.where(v, cy[has], -1).max(axis=(1, 2))
+        lo_x, hi_x = np.where(v, cx[has], big).min(axis=(1, 2)), np.where(v, cx[has], -1).max(axis=(1, 2))
+        for boxes in (self.box_fire, self.box_cov):
+            boxes[d, 0] = np.minimum(boxes[d, 0], lo_y)
+            boxes[d, 1] = np.maximum(boxes[d, 1], hi_y)
+            boxes[d, 2] = np.minimum(boxes[d, 2], lo_x)
+            boxes[d, 3] = np.maximum(boxes[d, 3], hi_x)
 
     def read(self, obs: Observations, rows: np.ndarray) -> Observations:
         """``obs`` with its rho patches read from maps ``rows`` (one per observation row)."""
@@ -259,9 +276,7 @@ class MapLink:
         kept = []
         for q in self.down_queue:
             due = q.arrive == t
-            for k in np.flatnonzero(due).tolist():
-                v = q.valid[k]
-                self.maps.overwrite(int(q.drone[k]), q.cells[k][v], q.fire[k][v], q.cov[k][v])
+            self.maps.overwrite(q.drone[due], q.cells[due], q.valid[due], q.fire[due], q.cov[due])
             st.delivered += int(due.sum())
             st.add_delays(np.full(int(due.sum()), t - q.sent, dtype=np.int64))
             if t > q.sent:

@@ -203,3 +203,32 @@ def test_kept_windows_equal_fresh_ones_in_any_order_of_radii_and_cannot_be_writt
     t.join()
     assert np.array_equal(got["w"][0], _window_index(np.array([5]), np.array([6]), 2, n)[0])
     assert np.array_equal(inner(window_index(np.array([5]), np.array([6]), 4, n)[0], 2), got["w"][0])
+
+
+def test_a_ticks_patches_written_in_one_call_are_the_patches_written_one_by_one():
+    """comms.maps.OwnMaps.overwrite writes every arrived patch of a tick at once; the earlier code wrote them
+    drone by drone and grew each box with core.pheromone.grow_box.  Same fields, same boxes."""
+    from comms.maps import OwnMaps
+    from core.config import Config
+    from core.pheromone import grow_box
+
+    cfg = Config().replace(world={"grid": 40}, drones={"count": 12})
+    rng = np.random.default_rng(9)
+    fast, slow = OwnMaps(cfg, 12), OwnMaps(cfg, 12)
+    for _ in range(5):  # ticks; the boxes start empty and grow
+        drones = rng.choice(12, size=int(rng.integers(0, 13)), replace=False)
+        xs, ys = rng.integers(-2, 42, drones.size), rng.integers(-2, 42, drones.size)  # some patches off the grid
+        cells, valid = window_index(np.clip(xs, 0, 39), np.clip(ys, 0, 39), 2, 40)
+        valid = valid & (rng.random(valid.shape) < 0.9)
+        fire_v = rng.random(cells.shape).astype(np.float32)
+        cov_v = rng.random(cells.shape).astype(np.float32)
+        fast.overwrite(drones, cells, valid, fire_v, cov_v)
+        for k, d in enumerate(drones.tolist()):  # the earlier code
+            v = valid[k]
+            slow.fire[d].reshape(-1)[cells[k][v]] = fire_v[k][v]
+            slow.cov[d].reshape(-1)[cells[k][v]] = cov_v[k][v]
+            slow.box_fire[d] = grow_box(tuple(slow.box_fire[d]), cells[k][v], 40)
+            slow.box_cov[d] = grow_box(tuple(slow.box_cov[d]), cells[k][v], 40)
+        for a, b in ((fast.fire, slow.fire), (fast.cov, slow.cov), (fast.box_fire, slow.box_fire),
+                     (fast.box_cov, slow.box_cov)):
+            assert np.array_equal(a, b)
