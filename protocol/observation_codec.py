@@ -18,7 +18,7 @@ import numpy as np
 from core.observation import WINDOW, Observations
 from protocol import constants as C
 from protocol import specs
-from protocol.codec import Encoder, layout
+from protocol.codec import Encoder, layout, message_from_payload
 from protocol.errors import ProtocolError
 from protocol.messages import frame
 
@@ -92,8 +92,10 @@ class _Rows:
             cols = {name: _column(obs, _OBS.rows[name], index, m) for name in cls.fieldnames}
         except (IndexError, TypeError, ValueError, OverflowError, AttributeError) as err:
             raise ProtocolError("out_of_range", f"observation rows: {type(err).__name__}: {err}") from None
-        if m and (drone_id.min() < C.DRONE_ID_MIN or drone_id.max() > C.DRONE_ID_MAX):
-            raise ProtocolError("out_of_range", f"drone ids outside {C.DRONE_ID_MIN}..{C.DRONE_ID_MAX}")
+        for sysid in (drone_id.min(), drone_id.max()) if m else ():  # the spec's sender rule, on every row
+            why = _OBS.source_error(int(sysid))
+            if why is not None:
+                raise ProtocolError("out_of_range", why)
         for name in cls.fieldnames:
             if _OBS_DTYPE[name].base.kind == "f":  # checked as sent: a float64 may overflow float32
                 cols[name] = cols[name].astype(_OBS_DTYPE[name].base)
@@ -107,21 +109,15 @@ class _Rows:
                     k = int(np.flatnonzero(bad.reshape(m, -1).any(axis=1))[0])
                     first = values[k].tolist() if values.ndim > 1 else values[k].item()
                     raise ProtocolError("out_of_range", check.error(name, first, _RowView(cols, k)))
-        record = np.empty(m, dtype=_OBS_DTYPE)
-        for name in cls.fieldnames:
-            record[name] = cols[name]
         self.drone_id = drone_id.tolist()
-        self.record = record
-        self.bytes = record.tobytes()
+        self.payloads = _OBS_LAY.payloads(m, **cols)
         self.m = m
 
     def payload(self, k: int) -> bytes:
-        size = _OBS_DTYPE.itemsize
-        return self.bytes[k * size:(k + 1) * size]
+        return self.payloads[k]
 
     def message(self, k: int):
-        r = self.record[k]
-        return _OBS_LAY.cls(*(r[name].tolist() for name in _OBS_LAY.cls.fieldnames))
+        return message_from_payload(_OBS_LAY, self.payloads[k])
 
 
 class _RowView:
