@@ -481,7 +481,8 @@ class GroundView:
                 n, onboard_control_sensors_present=SENSORS, onboard_control_sensors_enabled=SENSORS,
                 onboard_control_sensors_health=np.where(lost, HEALTHY & ~M.MAV_SYS_STATUS_SENSOR_BATTERY, HEALTHY),
                 voltage_battery=volts_mv, current_battery=-1, battery_remaining=np.rint(100 * energy / C.MAX_ENERGY))
-        # BATTERY_STATUS (messages.battery_frame): the whole battery's voltage in cell 0, the others unknown
+        # BATTERY_STATUS: the whole battery's voltage in cell 0 (as MAVLink asks when cells are not measured), the
+        # others unknown
         cells = np.full((n, 10), 0xFFFF, dtype=np.int64)
         cells[:, 0] = np.minimum(volts_mv, 0xFFFE)
         return lay.payloads(

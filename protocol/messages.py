@@ -10,7 +10,8 @@ fields are the ones named here).  Standard messages and how we fill them:
   MAV_AUTOPILOT_INVALID; ``custom_mode`` = EMBER_MODE; ``system_status`` MAV_STATE_*.
 * LOCAL_POSITION_NED (protocol.gcs, for ground stations): x = north = cell y * cell size (m), y = east =
   cell x * cell size (m), z = -altitude (m); velocities in m/s.
-* BATTERY_STATUS: ``battery_remaining`` in % (energy / 100, rounded), other fields "unknown" values.
+* A drone's telemetry for ground stations (its copter HEARTBEAT, positions, SYS_STATUS, BATTERY_STATUS) is
+  built for the whole swarm at once by protocol.gcs.GroundView.
 * STATUSTEXT: events for humans (severity MAV_SEVERITY_*, at most 50 ASCII characters).
 """
 
@@ -76,32 +77,11 @@ def heartbeat_frame(enc: Encoder, mode: int = 0, status: int | None = None) -> b
     return enc.pack_fields(M.MAVLINK_MSG_ID_HEARTBEAT, mav_type, autopilot, base_mode, int(mode), int(status), 3)
 
 
-def battery_frame(enc: Encoder, energy: int, volts_mv: int | None = None) -> bytes:
-    """BATTERY_STATUS of a drone; ``energy`` in ENERGY_QUANTUM steps (0..10000); ``volts_mv`` the whole
-    battery's voltage, in cell 0 as MAVLink asks when cells are not measured (unknown: all UINT16_MAX)."""
-    if not 0 <= energy <= C.MAX_ENERGY:
-        raise ProtocolError("out_of_range", f"energy {energy} outside 0..{C.MAX_ENERGY}")
-    cells = [0xFFFF] * 10
-    if volts_mv is not None:
-        cells[0] = min(int(volts_mv), 0xFFFE)
-    return enc.pack_fields(M.MAVLINK_MSG_ID_BATTERY_STATUS,
-                           0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 0x7FFF, cells, -1, -1, -1,
-                           int(round(energy / 100)), 0, 0, [0, 0, 0, 0], 0, 0)
-
-
 def statustext_frame(enc: Encoder, text: str, severity: int = M.MAV_SEVERITY_INFO) -> bytes:
     raw = text.encode("ascii", "replace")
     if len(raw) > 50:
         raise ProtocolError("too_long", "STATUSTEXT holds at most 50 characters")
     return enc.pack_fields(M.MAVLINK_MSG_ID_STATUSTEXT, int(severity), raw, 0, 0)
-
-
-def copter_heartbeat_frame(enc: Encoder, custom_mode: int, flying: bool, status: int) -> bytes:
-    """A drone's HEARTBEAT for ground stations: an ArduPilot copter (the convention MAVProxy, MAVSDK and
-    QGroundControl all map modes for), ``custom_mode`` one of ArduCopter's flight modes (protocol.gcs)."""
-    base_mode = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if flying else 0)
-    return enc.pack_fields(M.MAVLINK_MSG_ID_HEARTBEAT, M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base_mode,
-                           int(custom_mode), int(status), 3)
 
 
 def commanded_id(command) -> int:

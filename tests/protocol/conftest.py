@@ -5,6 +5,7 @@ from __future__ import annotations
 import random
 
 import pytest
+from telemetry_frames import battery_frame  # this folder is on sys.path (rootdir-less tests)
 
 from emberswarm.bench.protocol import sample_observations
 from protocol import constants as C
@@ -34,7 +35,7 @@ def frame_pool(seed: int = 0, signing_key=None) -> list[bytes]:
             msgs.heartbeat_frame(agent), msgs.heartbeat_frame(vehicle, mode=rng.randrange(4)),
             # LOCAL_POSITION_NED of cell (x, y) on 10 m cells, as the golden file was written (gcs.GroundView sends it)
             _local_position(vehicle, rng.randrange(2**32), rng.randrange(300), rng.randrange(300), 10.0),
-            msgs.battery_frame(vehicle, rng.randrange(10001)),
+            battery_frame(vehicle, rng.randrange(10001)),
             msgs.fire_detection_frame(vehicle, 5, 10, 10, 1 << 24, 3),
             msgs.payload_drop_frame(vehicle, 5, 10, 10, 2, 3, 4),
         ]

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavcommon
+from telemetry_frames import battery_frame, copter_heartbeat_frame  # this folder is on sys.path
 
 from core.config import Config, DroneConfig
 from protocol import constants as C
@@ -351,7 +352,6 @@ def test_request_data_stream_sets_the_rate_of_its_stream():
 def _telemetry_one_by_one(view: GroundView, v, time_boot_ms: int) -> list[bytes]:
     """The code the batched interval replaced, kept as its reference: each of a vehicle's five frames packed on
     its own from pymavlink's field order (Encoder.pack_fields, messages.*), with Python's own math."""
-    from protocol import messages
     from protocol.gcs import COPTER_LAND, COPTER_MODE_OF, HEALTHY, MODE_LOST, SENSORS, UNKNOWN_HEADING
 
     M, g = mavlink, view.geo
@@ -371,7 +371,7 @@ def _telemetry_one_by_one(view: GroundView, v, time_boot_ms: int) -> list[bytes]
         return max(-32767, min(32767, int(round(m * 100))))
 
     return [
-        messages.copter_heartbeat_frame(enc, COPTER_MODE_OF.get(v.mode, COPTER_LAND), v.mode != MODE_LOST,
+        copter_heartbeat_frame(enc, COPTER_MODE_OF.get(v.mode, COPTER_LAND), v.mode != MODE_LOST,
                                         M.MAV_STATE_CRITICAL if v.mode == MODE_LOST else M.MAV_STATE_ACTIVE),
         enc.pack_fields(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, t, int(round(lat * 1e7)), int(round(lon * 1e7)),
                         int(round((g.base_alt_m + g.cruise_alt_m) * 1000)), int(round(g.cruise_alt_m * 1000)),
@@ -381,7 +381,7 @@ def _telemetry_one_by_one(view: GroundView, v, time_boot_ms: int) -> list[bytes]
         enc.pack_fields(M.MAVLINK_MSG_ID_SYS_STATUS, SENSORS, SENSORS,
                         HEALTHY if v.mode != MODE_LOST else HEALTHY & ~M.MAV_SYS_STATUS_SENSOR_BATTERY, 0, volts_mv,
                         -1, battery, 0, 0, 0, 0, 0, 0),
-        messages.battery_frame(enc, v.energy, volts_mv),
+        battery_frame(enc, v.energy, volts_mv),
     ]
 
 

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from telemetry_frames import copter_heartbeat_frame  # this folder is on sys.path
 
 from protocol import constants as C
 from protocol import messages as msgs
@@ -53,7 +54,7 @@ def golden_frames(pool: list[bytes]) -> dict[str, str]:
     conftest.frame_pool(0), the malformed-input tests' frames of every drone and world message."""
     world, drone = Encoder(C.SYSID_WORLD), Encoder(5, C.COMP_VEHICLE)
     extra = {
-        "copter_heartbeat": msgs.copter_heartbeat_frame(drone, 6, True, 4),
+        "copter_heartbeat": copter_heartbeat_frame(drone, 6, True, 4),
         "map_gossip": msgs.map_gossip_frame(Encoder(5, C.COMP_AGENT), 77, 2, 3, 120, 130, (1 << 48) | 5),
         "statustext_full": msgs.statustext_frame(world, "x" * 50),
     }
