@@ -59,7 +59,7 @@ def scores(obs: Observations, cfg: Config, noise: np.ndarray | None = None) -> n
     return np.where(off, -np.inf, s)
 
 
-def heuristic_scores(obs: Observations, cfg: Config, seed: int) -> np.ndarray:
+def heuristic_scores(obs: Observations, cfg: Config, seed: int | np.ndarray) -> np.ndarray:
     """(M, 8) scores the heuristic acts on in the episode of ``seed``: :func:`scores` with each drone's
     counter-based tie-break (the same numbers in-process and in a drone process)."""
     return scores(obs, cfg, drone_uniforms(seed, obs.drone_id, obs.tick, N_MOVES, STREAM_HEURISTIC))
@@ -71,7 +71,7 @@ class HeuristicPolicy:
     def __init__(self, cfg: Config):
         self.cfg = cfg
 
-    def act(self, obs: Observations, seed: int) -> Actions:
+    def act(self, obs: Observations, seed: int | np.ndarray) -> Actions:
         move = np.argmax(heuristic_scores(obs, self.cfg, seed), axis=1).astype(np.int64)
         return Actions(move, drop_decision(obs, self.cfg.drones.suppress_radius))
 

@@ -46,17 +46,18 @@ class FusionPolicy:
         """The input the network was trained on (its width says which), whatever the scenario asks for."""
         return input_kind(self.cfg, self.qnet)
 
-    def features(self, obs: Observations, seed: int) -> np.ndarray:
+    def features(self, obs: Observations, seed: int | np.ndarray) -> np.ndarray:
         return network_features(obs, self.observation_kind, self.cfg, seed)
 
-    def act(self, obs: Observations, seed: int) -> Actions:
+    def act(self, obs: Observations, seed: int | np.ndarray) -> Actions:
         u = drone_uniforms(seed, obs.drone_id, obs.tick, 3, STREAM_FUSION)
         use_rl = u[:, 0] < self.lam
         need_heuristic = self.keep_heuristic_move or not use_rl.all()
         move = self.heuristic.act(obs, seed).move if need_heuristic else np.zeros(len(obs), dtype=np.int64)
         self.heuristic_move = move.copy() if need_heuristic else move
         if use_rl.any():
-            rl = self.qnet.act(self.features(obs.rows(use_rl), seed), u[use_rl, 1], u[use_rl, 2], self.epsilon)
+            rl_seed = seed[use_rl] if np.ndim(seed) else seed  # one seed per row: drones of several episodes
+            rl = self.qnet.act(self.features(obs.rows(use_rl), rl_seed), u[use_rl, 1], u[use_rl, 2], self.epsilon)
             move[use_rl] = rl
         self.used_rl = use_rl
         return Actions(move.astype(np.int64), drop_decision(obs, self.cfg.drones.suppress_radius))
@@ -72,7 +73,7 @@ def input_kind(cfg: Config, qnet: NumpyQNetwork | None = None) -> str:
     return observation_kind(qnet.obs_dim) if qnet is not None else cfg.observation.kind
 
 
-def network_features(obs: Observations, kind: str, cfg: Config, seed: int) -> np.ndarray:
+def network_features(obs: Observations, kind: str, cfg: Config, seed: int | np.ndarray) -> np.ndarray:
     """The Q-network's input of ``kind`` (core.observation.features) in the episode of ``seed``.  ``guided``
     adds the scores the heuristic acts on in that episode, its tie-break included (heuristic_scores): their
     argmax is the heuristic's move, which the network can then follow exactly."""

@@ -6,7 +6,8 @@ scaled by levy.step_scale cells and clipped to [1, levy.max_step], in a uniforml
 "Improved": with levy.coverage_bias, four candidate headings are drawn and the one that looks at
 the least coverage pheromone is kept, so flights lean toward unexplored ground.  When fire is in the
 sensing window the drone flies to the nearest burning cell instead; drops follow the shared rule.
-Per-drone memory (heading, steps left) is indexed by drone id, so K drones or one behave the same.
+Per-drone memory (heading, steps left) is indexed by drone id, so K drones or one behave the same; drones
+of several worlds at once (``obs.world``) keep it per (world, drone).
 """
 
 from __future__ import annotations
@@ -55,6 +56,17 @@ class LevyPolicy:
         self.heading = np.zeros(MAX_DRONE_ID + 1)
         self.steps_left = np.zeros(MAX_DRONE_ID + 1, dtype=np.int64)
 
+    def _memory(self, obs: Observations) -> np.ndarray:
+        """Each row's slot in the memory arrays (grown to hold every world seen since the reset)."""
+        if obs.world is None:
+            return obs.drone_id
+        slots = obs.world * (MAX_DRONE_ID + 1) + obs.drone_id
+        need = int(slots.max()) + 1 if slots.size else 0
+        if need > self.heading.size:
+            self.heading = np.concatenate([self.heading, np.zeros(need - self.heading.size)])
+            self.steps_left = np.concatenate([self.steps_left, np.zeros(need - self.steps_left.size, dtype=np.int64)])
+        return slots
+
     def _new_segments(self, obs: Observations, ids: np.ndarray, u: np.ndarray) -> None:
         lv = self.cfg.levy
         step = self.sigma_u * _normal(u[:, 0], u[:, 1]) / np.abs(_normal(u[:, 2], u[:, 3])) ** (1 / lv.beta)
@@ -69,9 +81,9 @@ class LevyPolicy:
         self.heading[ids] = theta[np.arange(len(obs)), best]
         self.steps_left[ids] = length.astype(np.int64)
 
-    def act(self, obs: Observations, seed: int) -> Actions:
-        ids = obs.drone_id
-        u = drone_uniforms(seed, ids, obs.tick, 4 + N_HEADINGS, STREAM_LEVY)
+    def act(self, obs: Observations, seed: int | np.ndarray) -> Actions:
+        ids = self._memory(obs)
+        u = drone_uniforms(seed, obs.drone_id, obs.tick, 4 + N_HEADINGS, STREAM_LEVY)
         renew = self.steps_left[ids] <= 0
         if renew.any():
             self._new_segments(obs.rows(renew), ids[renew], u[renew])

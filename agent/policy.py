@@ -24,7 +24,7 @@ STREAM_FUSION = 2
 class Policy(Protocol):
     name: str
 
-    def act(self, obs: Observations, seed: int) -> Actions:
+    def act(self, obs: Observations, seed: int | np.ndarray) -> Actions:
         """Actions for the drones in ``obs`` at tick ``obs.tick`` of the episode keyed by ``seed``."""
         ...
 
@@ -44,7 +44,7 @@ class NoDrones:
 
     name = "none"
 
-    def act(self, obs: Observations, seed: int) -> Actions:
+    def act(self, obs: Observations, seed: int | np.ndarray) -> Actions:
         return Actions.stay(len(obs))
 
     def reset(self) -> None:

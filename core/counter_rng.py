@@ -78,10 +78,13 @@ def episode_seed(base_seed: int, episode: int) -> int:
     return int(hash64(base_seed, episode) >> np.uint64(1))
 
 
-def drone_uniforms(seed: int, drone_ids: np.ndarray, tick: int, n: int, stream: int = 0) -> np.ndarray:
-    """(M, n) uniforms for drones ``drone_ids`` at ``tick``; slot ``stream`` separates users."""
+def drone_uniforms(seed: int | np.ndarray, drone_ids: np.ndarray, tick: int, n: int, stream: int = 0) -> np.ndarray:
+    """(M, n) uniforms for drones ``drone_ids`` at ``tick``; slot ``stream`` separates users.  ``seed`` may
+    be one per drone (M,) (drones of several episodes at once): the same numbers as each episode's alone."""
     ids = np.asarray(drone_ids, dtype=np.int64)[:, None]
     slots = np.arange(n, dtype=np.int64)[None, :]
+    if np.ndim(seed):
+        seed = np.asarray(seed, dtype=np.int64)[:, None]
     return uniform(seed, STREAM_DRONE, stream, tick, ids, slots)
 
 

@@ -51,20 +51,27 @@ class Observations:
     mode: np.ndarray  # (M,) int64 core.actions.MODE_*
     reward: np.ndarray  # (M,) float32 reward of the previous tick
     n_new: np.ndarray  # (M, 8) int64 never-seen cells in the count window around each candidate move (Eq. 2)
+    # (M,) int64: each row's world when one call observes several (world.worlds); None = one world.  Never on
+    # the wire: a drone lives in one world.  Policies with memory per drone keep it per (world, drone).
+    world: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
 
     def rows(self, index: np.ndarray | slice) -> Observations:
         """The observations of a subset of drones (same tick)."""
-        return Observations(
-            self.tick, self.grid, *(getattr(self, f)[index] for f in _ARRAY_FIELDS))
+        return Observations(self.tick, self.grid, *(getattr(self, f)[index] for f in _ARRAY_FIELDS),
+                            world=None if self.world is None else self.world[index])
 
     @staticmethod
     def concat(parts: list[Observations]) -> Observations:
         first = parts[0]
+        worlds = [p.world for p in parts]
+        if any(w is None for w in worlds) and not all(w is None for w in worlds):
+            raise ValueError("observations of one world cannot be joined with those of several")
         return Observations(first.tick, first.grid,
-                            *(np.concatenate([getattr(p, f) for p in parts]) for f in _ARRAY_FIELDS))
+                            *(np.concatenate([getattr(p, f) for p in parts]) for f in _ARRAY_FIELDS),
+                            world=None if worlds[0] is None else np.concatenate(worlds))
 
 
 _ARRAY_FIELDS = ("drone_id", "x", "y", "rho_fire", "rho_cov", "seen", "burning", "drones",

@@ -216,6 +216,29 @@ def diffuse_evaporate_stack(fields: np.ndarray, boxes: np.ndarray, cells: np.nda
                                              tuple(int(v) for v in boxes[d]), reflect)
 
 
+def nonzero_box(rho: np.ndarray) -> Box:
+    """The tight box of the non-zero cells of a [h, w] field (EMPTY_BOX when there are none)."""
+    h, w = rho.shape
+    if rho[0].any() and rho[-1].any() and rho[:, 0].any() and rho[:, -1].any():
+        return 0, h - 1, 0, w - 1  # non-zero on every edge: the whole grid (no scan)
+    return _nonzero_box(rho, 0, 0)
+
+
+def diffuse_evaporate_fields(fields: np.ndarray, cells: np.ndarray, starts: np.ndarray, amount: float, mu: float,
+                             evap: float, cap: float | None, reflect: bool = False,
+                             boxes: np.ndarray | None = None) -> np.ndarray:
+    """Eq. 4 in place on a stack of fields (B, H, W), e.g. one pheromone field of B worlds: field ``b``
+    receives ``amount`` at each flat cell ``cells[starts[b]:starts[b + 1]]`` (repeats add up, in order).
+    Each field's result is :func:`diffuse_evaporate`'s, bit for bit (the same arithmetic per cell).
+    ``boxes`` (B, 4): boxes holding each field's non-zero cells, as this returned them last tick (None:
+    found by a scan); returns the tight boxes after the update."""
+    if boxes is None:
+        boxes = np.array([nonzero_box(f) for f in fields], dtype=np.int64).reshape(-1, 4)
+    amounts = np.full(cells.size, amount, dtype=fields.dtype)
+    diffuse_evaporate_stack(fields, boxes, cells, amounts, starts, mu, evap, cap, reflect)
+    return boxes
+
+
 KERNELS = ("numba", "numpy")
 _KERNELS: list = []  # [core.pheromone_kernel or None], filled on first use or by use_kernel
 

@@ -43,6 +43,14 @@ def window_index(x: np.ndarray, y: np.ndarray, radius: int, n: int) -> tuple[np.
     return entry[radius]
 
 
+def world_window_index(x: np.ndarray, y: np.ndarray, radius: int, n: int,
+                       cell_offset: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`window_index` of drones of several stacked n x n grids: ``cell_offset`` (M,) is where each
+    drone's grid starts in the flattened stack (None: one grid)."""
+    flat, valid = window_index(x, y, radius, n)
+    return (flat, valid) if cell_offset is None else (flat + cell_offset[:, None, None], valid)
+
+
 def _readonly(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
     for a in arrays:
         a.flags.writeable = False

@@ -14,7 +14,7 @@ from core import config as config_mod
 from core.config import ALGOS, ConfigError
 from core.seeds import SEED_SETS
 
-from .sweep import EXECUTORS, Sweep
+from .sweep import DEFAULT_BATCH, EXECUTORS, Sweep
 
 SIM_ALGOS = ALGOS  # `sim --algo`: every policy, and none
 
@@ -50,7 +50,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
             commands = load_commands(args.commands)
         except (OSError, ValueError) as err:
             raise SystemExit(f"emberswarm sim: --commands: {err}") from None
-    results, final = run(cfg, args.algo, policy, args.episodes, cfg.world.seed, on_tick=on_tick, commands=commands)
+    results, final = run(cfg, args.algo, policy, args.episodes, cfg.world.seed, on_tick=on_tick, commands=commands,
+                         batch=args.batch)
     bar.close()
     _write_json(args.out, results)
     if args.save_state and final is not None:
@@ -251,8 +252,14 @@ def _add_sweep_flags(p: argparse.ArgumentParser) -> None:
                         "Ray started for this call")
 
 
+def _add_batch_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--batch", type=int, default=DEFAULT_BATCH,
+                   help=f"episodes flown at once as one stack of worlds (default {DEFAULT_BATCH}); the results are "
+                        "those of one by one, bit for bit")
+
+
 def _sweep(args: argparse.Namespace) -> Sweep:
-    return Sweep(args.executor, args.workers, args.ray_address)
+    return Sweep(args.executor, args.workers, args.ray_address, getattr(args, "batch", DEFAULT_BATCH))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -270,6 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-state", help="final.npz of the last episode")
     p.add_argument("--commands", metavar="FILE.jsonl",
                    help="ground-station commands to apply at their ticks: the DIR/commands.jsonl of `emberswarm run`")
+    _add_batch_flag(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sim)
 
@@ -317,6 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "comms: for rl and hg")
     p.add_argument("--rl-policy", help="paper: policy.safetensors for the rl arm (default: models/madqn.safetensors)")
     _add_sweep_flags(p)
+    _add_batch_flag(p)
     p.add_argument("--out", required=True)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_experiment)

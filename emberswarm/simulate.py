@@ -13,9 +13,11 @@ from agent.policy import Policy
 from core.config import Config
 from core.counter_rng import episode_seed
 from world.commands import COMMAND_NAMES
-from world.episode import Commands, results_record, run_episode
+from world.episode import Commands, results_record, run_batch, run_episode
 from world.state import WorldState
 from world.step import StepEvents
+
+from .sweep import check_batch
 
 
 def config_for_algo(cfg: Config, algo: str) -> Config:
@@ -44,16 +46,23 @@ def load_commands(path: str | Path) -> Commands:
 def run(cfg: Config, algo: str, policy: Policy, episodes: int, base_seed: int,
         progress: Callable[[int, int, dict], None] | None = None,
         on_tick: Callable[[WorldState, StepEvents], None] | None = None,
-        commands: Commands | None = None) -> tuple[dict, WorldState | None]:
+        commands: Commands | None = None, batch: int = 1) -> tuple[dict, WorldState | None]:
     """Run ``episodes`` episodes; episode k uses episode_seed(base_seed, k), and ``commands`` (ground-station
-    commands by tick, as `run` wrote them) apply in each.  Returns (results, last state)."""
+    commands by tick, as `run` wrote them) apply in each.  ``batch`` episodes fly at once (world.episode.run_batch;
+    with commands, one at a time): the same records either way.  Returns (results, last state)."""
+    check_batch(batch)
     records, rates, final = [], [], None
-    for k in range(episodes):
-        ep = run_episode(cfg, policy, episode_seed(base_seed, k), on_tick, commands)
-        records.append(ep.record)
-        rates.append(ep.ticks_per_s)
-        final = ep.final
-        if progress is not None:
-            progress(k, episodes, ep.record)
-    timing = {"ticks_per_s": float(np.median(rates)) if rates else 0.0}
+    seeds = [episode_seed(base_seed, k) for k in range(episodes)]
+    size = 1 if commands else batch
+    for first in range(0, episodes, size):
+        chunk = seeds[first:first + size]
+        eps = [run_episode(cfg, policy, chunk[0], on_tick, commands)] if size == 1 else \
+            run_batch(cfg, policy, chunk, on_tick=on_tick)
+        for k, ep in enumerate(eps, start=first):
+            records.append(ep.record)
+            rates.append(ep.ticks_per_s)
+            final = ep.final
+            if progress is not None:
+                progress(k, episodes, ep.record)
+    timing = {"ticks_per_s": float(np.median(rates)) if rates else 0.0, "batch": size}
     return results_record(cfg, algo, records, timing), final

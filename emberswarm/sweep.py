@@ -4,6 +4,9 @@ A job is a module-level function of one picklable argument (an episode, a traini
 on that argument alone (every job is seeded), so every executor returns the same results.  ``Sweep.map``
 yields them in the order of the arguments, as ``ProcessPoolExecutor.map`` does.
 
+``batch``: how many episodes one job flies at once (world.episode.run_batch: one stack of worlds, the same
+records as one by one); the experiments group their episodes into such jobs (:meth:`Sweep.batches`).
+
 - ``local``: ``workers`` processes on this machine (1: in this process), BLAS pinned to one thread each.
 - ``ray``: one task per job (1 CPU each) on the cluster at ``ray_address`` ("host:port", "ray://host:port" or
   "auto"), or on a local Ray started for the call (``workers`` CPUs) when no address is given.  The cluster's
@@ -15,7 +18,7 @@ from __future__ import annotations
 
 import os
 import socket
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Hashable, Iterable, Iterator
 from dataclasses import dataclass
 from urllib.parse import urlsplit
 
@@ -26,6 +29,9 @@ EXECUTORS = ("local", "ray")
 # every BLAS / OpenMP pool a job may load starts with one thread (set before the worker imports numpy)
 ONE_THREAD_ENV = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
 RAY_CONNECT_TIMEOUT_S = 5.0  # an address that does not answer this fast is reported, not waited on
+# Episodes a job flies at once (--batch): where world-ticks per second level off for HG-MADQN on 300x300 with
+# 50 drones (`emberswarm bench world --batch`, README), a few MB of memory per world.
+DEFAULT_BATCH = 8
 
 
 @dataclass(frozen=True)
@@ -33,12 +39,14 @@ class Sweep:
     executor: str = "local"
     workers: int | None = None  # local processes, or the CPUs of a local Ray (default: all cores)
     ray_address: str | None = None
+    batch: int = DEFAULT_BATCH
 
     def __post_init__(self) -> None:
         if self.executor not in EXECUTORS:
             raise ConfigError(f"--executor {self.executor!r} is not one of {list(EXECUTORS)}")
         if self.workers is not None and self.workers < 1:
             raise ConfigError(f"--workers {self.workers} must be at least 1")
+        check_batch(self.batch)
         if self.ray_address is not None and self.executor != "ray":
             raise ConfigError(f"--ray-address {self.ray_address} needs --executor ray")
 
@@ -60,6 +68,20 @@ class Sweep:
 
             with ProcessPoolExecutor(max_workers=self.processes, initializer=pin_blas_threads) as pool:
                 yield from pool.map(fn, args)
+
+
+    def batches(self, items: Iterable, key: Callable[[object], Hashable]) -> list[list]:
+        """``items`` grouped by ``key`` (what their episodes share but the seed: the scenario, the policy), in
+        the order each group first appears, and cut into runs of at most ``batch``: one job's episodes."""
+        groups: dict = {}
+        for item in items:
+            groups.setdefault(key(item), []).append(item)
+        return [g[i:i + self.batch] for g in groups.values() for i in range(0, len(g), self.batch)]
+
+
+def check_batch(batch: int) -> None:
+    if not isinstance(batch, int) or batch < 1:
+        raise ConfigError(f"--batch {batch} must be at least 1 (episodes flown at once)")
 
 
 def check_ray_address(address: str) -> None:

@@ -34,13 +34,13 @@ def test_an_experiment_without_a_pool_runs_one_blas_thread_too(tmp_path, monkeyp
     from emberswarm.sweep import Sweep
 
     seen: list[int] = []
-    real = experiment._run_job
+    real = experiment._run_jobs
 
     def spy(args):
         seen.append(blas_threads())
         return real(args)
 
-    monkeypatch.setattr(experiment, "_run_job", spy)
+    monkeypatch.setattr(experiment, "_run_jobs", spy)
     cfg = load(ROOT / "tests" / "emberswarm" / "tiny_experiment.toml",
                {"world": {"grid": 40, "ticks": 10}, "drones": {"count": 4}})
     experiment.run_paper(cfg, tmp_path, 1, 0, sweep=Sweep(workers=1), progress=False, only_arms=["hg"])

@@ -18,8 +18,8 @@ def toward(x: np.ndarray, y: np.ndarray, tx: float, ty: float) -> np.ndarray:
     return _TOWARD[np.sign(np.round(ty) - y).astype(np.int64) + 1, np.sign(np.round(tx) - x).astype(np.int64) + 1]
 
 
-def resolve_moves(x: np.ndarray, y: np.ndarray, move: np.ndarray, alive: np.ndarray,
-                  n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def resolve_moves(x: np.ndarray, y: np.ndarray, move: np.ndarray, alive: np.ndarray, n: int,
+                  cell_offset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Apply moves with the global occupancy constraint: never two live drones in one cell.
 
     A move off the grid is refused (the drone stays).  When several drones claim one cell, a drone
@@ -27,6 +27,8 @@ def resolve_moves(x: np.ndarray, y: np.ndarray, move: np.ndarray, alive: np.ndar
     they were, which may in turn block others, so claims are re-resolved until none conflict (at
     most D rounds: every round sends at least one drone back, and a sent-back drone never moves
     again).  Swaps are allowed.  Returns (new_x, new_y, off_grid, blocked) with boolean flags.
+    ``cell_offset`` (drones of several worlds, world.worlds): each drone's world's first cell, so that
+    drones of different worlds never claim one cell; each world's rounds are then those it has alone.
     """
     tx = x + MOVE_DX[move]
     ty = y + MOVE_DY[move]
@@ -37,6 +39,8 @@ def resolve_moves(x: np.ndarray, y: np.ndarray, move: np.ndarray, alive: np.ndar
     live = np.flatnonzero(alive)
     for _ in range(live.size + 1):
         key = ty[live] * n + tx[live]
+        if cell_offset is not None:
+            key += cell_offset[live]
         moving = (tx[live] != x[live]) | (ty[live] != y[live])
         # Sort claims by cell, then stayers first, then index: the first claim of each cell wins.
         order = np.lexsort((live, moving, key))

@@ -1,7 +1,8 @@
 """The one tick engine: observe through the map link -> act -> step with the link -> metrics.
 
 `emberswarm sim`, the world server, the PettingZoo env and the trainer all run their ticks through
-``Engine.tick``, so a stage changes in one place.  Only the act stage differs, and the caller hands it in:
+``Engine.tick``, so a stage changes in one place (:class:`BatchEngine` runs the same stages on many
+episodes at once, one stack of worlds, world.worlds).  Only the act stage differs, and the caller hands it in:
 a policy in-process, the Zenoh round trip in the world server, the learner's epsilon-greedy in the
 trainer, the agents' chosen moves in the PettingZoo env.
 
@@ -15,7 +16,7 @@ world every tick).  With a perfect link the link is a no-op and the world evolve
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,11 +27,14 @@ from core.config import Config
 from core.observation import Observations
 
 from .metrics import EpisodeMetrics
-from .sensing import observe
+from .sensing import observe, observe_worlds
 from .state import WorldState, init_state
-from .step import StepEvents, step
+from .step import StepEvents, step, step_worlds
+from .worlds import Worlds
 
 Act = Callable[[Observations], Actions]  # the act stage: this tick's observations -> every drone's actions
+# the act stage of many episodes: their drones' observations and each row's episode seed -> the drones' actions
+BatchAct = Callable[[Observations, np.ndarray], Actions]
 
 
 @dataclass
@@ -107,4 +111,63 @@ class Engine:
         """The per-episode record of results.json, with the link's statistics."""
         record = self.metrics.result(self.seed)
         record["link"] = self.link.finish()
+        return record
+
+
+class BatchEngine:
+    """Many episodes of one scenario, each with its own seed, advanced together: one stack of worlds
+    (world.worlds) observed, acted on and stepped at once, each episode with its own map link and metrics.
+    Every episode evolves exactly as it does alone in an :class:`Engine`; ``finish`` takes finished episodes
+    out of the stack (episodes may end at different ticks)."""
+
+    def __init__(self, cfg: Config, seeds: Sequence[int], ticks: Sequence[int] | None = None) -> None:
+        """``ticks[b]``: episode b's length, which its metrics count in (default: the scenario's)."""
+        if len(seeds) == 0:
+            raise ValueError("a batch needs at least one episode seed")
+        self.cfg = cfg
+        self.seeds = np.array([int(s) for s in seeds], dtype=np.int64)
+        self.sims = [init_sim(cfg, int(s)) for s in self.seeds]
+        lengths = [cfg.world.ticks] * len(seeds) if ticks is None else ticks
+        self.metrics = [EpisodeMetrics(cfg if t == cfg.world.ticks else cfg.replace(world={"ticks": int(t)}), sim.world)
+                        for sim, t in zip(self.sims, lengths, strict=True)]
+        self.worlds = Worlds.stack([sim.world for sim in self.sims])
+        self._own_maps = any(sim.link.own_maps for sim in self.sims)
+
+    @property
+    def running(self) -> list[int]:
+        """The episodes still in the stack (indices into ``seeds``)."""
+        return self.worlds.ids.tolist()
+
+    def observe(self) -> Observations:
+        obs = observe_worlds(self.worlds)
+        if not self._own_maps:
+            return obs
+        nd = self.worlds.n_drones  # each episode's drones read their own maps, through its link
+        return Observations.concat([self.sims[e].link.read(obs.rows(slice(i * nd, (i + 1) * nd)))
+                                    for i, e in enumerate(self.running)])
+
+    def tick(self, act: BatchAct) -> list[StepEvents]:
+        """Observe, act, advance and count every running episode; their events, in ``running`` order."""
+        running = self.running
+        obs = self.observe()
+        actions = act(obs, np.repeat(self.seeds[running], self.worlds.n_drones))
+        events = step_worlds(self.worlds, actions, self.seeds[running], [self.sims[e].link.uplink for e in running])
+        for e, ev in zip(running, events, strict=True):
+            self.sims[e].link.after_step(self.sims[e].world, ev)
+            self.metrics[e].update(ev, self.sims[e].world)
+        return events
+
+    def finish(self, episodes: Sequence[int]) -> None:
+        """Take ``episodes`` out of the stack (their worlds keep their last state)."""
+        done = set(episodes)
+        keep = [i for i, e in enumerate(self.running) if e not in done]
+        for e in done:  # their own arrays again, not views that keep the whole stack alive
+            self.sims[e].world = self.sims[e].world.copy()
+        if keep:
+            self.worlds = self.worlds.keep(keep)
+
+    def result(self, episode: int) -> dict:
+        """Episode ``episode``'s record of results.json (:meth:`Engine.result`)."""
+        record = self.metrics[episode].result(int(self.seeds[episode]))
+        record["link"] = self.sims[episode].link.finish()
         return record

@@ -1,14 +1,15 @@
 """One episode, whoever flies it, and the records it leaves.
 
 `emberswarm sim`, every experiment and `train`'s evaluations fly their episodes through
-:func:`run_episode`; the world server, whose act stage is the Zenoh round trip, writes the same
+:func:`run_episode`, or many at once through :func:`run_batch` (the same records, bit for bit); the world
+server, whose act stage is the Zenoh round trip, writes the same
 ``results.json`` schema through :func:`results_record` and the same ``final.npz`` through :func:`save_state`.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -20,7 +21,7 @@ from core.config import Config
 from core.observation import Observations
 
 from .commands import apply_command
-from .engine import Engine
+from .engine import BatchEngine, Engine
 from .metrics import summarise
 from .state import WorldState
 from .step import StepEvents
@@ -33,7 +34,7 @@ class Actor(Protocol):
 
     def reset(self) -> None: ...
 
-    def act(self, obs: Observations, seed: int) -> Actions: ...
+    def act(self, obs: Observations, seed: int | np.ndarray) -> Actions: ...
 
 
 @dataclass
@@ -62,6 +63,40 @@ def run_episode(cfg: Config, policy: Actor, seed: int,
             on_tick(engine.state, events)
     elapsed = time.perf_counter() - start
     return Episode(engine.result(), engine.state, cfg.world.ticks / max(elapsed, 1e-9))
+
+
+def run_batch(cfg: Config, policy: Actor, seeds: Sequence[int], ticks: Sequence[int] | None = None,
+              on_tick: Callable[[WorldState, StepEvents], None] | None = None) -> list[Episode]:
+    """Episodes ``seeds`` flown by ``policy`` as one batch (world.engine.BatchEngine); episode b lasts
+    ``ticks[b]`` ticks (default: the scenario's).  Each gives exactly the Episode that
+    ``run_episode(cfg.replace(world={"ticks": ticks[b]}), policy, seeds[b])`` gives, but for its ticks_per_s:
+    the batch's, every episode's ticks over the batch's time.  The policy acts on every running episode's
+    drones in one call, with each row's episode seed; ``on_tick`` sees each episode's world after each tick."""
+    lengths = [cfg.world.ticks] * len(seeds) if ticks is None else [int(t) for t in ticks]
+    if len(lengths) != len(seeds):
+        raise ValueError(f"{len(seeds)} episode seeds but {len(lengths)} episode lengths")
+    if any(t < 0 for t in lengths):
+        raise ValueError(f"episode lengths must be >= 0 ticks, got {lengths}")
+    engine = BatchEngine(cfg, seeds, lengths)
+    policy.reset()
+    records: dict[int, dict] = {}
+    start = time.perf_counter()
+    tick = 0
+    while True:
+        ended = [e for e in engine.running if lengths[e] == tick]
+        if ended:
+            engine.finish(ended)
+            records.update((e, engine.result(e)) for e in ended)
+        if len(records) == len(seeds):
+            break
+        running = engine.running
+        events = engine.tick(policy.act)
+        if on_tick is not None:
+            for e, ev in zip(running, events, strict=True):
+                on_tick(engine.sims[e].world, ev)
+        tick += 1
+    rate = sum(lengths) / max(time.perf_counter() - start, 1e-9)
+    return [Episode(records[e], engine.sims[e].world, rate) for e in range(len(seeds))]
 
 
 def results_record(cfg: Config, algo: str, records: list[dict], timing: dict) -> dict:

@@ -95,38 +95,64 @@ def burn_ticks_map(cfg: Config, veg: np.ndarray) -> np.ndarray:
 
 def fire_step(cells: np.ndarray, fuel_left: np.ndarray, prob_flat: np.ndarray, burn_ticks_flat: np.ndarray,
               key: int, tick: int) -> tuple[np.ndarray, int]:
-    """Advance the fire one tick, in place on ``cells`` and ``fuel_left`` (both [y, x]).
+    """Advance the fire of one world one tick (:func:`fire_steps` of a stack of one)."""
+    ignited, burning = fire_steps(cells[None], fuel_left[None], prob_flat[None], burn_ticks_flat[None],
+                                  np.array([key]), np.array([tick]))
+    return ignited, int(burning[0])
+
+
+def fire_steps(cells: np.ndarray, fuel_left: np.ndarray, prob: np.ndarray, burn_ticks: np.ndarray,
+               keys: np.ndarray, ticks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Advance the fire of B worlds one tick, in place on ``cells`` and ``fuel_left`` (both (B, N, N)
+    [y, x]; ``prob`` (B, 8 N N) and ``burn_ticks`` (B, N N) their tables; ``keys``, ``ticks`` (B,)).
 
     Spread is evaluated only from burning cells (sparse): one draw per (burning cell, direction)
-    whose target is unburnt vegetation, keyed by (key, tick, source cell, direction).  Cells burning
-    at the start of the tick then lose one tick of fuel and burn out at zero.  Returns the flat
-    indices of the newly ignited cells and the number of cells burning after the tick.
+    whose target is unburnt vegetation, keyed by (its world's key and tick, source cell, direction), so
+    a world's fire does not depend on the others of its stack.  Cells burning at the start of the tick
+    then lose one tick of fuel and burn out at zero.  Returns the newly ignited cells (flat indices
+    into the stack, world by world, ascending) and each world's number of cells burning after the tick.
     """
-    nn = cells.size
+    nb, nn = cells.shape[0], cells[0].size
     flat = cells.reshape(-1)
     fuel = fuel_left.reshape(-1)
     burning = np.flatnonzero(flat == BURNING)
     if burning.size == 0:
-        return burning, 0
-    # Targets by flat offset.  A move across the east or west edge wraps into the next row, but exactly
-    # those wrapped targets have probability 0 in the table (no source beyond the edge), so they never
-    # ignite; targets beyond the north or south edge fall outside the array and are masked.
-    target = burning[None, :] + _offsets(cells.shape[1])[:, None]
+        return burning, np.zeros(nb, dtype=np.int64)
+    world = burning // nn if nb > 1 else None
+    start = 0 if world is None else world * nn  # where each burning cell's world starts
+    local = burning - start
+    # Targets by flat offset inside the world.  A move across the east or west edge wraps into the next
+    # row, but exactly those wrapped targets have probability 0 in the table (no source beyond the edge),
+    # so they never ignite; targets beyond the north or south edge fall outside the world and are masked.
+    target = local[None, :] + _offsets(cells.shape[-1])[:, None]
     inside = (target >= 0) & (target < nn)
     target = np.where(inside, target, 0)
-    p = prob_flat[_dir_starts(nn) + target]
+    table = _dir_starts(nn) + target
+    if world is not None:
+        table += world * (DIRS * nn)
+        target += start
+    p = prob.reshape(-1)[table]
     candidate = inside & (p > 0) & (flat[target] == VEGETATION)
     d_idx, which = np.nonzero(candidate)  # row-major: the order of boolean indexing
-    target, p, source = target[candidate], p[candidate], burning[which]
-    u = uniform(key, STREAM_FIRE, tick, source, d_idx)
+    target, p, source = target[candidate], p[candidate], local[which]
+    if world is None:
+        u = uniform(int(keys[0]), STREAM_FIRE, int(ticks[0]), source, d_idx)
+    else:  # the same hash with each draw's own key and tick (array parts fold exactly as scalar ones)
+        w = world[which]
+        u = uniform(np.asarray(keys, dtype=np.int64)[w], STREAM_FIRE, np.asarray(ticks, dtype=np.int64)[w], source,
+                    d_idx)
     ignited = np.unique(target[u < p])
     fuel[burning] -= 1
     out = burning[fuel[burning] <= 0]
     flat[out] = BURNED
     fuel[out] = 0
     flat[ignited] = BURNING
-    fuel[ignited] = burn_ticks_flat[ignited]
-    return ignited, int(burning.size - out.size + ignited.size)  # ignited cells were vegetation, not burning
+    fuel[ignited] = burn_ticks.reshape(-1)[ignited]
+    # ignited cells were vegetation, not burning
+    if world is None:
+        return ignited, np.array([burning.size - out.size + ignited.size], dtype=np.int64)
+    return ignited, (np.bincount(world, minlength=nb) - np.bincount(out // nn, minlength=nb)
+                     + np.bincount(ignited // nn, minlength=nb))
 
 
 @lru_cache(maxsize=8)

@@ -8,19 +8,26 @@ import numpy as np
 
 from core.actions import MOVE_DX, MOVE_DY, N_MOVES
 from core.observation import ENERGY_QUANTUM, PATCH_RADIUS, WINDOW, Observations, quantise_rho
-from core.windows import gather, inner, window_index
+from core.windows import gather, inner, world_window_index
 
 from . import fire
 from .state import WorldState
+from .worlds import Worlds
 
 SENSE_RADIUS = WINDOW // 2
 
 
-def drones_in_windows(state: WorldState, flat: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """(M, k, k) bool: other live drones inside each window, read off an occupancy grid through the
-    windows already computed for sensing.  Drones hold distinct cells (occupancy)."""
-    occupied = np.zeros(state.grid * state.grid, dtype=bool)
-    occupied[(state.y * state.grid + state.x)[state.alive]] = True
+def drones_in_windows(w: Worlds, flat: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(M, k, k) bool: other live drones inside each window (``flat``: indices into the stack's flattened
+    grids), read off an occupancy grid through the windows already computed for sensing.  Drones hold
+    distinct cells (occupancy)."""
+    n = w.grid
+    occupied = np.zeros(w.size * n * n, dtype=bool)
+    cells = (w.y * n + w.x).reshape(-1)
+    offset = w.cell_offset()
+    if offset is not None:
+        cells = cells + offset
+    occupied[cells[w.alive.reshape(-1)]] = True
     mask = occupied[flat] & valid
     c = flat.shape[-1] // 2
     mask[:, c, c] = False
@@ -34,11 +41,12 @@ def detect_mask(radius: int) -> np.ndarray:
     return np.maximum(r[:, None], r[None, :]) <= radius
 
 
-def new_cell_counts(seen: np.ndarray, x: np.ndarray, y: np.ndarray, radius: int) -> np.ndarray:
+def new_cell_counts(seen: np.ndarray, x: np.ndarray, y: np.ndarray, radius: int,
+                    cell_offset: np.ndarray | None = None) -> np.ndarray:
     """(M, 8) int64: N_new of Eq. 2, the never-seen cells in the (2r+1)^2 window centred on each of the 8
-    candidate cells around each drone.  Cells off the grid count as seen (nothing to discover there)."""
-    n = seen.shape[0]
-    flat, valid = window_index(x, y, radius + 1, n)
+    candidate cells around each drone.  Cells off the grid count as seen (nothing to discover there).
+    ``seen`` may be a stack of grids (world.worlds), with each drone's ``cell_offset`` into it."""
+    flat, valid = world_window_index(x, y, radius + 1, seen.shape[-1], cell_offset)
     unseen = ~gather(seen, flat, valid, True)
     # One matrix product sums all 8 windows; exact: 0/1 terms, counts far below float32's 2^24.
     counts = unseen.reshape(x.shape[0], (2 * radius + 3) ** 2).astype(np.float32) @ _count_windows(radius)
@@ -58,22 +66,35 @@ def _count_windows(radius: int) -> np.ndarray:
 
 def observe(state: WorldState, drones: np.ndarray | None = None) -> Observations:
     """Local observations of the given drones (default: all), as they would travel on the wire."""
-    idx = np.arange(state.n_drones) if drones is None else np.asarray(drones)
-    n = state.grid
-    x, y = state.x[idx], state.y[idx]
-    flat, valid = window_index(x, y, SENSE_RADIUS, n)
+    return observe_worlds(Worlds.view(state), drones)
+
+
+def observe_worlds(w: Worlds, drones: np.ndarray | None = None) -> Observations:
+    """The observations of drones ``drones`` of a stack (indices into its (B * D) drones; default: all),
+    world by world.  Worlds of one stack are observed at one tick; ``world`` tells each row's world
+    (``w.ids``) when there are several."""
+    ticks = w.ticks()
+    if (ticks != ticks[0]).any():
+        raise ValueError(f"the worlds of a stack are observed at one tick, not at ticks {sorted(set(ticks.tolist()))}")
+    nd, n, cfg = w.n_drones, w.grid, w.cfg
+    idx = np.arange(w.size * nd) if drones is None else np.asarray(drones)
+    offset = w.cell_offset()
+    offset = None if offset is None else offset[idx]
+    x, y = w.x.reshape(-1)[idx], w.y.reshape(-1)[idx]
+    flat, valid = world_window_index(x, y, SENSE_RADIUS, n, offset)
     pflat, pvalid = inner(flat, PATCH_RADIUS), inner(valid, PATCH_RADIUS)
-    drones_mask = drones_in_windows(state, flat, valid)
+    drones_mask = drones_in_windows(w, flat, valid)
+    battery = w.battery.reshape(-1)[idx]
     return Observations(
-        tick=state.tick, grid=n, drone_id=idx.astype(np.int64) + 1, x=x.copy(), y=y.copy(),
-        rho_fire=quantise_rho(gather(state.rho_fire, pflat, pvalid, 0.0)),
-        rho_cov=quantise_rho(gather(state.rho_cov, pflat, pvalid, 0.0)),
-        seen=gather(state.seen, flat, valid, True),
-        burning=(gather(state.cells, flat, valid, fire.EMPTY) == fire.BURNING)
-        & detect_mask(state.static.cfg.drones.detect_radius),
+        tick=int(ticks[0]), grid=n, drone_id=(idx % nd if w.size > 1 else idx).astype(np.int64) + 1, x=x, y=y,
+        rho_fire=quantise_rho(gather(w.rho_fire, pflat, pvalid, 0.0)),
+        rho_cov=quantise_rho(gather(w.rho_cov, pflat, pvalid, 0.0)),
+        seen=gather(w.seen, flat, valid, True),
+        burning=(gather(w.cells, flat, valid, fire.EMPTY) == fire.BURNING) & detect_mask(cfg.drones.detect_radius),
         drones=drones_mask,
-        payload=state.payload[idx].copy(),
-        energy=np.rint(np.minimum(np.maximum(state.battery[idx], 0.0), 1.0) / ENERGY_QUANTUM).astype(np.int64),
-        cooldown=state.cooldown[idx].copy(), mode=state.mode[idx].copy(),
-        reward=state.reward[idx].copy(),
-        n_new=new_cell_counts(state.seen, x, y, state.static.cfg.heuristic.count_radius))
+        payload=w.payload.reshape(-1)[idx],
+        energy=np.rint(np.minimum(np.maximum(battery, 0.0), 1.0) / ENERGY_QUANTUM).astype(np.int64),
+        cooldown=w.cooldown.reshape(-1)[idx], mode=w.mode.reshape(-1)[idx],
+        reward=w.reward.reshape(-1)[idx],
+        n_new=new_cell_counts(w.seen, x, y, cfg.heuristic.count_radius, offset),
+        world=None if w.size == 1 else w.ids[idx // nd])

@@ -14,19 +14,24 @@ One tick, in this order (each stage sees the result of the previous one):
   7. modes   - return-to-base on low battery or empty payload; refuel and reload inside the base.
 ``seed`` is the episode seed, the key of the counter-based fire draws: same state, same actions and
 same seed give the same result.
+
+:func:`step_worlds` runs the tick on a stack of B worlds (world.worlds) at once, each with its own seed;
+:func:`step` is that on one world.  A world's result does not depend on the others of its stack: its
+cells, draws, deposits and drone claims are its own, and every sum over several of its cells is taken in
+the order it has alone.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from comms.reports import Reports, report_deposits
 from core.actions import MODE_HOLD, MODE_RETURN, MODE_SEARCH, MODE_SUPPRESS, STAY, Actions
-from core.pheromone import diffuse_evaporate
-from core.windows import gather, inner, window_index
+from core.pheromone import diffuse_evaporate_fields
+from core.windows import gather, inner, world_window_index
 
 from . import fire
 from .drones import resolve_moves, toward, update_modes
@@ -34,6 +39,7 @@ from .reward import reward as reward_fn
 from .reward import team_charge
 from .sensing import SENSE_RADIUS, detect_mask, drones_in_windows
 from .state import WorldState
+from .worlds import Worlds
 
 
 @dataclass
@@ -57,106 +63,168 @@ class StepEvents:
     reward_inputs: dict = field(default_factory=dict)  # world.reward.reward's per-drone inputs
 
 
+MapReports = Callable[[WorldState, Reports], Reports]  # the link's up hook (comms.maps.MapLink.uplink)
+
+
 def step(state: WorldState, actions: Actions, seed: int, inplace: bool = False,
-         map_reports: Callable[[WorldState, Reports], Reports] | None = None) -> tuple[WorldState, StepEvents]:
+         map_reports: MapReports | None = None) -> tuple[WorldState, StepEvents]:
     """One tick.  ``map_reports`` (the link, comms.maps) turns this tick's map reports into those that
     reach the world's map now (some lost, some late ones from earlier ticks); None = a perfect link."""
     s = state if inplace else state.copy()
-    cfg = s.static.cfg
+    (events,) = step_worlds(Worlds.view(s), actions, [seed], [map_reports])
+    return s, events
+
+
+def step_worlds(w: Worlds, actions: Actions, seeds: Sequence[int],
+                map_reports: Sequence[MapReports | None] | None = None) -> list[StepEvents]:
+    """One tick of every world of the stack, in place: ``actions`` of its B * D drones (world by world),
+    ``seeds[b]`` world b's episode seed, ``map_reports[b]`` its link (None: perfect).  Returns each world's
+    events; their per-drone arrays are views of this tick's arrays of the whole stack."""
+    cfg = w.cfg
     dcfg, pcfg = cfg.drones, cfg.pheromone
-    n, nd = s.grid, s.n_drones
-    actions.validate(nd)
-    cells_flat = s.cells.reshape(-1)
+    n, nd, nb = w.grid, w.n_drones, w.size
+    nn = n * n
+    if len(seeds) != nb:
+        raise ValueError(f"{nb} worlds need {nb} seeds, got {len(seeds)}")
+    actions.validate(nb * nd)
+    offset = w.cell_offset()
+    cells_flat = w.cells.reshape(-1)
+    x, y, alive = w.x.reshape(-1), w.y.reshape(-1), w.alive.reshape(-1)
+    payload, battery, cooldown, mode = (w.payload.reshape(-1), w.battery.reshape(-1), w.cooldown.reshape(-1),
+                                        w.mode.reshape(-1))
+    ticks = w.ticks()
 
     # 1. drops (windows only for the drones that may drop: most ticks none asks); a holding drone drops nothing
-    holding = s.mode == MODE_HOLD
-    can_drop = actions.drop & s.alive & (s.payload > 0) & (s.cooldown == 0) & ~holding
+    holding = mode == MODE_HOLD
+    can_drop = actions.drop & alive & (payload > 0) & (cooldown == 0) & ~holding
     put_out = np.zeros(0, dtype=np.int64)
-    put_out_by = np.zeros(nd, dtype=np.int64)  # burning cells in each dropping drone's window
+    put_out_by = np.zeros(nb * nd, dtype=np.int64)  # burning cells in each dropping drone's window
     if can_drop.any():
         who = np.flatnonzero(can_drop)
-        sflat, svalid = window_index(s.x[who], s.y[who], dcfg.suppress_radius, n)
+        sflat, svalid = world_window_index(x[who], y[who], dcfg.suppress_radius, n,
+                                           None if offset is None else offset[who])
         burning_near = (cells_flat[sflat] == fire.BURNING) & svalid
         in_range = burning_near.any(axis=(1, 2))
         can_drop[who[~in_range]] = False
         put_out_by[who] = burning_near.sum(axis=(1, 2))
         put_out = np.unique(sflat[in_range][burning_near[in_range]])
         cells_flat[put_out] = fire.BURNED
-        s.fuel_left.reshape(-1)[put_out] = 0
-        s.payload[can_drop] -= 1
-        s.cooldown[can_drop] = dcfg.cooldown_ticks
+        w.fuel_left.reshape(-1)[put_out] = 0
+        payload[can_drop] -= 1
+        cooldown[can_drop] = dcfg.cooldown_ticks
 
     # 2. moves
-    returning = s.mode == MODE_RETURN
+    returning = mode == MODE_RETURN
     move = actions.move
     if returning.any():
-        move = np.where(returning, toward(s.x, s.y, dcfg.base_x, dcfg.base_y), move)
+        move = np.where(returning, toward(x, y, dcfg.base_x, dcfg.base_y), move)
     if holding.any():
         move = np.where(holding, STAY, move)
-    nx, ny, off_grid, blocked = resolve_moves(s.x, s.y, move, s.alive, n)
-    moved = (nx != s.x) | (ny != s.y)
-    s.battery -= np.where(moved, dcfg.move_cost, dcfg.hover_cost) * s.alive
-    s.x, s.y = nx, ny
+    nx, ny, off_grid, blocked = resolve_moves(x, y, move, alive, n, offset)
+    moved = (nx != x) | (ny != y)
+    battery -= np.where(moved, dcfg.move_cost, dcfg.hover_cost) * alive
+    x[...], y[...] = nx, ny
 
     # 3. fire
-    ignited, burning_after = fire.fire_step(s.cells, s.fuel_left, s.static.spread_prob, s.static.burn_ticks, seed,
-                                            s.tick)
-    s.ignited_total += int(ignited.size)
+    ignited, burning_after = fire.fire_steps(w.cells, w.fuel_left, w.spread_prob, w.burn_ticks, seeds, ticks)
+    ignited_by = _per_world(ignited, nn, nb)
+    for b, s in enumerate(w.states):
+        s.ignited_total += int(ignited_by[b])
 
     # 4. sensing and deposits (lost drones sense nothing).  One window wide enough for the detection window,
     # the seen footprint and the reward window; the narrower ones are its centred parts.
     fr, rr = dcfg.seen_radius, cfg.reward.window_radius
-    wide, wide_valid = window_index(s.x, s.y, max(SENSE_RADIUS, fr, rr), n)
-    wide_valid = wide_valid & s.alive[:, None, None]
+    wide, wide_valid = world_window_index(x, y, max(SENSE_RADIUS, fr, rr), n, offset)
+    wide_valid = wide_valid & alive[:, None, None]
     flat, valid = inner(wide, SENSE_RADIUS), inner(wide_valid, SENSE_RADIUS)
-    seen_before = gather(s.seen, wide, wide_valid, True)
+    seen_before = gather(w.seen, wide, wide_valid, True)
     fresh = ~seen_before & wide_valid
     newly_in_window = inner(fresh, min(fr, rr)).sum(axis=(1, 2))  # what the footprint reveals, in the window
     already_in_window = inner(seen_before & wide_valid, rr).sum(axis=(1, 2))
-    seen_flat = s.seen.reshape(-1)
+    seen_flat = w.seen.reshape(-1)
     fresh_cells = np.sort(inner(wide, fr)[inner(fresh, fr)])  # overlapping footprints repeat cells
     seen_flat[fresh_cells] = True
-    newly_seen = int(np.count_nonzero(fresh_cells[1:] != fresh_cells[:-1])) + 1 if fresh_cells.size else 0
+    first_seen = fresh_cells[np.concatenate([[True], fresh_cells[1:] != fresh_cells[:-1]])] if fresh_cells.size \
+        else fresh_cells
+    newly_seen = _per_world(first_seen, nn, nb)
     burning_seen = (cells_flat[flat] == fire.BURNING) & valid & detect_mask(dcfg.detect_radius)
     detected = burning_seen.any(axis=(1, 2))
-    fire_cells = flat[burning_seen]
     cr = pcfg.cov_deposit_radius
-    cov_cells = inner(flat, cr)[inner(valid, cr)]
-    live = np.flatnonzero(s.alive)
-    reports = Reports(np.full(live.size, s.tick, dtype=np.int64), live, s.x[live], s.y[live], burning_seen[live])
-    if map_reports is not None:
-        arrived = map_reports(s, reports)
-        if arrived is not reports:  # some lost or late: the deposits of what reaches the map now
-            fire_cells, _, cov_cells, _ = report_deposits(arrived, n, cr)
+    cov_valid = inner(valid, cr)
+    # each world's deposits, in the order it has alone (drone by drone): flat cells inside its own grid
+    fire_cells = _split(flat[burning_seen], burning_seen, nn, nb, nd)
+    cov_cells = _split(inner(flat, cr)[cov_valid], cov_valid, nn, nb, nd)
+    reports = []
+    for b, s in enumerate(w.states):
+        rows = slice(b * nd, (b + 1) * nd)
+        live = np.flatnonzero(alive[rows])
+        mine = Reports(np.full(live.size, s.tick, dtype=np.int64), live, x[rows][live], y[rows][live],
+                       burning_seen[rows][live])
+        hook = None if map_reports is None else map_reports[b]
+        if hook is not None:
+            arrived = hook(s, mine)
+            if arrived is not mine:  # some lost or late: the deposits of what reaches the map now
+                fire_cells[b], _, cov_cells[b], _ = report_deposits(arrived, n, cr)
+        reports.append(mine)
 
     # 5. fields (Eq. 4)
     reflect = pcfg.boundary == "reflecting"
-    s.rho_fire = diffuse_evaporate(s.rho_fire, (fire_cells, pcfg.fire_deposit), pcfg.mu_fire, pcfg.evap_fire,
-                                   pcfg.cap, reflect)
-    s.rho_cov = diffuse_evaporate(s.rho_cov, (cov_cells, pcfg.cov_deposit), pcfg.mu_cov, pcfg.evap_cov, pcfg.cap,
-                                  reflect)
+    boxes = [None, None] if w.field_boxes is None else list(w.field_boxes)
+    for i, (rho, cells, amount, mu, evap) in enumerate((
+            (w.rho_fire, fire_cells, pcfg.fire_deposit, pcfg.mu_fire, pcfg.evap_fire),
+            (w.rho_cov, cov_cells, pcfg.cov_deposit, pcfg.mu_cov, pcfg.evap_cov))):
+        starts = np.cumsum([0] + [c.size for c in cells])
+        boxes[i] = diffuse_evaporate_fields(rho, np.concatenate(cells), starts, amount, mu, evap, pcfg.cap, reflect,
+                                            boxes[i])
+    w.field_boxes = np.stack(boxes)
 
     # 6. reward
     rc = cfg.reward
     cr = rc.collision_radius
-    near = drones_in_windows(s, inner(flat, cr), inner(valid, cr)).any(axis=(1, 2))
+    near = drones_in_windows(w, inner(flat, cr), inner(valid, cr)).any(axis=(1, 2))
     m = rc.edge_margin
-    edge = off_grid | (s.x < m) | (s.y < m) | (s.x >= n - m) | (s.y >= n - m)
-    charged = team_charge(rc, ignited, s.x, s.y, s.alive, n) if rc.kind == "team" else None
+    edge = off_grid | (x < m) | (y < m) | (x >= n - m) | (y >= n - m)
+    charged = None
+    if rc.kind == "team":
+        starts = np.searchsorted(ignited, np.arange(nb + 1) * nn)
+        charged = np.concatenate([team_charge(rc, ignited[starts[b]:starts[b + 1]] - b * nn, x[b * nd:(b + 1) * nd],
+                                              y[b * nd:(b + 1) * nd], alive[b * nd:(b + 1) * nd], n)
+                                  for b in range(nb)])
     reward_inputs = {"newly_seen": newly_in_window, "already_seen": already_in_window,
                      "fire_contact": detected | can_drop, "near_drone": near, "edge": edge, "put_out": put_out_by,
                      "charged": charged}
-    s.reward = reward_fn(rc, **reward_inputs) * s.alive
+    w.reward.reshape(-1)[...] = reward_fn(rc, **reward_inputs) * alive
 
     # 7. modes, refuel, cooldown
-    serviced = update_modes(cfg, s.x, s.y, s.payload, s.battery, s.mode, s.alive)
-    active = s.alive & (s.mode != MODE_RETURN) & (s.mode != MODE_HOLD)  # return and hold last until they end
-    s.mode[active] = np.where(detected[active], MODE_SUPPRESS, MODE_SEARCH)
-    np.maximum(s.cooldown - 1, 0, out=s.cooldown)
-    events = StepEvents(
-        tick=s.tick, ignited=int(ignited.size), extinguished=int(put_out.size), drops=int(can_drop.sum()),
-        burning=burning_after, newly_seen=newly_seen,
-        dropped=can_drop, put_out_by=put_out_by, detected=detected, blocked=blocked, off_grid=off_grid,
-        serviced=serviced, fire_deposits=fire_cells, reports=reports, reward_inputs=reward_inputs)
-    s.tick += 1
-    return s, events
+    serviced = update_modes(cfg, x, y, payload, battery, mode, alive)
+    active = alive & (mode != MODE_RETURN) & (mode != MODE_HOLD)  # return and hold last until they end
+    mode[active] = np.where(detected[active], MODE_SUPPRESS, MODE_SEARCH)
+    np.maximum(cooldown - 1, 0, out=cooldown)
+    extinguished = _per_world(put_out, nn, nb)
+    drops = can_drop.reshape(nb, nd).sum(axis=1)
+    events = []
+    for b, s in enumerate(w.states):
+        rows = slice(b * nd, (b + 1) * nd)
+        events.append(StepEvents(
+            tick=s.tick, ignited=int(ignited_by[b]), extinguished=int(extinguished[b]), drops=int(drops[b]),
+            burning=int(burning_after[b]), newly_seen=int(newly_seen[b]),
+            dropped=can_drop[rows], put_out_by=put_out_by[rows], detected=detected[rows], blocked=blocked[rows],
+            off_grid=off_grid[rows], serviced=serviced[rows], fire_deposits=fire_cells[b], reports=reports[b],
+            reward_inputs={k: None if v is None else v[rows] for k, v in reward_inputs.items()}))
+        s.tick += 1
+    return events
+
+
+def _per_world(cells: np.ndarray, nn: int, nb: int) -> np.ndarray:
+    """(B,) how many of the flat stack ``cells`` lie in each world."""
+    return np.array([cells.size]) if nb == 1 else np.bincount(cells // nn, minlength=nb)
+
+
+def _split(cells: np.ndarray, mask: np.ndarray, nn: int, nb: int, nd: int) -> list[np.ndarray]:
+    """``cells`` (= some array[mask], mask (B * D, ...) world by world) cut into each world's part, as flat
+    cells of its own grid."""
+    if nb == 1:
+        return [cells]
+    ends = np.cumsum(mask.reshape(nb, -1).sum(axis=1))
+    parts = np.split(cells, ends[:-1])
+    return [p - b * nn for b, p in enumerate(parts)]

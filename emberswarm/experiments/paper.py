@@ -21,7 +21,7 @@ from agent.learned import hg_policy, load_qnet
 from core.config import POLICIES, Config, ConfigError
 from core.counter_rng import episode_seed
 from core.seeds import seed_set
-from world.episode import run_episode
+from world.episode import run_batch, run_episode
 from world.metrics import summarise
 
 from ..recipe import recipe_networks, recipe_paired
@@ -54,23 +54,31 @@ class Job:
     seed: int | None = None  # the episode's seed; None = episode_seed(base_seed, episode)
 
 
-def _run_job(args: tuple[Config, str | None, str | None, int, Job]) -> tuple[Job, dict]:
-    cfg, policy_path, rl_policy_path, base_seed, job = args
+def _run_jobs(args: tuple[Config, str | None, str | None, int, tuple[Job, ...]]) -> list[tuple[Job, dict]]:
+    """Episodes of one arm and network (Sweep.batches), flown as one batch (world.episode.run_batch)."""
+    cfg, policy_path, rl_policy_path, base_seed, jobs = args
+    job = jobs[0]
     cfg = config_for_algo(cfg.replace(drones={"count": job.drones}), job.algo)
     if job.algo == "hg":
         policy = hg_policy(cfg, load_qnet(policy_path), job.lam)
     else:
         policy = make_policy(job.algo, cfg, policy_path=rl_policy_path if job.algo == "rl" else policy_path)
-    seed = episode_seed(base_seed, job.episode) if job.seed is None else job.seed
-    return job, run_episode(cfg, policy, seed).record
+    seeds = [episode_seed(base_seed, j.episode) if j.seed is None else j.seed for j in jobs]
+    return [(j, ep.record) for j, ep in zip(jobs, run_batch(cfg, policy, seeds), strict=True)]
 
 
-def _sweep_job(args: tuple) -> tuple[Job | None, dict]:
-    """One job of the protocol's sweep: an episode (``_run_job``), or Fig. 9's snapshot episode (``FIG9_JOB``,
-    first in the sweep, so that a worker flies it beside the protocol's episodes instead of after them)."""
+def _run_job(args: tuple[Config, str | None, str | None, int, Job]) -> tuple[Job, dict]:
+    """One episode of the protocol."""
+    *common, job = args
+    return _run_jobs((*common, (job,)))[0]
+
+
+def _sweep_job(args: tuple) -> list[tuple[Job | None, dict]]:
+    """One job of the protocol's sweep: a batch of episodes (``_run_jobs``), or Fig. 9's snapshot episode
+    (``FIG9_JOB``, first in the sweep, so that a worker flies it beside the protocol's episodes instead of after)."""
     if args[0] == FIG9_JOB:
-        return None, snapshots(*args[1:])
-    return _run_job(args)
+        return [(None, snapshots(*args[1:]))]
+    return _run_jobs(args)
 
 
 def bootstrap_ci(diff: np.ndarray, resamples: int = 10_000, seed: int = 0, level: float = 0.95) -> list[float]:
@@ -176,17 +184,20 @@ def run_paper(cfg: Config, out: str | Path, episodes: int, base_seed: int, polic
     jobs = recipe_jobs(planned, len(hg_nets), len(rl_nets), seeds)
     records: dict[str, list[tuple[int, int, dict]]] = {}
     bar = tqdm(total=len(jobs), desc="experiment paper", unit="episode", file=sys.stderr, disable=not progress)
-    args: list[tuple] = [(cfg, hg_nets[j.net if j.algo == "hg" else 0], rl_nets[j.net if j.algo == "rl" else 0],
-                          base_seed, j) for j in jobs]
+    sweep = sweep or Sweep()
+    args: list[tuple] = [(cfg, hg_nets[b[0].net if b[0].algo == "hg" else 0],
+                          rl_nets[b[0].net if b[0].algo == "rl" else 0], base_seed, tuple(b))
+                         for b in sweep.batches(jobs, lambda j: (j.arm, j.net))]
     if any(j.arm == "hg" for j in jobs):
         args.insert(0, (FIG9_JOB, cfg, hg_nets[0], seeds[0]))
     shots: dict = {}
-    for job, rec in (sweep or Sweep()).map(_sweep_job, args):
-        if job is None:
-            shots = rec
-            continue
-        records.setdefault(job.arm, []).append((job.net, job.episode, rec))
-        bar.update(1)
+    for done in sweep.map(_sweep_job, args):
+        for job, rec in done:
+            if job is None:
+                shots = rec
+                continue
+            records.setdefault(job.arm, []).append((job.net, job.episode, rec))
+            bar.update(1)
     bar.close()
     arms = {arm: [r for _, _, r in sorted(recs, key=lambda t: t[:2])] for arm, recs in records.items()}
     networks = {arm: max(n for n, _, _ in recs) + 1 for arm, recs in records.items()}
