@@ -74,6 +74,7 @@ class Observations:
                             world=None if worlds[0] is None else np.concatenate(worlds))
 
 
+OFF_THE_WIRE = ("world",)  # fields of Observations that no message carries (a drone lives in one world)
 _ARRAY_FIELDS = ("drone_id", "x", "y", "rho_fire", "rho_cov", "seen", "burning", "drones",
                  "payload", "energy", "cooldown", "mode", "reward", "n_new")
 

@@ -349,6 +349,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lattice-forest", metavar="PATH",
                    help="world: also time rhaksar/simulators' LatticeForest (a checkout at PATH) in alternation "
                         "with the step, per burning-cell bin (--repeats episodes)")
+    p.add_argument("--batch", metavar="B,B,...",
+                   help="world: world-ticks per second of batches of B episodes (e.g. 1,4,16,64; the first is the "
+                        "baseline), interleaved over --repeats rounds, with memory per world")
+    p.add_argument("--policy", help="world --batch: policy.safetensors for --algo rl/hg (default: the shipped model)")
     p.set_defaults(func=cmd_bench)
 
     from .cli_recording import add_recording_commands

@@ -185,7 +185,8 @@ def _patch_bench(sub) -> None:
                 action.choices = (*action.choices, "distributed", "mavlink")
     bench.add_argument("--layouts", default="1,25",
                        help="bench distributed: drones per process, comma separated (1 = one process per drone)")
-    bench.add_argument("--algo", default="heuristic", choices=AGENT_ALGOS, help="bench distributed: policy")
+    bench.add_argument("--algo", choices=AGENT_ALGOS,
+                       help="bench distributed: policy (default heuristic); bench world --batch: policy (default hg)")
     bench.add_argument("--record", action="store_true",
                        help="bench distributed: also record to MCAP as `run` does, against the same mission without")
     bench.add_argument("--record-nice", type=int, metavar="N",

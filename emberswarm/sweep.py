@@ -79,6 +79,15 @@ class Sweep:
         return [g[i:i + self.batch] for g in groups.values() for i in range(0, len(g), self.batch)]
 
 
+    def map_batches(self, fn: Callable, jobs: Iterable[tuple], key: Callable[[tuple], Hashable] = lambda a: a[1:-1]
+                    ) -> Iterator:
+        """``fn`` over batches of ``jobs`` (:meth:`batches`; by default jobs whose arguments differ only in the
+        first, a shared configuration, and the last, the episode seed, batch together), each returning one
+        result per job: those results, batch after batch."""
+        for done in self.map(fn, [tuple(b) for b in self.batches(jobs, key)]):
+            yield from done
+
+
 def check_batch(batch: int) -> None:
     if not isinstance(batch, int) or batch < 1:
         raise ConfigError(f"--batch {batch} must be at least 1 (episodes flown at once)")

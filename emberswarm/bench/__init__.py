@@ -1,6 +1,7 @@
 """`emberswarm bench WHAT`: every benchmark of the project, one module each, each printing one JSON object.
 
-- ``world`` (:mod:`.world`): the world step (fire, both fields, drones, observations), against a reference
+- ``world`` (:mod:`.world`): the world step (fire, both fields, drones, observations), against a reference;
+  with ``--batch`` (:mod:`.batch`), world-ticks per second of batches of episodes against B = 1
 - ``maps`` (:mod:`.maps`): the drones' own maps under a degraded link, compiled kernel against numpy
 - ``experiment`` (:mod:`.experiment`): the paper protocol's wall time, this checkout against an earlier commit
 - ``protocol`` (:mod:`.protocol`): MAVLink encode / decode / sign of the project's messages
@@ -23,6 +24,19 @@ import json
 BENCH_SCENARIO = {"grid": 300, "drones": 50, "ticks": 300}
 
 
+def batch_sizes(text: str) -> list[int]:
+    """--batch 1,4,16,64: the batch sizes, the first the baseline; a ConfigError naming the flag otherwise."""
+    from core.config import ConfigError
+
+    try:
+        sizes = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise ConfigError(f"--batch {text!r} must list batch sizes, e.g. 1,4,16,64") from None
+    if not sizes or min(sizes) < 1:
+        raise ConfigError(f"--batch {text!r}: every batch size must be at least 1")
+    return sizes
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Run the bench ``args.what`` with the flags of `emberswarm bench` and print its JSON object."""
     from core import config as config_mod
@@ -37,8 +51,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
         cfg = config_mod.load(args.config, {"world": {"grid": args.grid, "ticks": args.ticks},
                                             "drones": {"count": args.drones}})
-        result = run_bench(cfg)
-        if args.lattice_forest:
+        if args.batch:
+            from .batch import run_batch_bench
+
+            result = run_batch_bench(cfg, batch_sizes(args.batch), algo=args.algo or "hg", repeats=args.repeats,
+                                     policy_path=args.policy)
+        else:
+            result = run_bench(cfg)
+        if args.lattice_forest and not args.batch:
             result["lattice_forest"] = {
                 "reference": "github.com/rhaksar/simulators LatticeForest", "path": str(args.lattice_forest),
                 "commit": _git_commit(args.lattice_forest),

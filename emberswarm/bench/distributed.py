@@ -72,6 +72,7 @@ def bench_distributed(args) -> dict:
     minutes apart; the order alternates between repeats, so a drift of the machine's speed does not bias
     the drop), and ``record_cost`` gives the paired drop in ticks/s and the recorder's CPU share of the
     machine; the layout's other fields are the median repeat with the recorder."""
+    args.algo = args.algo or "heuristic"
     from statistics import median
 
     from emberswarm.experiments.comms import cpu_share_pct, paired_drop_pct, ticking_s

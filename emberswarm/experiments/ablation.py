@@ -24,7 +24,7 @@ from agent.learned import hg_policy, load_qnet
 from core.config import Config
 from core.counter_rng import episode_seed
 from trainer.model_card import sha256
-from world.episode import run_episode
+from world.episode import run_batch
 
 from ..recipe import recipe_difference, recipe_networks
 from ..sweep import Sweep
@@ -55,11 +55,14 @@ def arm_config(cfg: Config, arm: str) -> Config:
     return cfg
 
 
-def _job(args: tuple[Config, str, str | None, int, int]) -> tuple[str, int, int, int]:
-    cfg, arm, policy_path, net, seed = args
+def _jobs(batch: tuple[tuple[Config, str, str | None, int, int], ...]) -> list[tuple[str, int, int, int]]:
+    """Episodes of one arm and network, one per seed, flown as one batch (world.episode.run_batch)."""
+    cfg, arm, policy_path, net, _ = batch[0]
     c = arm_config(cfg, arm)
     policy = hg_policy(c, load_qnet(policy_path)) if policy_path else HeuristicPolicy(c)
-    return arm, net, seed, run_episode(c, policy, seed).record["burned_total"]
+    seeds = [a[-1] for a in batch]
+    return [(arm, net, seed, ep.record["burned_total"]) for seed, ep in zip(seeds, run_batch(c, policy, seeds),
+                                                                           strict=True)]
 
 
 def arm_networks(policies: Path, arm: str) -> list[str | None]:
@@ -85,7 +88,7 @@ def run_ablation(cfg: Config, out: str | Path, policies: str | Path, episodes: i
     jobs = [(cfg, a, p, k, s) for a in arms for k, p in enumerate(nets[a]) for s in seeds]
     burned: dict[str, dict[tuple[int, int], int]] = {a: {} for a in arms}
     bar = tqdm(total=len(jobs), desc="experiment ablation", unit="episode", file=sys.stderr, disable=not progress)
-    for arm, net, seed, total in (sweep or Sweep()).map(_job, jobs):
+    for arm, net, seed, total in (sweep or Sweep()).map_batches(_jobs, jobs):
         burned[arm][net, seed] = total
         bar.update(1)
     bar.close()

@@ -23,7 +23,7 @@ from agent.factory import make_policy
 from comms.link import DIRECTIONS, merge_stats
 from core.config import Config, ConfigError
 from core.counter_rng import episode_seed
-from world.episode import run_episode
+from world.episode import run_batch
 
 from ..sweep import Sweep
 
@@ -40,13 +40,16 @@ class Cell:
     latency: int
 
 
-def _run(args: tuple[Config, str | None, int, Cell, int]) -> tuple[Cell, int, dict, float]:
-    cfg, policy_path, base_seed, cell, k = args
+def _run(args: tuple[Config, str | None, int, Cell, tuple[int, ...]]) -> list[tuple[Cell, int, dict, float]]:
+    """Episodes ``ks`` of one cell, flown as one batch (world.episode.run_batch); each is charged an equal
+    share of the batch's time."""
+    cfg, policy_path, base_seed, cell, ks = args
     cfg = cfg.replace(link={"mode": cell.mode, "loss": cell.loss, "latency": cell.latency})
     policy = make_policy(cell.algo, cfg, policy_path=policy_path)
     t0 = time.perf_counter()
-    record = run_episode(cfg, policy, episode_seed(base_seed, k)).record
-    return cell, k, record, time.perf_counter() - t0
+    episodes = run_batch(cfg, policy, [episode_seed(base_seed, k) for k in ks])
+    share = (time.perf_counter() - t0) / len(ks)
+    return [(cell, k, ep.record, share) for k, ep in zip(ks, episodes, strict=True)]
 
 
 def plan(algos: list[str], modes: list[str], losses: list[float], latencies: list[int]) -> list[Cell]:
@@ -92,11 +95,12 @@ def run_comms(cfg: Config, out: str | Path, *, algos: list[str], modes: list[str
     # The slow cells (own maps for every drone) first, so the pool does not end on one long job.
     order = sorted(((c, k) for c in cells for k in range(episodes)),
                    key=lambda ck: (ck[0].mode == "shared" and ck[0].loss == 0 and ck[0].latency == 0, ck[1]))
-    tasks = [(cfg, policy_path, base_seed, c, k) for c, k in order]
+    sweep = sweep or Sweep()
+    tasks = [(cfg, policy_path, base_seed, b[0][0], tuple(k for _, k in b))
+             for b in sweep.batches(order, lambda ck: ck[0])]
     results: dict[Cell, dict[int, dict]] = {c: {} for c in cells}
     seconds: dict[Cell, float] = {c: 0.0 for c in cells}
-    sweep = sweep or Sweep()
-    bar = tqdm(total=len(tasks), desc="experiment comms", unit="episode", file=sys.stderr, disable=not progress)
+    bar = tqdm(total=len(order), desc="experiment comms", unit="episode", file=sys.stderr, disable=not progress)
     t0 = time.perf_counter()
 
     def take(cell: Cell, k: int, record: dict, dt: float) -> None:
@@ -105,8 +109,9 @@ def run_comms(cfg: Config, out: str | Path, *, algos: list[str], modes: list[str
         bar.set_postfix_str(f"{cell.algo} {cell.mode} loss={cell.loss:g} lat={cell.latency}", refresh=False)
         bar.update(1)
 
-    for result in sweep.map(_run, tasks):
-        take(*result)
+    for done in sweep.map(_run, tasks):
+        for result in done:
+            take(*result)
     bar.close()
     summary = {
         "command": command, "config": cfg.to_dict(), "seed": base_seed, "episodes": episodes,

@@ -24,7 +24,7 @@ from agent.learned import hg_policy, load_qnet
 from core.config import Config, ConfigError, LinkConfig
 from core.counter_rng import episode_seed
 from trainer.model_card import sha256
-from world.episode import run_episode
+from world.episode import run_batch
 
 from ..recipe import recipe_networks, recipe_paired
 from ..sweep import Sweep
@@ -61,11 +61,14 @@ def perfect_link(cfg: Config) -> Config:
     return cfg.replace(link={f.name: getattr(LinkConfig(), f.name) for f in fields(LinkConfig)})
 
 
-def _job(args: tuple[Config, str, int, str | None, str, int]) -> tuple[str, str, int, int, int]:
-    cfg, arm, net, path, condition, seed = args
+def _jobs(batch: tuple[tuple[Config, str, int, str | None, str, int], ...]) -> list[tuple[str, str, int, int, int]]:
+    """Episodes of one arm, network and condition, one per seed, flown as one batch (world.episode.run_batch)."""
+    cfg, arm, net, path, condition, _ = batch[0]
     c = cfg if condition == "link" else perfect_link(cfg)
     policy = hg_policy(c, load_qnet(path)) if path else HeuristicPolicy(c)
-    return arm, condition, net, seed, run_episode(c, policy, seed).record["burned_total"]
+    seeds = [a[-1] for a in batch]
+    return [(arm, condition, net, seed, ep.record["burned_total"])
+            for seed, ep in zip(seeds, run_batch(c, policy, seeds), strict=True)]
 
 
 def run_link_train(cfg: Config, out: str | Path, arms: dict[str, str | None], episodes: int = 10,
@@ -79,7 +82,7 @@ def run_link_train(cfg: Config, out: str | Path, arms: dict[str, str | None], ep
     # condition -> arm -> (networks x seeds) burned cells
     by_net = {c: {a: [[0] * episodes for _ in nets[a]] for a in arms} for c in CONDITIONS}
     bar = tqdm(total=len(jobs), desc="experiment link-train", unit="episode", file=sys.stderr, disable=not progress)
-    for arm, condition, net, seed, total in (sweep or Sweep()).map(_job, jobs):
+    for arm, condition, net, seed, total in (sweep or Sweep()).map_batches(_jobs, jobs):
         by_net[condition][arm][net][seeds.index(seed)] = total
         bar.update(1)
     bar.close()

@@ -30,7 +30,7 @@ from tqdm import tqdm
 from agent.heuristic import HeuristicPolicy
 from core.config import Config
 from core.counter_rng import episode_seed
-from world.episode import run_episode
+from world.episode import run_batch
 
 from ..sweep import Sweep
 
@@ -60,10 +60,12 @@ def coverage_at(seen_fraction: list[float], ticks=tuple(FIG7)) -> dict[str, floa
     return {str(t): float(seen_fraction[min(t, len(seen_fraction)) - 1]) for t in ticks}
 
 
-def _episode(args: tuple[Config, int, str, int]) -> tuple[int, str, list[float]]:
-    cfg, radius, boundary, seed = args
+def _episodes(batch: tuple[tuple[Config, int, str, int], ...]) -> list[tuple[int, str, list[float]]]:
+    """The heuristic's episodes of one reading, one per seed, flown as one batch (world.episode.run_batch)."""
+    cfg, radius, boundary, _ = batch[0]
     c = sensing_reading(cfg, radius, boundary)
-    return radius, boundary, run_episode(c, HeuristicPolicy(c), seed).record["seen_fraction"]
+    episodes = run_batch(c, HeuristicPolicy(c), [a[-1] for a in batch])
+    return [(radius, boundary, ep.record["seen_fraction"]) for ep in episodes]
 
 
 def run_sensing(cfg: Config, out: str | Path, episodes: int = 4, base_seed: int = CALIBRATION_SEED,
@@ -74,7 +76,7 @@ def run_sensing(cfg: Config, out: str | Path, episodes: int = 4, base_seed: int 
     jobs = [(cfg, r, b, episode_seed(base_seed, k)) for r in RADII for b in BOUNDARIES for k in range(episodes)]
     curves: dict[tuple[int, str], list[list[float]]] = {}
     bar = tqdm(total=len(jobs), desc="experiment sensing", unit="episode", file=sys.stderr, disable=not progress)
-    for radius, boundary, seen in (sweep or Sweep()).map(_episode, jobs):
+    for radius, boundary, seen in (sweep or Sweep()).map_batches(_episodes, jobs):
         curves.setdefault((radius, boundary), []).append(seen)
         bar.update(1)
     bar.close()

@@ -14,7 +14,7 @@ from xml.etree import ElementTree
 
 import pytest
 
-from core.observation import Observations
+from core.observation import OFF_THE_WIRE, Observations
 from protocol import constants as C
 from protocol import dialect, keys, messages, specs
 from protocol.codec import Decoder, Encoder, mavlink
@@ -38,7 +38,7 @@ def test_every_project_message_has_one_spec_naming_real_fields_keys_and_arrays()
                     assert getattr(check, other, None) in (None, *fields), (spec.name, check)
         if spec.rows:
             assert set(spec.rows) == set(fields), spec.name
-    obs_fields = {f.name for f in dataclasses.fields(Observations)}
+    obs_fields = {f.name for f in dataclasses.fields(Observations)} - set(OFF_THE_WIRE)
     obs_spec = specs.BY_NAME["EMBER_OBSERVATION"]
     assert {r.attr for r in obs_spec.rows.values()} | {obs_spec.source_row} == obs_fields
     assert [specs.by_link(d).name for d in ("up", "down", "peer")] == [
