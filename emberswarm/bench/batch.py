@@ -4,8 +4,10 @@
 The sizes are interleaved: round r flies every B once, so that all of them see the same state of the machine;
 each size's rate is its median over the rounds.  Round r's batch of B holds the episodes of seeds
 episode_seed(seed, 1000 r + k), k < B, so B = 1 flies the first episode of each round's larger batches.
-Memory per world is measured apart (tracemalloc slows every allocation): the peak of what a batch of B
-allocates over ``MEMORY_TICKS`` ticks, divided by B, beside the stack's own arrays per world.
+BLAS runs one thread, as in the experiments' workers (a batch's larger matrix products would otherwise
+take the second core, which a sweep's other worker holds).  Memory per world is measured apart
+(tracemalloc slows every allocation): the peak of what a batch of B allocates over ``MEMORY_TICKS`` ticks,
+divided by B, beside the stack's own arrays per world.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 from agent.factory import make_policy
 from core.config import Config
 from core.counter_rng import episode_seed
+from core.threads import one_blas_thread
 from world.engine import BatchEngine
 
 MEMORY_TICKS = 20
@@ -55,6 +58,11 @@ def _memory(cfg: Config, policy, seeds: list[int]) -> dict:
 
 def run_batch_bench(cfg: Config, sizes: list[int], algo: str = "hg", repeats: int = 3, seed: int = 0,
                     policy_path: str | None = None) -> dict:
+    with one_blas_thread():
+        return _bench(cfg, sizes, algo, repeats, seed, policy_path)
+
+
+def _bench(cfg: Config, sizes: list[int], algo: str, repeats: int, seed: int, policy_path: str | None) -> dict:
     policy = make_policy(algo, cfg, policy_path=policy_path)
     _fly(cfg.replace(world={"ticks": 3}), policy, [seed])  # loads the compiled kernel, warms the caches
     rates: dict[int, list[float]] = {b: [] for b in sizes}
@@ -67,7 +75,7 @@ def run_batch_bench(cfg: Config, sizes: list[int], algo: str = "hg", repeats: in
     base = float(np.median(rates[sizes[0]]))
     return {
         "algo": algo, "grid": cfg.world.grid, "drones": cfg.drones.count, "ticks": cfg.world.ticks,
-        "repeats": repeats, "baseline_batch": sizes[0],
+        "repeats": repeats, "baseline_batch": sizes[0], "blas_threads": 1,
         "batches": [{"batch": b,
                      "world_ticks_per_s": round(float(np.median(rates[b])), 1),
                      "world_ticks_per_s_all": [round(v, 1) for v in rates[b]],

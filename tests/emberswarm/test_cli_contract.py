@@ -25,6 +25,22 @@ def test_bench_world_prints_the_contract_fields(capsys):
     assert sum(b["ticks"] for b in bins) == 20 and all(b["ms_p90"] >= b["ms_median"] > 0 for b in bins)
 
 
+def test_bench_world_batch_rates_every_size_against_the_first(capsys):
+    assert main(["bench", "world", "--batch", "1,3", "--algo", "heuristic", "--grid", "30", "--drones", "4",
+                 "--ticks", "15", "--repeats", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [b["batch"] for b in out["batches"]] == [1, 3] and out["algo"] == "heuristic"
+    for b in out["batches"]:
+        rates = b["world_ticks_per_s_all"]
+        assert len(rates) == 2 and min(rates) <= b["world_ticks_per_s"] <= max(rates)
+        assert b["peak_mb"] >= b["peak_mb_per_world"] > 0 and b["stack_mb_per_world"] > 0
+    first, second = out["batches"]
+    assert first["ratio_to_baseline"] == 1.0
+    assert abs(second["ratio_to_baseline"] - second["world_ticks_per_s"] / first["world_ticks_per_s"]) < 0.02
+    assert main(["bench", "world", "--batch", "0,4"]) == 2
+    assert "--batch '0,4'" in capsys.readouterr().err
+
+
 def test_burning_bins_split_the_ticks_by_the_fire_at_their_start():
     from emberswarm.bench.world import by_burning
 
