@@ -40,7 +40,7 @@ from core.seeds import BC_OFFSET_CHECKED, validation_seeds
 from core.seeds import unreserved_training_seed as training_seed  # the seed of training episode k of a run
 from core.threads import one_blas_thread
 from world.engine import Engine
-from world.episode import run_episode
+from world.episode import run_batch, run_episode
 
 from .dqn import DQN, epsilon
 
@@ -140,8 +140,13 @@ def evaluate(cfg: Config, qnet: NumpyQNetwork, seeds: list[int]) -> dict[str, fl
     """Mean burned cells of the greedy network (epsilon 0) as the lambda fusion and as pure RL."""
     hg = FusionPolicy(cfg, qnet, cfg.train.fusion_lambda, 0.0, name="hg")
     rl = FusionPolicy(cfg, qnet, 1.0, 0.0, name="rl")
-    return {"eval_burned_hg": float(np.mean([burned(cfg, hg, s) for s in seeds])),
-            "eval_burned_rl": float(np.mean([burned(cfg, rl, s) for s in seeds]))}
+    return {"eval_burned_hg": mean_burned(cfg, hg, seeds), "eval_burned_rl": mean_burned(cfg, rl, seeds)}
+
+
+def mean_burned(cfg: Config, policy: Policy, seeds: list[int]) -> float:
+    """Mean of :func:`burned` over ``seeds``, the episodes flown as one batch (world.episode.run_batch: the
+    same episodes as one by one)."""
+    return float(np.mean([ep.final.ignited_total for ep in run_batch(cfg, policy, seeds)]))
 
 
 def keep_if_best(dqn: DQN, out: Path, meta: dict, eval_hg: float) -> None:
@@ -224,8 +229,7 @@ def _train(cfg: Config, out: str | Path, seed: int, device: str, resume: bool, p
     policy = FusionPolicy(cfg, dqn.numpy_policy(), lam, epsilon(dqn.episode, tc), keep_heuristic_move=tc.margin > 0)
     seeds = evaluation_seeds(tc.eval_episodes)
     if "eval_burned_heuristic" not in dqn.extra:  # the heuristic does not learn: evaluate it once
-        dqn.extra["eval_burned_heuristic"] = float(np.mean([burned(cfg, HeuristicPolicy(cfg), s) for s in seeds])
-                                                   ) if seeds else float("nan")
+        dqn.extra["eval_burned_heuristic"] = mean_burned(cfg, HeuristicPolicy(cfg), seeds) if seeds else float("nan")
     header = _log_header(log_path)
     remaining = tc.episodes - dqn.episode
     bar = tqdm(total=max(remaining, 0) * cfg.world.ticks, desc="train", unit="tick", file=sys.stderr,

@@ -25,11 +25,12 @@ from comms.maps import MapLink
 from core.actions import Actions
 from core.config import Config
 from core.observation import Observations
+from core.pheromone import warm_kernel
 
 from .metrics import EpisodeMetrics
 from .sensing import observe, observe_worlds
 from .state import WorldState, init_state
-from .step import StepEvents, step, step_worlds
+from .step import StepEvents, step_worlds
 from .worlds import Worlds
 
 Act = Callable[[Observations], Actions]  # the act stage: this tick's observations -> every drone's actions
@@ -51,6 +52,7 @@ class Sim:
 def init_sim(cfg: Config, seed: int, *, signed: bool = False, peer: bool = True) -> Sim:
     """Episode ``seed``'s initial world and link.  ``peer = False``: the drone processes gossip among
     themselves (comms.maps.MapLink); ``signed``: link frames are counted with their signature bytes."""
+    warm_kernel()  # Eq. 4's compiled kernel loads here (about a second, once a process), not inside a tick
     world = init_state(cfg, seed)
     return Sim(world, MapLink(cfg, seed, world.n_drones, signed=signed, peer=peer))
 
@@ -64,9 +66,16 @@ def advance(sim: Sim, actions: Actions, seed: int, inplace: bool = False) -> tup
     """One tick of the world and its link: the map reports cross the up link inside the step, then the
     drones' maps advance (their own deposits, gossip, the world's patches coming down)."""
     s = sim if inplace else sim.copy()
-    s.world, events = step(s.world, actions, seed, inplace=True, map_reports=s.link.uplink)
-    s.link.after_step(s.world, events)
+    (events,) = advance_worlds(Worlds.view(s.world), [s], actions, [seed])
     return s, events
+
+
+def advance_worlds(worlds: Worlds, sims: list[Sim], actions: Actions, seeds: Sequence[int]) -> list[StepEvents]:
+    """:func:`advance` of every Sim of a stack at once, in place (``worlds`` stacks ``sims``' worlds)."""
+    events = step_worlds(worlds, actions, seeds, [s.link.uplink for s in sims])
+    for sim, ev in zip(sims, events, strict=True):
+        sim.link.after_step(sim.world, ev)
+    return events
 
 
 @dataclass
@@ -151,9 +160,8 @@ class BatchEngine:
         running = self.running
         obs = self.observe()
         actions = act(obs, np.repeat(self.seeds[running], self.worlds.n_drones))
-        events = step_worlds(self.worlds, actions, self.seeds[running], [self.sims[e].link.uplink for e in running])
+        events = advance_worlds(self.worlds, [self.sims[e] for e in running], actions, self.seeds[running])
         for e, ev in zip(running, events, strict=True):
-            self.sims[e].link.after_step(self.sims[e].world, ev)
             self.metrics[e].update(ev, self.sims[e].world)
         return events
 

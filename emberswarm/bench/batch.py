@@ -52,7 +52,7 @@ def _memory(cfg: Config, policy, seeds: list[int]) -> dict:
     finally:
         tracemalloc.stop()
     return {"peak_mb_per_world": round(peak / len(seeds) / 2**20, 2),
-            "peak_mb": round(peak / 2**20, 1),
+            "peak_mb": round(peak / 2**20, 2),
             "stack_mb_per_world": round(engine.worlds.bytes_per_world() / 2**20, 2)}
 
 

@@ -26,14 +26,15 @@ def test_bench_world_prints_the_contract_fields(capsys):
 
 
 def test_bench_world_batch_rates_every_size_against_the_first(capsys):
-    assert main(["bench", "world", "--batch", "1,3", "--algo", "heuristic", "--grid", "30", "--drones", "4",
+    assert main(["bench", "world", "--batch", "1,3", "--algo", "heuristic", "--grid", "40", "--drones", "4",
                  "--ticks", "15", "--repeats", "2"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert [b["batch"] for b in out["batches"]] == [1, 3] and out["algo"] == "heuristic"
     for b in out["batches"]:
         rates = b["world_ticks_per_s_all"]
         assert len(rates) == 2 and min(rates) <= b["world_ticks_per_s"] <= max(rates)
-        assert b["peak_mb"] >= b["peak_mb_per_world"] > 0 and b["stack_mb_per_world"] > 0
+        assert b["peak_mb_per_world"] > 0 and b["stack_mb_per_world"] > 0
+        assert abs(b["peak_mb_per_world"] * b["batch"] - b["peak_mb"]) <= 0.01 * b["batch"]  # both rounded
     first, second = out["batches"]
     assert first["ratio_to_baseline"] == 1.0
     assert abs(second["ratio_to_baseline"] - second["world_ticks_per_s"] / first["world_ticks_per_s"]) < 0.02

@@ -72,15 +72,16 @@ def test_with_a_perfect_link_the_engine_is_the_bare_step_bit_for_bit():
 
 @pytest.fixture
 def counted(monkeypatch):
-    """world.engine.advance wrapped: every stage change made there reaches every caller of the engine."""
+    """world.engine.advance_worlds wrapped (the advance of one world or of a batch): every stage change made there
+    reaches every caller of the engine.  Each world's tick is counted."""
     calls: list[int] = []
-    real = engine_mod.advance
+    real = engine_mod.advance_worlds
 
-    def counting(sim, actions, seed, inplace=False):
-        calls.append(sim.world.tick)
-        return real(sim, actions, seed, inplace)
+    def counting(worlds, sims, actions, seeds):
+        calls.extend(sim.world.tick for sim in sims)
+        return real(worlds, sims, actions, seeds)
 
-    monkeypatch.setattr(engine_mod, "advance", counting)
+    monkeypatch.setattr(engine_mod, "advance_worlds", counting)
     return calls
 
 
