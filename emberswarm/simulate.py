@@ -57,7 +57,7 @@ def run(cfg: Config, algo: str, policy: Policy, episodes: int, base_seed: int,
     for first in range(0, episodes, size):
         chunk = seeds[first:first + size]
         eps = [run_episode(cfg, policy, chunk[0], on_tick, commands)] if size == 1 else \
-            run_batch(cfg, policy, chunk, on_tick=on_tick)
+            run_batch(cfg, policy, chunk, on_ticks=[on_tick] * len(chunk))
         for k, ep in enumerate(eps, start=first):
             records.append(ep.record)
             rates.append(ep.ticks_per_s)

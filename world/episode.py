@@ -66,17 +66,21 @@ def run_episode(cfg: Config, policy: Actor, seed: int,
 
 
 def run_batch(cfg: Config, policy: Actor, seeds: Sequence[int], ticks: Sequence[int] | None = None,
-              on_tick: Callable[[WorldState, StepEvents], None] | None = None) -> list[Episode]:
+              on_ticks: Sequence[Callable[[WorldState, StepEvents], None] | None] | None = None) -> list[Episode]:
     """Episodes ``seeds`` flown by ``policy`` as one batch (world.engine.BatchEngine); episode b lasts
     ``ticks[b]`` ticks (default: the scenario's).  Each gives exactly the Episode that
     ``run_episode(cfg.replace(world={"ticks": ticks[b]}), policy, seeds[b])`` gives, but for its ticks_per_s:
     the batch's, every episode's ticks over the batch's time.  The policy acts on every running episode's
-    drones in one call, with each row's episode seed; ``on_tick`` sees each episode's world after each tick."""
+    drones in one call, with each row's episode seed; ``on_ticks[b]`` (run_episode's ``on_tick``) sees episode
+    b's world and events after each of its ticks."""
     lengths = [cfg.world.ticks] * len(seeds) if ticks is None else [int(t) for t in ticks]
     if len(lengths) != len(seeds):
         raise ValueError(f"{len(seeds)} episode seeds but {len(lengths)} episode lengths")
     if any(t < 0 for t in lengths):
         raise ValueError(f"episode lengths must be >= 0 ticks, got {lengths}")
+    hooks = [None] * len(seeds) if on_ticks is None else list(on_ticks)
+    if len(hooks) != len(seeds):
+        raise ValueError(f"{len(seeds)} episode seeds but {len(hooks)} on_ticks hooks")
     engine = BatchEngine(cfg, seeds, lengths)
     policy.reset()
     records: dict[int, dict] = {}
@@ -91,9 +95,9 @@ def run_batch(cfg: Config, policy: Actor, seeds: Sequence[int], ticks: Sequence[
             break
         running = engine.running
         events = engine.tick(policy.act)
-        if on_tick is not None:
-            for e, ev in zip(running, events, strict=True):
-                on_tick(engine.sims[e].world, ev)
+        for e, ev in zip(running, events, strict=True):
+            if hooks[e] is not None:
+                hooks[e](engine.sims[e].world, ev)
         tick += 1
     rate = sum(lengths) / max(time.perf_counter() - start, 1e-9)
     return [Episode(records[e], engine.sims[e].world, rate) for e in range(len(seeds))]

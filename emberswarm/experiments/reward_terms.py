@@ -13,6 +13,7 @@ mission is judged on.  Writes DIR/summary.json and DIR/report.md.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -23,8 +24,10 @@ from agent.learned import FusionPolicy, load_qnet
 from core.config import Config
 from core.seeds import unreserved_training_seed
 from trainer.model_card import sha256
-from world.episode import run_episode
+from world.episode import run_batch
 from world.reward import TERMS, reward_terms
+from world.state import WorldState
+from world.step import StepEvents
 
 from ..sweep import Sweep
 from .comms import write_summary
@@ -39,30 +42,33 @@ def parse_arms(spec: str) -> dict[str, str | None]:
     return link_train_arms(spec, BUILT_IN, at_least=1)
 
 
-def episode_terms(cfg: Config, arm: str, path: str | None, seed: int) -> dict:
-    """One episode of one arm: per drone, the summed reward terms and counts, and the burned cells."""
+def episode_terms(cfg: Config, arm: str, path: str | None, seeds: list[int]) -> list[dict]:
+    """Episodes of one arm, one per seed, flown as one batch (world.episode.run_batch): per drone, the summed
+    reward terms and counts, and the burned cells."""
     policy = FusionPolicy(cfg, load_qnet(path), 1.0, 0.0, name=arm) if path else make_policy(arm, cfg)
-    terms = dict.fromkeys(TERMS, 0.0)
-    counts = dict.fromkeys(COUNTS, 0.0)
+    terms = [dict.fromkeys(TERMS, 0.0) for _ in seeds]
+    counts = [dict.fromkeys(COUNTS, 0.0) for _ in seeds]
     n = cfg.drones.count
 
-    def add(state, events) -> None:
-        inputs = events.reward_inputs
-        alive = state.alive
-        for name, value in reward_terms(cfg.reward, inputs).items():
-            terms[name] += float(np.sum(value * alive)) / n
-        for name in COUNTS:
-            if inputs.get(name) is not None:
-                counts[name] += float(np.sum(np.asarray(inputs[name], dtype=np.float64) * alive)) / n
+    def adder(k: int) -> Callable[[WorldState, StepEvents], None]:
+        def add(state: WorldState, events: StepEvents) -> None:
+            inputs = events.reward_inputs
+            alive = state.alive
+            for name, value in reward_terms(cfg.reward, inputs).items():
+                terms[k][name] += float(np.sum(value * alive)) / n
+            for name in COUNTS:
+                if inputs.get(name) is not None:
+                    counts[k][name] += float(np.sum(np.asarray(inputs[name], dtype=np.float64) * alive)) / n
+        return add
 
-    record = run_episode(cfg, policy, seed, on_tick=add).record
-    return {"seed": seed, "burned": record["burned_total"], "terms": terms, "return": sum(terms.values()),
-            "counts": counts}
+    episodes = run_batch(cfg, policy, seeds, on_ticks=[adder(k) for k in range(len(seeds))])
+    return [{"seed": seed, "burned": ep.record["burned_total"], "terms": terms[k], "return": sum(terms[k].values()),
+             "counts": counts[k]} for k, (seed, ep) in enumerate(zip(seeds, episodes, strict=True))]
 
 
-def _job(args: tuple[Config, str, str | None, int]) -> tuple[str, dict]:
-    cfg, arm, path, seed = args
-    return arm, episode_terms(cfg, arm, path, seed)
+def _jobs(batch: tuple[tuple[Config, str, str | None, int], ...]) -> list[tuple[str, dict]]:
+    cfg, arm, path, _ = batch[0]
+    return [(arm, ep) for ep in episode_terms(cfg, arm, path, [a[-1] for a in batch])]
 
 
 def run_reward_terms(cfg: Config, out: str | Path, arms: dict[str, str | None], episodes: int = 2,
@@ -75,7 +81,7 @@ def run_reward_terms(cfg: Config, out: str | Path, arms: dict[str, str | None], 
     got: dict[str, dict[int, dict]] = {a: {} for a in arms}
     bar = tqdm(total=len(jobs), desc="experiment reward-terms", unit="episode", file=sys.stderr,
                disable=not progress)
-    for arm, ep in (sweep or Sweep()).map(_job, jobs):
+    for arm, ep in (sweep or Sweep()).map_batches(_jobs, jobs):
         got[arm][ep["seed"]] = ep
         bar.update(1)
     bar.close()

@@ -126,3 +126,20 @@ def test_a_batch_of_zero_is_refused_naming_the_flag(tmp_path, capsys):
     assert "--batch 0 must be at least 1" in capsys.readouterr().err
     assert main(["experiment", "paper", "--episodes", "1", *tiny, "--out", str(tmp_path / "p")]) == 2
     assert "--batch 0 must be at least 1" in capsys.readouterr().err
+
+
+def test_each_episode_hook_of_a_batch_sees_what_its_episode_shows_alone():
+    cfg = _cfg()
+
+    def recorder(into: list):
+        return lambda state, ev: into.append((state.tick, ev.tick, ev.ignited, ev.burning, ev.drops,
+                                              int(state.reward.sum() * 1000), ev.fire_deposits.tolist()))
+
+    alone = []
+    for s, t in zip(SEEDS, LENGTHS, strict=True):
+        seen: list = []
+        run_episode(cfg.replace(world={"ticks": t}), make_policy("heuristic", cfg), s, on_tick=recorder(seen))
+        alone.append(seen)
+    batched: list[list] = [[] for _ in SEEDS]
+    run_batch(cfg, make_policy("heuristic", cfg), SEEDS, LENGTHS, on_ticks=[recorder(b) for b in batched])
+    assert batched == alone and [len(b) for b in batched] == LENGTHS
