@@ -260,6 +260,10 @@ class TrainConfig:
                       "the rare large rewards)", choices=("mse", "huber"))
     double_dqn: bool = param(True, "double DQN targets: the online network picks a', the target network rates it")
     max_grad_norm: float = param(10.0, "clip the gradient's global norm to this; 0 = no clipping", lo=0, hi=1e9)
+    collect_batch: int = param(
+        1, "training episodes collected at once as one batch of worlds (CleanRL's num_envs; train --batch): each "
+        "tick adds collect_batch x drones transitions and runs the update cadence once, so updates per transition "
+        "fall by this factor; 1 = one episode at a time", lo=1, hi=1024)
     eval_every: int = param(5, "episodes between two greedy evaluations (and after the last episode)", lo=1,
                             hi=1_000_000)
     eval_episodes: int = param(

@@ -14,7 +14,7 @@ from core import config as config_mod
 from core.config import ALGOS, ConfigError
 from core.seeds import SEED_SETS
 
-from .sweep import DEFAULT_BATCH, EXECUTORS, Sweep
+from .sweep import DEFAULT_BATCH, EXECUTORS, Sweep, check_batch
 
 SIM_ALGOS = ALGOS  # `sim --algo`: every policy, and none
 
@@ -100,7 +100,9 @@ def _train_sweep(cfg: config_mod.Config, args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    train_overrides = {"episodes": args.episodes, "collect": args.collect}
+    if args.batch is not None:
+        check_batch(args.batch)
+    train_overrides = {"episodes": args.episodes, "collect": args.collect, "collect_batch": args.batch}
     cfg = config_mod.from_args(args).replace(train={k: v for k, v in train_overrides.items() if v is not None})
     out = args.resume or args.out
     if out is None:
@@ -291,6 +293,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", metavar="S,S,...",
                    help="train these training seeds as one sweep, into --out DIR/seedS (one torch thread each)")
     _add_sweep_flags(p)
+    p.add_argument("--batch", type=int, help="training episodes collected at once (train.collect_batch, default 1): "
+                                             "B x drones transitions a tick for one round of updates")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)
 

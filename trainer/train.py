@@ -39,7 +39,7 @@ from core.observation import OBS_DIMS
 from core.seeds import BC_OFFSET_CHECKED, validation_seeds
 from core.seeds import unreserved_training_seed as training_seed  # the seed of training episode k of a run
 from core.threads import one_blas_thread
-from world.engine import Engine
+from world.engine import BatchEngine, Engine
 from world.episode import run_batch, run_episode
 
 from .dqn import DQN, epsilon
@@ -97,6 +97,58 @@ def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int,
             "td_loss": float(np.mean(losses)) if losses else float("nan"),
             "q_mean": float(np.mean(q_means)) if q_means else float("nan"),
             "burned_total": engine.state.ignited_total, "link": engine.link.finish()}
+
+
+def run_training_batch(cfg: Config, dqn: DQN, policy: FusionPolicy, seeds: list[int], bar: tqdm | None = None,
+                       margin: float = 0.0, learn: bool = True) -> list[dict]:
+    """:func:`run_training_episode` of several episodes at once (``train.collect_batch``): one batch of worlds
+    (world.engine.BatchEngine) acted on in one call a tick; each episode's transitions go to the buffer, episode by
+    episode, and the update cadence runs once a tick, as for one episode.  One seed is run_training_episode itself.
+    Returns each episode's statistics (td_loss and q_mean are the batch's)."""
+    if len(seeds) == 1:
+        return [run_training_episode(cfg, dqn, policy, seeds[0], bar, margin, learn)]
+    label = margin > 0 or not learn
+    engine = BatchEngine(cfg, seeds)
+    nd = engine.worlds.n_drones
+    row_seeds = np.repeat(engine.seeds, nd)
+    parts = [slice(b * nd, (b + 1) * nd) for b in range(len(seeds))]
+    obs = engine.observe()
+    feats = policy.features(obs, row_seeds)
+    returns = np.zeros((len(seeds), nd))
+    losses: list[float] = []
+    q_means: list[float] = []
+    experience = [TransitionBuilder() for _ in seeds]
+    taken: list = []
+
+    def act(o, s):
+        taken[:] = [policy.act(o, s)]
+        return taken[0]
+
+    for _ in range(cfg.world.ticks):
+        engine.tick(act, obs=obs)
+        move, expert = taken[0].move, policy.heuristic_move if label else None
+        next_obs = engine.observe()
+        next_feats = policy.features(next_obs, row_seeds)
+        for b, rows in enumerate(parts):
+            experience[b].open(obs.rows(rows), feats[rows], move[rows], None if expert is None else expert[rows])
+            t = experience[b].close(next_obs.rows(rows), next_feats[rows])
+            dqn.replay.add_batch(t.obs, t.action, t.reward, t.next_obs, False, t.expert)
+            returns[b] += engine.sims[b].world.reward
+        if learn and dqn.due(dqn.ticks):
+            for loss in dqn.train_tick(margin):
+                losses.append(loss)
+                if dqn.updates % cfg.train.publish_every == 0:
+                    policy.qnet = dqn.numpy_policy()
+                    q_means.append(dqn.q_mean(feats))
+        dqn.ticks += int(learn)
+        obs, feats = next_obs, next_feats
+        if bar is not None:
+            bar.update(len(seeds))
+    return [{"return": float(returns[b].mean()) if nd else 0.0,
+             "td_loss": float(np.mean(losses)) if losses else float("nan"),
+             "q_mean": float(np.mean(q_means)) if q_means else float("nan"),
+             "burned_total": engine.sims[b].world.ignited_total, "link": engine.sims[b].link.finish()}
+            for b in range(len(seeds))]
 
 
 def pretrain_on_heuristic(cfg: Config, dqn: DQN, progress: bool = True) -> dict:
@@ -236,29 +288,31 @@ def _train(cfg: Config, out: str | Path, seed: int, device: str, resume: bool, p
                disable=not progress)
     meta = {"collect": tc.collect, "observation_kind": cfg.observation.kind, "reward_kind": cfg.reward.kind,
             "init": tc.init, "margin": tc.margin, "precision": tc.precision}
-    for ep in range(dqn.episode, tc.episodes):
+    for first in range(dqn.episode, tc.episodes, tc.collect_batch):
         start = time.perf_counter()
         updates_before = dqn.updates
-        policy.epsilon = epsilon(ep, tc)
-        stats = run_training_episode(cfg, dqn, policy, training_seed(dqn.seed, ep), bar,
-                                     margin=tc.margin * tc.margin_decay ** ep)
-        dqn.episode = ep + 1
-        row = {"episode": ep, "return": round(stats["return"], 4), "td_loss": round(stats["td_loss"], 6),
-               "epsilon": round(policy.epsilon, 5), "updates": dqn.updates, "wall_s": 0.0,
-               "burned_total": stats["burned_total"], "q_mean": round(stats["q_mean"], 4),
-               "eval_burned_hg": "", "eval_burned_rl": "", "eval_burned_heuristic": "",
-               **link_columns(stats["link"]), "eval_s": 0.0}
-        if seeds and ((ep + 1) % tc.eval_every == 0 or ep + 1 == tc.episodes):
-            eval_start = time.perf_counter()
-            row.update({k: round(v, 2) for k, v in evaluate(cfg, dqn.numpy_policy(), seeds).items()})
-            row["eval_burned_heuristic"] = round(dqn.extra["eval_burned_heuristic"], 2)
-            keep_if_best(dqn, out, meta, row["eval_burned_hg"])
-            row["eval_s"] = round(time.perf_counter() - eval_start, 2)
-        wall = time.perf_counter() - start
-        row["wall_s"] = round(wall, 2)
-        with log_path.open("a", newline="") as f:
-            csv.DictWriter(f, header, extrasaction="ignore").writerow(row)
-        bar.set_postfix(ep=ep, ret=row["return"], loss=row["td_loss"], eps=row["epsilon"],
+        batch = list(range(first, min(first + tc.collect_batch, tc.episodes)))
+        policy.epsilon = epsilon(first, tc)  # a batch's episodes share the schedule's value of its first
+        stats = run_training_batch(cfg, dqn, policy, [training_seed(dqn.seed, ep) for ep in batch], bar,
+                                   margin=tc.margin * tc.margin_decay ** first)
+        wall = (time.perf_counter() - start) / len(batch)
+        for ep, st in zip(batch, stats, strict=True):
+            dqn.episode = ep + 1
+            row = {"episode": ep, "return": round(st["return"], 4), "td_loss": round(st["td_loss"], 6),
+                   "epsilon": round(policy.epsilon, 5), "updates": dqn.updates, "wall_s": 0.0,
+                   "burned_total": st["burned_total"], "q_mean": round(st["q_mean"], 4),
+                   "eval_burned_hg": "", "eval_burned_rl": "", "eval_burned_heuristic": "",
+                   **link_columns(st["link"]), "eval_s": 0.0}
+            if seeds and ((ep + 1) % tc.eval_every == 0 or ep + 1 == tc.episodes):
+                eval_start = time.perf_counter()
+                row.update({k: round(v, 2) for k, v in evaluate(cfg, dqn.numpy_policy(), seeds).items()})
+                row["eval_burned_heuristic"] = round(dqn.extra["eval_burned_heuristic"], 2)
+                keep_if_best(dqn, out, meta, row["eval_burned_hg"])
+                row["eval_s"] = round(time.perf_counter() - eval_start, 2)
+            row["wall_s"] = round(wall + row["eval_s"], 2)
+            with log_path.open("a", newline="") as f:
+                csv.DictWriter(f, header, extrasaction="ignore").writerow(row)
+        bar.set_postfix(ep=batch[-1], ret=row["return"], loss=row["td_loss"], eps=row["epsilon"],
                         hg=row["eval_burned_hg"], ups=round((dqn.updates - updates_before) / max(wall, 1e-9), 1))
         dqn.save_policy(out / "policy.safetensors", meta)
         dqn.checkpoint(ckpt)

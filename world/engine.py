@@ -155,10 +155,11 @@ class BatchEngine:
         return Observations.concat([self.sims[e].link.read(obs.rows(slice(i * nd, (i + 1) * nd)))
                                     for i, e in enumerate(self.running)])
 
-    def tick(self, act: BatchAct) -> list[StepEvents]:
-        """Observe, act, advance and count every running episode; their events, in ``running`` order."""
+    def tick(self, act: BatchAct, obs: Observations | None = None) -> list[StepEvents]:
+        """Observe (``obs``: what the caller already observed this tick), act, advance and count every running
+        episode; their events, in ``running`` order."""
         running = self.running
-        obs = self.observe()
+        obs = self.observe() if obs is None else obs
         actions = act(obs, np.repeat(self.seeds[running], self.worlds.n_drones))
         events = advance_worlds(self.worlds, [self.sims[e] for e in running], actions, self.seeds[running])
         for e, ev in zip(running, events, strict=True):

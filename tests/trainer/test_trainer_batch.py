@@ -1,0 +1,63 @@
+"""Training's collection in batches (train.collect_batch, `train --batch`): a batch of episodes collects what
+each collects alone, and the loop logs, evaluates and checkpoints every episode of a batch."""
+
+import csv
+import json
+
+import numpy as np
+
+from agent.learned import FusionPolicy
+from core.config import Config
+from emberswarm.cli import main
+from trainer.dqn import DQN
+from trainer.train import run_training_batch, run_training_episode, train
+
+SMALL = Config().replace(
+    world={"grid": 40, "ticks": 40}, drones={"count": 6, "base_radius": 3.0, "base_x": 4, "base_y": 4},
+    train={"hidden": [16], "batch": 32, "learning_starts": 64, "target_sync": 50, "episodes": 5, "eval_every": 2,
+           "eval_episodes": 1, "publish_every": 10})
+SEEDS = [5, 9, 14]
+
+
+def _rows(dqn: DQN) -> np.ndarray:
+    """The replay buffer's transitions as sorted rows (obs, action, reward, next_obs, expert)."""
+    st = dqn.replay.state_dict()
+    rows = np.concatenate([st["obs"], st["action"][:, None], st["reward"][:, None], st["next_obs"],
+                           st["expert"][:, None]], axis=1).astype(np.float64)
+    return rows[np.lexsort(rows.T[::-1])]
+
+
+def test_a_batch_collects_the_transitions_of_its_episodes_alone():
+    """Collection without learning (the pre-training rollouts' mode): the policy does not change within the batch,
+    so the buffer holds exactly the transitions of the episodes flown one by one, labels included."""
+    def collected(batched: bool) -> tuple[np.ndarray, list[int]]:
+        dqn = DQN(SMALL.train, seed=3)
+        policy = FusionPolicy(SMALL, dqn.numpy_policy(), 0.5, 0.1, keep_heuristic_move=True)
+        if batched:
+            stats = run_training_batch(SMALL, dqn, policy, SEEDS, learn=False)
+        else:
+            stats = [run_training_episode(SMALL, dqn, policy, s, learn=False) for s in SEEDS]
+        return _rows(dqn), [s["burned_total"] for s in stats]
+
+    (alone, burned_alone), (batch, burned_batch) = collected(False), collected(True)
+    assert burned_batch == burned_alone and len(set(burned_alone)) > 1
+    assert alone.shape == batch.shape and alone.shape[0] > 3 * 30 * 6 // 2
+    np.testing.assert_array_equal(batch, alone)
+
+
+def test_training_in_batches_logs_evaluates_and_saves_every_episode(tmp_path):
+    cfg = SMALL.replace(train={"collect_batch": 2})
+    dqn = train(cfg, tmp_path, seed=1, progress=False)
+    rows = list(csv.DictReader((tmp_path / "train_log.csv").open()))
+    assert [int(r["episode"]) for r in rows] == [0, 1, 2, 3, 4] and dqn.episode == 5
+    # batches {0, 1}, {2, 3}, {4}: one update round a tick of a batch, so the pairs share their update count
+    assert rows[0]["updates"] == rows[1]["updates"] and rows[2]["updates"] == rows[3]["updates"]
+    assert int(rows[4]["updates"]) > int(rows[3]["updates"]) > int(rows[1]["updates"]) > 0
+    assert [bool(r["eval_burned_hg"]) for r in rows] == [False, True, False, True, True]  # eval_every 2, and last
+    assert (tmp_path / "policy.safetensors").exists() and (tmp_path / "trainer.pt").exists()
+    assert json.loads((tmp_path / "best.json").read_text())["episode"] in (1, 3, 4)
+
+
+def test_train_batch_flag_names_a_bad_value(tmp_path, capsys):
+    assert main(["train", "--batch", "0", "--out", str(tmp_path / "x")]) == 2
+    assert "--batch 0 must be at least 1" in capsys.readouterr().err
