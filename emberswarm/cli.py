@@ -261,7 +261,8 @@ def _add_batch_flag(p: argparse.ArgumentParser) -> None:
 
 
 def _sweep(args: argparse.Namespace) -> Sweep:
-    return Sweep(args.executor, args.workers, args.ray_address, getattr(args, "batch", DEFAULT_BATCH))
+    batch = getattr(args, "batch", None)  # train's --batch is its collection's (None: the config's)
+    return Sweep(args.executor, args.workers, args.ray_address, DEFAULT_BATCH if batch is None else batch)
 
 
 def build_parser() -> argparse.ArgumentParser:

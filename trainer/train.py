@@ -5,6 +5,8 @@ Experience is collected with Algorithm 1 (``train.collect = "hg"``: RL action wi
 heuristic otherwise, both kinds of transitions into the one shared buffer) or pure MADQN (``"rl"``).
 Transitions of drones that the world flew home (return-to-base overrides the policy) are not stored,
 since their action had no effect.  Episodes end by the tick limit, a truncation: ``done`` is False.
+``train.collect_batch`` = B > 1 collects B episodes at once on one batch of worlds (``run_training_batch``,
+CleanRL's num_envs): B times the transitions a tick for the same update cadence.
 
 Every ``train.eval_every`` episodes (and after the last) the greedy network (epsilon 0) is evaluated on
 ``train.eval_episodes`` fixed seeds of their own stream, disjoint from the training seeds and from the
