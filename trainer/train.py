@@ -62,6 +62,19 @@ def evaluation_seeds(count: int) -> list[int]:
     return validation_seeds(count)
 
 
+def _learn_tick(cfg: Config, dqn: DQN, policy: FusionPolicy, feats: np.ndarray, margin: float, learn: bool,
+                losses: list[float], q_means: list[float]) -> None:
+    """The update cadence after a tick of collection: the updates due, the acting network refreshed every
+    ``publish_every`` of them (its mean Q on this tick's features logged), the tick counted."""
+    if learn and dqn.due(dqn.ticks):
+        for loss in dqn.train_tick(margin):
+            losses.append(loss)
+            if dqn.updates % cfg.train.publish_every == 0:
+                policy.qnet = dqn.numpy_policy()
+                q_means.append(dqn.q_mean(feats))
+    dqn.ticks += int(learn)
+
+
 def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int, bar: tqdm | None = None,
                          margin: float = 0.0, learn: bool = True) -> dict:
     """One training episode on the tick engine, under the scenario's link (a perfect one by default).
@@ -85,13 +98,7 @@ def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int,
         t = experience.close(next_obs, next_feats)
         dqn.replay.add_batch(t.obs, t.action, t.reward, t.next_obs, False, t.expert)
         returns += engine.state.reward
-        if learn and dqn.due(dqn.ticks):
-            for loss in dqn.train_tick(margin):
-                losses.append(loss)
-                if dqn.updates % cfg.train.publish_every == 0:
-                    policy.qnet = dqn.numpy_policy()
-                    q_means.append(dqn.q_mean(feats))
-        dqn.ticks += int(learn)
+        _learn_tick(cfg, dqn, policy, feats, margin, learn, losses, q_means)
         obs, feats = next_obs, next_feats
         if bar is not None:
             bar.update(1)
@@ -136,13 +143,7 @@ def run_training_batch(cfg: Config, dqn: DQN, policy: FusionPolicy, seeds: list[
             t = experience[b].close(next_obs.rows(rows), next_feats[rows])
             dqn.replay.add_batch(t.obs, t.action, t.reward, t.next_obs, False, t.expert)
             returns[b] += engine.sims[b].world.reward
-        if learn and dqn.due(dqn.ticks):
-            for loss in dqn.train_tick(margin):
-                losses.append(loss)
-                if dqn.updates % cfg.train.publish_every == 0:
-                    policy.qnet = dqn.numpy_policy()
-                    q_means.append(dqn.q_mean(feats))
-        dqn.ticks += int(learn)
+        _learn_tick(cfg, dqn, policy, feats, margin, learn, losses, q_means)
         obs, feats = next_obs, next_feats
         if bar is not None:
             bar.update(len(seeds))
