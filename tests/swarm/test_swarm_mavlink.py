@@ -102,15 +102,25 @@ def gcs():
 
 
 def _run(tmp_path, port: int, reaper, env: dict | None = None, mavlink: str = "udpout",
-         flags: list[str] | None = None) -> subprocess.Popen:
+         flags: list[str] | None = None, rate: int = 5) -> subprocess.Popen:
     """`run --mavlink MAVLINK:127.0.0.1:PORT` of ``flags`` (default: FLAGS in lockstep) into ``tmp_path``."""
     flags = [*FLAGS, "--sync", "lockstep"] if flags is None else flags
     cmd = [sys.executable, "-m", "emberswarm.cli", "run", *flags, "--out", str(tmp_path),
-           "--quiet", "--timeout", "240", "--mavlink", f"{mavlink}:127.0.0.1:{port}", "--mavlink-rate", "5"]
+           "--quiet", "--timeout", "240", "--mavlink", f"{mavlink}:127.0.0.1:{port}", "--mavlink-rate", str(rate)]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, process_group=0,
                          env={**os.environ, **(env or {})})
     reaper.add(p.pid)
     return p
+
+
+FAR_CELLS = 8
+
+
+def _cells_apart(a: tuple[float, float], b: tuple[float, float]) -> float:
+    """Chebyshev distance in cells of two (lat, lon) positions, through the bridge's own map to cells."""
+    geo = geo_from_config(Config().replace(world={"grid": GRID}, drones={"count": DRONES}).to_dict())
+    (ax, ay), (bx, by) = geo.to_cell(*a), geo.to_cell(*b)
+    return max(abs(ax - bx), abs(ay - by))
 
 
 def _sim_final(tmp_path, commands: str | None) -> dict:
@@ -200,10 +210,14 @@ def test_over_tcp_a_ground_station_sees_every_drone_and_its_rtl_and_mode_rtl_are
     (issue 26: over TCP no command was acknowledged); each is cut out, acknowledged and flown.  The drones
     read as ArduCopter's modes, so pymavlink's `set_mode("RTL")` (MAVProxy's `mode RTL`) returns one."""
     port = _tcp_port()
-    p = _run(tmp_path / "run", port, reaper, mavlink="tcpin")
+    # 20 Hz and drone 2 commanded only once it is far from the base: its flight home then lasts longer than one
+    # of the bridge's intervals, so a heartbeat shows the RTL (near the base it could end between two)
+    p = _run(tmp_path / "run", port, reaper, mavlink="tcpin", rate=20)
     gcs = _tcp_gcs(port, 90)
     try:
-        gcs.wait(lambda g: set(range(1, DRONES + 1)) | {251} <= set(g.heartbeats), 90, "every drone and the world")
+        gcs.wait(lambda g: set(range(1, DRONES + 1)) | {251} <= set(g.heartbeats) and 2 in g.positions, 90,
+                 "every drone and the world")
+        start = gcs.positions[2]
         rtl = gcs.conn.mav.command_long_encode(3, 1, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0,
                                                0, 0).pack(gcs.conn.mav)
         nobody = gcs.conn.mav.command_long_encode(9, 1, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0,
@@ -213,6 +227,7 @@ def test_over_tcp_a_ground_station_sees_every_drone_and_its_rtl_and_mode_rtl_are
             gcs.raw(stream[i:i + 5])
             time.sleep(0.01)
         gcs.wait(lambda g: any(a[0] == 3 for a in g.acks), 60, "the COMMAND_ACK of drone 3")
+        gcs.wait(lambda g: _cells_apart(g.positions[2], start) >= FAR_CELLS, 60, f"drone 2 {FAR_CELLS} cells out")
         gcs.conn.target_system = 2
         gcs.conn.set_mode("RTL")  # what MAVProxy's `mode RTL` sends: ArduCopter's mode number, by name
         gcs.wait(lambda g: any(a[0] == 2 for a in g.acks), 60, "the COMMAND_ACK of drone 2")
