@@ -41,7 +41,7 @@ from core.observation import OBS_DIMS
 from core.seeds import BC_OFFSET_CHECKED, validation_seeds
 from core.seeds import unreserved_training_seed as training_seed  # the seed of training episode k of a run
 from core.threads import one_blas_thread
-from world.engine import BatchEngine, Engine
+from world.engine import BatchEngine
 from world.episode import run_batch, run_episode
 
 from .dqn import DQN, epsilon
@@ -77,45 +77,20 @@ def _learn_tick(cfg: Config, dqn: DQN, policy: FusionPolicy, feats: np.ndarray, 
 
 def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int, bar: tqdm | None = None,
                          margin: float = 0.0, learn: bool = True) -> dict:
-    """One training episode on the tick engine, under the scenario's link (a perfect one by default).
-
-    With ``margin`` > 0 every stored transition carries the heuristic's move as its label and each update
-    adds ``margin`` times DQfD's large-margin loss.  With ``learn = False`` the episode only collects
-    (labelled) transitions: no update, and the update cadence's tick counter stays."""
-    label = margin > 0 or not learn
-    engine = Engine(cfg, seed)
-    obs = engine.observe()
-    feats = policy.features(obs, seed)
-    returns = np.zeros(engine.state.n_drones)
-    losses: list[float] = []
-    q_means: list[float] = []
-    experience = TransitionBuilder()
-    for _ in range(cfg.world.ticks):
-        tick = engine.tick(lambda o: policy.act(o, seed), obs=obs)
-        experience.open(obs, feats, tick.actions.move, policy.heuristic_move if label else None)
-        next_obs = engine.observe()
-        next_feats = policy.features(next_obs, seed)
-        t = experience.close(next_obs, next_feats)
-        dqn.replay.add_batch(t.obs, t.action, t.reward, t.next_obs, False, t.expert)
-        returns += engine.state.reward
-        _learn_tick(cfg, dqn, policy, feats, margin, learn, losses, q_means)
-        obs, feats = next_obs, next_feats
-        if bar is not None:
-            bar.update(1)
-    return {"return": float(returns.mean()) if returns.size else 0.0,
-            "td_loss": float(np.mean(losses)) if losses else float("nan"),
-            "q_mean": float(np.mean(q_means)) if q_means else float("nan"),
-            "burned_total": engine.state.ignited_total, "link": engine.link.finish()}
+    """One training episode: :func:`run_training_batch` of one seed."""
+    return run_training_batch(cfg, dqn, policy, [seed], bar, margin, learn)[0]
 
 
 def run_training_batch(cfg: Config, dqn: DQN, policy: FusionPolicy, seeds: list[int], bar: tqdm | None = None,
                        margin: float = 0.0, learn: bool = True) -> list[dict]:
-    """:func:`run_training_episode` of several episodes at once (``train.collect_batch``): one batch of worlds
-    (world.engine.BatchEngine) acted on in one call a tick; each episode's transitions go to the buffer, episode by
-    episode, and the update cadence runs once a tick, as for one episode.  One seed is run_training_episode itself.
-    Returns each episode's statistics (td_loss and q_mean are the batch's)."""
-    if len(seeds) == 1:
-        return [run_training_episode(cfg, dqn, policy, seeds[0], bar, margin, learn)]
+    """Training episodes on the tick engine, under the scenario's link (a perfect one by default): one batch of
+    worlds (world.engine.BatchEngine, ``train.collect_batch`` of them) acted on in one call a tick; each episode's
+    transitions go to the buffer, episode by episode, and the update cadence runs once a tick.
+
+    With ``margin`` > 0 every stored transition carries the heuristic's move as its label and each update
+    adds ``margin`` times DQfD's large-margin loss.  With ``learn = False`` the episodes only collect
+    (labelled) transitions: no update, and the update cadence's tick counter stays.  Returns each episode's
+    statistics (td_loss and q_mean are the batch's)."""
     label = margin > 0 or not learn
     engine = BatchEngine(cfg, seeds)
     nd = engine.worlds.n_drones

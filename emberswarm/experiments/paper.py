@@ -67,12 +67,6 @@ def _run_jobs(args: tuple[Config, str | None, str | None, int, tuple[Job, ...]])
     return [(j, ep.record) for j, ep in zip(jobs, run_batch(cfg, policy, seeds), strict=True)]
 
 
-def _run_job(args: tuple[Config, str | None, str | None, int, Job]) -> tuple[Job, dict]:
-    """One episode of the protocol."""
-    *common, job = args
-    return _run_jobs((*common, (job,)))[0]
-
-
 def _sweep_job(args: tuple) -> list[tuple[Job | None, dict]]:
     """One job of the protocol's sweep: a batch of episodes (``_run_jobs``), or Fig. 9's snapshot episode
     (``FIG9_JOB``, first in the sweep, so that a worker flies it beside the protocol's episodes instead of after)."""

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from core.config import load
-from emberswarm.experiments.paper import Job, _run_job
+from emberswarm.experiments.paper import Job, _run_jobs
 
 SUMMARY = Path(__file__).resolve().parents[2] / "docs" / "results" / "paper" / "summary.json"
 
@@ -25,5 +25,5 @@ def test_committed_paper_episodes_regenerate(arm, episode):
     assert summary["seed"] == cfg.world.seed and summary["policy"] == summary["rl_policy"] == "default"
     lam = cfg.train.fusion_lambda if arm == "hg" else None
     job = Job(arm, arm, cfg.drones.count, lam, episode)
-    _, record = _run_job((cfg, None, None, cfg.world.seed, job))
+    ((_, record),) = _run_jobs((cfg, None, None, cfg.world.seed, (job,)))
     assert record["burned_total"] == summary["arms"][arm]["burned_total"][episode]

@@ -38,13 +38,13 @@ def test_training_seeds_miss_every_held_out_seed():
 
 def test_train_flies_only_training_seeds_and_refuses_a_reserved_one(tmp_path, monkeypatch):
     flown = []
-    real_engine = train_mod.Engine
+    real_engine = train_mod.BatchEngine  # what training's episodes fly on (a batch of one, by default)
 
-    def spy(cfg, seed, **kw):
-        flown.append(seed)
-        return real_engine(cfg, seed, **kw)
+    def spy(cfg, seeds, ticks=None):
+        flown.extend(seeds)
+        return real_engine(cfg, seeds, ticks)
 
-    monkeypatch.setattr(train_mod, "Engine", spy)
+    monkeypatch.setattr(train_mod, "BatchEngine", spy)
     cfg = load(None, {"world": {"grid": 40, "ticks": 20}, "drones": {"count": 4, "base_x": 4, "base_y": 4},
                       "train": {"episodes": 2, "hidden": [16], "batch": 16, "learning_starts": 32, "eval_episodes": 2,
                                 "eval_every": 1, "init": "heuristic", "bc_episodes": 1, "bc_updates": 2}})
