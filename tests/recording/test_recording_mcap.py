@@ -304,3 +304,22 @@ def test_statustext_reaches_events_as_its_text(tmp_path):
         texts = [Log.FromString(m.data).message for _s, ch, m in make_reader(f).iter_messages()
                  if ch.topic == TOPIC_EVENTS]
     assert "fire detected" in texts
+
+
+def test_camera_frames_that_come_after_the_first_drone_cloud_are_stamped_no_later_than_it(tmp_path):
+    """The config is asked for by a query, so it may arrive after the drones' first ticks: the camera's frames
+    must still come first in log-time order, or a viewer cannot resolve the first clouds' frame."""
+    frames = [f for f in mission_frames(MISSION, drones=3, ticks=6, grid=16, snapshot_every=0)]
+    config = (keys.world_config(MISSION), json.dumps({"config": {"world": {"grid": 16}}}).encode())
+    path = tmp_path / "late.mcap"
+    rec = McapRecorder(path, MISSION)
+    base = 1_700_000_000_000_000_000
+    for i, (k, d) in enumerate([*frames[: len(frames) // 2], config, *frames[len(frames) // 2:]]):
+        rec.handle(k, d, base + i * 1_000_000)
+    rec.close()
+    first: dict[str, tuple[int, int]] = {}
+    with path.open("rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            first.setdefault(channel.topic, (message.log_time, message.publish_time))
+    assert rec.counts["/drones"] >= 2 and rec.counts["/tf"] == 1  # a cloud was written before the config came
+    assert first["/tf"] <= first["/drones"] and first["/world/camera"] <= first["/drones"]
