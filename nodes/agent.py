@@ -44,7 +44,7 @@ from protocol import constants as C
 from protocol import keys, messages, payloads
 from protocol.codec import Decoder, Encoder
 from protocol.errors import ProtocolError
-from protocol.observation_codec import decode_observation, encode_action
+from protocol.observation_codec import decode_observations, encode_action
 from protocol.runtime import Runtime
 from protocol.signing import SigningKey
 
@@ -92,7 +92,7 @@ class AgentNode:
         self.batch, self.group_timeout, self.join_wait, self.lease_ms = batch, group_timeout, join_wait, lease_ms
         self.stats_path = stats_path
         self.log = log or (lambda msg: print(f"[agent] {msg}", flush=True))
-        self.inbox: queue.Queue = queue.Queue()
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()  # (drone id, frame) from every drone's down key
         self.world_alive = threading.Event()
         self.world_gone = threading.Event()
         self.trainer_alive = threading.Event()
@@ -367,7 +367,7 @@ class AgentNode:
         self.drones = []
         for i in ids:
             d = Drone(i, Encoder(i, C.COMP_AGENT, signing_key=self.signing_key), Decoder(signing_key=self.signing_key))
-            d.sub = rt.subscriber(keys.drone_down(self.mission, i), self._down_cb(i))
+            d.sub = rt.subscriber(keys.drone_down(self.mission, i), self._down_cb(i), direct=True)
             d.token = rt.token(keys.alive_drone(self.mission, i))
             d.pub = rt.publisher(keys.drone_up(self.mission, i), congestion_control=block)
             self.drones.append(d)
@@ -395,7 +395,7 @@ class AgentNode:
                 rt.release(peer_sub)
 
     def _fly(self, by_id: dict[int, Drone], seed: int) -> None:
-        pending: dict[int, dict[int, Observations]] = {}
+        pending: dict[int, dict[int, object]] = {}  # tick -> drone id -> its checked EMBER_OBSERVATION
         first_seen: dict[int, float] = {}
         last_hb = time.monotonic()
         k = len(by_id)
@@ -417,7 +417,7 @@ class AgentNode:
                     if msg is not None and msg.get_msgId() == C.MSG_OBSERVATION:
                         if msg.tick > d.last_tick or d.last_tick < 0:
                             d.last_tick = msg.tick
-                            pending.setdefault(msg.tick, {})[drone_id] = decode_observation(msg)
+                            pending.setdefault(msg.tick, {})[drone_id] = msg
                             first_seen.setdefault(msg.tick, time.monotonic())
             now = time.monotonic()
             for tick in sorted(pending):
@@ -439,15 +439,15 @@ class AgentNode:
                     d.pub.put(messages.heartbeat_frame(d.enc))
                 last_hb = now
 
-    def _act(self, tick: int, group: dict[int, Observations], by_id: dict[int, Drone], seed: int,
+    def _act(self, tick: int, group: dict[int, object], by_id: dict[int, Drone], seed: int,
              act_by: float) -> None:
-        """Act for the drones of ``group`` (in gossip mode after the others' gossip, waited for until the
-        monotonic time ``act_by``)."""
+        """Act for the drones of ``group`` (their observation messages, decoded here at once; in gossip mode
+        after the others' gossip, waited for until the monotonic time ``act_by``)."""
         if self._cpu0 is None:
             self._cpu0 = time.process_time()
         self._maybe_swap()
         ids = sorted(group)
-        obs = Observations.concat([group[i] for i in ids]) if len(ids) > 1 else group[ids[0]]
+        obs = decode_observations([group[i] for i in ids])
         if self.gossip is not None:
             obs = self._gossip(obs, by_id, act_by)
         actions = self.policy.act(obs, seed)

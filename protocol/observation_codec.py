@@ -11,7 +11,7 @@ ProtocolError("out_of_range").
 from __future__ import annotations
 
 from collections import namedtuple
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -165,14 +165,14 @@ def encode_observations(obs: Observations, encoders: Mapping[int, Encoder]) -> l
     return out
 
 
-# decode_observation's groups: the bit fields unpacked in one call, the per-message scalars, and the other fields
+# decode_observations' groups: the bit fields unpacked in one call, the per-message scalars, and the other fields
 # by (dtype, row shape), each group one array (the cost of a numpy call counts more than its arithmetic here)
 _MASKS = tuple((name, row.attr) for name, row in _OBS.rows.items() if row.mask)
 _SCALARS = tuple((name, row.attr) for name, row in _OBS.rows.items() if row.per_message)
 _GROUPS: dict[tuple, list[tuple[str, str]]] = {}
 for _name, _row in _OBS.rows.items():
     if not _row.mask and not _row.per_message:
-        _GROUPS.setdefault((np.dtype(_row.dtype), (-1, 1, *_row.shape)), []).append((_name, _row.attr))
+        _GROUPS.setdefault((np.dtype(_row.dtype), _row.shape), []).append((_name, _row.attr))
 _GROUPS_FLAT = tuple((dtype, shape, tuple(n for n, _ in fields), tuple(a for _, a in fields))
                      for (dtype, shape), fields in _GROUPS.items())
 _MASK_NAMES = tuple(name for name, _ in _MASKS)
@@ -181,18 +181,32 @@ _MASK_NAMES = tuple(name for name, _ in _MASKS)
 def decode_observation(msg) -> Observations:
     """The one-row Observations of a decoded EMBER_OBSERVATION (from :meth:`Decoder.decode`): each field
     into its array (protocol.specs' Row), the source system into ``drone_id``."""
-    if msg.get_msgId() != C.MSG_OBSERVATION:
-        raise ProtocolError("unexpected_msg", f"{msg.get_type()} is not EMBER_OBSERVATION")
-    arrays = {_OBS.source_row: np.array([msg.get_srcSystem()], dtype=np.int64)}
+    return decode_observations([msg])
+
+
+def decode_observations(msgs: Sequence) -> Observations:
+    """The Observations of decoded EMBER_OBSERVATIONs of one tick, a row each in their order: what joining
+    their :func:`decode_observation` rows (Observations.concat) gives, with one numpy call per field group
+    for all of them (a drone process decodes its K drones' observations of a tick at once).  The per-message
+    scalars (tick, grid) are the first message's, as in Observations.concat."""
+    if not msgs:
+        raise ValueError("decode_observations needs at least one message")
+    for msg in msgs:
+        if msg.get_msgId() != C.MSG_OBSERVATION:
+            raise ProtocolError("unexpected_msg", f"{msg.get_type()} is not EMBER_OBSERVATION")
+    k = len(msgs)
+    arrays = {_OBS.source_row: np.array([msg.get_srcSystem() for msg in msgs], dtype=np.int64)}
     for name, attr in _SCALARS:
-        arrays[attr] = int(getattr(msg, name))
-    masks = unpack_masks([getattr(msg, name) for name in _MASK_NAMES])
-    for k, (_, attr) in enumerate(_MASKS):
-        arrays[attr] = masks[k:k + 1]
+        arrays[attr] = int(getattr(msgs[0], name))
+    masks = unpack_masks([getattr(msg, name) for name in _MASK_NAMES for msg in msgs])
+    for j, (_, attr) in enumerate(_MASKS):
+        arrays[attr] = masks[j * k:(j + 1) * k]
     for dtype, shape, names, attrs in _GROUPS_FLAT:
-        group = np.array([getattr(msg, name) for name in names], dtype=dtype).reshape(shape)
-        for k, attr in enumerate(attrs):
-            arrays[attr] = group[k]
+        # (fields, messages, *row shape): each field's rows one contiguous block, as concat gives them
+        group = np.array([[getattr(msg, name) for msg in msgs] for name in names], dtype=dtype)
+        group = group.reshape(len(names), k, *shape)
+        for j, attr in enumerate(attrs):
+            arrays[attr] = group[j]
     return Observations(**arrays)
 
 

@@ -55,7 +55,14 @@ class Runtime:
         self.handles.append(handle)
         return handle
 
-    def subscriber(self, key: str, callback: Callable, **kwargs: Any):
+    def subscriber(self, key: str, callback: Callable, *, direct: bool = False, **kwargs: Any):
+        """A subscriber whose ``callback`` runs for each sample.  By default zenoh-python runs it on a Python
+        thread of this subscriber's own; ``direct`` runs it on Zenoh's network thread instead, for a quick
+        callback that only hands the sample on (it must never block or call Zenoh).  Measured with 50
+        subscribers in one process, one sample each in turn: a thread of its own per subscriber costs ~10 us
+        more CPU per sample than ``direct`` with a SimpleQueue."""
+        if direct:
+            callback = zenoh.handlers.Callback(callback, indirect=False)
         return self._keep(self.session.declare_subscriber(key, callback, **kwargs))
 
     def publisher(self, key: str, **kwargs: Any):

@@ -12,6 +12,7 @@ from protocol.codec import Decoder, Encoder, ProtocolError
 from protocol.observation_codec import (
     decode_action,
     decode_observation,
+    decode_observations,
     encode_action,
     encode_observation,
     encode_observations,
@@ -43,6 +44,25 @@ def test_roundtrip_every_row(obs):
         drone = int(obs.drone_id[row])
         frame = encode_observation(obs, row, Encoder(drone, C.COMP_VEHICLE))
         assert_row_equal(decode_observation(dec.decode(frame, expected_sysid=drone)), obs, row)
+
+
+def test_a_tick_of_observations_decodes_at_once_into_the_rows_it_was_encoded_from(obs):
+    """decode_observations (a drone process's K drones of one tick) equals joining the rows decoded one by one,
+    array for array with the same dtypes and shapes; and equals the rows sent, in the order given."""
+    dec = Decoder()
+    order = list(range(len(obs)))[::-1]
+    msgs = [dec.decode(encode_observation(obs, r, Encoder(int(obs.drone_id[r])))) for r in order]
+    got = decode_observations(msgs)
+    joined = Observations.concat([decode_observation(m) for m in msgs])
+    want = obs.rows(np.array(order))
+    assert (got.tick, got.grid) == (joined.tick, joined.grid) == (want.tick, want.grid)
+    for f in _ARRAY_FIELDS:
+        a = getattr(got, f)
+        assert a.dtype == DTYPES[f] and a.flags.c_contiguous, f
+        assert a.shape == getattr(joined, f).shape == getattr(want, f).shape, f
+        assert np.array_equal(a, getattr(joined, f)) and np.array_equal(a, getattr(want, f)), f
+    with pytest.raises(ProtocolError, match="not EMBER_OBSERVATION"):
+        decode_observations([*msgs, dec.decode(encode_action(1, 2, False, 0, Encoder(1, C.COMP_AGENT)))])
 
 
 def test_bulk_encoder_matches_single(obs):
