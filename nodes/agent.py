@@ -452,9 +452,12 @@ class AgentNode:
             obs = self._gossip(obs, by_id, act_by)
         actions = self.policy.act(obs, seed)
         version = int(getattr(self.policy, "policy_version", 0))
-        for row, i in enumerate(ids):
-            d = by_id[i]
-            d.pub.put(encode_action(tick, int(actions.move[row]), bool(actions.drop[row]), version, d.enc))
+        frames = [encode_action(tick, move, drop, version, by_id[i].enc)
+                  for i, move, drop in zip(ids, actions.move.tolist(), actions.drop.tolist(), strict=True)]
+        # Put back to back: Zenoh then sends them in a few batches, where a put between two encodings goes out
+        # alone (the world's network threads spent ~40 us of CPU on each action received one by one).
+        for i, fr in zip(ids, frames, strict=True):
+            by_id[i].pub.put(fr)
         self.stats["ticks"] += 1
         self.stats["actions"] += len(ids)
         self.stats["policy_version"] = version
