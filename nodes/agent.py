@@ -391,6 +391,10 @@ class AgentNode:
         try:
             self._fly(by_id, seed)
         finally:
+            if self._cpu0 is not None:
+                # read once a mission, not once a tick: under load process_time() took 0.3-0.6 ms a call here
+                # (the CPU time of every thread of the process), ~5 % of a 50-drone process's time
+                self.stats["cpu_mission_s"] = time.process_time() - self._cpu0
             if peer_sub is not None:
                 rt.release(peer_sub)
 
@@ -461,7 +465,6 @@ class AgentNode:
         self.stats["ticks"] += 1
         self.stats["actions"] += len(ids)
         self.stats["policy_version"] = version
-        self.stats["cpu_mission_s"] = time.process_time() - self._cpu0
         if self.trainer_alive.is_set():
             # the features of the network flown (what the trainer learns), else the scenario's
             feats = network_features(obs, input_kind(self.cfg, getattr(self.policy, "qnet", None)), self.cfg, seed)

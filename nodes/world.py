@@ -43,7 +43,7 @@ from protocol import constants as C
 from protocol import gcs, keys, messages, payloads
 from protocol.codec import Decoder, Encoder
 from protocol.errors import ProtocolError
-from protocol.observation_codec import decode_action, encode_observations, pack_masks
+from protocol.observation_codec import action_from_fields, encode_observations, pack_masks
 from protocol.runtime import Runtime
 from protocol.signing import SigningKey
 from world.commands import apply_command
@@ -119,8 +119,8 @@ class WorldNode:
                 return
             drone = info.id
             try:
-                msg = self.decoder.decode(data, expected_sysid=drone, expected_compid=C.COMP_AGENT,
-                                          allowed=UP_ALLOWED)
+                msgid, _, fields = self.decoder.decode_fields(data, expected_sysid=drone,
+                                                              expected_compid=C.COMP_AGENT, allowed=UP_ALLOWED)
             except ProtocolError:
                 return  # counted in decoder.rejected
             slot = self.slots.get(drone)
@@ -130,9 +130,9 @@ class WorldNode:
             if not slot.ready:
                 slot.ready = True
                 self.cv.notify_all()
-            if msg.get_msgId() != C.MSG_ACTION:
+            if msgid != C.MSG_ACTION:
                 return
-            act = decode_action(msg)
+            act = action_from_fields(drone, fields)
             why = action_refusal(self.current_tick, self.tick, act.tick, drone, self.expected, self.actions)
             if why is not None:
                 self.stats.late_actions += why == "stale_tick"
@@ -141,8 +141,13 @@ class WorldNode:
             self.actions[drone] = (act.move, act.drop)
             slot.policy_version = act.policy_version
             self.stats.policy_version_max = max(self.stats.policy_version_max, act.policy_version)
-            if self.expected.issubset(self.actions):
+            if self._all_actions_in():
                 self.cv.notify_all()
+
+    def _all_actions_in(self) -> bool:
+        """Every expected drone's action has come (the length first: a subset test on every action is
+        quadratic in the drones a tick)."""
+        return len(self.actions) >= len(self.expected) and self.expected.issubset(self.actions)
 
     def _on_command(self, sample) -> None:
         data = sample.payload.to_bytes()
@@ -244,7 +249,7 @@ class WorldNode:
         with self.cv:
             if self.sync == "lockstep":
                 deadline = time.monotonic() + self.deadline_s
-                while not self.expected.issubset(self.actions):
+                while not self._all_actions_in():
                     left = deadline - time.monotonic()
                     if left <= 0:
                         break

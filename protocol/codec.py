@@ -282,13 +282,18 @@ class Decoder:
         except ProtocolError:
             return None
 
-    def decode_fields(self, frame: bytes | bytearray | memoryview):
+    def decode_fields(self, frame: bytes | bytearray | memoryview, *, expected_sysid: int | None = None,
+                      expected_compid: int | None = None, allowed: Collection[int] | None = None,
+                      last_tick: int | None = None):
         """(msgid, source system, declared fields as a named tuple) of exactly one frame, or ProtocolError.
 
-        The same checks and counters as :meth:`decode` (framing, CRC, signing, range checks) without building
-        pymavlink's message object: for a reader that shows a few fields of a high-rate message (the
-        recorder's drone cloud reads every EMBER_OBSERVATION) and needs no ``get_type()`` or ``pack()``."""
-        buf, msgid, fields = self._counted(frame, self.expected_sysid, None, self.allowed, None, _fast_fields)
+        The same checks and counters as :meth:`decode` (framing, CRC, signing, range checks, the same keyword
+        arguments) without building pymavlink's message object: for a reader of a high-rate message that needs
+        no ``get_type()`` or ``pack()`` (the recorder's drone cloud reads every EMBER_OBSERVATION, the world
+        every EMBER_ACTION)."""
+        buf, msgid, fields = self._counted(frame, self.expected_sysid if expected_sysid is None else expected_sysid,
+                                           expected_compid, self.allowed if allowed is None else allowed, last_tick,
+                                           _fast_fields)
         return msgid, buf[5], fields
 
     def _counted(self, *checked_args):

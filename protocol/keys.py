@@ -12,6 +12,7 @@ into ``KeyInfo(mission, kind, id)``.
 
 from __future__ import annotations
 
+import functools
 import re
 from typing import NamedTuple
 
@@ -238,6 +239,13 @@ def parse(key: str) -> KeyInfo:
     """``KeyInfo(mission, kind, id)`` of a concrete key (no wildcards); ProtocolError otherwise."""
     if not isinstance(key, str):
         raise ProtocolError("bad_key", f"key must be str, got {type(key).__name__}")
+    return _parse(key)
+
+
+# Every sample a node receives is parsed (the world: a drone's action each tick), mostly the same few hundred
+# keys: cached (~6 us -> well under 1 us).  A key that does not parse raises and is never cached.
+@functools.lru_cache(maxsize=4096)
+def _parse(key: str) -> KeyInfo:
     parts = key.split("/")
     if len(parts) < 4 or parts[0] != ROOT:
         raise ProtocolError("bad_key", f"{key[:80]!r} is not under {ROOT}/<mission>/")

@@ -224,7 +224,13 @@ def decode_action(msg) -> Action:
     """(drone_id, tick, move, drop, policy_version) of a decoded EMBER_ACTION, each field as its Row's type."""
     if msg.get_msgId() != C.MSG_ACTION:
         raise ProtocolError("unexpected_msg", f"{msg.get_type()} is not EMBER_ACTION")
-    return Action(msg.get_srcSystem(), *(convert(getattr(msg, name)) for name, convert in _ACT_FIELDS))
+    return action_from_fields(msg.get_srcSystem(), msg)
+
+
+def action_from_fields(drone_id: int, fields) -> Action:
+    """:func:`decode_action` of an EMBER_ACTION's fields (anything with them as attributes, e.g. what
+    Decoder.decode_fields gives) from system ``drone_id``."""
+    return Action(drone_id, *(convert(getattr(fields, name)) for name, convert in _ACT_FIELDS))
 
 
 # each EMBER_ACTION field as the Python type of its Row's dtype (drop: a bool)

@@ -330,3 +330,26 @@ def test_random_bytes_only_protocol_errors(data):
 def test_heartbeat_and_standard_messages(pool):
     types = {decode(f).get_type() for f in pool}
     assert {"HEARTBEAT", "LOCAL_POSITION_NED", "BATTERY_STATUS", "STATUSTEXT"} <= types
+
+
+@pytest.mark.parametrize("kwargs, reason", [
+    ({}, None), ({"expected_sysid": 7}, None), ({"expected_sysid": 8}, "sysid_mismatch"),
+    ({"expected_compid": C.COMP_AGENT}, None), ({"expected_compid": C.COMP_VEHICLE}, "compid_mismatch"),
+    ({"allowed": {C.MSG_ACTION}}, None), ({"allowed": {C.MSG_OBSERVATION}}, "unexpected_msg"),
+    ({"last_tick": 5}, None), ({"last_tick": 6}, "tick_backwards")])
+def test_decode_fields_takes_decodes_checks_and_gives_its_reasons(kwargs, reason):
+    from protocol.observation_codec import action_from_fields, decode_action, encode_action
+
+    frame = encode_action(5, 3, True, 2, Encoder(7, C.COMP_AGENT))
+    by_message, by_fields = Decoder(), Decoder()
+    if reason is None:
+        msgid, sysid, fields = by_fields.decode_fields(frame, **kwargs)
+        assert (msgid, sysid) == (C.MSG_ACTION, 7)
+        assert action_from_fields(sysid, fields) == decode_action(by_message.decode(frame, **kwargs))
+    else:
+        with pytest.raises(ProtocolError) as a:
+            by_message.decode(frame, **kwargs)
+        with pytest.raises(ProtocolError) as b:
+            by_fields.decode_fields(frame, **kwargs)
+        assert a.value.reason == b.value.reason == reason
+        assert by_fields.rejected == by_message.rejected == {reason: 1}
