@@ -384,6 +384,7 @@ class AgentNode:
                 self.log("peer smoke is applied in-process only: drones do not know the fire grid")
             for d in self.drones:
                 d.peer_pub = rt.publisher(keys.drone_peer(self.mission, d.id), congestion_control=block)
+            rt.declare_keys(keys.each(self.mission, keys.DRONE_PEER, int(conf["drones"])))  # cheap routes
             peer_sub = rt.subscriber(keys.drones_peer(self.mission), self._on_peer)
         for d in self.drones:
             d.pub.put(messages.heartbeat_frame(d.enc))

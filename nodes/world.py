@@ -373,7 +373,7 @@ class WorldNode:
         m = self.mission
         with Runtime(self.mode, self.connect, self.listen, self.lease_ms) as rt:
             rt.subscriber(keys.drones_up(m), self._on_up)
-            rt.declare_keys([keys.drone_up(m, i) for i in range(1, self.n + 1)])  # the drones' actions, each cheap
+            rt.declare_keys(keys.each(m, keys.DRONE_UP, self.n))  # each drone's actions routed cheaply
             rt.alive_subscriber(keys.alive_drones(m), self._on_alive)
             rt.subscriber(keys.world_command(m), self._on_command)
             events_pub = rt.publisher(keys.world_events(m))

@@ -137,6 +137,25 @@ def every(mission: str, kind: str) -> str:
     return f"{mission_prefix(mission)}/{_PATH[kind].replace(_ID, '*')}"
 
 
+def each(mission: str, kind: str, drones: int = DRONE_ID_MAX) -> list[str]:
+    """The concrete keys under :func:`every` of ``kind`` for drone ids 1..``drones`` (what a wildcard subscriber
+    declares, protocol.session.declare_keys)."""
+    if _ID not in _PATH.get(kind, ""):
+        raise ProtocolError("bad_key", f"{kind!r} is not a per-id kind")
+    return [build(mission, kind, i) for i in range(1, drones + 1)]
+
+
+def mission_concrete(mission: str) -> list[str]:
+    """Every concrete key one mission's messages can come on, but for viewers' tokens: each drone kind for ids
+    1..DRONE_ID_MAX and the world's and trainer's keys (a recorder of ``mission_all`` declares them)."""
+    out = []
+    for k in KEYS:
+        if k.kind.startswith("alive_"):
+            continue
+        out.extend(each(mission, k.kind) if _ID in k.path else [build(mission, k.kind)])
+    return out
+
+
 def drone_up(mission: str, drone_id: int) -> str:
     return build(mission, DRONE_UP, drone_id)
 

@@ -21,7 +21,7 @@ from typing import Any, TypeVar
 
 import zenoh
 
-from protocol.session import open_session
+from protocol.session import declare_keys, open_session
 
 T = TypeVar("T")
 
@@ -73,13 +73,8 @@ class Runtime:
         return self._keep(self.session.declare_queryable(key, callback))
 
     def declare_keys(self, names: Sequence[str]) -> None:
-        """Declare concrete keys this process will receive samples on under a wildcard subscriber.
-
-        Zenoh then routes a sample on such a key by its declared resource and the route it caches there; for an
-        undeclared key it matches the key against the subscriptions of every key beside it in the tree, each
-        time.  Measured here: a wildcard subscriber to drone/*/up, 250 drones in 5 peer processes that
-        subscribe to their drone/<id>/down, ~77 us of CPU per sample received undeclared, ~7 us declared."""
-        self.key_exprs.extend(self.session.declare_keyexpr(name) for name in names)
+        """protocol.session.declare_keys: the concrete keys a wildcard subscriber here will receive on."""
+        self.key_exprs.extend(declare_keys(self.session, names))
 
     def token(self, key: str):
         """A liveliness token: the others see this process (or drone) at ``key`` while it is declared."""

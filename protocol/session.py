@@ -104,6 +104,17 @@ def open_session(mode: str = "peer", connect: Sequence[str] | str = (), listen: 
     return zenoh.open(cfg)
 
 
+def declare_keys(session: zenoh.Session, names: Sequence[str]) -> list[zenoh.KeyExpr]:
+    """Declare the concrete keys a wildcard subscriber of ``session`` will receive samples on (the session
+    drops them when it closes).
+
+    Zenoh then routes a sample on such a key by its declared resource and the route cached there; on an
+    undeclared key it matches the key against the subscriptions of every key beside it in the tree, for each
+    sample.  Measured here: a subscriber to drone/*/up, 250 drones in 5 peer processes that subscribe to their
+    drone/<id>/down: ~77 us of CPU for each sample received on an undeclared key, ~7 us declared."""
+    return [session.declare_keyexpr(name) for name in names]
+
+
 def undeclare_all(handles: list) -> None:
     """Undeclare subscribers, publishers, queryables or tokens, best effort (a closed session has dropped
     them already), and empty the list."""

@@ -25,7 +25,7 @@ from protocol.framing import FrameReader
 from protocol.gcs import GeoOrigin, GroundView
 from protocol.gcs_services import params_from_config
 from protocol.payloads import decode_snapshot
-from protocol.session import undeclare_all
+from protocol.session import declare_keys, undeclare_all
 
 CONFIG_RETRY_S = 1.0
 # Observation frames wait in Zenoh's own ring buffer (no Python callback per frame) until the next interval
@@ -96,6 +96,7 @@ class Bridge:
         m = self.mission
         put = self.q.put
         self.command_pub = self.session.declare_publisher(keys.world_command(m))
+        declare_keys(self.session, keys.each(m, keys.DRONE_DOWN))  # the observations' cheap routes (see there)
         # the world's status (JSON, every tick) and snapshots (every few ticks): only the newest of each is
         # read, once per interval, from a one-slot ring
         self._status = self.session.declare_subscriber(keys.world_status(m), zenoh.handlers.RingChannel(1))

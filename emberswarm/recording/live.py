@@ -148,7 +148,7 @@ def view(mission: str, *, connect=(), listen=(), mode: str = "peer", save=None, 
     """Subscribe to ``ember/<mission>/**`` and feed the :class:`RerunSink` until SIGINT/SIGTERM,
     ``duration`` seconds or (``until_end``) the mission's last tick.  The Zenoh callback only queues
     samples (at most ``max_queue``; more are dropped and shown as metrics/dropped/viewer)."""
-    from protocol.session import open_session
+    from protocol.session import declare_keys, open_session
 
     q: queue.Queue = queue.Queue(maxsize=max_queue)
     lags_ms: list[float] = []
@@ -164,6 +164,7 @@ def view(mission: str, *, connect=(), listen=(), mode: str = "peer", save=None, 
 
         session = open_session(mode, connect=connect, listen=listen)
         try:
+            declare_keys(session, keys.mission_concrete(mission))  # cheap routes (protocol.session.declare_keys)
             sub = session.declare_subscriber(keys.mission_all(mission), on_sample)
             # presence of a subscribed viewer: `emberswarm run --view` waits for it before the drones join
             token = session.liveliness().declare_token(keys.alive_viewer(mission, 1 + os.getpid() % 250))

@@ -395,6 +395,9 @@ class LiveRecorder:
     def start(self) -> LiveRecorder:
         import zenoh
 
+        from protocol.session import declare_keys
+
+        self._keys = declare_keys(self.session, keys.mission_concrete(self.mission))  # cheap routes, see there
         self._fifo = self.session.declare_subscriber(keys.mission_all(self.mission),
                                                      zenoh.handlers.FifoChannel(self.capacity))
         self._writer.start()

@@ -87,3 +87,16 @@ def test_peer_keys_build_and_parse():
     assert keys.parse(k) == keys.KeyInfo("m1", keys.DRONE_PEER, 42)
     assert keys.build("m1", keys.DRONE_PEER, 42) == k
     assert keys.drones_peer("m1") == "ember/m1/drone/*/peer"
+
+
+def test_each_and_mission_concrete_are_the_concrete_keys_of_their_kinds():
+    up = keys.each("m", keys.DRONE_UP, 3)
+    assert up == [keys.drone_up("m", i) for i in (1, 2, 3)]
+    assert [keys.parse(k) for k in keys.each("m", keys.DRONE_PEER)] == [
+        ("m", keys.DRONE_PEER, i) for i in range(1, 251)]
+    with pytest.raises(ProtocolError, match="not a per-id kind"):
+        keys.each("m", keys.WORLD_TICK)
+    every = keys.mission_concrete("m")
+    kinds = {keys.parse(k).kind for k in every}
+    assert kinds == {k.kind for k in keys.KEYS if not k.kind.startswith("alive_")}
+    assert len(every) == len(set(every)) == 3 * 250 + len(kinds) - 3

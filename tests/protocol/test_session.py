@@ -9,7 +9,7 @@ from protocol import keys
 from protocol.codec import Decoder, Encoder
 from protocol.errors import ProtocolError
 from protocol.observation_codec import decode_action, encode_action
-from protocol.session import free_port, loopback_endpoint, make_config, open_session
+from protocol.session import declare_keys, free_port, loopback_endpoint, make_config, open_session
 
 
 def test_default_config_is_loopback_without_multicast():
@@ -63,3 +63,25 @@ def test_site_config_file_is_the_base_of_every_session(tmp_path, monkeypatch):
     assert _json.loads(cfg.get_json("transport/link/tx/lease")) == 2000
     assert _json.loads(cfg.get_json("mode")) == "client"
     assert _json.loads(cfg.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
+
+
+def test_a_wildcard_subscriber_with_declared_keys_still_hears_keys_it_did_not_declare():
+    """declare_keys only makes routes cheap: a sample on a key left out (a drone id beyond the mission's,
+    hostile traffic the world must count) still reaches the wildcard subscriber."""
+    port = free_port()
+    with open_session(listen=[loopback_endpoint(port)], lease_ms=2000) as world, \
+            open_session(connect=[loopback_endpoint(port)]) as drone:
+        declared = declare_keys(world, keys.each("t2", keys.DRONE_UP, 2))
+        assert len(declared) == 2
+        sub = world.declare_subscriber(keys.drones_up("t2"))
+        want = {keys.drone_up("t2", 1), keys.drone_up("t2", 9)}
+        got: set[str] = set()
+        deadline = time.monotonic() + 10
+        while got != want and time.monotonic() < deadline:
+            for key in want - got:
+                drone.put(key, b"x")
+            time.sleep(0.02)
+            while (sample := sub.try_recv()) is not None:
+                got.add(str(sample.key_expr))
+        assert got == want
+        sub.undeclare()
