@@ -44,7 +44,7 @@ from protocol import constants as C
 from protocol import keys, messages, payloads
 from protocol.codec import Decoder, Encoder
 from protocol.errors import ProtocolError
-from protocol.observation_codec import decode_observations, encode_action
+from protocol.observation_codec import encode_actions, observations_from_fields
 from protocol.runtime import Runtime
 from protocol.signing import SigningKey
 
@@ -70,6 +70,9 @@ class Drone:
     token: object = None
     last_tick: int = -1
     buf: list = field(default_factory=list)  # pending transitions
+
+
+DOWN_ALLOWED = frozenset({C.MSG_OBSERVATION, 0})  # what a drone's down key carries: observations, heartbeats
 
 
 class WorldGone(Exception):
@@ -400,7 +403,7 @@ class AgentNode:
                 rt.release(peer_sub)
 
     def _fly(self, by_id: dict[int, Drone], seed: int) -> None:
-        pending: dict[int, dict[int, object]] = {}  # tick -> drone id -> its checked EMBER_OBSERVATION
+        pending: dict[int, dict[int, object]] = {}  # tick -> drone id -> its checked EMBER_OBSERVATION's fields
         first_seen: dict[int, float] = {}
         last_hb = time.monotonic()
         k = len(by_id)
@@ -417,13 +420,17 @@ class AgentNode:
                 drone_id, data = item
                 d = by_id.get(drone_id)
                 if d is not None:
-                    msg = d.decoder.try_decode(data, expected_sysid=drone_id, expected_compid=C.COMP_VEHICLE,
-                                               allowed={C.MSG_OBSERVATION, 0}, last_tick=max(d.last_tick, 0))
-                    if msg is not None and msg.get_msgId() == C.MSG_OBSERVATION:
-                        if msg.tick > d.last_tick or d.last_tick < 0:
-                            d.last_tick = msg.tick
-                            pending.setdefault(msg.tick, {})[drone_id] = msg
-                            first_seen.setdefault(msg.tick, time.monotonic())
+                    try:
+                        msgid, _, fields = d.decoder.decode_fields(
+                            data, expected_sysid=drone_id, expected_compid=C.COMP_VEHICLE, allowed=DOWN_ALLOWED,
+                            last_tick=max(d.last_tick, 0))
+                    except ProtocolError:
+                        msgid = None  # counted in the drone's decoder
+                    if msgid == C.MSG_OBSERVATION:
+                        if fields.tick > d.last_tick or d.last_tick < 0:
+                            d.last_tick = fields.tick
+                            pending.setdefault(fields.tick, {})[drone_id] = fields
+                            first_seen.setdefault(fields.tick, time.monotonic())
             now = time.monotonic()
             for tick in sorted(pending):
                 group = pending[tick]
@@ -452,16 +459,13 @@ class AgentNode:
             self._cpu0 = time.process_time()
         self._maybe_swap()
         ids = sorted(group)
-        obs = decode_observations([group[i] for i in ids])
+        obs = observations_from_fields(ids, [group[i] for i in ids])
         if self.gossip is not None:
             obs = self._gossip(obs, by_id, act_by)
         actions = self.policy.act(obs, seed)
         version = int(getattr(self.policy, "policy_version", 0))
-        frames = [encode_action(tick, move, drop, version, by_id[i].enc)
-                  for i, move, drop in zip(ids, actions.move.tolist(), actions.drop.tolist(), strict=True)]
-        # Put back to back: Zenoh then sends them in a few batches, where a put between two encodings goes out
-        # alone (the world's network threads spent ~40 us of CPU on each action received one by one).
-        for i, fr in zip(ids, frames, strict=True):
+        frames = encode_actions(tick, actions.move, actions.drop, version, [by_id[i].enc for i in ids])
+        for i, fr in zip(ids, frames, strict=True):  # back to back: Zenoh sends them in a few batches
             by_id[i].pub.put(fr)
         self.stats["ticks"] += 1
         self.stats["actions"] += len(ids)
