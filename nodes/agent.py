@@ -44,7 +44,7 @@ from protocol import constants as C
 from protocol import keys, messages, payloads
 from protocol.codec import Decoder, Encoder
 from protocol.errors import ProtocolError
-from protocol.observation_codec import encode_actions, observations_from_fields
+from protocol.observation_codec import encode_action, observations_from_fields
 from protocol.runtime import Runtime
 from protocol.signing import SigningKey
 
@@ -464,7 +464,8 @@ class AgentNode:
             obs = self._gossip(obs, by_id, act_by)
         actions = self.policy.act(obs, seed)
         version = int(getattr(self.policy, "policy_version", 0))
-        frames = encode_actions(tick, actions.move, actions.drop, version, [by_id[i].enc for i in ids])
+        frames = [encode_action(tick, move, drop, version, by_id[i].enc)
+                  for i, move, drop in zip(ids, actions.move.tolist(), actions.drop.tolist(), strict=True)]
         for i, fr in zip(ids, frames, strict=True):  # back to back: Zenoh sends them in a few batches
             by_id[i].pub.put(fr)
         self.stats["ticks"] += 1

@@ -27,6 +27,7 @@ _OBS = specs.BY_NAME["EMBER_OBSERVATION"]
 _ACT = specs.BY_NAME["EMBER_ACTION"]
 _OBS_LAY = layout(C.MSG_OBSERVATION)
 _ACT_LAY = layout(C.MSG_ACTION)
+_OBS_DTYPE = _OBS_LAY.record
 assert set(_OBS.rows) == set(_OBS_LAY.cls.fieldnames), "every EMBER_OBSERVATION field needs its Row in protocol.specs"
 
 
@@ -59,37 +60,13 @@ def unpack_mask(bits: int) -> np.ndarray:
     return unpack_masks([bits])[0]
 
 
-def _type_range(lay, name: str) -> tuple[int, int] | None:
-    """The range of an integer field's wire type in the layout ``lay`` (None for a float)."""
-    base = lay.record[name].base
+def _type_range(name: str) -> tuple[int, int] | None:
+    """The range of an integer field's wire type (None for a float)."""
+    base = _OBS_DTYPE[name].base
     if base.kind not in "iu":
         return None
     info = np.iinfo(base)
     return int(info.min), int(info.max)
-
-
-def _check_columns(spec: specs.MessageSpec, lay, cols: dict, sysids: np.ndarray) -> None:
-    """The checks of one message on many rows at once, as its frames would be checked one by one: the sender
-    rule on every row's system id, each field's wire type and its spec's checks; ProtocolError on the first
-    failing field (float fields are converted to their wire type in ``cols``, checked as sent)."""
-    m = len(sysids)
-    for sysid in (sysids.min(), sysids.max()) if m else ():
-        why = spec.source_error(int(sysid))
-        if why is not None:
-            raise ProtocolError("out_of_range", why)
-    for name in lay.cls.fieldnames:
-        if lay.record[name].base.kind == "f":  # a float64 may overflow float32
-            cols[name] = cols[name].astype(lay.record[name].base)
-        values = cols[name]
-        limits = _type_range(lay, name)
-        if m and limits is not None and values.size and (values.min() < limits[0] or values.max() > limits[1]):
-            raise ProtocolError("out_of_range", f"{name} outside {limits[0]}..{limits[1]}")
-        for check in spec.checks.get(name, ()):
-            bad = check.rows(values, cols)
-            if bad.any():
-                k = int(np.flatnonzero(bad.reshape(m, -1).any(axis=1))[0])
-                first = values[k].tolist() if values.ndim > 1 else values[k].item()
-                raise ProtocolError("out_of_range", check.error(name, first, _RowView(cols, k)))
 
 
 def _column(obs: Observations, row: specs.Row, index, m: int) -> np.ndarray:
@@ -115,7 +92,23 @@ class _Rows:
             cols = {name: _column(obs, _OBS.rows[name], index, m) for name in cls.fieldnames}
         except (IndexError, TypeError, ValueError, OverflowError, AttributeError) as err:
             raise ProtocolError("out_of_range", f"observation rows: {type(err).__name__}: {err}") from None
-        _check_columns(_OBS, _OBS_LAY, cols, drone_id)
+        for sysid in (drone_id.min(), drone_id.max()) if m else ():  # the spec's sender rule, on every row
+            why = _OBS.source_error(int(sysid))
+            if why is not None:
+                raise ProtocolError("out_of_range", why)
+        for name in cls.fieldnames:
+            if _OBS_DTYPE[name].base.kind == "f":  # checked as sent: a float64 may overflow float32
+                cols[name] = cols[name].astype(_OBS_DTYPE[name].base)
+            values = cols[name]
+            limits = _type_range(name)
+            if m and limits is not None and values.size and (values.min() < limits[0] or values.max() > limits[1]):
+                raise ProtocolError("out_of_range", f"{name} outside {limits[0]}..{limits[1]}")
+            for check in _OBS.checks.get(name, ()):
+                bad = check.rows(values, cols)
+                if bad.any():
+                    k = int(np.flatnonzero(bad.reshape(m, -1).any(axis=1))[0])
+                    first = values[k].tolist() if values.ndim > 1 else values[k].item()
+                    raise ProtocolError("out_of_range", check.error(name, first, _RowView(cols, k)))
         self.drone_id = drone_id.tolist()
         self.payloads = _OBS_LAY.payloads(m, **cols)
         self.m = m
@@ -231,21 +224,6 @@ def encode_action(tick: int, move: int, drop: bool | int, policy_version: int, m
     """One EMBER_ACTION frame from a drone's Encoder (system id = drone id, component COMP_AGENT), or from
     a pymavlink MAVLink object with that srcSystem; checked against its spec (protocol.specs)."""
     return frame(mav, _ACT.name, tick=int(tick), move=int(move), drop=int(drop), policy_version=int(policy_version))
-
-
-def encode_actions(tick: int, moves: Sequence[int], drops: Sequence[bool], policy_version: int,
-                   encoders: Sequence[Encoder]) -> list[bytes]:
-    """The EMBER_ACTION frames of a drone process's drones of one tick, checked and packed in bulk: byte for byte
-    :func:`encode_action` of each row (``encoders[k]``: row k's drone Encoder), the same ProtocolErrors."""
-    m = len(encoders)
-    cols = {"tick": np.full(m, int(tick), dtype=np.int64), "move": np.asarray(moves, dtype=np.int64).reshape(m),
-            "drop": np.asarray(drops).astype(np.int64).reshape(m),
-            "policy_version": np.full(m, int(policy_version), dtype=np.int64)}
-    for name in _ACT_LAY.cls.fieldnames:  # a field added to the XML is 0, as in encode_action
-        cols.setdefault(name, np.zeros(m, dtype=np.int64))
-    _check_columns(_ACT, _ACT_LAY, cols, np.array([enc.sysid for enc in encoders], dtype=np.int64))
-    return [enc.frame(_ACT_LAY, payload) for enc, payload in zip(encoders, _ACT_LAY.payloads(m, **cols),
-                                                                  strict=True)]
 
 
 def decode_action(msg) -> Action:

@@ -14,7 +14,6 @@ from protocol.observation_codec import (
     decode_observation,
     decode_observations,
     encode_action,
-    encode_actions,
     encode_observation,
     encode_observations,
     observation_message,
@@ -70,28 +69,6 @@ def test_a_tick_of_observations_decodes_at_once_into_the_rows_it_was_encoded_fro
     again = observations_from_fields([int(obs.drone_id[r]) for r in order], fields)
     for f in _ARRAY_FIELDS:
         assert getattr(again, f).dtype == DTYPES[f] and np.array_equal(getattr(again, f), getattr(got, f)), f
-
-
-@pytest.mark.parametrize("signed", [False, True])
-def test_a_tick_of_actions_encodes_at_once_byte_for_byte_as_one_by_one(signed):
-    key = b"k" * 32 if signed else None
-    ids = [3, 1, 250, 7]
-    bulk = {i: Encoder(i, C.COMP_AGENT, signing_key=key) for i in ids}
-    single = {i: Encoder(i, C.COMP_AGENT, signing_key=key) for i in ids}
-    for tick, moves, drops in ((0, [0, 8, 3, 1], [False, True, False, True]), (2**32 - 1, [8, 8, 0, 0], [1, 0, 0, 1])):
-        got = encode_actions(tick, np.array(moves), np.array(drops), 5, [bulk[i] for i in ids])
-        want = [encode_action(tick, mv, dr, 5, single[i]) for i, mv, dr in zip(ids, moves, drops, strict=True)]
-        if signed:  # the signatures carry the signing clock: compare everything before them
-            got, want = [f[:-13] for f in got], [f[:-13] for f in want]
-        assert got == want
-    for tick, moves, drops, version in ((1, [9, 0, 0, 0], [0] * 4, 0), (1, [0] * 4, [2, 0, 0, 0], 0),
-                                        (-1, [0] * 4, [0] * 4, 0), (1, [0] * 4, [0] * 4, 2**32)):
-        with pytest.raises(ProtocolError) as one:
-            for i, mv, dr in zip(ids, moves, drops, strict=True):
-                encode_action(tick, mv, dr, version, single[i])
-        with pytest.raises(ProtocolError) as bulk_err:
-            encode_actions(tick, moves, drops, version, [bulk[i] for i in ids])
-        assert one.value.reason == bulk_err.value.reason == "out_of_range"
 
 
 def test_bulk_encoder_matches_single(obs):
