@@ -367,10 +367,15 @@ class AgentNode:
         self.policy.reset()
         self.ended.clear()
         block = zenoh.CongestionControl.BLOCK
+        # Each subscriber's callback runs on a Python thread of its own unless direct (on Zenoh's network
+        # thread): with K drones a process, K threads taking turns at one frame each cost more than the network
+        # thread taking the GIL.  Measured in `bench distributed`: 50 drones a process, ~10 us less CPU a frame
+        # direct; one drone a process, agent CPU 1.17 ms a tick on its own thread against 1.40 direct.
+        direct = len(ids) > 1
         self.drones = []
         for i in ids:
             d = Drone(i, Encoder(i, C.COMP_AGENT, signing_key=self.signing_key), Decoder(signing_key=self.signing_key))
-            d.sub = rt.subscriber(keys.drone_down(self.mission, i), self._down_cb(i), direct=True)
+            d.sub = rt.subscriber(keys.drone_down(self.mission, i), self._down_cb(i), direct=direct)
             d.token = rt.token(keys.alive_drone(self.mission, i))
             d.pub = rt.publisher(keys.drone_up(self.mission, i), congestion_control=block)
             self.drones.append(d)
