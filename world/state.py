@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,12 +74,31 @@ def base_cells(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
     return xs[order].astype(np.int64), ys[order].astype(np.int64)
 
 
+# A sweep flies each episode seed once per arm (the paper protocol: 10 arms), and an episode's static maps
+# depend only on its seed and the sections below, so a process keeps the last ones it drew, up to this many
+# bytes (300 x 300: 3.5 MB and ~55 ms a seed; 1000 x 1000: 39 MB).
+STATIC_CACHE_BYTES = 256 * 2**20
+_STATIC_CACHE: OrderedDict[tuple, tuple[np.ndarray, ...]] = OrderedDict()
+
+
 def make_static(cfg: Config, seed: int) -> StaticMaps:
-    rng = generator(seed, STREAM_WORLD_INIT)
-    elev = terrain.elevation(cfg, rng)
-    veg = terrain.vegetation(cfg, rng)
-    return StaticMaps(cfg, elev, veg, fire.spread_table(cfg, elev, veg).reshape(-1),
-                      fire.burn_ticks_map(cfg, veg).reshape(-1))
+    """The episode's terrain, vegetation, spread and burn tables (read-only arrays, shared by every state
+    and by every episode of this process with the same seed, grid, terrain, vegetation and fire)."""
+    key = (int(seed), cfg.world.grid, repr(cfg.terrain), repr(cfg.vegetation), repr(cfg.fire))  # what is read
+    arrays = _STATIC_CACHE.get(key)
+    if arrays is None:
+        rng = generator(seed, STREAM_WORLD_INIT)
+        elev = terrain.elevation(cfg, rng)
+        veg = terrain.vegetation(cfg, rng)
+        arrays = (elev, veg, fire.spread_table(cfg, elev, veg).reshape(-1), fire.burn_ticks_map(cfg, veg).reshape(-1))
+        for a in arrays:
+            a.flags.writeable = False
+        _STATIC_CACHE[key] = arrays
+        while len(_STATIC_CACHE) > 1 and sum(a.nbytes for v in _STATIC_CACHE.values() for a in v) > STATIC_CACHE_BYTES:
+            _STATIC_CACHE.popitem(last=False)
+    else:
+        _STATIC_CACHE.move_to_end(key)
+    return StaticMaps(cfg, *arrays)
 
 
 def _ignition_cells(cfg: Config, veg: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -184,3 +184,30 @@ def test_run_episode_matches_a_manual_loop():
     for name in FINAL_ARRAYS:
         np.testing.assert_array_equal(getattr(ep.final, name), getattr(state, name), err_msg=name)
     assert ep.record["ticks"] == 30
+
+
+def test_static_maps_are_drawn_once_a_seed_and_scenario_and_equal_a_fresh_draw(monkeypatch):
+    """make_static keeps the maps it drew (a sweep flies each seed once per arm): the same seed and scenario
+    share read-only arrays equal to a fresh draw; another seed, grid or fire section draws its own."""
+    from world import state as state_mod
+
+    cfg = _cfg()
+    first = state_mod.make_static(cfg, 7)
+    again = state_mod.make_static(config_for_algo(cfg.replace(drones={"count": 5}), "hg"), 7)  # other arm
+    assert again.elevation is first.elevation and again.spread_prob is first.spread_prob
+    assert again.cfg.drones.count == 5  # each state still holds its own config
+    with pytest.raises(ValueError, match="read-only"):
+        first.spread_prob[0] = 1.0
+    monkeypatch.setattr(state_mod, "_STATIC_CACHE", type(state_mod._STATIC_CACHE)())
+    fresh = state_mod.make_static(cfg, 7)
+    assert fresh.elevation is not first.elevation
+    for name in ("elevation", "vegetation", "spread_prob", "burn_ticks"):
+        assert np.array_equal(getattr(fresh, name), getattr(first, name)), name
+    windy = cfg.replace(fire={"wind_speed_ms": cfg.fire.wind_speed_ms + 3.0})
+    for other in (state_mod.make_static(cfg, 8), state_mod.make_static(windy, 7),
+                  state_mod.make_static(cfg.replace(world={"grid": 48}), 7)):
+        assert other.spread_prob is not fresh.spread_prob
+    assert not np.array_equal(state_mod.make_static(windy, 7).spread_prob, fresh.spread_prob)
+    monkeypatch.setattr(state_mod, "STATIC_CACHE_BYTES", 0)  # over the budget: only the newest is kept
+    state_mod.make_static(cfg, 9)
+    assert len(state_mod._STATIC_CACHE) == 1
