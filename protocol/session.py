@@ -105,13 +105,14 @@ def open_session(mode: str = "peer", connect: Sequence[str] | str = (), listen: 
 
 
 def declare_keys(session: zenoh.Session, names: Sequence[str]) -> list[zenoh.KeyExpr]:
-    """Declare the concrete keys a wildcard subscriber of ``session`` will receive samples on (the session
-    drops them when it closes).
+    """Declare the concrete keys a wildcard subscriber of ``session`` will receive samples on.  Hold the list
+    for as long as the subscriber lives: a declared KeyExpr that Python collects is undeclared.
 
     Zenoh then routes a sample on such a key by its declared resource and the route cached there; on an
     undeclared key it matches the key against the subscriptions of every key beside it in the tree, for each
-    sample.  Measured here: a subscriber to drone/*/up, 250 drones in 5 peer processes that subscribe to their
-    drone/<id>/down: ~77 us of CPU for each sample received on an undeclared key, ~7 us declared."""
+    sample.  docs/results/bench_distributed/declared_keys.json: a subscriber to drone/*/up, 250 drones in 5 peer
+    processes that subscribe to their drone/<id>/down: 73 us of CPU a sample on undeclared keys, 8 us declared
+    and held, 76 – 90 us declared and dropped."""
     return [session.declare_keyexpr(name) for name in names]
 
 

@@ -84,6 +84,7 @@ class Bridge:
         self.received = 0
         self.observations_read = 0  # observation frames taken from Zenoh (only in the windows before intervals)
         self._subs: list = []
+        self._declared: list = []  # the drones' down keys, declared while the bridge listens (protocol.session)
         # A ground station sees one observation per drone and interval, so only the newest is decoded (at 50
         # drones and 130 ticks/s the others are 6500 frames/s); the ring holds them without calling Python.
         self._observations = self._ticks = self._status = self._snapshots = None  # Zenoh rings: newest counts
@@ -96,7 +97,7 @@ class Bridge:
         m = self.mission
         put = self.q.put
         self.command_pub = self.session.declare_publisher(keys.world_command(m))
-        declare_keys(self.session, keys.each(m, keys.DRONE_DOWN))  # the observations' cheap routes (see there)
+        self._declared = declare_keys(self.session, keys.each(m, keys.DRONE_DOWN))  # cheap routes, held (see there)
         # the world's status (JSON, every tick) and snapshots (every few ticks): only the newest of each is
         # read, once per interval, from a one-slot ring
         self._status = self.session.declare_subscriber(keys.world_status(m), zenoh.handlers.RingChannel(1))
@@ -292,6 +293,7 @@ class Bridge:
         self._listen_observations(False)
         undeclare_all([*self._subs, self.command_pub])
         self._subs.clear()
+        self._declared.clear()
 
 
 def write_chunks(frames: list[bytes], limit: int | None) -> list[bytes]:

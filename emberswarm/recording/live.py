@@ -164,7 +164,7 @@ def view(mission: str, *, connect=(), listen=(), mode: str = "peer", save=None, 
 
         session = open_session(mode, connect=connect, listen=listen)
         try:
-            declare_keys(session, keys.mission_concrete(mission))  # cheap routes (protocol.session.declare_keys)
+            declared = declare_keys(session, keys.mission_concrete(mission))  # cheap routes, held while subscribed
             sub = session.declare_subscriber(keys.mission_all(mission), on_sample)
             # presence of a subscribed viewer: `emberswarm run --view` waits for it before the drones join
             token = session.liveliness().declare_token(keys.alive_viewer(mission, 1 + os.getpid() % 250))
@@ -186,6 +186,7 @@ def view(mission: str, *, connect=(), listen=(), mode: str = "peer", save=None, 
                 if until_end and sink.end_seen and end_at is None:
                     end_at = time.monotonic() + 0.5  # the frames published after the last tick
             sub.undeclare()
+            declared.clear()
             token.undeclare()
             while True:  # what is already queued
                 try:

@@ -383,6 +383,7 @@ class LiveRecorder:
         self.ended = threading.Event()
         self._stop = threading.Event()
         self._fifo = None
+        self._declared: list = []  # the mission's keys, declared for as long as the FIFO subscriber lives
         self._subs: list = []
         self._writer = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
         self._config = threading.Thread(target=self._ask_config, name="mcap-config", daemon=True)
@@ -397,7 +398,7 @@ class LiveRecorder:
 
         from protocol.session import declare_keys
 
-        self._keys = declare_keys(self.session, keys.mission_concrete(self.mission))  # cheap routes, see there
+        self._declared = declare_keys(self.session, keys.mission_concrete(self.mission))  # cheap routes, see there
         self._fifo = self.session.declare_subscriber(keys.mission_all(self.mission),
                                                      zenoh.handlers.FifoChannel(self.capacity))
         self._writer.start()
@@ -472,6 +473,7 @@ class LiveRecorder:
         self._writer.join()
         if self._fifo is not None:
             undeclare_all([self._fifo])
+        self._declared.clear()
         self.rec.close()
         if self.error is not None:
             raise self.error
