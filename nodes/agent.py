@@ -458,8 +458,8 @@ class AgentNode:
 
     def _act(self, tick: int, group: dict[int, object], by_id: dict[int, Drone], seed: int,
              act_by: float) -> None:
-        """Act for the drones of ``group`` (their observation messages, decoded here at once; in gossip mode
-        after the others' gossip, waited for until the monotonic time ``act_by``)."""
+        """Act for the drones of ``group`` (the checked fields of their observations, joined here at once; in
+        gossip mode after the others' gossip, waited for until the monotonic time ``act_by``)."""
         if self._cpu0 is None:
             self._cpu0 = time.process_time()
         self._maybe_swap()

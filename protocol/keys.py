@@ -146,8 +146,8 @@ def each(mission: str, kind: str, drones: int = DRONE_ID_MAX) -> list[str]:
 
 
 def mission_concrete(mission: str) -> list[str]:
-    """Every concrete key one mission's messages can come on, but for viewers' tokens: each drone kind for ids
-    1..DRONE_ID_MAX and the world's and trainer's keys (a recorder of ``mission_all`` declares them)."""
+    """Every concrete key one mission's samples can come on (liveliness tokens are not samples): each drone kind
+    for ids 1..DRONE_ID_MAX and the world's and trainer's keys (a recorder of ``mission_all`` declares them)."""
     out = []
     for k in KEYS:
         if k.kind.startswith("alive_"):
