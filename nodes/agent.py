@@ -369,8 +369,9 @@ class AgentNode:
         block = zenoh.CongestionControl.BLOCK
         # Each subscriber's callback runs on a Python thread of its own unless direct (on Zenoh's network
         # thread): with K drones a process, K threads taking turns at one frame each cost more than the network
-        # thread taking the GIL.  Measured in `bench distributed`: 50 drones a process, ~10 us less CPU a frame
-        # direct; one drone a process, agent CPU 1.17 ms a tick on its own thread against 1.40 direct.
+        # thread taking the GIL.  Measured: 50 subscribers in one process (a micro-benchmark), ~10 us less CPU a
+        # frame direct; in `bench distributed` with one drone a process, agent CPU 1.17 ms a tick on its own
+        # thread against 1.40 direct.
         direct = len(ids) > 1
         self.drones = []
         for i in ids:
@@ -469,10 +470,9 @@ class AgentNode:
             obs = self._gossip(obs, by_id, act_by)
         actions = self.policy.act(obs, seed)
         version = int(getattr(self.policy, "policy_version", 0))
-        frames = [encode_action(tick, move, drop, version, by_id[i].enc)
-                  for i, move, drop in zip(ids, actions.move.tolist(), actions.drop.tolist(), strict=True)]
-        for i, fr in zip(ids, frames, strict=True):  # back to back: Zenoh sends them in a few batches
-            by_id[i].pub.put(fr)
+        for i, move, drop in zip(ids, actions.move.tolist(), actions.drop.tolist(), strict=True):
+            d = by_id[i]
+            d.pub.put(encode_action(tick, move, drop, version, d.enc))
         self.stats["ticks"] += 1
         self.stats["actions"] += len(ids)
         self.stats["policy_version"] = version

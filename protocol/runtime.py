@@ -34,7 +34,7 @@ class Runtime:
         self.mode, self.connect, self.listen, self.lease_ms = mode, list(connect), list(listen), lease_ms
         self.session: zenoh.Session | None = None
         self.handles: list[Any] = []
-        self.key_exprs: list[zenoh.KeyExpr] = []  # declared keys: the session's to drop when it closes
+        self.key_exprs: dict[str, zenoh.KeyExpr] = {}  # declared keys, held until the session closes
 
     def __enter__(self) -> Runtime:
         kwargs = {} if self.lease_ms is None else {"lease_ms": self.lease_ms}
@@ -73,8 +73,10 @@ class Runtime:
         return self._keep(self.session.declare_queryable(key, callback))
 
     def declare_keys(self, names: Sequence[str]) -> None:
-        """protocol.session.declare_keys: the concrete keys a wildcard subscriber here will receive on."""
-        self.key_exprs.extend(declare_keys(self.session, names))
+        """protocol.session.declare_keys: the concrete keys a wildcard subscriber here will receive on, each
+        declared once however many missions ask for it (an agent that stays flies one after another)."""
+        new = [name for name in dict.fromkeys(names) if name not in self.key_exprs]
+        self.key_exprs.update(zip(new, declare_keys(self.session, new), strict=True))
 
     def token(self, key: str):
         """A liveliness token: the others see this process (or drone) at ``key`` while it is declared."""

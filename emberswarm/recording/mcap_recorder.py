@@ -174,7 +174,6 @@ class McapRecorder:
         self._drones: dict[int, DroneUpdate] = {}
         self._cloud_tick: int | None = None
         self._first_cloud: tuple[int, int] | None = None  # (log, publish) ns of the first drone cloud written
-        self._camera_written = False
         self._last_recv = 0
         self._config_texts: set[str] = set()
         self.closed = False
@@ -304,11 +303,10 @@ class McapRecorder:
                 self._camera(grid, recv_ns, pub_ns)  # before the first drone cloud: its frame resolves at once
 
     def _camera(self, grid: int, recv_ns: int, pub_ns: int) -> None:
-        if not self._camera_written and self._first_cloud is not None:
+        if self.counts[TOPIC_TF] == 0 and self._first_cloud is not None:
             # The config (asked for by a query) came after the first drone cloud: the frames are stamped at that
             # cloud's times, so a viewer reading by log time resolves the cloud's frame from its first message.
             recv_ns, pub_ns = min(recv_ns, self._first_cloud[0]), min(pub_ns, self._first_cloud[1])
-        self._camera_written = True
         tf, cal = fv.map_camera(grid, fv.reduction(grid, self.view_max_px), pub_ns)
         self._write(self._view_channel(TOPIC_TF, FrameTransform), TOPIC_TF, tf, recv_ns, pub_ns)
         self._write(self._view_channel(TOPIC_CAMERA, CameraCalibration), TOPIC_CAMERA, cal, recv_ns, pub_ns)
