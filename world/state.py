@@ -46,6 +46,11 @@ class WorldState:
     alive: np.ndarray  # (D,) bool: False for drones lost (distributed runs); they hold no cell
     reward: np.ndarray  # (D,) float32 reward of the last tick
     ignited_total: int  # cells ever ignited in this episode (initial ignitions included)
+    # (2, 4) int64: boxes holding the non-zero cells of rho_fire and rho_cov (core.pheromone.Box), kept by the
+    # step from tick to tick so that Eq. 4 need not scan 2 N^2 cells for them (about 1 ms a tick at 1000 x
+    # 1000); None = unknown (the step scans).  Only the step writes the fields; code that writes them
+    # elsewhere sets this to None.
+    field_boxes: np.ndarray | None = None
 
     ARRAYS = ("cells", "fuel_left", "rho_fire", "rho_cov", "seen", "x", "y", "payload", "battery",
               "cooldown", "mode", "alive", "reward")
@@ -59,7 +64,8 @@ class WorldState:
         return int(self.cells.shape[0])
 
     def copy(self) -> WorldState:
-        return dataclasses.replace(self, **{k: getattr(self, k).copy() for k in self.ARRAYS})
+        boxes = None if self.field_boxes is None else self.field_boxes.copy()
+        return dataclasses.replace(self, **{k: getattr(self, k).copy() for k in self.ARRAYS}, field_boxes=boxes)
 
 
 def base_cells(cfg: Config) -> tuple[np.ndarray, np.ndarray]:

@@ -169,14 +169,15 @@ def step_worlds(w: Worlds, actions: Actions, seeds: Sequence[int],
 
     # 5. fields (Eq. 4)
     reflect = pcfg.boundary == "reflecting"
-    boxes = [None, None] if w.field_boxes is None else list(w.field_boxes)
+    known = w.field_boxes()
+    boxes = [None, None] if known is None else list(known)
     for i, (rho, cells, amount, mu, evap) in enumerate((
             (w.rho_fire, fire_cells, pcfg.fire_deposit, pcfg.mu_fire, pcfg.evap_fire),
             (w.rho_cov, cov_cells, pcfg.cov_deposit, pcfg.mu_cov, pcfg.evap_cov))):
         starts = np.cumsum([0] + [c.size for c in cells])
         boxes[i] = diffuse_evaporate_fields(rho, np.concatenate(cells), starts, amount, mu, evap, pcfg.cap, reflect,
                                             boxes[i])
-    w.field_boxes = np.stack(boxes)
+    w.keep_field_boxes(np.stack(boxes))
 
     # 6. reward
     rc = cfg.reward

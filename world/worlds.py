@@ -45,10 +45,6 @@ class Worlds:
     reward: np.ndarray
     spread_prob: np.ndarray  # (B, 8 * N * N) float32: each world's world.fire.spread_table
     burn_ticks: np.ndarray  # (B, N * N) int16
-    # (2, B, 4): boxes holding the non-zero cells of rho_fire and rho_cov (core.pheromone.Box), kept by the step
-    # between ticks so that Eq. 4 need not scan for them; None = unknown (found by a scan).  Only the step
-    # writes the fields of a stack.
-    field_boxes: np.ndarray | None = None
 
     @staticmethod
     def view(state: WorldState) -> Worlds:
@@ -75,6 +71,17 @@ class Worlds:
         return Worlds(list(states), ids, **arrays,
                       spread_prob=np.stack([s.static.spread_prob for s in states]),
                       burn_ticks=np.stack([s.static.burn_ticks for s in states]))
+
+    def field_boxes(self) -> np.ndarray | None:
+        """(2, B, 4): each world's WorldState.field_boxes, stacked; None when a world's are unknown."""
+        if any(s.field_boxes is None for s in self.states):
+            return None
+        return np.stack([s.field_boxes for s in self.states], axis=1)
+
+    def keep_field_boxes(self, boxes: np.ndarray) -> None:
+        """Give each world its slice of the (2, B, 4) boxes the step found."""
+        for b, s in enumerate(self.states):
+            s.field_boxes = boxes[:, b].copy()
 
     def keep(self, which: list[int]) -> Worlds:
         """The stack of the worlds at positions ``which`` (the others have finished)."""

@@ -10,6 +10,7 @@ from agent.levy import LevyPolicy
 from core.actions import Actions
 from core.config import Config
 from core.counter_rng import drone_uniforms, episode_seed, uniform
+from core.pheromone import EMPTY_BOX, nonzero_box
 from emberswarm.simulate import config_for_algo, run
 from world.episode import run_episode
 from world.sensing import observe
@@ -64,6 +65,27 @@ def test_step_is_pure_unless_inplace():
     c, _ = step(s0, acts, 3, inplace=True)
     assert c is s0 and s0.tick == 1
     np.testing.assert_array_equal(c.cells, a.cells)
+
+
+def test_the_kept_field_boxes_are_the_scanned_ones_and_change_no_bit():
+    """The step keeps each field's box of non-zero cells in the state (no scan of the grid next tick): the
+    kept box is the tight one a scan finds, and a world that forgets it every tick evolves to the same bits."""
+    cfg = _cfg(count=12, ticks=80)
+    kept, scanned = init_state(cfg, 3), init_state(cfg, 3)
+    rng = np.random.default_rng(1)
+    for _ in range(cfg.world.ticks):
+        acts = Actions(rng.integers(0, 9, cfg.drones.count), rng.random(cfg.drones.count) < 0.3)
+        scanned.field_boxes = None
+        step(kept, acts, 3, inplace=True)
+        step(scanned, acts, 3, inplace=True)
+        for i, rho in enumerate((kept.rho_fire, kept.rho_cov)):
+            assert tuple(kept.field_boxes[i].tolist()) == nonzero_box(rho)
+    assert kept.field_boxes[1].tolist() != list(EMPTY_BOX)  # the coverage field is not empty
+    for name in FINAL_ARRAYS:
+        np.testing.assert_array_equal(getattr(kept, name), getattr(scanned, name), err_msg=name)
+    copy = kept.copy()
+    copy.field_boxes[1] = EMPTY_BOX  # a copy's boxes are its own
+    assert tuple(kept.field_boxes[1].tolist()) == nonzero_box(kept.rho_cov)
 
 
 def test_episode_seeds_depend_only_on_seed_and_index():
