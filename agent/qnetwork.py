@@ -154,9 +154,13 @@ class NumpyQNetwork:
         if u_explore.shape != (m,) or u_action.shape != (m,):
             raise ValueError(f"need {m} uniforms each, got u_explore {u_explore.shape}, "
                              f"u_action {u_action.shape}")
-        actions = self.greedy(features)
         explore = u_explore < epsilon
-        if explore.any():
-            rand = np.minimum(np.floor(u_action * self.n_actions), self.n_actions - 1).astype(np.int64)
-            actions = np.where(explore, rand, actions)
+        if not explore.any():
+            return self.greedy(features)
+        # The exploring rows need no Q-values (a quarter of them at train.eps_start): the network runs on the
+        # others only, each row's product the same as in the whole matrix.
+        actions = np.minimum(np.floor(u_action * self.n_actions), self.n_actions - 1).astype(np.int64)
+        greedy = ~explore
+        if greedy.any():
+            actions[greedy] = self.greedy(features[greedy])
         return actions

@@ -336,11 +336,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_experiment)
 
     p = sub.add_parser("bench", help="benchmarks that print one JSON object")
-    p.add_argument("what", choices=("world", "maps", "experiment", "protocol", "trainer", "record"))
+    p.add_argument("what", choices=("world", "maps", "experiment", "protocol", "trainer", "record", "collect"))
     p.add_argument("--config")
     p.add_argument("--link", metavar="SPEC", help="maps: the link the drones' maps fly under (default loss=0.5)")
-    p.add_argument("--against", default="HEAD~1", metavar="REF",
-                   help="experiment: the earlier commit to time `experiment paper` against (git ref)")
+    p.add_argument("--against", metavar="REF",
+                   help="experiment: the earlier commit to time `experiment paper` against (git ref; default HEAD~1); "
+                        "collect: also time that commit's one-episode collection (default: none)")
     p.add_argument("--episodes", type=int, default=20, help="experiment: episodes per arm")
     p.add_argument("--workers", type=int, default=2, help="experiment: worker processes of each run")
     p.add_argument("--grid", type=int, help="grid side (default 300; experiment: the scenario's)")
@@ -356,7 +357,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "with the step, per burning-cell bin (--repeats episodes)")
     p.add_argument("--batch", metavar="B,B,...",
                    help="world: world-ticks per second of batches of B episodes (e.g. 1,4,16,64; the first is the "
-                        "baseline), interleaved over --repeats rounds, with memory per world")
+                        "baseline), interleaved over --repeats rounds, with memory per world; collect: transitions "
+                        "per second of train's collection of B episodes at once (default 1,4,16)")
     p.add_argument("--policy", help="world --batch: policy.safetensors for --algo rl/hg (default: the shipped model)")
     p.set_defaults(func=cmd_bench)
 

@@ -6,6 +6,8 @@
 - ``experiment`` (:mod:`.experiment`): the paper protocol's wall time, this checkout against an earlier commit
 - ``protocol`` (:mod:`.protocol`): MAVLink encode / decode / sign of the project's messages
 - ``trainer`` (:mod:`.trainer`): a DQN update and the numpy forward pass; the training loop's cost per update
+- ``collect`` (:mod:`.collect`): transitions per second of train's collection of B episodes at once, against
+  B = 1 and (``--against``) an earlier commit's
 - ``record`` (:mod:`.recording`): the MCAP recorder's throughput and its zero-drop check
 - ``distributed`` (:mod:`.distributed`): lockstep missions over Zenoh per process layout; the recorder's cost
 - ``mavlink`` (:mod:`.mavlink`): the ground-station bridge's cost and its command round trip
@@ -77,7 +79,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
                             ("--ticks", args.ticks)):
             if value is not None:
                 flags += [flag, str(value)]
-        result = run_bench(args.against, flags, repeats=args.repeats)
+        result = run_bench(args.against or "HEAD~1", flags, repeats=args.repeats)
     elif args.what == "protocol":
         from .protocol import run_bench
 
@@ -92,6 +94,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
         cfg = config_mod.load(args.config)
         result = (run_loop_bench(cfg, args.loop_ticks, device=args.device) if args.loop_ticks
                   else run_bench(cfg, device=args.device))
+    elif args.what == "collect":
+        from .collect import run_collect_bench
+
+        overrides = {"world": {"grid": args.grid, "ticks": args.ticks}, "drones": {"count": args.drones}}
+        result = run_collect_bench(args.config, overrides, batch_sizes(args.batch or "1,4,16"),
+                                   repeats=args.repeats, against=args.against)
     elif args.what == "distributed":
         from .distributed import bench_distributed
 

@@ -121,7 +121,14 @@ def test_act_greedy_explore_and_mixed():
     np.testing.assert_array_equal(mixed[explore], a1[explore])
     np.testing.assert_array_equal(mixed[~explore], greedy[~explore])
 
+    assert mixed.dtype == np.int64
     edge = policy.act(obs[:3], np.zeros(3), np.array([0.0, 0.999999, 1.0]), 0.5)
     np.testing.assert_array_equal(edge, [0, 7, 7])
+
+    def no_network(x):
+        raise AssertionError("the exploring rows need no Q-values")
+
+    policy.q_values = no_network  # every row explores: the network is not run
+    np.testing.assert_array_equal(policy.act(obs, u_explore, u_action, 1.0), a1)
     with pytest.raises(ValueError, match="uniforms"):
         policy.act(obs, u_explore[:3], u_action, 0.1)

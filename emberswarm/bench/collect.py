@@ -1,0 +1,119 @@
+"""`emberswarm bench collect --batch 1,4,16`: transitions per second of `train`'s experience collection, B
+training episodes collected at once (train --batch, train.collect_batch), each B against B = 1 in the same run;
+with ``--against REF`` also the collection of an earlier commit, one episode at a time, the way it trained.
+
+Only the collection is timed: the episodes fly the fusion policy of a fresh network at epsilon = eps_start
+and fill the replay buffer, with no update (``run_training_batch(..., learn=False)``), since an update's cost
+does not depend on B (the DQN update is `bench trainer`'s).  Each measurement is a fresh process (the
+earlier tree's code runs under its own ``PYTHONPATH``, taken from git history as `bench experiment` takes
+it), one BLAS thread as in `train --seeds`' sweeps, warmed with a 3-tick episode; its seconds count the
+episodes only, their worlds' set-up included.  Round r collects training episodes 100 r + k, k < B, of
+training seed ``seed``; the sizes and trees alternate within a round.  ``identical``: B = 1 here and at REF
+filled the replay buffer with the same bits in every round (what the same learning curve needs).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from core.config import ConfigError
+
+from .experiment import REPO, _export
+
+# One measurement, run in a fresh process in either tree: only APIs both have (run_training_episode for
+# B = 1, the way the earlier code collected; run_training_batch for B > 1).
+_COLLECT = r"""
+import hashlib, json, sys, time
+from agent.learned import FusionPolicy
+from core.config import load
+from core.observation import OBS_DIMS
+from core.threads import one_blas_thread
+from trainer import train as T
+from trainer.dqn import DQN
+
+config, overrides, seed, first, size = json.loads(sys.argv[1])
+cfg = load(config, overrides)
+tc = cfg.train
+with one_blas_thread():
+    dqn = DQN(tc, seed=seed, obs_dim=OBS_DIMS[cfg.observation.kind], policy=cfg.policy)
+    lam = tc.fusion_lambda if tc.collect == "hg" else 1.0
+    policy = FusionPolicy(cfg, dqn.numpy_policy(), lam, tc.eps_start, keep_heuristic_move=tc.margin > 0)
+    T.run_training_episode(cfg.replace(world={"ticks": 3}), dqn, policy, T.training_seed(seed, 10**6),
+                           margin=tc.margin, learn=False)
+    dqn = DQN(tc, seed=seed, obs_dim=OBS_DIMS[cfg.observation.kind], policy=cfg.policy)
+    seeds = [T.training_seed(seed, first + k) for k in range(size)]
+    start = time.perf_counter()
+    if size == 1:
+        T.run_training_episode(cfg, dqn, policy, seeds[0], margin=tc.margin, learn=False)
+    else:
+        T.run_training_batch(cfg, dqn, policy, seeds, margin=tc.margin, learn=False)
+    seconds = time.perf_counter() - start
+r = dqn.replay
+digest = hashlib.sha256()
+for name in ("obs", "action", "reward", "next_obs", "expert"):
+    digest.update(getattr(r, name)[:r.size].tobytes())
+print(json.dumps({"seconds": seconds, "transitions": int(r.added), "digest": digest.hexdigest()}))
+"""
+
+
+def _measure(tree: Path, config: str | None, overrides: dict, seed: int, first: int, size: int) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    proc = subprocess.run([sys.executable, "-c", _COLLECT, json.dumps([config, overrides, seed, first, size])],
+                          cwd=tree, env=env, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"collection of {size} episodes in {tree} failed ({proc.returncode}): "
+                           f"{proc.stderr[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def run_collect_bench(config: str | None, overrides: dict, sizes: list[int], repeats: int = 3, seed: int = 1,
+                      against: str | None = None) -> dict:
+    """Transitions per second of the collection per batch size (median over ``repeats`` rounds) and, with
+    ``against``, of that commit's one-episode collection in the same rounds."""
+    if repeats < 1:
+        raise ConfigError(f"--repeats {repeats} must be at least 1")
+    with tempfile.TemporaryDirectory(prefix="bench-collect-") as tmp:
+        commit = _export(against, Path(tmp) / "before") if against else None
+        rates: dict[str, list[float]] = {str(b): [] for b in sizes}
+        counts: dict[int, int] = {}
+        same: list[bool] = []
+        for r in range(repeats):
+            runs = [("this", b) for b in sizes] + ([("before", 1)] if against else [])
+            here: dict[int, dict] = {}
+            for name, b in (runs if r % 2 == 0 else runs[::-1]):
+                tree = REPO if name == "this" else Path(tmp) / "before"
+                m = _measure(tree, config, overrides, seed, 100 * r, b)
+                if name == "this":
+                    here[b] = m
+                    counts[b] = m["transitions"]
+                    rates[str(b)].append(m["transitions"] / m["seconds"])
+                else:
+                    rates.setdefault("before", []).append(m["transitions"] / m["seconds"])
+                    before = m
+            if against and 1 in here:
+                same.append(here[1]["digest"] == before["digest"])
+    base = float(np.median(rates[str(sizes[0])]))
+    out = {
+        "config": config, "overrides": overrides, "seed": seed, "repeats": repeats, "blas_threads": 1,
+        "baseline_batch": sizes[0], "learn": False,
+        "batches": [{"batch": b, "transitions": counts[b],
+                     "transitions_per_s": round(float(np.median(rates[str(b)])), 1),
+                     "transitions_per_s_all": [round(v, 1) for v in rates[str(b)]],
+                     "ratio_to_baseline": round(float(np.median(rates[str(b)])) / base, 3)} for b in sizes],
+    }
+    if against:
+        before_rate = float(np.median(rates["before"]))
+        out["against"] = {"ref": against, "commit": commit, "batch": 1,
+                          "transitions_per_s": round(before_rate, 1),
+                          "transitions_per_s_all": [round(v, 1) for v in rates["before"]],
+                          "identical_at_batch_1": all(same) if same else None,
+                          "ratio_per_batch": {str(b): round(float(np.median(rates[str(b)])) / before_rate, 3)
+                                              for b in sizes}}
+    return out

@@ -1,0 +1,44 @@
+"""`emberswarm bench collect`: train's collection of B episodes at once against B = 1 and an earlier commit."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from emberswarm.cli import main
+
+REPO = Path(__file__).resolve().parents[2]
+TINY = ["--grid", "60", "--drones", "4", "--ticks", "12", "--repeats", "2"]
+
+
+@pytest.mark.slow
+def test_collection_rates_every_size_and_the_last_commit_collects_the_same_bits(capsys):
+    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--verify", "HEAD"], capture_output=True, text=True)
+    if head.returncode:
+        pytest.skip("not a git checkout")
+    commit = head.stdout.strip()
+    assert main(["bench", "collect", "--batch", "1,3", "--against", commit, *TINY]) == 0
+    out = json.loads(capsys.readouterr().out)
+    first, second = out["batches"]
+    assert (first["batch"], second["batch"]) == (1, 3) and out["learn"] is False
+    # every acting drone of every tick of each episode gives one transition
+    assert 0 < first["transitions"] <= 12 * 4 and second["transitions"] > first["transitions"]
+    for b in out["batches"]:
+        rates = b["transitions_per_s_all"]
+        assert len(rates) == 2 and min(rates) <= b["transitions_per_s"] <= max(rates)
+    assert first["ratio_to_baseline"] == 1.0
+    assert second["ratio_to_baseline"] == pytest.approx(second["transitions_per_s"] / first["transitions_per_s"],
+                                                        rel=0.02)
+    before = out["against"]
+    assert before["commit"] == commit and len(before["transitions_per_s_all"]) == 2
+    assert before["identical_at_batch_1"] is True  # the same code fills the replay buffer with the same bits
+    assert before["ratio_per_batch"]["1"] == pytest.approx(first["transitions_per_s"] / before["transitions_per_s"],
+                                                           rel=0.02)
+
+
+def test_a_bad_batch_size_names_the_flag(capsys):
+    assert main(["bench", "collect", "--batch", "0"]) == 2
+    assert "--batch '0'" in capsys.readouterr().err
