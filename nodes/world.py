@@ -443,8 +443,6 @@ class WorldNode:
                   "tick_ms_p50": float(np.percentile(tick_times, 50) * 1000) if tick_times else 0.0,
                   "tick_ms_p99": float(np.percentile(tick_times, 99) * 1000) if tick_times else 0.0}
         results = results_record(self.cfg, self.algo, [record], timing)
-        if os.environ.get("EMBER_TICK_TIMES"):  # TEMP
-            Path(os.environ["EMBER_TICK_TIMES"]).write_text(json.dumps(tick_times))
         results.update({
             "distributed": {
                 "sync": self.sync, "mission": self.mission, "drones_configured": self.n,
