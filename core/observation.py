@@ -31,6 +31,20 @@ def quantise_rho(values: np.ndarray) -> np.ndarray:
 _U16_MAX = float(np.iinfo(np.uint16).max)
 
 
+def quantise_field(rho: np.ndarray, box: tuple[int, int, int, int] | np.ndarray | None) -> np.ndarray:
+    """:func:`quantise_rho` of a whole [h, w] field whose non-zero cells all lie in ``box`` (y0, y1, x0, x1,
+    inclusive: core.pheromone.Box, WorldState.field_boxes), computed inside the box only: zero steps
+    outside it.  A 1000 x 1000 snapshot quantised four million cells, most of them zero.  None = the
+    whole field."""
+    if box is None:
+        return quantise_rho(rho)
+    y0, y1, x0, x1 = (int(v) for v in box)
+    out = np.zeros(rho.shape, dtype=np.uint16)
+    if y1 >= y0 and x1 >= x0:
+        out[y0:y1 + 1, x0:x1 + 1] = quantise_rho(rho[y0:y1 + 1, x0:x1 + 1])
+    return out
+
+
 @dataclass
 class Observations:
     """Observations of M drones (M = all drones in-process, 1 in a drone process)."""

@@ -38,7 +38,7 @@ import zenoh
 from core.actions import MODE_LOST, STAY, Actions
 from core.config import Config
 from core.counter_rng import episode_seed
-from core.observation import Observations
+from core.observation import Observations, quantise_field
 from protocol import constants as C
 from protocol import gcs, keys, messages, payloads
 from protocol.codec import Decoder, Encoder
@@ -274,8 +274,10 @@ class WorldNode:
 
     def _snapshot(self, state: WorldState) -> bytes:
         alive = np.flatnonzero(state.alive)
+        boxes = state.field_boxes if state.field_boxes is not None else (None, None)
         return payloads.encode_snapshot(payloads.Snapshot(
-            state.tick, state.grid, state.cells, state.rho_fire, state.rho_cov, state.seen,
+            state.tick, state.grid, state.cells, quantise_field(state.rho_fire, boxes[0]),
+            quantise_field(state.rho_cov, boxes[1]), state.seen,
             (alive + 1).astype(np.int64), np.stack([state.x[alive], state.y[alive]], axis=1)))
 
     # ------------------------------------------------------------------ commands (main thread)

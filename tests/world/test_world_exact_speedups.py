@@ -232,3 +232,42 @@ def test_a_ticks_patches_written_in_one_call_are_the_patches_written_one_by_one(
         for a, b in ((fast.fire, slow.fire), (fast.cov, slow.cov), (fast.box_fire, slow.box_fire),
                      (fast.box_cov, slow.box_cov)):
             assert np.array_equal(a, b)
+
+
+_sparse = arrays(np.float32, st.tuples(st.integers(1, 14), st.integers(1, 14)),
+                 elements=st.sampled_from([0.0, 0.0, 0.0, 0.0005, 0.0015, 0.7, 65.5355, 70.0, 1e-38]))
+
+
+@settings(max_examples=200, deadline=None)
+@given(_sparse)
+def test_a_field_quantised_in_its_box_is_the_whole_field_quantised(rho):
+    from core.observation import quantise_field
+    from core.pheromone import nonzero_box
+
+    whole = quantise_rho(rho)
+    assert np.array_equal(quantise_field(rho, nonzero_box(rho)), whole)
+    assert np.array_equal(quantise_field(rho, None), whole)
+
+
+def test_the_world_nodes_snapshot_is_the_float_fields_snapshot():
+    """The world node quantises its snapshot's fields inside their kept boxes: the same bytes as the
+    encoder quantising both whole float fields."""
+    from agent.heuristic import HeuristicPolicy
+    from core.config import Config
+    from nodes.world import WorldNode
+    from protocol import payloads
+    from world.sensing import observe
+    from world.state import init_state
+    from world.step import step
+
+    cfg = Config().replace(world={"grid": 64, "ticks": 30, "ignitions": 3, "ignition_min_base_distance": 15},
+                           drones={"count": 8})
+    state, policy = init_state(cfg, 4), HeuristicPolicy(cfg)
+    for _ in range(30):
+        state, _ = step(state, policy.act(observe(state), 4), 4, inplace=True)
+    assert state.field_boxes is not None and state.rho_cov.any()
+    alive = np.flatnonzero(state.alive)
+    floats = payloads.encode_snapshot(payloads.Snapshot(
+        state.tick, state.grid, state.cells, state.rho_fire, state.rho_cov, state.seen,
+        (alive + 1).astype(np.int64), np.stack([state.x[alive], state.y[alive]], axis=1)))
+    assert WorldNode(cfg, "heuristic")._snapshot(state) == floats
