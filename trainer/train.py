@@ -25,6 +25,7 @@ import csv
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -95,13 +96,15 @@ def run_training_batch(cfg: Config, dqn: DQN, policy: FusionPolicy, seeds: list[
     engine = BatchEngine(cfg, seeds)
     nd = engine.worlds.n_drones
     row_seeds = np.repeat(engine.seeds, nd)
-    parts = [slice(b * nd, (b + 1) * nd) for b in range(len(seeds))]
+    # One builder for the whole batch, each drone known by its row (world b's drones are rows b * nd ...): it
+    # closes a tick's transitions in row order, world by world, as B builders of one world each would.
+    row_ids = np.arange(len(seeds) * nd, dtype=np.int64)
     obs = engine.observe()
     feats = policy.features(obs, row_seeds)
     returns = np.zeros((len(seeds), nd))
     losses: list[float] = []
     q_means: list[float] = []
-    experience = [TransitionBuilder() for _ in seeds]
+    experience = TransitionBuilder()
     taken: list = []
 
     def act(o, s):
@@ -113,11 +116,10 @@ def run_training_batch(cfg: Config, dqn: DQN, policy: FusionPolicy, seeds: list[
         move, expert = taken[0].move, policy.heuristic_move if label else None
         next_obs = engine.observe()
         next_feats = policy.features(next_obs, row_seeds)
-        for b, rows in enumerate(parts):
-            experience[b].open(obs.rows(rows), feats[rows], move[rows], None if expert is None else expert[rows])
-            t = experience[b].close(next_obs.rows(rows), next_feats[rows])
-            dqn.replay.add_batch(t.obs, t.action, t.reward, t.next_obs, False, t.expert)
-            returns[b] += engine.sims[b].world.reward
+        experience.open(replace(obs, drone_id=row_ids), feats, move, expert)
+        t = experience.close(replace(next_obs, drone_id=row_ids), next_feats)
+        dqn.replay.add_batch(t.obs, t.action, t.reward, t.next_obs, False, t.expert)
+        returns += engine.worlds.reward  # (B, nd): each world's drones' rewards of this tick
         _learn_tick(cfg, dqn, policy, feats, margin, learn, losses, q_means)
         obs, feats = next_obs, next_feats
         if bar is not None:

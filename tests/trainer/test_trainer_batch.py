@@ -45,6 +45,43 @@ def test_a_batch_collects_the_transitions_of_its_episodes_alone():
     np.testing.assert_array_equal(batch, alone)
 
 
+def test_a_batch_stores_each_ticks_transitions_world_by_world():
+    """The replay buffer's order (what its sampling indexes): each tick's transitions world by world, each
+    world's drone by drone, as one transition builder per world filled it (the reference kept here)."""
+    from agent.experience import TransitionBuilder
+    from world.engine import BatchEngine
+
+    def reference() -> DQN:
+        dqn = DQN(SMALL.train, seed=3)
+        policy = FusionPolicy(SMALL, dqn.numpy_policy(), 0.5, 0.1, keep_heuristic_move=True)
+        engine = BatchEngine(SMALL, SEEDS)
+        nd = engine.worlds.n_drones
+        row_seeds = np.repeat(engine.seeds, nd)
+        builders = [TransitionBuilder() for _ in SEEDS]
+        obs = engine.observe()
+        feats = policy.features(obs, row_seeds)
+        taken = []
+        for _ in range(SMALL.world.ticks):
+            engine.tick(lambda o, s: taken.append(policy.act(o, s)) or taken[-1], obs=obs)
+            next_obs = engine.observe()
+            next_feats = policy.features(next_obs, row_seeds)
+            for b, builder in enumerate(builders):
+                rows = slice(b * nd, (b + 1) * nd)
+                builder.open(obs.rows(rows), feats[rows], taken[-1].move[rows], policy.heuristic_move[rows])
+                t = builder.close(next_obs.rows(rows), next_feats[rows])
+                dqn.replay.add_batch(t.obs, t.action, t.reward, t.next_obs, False, t.expert)
+            obs, feats = next_obs, next_feats
+        return dqn
+
+    dqn = DQN(SMALL.train, seed=3)
+    policy = FusionPolicy(SMALL, dqn.numpy_policy(), 0.5, 0.1, keep_heuristic_move=True)
+    run_training_batch(SMALL, dqn, policy, SEEDS, learn=False)
+    ref = reference()
+    assert dqn.replay.size == ref.replay.size > 0
+    for name in ("obs", "action", "reward", "next_obs", "expert"):
+        np.testing.assert_array_equal(getattr(dqn.replay, name), getattr(ref.replay, name), err_msg=name)
+
+
 def test_training_in_batches_logs_evaluates_and_saves_every_episode(tmp_path):
     cfg = SMALL.replace(train={"collect_batch": 2})
     dqn = train(cfg, tmp_path, seed=1, progress=False)
