@@ -79,13 +79,16 @@ class ReplayBuffer:
             obs, action, reward, next_obs, done, expert = (a[skipped:] for a in (obs, action, reward, next_obs,
                                                                                  done, expert))
             m = self.capacity
-        idx = (self.pos + np.arange(m)) % self.capacity
-        self.obs[idx] = obs
-        self.action[idx] = action
-        self.reward[idx] = reward
-        self.next_obs[idx] = next_obs
-        self.done[idx] = done
-        self.expert[idx] = expert
+        # at most two runs of slots (the second where the ring wraps): slice copies, not an index per row
+        first = min(m, self.capacity - self.pos)
+        for dst, src in ((slice(self.pos, self.pos + first), slice(0, first)), (slice(0, m - first), slice(first, m))):
+            if src.stop > src.start:
+                self.obs[dst] = obs[src]
+                self.action[dst] = action[src]
+                self.reward[dst] = reward[src]
+                self.next_obs[dst] = next_obs[src]
+                self.done[dst] = done[src]
+                self.expert[dst] = expert[src]
         self.pos = (self.pos + m) % self.capacity
         self.size = min(self.size + m, self.capacity)
 

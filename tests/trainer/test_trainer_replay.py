@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from trainer.replay import ReplayBuffer
 
@@ -44,6 +46,24 @@ def test_batch_larger_than_capacity_keeps_the_newest():
     assert len(buf) == 10 and _ids(buf) == set(range(18, 28))
     buf.add_batch(*_transitions(28, 1))
     assert _ids(buf) == set(range(19, 29))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 12), st.lists(st.integers(0, 30), min_size=1, max_size=8))
+def test_every_transition_sits_in_the_slot_of_its_index(capacity, sizes):
+    """Transition i (counted from the first ever added) is in slot i mod capacity while it is kept."""
+    buf, added = ReplayBuffer(capacity, DIM, seed=0), 0
+    for n in sizes:
+        buf.add_batch(*_transitions(added, n))
+        added += n
+    kept = np.arange(max(added - capacity, 0), added)
+    assert len(buf) == kept.size and buf.pos == added % capacity
+    slots = kept % capacity
+    np.testing.assert_array_equal(buf.reward[slots], kept)
+    np.testing.assert_array_equal(buf.obs[slots, 1], kept)
+    np.testing.assert_array_equal(buf.next_obs[slots, 0], kept + 0.5)
+    np.testing.assert_array_equal(buf.action[slots], kept % 8)
+    np.testing.assert_array_equal(buf.done[slots], kept % 2 == 0)
 
 
 def test_scalar_done_and_shape_checks():
