@@ -16,7 +16,7 @@ from core.config import Config
 from core.counter_rng import drone_uniforms
 from core.observation import Observations, features, observation_kind
 
-from .heuristic import HeuristicPolicy, heuristic_scores
+from .heuristic import heuristic_scores
 from .policy import STREAM_FUSION, drop_decision
 from .qnetwork import NumpyQNetwork
 
@@ -33,7 +33,6 @@ class FusionPolicy:
         if not 0.0 <= lam <= 1.0:
             raise ValueError(f"lambda = {lam} is out of range; allowed [0, 1]")
         self.cfg, self.qnet, self.lam, self.epsilon, self.name = cfg, qnet, lam, epsilon, name
-        self.heuristic = HeuristicPolicy(cfg)
         self.policy_version = 0
         self.used_rl = np.zeros(0, dtype=bool)  # per drone of the last call: True where the RL action was taken
         # The heuristic's move of every drone in the last call (training's margin-loss label); with
@@ -53,12 +52,17 @@ class FusionPolicy:
         u = drone_uniforms(seed, obs.drone_id, obs.tick, 3, STREAM_FUSION)
         use_rl = u[:, 0] < self.lam
         need_heuristic = self.keep_heuristic_move or not use_rl.all()
-        move = self.heuristic.act(obs, seed).move if need_heuristic else np.zeros(len(obs), dtype=np.int64)
+        guided = self.observation_kind == "guided"
+        # The heuristic's scores, row by row, once: its move (HeuristicPolicy.act's argmax) and, for a guided
+        # network, the guidance in the RL rows' input.
+        scores = heuristic_scores(obs, self.cfg, seed) if need_heuristic or (guided and use_rl.any()) else None
+        move = np.argmax(scores, axis=1).astype(np.int64) if need_heuristic else np.zeros(len(obs), dtype=np.int64)
         self.heuristic_move = move.copy() if need_heuristic else move
         if use_rl.any():
             rl_seed = seed[use_rl] if np.ndim(seed) else seed  # one seed per row: drones of several episodes
-            rl = self.qnet.act(self.features(obs.rows(use_rl), rl_seed), u[use_rl, 1], u[use_rl, 2], self.epsilon)
-            move[use_rl] = rl
+            feats = network_features(obs.rows(use_rl), self.observation_kind, self.cfg, rl_seed,
+                                     None if scores is None else scores[use_rl])
+            move[use_rl] = self.qnet.act(feats, u[use_rl, 1], u[use_rl, 2], self.epsilon)
         self.used_rl = use_rl
         return Actions(move.astype(np.int64), drop_decision(obs, self.cfg.drones.suppress_radius))
 
@@ -73,11 +77,13 @@ def input_kind(cfg: Config, qnet: NumpyQNetwork | None = None) -> str:
     return observation_kind(qnet.obs_dim) if qnet is not None else cfg.observation.kind
 
 
-def network_features(obs: Observations, kind: str, cfg: Config, seed: int | np.ndarray) -> np.ndarray:
+def network_features(obs: Observations, kind: str, cfg: Config, seed: int | np.ndarray,
+                     scores: np.ndarray | None = None) -> np.ndarray:
     """The Q-network's input of ``kind`` (core.observation.features) in the episode of ``seed``.  ``guided``
-    adds the scores the heuristic acts on in that episode, its tie-break included (heuristic_scores): their
-    argmax is the heuristic's move, which the network can then follow exactly."""
-    guide = heuristic_scores(obs, cfg, seed) if kind == "guided" else None
+    adds the scores the heuristic acts on in that episode, its tie-break included (heuristic_scores, or
+    ``scores`` when the caller has them for these rows): their argmax is the heuristic's move, which the
+    network can then follow exactly."""
+    guide = (heuristic_scores(obs, cfg, seed) if scores is None else scores) if kind == "guided" else None
     return features(obs, kind, cfg.drones.payload, cfg.pheromone.cap, cfg.heuristic.count_radius, guide)
 
 

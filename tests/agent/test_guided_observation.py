@@ -57,3 +57,28 @@ def test_guided_needs_the_scores_and_a_fusion_policy_uses_them():
     policy = FusionPolicy(CFG, net, 1.0, 0.0)
     assert policy.observation_kind == "guided"
     assert np.array_equal(policy.act(obs, 11).move, net.greedy(network_features(obs, "guided", CFG, 11)))
+
+
+def test_a_fusion_policy_acts_as_its_two_halves_row_by_row():
+    """lambda = 0.5 on a guided network: the heuristic's rows (and every row's heuristic_move) are the
+    heuristic's moves, the RL rows the network's epsilon-greedy moves on their own features, although the
+    policy scores each row once for both."""
+    from agent.policy import STREAM_FUSION
+    from core.counter_rng import drone_uniforms
+
+    rng = np.random.default_rng(1)
+    net = NumpyQNetwork([rng.standard_normal((8, OBS_DIMS["guided"])).astype(np.float32)], [np.zeros(8, np.float32)])
+    policy = FusionPolicy(CFG, net, 0.5, 0.2, keep_heuristic_move=True)
+    heuristic, seed, mixed = HeuristicPolicy(CFG), 11, 0
+    for obs in _episode_observations(seed):
+        move = policy.act(obs, seed).move
+        want = heuristic.act(obs, seed).move
+        np.testing.assert_array_equal(policy.heuristic_move, want)
+        u = drone_uniforms(seed, obs.drone_id, obs.tick, 3, STREAM_FUSION)
+        rl = u[:, 0] < 0.5
+        np.testing.assert_array_equal(move[~rl], want[~rl])
+        if rl.any():
+            feats = network_features(obs.rows(rl), "guided", CFG, seed)
+            np.testing.assert_array_equal(move[rl], net.act(feats, u[rl, 1], u[rl, 2], 0.2))
+        mixed += int(0 < rl.sum() < len(obs))
+    assert mixed > 10
