@@ -39,6 +39,10 @@ class FusionPolicy:
         # keep_heuristic_move it is computed even when every drone took the RL action.
         self.keep_heuristic_move = keep_heuristic_move
         self.heuristic_move = np.zeros(0, dtype=np.int64)
+        # (observations, seed, scores) of the last guided features(): training takes the features of the next
+        # tick's observations before it acts on them, and act() on those very observations (the same object,
+        # the same seeds) reuses their scores instead of scoring every row again.
+        self._scored: tuple | None = None
 
     @property
     def observation_kind(self) -> str:
@@ -46,7 +50,17 @@ class FusionPolicy:
         return input_kind(self.cfg, self.qnet)
 
     def features(self, obs: Observations, seed: int | np.ndarray) -> np.ndarray:
-        return network_features(obs, self.observation_kind, self.cfg, seed)
+        kind = self.observation_kind
+        scores = heuristic_scores(obs, self.cfg, seed) if kind == "guided" else None
+        self._scored = None if scores is None else (obs, seed, scores)
+        return network_features(obs, kind, self.cfg, seed, scores)
+
+    def _scores(self, obs: Observations, seed: int | np.ndarray) -> np.ndarray:
+        """heuristic_scores of ``obs``, those of the last features() call when it took these observations."""
+        last = self._scored
+        if last is not None and last[0] is obs and np.array_equal(last[1], seed):
+            return last[2]
+        return heuristic_scores(obs, self.cfg, seed)
 
     def act(self, obs: Observations, seed: int | np.ndarray) -> Actions:
         u = drone_uniforms(seed, obs.drone_id, obs.tick, 3, STREAM_FUSION)
@@ -55,7 +69,7 @@ class FusionPolicy:
         guided = self.observation_kind == "guided"
         # The heuristic's scores, row by row, once: its move (HeuristicPolicy.act's argmax) and, for a guided
         # network, the guidance in the RL rows' input.
-        scores = heuristic_scores(obs, self.cfg, seed) if need_heuristic or (guided and use_rl.any()) else None
+        scores = self._scores(obs, seed) if need_heuristic or (guided and use_rl.any()) else None
         move = np.argmax(scores, axis=1).astype(np.int64) if need_heuristic else np.zeros(len(obs), dtype=np.int64)
         self.heuristic_move = move.copy() if need_heuristic else move
         if use_rl.any():

@@ -82,3 +82,23 @@ def test_a_fusion_policy_acts_as_its_two_halves_row_by_row():
             np.testing.assert_array_equal(move[rl], net.act(feats, u[rl, 1], u[rl, 2], 0.2))
         mixed += int(0 < rl.sum() < len(obs))
     assert mixed > 10
+
+
+def test_acting_on_the_observations_just_featurised_scores_them_once(monkeypatch):
+    import agent.learned as learned
+
+    calls = []
+    real = learned.heuristic_scores
+    monkeypatch.setattr(learned, "heuristic_scores", lambda o, c, s: calls.append(len(o)) or real(o, c, s))
+    rng = np.random.default_rng(2)
+    net = NumpyQNetwork([rng.standard_normal((8, OBS_DIMS["guided"])).astype(np.float32)], [np.zeros(8, np.float32)])
+    policy, obs = FusionPolicy(CFG, net, 0.5, 0.0), next(_episode_observations())
+    fresh = FusionPolicy(CFG, net, 0.5, 0.0).act(obs, 11).move
+    calls.clear()
+    policy.features(obs, 11)
+    np.testing.assert_array_equal(policy.act(obs, 11).move, fresh)
+    assert calls == [len(obs)]  # the features' scores served the act
+    policy.act(obs.rows(slice(None)), 11)  # other observations (an equal copy): scored again
+    policy.features(obs, 11)
+    policy.act(obs, 12)  # another episode's seed: scored again
+    assert calls == [len(obs)] * 4
