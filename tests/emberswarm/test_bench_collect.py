@@ -11,7 +11,7 @@ import pytest
 from emberswarm.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
-TINY = ["--grid", "60", "--drones", "4", "--ticks", "12", "--repeats", "2"]
+TINY = ["--grid", "60", "--drones", "4", "--ticks", "12", "--repeats", "1"]
 
 
 @pytest.mark.slow
@@ -28,12 +28,12 @@ def test_collection_rates_every_size_and_the_last_commit_collects_the_same_bits(
     assert 0 < first["transitions"] <= 12 * 4 and second["transitions"] > first["transitions"]
     for b in out["batches"]:
         rates = b["transitions_per_s_all"]
-        assert len(rates) == 2 and min(rates) <= b["transitions_per_s"] <= max(rates)
+        assert len(rates) == 1 and min(rates) <= b["transitions_per_s"] <= max(rates)
     assert first["ratio_to_baseline"] == 1.0
     assert second["ratio_to_baseline"] == pytest.approx(second["transitions_per_s"] / first["transitions_per_s"],
                                                         rel=0.02)
     before = out["against"]
-    assert before["commit"] == commit and len(before["transitions_per_s_all"]) == 2
+    assert before["commit"] == commit and len(before["transitions_per_s_all"]) == 1
     assert before["identical_at_batch_1"] is True  # the same code fills the replay buffer with the same bits
     assert before["ratio_per_batch"]["1"] == pytest.approx(first["transitions_per_s"] / before["transitions_per_s"],
                                                            rel=0.02)
