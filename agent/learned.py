@@ -39,9 +39,9 @@ class FusionPolicy:
         # keep_heuristic_move it is computed even when every drone took the RL action.
         self.keep_heuristic_move = keep_heuristic_move
         self.heuristic_move = np.zeros(0, dtype=np.int64)
-        # (observations, seed, scores) of the last guided features(): training takes the features of the next
-        # tick's observations before it acts on them, and act() on those very observations (the same object,
-        # the same seeds) reuses their scores instead of scoring every row again.
+        # (what the scores were read from, seed, scores) of the last guided features(): training takes the
+        # features of the next tick's observations before it acts on them, and act() on those very
+        # observations (the same arrays, the same seeds) reuses their scores instead of scoring every row again.
         self._scored: tuple | None = None
 
     @property
@@ -52,13 +52,15 @@ class FusionPolicy:
     def features(self, obs: Observations, seed: int | np.ndarray) -> np.ndarray:
         kind = self.observation_kind
         scores = heuristic_scores(obs, self.cfg, seed) if kind == "guided" else None
-        self._scored = None if scores is None else (obs, seed, scores)
+        self._scored = None if scores is None else (_scored_from(obs), seed, scores)
         return network_features(obs, kind, self.cfg, seed, scores)
 
     def _scores(self, obs: Observations, seed: int | np.ndarray) -> np.ndarray:
-        """heuristic_scores of ``obs``, those of the last features() call when it took these observations."""
+        """heuristic_scores of ``obs``, those of the last features() call when it read these very arrays (a
+        link that reads the drones' own maps into observations replaces their rho arrays: scored anew)."""
         last = self._scored
-        if last is not None and last[0] is obs and np.array_equal(last[1], seed):
+        if (last is not None and all(a is b for a, b in zip(last[0], _scored_from(obs), strict=True))
+                and np.array_equal(last[1], seed)):
             return last[2]
         return heuristic_scores(obs, self.cfg, seed)
 
@@ -82,6 +84,11 @@ class FusionPolicy:
 
     def reset(self) -> None:
         pass
+
+
+def _scored_from(obs: Observations) -> tuple:
+    """What agent.heuristic.heuristic_scores reads of ``obs``, as the objects themselves."""
+    return obs.tick, obs.grid, obs.drone_id, obs.x, obs.y, obs.rho_fire, obs.rho_cov, obs.n_new, obs.drones
 
 
 def input_kind(cfg: Config, qnet: NumpyQNetwork | None = None) -> str:

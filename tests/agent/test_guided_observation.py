@@ -102,3 +102,7 @@ def test_acting_on_the_observations_just_featurised_scores_them_once(monkeypatch
     policy.features(obs, 11)
     policy.act(obs, 12)  # another episode's seed: scored again
     assert calls == [len(obs)] * 4
+    policy.features(obs, 11)
+    obs.rho_cov = obs.rho_cov.copy()  # what a link reading the drones' own maps does to observations
+    policy.act(obs, 11)
+    assert calls == [len(obs)] * 6
