@@ -8,8 +8,9 @@ does not depend on B (the DQN update is `bench trainer`'s).  Each measurement is
 earlier tree's code runs under its own ``PYTHONPATH``, taken from git history as `bench experiment` takes
 it), one BLAS thread as in `train --seeds`' sweeps, warmed with a 3-tick episode; its seconds count the
 episodes only, their worlds' set-up included.  Round r collects training episodes 100 r + k, k < B, of
-training seed ``seed``; the sizes and trees alternate within a round.  ``identical``: B = 1 here and at REF
-filled the replay buffer with the same bits in every round (what the same learning curve needs).
+training seed ``seed``; the order of the sizes and trees reverses from round to round.
+``identical_at_batch_1``: B = 1 here and at REF filled the replay buffer with the same bits in every round
+(what the same learning curve needs).
 """
 
 from __future__ import annotations
