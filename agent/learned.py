@@ -68,15 +68,15 @@ class FusionPolicy:
         u = drone_uniforms(seed, obs.drone_id, obs.tick, 3, STREAM_FUSION)
         use_rl = u[:, 0] < self.lam
         need_heuristic = self.keep_heuristic_move or not use_rl.all()
-        guided = self.observation_kind == "guided"
+        kind = self.observation_kind
         # The heuristic's scores, row by row, once: its move (HeuristicPolicy.act's argmax) and, for a guided
         # network, the guidance in the RL rows' input.
-        scores = self._scores(obs, seed) if need_heuristic or (guided and use_rl.any()) else None
+        scores = self._scores(obs, seed) if need_heuristic or (kind == "guided" and use_rl.any()) else None
         move = np.argmax(scores, axis=1).astype(np.int64) if need_heuristic else np.zeros(len(obs), dtype=np.int64)
         self.heuristic_move = move.copy() if need_heuristic else move
         if use_rl.any():
             rl_seed = seed[use_rl] if np.ndim(seed) else seed  # one seed per row: drones of several episodes
-            feats = network_features(obs.rows(use_rl), self.observation_kind, self.cfg, rl_seed,
+            feats = network_features(obs.rows(use_rl), kind, self.cfg, rl_seed,
                                      None if scores is None else scores[use_rl])
             move[use_rl] = self.qnet.act(feats, u[use_rl, 1], u[use_rl, 2], self.epsilon)
         self.used_rl = use_rl

@@ -267,8 +267,7 @@ class Decoder:
                expected_compid: int | None = None, allowed: Collection[int] | None = None,
                last_tick: int | None = None):
         """The message of exactly one frame, or ProtocolError (counted in ``rejected``)."""
-        buf, _, msg = self._counted(frame, self.expected_sysid if expected_sysid is None else expected_sysid,
-                                    expected_compid, self.allowed if allowed is None else allowed, last_tick,
+        buf, _, msg = self._counted(frame, expected_sysid, expected_compid, allowed, last_tick,
                                     self._reference_decode if self.reference else _fast_decode)
         if self.checker is not None:
             msg._signed = True
@@ -291,9 +290,7 @@ class Decoder:
         arguments) without building pymavlink's message object: for a reader of a high-rate message that needs
         no ``get_type()`` or ``pack()`` (the recorder's drone cloud reads every EMBER_OBSERVATION, the world
         every EMBER_ACTION)."""
-        buf, msgid, fields = self._counted(frame, self.expected_sysid if expected_sysid is None else expected_sysid,
-                                           expected_compid, self.allowed if allowed is None else allowed, last_tick,
-                                           _fast_fields)
+        buf, msgid, fields = self._counted(frame, expected_sysid, expected_compid, allowed, last_tick, _fast_fields)
         return msgid, buf[5], fields
 
     def _counted(self, *checked_args):
@@ -320,7 +317,10 @@ class Decoder:
         return msg
 
     def _checked(self, frame, expected_sysid, expected_compid, allowed, last_tick, build):
-        """Every check of one frame, ``build`` (CRC and unpacking) making its message or fields."""
+        """Every check of one frame, ``build`` (CRC and unpacking) making its message or fields; a sysid or
+        allowed set not given is the decoder's own."""
+        expected_sysid = self.expected_sysid if expected_sysid is None else expected_sysid
+        allowed = self.allowed if allowed is None else allowed
         if not isinstance(frame, (bytes, bytearray, memoryview)):
             raise ProtocolError("bad_type", f"frame must be bytes, got {type(frame).__name__}")
         buf = bytearray(frame)

@@ -82,39 +82,34 @@ def run_collect_bench(config: str | None, overrides: dict, sizes: list[int], rep
         raise ConfigError(f"--repeats {repeats} must be at least 1")
     with tempfile.TemporaryDirectory(prefix="bench-collect-") as tmp:
         commit = _export(against, Path(tmp) / "before") if against else None
-        rates: dict[str, list[float]] = {str(b): [] for b in sizes}
+        rates: dict[int, list[float]] = {b: [] for b in sizes}
+        before_rates: list[float] = []
         counts: dict[int, int] = {}
         same: list[bool] = []
         for r in range(repeats):
             runs = [("this", b) for b in sizes] + ([("before", 1)] if against else [])
-            here: dict[int, dict] = {}
+            digests: dict[tuple[str, int], str] = {}
             for name, b in (runs if r % 2 == 0 else runs[::-1]):
                 tree = REPO if name == "this" else Path(tmp) / "before"
                 m = _measure(tree, config, overrides, seed, 100 * r, b)
+                (rates[b] if name == "this" else before_rates).append(m["transitions"] / m["seconds"])
+                digests[name, b] = m["digest"]
                 if name == "this":
-                    here[b] = m
                     counts[b] = m["transitions"]
-                    rates[str(b)].append(m["transitions"] / m["seconds"])
-                else:
-                    rates.setdefault("before", []).append(m["transitions"] / m["seconds"])
-                    before = m
-            if against and 1 in here:
-                same.append(here[1]["digest"] == before["digest"])
-    base = float(np.median(rates[str(sizes[0])]))
+            if ("this", 1) in digests and ("before", 1) in digests:
+                same.append(digests["this", 1] == digests["before", 1])
+    med = {b: float(np.median(v)) for b, v in rates.items()}
     out = {
         "config": config, "overrides": overrides, "seed": seed, "repeats": repeats, "blas_threads": 1,
         "baseline_batch": sizes[0], "learn": False,
-        "batches": [{"batch": b, "transitions": counts[b],
-                     "transitions_per_s": round(float(np.median(rates[str(b)])), 1),
-                     "transitions_per_s_all": [round(v, 1) for v in rates[str(b)]],
-                     "ratio_to_baseline": round(float(np.median(rates[str(b)])) / base, 3)} for b in sizes],
+        "batches": [{"batch": b, "transitions": counts[b], "transitions_per_s": round(med[b], 1),
+                     "transitions_per_s_all": [round(v, 1) for v in rates[b]],
+                     "ratio_to_baseline": round(med[b] / med[sizes[0]], 3)} for b in sizes],
     }
     if against:
-        before_rate = float(np.median(rates["before"]))
-        out["against"] = {"ref": against, "commit": commit, "batch": 1,
-                          "transitions_per_s": round(before_rate, 1),
-                          "transitions_per_s_all": [round(v, 1) for v in rates["before"]],
+        before_rate = float(np.median(before_rates))
+        out["against"] = {"ref": against, "commit": commit, "batch": 1, "transitions_per_s": round(before_rate, 1),
+                          "transitions_per_s_all": [round(v, 1) for v in before_rates],
                           "identical_at_batch_1": all(same) if same else None,
-                          "ratio_per_batch": {str(b): round(float(np.median(rates[str(b)])) / before_rate, 3)
-                                              for b in sizes}}
+                          "ratio_per_batch": {str(b): round(med[b] / before_rate, 3) for b in sizes}}
     return out
