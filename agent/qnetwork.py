@@ -47,6 +47,7 @@ class NumpyQNetwork:
         self.obs_dim = int(self._wt[0].shape[0])
         self.n_actions = int(self._wt[-1].shape[1])
         self.hidden = [int(w.shape[1]) for w in self._wt[:-1]]
+        self.rows_evaluated = 0  # observations the network has run on (benchmarks read it: emberswarm.bench.ceiling)
         self.metadata = dict(metadata or {})
         self.residual_scale = np.float32(residual_scale)
         if residual_in not in ("q", "choice"):
@@ -111,6 +112,11 @@ class NumpyQNetwork:
                 out[RESIDUAL_CHOICE_KEY] = np.ones(1, dtype=np.float32)
         return out
 
+    @property
+    def flop_per_row(self) -> int:
+        """Floating-point operations of one observation's forward pass: a multiply and an add per weight."""
+        return 2 * sum(int(wt.size) for wt in self._wt)
+
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """Q-values ``(M, n_actions)`` float32 of observations ``(M, obs_dim)`` (or one row)."""
         x = np.asarray(obs, dtype=np.float32)
@@ -119,6 +125,7 @@ class NumpyQNetwork:
             x = x[None, :]
         if x.ndim != 2 or x.shape[1] != self.obs_dim:
             raise ValueError(f"observations must have shape (M, {self.obs_dim}), got {np.shape(obs)}")
+        self.rows_evaluated += x.shape[0]
         last = len(self._wt) - 1
         q = x
         for i, (wt, b) in enumerate(zip(self._wt, self._b, strict=True)):

@@ -7,7 +7,9 @@ episode_seed(seed, 1000 r + k), k < B, so B = 1 flies the first episode of each 
 BLAS runs one thread, as in the experiments' workers (a batch's larger matrix products would otherwise
 take the second core, which a sweep's other worker holds).  Memory per world is measured apart
 (tracemalloc slows every allocation): the peak of what a batch of B allocates over ``MEMORY_TICKS`` ticks,
-divided by B, beside the stack's own arrays per world.
+divided by B, beside the stack's own arrays per world.  With a Q-network (hg, rl), ``network`` is the ceiling
+that its products set (emberswarm.bench.ceiling): the rows it ran per world-tick, the same at every B, and
+this machine's one-thread product rate, measured each round (the best kept).
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ from core.config import Config
 from core.counter_rng import episode_seed
 from core.threads import one_blas_thread
 from world.engine import BatchEngine
+
+from .ceiling import blas_peak_gflop_per_s, network_ceiling
 
 MEMORY_TICKS = 20
 
@@ -67,12 +71,20 @@ def _bench(cfg: Config, sizes: list[int], algo: str, repeats: int, seed: int, po
     _fly(cfg.replace(world={"ticks": 3}), policy, [seed])  # loads the compiled kernel, warms the caches
     rates: dict[int, list[float]] = {b: [] for b in sizes}
     setup: dict[int, list[float]] = {b: [] for b in sizes}
+    qnet = getattr(policy, "qnet", None)
+    rows_before = 0 if qnet is None else qnet.rows_evaluated
+    peak = 0.0
     for r in range(repeats):
         for b in sizes:
             s_setup, s_ticks = _fly(cfg, policy, _seeds(seed, r, b))
             rates[b].append(b * cfg.world.ticks / s_ticks)
             setup[b].append(s_setup / b)
+        if qnet is not None:
+            peak = max(peak, blas_peak_gflop_per_s())
     base = float(np.median(rates[sizes[0]]))
+    network = None if qnet is None else network_ceiling(
+        qnet.flop_per_row, qnet.rows_evaluated - rows_before, repeats * sum(sizes) * cfg.world.ticks, peak, base,
+        "world_tick")
     return {
         "algo": algo, "grid": cfg.world.grid, "drones": cfg.drones.count, "ticks": cfg.world.ticks,
         "repeats": repeats, "baseline_batch": sizes[0], "blas_threads": 1,
@@ -83,4 +95,5 @@ def _bench(cfg: Config, sizes: list[int], algo: str, repeats: int, seed: int, po
                      "setup_s_per_world": round(float(np.median(setup[b])), 4),
                      **_memory(cfg.replace(world={"ticks": MEMORY_TICKS}), policy, _seeds(seed, 0, b))}
                     for b in sizes],
+        "network": network,
     }

@@ -7,10 +7,16 @@ and fill the replay buffer, with no update (``run_training_batch(..., learn=Fals
 does not depend on B (the DQN update is `bench trainer`'s).  Each measurement is a fresh process (the
 earlier tree's code runs under its own ``PYTHONPATH``, taken from git history as `bench experiment` takes
 it), one BLAS thread as in `train --seeds`' sweeps, warmed with a 3-tick episode; its seconds count the
-episodes only, their worlds' set-up included.  Round r collects training episodes 100 r + k, k < B, of
+episodes only, their worlds' set-up included.  The replay buffer's pages are touched before the clock
+starts, as in a training run once its buffer has been filled: a fresh buffer's first touch of a page costs a
+kernel fault (with numpy's huge-page advice on a machine whose huge pages must be compacted first, about a
+microsecond a transition), paid once a run, which B = 16 would otherwise pay on 16 times the rows of B = 1
+within its timed episodes.  Round r collects training episodes 100 r + k, k < B, of
 training seed ``seed``; the order of the sizes and trees reverses from round to round.
 ``identical_at_batch_1``: B = 1 here and at REF filled the replay buffer with the same bits in every round
-(what the same learning curve needs).
+(what the same learning curve needs).  ``network``: the ceiling the network's products set on this tree's
+collection (emberswarm.bench.ceiling; its rows per transition, the one-thread product rate measured each round in
+this process, the best kept), its ``ratio_ceiling`` against B = 1 and, with ``--against``, against that commit.
 """
 
 from __future__ import annotations
@@ -25,7 +31,9 @@ from pathlib import Path
 import numpy as np
 
 from core.config import ConfigError
+from core.threads import one_blas_thread
 
+from .ceiling import blas_peak_gflop_per_s, network_ceiling
 from .experiment import REPO, _export
 
 # One measurement, run in a fresh process in either tree: only APIs both have (run_training_episode for
@@ -49,7 +57,10 @@ with one_blas_thread():
     T.run_training_episode(cfg.replace(world={"ticks": 3}), dqn, policy, T.training_seed(seed, 10**6),
                            margin=tc.margin, learn=False)
     dqn = DQN(tc, seed=seed, obs_dim=OBS_DIMS[cfg.observation.kind], policy=cfg.policy)
+    for name in ("obs", "next_obs", "action", "reward", "done"):  # touch the zero pages: a run's steady state
+        getattr(dqn.replay, name).fill(0)
     seeds = [T.training_seed(seed, first + k) for k in range(size)]
+    rows = getattr(policy.qnet, "rows_evaluated", None)  # None in a tree without the counter
     start = time.perf_counter()
     if size == 1:
         T.run_training_episode(cfg, dqn, policy, seeds[0], margin=tc.margin, learn=False)
@@ -60,7 +71,8 @@ r = dqn.replay
 digest = hashlib.sha256()
 for name in ("obs", "action", "reward", "next_obs", "expert"):
     digest.update(getattr(r, name)[:r.size].tobytes())
-print(json.dumps({"seconds": seconds, "transitions": int(r.added), "digest": digest.hexdigest()}))
+network = {} if rows is None else {"rows": policy.qnet.rows_evaluated - rows, "flop_per_row": policy.qnet.flop_per_row}
+print(json.dumps({"seconds": seconds, "transitions": int(r.added), "digest": digest.hexdigest(), **network}))
 """
 
 
@@ -86,6 +98,9 @@ def run_collect_bench(config: str | None, overrides: dict, sizes: list[int], rep
         before_rates: list[float] = []
         counts: dict[int, int] = {}
         same: list[bool] = []
+        rows = transitions = 0
+        flop_per_row = None
+        peak = 0.0
         for r in range(repeats):
             runs = [("this", b) for b in sizes] + ([("before", 1)] if against else [])
             digests: dict[tuple[str, int], str] = {}
@@ -96,6 +111,11 @@ def run_collect_bench(config: str | None, overrides: dict, sizes: list[int], rep
                 digests[name, b] = m["digest"]
                 if name == "this":
                     counts[b] = m["transitions"]
+                    rows += m["rows"]
+                    transitions += m["transitions"]
+                    flop_per_row = m["flop_per_row"]
+            with one_blas_thread():
+                peak = max(peak, blas_peak_gflop_per_s())
             if ("this", 1) in digests and ("before", 1) in digests:
                 same.append(digests["this", 1] == digests["before", 1])
     med = {b: float(np.median(v)) for b, v in rates.items()}
@@ -105,6 +125,7 @@ def run_collect_bench(config: str | None, overrides: dict, sizes: list[int], rep
         "batches": [{"batch": b, "transitions": counts[b], "transitions_per_s": round(med[b], 1),
                      "transitions_per_s_all": [round(v, 1) for v in rates[b]],
                      "ratio_to_baseline": round(med[b] / med[sizes[0]], 3)} for b in sizes],
+        "network": network_ceiling(flop_per_row, rows, transitions, peak, med[sizes[0]], "transition"),
     }
     if against:
         before_rate = float(np.median(before_rates))
@@ -112,4 +133,6 @@ def run_collect_bench(config: str | None, overrides: dict, sizes: list[int], rep
                           "transitions_per_s_all": [round(v, 1) for v in before_rates],
                           "identical_at_batch_1": all(same) if same else None,
                           "ratio_per_batch": {str(b): round(med[b] / before_rate, 3) for b in sizes}}
+        ceiling = out["network"]["transitions_per_s_ceiling"]
+        out["against"]["ratio_ceiling"] = None if ceiling is None else round(ceiling / before_rate, 2)
     return out

@@ -32,9 +32,15 @@ def test_collection_rates_every_size_and_the_last_commit_collects_the_same_bits(
     assert first["ratio_to_baseline"] == 1.0
     assert second["ratio_to_baseline"] == pytest.approx(second["transitions_per_s"] / first["transitions_per_s"],
                                                         rel=0.02)
+    net = out["network"]  # the ceiling the network's products set: rows it ran per transition, this machine's peak
+    assert net["flop_per_row"] > 0 and 0 < net["rows_per_transition"] <= 1 and net["blas_peak_gflop_per_s"] > 0
+    assert net["ratio_ceiling"] == pytest.approx(net["transitions_per_s_ceiling"] / first["transitions_per_s"],
+                                                 rel=0.02)
     before = out["against"]
     assert before["commit"] == commit and len(before["transitions_per_s_all"]) == 1
     assert before["identical_at_batch_1"] is True  # the same code fills the replay buffer with the same bits
+    assert before["ratio_ceiling"] == pytest.approx(net["transitions_per_s_ceiling"] / before["transitions_per_s"],
+                                                    rel=0.02)
     assert before["ratio_per_batch"]["1"] == pytest.approx(first["transitions_per_s"] / before["transitions_per_s"],
                                                            rel=0.02)
 

@@ -38,8 +38,21 @@ def test_bench_world_batch_rates_every_size_against_the_first(capsys):
     first, second = out["batches"]
     assert first["ratio_to_baseline"] == 1.0
     assert abs(second["ratio_to_baseline"] - second["world_ticks_per_s"] / first["world_ticks_per_s"]) < 0.02
+    assert out["network"] is None  # the heuristic runs no network: no ceiling
     assert main(["bench", "world", "--batch", "0,4"]) == 2
     assert "--batch '0,4'" in capsys.readouterr().err
+
+
+def test_bench_world_batch_gives_the_ceiling_the_networks_products_set(capsys):
+    assert main(["bench", "world", "--batch", "1,2", "--algo", "hg", "--grid", "40", "--drones", "4",
+                 "--ticks", "10", "--repeats", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    net, base = out["network"], out["batches"][0]["world_ticks_per_s"]
+    # HG-MADQN's RL rows (lambda = 0.5 of 4 drones) ran the network, each the shipped 78 -> 1024 -> 512 -> 8 MLP
+    assert net["flop_per_row"] == 2 * (78 * 1024 + 1024 * 512 + 512 * 8) and 0 < net["rows_per_world_tick"] <= 4
+    expected = net["blas_peak_gflop_per_s"] * 1e9 / (net["rows_per_world_tick"] * net["flop_per_row"])
+    assert abs(net["world_ticks_per_s_ceiling"] - expected) <= 0.01 * expected
+    assert abs(net["ratio_ceiling"] - net["world_ticks_per_s_ceiling"] / base) <= 0.01 * net["ratio_ceiling"]
 
 
 def test_burning_bins_split_the_ticks_by_the_fire_at_their_start():

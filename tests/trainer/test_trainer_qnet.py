@@ -98,6 +98,11 @@ def test_from_arrays_rejects_malformed_weights():
         NumpyQNetwork.from_arrays(arrays).q_values(np.zeros((3, 53), np.float32))
 
 
+def test_flop_per_row_counts_a_multiply_and_an_add_per_weight():
+    policy = NumpyQNetwork.from_arrays(policy_arrays(_net([32, 16], seed=5)))
+    assert policy.flop_per_row == 2 * (OBS_DIM * 32 + 32 * 16 + 16 * 8)
+
+
 def test_act_greedy_explore_and_mixed():
     net = _net([32, 16], seed=5)
     policy = NumpyQNetwork.from_arrays(policy_arrays(net))
@@ -115,9 +120,11 @@ def test_act_greedy_explore_and_mixed():
     np.testing.assert_array_equal(a1, np.floor(u_action * 8).astype(np.int64))
 
     eps = 0.3
+    ran = policy.rows_evaluated
     mixed = policy.act(obs, u_explore, u_action, eps)
     explore = u_explore < eps
     assert 0 < explore.sum() < 64
+    assert policy.rows_evaluated - ran == (~explore).sum()  # the network ran the greedy rows only (benchmarks count)
     np.testing.assert_array_equal(mixed[explore], a1[explore])
     np.testing.assert_array_equal(mixed[~explore], greedy[~explore])
 
