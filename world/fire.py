@@ -61,7 +61,7 @@ def spread_table(cfg: Config, elevation: np.ndarray, veg: np.ndarray) -> np.ndar
         kw = np.exp(f.wind_factor * f.wind_speed_ms * (dx * wx + dy * wy) / dist)
         source_z = zpad[1 - dy:1 - dy + n, 1 - dx:1 - dx + n]
         tan_phi = (z - source_z) / (dist * cfg.terrain.cell_size_m)
-        kphi = np.exp(np.sign(tan_phi) * f.slope_factor * np.abs(tan_phi) ** f.slope_exponent)
+        kphi = np.exp(np.sign(tan_phi) * f.slope_factor * abs_power(tan_phi, f.slope_exponent))
         rate = r0 * ks * kw * kphi
         p = 1.0 - np.exp(-cfg.fire.spread_scale * rate / dist)
         p = np.minimum(p, f.max_spread_prob)
@@ -69,6 +69,19 @@ def spread_table(cfg: Config, elevation: np.ndarray, veg: np.ndarray) -> np.ndar
         prob[d] = p
     prob[:, veg < 0] = 0
     return prob
+
+
+def abs_power(x: np.ndarray, exponent: float) -> np.ndarray:
+    """``np.abs(x) ** exponent``, the same bits: for exponent > 0 a zero stays zero without going through pow,
+    whose zero base is its slow path (4x slower than any other here; flat ground is all zeros).  pow is
+    elementwise, so the non-zero cells give what they give in the whole array."""
+    a = np.abs(x)
+    if exponent <= 0:
+        return a**exponent
+    out = np.zeros_like(a)
+    nonzero = a != 0
+    out[nonzero] = a[nonzero] ** exponent
+    return out
 
 
 def zero_sourceless_edges(p: np.ndarray, dx: int, dy: int) -> None:

@@ -30,6 +30,16 @@ def elevation(cfg: Config, rng: np.random.Generator) -> np.ndarray:
     return z.astype(np.float32)
 
 
+def _stable_argsort(values: np.ndarray) -> np.ndarray:
+    """``np.argsort(values, kind="stable")``, by the vectorised quicksort (5x faster on a 300x300 field here) when
+    the values are all distinct: then the sorted order is unique and both sorts give it."""
+    order = np.argsort(values)
+    ordered = values[order]
+    if np.any(ordered[1:] == ordered[:-1]):  # ties: only the stable sort orders them by index
+        return np.argsort(values, kind="stable")
+    return order
+
+
 def vegetation(cfg: Config, rng: np.random.Generator) -> np.ndarray:
     """Vegetation type index per cell (into VEGETATION_TYPES), NO_VEGETATION where nothing burns.
 
@@ -48,7 +58,7 @@ def vegetation(cfg: Config, rng: np.random.Generator) -> np.ndarray:
             noise = gaussian_filter(noise, v.patch_cells / 2, mode="wrap")
         # Rank-transform to exact uniform quantiles so `density` is the burnable share exactly.
         ranks = np.empty(n * n)
-        ranks[np.argsort(noise, axis=None, kind="stable")] = np.arange(n * n)
+        ranks[_stable_argsort(noise.reshape(-1))] = np.arange(n * n)
         return ((ranks + 0.5) / (n * n)).reshape(n, n)
 
     veg = np.full((n, n), NO_VEGETATION, dtype=np.int8)

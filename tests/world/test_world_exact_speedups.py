@@ -271,3 +271,21 @@ def test_the_world_nodes_snapshot_is_the_float_fields_snapshot():
         state.tick, state.grid, state.cells, state.rho_fire, state.rho_cov, state.seen,
         (alive + 1).astype(np.int64), np.stack([state.x[alive], state.y[alive]], axis=1)))
     assert WorldNode(cfg, "heuristic")._snapshot(state) == floats
+
+
+@settings(max_examples=60)
+@given(arrays(np.float64, st.integers(1, 400), elements=st.sampled_from([-1.5, -0.25, 0.0, 0.5, 2.0]) | st.floats(
+    -3, 3, allow_nan=False)))
+def test_the_vegetation_ranks_sort_is_the_stable_sort_with_and_without_ties(values):
+    from world.terrain import _stable_argsort
+
+    np.testing.assert_array_equal(_stable_argsort(values), np.argsort(values, kind="stable"))
+
+
+@settings(max_examples=60)
+@given(arrays(np.float64, st.integers(0, 300), elements=st.sampled_from([0.0, -0.0, 1e-300]) | st.floats(
+    -50, 50, allow_nan=False)), st.sampled_from([0.0, 0.5, 1.2, 2.0, 3.7]))
+def test_the_slope_power_is_numpys_power_with_and_without_zeros(values, exponent):
+    out = fire.abs_power(values, exponent)
+    reference = np.abs(values) ** exponent
+    assert out.dtype == reference.dtype and out.tobytes() == reference.tobytes()
