@@ -38,16 +38,26 @@ RHO_ROW = 2 + MOVE_DY[:N_MOVES]  # candidate cells inside the 5x5 rho patch
 RHO_COL = 2 + MOVE_DX[:N_MOVES]
 
 
+def nearest_drone_d2(drones: np.ndarray) -> np.ndarray:
+    """(M, 8) squared distance from each candidate cell to the nearest other drone in the 7x7 window ``drones``
+    (M, 7, 7) bool, inf where none is.  Only the rows that see a drone (a fifth of them in a training episode)
+    take the (8, 49) minimum; it is exact, so the others are simply inf."""
+    others = drones.reshape(len(drones), WINDOW * WINDOW)
+    near = np.flatnonzero(others.any(axis=1))
+    d2 = np.full((len(drones), N_MOVES), np.inf)
+    if near.size:
+        d2[near] = np.where(others[near, None, :], DIST2[None], np.inf).min(axis=2)
+    return d2
+
+
 def scores(obs: Observations, cfg: Config, noise: np.ndarray | None = None) -> np.ndarray:
     """(M, 8) heuristic scores of the 8 Moore moves; moves off the grid score -inf."""
     h = cfg.heuristic
-    m = len(obs)
     rho_fire = obs.rho_fire[:, RHO_ROW, RHO_COL] * RHO_QUANTUM
     rho_cov = obs.rho_cov[:, RHO_ROW, RHO_COL] * RHO_QUANTUM
     n_new = obs.n_new
     n_old = (2 * h.count_radius + 1) ** 2 - n_new
-    others = obs.drones.reshape(m, 1, -1)
-    d2 = np.where(others, DIST2[None], np.inf).min(axis=2)
+    d2 = nearest_drone_d2(obs.drones)
     f_sep = np.maximum(0.0, 1.0 - d2 / h.near_safe)
     s = (h.cov_sign * h.w_cov * rho_cov + h.w_fire * rho_fire - h.w_sep * f_sep
          + h.h_new * n_new + h.h_old * n_old)

@@ -289,3 +289,15 @@ def test_the_slope_power_is_numpys_power_with_and_without_zeros(values, exponent
     out = fire.abs_power(values, exponent)
     reference = np.abs(values) ** exponent
     assert out.dtype == reference.dtype and out.tobytes() == reference.tobytes()
+
+
+@settings(max_examples=60)
+@given(arrays(bool, st.tuples(st.integers(0, 30), st.just(7), st.just(7)),
+              elements=st.sampled_from([False, False, False, True])))
+def test_the_nearest_drone_distance_is_the_minimum_over_every_row(drones):
+    from agent.heuristic import DIST2, nearest_drone_d2
+
+    reference = np.where(drones.reshape(len(drones), 1, -1), DIST2[None], np.inf).min(axis=2) if len(drones) \
+        else np.zeros((0, 8))
+    out = nearest_drone_d2(drones)
+    assert out.dtype == np.float64 and out.tobytes() == reference.tobytes()
