@@ -71,7 +71,8 @@ r = dqn.replay
 digest = hashlib.sha256()
 for name in ("obs", "action", "reward", "next_obs", "expert"):
     digest.update(getattr(r, name)[:r.size].tobytes())
-network = {} if rows is None else {"rows": policy.qnet.rows_evaluated - rows, "flop_per_row": policy.qnet.flop_per_row}
+net = policy.qnet
+network = {} if rows is None else {"rows": net.rows_evaluated - rows, "flop_per_row": net.flop_per_row}
 print(json.dumps({"seconds": seconds, "transitions": int(r.added), "digest": digest.hexdigest(), **network}))
 """
 
