@@ -18,7 +18,7 @@ REPEATS = 50
 
 net = load_qnet(DEFAULT_MODEL)
 layers = [w.shape for w in net._wt]  # (in, out) of each layer
-flops_per_row = 2 * sum(i * o for i, o in layers)
+flops_per_row = net.flop_per_row
 rows = {}
 with one_blas_thread():
     for m in (25, 16 * 25, 64 * 25):
