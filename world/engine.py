@@ -27,6 +27,7 @@ from core.config import Config
 from core.observation import Observations
 from core.pheromone import warm_kernel
 
+from .fire import warm_spread_kernel
 from .metrics import EpisodeMetrics
 from .sensing import observe, observe_worlds
 from .state import WorldState, init_state
@@ -52,7 +53,9 @@ class Sim:
 def init_sim(cfg: Config, seed: int, *, signed: bool = False, peer: bool = True) -> Sim:
     """Episode ``seed``'s initial world and link.  ``peer = False``: the drone processes gossip among
     themselves (comms.maps.MapLink); ``signed``: link frames are counted with their signature bytes."""
-    warm_kernel()  # Eq. 4's compiled kernel loads here (about a second, once a process), not inside a tick
+    # Eq. 4's and the fire's compiled kernels load here (about a second each, once a process), not inside a tick
+    warm_kernel()
+    warm_spread_kernel()
     world = init_state(cfg, seed)
     return Sim(world, MapLink(cfg, seed, world.n_drones, signed=signed, peer=peer))
 

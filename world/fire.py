@@ -20,7 +20,8 @@ import numpy as np
 from core.actions import MOVE_DX, MOVE_DY
 from core.cells import BURNED, BURNING, EMPTY, VEGETATION  # noqa: F401  (fire.EMPTY: the world speaks of them so)
 from core.config import VEGETATION_TYPES, Config
-from core.counter_rng import STREAM_FIRE, uniform
+from core.counter_rng import STREAM_FIRE, hash64, uniform
+from core.pheromone import compiled_kernels
 
 DIRS = 8  # moves 0..7 of core.actions are also the 8 spread directions
 
@@ -132,12 +133,37 @@ def fire_steps(cells: np.ndarray, fuel_left: np.ndarray, prob: np.ndarray, burn_
     if burning.size == 0:
         return burning, np.zeros(nb, dtype=np.int64)
     world = burning // nn if nb > 1 else None
+    kernel = _spread_kernel()
+    if kernel is not None:
+        prefix = np.array([hash64(int(k), STREAM_FIRE, int(t)) for k, t in zip(keys, ticks, strict=True)],
+                          dtype=np.uint64)
+        ignited = np.unique(kernel.spread_hits(flat, prob.reshape(-1), burning, prefix, _offsets(cells.shape[-1]), nn))
+    else:
+        ignited = _reached(flat, prob, burning, world, keys, ticks, cells.shape[-1], nn)
+    fuel[burning] -= 1
+    out = burning[fuel[burning] <= 0]
+    flat[out] = BURNED
+    fuel[out] = 0
+    flat[ignited] = BURNING
+    fuel[ignited] = burn_ticks.reshape(-1)[ignited]
+    # ignited cells were vegetation, not burning
+    if world is None:
+        return ignited, np.array([burning.size - out.size + ignited.size], dtype=np.int64)
+    return ignited, (np.bincount(world, minlength=nb) - np.bincount(out // nn, minlength=nb)
+                     + np.bincount(ignited // nn, minlength=nb))
+
+
+def _reached(flat: np.ndarray, prob: np.ndarray, burning: np.ndarray, world: np.ndarray | None, keys: np.ndarray,
+             ticks: np.ndarray, width: int, nn: int) -> np.ndarray:
+    """The numpy reference of the spread draws (world.fire_kernel.spread_hits): the cells of the stack
+    (``flat``) that the ``burning`` ones ignite this tick, ascending.  ``world``: each burning cell's world
+    (None for a stack of one)."""
     start = 0 if world is None else world * nn  # where each burning cell's world starts
     local = burning - start
     # Targets by flat offset inside the world.  A move across the east or west edge wraps into the next
     # row, but exactly those wrapped targets have probability 0 in the table (no source beyond the edge),
     # so they never ignite; targets beyond the north or south edge fall outside the world and are masked.
-    target = local[None, :] + _offsets(cells.shape[-1])[:, None]
+    target = local[None, :] + _offsets(width)[:, None]
     inside = (target >= 0) & (target < nn)
     target = np.where(inside, target, 0)
     table = _dir_starts(nn) + target
@@ -154,18 +180,27 @@ def fire_steps(cells: np.ndarray, fuel_left: np.ndarray, prob: np.ndarray, burn_
         w = world[which]
         u = uniform(np.asarray(keys, dtype=np.int64)[w], STREAM_FIRE, np.asarray(ticks, dtype=np.int64)[w], source,
                     d_idx)
-    ignited = np.unique(target[u < p])
-    fuel[burning] -= 1
-    out = burning[fuel[burning] <= 0]
-    flat[out] = BURNED
-    fuel[out] = 0
-    flat[ignited] = BURNING
-    fuel[ignited] = burn_ticks.reshape(-1)[ignited]
-    # ignited cells were vegetation, not burning
-    if world is None:
-        return ignited, np.array([burning.size - out.size + ignited.size], dtype=np.int64)
-    return ignited, (np.bincount(world, minlength=nb) - np.bincount(out // nn, minlength=nb)
-                     + np.bincount(ignited // nn, minlength=nb))
+    return np.unique(target[u < p])
+
+
+def warm_spread_kernel() -> None:
+    """Load (or compile) the spread kernel now, as core.pheromone.warm_kernel does Eq. 4's: its first call
+    takes about a second without numba's cache, which a tick should not spend."""
+    if _spread_kernel() is not None:
+        cells = np.full((1, 1, 2), VEGETATION, dtype=np.uint8)
+        cells[0, 0, 0] = BURNING
+        fire_steps(cells, np.ones((1, 1, 2), dtype=np.int16), np.zeros((1, DIRS * 2), dtype=np.float32),
+                   np.ones((1, 2), dtype=np.int16), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64))
+
+
+def _spread_kernel():
+    """world.fire_kernel, or None where the numpy reference runs (numba is not installed, or
+    ``EMBERSWARM_KERNEL=numpy``: the switch of core.pheromone.compiled_kernels)."""
+    if compiled_kernels() is None:
+        return None
+    from . import fire_kernel
+
+    return fire_kernel
 
 
 @lru_cache(maxsize=8)

@@ -16,7 +16,7 @@ import numpy as np
 from agent.heuristic import HeuristicPolicy
 from core.config import Config
 from core.pheromone import warm_kernel
-from world.fire import BURNING
+from world.fire import BURNING, warm_spread_kernel
 from world.sensing import observe
 from world.state import init_state
 from world.step import step
@@ -58,7 +58,9 @@ def run_bench(cfg: Config, seed: int = 0) -> dict:
     """Median step time (drones, sensing, rewards, observations; no policy), heuristic ticks/s end to
     end, and the time to copy every state array once."""
     ticks = cfg.world.ticks
-    warm_kernel()  # Eq. 4's compiled kernel loads before the clock starts, as a Sim does when it is made
+    # Eq. 4's and the fire's compiled kernels load before the clock starts, as a Sim's do when it is made
+    warm_kernel()
+    warm_spread_kernel()
     recorded, sim_ticks_per_s = _recorded_actions(cfg, seed)
     state = init_state(cfg, seed)
     step_s, copy_s, burning = [], [], []

@@ -1,0 +1,65 @@
+"""The fire's spread draws, compiled (numba): the same candidates, the same counter-based draws and the same
+comparisons as the numpy reference in ``world.fire.fire_steps``, in one pass over the burning cells.
+
+Why it earns its place: the reference builds about twenty arrays of 8 x (burning cells) a tick (targets, masks,
+gathers, the hash's passes), 36 ns a target; a batch of 16 training worlds burns about 4,000 cells a tick, so
+the fire took 1.2 ms of each tick.  ``emberswarm bench world --batch`` and ``bench collect`` time it within the
+step.  The numpy path stays the reference: ``tests/world/test_fire_kernel.py`` compares the two bit for bit,
+and ``EMBERSWARM_KERNEL=numpy`` runs it instead.
+
+The draw of a (source cell, direction) is core.counter_rng.uniform(key, STREAM_FIRE, tick, source, direction):
+splitmix64's finaliser folded over the parts; the caller folds the scalar prefix (key, stream, tick) of each
+world, this folds the cell and the direction, all in wrapping uint64 arithmetic, and compares the float64
+uniform with the float32 probability widened to float64, as numpy's mixed comparison does.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from core.cells import VEGETATION
+
+_GOLDEN, _M1, _M2 = np.uint64(0x9E3779B97F4A7C15), np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+_TO_UNIT = 2.0**-53
+_VEGETATION = np.uint8(VEGETATION)
+
+
+@numba.njit(cache=True, nogil=True)
+def _mix(z: np.uint64) -> np.uint64:
+    """core.counter_rng._mix_int (every constant a uint64: numba widens a uint64 mixed with an int to float)."""
+    z = z + _GOLDEN
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@numba.njit(cache=True, nogil=True)
+def spread_hits(cells: np.ndarray, prob: np.ndarray, burning: np.ndarray, prefix: np.ndarray, offsets: np.ndarray,
+                nn: int) -> np.ndarray:
+    """The targets the fire reaches this tick (flat cells of the stack, repeats possible, in no particular
+    order): for every burning cell ``burning[i]`` (flat in the stack of worlds of ``nn`` cells each) and each
+    direction d, the target at ``offsets[d]`` from it inside its world, when its spread probability
+    ``prob[world, d, target]`` > 0 and the target is vegetation, is reached when its draw < that probability.
+    ``prefix[world]``: the hash of (key, STREAM_FIRE, tick) of each world."""
+    hits = np.empty(burning.size * offsets.size, dtype=np.int64)
+    m = 0
+    dirs = offsets.size
+    for i in range(burning.size):
+        world = burning[i] // nn
+        start = world * nn
+        source = burning[i] - start
+        h = prefix[world]
+        for d in range(dirs):
+            target = source + offsets[d]
+            if target < 0 or target >= nn:
+                continue
+            p = prob[(world * dirs + d) * nn + target]
+            if not p > 0 or cells[start + target] != _VEGETATION:
+                continue
+            z = _mix(_mix(h ^ np.uint64(source)) ^ np.uint64(d))
+            if np.float64(z >> _S11) * _TO_UNIT < np.float64(p):
+                hits[m] = start + target
+                m += 1
+    return hits[:m]
