@@ -55,8 +55,10 @@ def spread_hits(cells: np.ndarray, prob: np.ndarray, burning: np.ndarray, prefix
             target = source + offsets[d]
             if target < 0 or target >= nn:
                 continue
+            if cells[start + target] != _VEGETATION:  # first: most targets burn or have burned, and the cells
+                continue  # are a fifth of the spread table's bytes (fewer cache misses)
             p = prob[(world * dirs + d) * nn + target]
-            if not p > 0 or cells[start + target] != _VEGETATION:
+            if not p > 0:
                 continue
             z = _mix(_mix(h ^ np.uint64(source)) ^ np.uint64(d))
             if np.float64(z >> _S11) * _TO_UNIT < np.float64(p):
