@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.actions import MODE_HOLD, MODE_RETURN
+from core.actions import policy_moves
 from core.observation import Observations
 
 NO_TICK = -1  # a drone with no move waiting for its reward
@@ -63,7 +63,7 @@ class TransitionBuilder:
         to label the transitions with, as DQfD's margin loss needs)."""
         ids = np.asarray(obs.drone_id, dtype=np.int64)
         self._fit(ids, feats)
-        chose = (obs.mode != MODE_RETURN) & (obs.mode != MODE_HOLD)
+        chose = policy_moves(obs.mode)
         mine = ids[chose]
         self._tick[ids] = NO_TICK
         self._tick[mine] = obs.tick

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.actions import Actions
+from core.actions import STAY, Actions, policy_moves
 from core.config import Config
 from core.counter_rng import drone_uniforms
 from core.observation import Observations, features, observation_kind
@@ -29,10 +29,16 @@ class FusionPolicy:
     """HG-MADQN: RL action with probability ``lam`` (epsilon-greedy), heuristic otherwise."""
 
     def __init__(self, cfg: Config, qnet: NumpyQNetwork, lam: float, epsilon: float, name: str = "hg",
-                 keep_heuristic_move: bool = False):
+                 keep_heuristic_move: bool = False, world_moves_unused: bool = False):
         if not 0.0 <= lam <= 1.0:
             raise ValueError(f"lambda = {lam} is out of range; allowed [0, 1]")
         self.cfg, self.qnet, self.lam, self.epsilon, self.name = cfg, qnet, lam, epsilon, name
+        # For a caller that steps the world in its process on these very observations and keeps no move the world
+        # overrode (train's collection: agent.experience stores only core.actions.policy_moves): the network does
+        # not run on the rows of drones returning or holding (about an eighth of its rows there), whose move the
+        # world decides; they carry the heuristic's move (STAY where it was not computed).  The world and the
+        # stored transitions stay the same bits.
+        self.world_moves_unused = world_moves_unused
         self.policy_version = 0
         self.used_rl = np.zeros(0, dtype=bool)  # per drone of the last call: True where the RL action was taken
         # The heuristic's move of every drone in the last call (training's margin-loss label); with
@@ -74,11 +80,14 @@ class FusionPolicy:
         scores = self._scores(obs, seed) if need_heuristic or (kind == "guided" and use_rl.any()) else None
         move = np.argmax(scores, axis=1).astype(np.int64) if need_heuristic else np.zeros(len(obs), dtype=np.int64)
         self.heuristic_move = move.copy() if need_heuristic else move
-        if use_rl.any():
-            rl_seed = seed[use_rl] if np.ndim(seed) else seed  # one seed per row: drones of several episodes
-            feats = network_features(obs.rows(use_rl), kind, self.cfg, rl_seed,
-                                     None if scores is None else scores[use_rl])
-            move[use_rl] = self.qnet.act(feats, u[use_rl, 1], u[use_rl, 2], self.epsilon)
+        rl_rows = use_rl & policy_moves(obs.mode) if self.world_moves_unused else use_rl
+        if not need_heuristic:
+            move[use_rl & ~rl_rows] = STAY
+        if rl_rows.any():
+            rl_seed = seed[rl_rows] if np.ndim(seed) else seed  # one seed per row: drones of several episodes
+            feats = network_features(obs.rows(rl_rows), kind, self.cfg, rl_seed,
+                                     None if scores is None else scores[rl_rows])
+            move[rl_rows] = self.qnet.act(feats, u[rl_rows, 1], u[rl_rows, 2], self.epsilon)
         self.used_rl = use_rl
         return Actions(move.astype(np.int64), drop_decision(obs, self.cfg.drones.suppress_radius))
 

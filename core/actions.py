@@ -26,6 +26,12 @@ MODE_HOLD = 4  # hovering on its cell, dropping nothing, until commanded on (or 
 MODE_NAMES = ("search", "suppress", "return", "lost", "hold")
 
 
+def policy_moves(mode: np.ndarray) -> np.ndarray:
+    """Where a drone's move is its policy's: not while it returns to base or holds its cell, when the world flies
+    it home or keeps it (world.step) whatever the policy said."""
+    return (mode != MODE_RETURN) & (mode != MODE_HOLD)
+
+
 @dataclass
 class Actions:
     """The actions of all drones for one tick, indexed like the world's drone arrays."""

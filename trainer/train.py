@@ -76,6 +76,15 @@ def _learn_tick(cfg: Config, dqn: DQN, policy: FusionPolicy, feats: np.ndarray, 
     dqn.ticks += int(learn)
 
 
+def collection_policy(cfg: Config, dqn: DQN, eps: float) -> FusionPolicy:
+    """The policy that collects the training episodes: the fusion of the network being trained at ``eps``
+    (train.collect: hg at train.fusion_lambda, rl at lambda 1), the heuristic's move kept as the margin loss's
+    label, and no network rows for the drones whose move the world decides, which no transition keeps."""
+    tc = cfg.train
+    lam = tc.fusion_lambda if tc.collect == "hg" else 1.0
+    return FusionPolicy(cfg, dqn.numpy_policy(), lam, eps, keep_heuristic_move=tc.margin > 0, world_moves_unused=True)
+
+
 def run_training_episode(cfg: Config, dqn: DQN, policy: FusionPolicy, seed: int, bar: tqdm | None = None,
                          margin: float = 0.0, learn: bool = True) -> dict:
     """One training episode: :func:`run_training_batch` of one seed."""
@@ -254,11 +263,10 @@ def _train(cfg: Config, out: str | Path, seed: int, device: str, resume: bool, p
                   policy=cfg.policy)
         with log_path.open("w", newline="") as f:
             csv.writer(f).writerow(LOG_FIELDS)
-    lam = tc.fusion_lambda if tc.collect == "hg" else 1.0
     if tc.init == "heuristic" and "pretrain" not in dqn.extra:
         dqn.extra["pretrain"] = pretrain_on_heuristic(cfg, dqn, progress)
         (out / "pretrain.json").write_text(json.dumps(dqn.extra["pretrain"], indent=1))
-    policy = FusionPolicy(cfg, dqn.numpy_policy(), lam, epsilon(dqn.episode, tc), keep_heuristic_move=tc.margin > 0)
+    policy = collection_policy(cfg, dqn, epsilon(dqn.episode, tc))
     seeds = evaluation_seeds(tc.eval_episodes)
     if "eval_burned_heuristic" not in dqn.extra:  # the heuristic does not learn: evaluate it once
         dqn.extra["eval_burned_heuristic"] = mean_burned(cfg, HeuristicPolicy(cfg), seeds) if seeds else float("nan")

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from comms.reports import Reports, report_deposits
-from core.actions import MODE_HOLD, MODE_RETURN, MODE_SEARCH, MODE_SUPPRESS, STAY, Actions
+from core.actions import MODE_HOLD, MODE_RETURN, MODE_SEARCH, MODE_SUPPRESS, STAY, Actions, policy_moves
 from core.pheromone import diffuse_evaporate_fields
 from core.windows import gather, inner, world_window_index
 
@@ -198,7 +198,7 @@ def step_worlds(w: Worlds, actions: Actions, seeds: Sequence[int],
 
     # 7. modes, refuel, cooldown
     serviced = update_modes(cfg, x, y, payload, battery, mode, alive)
-    active = alive & (mode != MODE_RETURN) & (mode != MODE_HOLD)  # return and hold last until they end
+    active = alive & policy_moves(mode)  # return and hold last until they end
     mode[active] = np.where(detected[active], MODE_SUPPRESS, MODE_SEARCH)
     np.maximum(cooldown - 1, 0, out=cooldown)
     extinguished = _per_world(put_out, nn, nb)

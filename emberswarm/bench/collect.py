@@ -52,8 +52,11 @@ cfg = load(config, overrides)
 tc = cfg.train
 with one_blas_thread():
     dqn = DQN(tc, seed=seed, obs_dim=OBS_DIMS[cfg.observation.kind], policy=cfg.policy)
-    lam = tc.fusion_lambda if tc.collect == "hg" else 1.0
-    policy = FusionPolicy(cfg, dqn.numpy_policy(), lam, tc.eps_start, keep_heuristic_move=tc.margin > 0)
+    if hasattr(T, "collection_policy"):  # train's own; an earlier tree built it here
+        policy = T.collection_policy(cfg, dqn, tc.eps_start)
+    else:
+        lam = tc.fusion_lambda if tc.collect == "hg" else 1.0
+        policy = FusionPolicy(cfg, dqn.numpy_policy(), lam, tc.eps_start, keep_heuristic_move=tc.margin > 0)
     T.run_training_episode(cfg.replace(world={"ticks": 3}), dqn, policy, T.training_seed(seed, 10**6),
                            margin=tc.margin, learn=False)
     dqn = DQN(tc, seed=seed, obs_dim=OBS_DIMS[cfg.observation.kind], policy=cfg.policy)

@@ -10,7 +10,7 @@ from agent.learned import FusionPolicy
 from core.config import Config
 from emberswarm.cli import main
 from trainer.dqn import DQN
-from trainer.train import run_training_batch, run_training_episode, train
+from trainer.train import collection_policy, run_training_batch, run_training_episode, train
 
 SMALL = Config().replace(
     world={"grid": 40, "ticks": 40}, drones={"count": 6, "base_radius": 3.0, "base_x": 4, "base_y": 4},
@@ -98,3 +98,24 @@ def test_training_in_batches_logs_evaluates_and_saves_every_episode(tmp_path):
 def test_train_batch_flag_names_a_bad_value(tmp_path, capsys):
     assert main(["train", "--batch", "0", "--out", str(tmp_path / "x")]) == 2
     assert "--batch 0 must be at least 1" in capsys.readouterr().err
+
+
+def test_the_collection_runs_no_network_rows_for_moves_the_world_decides():
+    """train's collection policy (collection_policy) leaves out the network rows of drones returning to base
+    (here their battery sends them home within the episode): the same replay buffer, bit for bit, and the
+    network ran on fewer rows."""
+    cfg = SMALL.replace(drones={"move_cost": 0.03})
+
+    def collected(world_moves_unused: bool) -> tuple[DQN, int]:
+        dqn = DQN(cfg.train, seed=3)
+        policy = FusionPolicy(cfg, dqn.numpy_policy(), 0.5, 0.1, keep_heuristic_move=True,
+                              world_moves_unused=world_moves_unused)
+        run_training_batch(cfg, dqn, policy, SEEDS, learn=False)
+        return dqn, policy.qnet.rows_evaluated
+
+    (full, rows_full), (lean, rows_lean) = collected(False), collected(True)
+    assert 0 < rows_lean < rows_full
+    assert lean.replay.size == full.replay.size > 0
+    for name in ("obs", "action", "reward", "next_obs", "expert"):
+        np.testing.assert_array_equal(getattr(lean.replay, name), getattr(full.replay, name), err_msg=name)
+    assert collection_policy(cfg, full, 0.1).world_moves_unused
