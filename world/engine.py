@@ -116,7 +116,7 @@ class Engine:
         obs = self.observe(drones) if obs is None else obs
         actions = act(obs)
         self.sim, events = advance(self.sim, actions, self.seed, inplace=True)
-        self.metrics.update(events, self.sim.world)
+        self.metrics.update(events)
         return Tick(obs, actions, events)
 
     def result(self) -> dict:
@@ -166,7 +166,7 @@ class BatchEngine:
         actions = act(obs, np.repeat(self.seeds[running], self.worlds.n_drones))
         events = advance_worlds(self.worlds, [self.sims[e] for e in running], actions, self.seeds[running])
         for e, ev in zip(running, events, strict=True):
-            self.metrics[e].update(ev, self.sims[e].world)
+            self.metrics[e].update(ev)
         return events
 
     def finish(self, episodes: Sequence[int]) -> None:

@@ -28,12 +28,16 @@ class EpisodeMetrics:
         self.burning: list[int] = []
         self.ticks = 0
         self.cells = initial.grid**2
+        # cells seen so far: only the step marks cells seen, and its events count those it marked first
+        # (StepEvents.newly_seen), so the count follows without a scan of the grid a tick
+        self.seen = int(np.count_nonzero(initial.seen))
 
-    def update(self, events: StepEvents, state: WorldState) -> None:
+    def update(self, events: StepEvents) -> None:
         i = min(events.tick // self.interval, self.burned.size - 1)
         self.burned[i] += events.ignited
         self.payload[i] += events.drops
-        self.seen_fraction.append(float(np.count_nonzero(state.seen)) / self.cells)
+        self.seen += events.newly_seen
+        self.seen_fraction.append(float(self.seen) / self.cells)
         self.burning.append(events.burning)
         self.ticks += 1
 

@@ -147,3 +147,19 @@ def test_train_link_puts_the_link_statistics_in_the_training_log(tmp_path):
         sent, delivered = int(row["link_up_sent"]), int(row["link_up_delivered"])
         assert sent == 25 * 4 and 0.25 * sent < delivered < 0.75 * sent  # loss 0.5 of 100 reports
         assert int(row["link_down_delivered"]) < int(row["link_down_sent"])
+
+
+def test_the_seen_fraction_counts_the_seen_grid_each_tick():
+    """EpisodeMetrics counts the cells seen from the step's events (no scan): each tick it equals the grid's count,
+    drones lost on the way included."""
+    cfg = small()
+    engine = Engine(cfg, SEED)
+    policy = HeuristicPolicy(cfg)
+    counts = []
+    for t in range(cfg.world.ticks):
+        if t == 10:
+            engine.sim.world.alive[:2] = False  # lost drones see nothing more
+        engine.tick(lambda obs: policy.act(obs, SEED))
+        counts.append(np.count_nonzero(engine.sim.world.seen) / cfg.world.grid**2)
+    seen = engine.result()["seen_fraction"]
+    assert seen == [round(c, 6) for c in counts] and seen[-1] > seen[0] > 0

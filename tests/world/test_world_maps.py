@@ -66,7 +66,7 @@ def _ideal_loop(cfg, seed, policy):
     policy.reset()
     for _ in range(cfg.world.ticks):
         state, events = step(state, policy.act(observe(state), seed), seed, inplace=True)
-        metrics.update(events, state)
+        metrics.update(events)
     return state, metrics.result(seed)
 
 
