@@ -29,7 +29,7 @@ from core.pheromone import warm_kernel
 
 from .fire import warm_spread_kernel
 from .metrics import EpisodeMetrics
-from .sensing import observe, observe_worlds
+from .sensing import observe, observe_worlds, warm_observe_kernel
 from .state import WorldState, init_state
 from .step import StepEvents, step_worlds
 from .worlds import Worlds
@@ -50,12 +50,18 @@ class Sim:
         return Sim(self.world.copy(), copy.deepcopy(self.link))
 
 
+def warm_kernels() -> None:
+    """Load the compiled kernels (Eq. 4, the fire, the observations) now: about a second each the first time in a
+    process, which a tick must not spend (a drone process or the world server would miss its deadline)."""
+    warm_kernel()
+    warm_spread_kernel()
+    warm_observe_kernel()
+
+
 def init_sim(cfg: Config, seed: int, *, signed: bool = False, peer: bool = True) -> Sim:
     """Episode ``seed``'s initial world and link.  ``peer = False``: the drone processes gossip among
     themselves (comms.maps.MapLink); ``signed``: link frames are counted with their signature bytes."""
-    # Eq. 4's and the fire's compiled kernels load here (about a second each, once a process), not inside a tick
-    warm_kernel()
-    warm_spread_kernel()
+    warm_kernels()
     world = init_state(cfg, seed)
     return Sim(world, MapLink(cfg, seed, world.n_drones, signed=signed, peer=peer))
 

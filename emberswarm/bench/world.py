@@ -15,8 +15,8 @@ import numpy as np
 
 from agent.heuristic import HeuristicPolicy
 from core.config import Config
-from core.pheromone import warm_kernel
-from world.fire import BURNING, warm_spread_kernel
+from world.engine import warm_kernels
+from world.fire import BURNING
 from world.sensing import observe
 from world.state import init_state
 from world.step import step
@@ -58,9 +58,7 @@ def run_bench(cfg: Config, seed: int = 0) -> dict:
     """Median step time (drones, sensing, rewards, observations; no policy), heuristic ticks/s end to
     end, and the time to copy every state array once."""
     ticks = cfg.world.ticks
-    # Eq. 4's and the fire's compiled kernels load before the clock starts, as a Sim's do when it is made
-    warm_kernel()
-    warm_spread_kernel()
+    warm_kernels()  # the compiled kernels load before the clock starts, as they do when a Sim is made
     recorded, sim_ticks_per_s = _recorded_actions(cfg, seed)
     state = init_state(cfg, seed)
     step_s, copy_s, burning = [], [], []
