@@ -19,6 +19,8 @@ from core.actions import MOVE_DX, MOVE_DY, N_MOVES
 from core.cells import BURNING
 
 _BURNING = np.uint8(BURNING)
+# Indices: an array index numba cannot prove non-negative gets a wraparound check per access (core.pheromone_kernel)
+_U = numba.uint64
 _DX, _DY = MOVE_DX[:N_MOVES].copy(), MOVE_DY[:N_MOVES].copy()
 
 
@@ -36,48 +38,67 @@ def observe_windows(cells: np.ndarray, seen: np.ndarray, rho_fire: np.ndarray, r
     centred on the cell of move k."""
     m = x.size
     k, p, c = 2 * sense_r + 1, 2 * patch_r + 1, 2 * count_r + 3
-    out_fire = np.zeros((m, p, p), dtype=np.uint16)
-    out_cov = np.zeros((m, p, p), dtype=np.uint16)
-    out_seen = np.ones((m, k, k), dtype=np.bool_)
-    out_burning = np.zeros((m, k, k), dtype=np.bool_)
-    out_drones = np.zeros((m, k, k), dtype=np.bool_)
-    n_new = np.zeros((m, _DX.size), dtype=np.int64)
-    unseen = np.zeros((c, c), dtype=np.int64)
+    out_fire = np.empty((m, p, p), dtype=np.uint16)
+    out_cov = np.empty((m, p, p), dtype=np.uint16)
+    out_seen = np.empty((m, k, k), dtype=np.bool_)
+    out_burning = np.empty((m, k, k), dtype=np.bool_)
+    out_drones = np.empty((m, k, k), dtype=np.bool_)
+    n_new = np.empty((m, _DX.size), dtype=np.int64)
+    # Each window's cells are first clipped into the grid (what numpy's reference gathers too), so that the
+    # reads are branch-free loops whose cache misses overlap; the cells off the grid are then overwritten.
+    cell, inside = np.empty((k, k), dtype=np.int64), np.empty((k, k), dtype=np.bool_)
+    ccell, cinside = np.empty((c, c), dtype=np.int64), np.empty((c, c), dtype=np.bool_)
+    area = np.zeros((c + 1, c + 1), dtype=np.int64)  # summed unseen cells of the count window
+    side = 2 * count_r + 1
     for i in range(m):
-        base = offset[i]
+        _window(x[i], y[i], sense_r, n, offset[i], cell, inside)
+        ui = _U(i)
         for r in range(k):
-            yy = y[i] + r - sense_r
-            if yy < 0 or yy >= n:
-                continue
+            ur = _U(r)
             for q in range(k):
-                xx = x[i] + q - sense_r
-                if xx < 0 or xx >= n:
-                    continue
-                cell = base + yy * n + xx
-                out_seen[i, r, q] = seen[cell]
-                if abs(r - sense_r) <= detect_r and abs(q - sense_r) <= detect_r:
-                    out_burning[i, r, q] = cells[cell] == _BURNING
-                if r != sense_r or q != sense_r:
-                    out_drones[i, r, q] = occupied[cell]
-                pr, pq = r - sense_r + patch_r, q - sense_r + patch_r
-                if 0 <= pr < p and 0 <= pq < p:
-                    out_fire[i, pr, pq] = _quantise(rho_fire[cell], quantum, top)
-                    out_cov[i, pr, pq] = _quantise(rho_cov[cell], quantum, top)
-        half = count_r + 1
+                uq = _U(q)
+                at = _U(cell[ur, uq])
+                ok = inside[ur, uq]
+                out_seen[ui, ur, uq] = seen[at] | ~ok
+                out_burning[ui, ur, uq] = (cells[at] == _BURNING) & ok \
+                    & (abs(r - sense_r) <= detect_r) & (abs(q - sense_r) <= detect_r)
+                out_drones[ui, ur, uq] = occupied[at] & ok
+        out_drones[ui, _U(sense_r), _U(sense_r)] = False
+        for r in range(p):
+            for q in range(p):
+                rr, qq = _U(r + sense_r - patch_r), _U(q + sense_r - patch_r)
+                at = _U(cell[rr, qq])
+                f, v = rho_fire[at], rho_cov[at]
+                if not inside[rr, qq]:
+                    f = v = np.float32(0.0)
+                out_fire[ui, _U(r), _U(q)] = _quantise(f, quantum, top)
+                out_cov[ui, _U(r), _U(q)] = _quantise(v, quantum, top)
+        _window(x[i], y[i], count_r + 1, n, offset[i], ccell, cinside)
         for r in range(c):
-            yy = y[i] + r - half
+            ur, ur1 = _U(r), _U(r + 1)
             for q in range(c):
-                xx = x[i] + q - half
-                inside = 0 <= yy < n and 0 <= xx < n
-                unseen[r, q] = 1 if inside and not seen[base + yy * n + xx] else 0
+                uq, uq1 = _U(q), _U(q + 1)
+                unseen = np.int64(cinside[ur, uq] & ~seen[_U(ccell[ur, uq])])
+                area[ur1, uq1] = unseen + area[ur, uq1] + area[ur1, uq] - area[ur, uq]
         for d in range(_DX.size):
             r0, q0 = 1 + _DY[d], 1 + _DX[d]
-            total = 0
-            for r in range(r0, r0 + 2 * count_r + 1):
-                for q in range(q0, q0 + 2 * count_r + 1):
-                    total += unseen[r, q]
-            n_new[i, d] = total
+            a, b = _U(r0), _U(q0)
+            e, f2 = _U(r0 + side), _U(q0 + side)
+            n_new[ui, _U(d)] = area[e, f2] - area[a, f2] - area[e, b] + area[a, b]
     return out_fire, out_cov, out_seen, out_burning, out_drones, n_new
+
+
+@numba.njit(cache=True, nogil=True)
+def _window(x: int, y: int, radius: int, n: int, base: int, cell: np.ndarray, inside: np.ndarray) -> None:
+    """core.windows.world_window_index of one drone into ``cell`` and ``inside`` ((2r+1, 2r+1): [dy, dx])."""
+    for r in range(2 * radius + 1):
+        yy = y + r - radius
+        cy = min(max(yy, 0), n - 1)
+        for q in range(2 * radius + 1):
+            xx = x + q - radius
+            cx = min(max(xx, 0), n - 1)
+            cell[_U(r), _U(q)] = base + cy * n + cx
+            inside[_U(r), _U(q)] = (cy == yy) & (cx == xx)
 
 
 @numba.njit(cache=True, nogil=True)
