@@ -14,7 +14,8 @@ microsecond a transition), paid once a run, which B = 16 would otherwise pay on 
 within its timed episodes.  Round r collects training episodes 100 r + k, k < B, of
 training seed ``seed``; the order of the sizes and trees reverses from round to round.
 ``identical_at_batch_1``: B = 1 here and at REF filled the replay buffer with the same bits in every round
-(what the same learning curve needs).  ``network``: the ceiling the network's products set on this tree's
+(what the same learning curve needs); ``ratio_per_batch_rounds``: each round's rate over that round's REF, and
+``ratio_per_batch_paired_median`` their median.  ``network``: the ceiling the network's products set on this tree's
 collection (emberswarm.bench.ceiling; its rows per transition, the one-thread product rate measured each round in
 this process, the best kept), its ``ratio_ceiling`` against B = 1 and, with ``--against``, against that commit.
 """
@@ -133,10 +134,15 @@ def run_collect_bench(config: str | None, overrides: dict, sizes: list[int], rep
     }
     if against:
         before_rate = float(np.median(before_rates))
+        # Each round's sizes ran beside that round's REF: their ratio is free of the machine's drift between rounds
+        # (its speed changed by a fifth within a minute here), which the ratio of the medians is not.
+        paired = {str(b): [round(v / ref, 3) for v, ref in zip(rates[b], before_rates, strict=True)] for b in sizes}
         out["against"] = {"ref": against, "commit": commit, "batch": 1, "transitions_per_s": round(before_rate, 1),
                           "transitions_per_s_all": [round(v, 1) for v in before_rates],
                           "identical_at_batch_1": all(same) if same else None,
-                          "ratio_per_batch": {str(b): round(med[b] / before_rate, 3) for b in sizes}}
+                          "ratio_per_batch": {str(b): round(med[b] / before_rate, 3) for b in sizes},
+                          "ratio_per_batch_rounds": paired,
+                          "ratio_per_batch_paired_median": {b: float(np.median(v)) for b, v in paired.items()}}
         ceiling = out["network"]["transitions_per_s_ceiling"]
         out["against"]["ratio_ceiling"] = None if ceiling is None else round(ceiling / before_rate, 2)
     return out

@@ -43,6 +43,10 @@ def test_collection_rates_every_size_and_the_last_commit_collects_the_same_bits(
                                                     rel=0.02)
     assert before["ratio_per_batch"]["1"] == pytest.approx(first["transitions_per_s"] / before["transitions_per_s"],
                                                            rel=0.02)
+    for b in out["batches"]:  # one round: its paired ratio is the ratio of its two rates
+        (paired,) = before["ratio_per_batch_rounds"][str(b["batch"])]
+        assert paired == pytest.approx(b["transitions_per_s_all"][0] / before["transitions_per_s_all"][0], rel=0.01)
+        assert before["ratio_per_batch_paired_median"][str(b["batch"])] == paired
 
 
 def test_a_bad_batch_size_names_the_flag(capsys):
