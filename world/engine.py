@@ -29,7 +29,7 @@ from core.pheromone import warm_kernel
 
 from .fire import warm_spread_kernel
 from .metrics import EpisodeMetrics
-from .sensing import observe, observe_worlds, warm_observe_kernel
+from .sensing import observe, observe_worlds, warm_sensing_kernels
 from .state import WorldState, init_state
 from .step import StepEvents, step_worlds
 from .worlds import Worlds
@@ -55,7 +55,7 @@ def warm_kernels() -> None:
     process, which a tick must not spend (a drone process or the world server would miss its deadline)."""
     warm_kernel()
     warm_spread_kernel()
-    warm_observe_kernel()
+    warm_sensing_kernels()
 
 
 def init_sim(cfg: Config, seed: int, *, signed: bool = False, peer: bool = True) -> Sim:

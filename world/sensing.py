@@ -113,15 +113,16 @@ def _windows(w: Worlds, x: np.ndarray, y: np.ndarray, offset: np.ndarray | None)
         "n_new": new_cell_counts(w.seen, x, y, cfg.heuristic.count_radius, offset)}
 
 
-def warm_observe_kernel() -> None:
-    """Load (or compile) the observation kernel now, as core.pheromone.warm_kernel does Eq. 4's."""
+def warm_sensing_kernels() -> None:
+    """Load (or compile) the observation and sensing kernels now, as core.pheromone.warm_kernel does Eq. 4's."""
     if compiled_kernels() is not None:
         from . import sensing_kernel
 
-        one = np.zeros(1, dtype=np.int64)
-        sensing_kernel.observe_windows(np.zeros(1, np.uint8), np.zeros(1, bool), np.zeros(1, np.float32),
-                                       np.zeros(1, np.float32), np.zeros(1, bool), one, one, one, 1, SENSE_RADIUS,
-                                       PATCH_RADIUS, 1, 1, np.float32(RHO_QUANTUM), np.float32(1))
+        one, cells, grid = np.zeros(1, dtype=np.int64), np.zeros(1, np.uint8), np.zeros(1, bool)
+        sensing_kernel.observe_windows(cells, grid, np.zeros(1, np.float32), np.zeros(1, np.float32), grid, one, one,
+                                       one, 1, SENSE_RADIUS, PATCH_RADIUS, 1, 1, np.float32(RHO_QUANTUM),
+                                       np.float32(1))
+        sensing_kernel.sense_windows(grid.copy(), cells, grid, one, one, grid, one, 1, 1, SENSE_RADIUS, 1, 1, 1, 1, 1)
 
 
 def _windows_compiled(w: Worlds, x: np.ndarray, y: np.ndarray, offset: np.ndarray | None) -> dict[str, np.ndarray]:

@@ -110,3 +110,78 @@ def _quantise(v: np.float32, quantum: np.float32, top: np.float32) -> np.uint16:
     if s > top:
         s = top
     return np.uint16(s)
+
+
+@numba.njit(cache=True, nogil=True)
+def sense_windows(seen: np.ndarray, cells: np.ndarray, occupied: np.ndarray, x: np.ndarray, y: np.ndarray,
+                  alive: np.ndarray, offset: np.ndarray, n: int, nb: int, sense_r: int, seen_r: int, reward_r: int,
+                  detect_r: int, cov_r: int, near_r: int) -> tuple[np.ndarray, ...]:
+    """The step's sensing (world.step, stage 4, and the reward's near-drone test) of M drones after their moves,
+    world by world (drone i in the grid at flat cell ``offset[i]`` of the stacks, ``n`` x ``n`` each, ``nb``
+    of them); lost drones sense nothing.  Marks the cells within ``seen_r`` seen, in place, and returns, as
+    world.step._sense_reference does: per drone the cells it saw first within min(seen_r, reward_r) and those
+    seen before within ``reward_r``, per world the cells seen for the first time, the (M, k, k) burning cells
+    within ``detect_r``, per drone whether it detects fire and whether another live drone lies within
+    ``near_r``, and the fire and coverage deposits (cells of their own grid, drone by drone, each window row by
+    row, with each world's count)."""
+    m, nn = x.size, n * n
+    big = max(sense_r, seen_r, reward_r)
+    k = 2 * sense_r + 1
+    newly = np.zeros(m, dtype=np.int64)
+    already = np.zeros(m, dtype=np.int64)
+    burning = np.zeros((m, k, k), dtype=np.bool_)
+    detected = np.zeros(m, dtype=np.bool_)
+    near = np.zeros(m, dtype=np.bool_)
+    fire_cells = np.empty(m * k * k, dtype=np.int64)
+    cov_cells = np.empty(m * (2 * cov_r + 1) ** 2, dtype=np.int64)
+    fresh = np.empty(m * (2 * seen_r + 1) ** 2, dtype=np.int64)
+    fire_count = np.zeros(nb, dtype=np.int64)
+    cov_count = np.zeros(nb, dtype=np.int64)
+    first_seen = np.zeros(nb, dtype=np.int64)
+    nf = nc = ns = 0
+    small = min(seen_r, reward_r)
+    for i in range(m):
+        if not alive[i]:
+            continue
+        base = offset[i]
+        world = base // nn
+        for dy in range(-big, big + 1):
+            yy = y[i] + dy
+            if yy < 0 or yy >= n:
+                continue
+            ay = abs(dy)
+            for dx in range(-big, big + 1):
+                xx = x[i] + dx
+                if xx < 0 or xx >= n:
+                    continue
+                ax = abs(dx)
+                local = yy * n + xx
+                cell = base + local
+                before = seen[cell]
+                if ay <= small and ax <= small and not before:
+                    newly[i] += 1
+                if ay <= reward_r and ax <= reward_r and before:
+                    already[i] += 1
+                if ay <= seen_r and ax <= seen_r and not before:
+                    fresh[ns] = cell
+                    ns += 1
+                if ay > sense_r or ax > sense_r:
+                    continue
+                if ay <= detect_r and ax <= detect_r and cells[cell] == _BURNING:
+                    burning[i, _U(dy + sense_r), _U(dx + sense_r)] = True
+                    detected[i] = True
+                    fire_cells[nf] = local
+                    nf += 1
+                    fire_count[world] += 1
+                if ay <= cov_r and ax <= cov_r:
+                    cov_cells[nc] = local
+                    nc += 1
+                    cov_count[world] += 1
+                if ay <= near_r and ax <= near_r and (ay or ax) and occupied[cell]:
+                    near[i] = True
+    for j in range(ns):  # marked after every drone has read the map as it was (overlapping windows)
+        if not seen[fresh[j]]:
+            seen[fresh[j]] = True
+            first_seen[fresh[j] // nn] += 1
+    return (newly, already, first_seen, burning, detected, near, fire_cells[:nf], fire_count, cov_cells[:nc],
+            cov_count)

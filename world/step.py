@@ -30,14 +30,14 @@ import numpy as np
 
 from comms.reports import Reports, report_deposits
 from core.actions import MODE_HOLD, MODE_RETURN, MODE_SEARCH, MODE_SUPPRESS, STAY, Actions, policy_moves
-from core.pheromone import diffuse_evaporate_fields
+from core.pheromone import compiled_kernels, diffuse_evaporate_fields
 from core.windows import gather, inner, world_window_index
 
 from . import fire
 from .drones import resolve_moves, toward, update_modes
 from .reward import reward as reward_fn
 from .reward import team_charge
-from .sensing import SENSE_RADIUS, detect_mask, drones_in_windows
+from .sensing import SENSE_RADIUS, detect_mask, drones_in_windows, occupancy
 from .state import WorldState
 from .worlds import Worlds
 
@@ -131,29 +131,11 @@ def step_worlds(w: Worlds, actions: Actions, seeds: Sequence[int],
     for b, s in enumerate(w.states):
         s.ignited_total += int(ignited_by[b])
 
-    # 4. sensing and deposits (lost drones sense nothing).  One window wide enough for the detection window,
-    # the seen footprint and the reward window; the narrower ones are its centred parts.
-    fr, rr = dcfg.seen_radius, cfg.reward.window_radius
-    wide, wide_valid = world_window_index(x, y, max(SENSE_RADIUS, fr, rr), n, offset)
-    wide_valid = wide_valid & alive[:, None, None]
-    flat, valid = inner(wide, SENSE_RADIUS), inner(wide_valid, SENSE_RADIUS)
-    seen_before = gather(w.seen, wide, wide_valid, True)
-    fresh = ~seen_before & wide_valid
-    newly_in_window = inner(fresh, min(fr, rr)).sum(axis=(1, 2))  # what the footprint reveals, in the window
-    already_in_window = inner(seen_before & wide_valid, rr).sum(axis=(1, 2))
-    seen_flat = w.seen.reshape(-1)
-    fresh_cells = np.sort(inner(wide, fr)[inner(fresh, fr)])  # overlapping footprints repeat cells
-    seen_flat[fresh_cells] = True
-    first_seen = fresh_cells[np.concatenate([[True], fresh_cells[1:] != fresh_cells[:-1]])] if fresh_cells.size \
-        else fresh_cells
-    newly_seen = _per_world(first_seen, nn, nb)
-    burning_seen = (cells_flat[flat] == fire.BURNING) & valid & detect_mask(dcfg.detect_radius)
-    detected = burning_seen.any(axis=(1, 2))
+    # 4. sensing and deposits (lost drones sense nothing); the reward's near-drone test reads the same windows
+    sense = _sense_reference if compiled_kernels() is None else _sense_compiled
+    newly_in_window, already_in_window, newly_seen, burning_seen, detected, near, fire_cells, cov_cells = sense(
+        w, x, y, alive, offset)
     cr = pcfg.cov_deposit_radius
-    cov_valid = inner(valid, cr)
-    # each world's deposits, in the order it has alone (drone by drone): flat cells inside its own grid
-    fire_cells = _split(flat[burning_seen], burning_seen, nn, nb, nd)
-    cov_cells = _split(inner(flat, cr)[cov_valid], cov_valid, nn, nb, nd)
     reports = []
     for b, s in enumerate(w.states):
         rows = slice(b * nd, (b + 1) * nd)
@@ -181,8 +163,6 @@ def step_worlds(w: Worlds, actions: Actions, seeds: Sequence[int],
 
     # 6. reward
     rc = cfg.reward
-    cr = rc.collision_radius
-    near = drones_in_windows(w, inner(flat, cr), inner(valid, cr)).any(axis=(1, 2))
     m = rc.edge_margin
     edge = off_grid | (x < m) | (y < m) | (x >= n - m) | (y >= n - m)
     charged = None
@@ -214,6 +194,60 @@ def step_worlds(w: Worlds, actions: Actions, seeds: Sequence[int],
             reward_inputs={k: None if v is None else v[rows] for k, v in reward_inputs.items()}))
         s.tick += 1
     return events
+
+
+Sensed = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[np.ndarray],
+               list[np.ndarray]]
+
+
+def _sense_reference(w: Worlds, x: np.ndarray, y: np.ndarray, alive: np.ndarray,
+                     offset: np.ndarray | None) -> Sensed:
+    """Stage 4 after the moves, marking the cells seen in place: per drone the cells its footprint reveals inside
+    the reward window and those seen before there, per world the cells seen for the first time, the burning
+    cells each drone detects (M, 7, 7) and whether it detects any, whether another live drone is within the
+    collision radius, and each world's fire and coverage deposits in the order it has alone (drone by drone):
+    flat cells inside its own grid.  The numpy reference of world.sensing_kernel.sense_windows."""
+    cfg = w.cfg
+    dcfg, n, nd, nb = cfg.drones, w.grid, w.n_drones, w.size
+    nn = n * n
+    # One window wide enough for the detection window, the seen footprint and the reward window; the narrower
+    # ones are its centred parts.
+    fr, rr = dcfg.seen_radius, cfg.reward.window_radius
+    wide, wide_valid = world_window_index(x, y, max(SENSE_RADIUS, fr, rr), n, offset)
+    wide_valid = wide_valid & alive[:, None, None]
+    flat, valid = inner(wide, SENSE_RADIUS), inner(wide_valid, SENSE_RADIUS)
+    seen_before = gather(w.seen, wide, wide_valid, True)
+    fresh = ~seen_before & wide_valid
+    newly_in_window = inner(fresh, min(fr, rr)).sum(axis=(1, 2))  # what the footprint reveals, in the window
+    already_in_window = inner(seen_before & wide_valid, rr).sum(axis=(1, 2))
+    seen_flat = w.seen.reshape(-1)
+    fresh_cells = np.sort(inner(wide, fr)[inner(fresh, fr)])  # overlapping footprints repeat cells
+    seen_flat[fresh_cells] = True
+    first_seen = fresh_cells[np.concatenate([[True], fresh_cells[1:] != fresh_cells[:-1]])] if fresh_cells.size \
+        else fresh_cells
+    burning_seen = (w.cells.reshape(-1)[flat] == fire.BURNING) & valid & detect_mask(dcfg.detect_radius)
+    cr, near_r = cfg.pheromone.cov_deposit_radius, cfg.reward.collision_radius
+    cov_valid = inner(valid, cr)
+    near = drones_in_windows(w, inner(flat, near_r), inner(valid, near_r)).any(axis=(1, 2))
+    return (newly_in_window, already_in_window, _per_world(first_seen, nn, nb), burning_seen,
+            burning_seen.any(axis=(1, 2)), near, _split(flat[burning_seen], burning_seen, nn, nb, nd),
+            _split(inner(flat, cr)[cov_valid], cov_valid, nn, nb, nd))
+
+
+def _sense_compiled(w: Worlds, x: np.ndarray, y: np.ndarray, alive: np.ndarray,
+                    offset: np.ndarray | None) -> Sensed:
+    """:func:`_sense_reference` in one pass per drone (world.sensing_kernel.sense_windows), the same arrays."""
+    from . import sensing_kernel
+
+    cfg = w.cfg
+    newly, already, first_seen, burning, detected, near, fire_cells, fire_count, cov_cells, cov_count = \
+        sensing_kernel.sense_windows(
+            w.seen.reshape(-1), w.cells.reshape(-1), occupancy(w), x, y, alive,
+            np.zeros(x.size, dtype=np.int64) if offset is None else offset, w.grid, w.size, SENSE_RADIUS,
+            cfg.drones.seen_radius, cfg.reward.window_radius, cfg.drones.detect_radius,
+            cfg.pheromone.cov_deposit_radius, cfg.reward.collision_radius)
+    return (newly, already, first_seen, burning, detected, near, np.split(fire_cells, np.cumsum(fire_count)[:-1]),
+            np.split(cov_cells, np.cumsum(cov_count)[:-1]))
 
 
 def _per_world(cells: np.ndarray, nn: int, nb: int) -> np.ndarray:

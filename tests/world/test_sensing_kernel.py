@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from core import pheromone
 from core.config import Config
-from world import fire, sensing
+from world import fire, sensing, step
 from world.state import init_state
 from world.worlds import Worlds
 
@@ -27,7 +27,11 @@ def stacks(draw):
     cfg = Config().replace(world={"grid": n, "ignitions": 0},
                            drones={"count": nd, "base_x": 0, "base_y": 0, "base_radius": 3.0,
                                    "detect_radius": draw(st.integers(1, 3))},
-                           heuristic={"count_radius": draw(st.integers(1, 3))})
+                           heuristic={"count_radius": draw(st.integers(1, 3))},
+                           reward={"window_radius": draw(st.integers(0, 7)),
+                                   "collision_radius": draw(st.integers(0, 3))},
+                           pheromone={"cov_deposit_radius": draw(st.integers(0, 3))})
+    cfg = cfg.replace(drones={"seen_radius": draw(st.integers(0, 7))})
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     states = []
     for _ in range(nb):
@@ -60,3 +64,25 @@ def test_the_kernel_gives_the_references_observations(case):
     for name in ("rho_fire", "rho_cov", "seen", "burning", "drones", "n_new"):
         ref, out = getattr(reference, name), getattr(compiled, name)
         assert ref.dtype == out.dtype and ref.shape == out.shape and np.array_equal(ref, out), name
+
+
+@settings(deadline=None)
+@given(stacks())
+@pytest.mark.usefixtures("kernel_restored")
+def test_the_kernel_senses_what_the_reference_senses(case):
+    """The step's stage 4 (world.step._sense_reference against _sense_compiled): the counts, the seen map it
+    marks, the burning windows, the near-drone flags and each world's deposits in their order."""
+    w, _ = case
+    other = Worlds.stack([s.copy() for s in w.states])
+    pheromone.use_kernel("numba")
+    args = (w.x.reshape(-1), w.y.reshape(-1), w.alive.reshape(-1), w.cell_offset())
+    reference = step._sense_reference(w, *args)
+    compiled = step._sense_compiled(other, *args)
+    for name, ref, out in zip(("newly", "already", "first_seen", "burning", "detected", "near"), reference[:6],
+                              compiled[:6], strict=True):
+        assert ref.dtype == out.dtype and ref.shape == out.shape and np.array_equal(ref, out), name
+    for ref_cells, out_cells in zip(reference[6:], compiled[6:], strict=True):  # fire, then coverage deposits
+        assert len(ref_cells) == len(out_cells) == w.size
+        for a, b in zip(ref_cells, out_cells, strict=True):
+            assert a.dtype == b.dtype and np.array_equal(a, b)
+    assert np.array_equal(w.seen, other.seen)
