@@ -129,11 +129,15 @@ def fire_steps(cells: np.ndarray, fuel_left: np.ndarray, prob: np.ndarray, burn_
     nb, nn = cells.shape[0], cells[0].size
     flat = cells.reshape(-1)
     fuel = fuel_left.reshape(-1)
-    burning = np.flatnonzero(flat == BURNING)
+    kernel = _spread_kernel()
+    if kernel is None:
+        burning = np.flatnonzero(flat == BURNING)
+    else:
+        whole = flat.size - flat.size % 8
+        burning = kernel.burning_cells(flat[:whole].view(np.uint64), flat[whole:])
     if burning.size == 0:
         return burning, np.zeros(nb, dtype=np.int64)
     world = burning // nn if nb > 1 else None
-    kernel = _spread_kernel()
     if kernel is not None:
         prefix = np.array([hash64(int(k), STREAM_FIRE, int(t)) for k, t in zip(keys, ticks, strict=True)],
                           dtype=np.uint64)

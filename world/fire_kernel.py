@@ -1,5 +1,6 @@
 """The fire's spread draws, compiled (numba): the same candidates, the same counter-based draws and the same
-comparisons as the numpy reference in ``world.fire.fire_steps``, in one pass over the burning cells.
+comparisons as the numpy reference in ``world.fire.fire_steps``, in one pass over the burning cells, and those
+cells found eight at a time.
 
 Why it earns its place: the reference builds about twenty arrays of 8 x (burning cells) a tick (targets, masks,
 gathers, the hash's passes), 36 ns a target; a batch of 16 training worlds burns about 4,000 cells a tick, so
@@ -18,7 +19,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from core.cells import VEGETATION
+from core.cells import BURNING, VEGETATION
 
 _GOLDEN, _M1, _M2 = np.uint64(0x9E3779B97F4A7C15), np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
@@ -65,3 +66,35 @@ def spread_hits(cells: np.ndarray, prob: np.ndarray, burning: np.ndarray, prefix
                 hits[m] = start + target
                 m += 1
     return hits[:m]
+
+
+_TWOS, _ONES, _HIGHS = np.uint64(0x0202020202020202), np.uint64(0x0101010101010101), np.uint64(0x8080808080808080)
+_BURNING, _BURNING_WORD = np.uint8(BURNING), np.uint64(BURNING)
+
+
+@numba.njit(cache=True, nogil=True)
+def burning_cells(words: np.ndarray, tail: np.ndarray) -> np.ndarray:
+    """``np.flatnonzero(cells == BURNING)`` of a flat uint8 grid given as its whole 8-byte ``words`` and the
+    ``tail`` bytes after them: ascending flat indices.  A word holds a burning cell exactly when some byte of
+    word ^ 0x0202... is zero, which (x - 0x0101...) & ~x & 0x8080... tells without a false positive; only such
+    words are read byte by byte (a fire is a small part of its grid)."""
+    hits = np.empty(words.size, dtype=np.bool_)
+    total = 0
+    for i in range(words.size):
+        v = words[i] ^ _TWOS
+        hits[i] = ((v - _ONES) & ~v & _HIGHS) != np.uint64(0)
+        total += hits[i]
+    out = np.empty(8 * total + tail.size, dtype=np.int64)
+    m = 0
+    for i in range(words.size):
+        if hits[i]:
+            for b in range(8):  # little-endian: byte b of the word is cell 8 i + b
+                if (words[i] >> np.uint64(8 * b)) & np.uint64(0xFF) == _BURNING_WORD:
+                    out[m] = 8 * i + b
+                    m += 1
+    start = 8 * words.size
+    for j in range(tail.size):
+        if tail[j] == _BURNING:
+            out[m] = start + j
+            m += 1
+    return out[:m]
