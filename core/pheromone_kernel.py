@@ -61,12 +61,12 @@ def _border_cell(rho: np.ndarray, src: np.ndarray, y: int, x: int, r: int, h: in
 
 
 @numba.njit(cache=True, nogil=True)
-def eq4_box(rho: np.ndarray, y0: int, y1: int, x0: int, x1: int, cells: np.ndarray, gains: np.ndarray,
-            c_neigh: np.float32, c_centre: np.float32, cap: np.float32, has_cap: bool, reflect: bool,
+def eq4_box(rho: np.ndarray, y0: int, y1: int, x0: int, x1: int, cells: np.ndarray, rows: np.ndarray,
+            gains: np.ndarray, c_neigh: np.float32, c_centre: np.float32, cap: np.float32, has_cap: bool, reflect: bool,
             w_border: np.float32) -> tuple[int, int, int, int]:
     """Eq. 4 in place on ``rho[y0:y1 + 1, x0:x1 + 1]`` (``rho`` C-contiguous; the box holds every cell
     that can be non-zero after the update); ``gains[i]`` (deposit x evap, float32) is added at flat grid
-    cell ``cells[i]``, in order.  Returns the tight box of the non-zero cells (y1 < y0: none).
+    cell ``cells[i]`` (in row ``rows[i]``), in order.  Returns the tight box of the non-zero cells (y1 < y0: none).
 
     Row by row, in one pass over memory: the row above, the row and the row below, as they were, are kept
     in three buffers, and each row is finished (deposits, cap, its non-zero ends) before the next."""
@@ -80,13 +80,13 @@ def eq4_box(rho: np.ndarray, y0: int, y1: int, x0: int, x1: int, cells: np.ndarr
     # the deposits grouped by row, each row's in their order (a stable counting sort)
     by_row = np.zeros(h + 1, dtype=np.int64)
     for i in range(cells.size):
-        by_row[cells[i] // grid_w - y0 + 1] += 1
+        by_row[rows[i] - y0 + 1] += 1
     for r in range(h):
         by_row[r + 1] += by_row[r]
     order = np.empty(cells.size, dtype=np.int64)
     filled = by_row[:h].copy()
     for i in range(cells.size):
-        r = cells[i] // grid_w - y0
+        r = rows[i] - y0
         order[filled[r]] = i
         filled[r] += 1
     _load_row(rho, y0, x0, w, src_h, we_h)
@@ -144,15 +144,19 @@ def eq4_maps(fields: np.ndarray, boxes: np.ndarray, cells: np.ndarray, gains: np
     order) with ``gains`` (deposit x evap): one call a tick for all the drones' maps, the box arithmetic of
     core.pheromone.diffuse_evaporate_inplace."""
     n, grid_h, grid_w = fields.shape
+    rows = np.empty(cells.size, dtype=np.int64)  # each deposit's row, divided once (three times before)
+    for i in range(cells.size):
+        rows[i] = cells[i] // grid_w
     for d in range(n):
         y0, y1, x0, x1 = boxes[d, 0], boxes[d, 1], boxes[d, 2], boxes[d, 3]
         for i in range(starts[d], starts[d + 1]):
-            cy, cx = cells[i] // grid_w, cells[i] % grid_w
+            cy = rows[i]
+            cx = cells[i] - cy * grid_w
             y0, y1, x0, x1 = min(y0, cy), max(y1, cy), min(x0, cx), max(x1, cx)
         if y1 < y0:
             continue
         y0, y1, x0, x1 = max(y0 - 1, 0), min(y1 + 1, grid_h - 1), max(x0 - 1, 0), min(x1 + 1, grid_w - 1)
         lo, hi = starts[d], starts[d + 1]
-        box = eq4_box(fields[d], y0, y1, x0, x1, cells[lo:hi], gains[lo:hi], c_neigh, c_centre, cap, has_cap,
-                      reflect, w_border)
+        box = eq4_box(fields[d], y0, y1, x0, x1, cells[lo:hi], rows[lo:hi], gains[lo:hi], c_neigh, c_centre, cap,
+                      has_cap, reflect, w_border)
         boxes[d, 0], boxes[d, 1], boxes[d, 2], boxes[d, 3] = box
