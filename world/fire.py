@@ -47,11 +47,18 @@ def wind_to_vector(wind_from_deg: float) -> tuple[float, float]:
 def spread_table(cfg: Config, elevation: np.ndarray, veg: np.ndarray) -> np.ndarray:
     """prob[d, y, x]: probability per tick that cell (y, x) is ignited by its burning neighbour at
     (x - dx_d, y - dy_d), i.e. by fire travelling in direction d.  float32 (8, N, N)."""
+    level = elevation.size == 0 or bool(np.all(elevation == elevation.flat[0]))
+    return _spread_table(cfg, elevation, veg, by_type=level)
+
+
+def _spread_table(cfg: Config, elevation: np.ndarray, veg: np.ndarray, by_type: bool) -> np.ndarray:
+    """:func:`spread_table`; ``by_type`` (level ground only): every slope is zero, so Kphi = exp(0) = 1 and a
+    cell's rate depends on its vegetation type alone, and the same operations run on one value per type, then
+    looked up per cell (a world's set-up a few ms faster; the same bits: tests/world/test_world_fire.py)."""
     f, n = cfg.fire, cfg.world.grid
     r0 = max(base_rate(cfg), 0.0)
-    ks = np.zeros(veg.shape, dtype=np.float64)
-    for i, name in enumerate(VEGETATION_TYPES):
-        ks[veg == i] = cfg.vegetation.fuel_factor[name]
+    factors = np.array([0.0] + [cfg.vegetation.fuel_factor[name] for name in VEGETATION_TYPES])  # bare ground 0
+    ks = factors if by_type else factors[veg.astype(np.int64) + 1]
     wx, wy = wind_to_vector(f.wind_from_deg)
     z = elevation.astype(np.float64)
     zpad = np.pad(z, 1, mode="edge")
@@ -60,12 +67,15 @@ def spread_table(cfg: Config, elevation: np.ndarray, veg: np.ndarray) -> np.ndar
         dx, dy = int(MOVE_DX[d]), int(MOVE_DY[d])
         dist = float(np.hypot(dx, dy))
         kw = np.exp(f.wind_factor * f.wind_speed_ms * (dx * wx + dy * wy) / dist)
-        source_z = zpad[1 - dy:1 - dy + n, 1 - dx:1 - dx + n]
-        tan_phi = (z - source_z) / (dist * cfg.terrain.cell_size_m)
-        kphi = np.exp(np.sign(tan_phi) * f.slope_factor * abs_power(tan_phi, f.slope_exponent))
-        rate = r0 * ks * kw * kphi
+        rate = r0 * ks * kw
+        if not by_type:
+            source_z = zpad[1 - dy:1 - dy + n, 1 - dx:1 - dx + n]
+            tan_phi = (z - source_z) / (dist * cfg.terrain.cell_size_m)
+            rate = rate * np.exp(np.sign(tan_phi) * f.slope_factor * abs_power(tan_phi, f.slope_exponent))
         p = 1.0 - np.exp(-cfg.fire.spread_scale * rate / dist)
         p = np.minimum(p, f.max_spread_prob)
+        if by_type:
+            p = p[veg.astype(np.int64) + 1]
         zero_sourceless_edges(p, dx, dy)
         prob[d] = p
     prob[:, veg < 0] = 0

@@ -301,3 +301,53 @@ def test_the_nearest_drone_distance_is_the_minimum_over_every_row(drones):
         else np.zeros((0, 8))
     out = nearest_drone_d2(drones)
     assert out.dtype == np.float64 and out.tobytes() == reference.tobytes()
+
+
+def _spread_table_before(cfg, elevation: np.ndarray, veg: np.ndarray) -> np.ndarray:
+    """The earlier spread table: the slope factor and the fuel factor per cell, on every ground."""
+    from core.config import VEGETATION_TYPES
+
+    f, n = cfg.fire, cfg.world.grid
+    r0 = max(fire.base_rate(cfg), 0.0)
+    ks = np.zeros(veg.shape, dtype=np.float64)
+    for i, name in enumerate(VEGETATION_TYPES):
+        ks[veg == i] = cfg.vegetation.fuel_factor[name]
+    wx, wy = fire.wind_to_vector(f.wind_from_deg)
+    z = elevation.astype(np.float64)
+    zpad = np.pad(z, 1, mode="edge")
+    prob = np.zeros((8, n, n), dtype=np.float32)
+    for d in range(8):
+        dx, dy = int(MOVE_DX[d]), int(MOVE_DY[d])
+        dist = float(np.hypot(dx, dy))
+        kw = np.exp(f.wind_factor * f.wind_speed_ms * (dx * wx + dy * wy) / dist)
+        tan_phi = (z - zpad[1 - dy:1 - dy + n, 1 - dx:1 - dx + n]) / (dist * cfg.terrain.cell_size_m)
+        kphi = np.exp(np.sign(tan_phi) * f.slope_factor * np.abs(tan_phi) ** f.slope_exponent)
+        p = np.minimum(1.0 - np.exp(-cfg.fire.spread_scale * (r0 * ks * kw * kphi) / dist), f.max_spread_prob)
+        fire.zero_sourceless_edges(p, dx, dy)
+        prob[d] = p
+    prob[:, veg < 0] = 0
+    return prob
+
+
+@settings(deadline=None, max_examples=40)
+@given(st.sampled_from(["flat", "hills", "incline"]), st.sampled_from(["mixed", "grass", "forest"]),
+       st.floats(0, 20), st.floats(0, 359), st.floats(0, 45), st.floats(5, 95), st.floats(0.05, 1.0),
+       st.integers(0, 2**16))
+def test_the_spread_table_by_vegetation_type_is_the_per_cell_one(terrain_kind, veg_kind, wind, wind_from, temp,
+                                                                  humidity, top, seed):
+    """On level ground the table is computed once per vegetation type (world.fire._spread_table by_type):
+    the per-cell table's bits, for any weather; on slopes the per-cell path runs as before."""
+    from core.config import Config
+    from core.counter_rng import generator
+    from world import terrain
+
+    cfg = Config().replace(world={"grid": 24}, terrain={"kind": terrain_kind}, vegetation={"kind": veg_kind},
+                           fire={"wind_speed_ms": wind, "wind_from_deg": wind_from, "temperature_c": temp,
+                                 "humidity_pct": humidity, "max_spread_prob": top})
+    rng = generator(seed, 3)
+    elevation, veg = terrain.elevation(cfg, rng), terrain.vegetation(cfg, rng)
+    expected = _spread_table_before(cfg, elevation, veg)
+    assert np.array_equal(fire.spread_table(cfg, elevation, veg).view(np.uint32), expected.view(np.uint32))
+    if terrain_kind == "flat":
+        assert np.array_equal(fire._spread_table(cfg, elevation, veg, by_type=True).view(np.uint32),
+                              expected.view(np.uint32))
