@@ -32,6 +32,7 @@ from .metrics import EpisodeMetrics
 from .sensing import observe, observe_worlds, warm_sensing_kernels
 from .state import WorldState, init_state
 from .step import StepEvents, step_worlds
+from .terrain import smooth
 from .worlds import Worlds
 
 Act = Callable[[Observations], Actions]  # the act stage: this tick's observations -> every drone's actions
@@ -51,11 +52,13 @@ class Sim:
 
 
 def warm_kernels() -> None:
-    """Load the compiled kernels (Eq. 4, the fire, the observations) now: about a second each the first time in a
-    process, which a tick must not spend (a drone process or the world server would miss its deadline)."""
+    """Load the compiled kernels (Eq. 4, the fire, the sensing, the terrain's smoothing) now: about a second each
+    the first time in a process, which a tick must not spend (a drone process or the world server would miss its
+    deadline), nor a benchmark's clock."""
     warm_kernel()
     warm_spread_kernel()
     warm_sensing_kernels()
+    smooth(np.zeros((1, 1)), 1.0)
 
 
 def init_sim(cfg: Config, seed: int, *, signed: bool = False, peer: bool = True) -> Sim:

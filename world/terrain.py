@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from core.config import VEGETATION_TYPES, Config
+from core.pheromone import compiled_kernels
 
 NO_VEGETATION = -1
 
@@ -12,10 +13,10 @@ NO_VEGETATION = -1
 def elevation(cfg: Config, rng: np.random.Generator) -> np.ndarray:
     """Elevation in metres, float32 [y, x]."""
     t, n = cfg.terrain, cfg.world.grid
-    y, x = np.mgrid[0:n, 0:n].astype(np.float64)
     if t.kind == "flat":
-        z = np.zeros((n, n))
-    elif t.kind == "incline":
+        return np.zeros((n, n), dtype=np.float32)
+    y, x = np.mgrid[0:n, 0:n].astype(np.float64)
+    if t.kind == "incline":
         # A plane rising toward compass bearing uphill_toward_deg (0 = north = +y, 90 = east = +x).
         b = np.deg2rad(t.uphill_toward_deg)
         along = (x * np.sin(b) + y * np.cos(b)) * t.cell_size_m
@@ -40,6 +41,20 @@ def _stable_argsort(values: np.ndarray) -> np.ndarray:
     return order
 
 
+def smooth(noise: np.ndarray, sigma: float) -> np.ndarray:
+    """scipy.ndimage.gaussian_filter(noise, sigma, mode="wrap") of a float64 grid: on the compiled kernel
+    (world.terrain_kernel, the same bits) unless core.pheromone.compiled_kernels chose the reference."""
+    if compiled_kernels() is not None:
+        from .terrain_kernel import gaussian_weights, smooth_wrap
+
+        return smooth_wrap(noise, gaussian_weights(sigma))
+    # imported here: scipy.ndimage takes about 0.5 s to load, which a drone process (it imports world's
+    # state through the maps but never draws a terrain) need not pay
+    from scipy.ndimage import gaussian_filter
+
+    return gaussian_filter(noise, sigma, mode="wrap")
+
+
 def vegetation(cfg: Config, rng: np.random.Generator) -> np.ndarray:
     """Vegetation type index per cell (into VEGETATION_TYPES), NO_VEGETATION where nothing burns.
 
@@ -48,14 +63,10 @@ def vegetation(cfg: Config, rng: np.random.Generator) -> np.ndarray:
     """
     v, n = cfg.vegetation, cfg.world.grid
 
-    # imported here: scipy.ndimage takes about 0.5 s to load, which a drone process (it imports world's
-    # state through the maps but never draws a terrain) need not pay
-    from scipy.ndimage import gaussian_filter
-
     def field() -> np.ndarray:
         noise = rng.standard_normal((n, n))
         if v.patch_cells > 0:
-            noise = gaussian_filter(noise, v.patch_cells / 2, mode="wrap")
+            noise = smooth(noise, v.patch_cells / 2)
         # Rank-transform to exact uniform quantiles so `density` is the burnable share exactly.
         ranks = np.empty(n * n)
         ranks[_stable_argsort(noise.reshape(-1))] = np.arange(n * n)
