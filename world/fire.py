@@ -54,7 +54,7 @@ def spread_table(cfg: Config, elevation: np.ndarray, veg: np.ndarray) -> np.ndar
 def _spread_table(cfg: Config, elevation: np.ndarray, veg: np.ndarray, by_type: bool) -> np.ndarray:
     """:func:`spread_table`; ``by_type`` (level ground only): every slope is zero, so Kphi = exp(0) = 1 and a
     cell's rate depends on its vegetation type alone, and the same operations run on one value per type, then
-    looked up per cell (a world's set-up a few ms faster; the same bits: tests/world/test_world_fire.py)."""
+    looked up per cell (a world's set-up a few ms faster; the same bits: tests/world/test_world_exact_speedups.py)."""
     f, n = cfg.fire, cfg.world.grid
     r0 = max(base_rate(cfg), 0.0)
     factors = np.array([0.0] + [cfg.vegetation.fuel_factor[name] for name in VEGETATION_TYPES])  # bare ground 0

@@ -3,8 +3,8 @@ float64 grid with the same bits, each output the same sum in the same order.
 
 Why it earns its place: every episode seed draws its vegetation from two smoothed noise fields (world.terrain),
 and training gives every episode a seed of its own; scipy's line-by-line filter took 2.7 ms a field here (6 ms
-with cold caches inside a collection), a fifth of a world's set-up.  The loops below run over whole rows, which
-the compiler vectorises.
+with cold caches inside a collection), two fields a world, about a third of its set-up (1.2 ms a field here).
+The loops below run over whole rows, which the compiler vectorises.
 
 scipy (NI_Correlate1D, symmetric kernel) filters axis 0, then axis 1, each output as
 ``o = x[i] * w[r]`` then ``o += (x[i - j] + x[i + j]) * w[r - j]`` for j = r, r - 1, ..., 1, with the line
