@@ -81,11 +81,42 @@ def episode_seed(base_seed: int, episode: int) -> int:
 def drone_uniforms(seed: int | np.ndarray, drone_ids: np.ndarray, tick: int, n: int, stream: int = 0) -> np.ndarray:
     """(M, n) uniforms for drones ``drone_ids`` at ``tick``; slot ``stream`` separates users.  ``seed`` may
     be one per drone (M,) (drones of several episodes at once): the same numbers as each episode's alone."""
+    kernel = _kernel()
+    if kernel is not None:
+        ids = np.asarray(drone_ids, dtype=np.int64)
+        seeds = np.ascontiguousarray(np.broadcast_to(np.asarray(seed, dtype=np.int64), ids.shape))
+        return kernel.drone_uniforms(seeds, STREAM_DRONE, int(stream), int(tick), ids, int(n))
     ids = np.asarray(drone_ids, dtype=np.int64)[:, None]
     slots = np.arange(n, dtype=np.int64)[None, :]
     if np.ndim(seed):
         seed = np.asarray(seed, dtype=np.int64)[:, None]
     return uniform(seed, STREAM_DRONE, stream, tick, ids, slots)
+
+
+_WARMED: list = []  # [core.counter_rng_kernel] once warm_uniforms loaded it in this process
+
+
+def warm_uniforms() -> None:
+    """Load the compiled uniforms (core.counter_rng_kernel) where the compiled kernels are in use in this process
+    (world.engine.warm_kernels calls it when a Sim is made).  Until then drone_uniforms runs numpy's: a drone
+    process, which loads no kernel, neither imports numba for its draws nor compiles inside a tick."""
+    from .pheromone import kernels_loaded
+
+    if kernels_loaded() and not _WARMED:
+        from . import counter_rng_kernel
+
+        counter_rng_kernel.drone_uniforms(np.zeros(1, dtype=np.int64), 0, 0, 0, np.zeros(1, dtype=np.int64), 1)
+        _WARMED.append(counter_rng_kernel)
+
+
+def _kernel():
+    """The compiled uniforms once warmed, while the kernel switch (core.pheromone.use_kernel,
+    ``EMBERSWARM_KERNEL``) chooses numba; None: numpy's."""
+    if not _WARMED:
+        return None
+    from .pheromone import kernels_loaded
+
+    return _WARMED[0] if kernels_loaded() else None
 
 
 def generator(seed: int, stream: int) -> np.random.Generator:

@@ -271,6 +271,12 @@ def warm_kernel() -> None:
                                 0.0, 0.5, None)
 
 
+def kernels_loaded() -> bool:
+    """Whether this process runs the compiled kernels: compiled_kernels() has been asked and chose numba (asking
+    here loads nothing)."""
+    return bool(_KERNELS) and _KERNELS[0] is not None
+
+
 def compiled_kernels():
     """The module core.pheromone_kernel, or None (numba is not installed, or the numpy reference was
     asked for).  Imported on first use, so a process that never needs it never loads numba."""

@@ -24,6 +24,7 @@ import numpy as np
 from comms.maps import MapLink
 from core.actions import Actions
 from core.config import Config
+from core.counter_rng import warm_uniforms
 from core.observation import Observations
 from core.pheromone import warm_kernel
 
@@ -52,13 +53,14 @@ class Sim:
 
 
 def warm_kernels() -> None:
-    """Load the compiled kernels (Eq. 4, the fire, the sensing, the terrain's smoothing) now: about a second each
-    the first time in a process, which a tick must not spend (a drone process or the world server would miss its
-    deadline), nor a benchmark's clock."""
+    """Load the compiled kernels (Eq. 4, the fire, the sensing, the terrain's smoothing, the drones' uniforms) now:
+    about a second each the first time in a process, which a tick must not spend (a drone process or the world
+    server would miss its deadline), nor a benchmark's clock."""
     warm_kernel()
     warm_spread_kernel()
     warm_sensing_kernels()
     smooth(np.zeros((1, 1)), 1.0)
+    warm_uniforms()
 
 
 def init_sim(cfg: Config, seed: int, *, signed: bool = False, peer: bool = True) -> Sim:
