@@ -18,12 +18,19 @@ _TO_UNIT = 2.0**-53
 
 
 @numba.njit(cache=True, nogil=True)
-def _mix(z: np.uint64) -> np.uint64:
-    """splitmix64's finaliser (core.counter_rng._mix_int), every constant a uint64."""
+def mix(z: np.uint64) -> np.uint64:
+    """splitmix64's finaliser (core.counter_rng._mix_int), every constant a uint64 (numba widens a uint64 mixed
+    with an int to float); world.fire_kernel folds the fire's draws with it too."""
     z = z + _GOLDEN
     z = (z ^ (z >> _S30)) * _M1
     z = (z ^ (z >> _S27)) * _M2
     return z ^ (z >> _S31)
+
+
+@numba.njit(cache=True, nogil=True)
+def unit(z: np.uint64) -> np.float64:
+    """core.counter_rng.uniform's float64 in [0, 1) of a hash: its top 53 bits."""
+    return np.float64(z >> _S11) * _TO_UNIT
 
 
 @numba.njit(cache=True, nogil=True)
@@ -33,8 +40,8 @@ def drone_uniforms(seeds: np.ndarray, stream_tag: int, stream: int, tick: int, i
     in order as core.counter_rng.hash64 folds them, h <- finaliser(h ^ part) from h = 0."""
     out = np.empty((ids.size, n), dtype=np.float64)
     for i in range(ids.size):
-        h = _mix(_mix(_mix(_mix(np.uint64(seeds[i])) ^ np.uint64(stream_tag)) ^ np.uint64(stream)) ^ np.uint64(tick))
-        h = _mix(h ^ np.uint64(ids[i]))
+        h = mix(mix(mix(mix(np.uint64(seeds[i])) ^ np.uint64(stream_tag)) ^ np.uint64(stream)) ^ np.uint64(tick))
+        h = mix(h ^ np.uint64(ids[i]))
         for k in range(n):
-            out[i, k] = np.float64(_mix(h ^ np.uint64(k)) >> _S11) * _TO_UNIT
+            out[i, k] = unit(mix(h ^ np.uint64(k)))
     return out

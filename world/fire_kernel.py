@@ -20,20 +20,9 @@ import numba
 import numpy as np
 
 from core.cells import BURNING, VEGETATION
+from core.counter_rng_kernel import mix, unit
 
-_GOLDEN, _M1, _M2 = np.uint64(0x9E3779B97F4A7C15), np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
-_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
-_TO_UNIT = 2.0**-53
 _VEGETATION = np.uint8(VEGETATION)
-
-
-@numba.njit(cache=True, nogil=True)
-def _mix(z: np.uint64) -> np.uint64:
-    """core.counter_rng._mix_int (every constant a uint64: numba widens a uint64 mixed with an int to float)."""
-    z = z + _GOLDEN
-    z = (z ^ (z >> _S30)) * _M1
-    z = (z ^ (z >> _S27)) * _M2
-    return z ^ (z >> _S31)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -61,8 +50,7 @@ def spread_hits(cells: np.ndarray, prob: np.ndarray, burning: np.ndarray, prefix
             p = prob[(world * dirs + d) * nn + target]
             if not p > 0:
                 continue
-            z = _mix(_mix(h ^ np.uint64(source)) ^ np.uint64(d))
-            if np.float64(z >> _S11) * _TO_UNIT < np.float64(p):
+            if unit(mix(mix(h ^ np.uint64(source)) ^ np.uint64(d))) < np.float64(p):
                 hits[m] = start + target
                 m += 1
     return hits[:m]
