@@ -41,10 +41,11 @@ def _load_row(rho: np.ndarray, y: int, x0: int, w: int, src: np.ndarray, we: np.
 
 
 @numba.njit(cache=True, nogil=True)
-def _border_cell(rho: np.ndarray, src: np.ndarray, y: int, x: int, r: int, h: int, c: int, w: int,
+def _border_cell(nxt: np.ndarray, src: np.ndarray, r: int, h: int, c: int, w: int,
                  at: tuple[bool, bool, bool, bool], w_border: np.float32) -> None:
-    """core.pheromone.keep_border_share for one cell of the box's outer ring (``src`` = its row as it
-    was; ``at`` = the box touches the grid's top, bottom, west, east edge)."""
+    """core.pheromone.keep_border_share for cell ``c`` of row ``r`` of the box, on its outer ring (``nxt`` =
+    the row's new values, ``src`` = the row as it was; ``at`` = the box touches the grid's top, bottom, west,
+    east edge)."""
     m = 0
     if at[0] and r == 0:
         m += 3
@@ -57,7 +58,7 @@ def _border_cell(rho: np.ndarray, src: np.ndarray, y: int, x: int, r: int, h: in
     if m == 6 and (r == 0 or r == h - 1) and (c == 0 or c == w - 1):
         m = 5  # a corner is on two edges (3 + 3) but misses 5 neighbours
     if m:
-        rho[y, x] = rho[y, x] + (np.float32(m) * w_border) * src[c]
+        nxt[c] = nxt[c] + (np.float32(m) * w_border) * src[c]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -69,12 +70,16 @@ def eq4_box(rho: np.ndarray, y0: int, y1: int, x0: int, x1: int, cells: np.ndarr
     cell ``cells[i]`` (in row ``rows[i]``), in order.  Returns the tight box of the non-zero cells (y1 < y0: none).
 
     Row by row, in one pass over memory: the row above, the row and the row below, as they were, are kept
-    in three buffers, and each row is finished (deposits, cap, its non-zero ends) before the next."""
+    in three buffers; each row's new values go to a fourth, are finished there (deposits, cap) and written
+    back, capped, in one loop.  Capping in place instead (``if row[c] > cap: row[c] = cap``, or a select,
+    which LLVM turns back into that) vectorises as a masked store (vmaskmovps), microcoded on AMD cores:
+    that was half of Eq. 4's time there."""
     grid_h, grid_w = rho.shape
     h, w = y1 - y0 + 1, x1 - x0 + 1
     at = (y0 == 0, y1 == grid_h - 1, x0 == 0, x1 == grid_w - 1)
     src_a, src_h, src_b = np.empty(w, np.float32), np.empty(w, np.float32), np.empty(w, np.float32)
     we_a, we_h, we_b = np.empty(w, np.float32), np.empty(w, np.float32), np.empty(w, np.float32)
+    nxt = np.empty(w, np.float32)
     lo = _U(x0)
     ty0, ty1, tx0, tx1 = 1 << 30, -1, 1 << 30, -1
     # the deposits grouped by row, each row's in their order (a stable counting sort)
@@ -93,34 +98,37 @@ def eq4_box(rho: np.ndarray, y0: int, y1: int, x0: int, x1: int, cells: np.ndarr
     for r in range(h):
         if r < h - 1:
             _load_row(rho, y0 + r + 1, x0, w, src_b, we_b)
-        row = rho[y0 + r]
         if r > 0 and r < h - 1:
             for c in range(_U(0), _U(w)):
-                row[lo + c] = ((we_h[c] + (we_a[c] + src_a[c])) + (we_b[c] + src_b[c])) * c_neigh + src_h[c] * c_centre
+                nxt[c] = ((we_h[c] + (we_a[c] + src_a[c])) + (we_b[c] + src_b[c])) * c_neigh + src_h[c] * c_centre
         elif r > 0:
             for c in range(_U(0), _U(w)):
-                row[lo + c] = (we_h[c] + (we_a[c] + src_a[c])) * c_neigh + src_h[c] * c_centre
+                nxt[c] = (we_h[c] + (we_a[c] + src_a[c])) * c_neigh + src_h[c] * c_centre
         elif r < h - 1:
             for c in range(_U(0), _U(w)):
-                row[lo + c] = (we_h[c] + (we_b[c] + src_b[c])) * c_neigh + src_h[c] * c_centre
+                nxt[c] = (we_h[c] + (we_b[c] + src_b[c])) * c_neigh + src_h[c] * c_centre
         else:
             for c in range(_U(0), _U(w)):
-                row[lo + c] = we_h[c] * c_neigh + src_h[c] * c_centre
+                nxt[c] = we_h[c] * c_neigh + src_h[c] * c_centre
         if reflect:  # only the box's outer ring can lie on the grid's border
             ring = r == 0 or r == h - 1
             for c in range(w):
                 if ring or c == 0 or c == w - 1:
-                    _border_cell(rho, src_h, y0 + r, x0 + c, r, h, c, w, at, w_border)
+                    _border_cell(nxt, src_h, r, h, c, w, at, w_border)
         # Then, while the row is in cache: its deposits (in their order), the cap, its non-zero ends.
         y = y0 + r
         for j in range(_U(by_row[r]), _U(by_row[r + 1])):
             i = order[j]
-            k = _U(cells[i] - y * grid_w)
-            row[k] = row[k] + gains[i]
+            k = _U(cells[i] - y * grid_w) - lo
+            nxt[k] = nxt[k] + gains[i]
+        row = rho[y]
         if has_cap:
-            for c in range(lo, lo + _U(w)):
-                if row[c] > cap:
-                    row[c] = cap
+            for c in range(_U(0), _U(w)):
+                v = nxt[c]
+                row[lo + c] = cap if v > cap else v
+        else:
+            for c in range(_U(0), _U(w)):
+                row[lo + c] = nxt[c]
         first = lo  # scanned from both ends to the first non-zero cell: branches cost here
         while first < lo + _U(w) and row[first] == 0:
             first += _U(1)
