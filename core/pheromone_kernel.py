@@ -41,6 +41,15 @@ def _load_row(rho: np.ndarray, y: int, x0: int, w: int, src: np.ndarray, we: np.
 
 
 @numba.njit(cache=True, nogil=True)
+def _any_nonzero(values: np.ndarray, lo: int, hi: int) -> bool:
+    """Whether ``values[lo:hi]`` holds a non-zero (or NaN) cell; no branch a cell."""
+    found = False
+    for c in range(lo, hi):
+        found |= values[c] != 0
+    return found
+
+
+@numba.njit(cache=True, nogil=True)
 def _border_cell(nxt: np.ndarray, src: np.ndarray, r: int, h: int, c: int, w: int,
                  at: tuple[bool, bool, bool, bool], w_border: np.float32) -> None:
     """core.pheromone.keep_border_share for cell ``c`` of row ``r`` of the box, on its outer ring (``nxt`` =
@@ -129,15 +138,23 @@ def eq4_box(rho: np.ndarray, y0: int, y1: int, x0: int, x1: int, cells: np.ndarr
         else:
             for c in range(_U(0), _U(w)):
                 row[lo + c] = nxt[c]
-        first = lo  # scanned from both ends to the first non-zero cell: branches cost here
-        while first < lo + _U(w) and row[first] == 0:
+        # The row's first and last non-zero cell, scanned from either end in blocks of 16 cells whose test has
+        # no branch (it vectorises), then cell by cell in the block that holds one: a sparse field's rows
+        # were mostly zeros scanned one branch a cell.
+        first = _U(0)
+        while first < _U(w) and not _any_nonzero(nxt, first, min(first + _U(16), _U(w))):
+            first += _U(16)
+        while first < _U(w) and nxt[first] == 0:
             first += _U(1)
-        if first < lo + _U(w):
-            last = lo + _U(w - 1)
-            while row[last] == 0:
+        if first < _U(w):
+            last = _U(w)  # one past
+            while last >= first + _U(16) and not _any_nonzero(nxt, last - _U(16), last):
+                last -= _U(16)
+            last -= _U(1)
+            while nxt[last] == 0:
                 last -= _U(1)
             ty0, ty1 = min(ty0, y), max(ty1, y)
-            tx0, tx1 = min(tx0, np.int64(first)), max(tx1, np.int64(last))
+            tx0, tx1 = min(tx0, x0 + np.int64(first)), max(tx1, x0 + np.int64(last))
         src_a, src_h, src_b = src_h, src_b, src_a
         we_a, we_h, we_b = we_h, we_b, we_a
     return ty0, ty1, tx0, tx1

@@ -28,8 +28,9 @@ def _tight_box(field: np.ndarray) -> tuple[int, int, int, int]:
 
 @st.composite
 def stacks(draw):
-    """A stack of 1-3 small fields (values from subnormal to above the cap), their deposits, Eq. 4's knobs."""
-    n, h, w = draw(st.integers(1, 3)), draw(st.integers(1, 9)), draw(st.integers(1, 9))
+    """A stack of 1-3 small fields (values from subnormal to above the cap), their deposits, Eq. 4's knobs; up to
+    40 columns, so that a row's non-zero ends are found across the kernel's blocks of 16 cells."""
+    n, h, w = draw(st.integers(1, 3)), draw(st.integers(1, 9)), draw(st.integers(1, 40))
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     scale = 10.0 ** draw(st.floats(-44, 1))
     fields = (rng.random((n, h, w)) * scale * (rng.random((n, h, w)) < draw(st.floats(0, 1)))).astype(np.float32)
@@ -57,6 +58,17 @@ def test_the_kernel_gives_the_references_bits(case):
     assert np.array_equal(ref_boxes, out_boxes)
     for field, box in zip(ref, ref_boxes, strict=True):  # the boxes stay tight where pheromone underflowed
         assert tuple(box) == _tight_box(field)
+
+
+@pytest.mark.parametrize("col", [0, 1, 15, 16, 17, 31, 32, 47, 62, 63])
+def test_a_rows_one_non_zero_cell_is_found_wherever_it_lies(col):
+    """A wide, sparse field: the box is the cell and its neighbours, from every offset within the blocks."""
+    field = np.zeros((1, 3, 64), dtype=np.float32)
+    field[0, 1, col] = 1.0
+    box = np.array([_tight_box(field[0])], dtype=np.int64)
+    pheromone.diffuse_evaporate_stack(field, box, np.zeros(0, np.int64), np.zeros(0, np.float32),
+                                      np.array([0, 0]), mu=0.5, evap=0.5, cap=5.0)
+    assert tuple(box[0]) == _tight_box(field[0]) == (0, 2, max(col - 1, 0), min(col + 1, 63))
 
 
 def test_subnormal_values_survive():
