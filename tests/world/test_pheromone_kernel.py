@@ -62,10 +62,11 @@ def test_the_kernel_gives_the_references_bits(case):
 
 @pytest.mark.parametrize("col", [0, 1, 15, 16, 17, 31, 32, 47, 62, 63])
 def test_a_rows_one_non_zero_cell_is_found_wherever_it_lies(col):
-    """A wide, sparse field: the box is the cell and its neighbours, from every offset within the blocks."""
+    """A wide, sparse field under a loose box (the whole grid, as a box may be): the tight box after the tick is
+    the cell and its neighbours, found at every offset within the kernel's blocks of 16 cells."""
     field = np.zeros((1, 3, 64), dtype=np.float32)
     field[0, 1, col] = 1.0
-    box = np.array([_tight_box(field[0])], dtype=np.int64)
+    box = np.array([[0, 2, 0, 63]], dtype=np.int64)
     pheromone.diffuse_evaporate_stack(field, box, np.zeros(0, np.int64), np.zeros(0, np.float32),
                                       np.array([0, 0]), mu=0.5, evap=0.5, cap=5.0)
     assert tuple(box[0]) == _tight_box(field[0]) == (0, 2, max(col - 1, 0), min(col + 1, 63))
