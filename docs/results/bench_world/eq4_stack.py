@@ -9,7 +9,7 @@ kernels time the same stack in one sitting:
 
 (the argument only labels the output).  The same ``result_sha256`` in both: the same bits.
 Only APIs both trees of issue 25's sessions have: world.engine.BatchEngine and warm_kernels,
-core.pheromone.compiled_kernels (whose eq4_maps takes the same arguments).
+core.pheromone.diffuse_evaporate_stack (the compiled kernel's one call for a stack).
 """
 
 import hashlib
@@ -21,14 +21,14 @@ import numpy as np
 
 from agent.heuristic import HeuristicPolicy
 from core.config import load
-from core.pheromone import compiled_kernels
+from core.pheromone import compiled_kernels, diffuse_evaporate_stack
 from world.engine import BatchEngine, warm_kernels
 
 WORLDS, TICKS, REPEATS = 16, 300, 20
 
 cfg = load(None, {})
 warm_kernels()
-kernel = compiled_kernels()
+assert compiled_kernels() is not None, "numba's kernels are not loaded: this times the compiled one"
 engine = BatchEngine(cfg, list(range(WORLDS)))
 policy = HeuristicPolicy(cfg)
 obs = engine.observe()
@@ -39,16 +39,14 @@ for _ in range(TICKS):
 p, w = cfg.pheromone, engine.worlds
 out = {"tree": sys.argv[1] if len(sys.argv) > 1 else None, "worlds": WORLDS, "grid": cfg.world.grid,
        "ticks_before": TICKS, "repeats": REPEATS, "fields": {}}
-none = np.zeros(0, np.int64)
+no_cells, no_amounts, starts = np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(WORLDS + 1, np.int64)
 for i, (name, mu, evap) in enumerate((("rho_fire", p.mu_fire, p.evap_fire), ("rho_cov", p.mu_cov, p.evap_cov))):
     stack, boxes = getattr(w, name), w.field_boxes()[i]
     best, digest = float("inf"), None
     for _ in range(REPEATS):
         f, b = stack.copy(), boxes.copy()
         t0 = time.perf_counter()
-        kernel.eq4_maps(f, b, none, np.zeros(0, np.float32), np.zeros(WORLDS + 1, np.int64),
-                        np.float32(evap * mu / 8.0), np.float32(evap * (1.0 - mu)), np.float32(p.cap), True, False,
-                        np.float32(evap * mu / 8.0))
+        diffuse_evaporate_stack(f, b, no_cells, no_amounts, starts, mu, evap, p.cap, p.boundary == "reflecting")
         best = min(best, time.perf_counter() - t0)
         digest = hashlib.sha256(f.tobytes() + b.tobytes()).hexdigest()
     cells = int(sum((b[1] - b[0] + 1) * (b[3] - b[2] + 1) for b in boxes if b[1] >= b[0]))
