@@ -1,8 +1,12 @@
 """Policies that use the shared Q-network: pure MADQN (``rl``) and the HG-MADQN fusion (``hg``).
 
 Algorithm 1 of the paper, per drone and tick: with probability lambda take the RL action (epsilon-greedy
-on Q), otherwise the heuristic argmax.  lambda = 1 is pure MADQN, lambda = 0 is the heuristic.  The
-Q-network runs in numpy (agent.qnetwork); torch is never imported here.
+on Q), otherwise the heuristic argmax.  lambda = 1 is pure MADQN, lambda = 0 is the heuristic.  That is
+``fusion.mode = "coin"``; the other modes (core.config.FusionConfig) decide per state or per episode:
+``gated`` takes the network's greedy move where its Q-advantage over the heuristic's move exceeds a
+threshold, ``score`` takes the argmax of Q + alpha x the heuristic's scores, ``episode`` draws network or
+heuristic once per drone and episode.  At its limit each flies the heuristic exactly (threshold = inf,
+alpha = inf, lambda = 0).  The Q-network runs in numpy (agent.qnetwork); torch is never imported here.
 """
 
 from __future__ import annotations
@@ -12,12 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from core.actions import STAY, Actions, policy_moves
-from core.config import Config
+from core.config import FUSION_MODES, Config
 from core.counter_rng import drone_uniforms
 from core.observation import Observations, features, observation_kind
 
 from .heuristic import heuristic_scores
-from .policy import STREAM_FUSION, drop_decision
+from .policy import STREAM_FUSION, STREAM_FUSION_EPISODE, drop_decision
 from .qnetwork import NumpyQNetwork
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
@@ -26,13 +30,20 @@ DEFAULT_RL_MODEL = MODELS / "madqn.safetensors"  # pure MADQN (collect = rl)
 
 
 class FusionPolicy:
-    """HG-MADQN: RL action with probability ``lam`` (epsilon-greedy), heuristic otherwise."""
+    """HG-MADQN: by default (``mode = "coin"``) the RL action with probability ``lam`` (epsilon-greedy),
+    heuristic otherwise; ``gated``, ``score`` and ``episode`` as in the module's docstring."""
 
     def __init__(self, cfg: Config, qnet: NumpyQNetwork, lam: float, epsilon: float, name: str = "hg",
-                 keep_heuristic_move: bool = False, world_moves_unused: bool = False):
+                 keep_heuristic_move: bool = False, world_moves_unused: bool = False, mode: str = "coin",
+                 threshold: float = 0.0, alpha: float = 1.0):
         if not 0.0 <= lam <= 1.0:
             raise ValueError(f"lambda = {lam} is out of range; allowed [0, 1]")
+        if mode not in FUSION_MODES:
+            raise ValueError(f"fusion mode {mode!r} is not one of {list(FUSION_MODES)}")
+        if alpha < 0:
+            raise ValueError(f"fusion alpha = {alpha} must be >= 0")
         self.cfg, self.qnet, self.lam, self.epsilon, self.name = cfg, qnet, lam, epsilon, name
+        self.mode, self.threshold, self.alpha = mode, float(threshold), float(alpha)
         # For a caller that steps the world in its process on these very observations and keeps no move the world
         # overrode (train's collection: agent.experience stores only core.actions.policy_moves): the network does
         # not run on the rows of drones returning or holding (about an eighth of its rows there), whose move the
@@ -72,7 +83,12 @@ class FusionPolicy:
 
     def act(self, obs: Observations, seed: int | np.ndarray) -> Actions:
         u = drone_uniforms(seed, obs.drone_id, obs.tick, 3, STREAM_FUSION)
-        use_rl = u[:, 0] < self.lam
+        if self.mode in ("gated", "score"):
+            return self._act_on_q(obs, seed, u)
+        if self.mode == "episode":  # one draw per drone and episode: tick 0's, on a slot of its own
+            use_rl = drone_uniforms(seed, obs.drone_id, 0, 1, STREAM_FUSION_EPISODE)[:, 0] < self.lam
+        else:
+            use_rl = u[:, 0] < self.lam
         need_heuristic = self.keep_heuristic_move or not use_rl.all()
         kind = self.observation_kind
         # The heuristic's scores, row by row, once: its move (HeuristicPolicy.act's argmax) and, for a guided
@@ -90,6 +106,34 @@ class FusionPolicy:
             move[rl_rows] = self.qnet.act(feats, u[rl_rows, 1], u[rl_rows, 2], self.epsilon)
         self.used_rl = use_rl
         return Actions(move.astype(np.int64), drop_decision(obs, self.cfg.drones.suppress_radius))
+
+    def _act_on_q(self, obs: Observations, seed: int | np.ndarray, u: np.ndarray) -> Actions:
+        """``gated`` and ``score``: the heuristic's scores and the network's Q-values of every row, fused per
+        state; then epsilon's random moves, as the coin's RL rows take them (NumpyQNetwork.act)."""
+        scores = self._scores(obs, seed)
+        heuristic = np.argmax(scores, axis=1).astype(np.int64)
+        move = heuristic.copy()
+        rows = policy_moves(obs.mode) if self.world_moves_unused else np.ones(len(obs), dtype=bool)
+        if rows.any() and not (self.mode == "gated" and self.threshold == np.inf) and self.alpha != np.inf:
+            rl_seed = seed[rows] if np.ndim(seed) else seed
+            q = self.qnet.acting_values(network_features(obs.rows(rows), self.observation_kind, self.cfg, rl_seed,
+                                                    scores[rows]))
+            h = heuristic[rows]
+            if self.mode == "gated":
+                best = np.argmax(q, axis=1)
+                advantage = q[np.arange(len(q)), best] - q[np.arange(len(q)), h]
+                move[rows] = np.where(advantage > self.threshold, best, h)
+            else:  # score: off-grid moves (score -inf) stay impossible, whatever alpha
+                s = scores[rows]
+                finite = np.isfinite(s)
+                fused = np.where(finite, q + self.alpha * np.where(finite, s, 0.0), -np.inf)
+                move[rows] = np.argmax(fused, axis=1)
+        explore = u[:, 1] < self.epsilon
+        n = self.qnet.n_actions
+        move[explore] = np.minimum(np.floor(u[explore, 2] * n), n - 1).astype(np.int64)
+        self.heuristic_move = heuristic
+        self.used_rl = move != heuristic
+        return Actions(move, drop_decision(obs, self.cfg.drones.suppress_radius))
 
     def reset(self) -> None:
         pass
@@ -130,5 +174,8 @@ def rl_policy(cfg: Config, qnet: NumpyQNetwork) -> FusionPolicy:
 
 
 def hg_policy(cfg: Config, qnet: NumpyQNetwork, lam: float | None = None) -> FusionPolicy:
+    """HG-MADQN as it flies: the scenario's fusion (``[fusion]``, lambda from train.fusion_lambda)."""
     lam = cfg.train.fusion_lambda if lam is None else lam
-    return FusionPolicy(cfg, qnet, lam, cfg.train.eval_epsilon, name="hg")
+    f = cfg.fusion
+    return FusionPolicy(cfg, qnet, lam, cfg.train.eval_epsilon, name="hg", mode=f.mode, threshold=f.threshold,
+                        alpha=f.alpha)

@@ -19,6 +19,7 @@ from core.windows import inner
 STREAM_HEURISTIC = 0
 STREAM_LEVY = 1
 STREAM_FUSION = 2
+STREAM_FUSION_EPISODE = 3  # fusion.mode = episode: one draw per drone and episode (tick 0's)
 
 
 class Policy(Protocol):

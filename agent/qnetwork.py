@@ -137,14 +137,19 @@ class NumpyQNetwork:
             q += residual_prior(x, self.residual_scale)
         return q[0] if single else q
 
-    def greedy(self, obs: np.ndarray) -> np.ndarray:
-        """argmax_a Q(s, a) per row, ``(M,)`` int64 (ties go to the lowest action id); with the prior outside Q
-        (residual_in = choice), argmax_a [Q(s, a) + prior(s, a)]."""
+    def acting_values(self, obs: np.ndarray) -> np.ndarray:
+        """``(M, n_actions)``: what the network's move maximises, Q(s, a), plus the heuristic prior where it
+        sits outside Q (residual_in = choice)."""
         x = np.atleast_2d(obs)
         q = self.q_values(x)
         if self.residual_scale > 0 and self.residual_in == "choice":
             q = q + residual_prior(np.asarray(x, dtype=np.float32), self.residual_scale)
-        return np.argmax(q, axis=1).astype(np.int64)
+        return q
+
+    def greedy(self, obs: np.ndarray) -> np.ndarray:
+        """argmax_a Q(s, a) per row, ``(M,)`` int64 (ties go to the lowest action id); with the prior outside Q
+        (residual_in = choice), argmax_a [Q(s, a) + prior(s, a)]."""
+        return np.argmax(self.acting_values(obs), axis=1).astype(np.int64)
 
     def act(self, features: np.ndarray, u_explore: np.ndarray, u_action: np.ndarray,
             epsilon: float) -> np.ndarray:

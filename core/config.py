@@ -285,10 +285,32 @@ class TrainConfig:
                                 hi=1)
     margin_gap: float = param(0.8, "l(a_H, a) for a != a_H in the margin loss (DQfD's 0.8)", lo=0, hi=1e6)
     precision: str = param(
-        "fp32", "the update's arithmetic: fp32 (the paper's) or bf16 (torch.autocast: the matrix products in "
-        "bfloat16 with fp32 sums; weights, loss and Adam stay fp32; acting is unchanged)", choices=("fp32", "bf16"))
+        "auto", "the update's arithmetic: fp32 (the paper's), bf16 (torch.autocast: the matrix products in "
+        "bfloat16 with fp32 sums; weights, loss and Adam stay fp32; acting is unchanged) or auto (bf16 on a CPU "
+        "with AVX-512 BF16 or AMX units, fp32 elsewhere: trainer.host; the resolved one is in host.json)",
+        choices=("fp32", "bf16", "auto"))
     fused_adam: bool = param(False, "Adam as one fused kernel over all weights (torch's fused=True: the same "
                              "algorithm, other float rounding; False = the reference loop)")
+
+
+FUSION_MODES = ("coin", "gated", "score", "episode")
+
+
+@dataclass
+class FusionConfig:
+    """How HG-MADQN (`--algo hg`) fuses the network and the heuristic when it flies (issue 43).  Training
+    collects with Algorithm 1 whatever the mode; the mode is chosen on the validation set."""
+
+    mode: str = param(
+        "coin", "coin = Algorithm 1, the paper's reading: each drone each tick takes the network's move with "
+        "probability train.fusion_lambda, else the heuristic's; gated = the network's greedy move where its "
+        "Q-advantage over the heuristic's move exceeds fusion.threshold, else the heuristic's; score = argmax of "
+        "Q + fusion.alpha x the heuristic's scores; episode = each drone draws network or heuristic once per "
+        "episode, the network with probability train.fusion_lambda", choices=FUSION_MODES)
+    threshold: float = param(
+        0.0, "gated: Q(network's move) - Q(heuristic's move) that the network's move must exceed (Q units)",
+        lo=-1e9, hi=1e9)
+    alpha: float = param(1.0, "score: weight of the heuristic's scores added to Q", lo=0, hi=1e12)
 
 
 LINK_DIRECTIONS = ("up", "down", "peer")
@@ -350,6 +372,7 @@ class Config:
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
     geo: GeoConfig = field(default_factory=GeoConfig)
 

@@ -368,6 +368,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_swarm_commands(sub)
     add_recording_commands(sub)
 
+    from .evaluate import add_parser as add_evaluate
+
+    add_evaluate(sub, _add_scenario_flags, _add_sweep_flags, _add_batch_flag)
+
     p = sub.add_parser("config", help="print the resolved configuration (or --doc: the key reference)")
     _add_scenario_flags(p)
     p.add_argument("--doc", action="store_true")
@@ -377,6 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.command_line = ["emberswarm", *(sys.argv[1:] if argv is None else argv)]  # provenance (evaluate)
     from .supervisor import die_with_parent
 
     die_with_parent()  # children of `emberswarm run` (recorder and viewer too) must not outlive it

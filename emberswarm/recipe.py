@@ -4,10 +4,9 @@ mean over its networks, with an interval that includes their spread (issue 24, d
 ``--policies DIR`` names a recipe: every ``*.safetensors`` in DIR, or every ``DIR/*/policy.safetensors``
 (a folder of `emberswarm train --out` runs).  A file names a recipe of one network.
 
-The interval is a two-level bootstrap of the paired difference against a reference arm flown on the same
-seeds: resample the networks (training seeds) with replacement, then the episode seeds with replacement,
-and take the mean of the resampled (network, seed) differences.  With one network it is the plain
-episode bootstrap of experiment.bootstrap_ci, so one network's numbers are what they always were.
+The interval is the crossed bootstrap of emberswarm.stats: networks (training seeds) and episode seeds
+resampled jointly, one set of seeds shared by every drawn network, since every network flew the same fires.
+With one network it is the plain episode bootstrap, so one network's numbers are what they always were.
 """
 
 from __future__ import annotations
@@ -16,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-RESAMPLES = 10_000
+from .stats import difference_ci, hierarchical_ci
 
 
 def recipe_networks(path: str | Path) -> list[Path]:
@@ -32,24 +31,6 @@ def recipe_networks(path: str | Path) -> list[Path]:
     return nets
 
 
-def hierarchical_ci(diff: np.ndarray, resamples: int = RESAMPLES, seed: int = 0, level: float = 0.95) -> list[float]:
-    """95 % interval of the mean of ``diff`` (K networks x E seeds), resampling networks, then seeds."""
-    from .experiments.paper import bootstrap_ci
-
-    diff = np.asarray(diff, dtype=np.float64)
-    if diff.ndim != 2:
-        raise ValueError(f"diff must be (networks, seeds), got shape {diff.shape}")
-    k, e = diff.shape
-    if k == 1:
-        return bootstrap_ci(diff[0], resamples, seed, level)
-    rng = np.random.default_rng(seed)
-    nets = rng.integers(0, k, (resamples, k))
-    eps = rng.integers(0, e, (resamples, k, e))
-    means = diff[nets[:, :, None], eps].mean(axis=(1, 2))
-    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
-    return [float(lo), float(hi)]
-
-
 def recipe_paired(burned: np.ndarray, reference: np.ndarray) -> dict:
     """The recipe's burned cells (K networks x E seeds) against the reference's (E,) on the same seeds."""
     burned = np.asarray(burned, dtype=np.float64)
@@ -61,29 +42,13 @@ def recipe_paired(burned: np.ndarray, reference: np.ndarray) -> dict:
             "lower_than_reference": int((diff.mean(axis=0) < 0).sum())}
 
 
-def recipe_difference(on: np.ndarray, off: np.ndarray, resamples: int = RESAMPLES, seed: int = 0,
-                      level: float = 0.95) -> dict:
+def recipe_difference(on: np.ndarray, off: np.ndarray) -> dict:
     """Recipe ``on`` (K1 networks x E seeds) against recipe ``off`` (K2 x E) on the same seeds: the difference of
-    the recipes' means, its interval resampling each recipe's networks and, jointly, the seeds.  With one
-    network on each side it is the plain paired bootstrap."""
-    from .experiments.paper import bootstrap_ci
-
+    the recipes' means and its crossed interval (emberswarm.stats.difference_ci)."""
     on, off = np.asarray(on, dtype=np.float64), np.asarray(off, dtype=np.float64)
-    if on.ndim != 2 or off.ndim != 2 or on.shape[1] != off.shape[1]:
-        raise ValueError(f"on {on.shape} and off {off.shape} must be (networks, seeds) on the same seeds")
-    mean = float(on.mean() - off.mean())
-    if on.shape[0] == off.shape[0] == 1:
-        ci = bootstrap_ci(on[0] - off[0], resamples, seed, level)
-    else:
-        rng = np.random.default_rng(seed)
-        e = on.shape[1]
-        eps = rng.integers(0, e, (resamples, e))
-        a = on[rng.integers(0, on.shape[0], (resamples, on.shape[0]))[:, :, None], eps[:, None, :]].mean(axis=(1, 2))
-        b = off[rng.integers(0, off.shape[0], (resamples, off.shape[0]))[:, :, None], eps[:, None, :]].mean(axis=(1, 2))
-        lo, hi = np.quantile(a - b, [(1 - level) / 2, 1 - (1 - level) / 2])
-        ci = [float(lo), float(hi)]
-    return {"paired_mean": mean, "ci95": ci, "networks_on": int(on.shape[0]), "networks_off": int(off.shape[0]),
-            "on_lower": int((on.mean(axis=0) < off.mean(axis=0)).sum())}
+    ci = difference_ci(on, off)
+    return {"paired_mean": float(on.mean() - off.mean()), "ci95": ci, "networks_on": int(on.shape[0]),
+            "networks_off": int(off.shape[0]), "on_lower": int((on.mean(axis=0) < off.mean(axis=0)).sum())}
 
 
 def compare_summaries(on: str | Path, off: str | Path, arms: list[str]) -> dict:

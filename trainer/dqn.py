@@ -30,6 +30,7 @@ import torch.nn.functional as F
 from agent.qnetwork import NumpyQNetwork
 from core.config import PolicyConfig, TrainConfig, from_dict
 from core.observation import RESIDUAL_KEY
+from trainer.host import resolve_precision
 from trainer.qnet import N_ACTIONS, OBS_DIM, QNetwork, policy_arrays, policy_metadata, save_policy
 from trainer.replay import REPLAY_ARRAYS, Batch, ReplayBuffer
 
@@ -78,6 +79,7 @@ class DQN:
         self.cfg = cfg
         self.seed = int(seed)
         self.device = resolve_device(device)
+        self.precision = resolve_precision(cfg.precision, self.device)  # "auto" resolved once, here
         if deterministic:
             set_determinism(self.seed, self.device)
         else:
@@ -130,7 +132,7 @@ class DQN:
 
     def _forward(self, net: torch.nn.Module, obs: torch.Tensor) -> torch.Tensor:
         """``net(obs)`` in the update's precision (``cfg.precision``), returned as fp32."""
-        if self.cfg.precision == "fp32":
+        if self.precision == "fp32":
             return net(obs)
         with torch.autocast(self.device.type, dtype=torch.bfloat16):
             return net(obs).float()

@@ -46,6 +46,7 @@ from world.engine import BatchEngine
 from world.episode import run_batch, run_episode
 
 from .dqn import DQN, epsilon
+from .host import host_record
 
 LINK_STATS = ("sent", "delivered", "late")  # of each link direction, per episode in train_log.csv
 LINK_FIELDS = tuple(f"link_{d}_{k}" for d in DIRECTIONS for k in LINK_STATS)
@@ -275,7 +276,8 @@ def _train(cfg: Config, out: str | Path, seed: int, device: str, resume: bool, p
     bar = tqdm(total=max(remaining, 0) * cfg.world.ticks, desc="train", unit="tick", file=sys.stderr,
                disable=not progress)
     meta = {"collect": tc.collect, "observation_kind": cfg.observation.kind, "reward_kind": cfg.reward.kind,
-            "init": tc.init, "margin": tc.margin, "precision": tc.precision}
+            "init": tc.init, "margin": tc.margin, "precision": dqn.precision}
+    (out / "host.json").write_text(json.dumps(host_record(tc.precision, dqn.device), indent=1) + "\n")
     for first in range(dqn.episode, tc.episodes, tc.collect_batch):
         start = time.perf_counter()
         updates_before = dqn.updates

@@ -15,7 +15,8 @@ import torch
 
 from core.config import Config, TrainConfig
 from core.observation import OBS_DIMS
-from trainer.dqn import DQN
+from trainer.dqn import DQN, resolve_device
+from trainer.host import host_record, resolve_precision
 
 REFERENCE_ROUNDS = 3  # alternating rounds of (reference, config) when the config's arithmetic is not the reference's
 
@@ -40,7 +41,8 @@ def run_bench(cfg: Config | TrainConfig, device: str = "cpu", seconds: float = 2
     measuring time of each part.
     """
     full = cfg if isinstance(cfg, Config) else Config(train=cfg)
-    tc = full.train
+    asked = full.train.precision
+    tc = dataclasses.replace(full.train, precision=resolve_precision(asked, resolve_device(device)))  # "auto" resolved
     drones = full.drones.count
     rng = np.random.default_rng(seed)
 
@@ -110,6 +112,7 @@ def run_bench(cfg: Config | TrainConfig, device: str = "cpu", seconds: float = 2
         "forward_drones": feats.shape[0],
         "forward_ms": 1000.0 * float(np.median(times)),
         "forward_one_ms": 1000.0 * float(np.median(times_one)),
+        "host": host_record(asked, dqn.device),
     }
 
 

@@ -26,6 +26,7 @@ from world.metrics import summarise
 
 from ..recipe import recipe_networks, recipe_paired
 from ..simulate import config_for_algo
+from ..stats import bootstrap_ci
 from ..sweep import Sweep
 from .sensing import FIG7, coverage_at
 
@@ -73,14 +74,6 @@ def _sweep_job(args: tuple) -> list[tuple[Job | None, dict]]:
     if args[0] == FIG9_JOB:
         return [(None, snapshots(*args[1:]))]
     return _run_jobs(args)
-
-
-def bootstrap_ci(diff: np.ndarray, resamples: int = 10_000, seed: int = 0, level: float = 0.95) -> list[float]:
-    """Percentile bootstrap confidence interval of the mean of ``diff`` (a fixed resampling seed)."""
-    rng = np.random.default_rng(seed)
-    means = diff[rng.integers(0, diff.size, (resamples, diff.size))].mean(axis=1)
-    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
-    return [float(lo), float(hi)]
 
 
 def paired(arms: dict, reference: str = "heuristic") -> dict:

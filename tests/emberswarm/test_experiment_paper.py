@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from emberswarm.cli import main
-from emberswarm.experiments.paper import bootstrap_ci, paired
+from emberswarm.experiments.paper import paired
+from emberswarm.stats import bootstrap_ci
 from trainer.dqn import DQN
 
 SCENARIO = Path(__file__).resolve().parent / "tiny_experiment.toml"

@@ -10,6 +10,7 @@ from core.config import load
 from core.seeds import (
     BC_OFFSET_CHECKED,
     SEED_SETS,
+    final_test_seeds,
     heldout_test_seeds,
     paper_seeds,
     reserved_seeds,
@@ -21,16 +22,22 @@ from core.seeds import (
 
 def test_the_held_out_sets_are_disjoint_and_sized_as_documented():
     val, test, paper = set(validation_seeds()), set(heldout_test_seeds()), set(paper_seeds())
-    assert len(val) == seeds.VALIDATION_SIZE >= 20 and len(test) == seeds.TEST_SIZE == 20 and len(paper) == 20
+    final = set(final_test_seeds())
+    assert len(val) == seeds.VALIDATION_SIZE >= 100 and len(test) == seeds.TEST_SIZE == 20 and len(paper) == 20
+    assert len(final) == seeds.FINAL_TEST_SIZE >= 200
     assert val.isdisjoint(test) and val.isdisjoint(paper) and test.isdisjoint(paper)
-    assert [seed_set(name, 5) for name in SEED_SETS] == [paper_seeds(5), validation_seeds(5), heldout_test_seeds(5)]
+    assert final.isdisjoint(val | test | paper)
+    # the first 20 validation seeds are issue 24's validation set: the set grew, its old seeds kept their place
+    assert validation_seeds(20) == validation_seeds()[:20]
+    assert [seed_set(name, 5) for name in SEED_SETS] == [paper_seeds(5), validation_seeds(5), heldout_test_seeds(5),
+                                                         final_test_seeds(5)]
     with pytest.raises(ValueError, match="'train'"):
         seed_set("train", 3)
 
 
 def test_training_seeds_miss_every_held_out_seed():
     reserved = reserved_seeds()
-    assert len(reserved) == 4 * (seeds.VALIDATION_SIZE + seeds.TEST_SIZE + seeds.PAPER_SIZE)
+    assert len(reserved) == 4 * (seeds.VALIDATION_SIZE + seeds.TEST_SIZE + seeds.FINAL_TEST_SIZE + seeds.PAPER_SIZE)
     for s in range(1, 11):  # the training seeds of a recipe, and the pre-training rollouts' episodes
         drawn = {training_seed(s, k) for k in (*range(2000), *range(BC_OFFSET_CHECKED, BC_OFFSET_CHECKED + 50))}
         assert reserved.isdisjoint(drawn)

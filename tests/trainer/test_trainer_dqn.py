@@ -16,7 +16,8 @@ from trainer.replay import Batch
 
 
 def small_cfg(**kw) -> TrainConfig:
-    base = {"hidden": [32, 16], "batch": 32, "replay_size": 500, "learning_starts": 64, "target_sync": 2000}
+    base = {"hidden": [32, 16], "batch": 32, "replay_size": 500, "learning_starts": 64, "target_sync": 2000,
+            "precision": "fp32"}  # the exact-arithmetic checks below are fp32 ("auto" may be bf16 here)
     base.update(kw)
     return TrainConfig(**base)
 

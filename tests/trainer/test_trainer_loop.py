@@ -65,9 +65,14 @@ def test_evaluation_columns_on_seeds_disjoint_from_training(tmp_path):
     rows = list(csv.DictReader((tmp_path / "train_log.csv").open()))
     for col in ("eval_burned_hg", "eval_burned_rl", "eval_burned_heuristic", "td_loss", "q_mean", "epsilon"):
         assert col in LOG_FIELDS and col in rows[0]
-    from agent.qnetwork import NumpyQNetwork
+    import torch
 
-    assert NumpyQNetwork.load(tmp_path / "policy.safetensors").metadata["precision"] == "fp32"  # how it was trained
+    from agent.qnetwork import NumpyQNetwork
+    from trainer.host import resolve_precision
+
+    # how it was trained: the precision "auto" resolved to on this host
+    expect = resolve_precision(cfg.train.precision, torch.device("cpu"))
+    assert NumpyQNetwork.load(tmp_path / "policy.safetensors").metadata["precision"] == expect
     evaluated = [int(r["episode"]) for r in rows if r["eval_burned_hg"]]
     assert evaluated == [1, 2]  # every eval_every episodes, and after the last
     for r in rows:
