@@ -200,12 +200,17 @@ def derived(summary: dict) -> dict:
             "power": power(paired_sd, list(POWER_SIZES)) if paired_sd else []}
 
 
-def compare(summary: dict, on: str, off: str) -> dict:
-    """Arm ``on`` against arm ``off`` of one evaluation (the same seeds): difference of means, crossed interval."""
+def compare(summary: dict, on: str, off: str, other: dict | None = None) -> dict:
+    """Arm ``on`` of ``summary`` against arm ``off`` of ``other`` (default: the same summary), flown on the same
+    seeds: the difference of their means and its crossed interval (emberswarm.stats.difference_ci)."""
+    other = summary if other is None else other
+    if other["seed_set"] != summary["seed_set"]:
+        raise ValueError(f"{on} and {off} were not flown on the same seeds")
     a = np.asarray(summary["arms"][on]["burned_total_by_network"], dtype=np.float64)
-    b = np.asarray(summary["arms"][off]["burned_total_by_network"], dtype=np.float64)
+    b = np.asarray(other["arms"][off]["burned_total_by_network"], dtype=np.float64)
     return {"on": on, "off": off, "paired_mean": float(a.mean() - b.mean()), "ci95": difference_ci(a, b),
-            "networks_on": int(a.shape[0]), "networks_off": int(b.shape[0])}
+            "networks_on": int(a.shape[0]), "networks_off": int(b.shape[0]),
+            "on_lower": int((a.mean(axis=0) < b.mean(axis=0)).sum()), "n": int(a.shape[1])}
 
 
 def report(summary: dict) -> str:

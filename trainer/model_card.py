@@ -62,9 +62,17 @@ def closest_to_median(burned_by_network: dict[str, float]) -> str:
     return min(burned_by_network, key=lambda name: (abs(burned_by_network[name] - median), burned_by_network[name]))
 
 
-def validation_means(summary_path: Path, kind: str) -> dict[str, float]:
-    """Each network's mean burned cells on the validation set, keyed by its run folder (or file)."""
+def validation_means(summary_path: Path, kind: str, arm: str | None = None) -> dict[str, float]:
+    """Each network's mean burned cells on the validation set, keyed by its run folder (or file): from an
+    `experiment paper --seed-set validation` summary (the arm ``kind``), or from an `emberswarm evaluate`
+    summary (its arm ``arm``)."""
     s = json.loads(Path(summary_path).read_text())
+    if isinstance(s.get("seed_set"), dict):  # emberswarm evaluate
+        if s["seed_set"]["name"] != "validation":
+            raise ValueError(f"{summary_path} was not flown on the validation set ({s['seed_set']['name']!r})")
+        a = s["arms"][arm or kind]
+        return {str(Path(n["path"]).parent if Path(n["path"]).name == "policy.safetensors" else Path(n["path"])):
+                sum(b) / len(b) for n, b in zip(a["networks"], a["burned_total_by_network"], strict=True)}
     if s.get("seed_set") != "validation":
         raise ValueError(f"{summary_path} was not flown on the validation set (seed_set = {s.get('seed_set')!r})")
     nets = s.get("networks", {}).get(kind) or [s["policy" if kind == "hg" else "rl_policy"]]
@@ -74,9 +82,10 @@ def validation_means(summary_path: Path, kind: str) -> dict[str, float]:
             for n, b in zip(nets, by_net, strict=True)}
 
 
-def ship(kind: str, runs: list[Path], models: Path = MODELS, validation: Path | None = None) -> dict:
+def ship(kind: str, runs: list[Path], models: Path = MODELS, validation: Path | None = None,
+         arm: str | None = None) -> dict:
     name, key, _ = SHIPPED[kind]
-    means = validation_means(validation, kind) if validation else None
+    means = validation_means(validation, kind, arm) if validation else None
     chosen = Path(closest_to_median(means)) if means else median_run(runs, key)
     if chosen not in runs:
         raise ValueError(f"the validation summary's networks {sorted(means)} are not the runs {runs}")
@@ -113,11 +122,13 @@ def card(shipped: list[dict], command: str, commit: str | None = None, kept: str
     lines = ["# Shipped policies", "",
              f"Two shared Q-networks (MLP {widths} for `hg-madqn.safetensors`, ReLU; weights only, safetensors "
              "float32, loaded with numpy). `--algo hg` loads `hg-madqn.safetensors` and `--algo rl` loads "
-             "`madqn.safetensors` when no `--policy` is given. Each was trained with 3 training seeds; the one "
-             "shipped is the network whose mean burned cells on the validation set (core.seeds) lie closest to "
-             "its recipe's median where a validation summary is named below, otherwise the median of the three by "
+             "`madqn.safetensors` when no `--policy` is given. Each recipe was trained with "
+             f"{len(shipped[0]['seeds'])} training seeds; the one shipped is the network whose mean burned cells on "
+             "the validation set (core.seeds) lie closest to "
+             "its recipe's median where a validation summary is named below, otherwise the median of them by "
              "its last greedy evaluation (burned cells, mean of `train`'s evaluation seeds).", "",
-             f"- command: `{command}` with `--seed 1|2|3`",
+             f"- command: `{command}` with `--seed " + "|".join(str(k + 1) for k in range(len(shipped[0]["seeds"])))
+             + "`",
              f"- code commit: `{commit}` (the training loop as the runs were started); the loop is "
              "`trainer/train.py`", ""]
     for s in shipped:
@@ -130,7 +141,8 @@ def card(shipped: list[dict], command: str, commit: str | None = None, kept: str
             flown = "as the λ fusion" if s["kind"] == "hg" else "alone (λ = 1)"
             lines += [f"Validation: `{s['validation_file']}` (mean burned cells of each network {flown}).", ""]
         lines += [f"| run | first evaluation (episode: {key}) | last evaluation | heuristic, same seeds | "
-                  "updates | wall (min) | validation (mean burned) | shipped |", "|---|---|---|---|---|---|---|---|"]
+                  "updates | episodes' time (min, wall_s summed) | validation (mean burned) | shipped |",
+                  "|---|---|---|---|---|---|---|---|"]
         for r in s["seeds"]:
             val = s.get("validation", {}).get(r["run"])
             lines.append(f"| {r['run']} | {r['first'][0]}: {r['first'][1]:.0f} | {r['last'][0]}: {r['last'][1]:.0f} "
@@ -158,15 +170,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--hg-validation", type=Path, help="experiment paper --seed-set validation --policies DIR "
                                                       "summary.json over the --hg runs: ship the closest to the median")
     p.add_argument("--rl-validation", type=Path, help="the same for the --rl runs (--rl-policies DIR)")
+    p.add_argument("--hg-arm", help="with an `emberswarm evaluate` summary as --hg-validation: the arm to rank by")
+    p.add_argument("--rl-arm", help="the same for --rl-validation")
     p.add_argument("--command", required=True, help="the training command, for the card")
     p.add_argument("--extra", type=Path, help="a markdown file appended to the card (timings, comparisons)")
     p.add_argument("--commit", help="the commit the runs were trained at (default: HEAD)")
     args = p.parse_args(argv)
     kept = "" if args.rl else kept_section(MODELS / "README.md", SHIPPED["rl"][0])
     extra = args.extra.read_text() if args.extra else ""
-    shipped = [ship("hg", args.hg, validation=args.hg_validation)]
+    shipped = [ship("hg", args.hg, validation=args.hg_validation, arm=args.hg_arm)]
     if args.rl:
-        shipped.append(ship("rl", args.rl, validation=args.rl_validation))
+        shipped.append(ship("rl", args.rl, validation=args.rl_validation, arm=args.rl_arm))
     text = card(shipped, args.command, args.commit, kept)
     if extra:
         text += "\n" + extra

@@ -83,3 +83,18 @@ def test_a_bad_arm_is_named(text, match):
 def test_a_set_too_small_for_the_episodes_is_refused(tmp_path):
     assert main(["evaluate", "--seed-set", "test", "--episodes", "21", *TINY, "--quiet", "--out", str(tmp_path),
                  "h=heuristic"]) == 2
+
+
+def test_compare_pairs_two_arms_of_the_same_seeds_and_refuses_others():
+    from emberswarm.evaluate import compare
+    from emberswarm.stats import difference_ci
+
+    seeds = {"name": "validation", "size": 3, "seeds": [1, 2, 3]}
+    a = {"seed_set": seeds, "arms": {"x": {"burned_total_by_network": [[10, 20, 30], [12, 18, 33]]}}}
+    b = {"seed_set": seeds, "arms": {"y": {"burned_total_by_network": [[11, 25, 30]]}}}
+    c = compare(a, "x", "y", b)
+    assert c["paired_mean"] == pytest.approx(np.mean([[10, 20, 30], [12, 18, 33]]) - np.mean([11, 25, 30]))
+    assert c["ci95"] == difference_ci(np.array([[10, 20, 30], [12, 18, 33]]), np.array([[11, 25, 30]]))
+    assert c["on_lower"] == 1 and c["n"] == 3  # per-seed means 11, 19, 31.5 against 11, 25, 30
+    with pytest.raises(ValueError, match="same seeds"):
+        compare(a, "x", "y", {**b, "seed_set": {**seeds, "name": "final_test"}})
