@@ -299,10 +299,12 @@ FUSION_MODES = ("coin", "gated", "score", "episode")
 @dataclass
 class FusionConfig:
     """How HG-MADQN (`--algo hg`) fuses the network and the heuristic when it flies (issue 43).  Training
-    collects with Algorithm 1 whatever the mode; the mode is chosen on the validation set."""
+    collects with Algorithm 1 whatever the mode.  The default, score with alpha = 1, is issue 43's choice on the
+    100 validation seeds (docs/RESULTS.md, Issue 43: the lowest mean burned cells of the fusion arms); the
+    paper's Algorithm 1 is ``mode = "coin"``."""
 
     mode: str = param(
-        "coin", "coin = Algorithm 1, the paper's reading: each drone each tick takes the network's move with "
+        "score", "coin = Algorithm 1, the paper's reading: each drone each tick takes the network's move with "
         "probability train.fusion_lambda, else the heuristic's; gated = the network's greedy move where its "
         "Q-advantage over the heuristic's move exceeds fusion.threshold, else the heuristic's; score = argmax of "
         "Q + fusion.alpha x the heuristic's scores; episode = each drone draws network or heuristic once per "
@@ -310,7 +312,8 @@ class FusionConfig:
     threshold: float = param(
         0.0, "gated: Q(network's move) - Q(heuristic's move) that the network's move must exceed (Q units)",
         lo=-1e9, hi=1e9)
-    alpha: float = param(1.0, "score: weight of the heuristic's scores added to Q", lo=0, hi=1e12)
+    alpha: float = param(1.0, "score: weight of the heuristic's scores added to Q (1 = issue 43's choice on "
+                         "validation)", lo=0, hi=1e12)
 
 
 LINK_DIRECTIONS = ("up", "down", "peer")

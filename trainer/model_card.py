@@ -23,7 +23,8 @@ from agent.qnetwork import NumpyQNetwork
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 SHA_PREFIX = "sha256"
-SHIPPED = {"hg": ("hg-madqn.safetensors", "eval_burned_hg", "HG-MADQN, Algorithm 1 (collect = hg, lambda = 0.5)"),
+SHIPPED = {"hg": ("hg-madqn.safetensors", "eval_burned_hg",
+                  "HG-MADQN (collected with Algorithm 1, collect = hg; flown with the [fusion] defaults)"),
            "rl": ("madqn.safetensors", "eval_burned_rl", "pure MADQN (collect = rl)")}
 
 
@@ -111,7 +112,7 @@ def ship(kind: str, runs: list[Path], models: Path = MODELS, validation: Path | 
                       "chosen": run == chosen, "log": str(log)})
     return {"kind": kind, "name": name, "key": key, "chosen": chosen.name, "seeds": seeds,
             "sha256": sha256(models / name), "validation": {Path(k).name: v for k, v in (means or {}).items()},
-            "validation_file": str(validation) if validation else None}
+            "validation_file": str(validation) if validation else None, "arm": arm}
 
 
 def card(shipped: list[dict], command: str, commit: str | None = None, kept: str = "") -> str:
@@ -139,6 +140,8 @@ def card(shipped: list[dict], command: str, commit: str | None = None, kept: str
                   + ", ".join(f"`{r['log']}`" for r in s["seeds"]) + ".", ""]
         if s.get("validation_file"):
             flown = "as the λ fusion" if s["kind"] == "hg" else "alone (λ = 1)"
+            if s.get("arm"):
+                flown = f"in the arm `{s['arm']}`"
             lines += [f"Validation: `{s['validation_file']}` (mean burned cells of each network {flown}).", ""]
         lines += [f"| run | first evaluation (episode: {key}) | last evaluation | heuristic, same seeds | "
                   "updates | episodes' time (min, wall_s summed) | validation (mean burned) | shipped |",
