@@ -4,7 +4,6 @@ a random network does not."""
 
 import json
 
-
 from core.config import Config
 from core.observation import OBS_DIMS
 from emberswarm.experiments.fusion_probe import probe
