@@ -138,7 +138,7 @@ def evaluate(cfg: Config, arms: list[Arm], set_name: str, episodes: int | None, 
     episodes_of = list(enumerate(seeds))
     jobs = [(cfg, a, i, p, tuple(chunk)) for a in arms for i, p in enumerate(nets[a.name])
             for chunk in _chunks(episodes_of, sweep.batch)]
-    started = time.time()
+    started, provenance = time.time(), commit()  # the code as the run starts (later commits may land while it flies)
     by_arm: dict[str, dict[tuple[int, int], dict]] = {a.name: {} for a in arms}
     bar = tqdm(total=sum(len(j[4]) for j in jobs), desc="evaluate", unit="episode", file=sys.stderr,
                disable=not progress)
@@ -161,7 +161,7 @@ def evaluate(cfg: Config, arms: list[Arm], set_name: str, episodes: int | None, 
             "burned_per_interval_mean": np.mean([[r["burned_per_interval"] for r in row] for row in table],
                                                 axis=(0, 1)).tolist(),
         }
-    summary = {"command": command, **commit(), "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),
+    summary = {"command": command, **provenance, "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),
                "wall_s": round(time.time() - started, 1),
                "seed_set": {"name": set_name, "size": size, "seeds": seeds},
                "config": cfg.to_dict(), "reference": REFERENCE, "arms": arm_data}
