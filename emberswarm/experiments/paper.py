@@ -60,6 +60,8 @@ def _run_jobs(args: tuple[Config, str | None, str | None, int, tuple[Job, ...]])
     cfg, policy_path, rl_policy_path, base_seed, jobs = args
     job = jobs[0]
     cfg = config_for_algo(cfg.replace(drones={"count": job.drones}), job.algo)
+    if job.arm.startswith("lambda_"):  # the lambda study is Algorithm 1's coin at each lambda, whatever [fusion] says
+        cfg = cfg.replace(fusion={"mode": "coin"})
     if job.algo == "hg":
         policy = hg_policy(cfg, load_qnet(policy_path), job.lam)
     else:
@@ -109,14 +111,17 @@ def plan(cfg: Config, episodes: int) -> list[Job]:
     jobs = [Job(a, a, n, cfg.train.fusion_lambda if a == "hg" else None, k)
             for a in POLICIES for k in range(episodes)]
     jobs += [Job(f"lambda_{lam}", "hg", n, lam, k) for lam in LAMBDAS
-             if lam not in (0.0, 1.0, cfg.train.fusion_lambda) for k in range(episodes)]
+             if lam not in (0.0, 1.0) and arm_of_lambda(cfg, lam) != "hg" for k in range(episodes)]
     jobs += [Job(f"drones_{d}", "hg", d, cfg.train.fusion_lambda, k) for d in SWARM_SIZES if d != n
              for k in range(episodes)]
     return jobs
 
 
 def arm_of_lambda(cfg: Config, lam: float) -> str:
-    return {0.0: "heuristic", 1.0: "rl", cfg.train.fusion_lambda: "hg"}.get(lam, f"lambda_{lam}")
+    """The arm of the lambda study at ``lam``: the hg arm is Algorithm 1 at train.fusion_lambda only when
+    [fusion] is the coin; under another mode lambda 0.5 is an arm of its own."""
+    hg = {cfg.train.fusion_lambda: "hg"} if cfg.fusion.mode == "coin" else {}
+    return {0.0: "heuristic", 1.0: "rl", **hg}.get(lam, f"lambda_{lam}")
 
 
 def arm_of_size(cfg: Config, d: int) -> str:
