@@ -294,6 +294,7 @@ class TrainConfig:
 
 
 FUSION_MODES = ("coin", "gated", "score", "episode")
+LAMBDA_MODES = ("coin", "episode")  # the fusion modes that read train.fusion_lambda
 
 
 @dataclass
@@ -616,4 +617,7 @@ def from_args(args: Any) -> Config:
         overrides["train"] = {"fusion_lambda": args.lam}
     if getattr(args, "link", None):
         overrides["link"] = parse_link_spec(args.link)
-    return load(getattr(args, "config", None), overrides)
+    cfg = load(getattr(args, "config", None), overrides)
+    if getattr(args, "lam", None) is not None and cfg.fusion.mode not in LAMBDA_MODES:
+        cfg = cfg.replace(fusion={"mode": "coin"})  # --lambda asks for a lambda fusion: Algorithm 1's coin
+    return cfg

@@ -275,7 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_flags(p)
     p.add_argument("--policy", help="policy.safetensors for --algo rl/hg (default: models/madqn.safetensors for "
                                     "rl, models/hg-madqn.safetensors for hg)")
-    p.add_argument("--lambda", dest="lam", type=float, help="HG-MADQN fusion lambda (train.fusion_lambda)")
+    p.add_argument("--lambda", dest="lam", type=float, help="HG-MADQN fusion lambda (train.fusion_lambda); under a "
+                   "fusion.mode that reads no lambda (score, gated) it flies Algorithm 1's coin at that lambda")
     p.add_argument("--out", required=True, help="results.json to write")
     p.add_argument("--save-state", help="final.npz of the last episode")
     p.add_argument("--commands", metavar="FILE.jsonl",

@@ -76,3 +76,14 @@ def test_hg_policy_reads_the_scenarios_fusion_and_bad_values_name_the_key():
         Config().replace(fusion={"mode": "vote"})
     with pytest.raises(ConfigError, match="fusion.alpha"):
         Config().replace(fusion={"alpha": -1.0})
+
+
+def test_lambda_on_the_command_line_flies_the_coin_under_a_mode_without_lambda():
+    from argparse import Namespace
+
+    from core.config import from_args
+
+    assert Config().fusion.mode == "score"  # issue 43's choice, the default
+    cfg = from_args(Namespace(lam=0.25))
+    assert (cfg.fusion.mode, cfg.train.fusion_lambda) == ("coin", 0.25)
+    assert from_args(Namespace(lam=None)).fusion.mode == "score"
