@@ -138,7 +138,9 @@ def evaluate(cfg: Config, arms: list[Arm], set_name: str, episodes: int | None, 
     episodes_of = list(enumerate(seeds))
     jobs = [(cfg, a, i, p, tuple(chunk)) for a in arms for i, p in enumerate(nets[a.name])
             for chunk in _chunks(episodes_of, sweep.batch)]
-    started, provenance = time.time(), commit()  # the code as the run starts (later commits may land while it flies)
+    # The code and the networks as the run starts (later commits may land while it flies).
+    started, provenance = time.time(), commit()
+    hashes = {p: sha256(p) for paths in nets.values() for p in paths if p}
     by_arm: dict[str, dict[tuple[int, int], dict]] = {a.name: {} for a in arms}
     bar = tqdm(total=sum(len(j[4]) for j in jobs), desc="evaluate", unit="episode", file=sys.stderr,
                disable=not progress)
@@ -154,7 +156,7 @@ def evaluate(cfg: Config, arms: list[Arm], set_name: str, episodes: int | None, 
         table = [[recs[(i, k)] for k in range(size)] for i in range(k_nets)]
         arm_data[a.name] = {
             "algo": a.algo, "path": a.path, "overrides": a.overrides,
-            "networks": [{"path": p, "sha256": sha256(p)} if p else None for p in nets[a.name]],
+            "networks": [{"path": p, "sha256": hashes[p]} if p else None for p in nets[a.name]],
             "burned_total_by_network": [[r["burned_total"] for r in row] for row in table],
             "success_by_network": [[bool(r["success"]) for r in row] for row in table],
             "payload_by_network": [[float(sum(r["payload_per_interval"])) for r in row] for row in table],
