@@ -22,7 +22,7 @@ GUIDED = OBS_DIMS["guided"]
 def _tiny_cfg(**policy) -> Config:
     return Config().replace(world={"grid": 40, "ticks": 60}, drones={"count": 12, "base_x": 4, "base_y": 4},
                             observation={"kind": "guided"}, policy={"residual": True, **policy},
-                            train={"hidden": [16, 8]})
+                            train={"hidden": [16, 8], "precision": "fp32"})  # exact-arithmetic checks below
 
 
 def test_residual_needs_the_guided_input():

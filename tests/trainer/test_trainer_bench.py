@@ -28,8 +28,11 @@ def test_loop_bench_times_one_update_per_tick_beside_the_bare_update():
 
 
 def test_another_arithmetic_is_timed_beside_the_reference_in_the_same_run():
-    base = TrainConfig(hidden=[32, 16], batch=32, replay_size=1000, learning_starts=64)
-    assert "speedup_vs_reference" not in run_bench(Config(train=base), seconds=0.01)
+    base = TrainConfig(hidden=[32, 16], batch=32, replay_size=1000, learning_starts=64, precision="fp32")
+    assert "speedup_vs_reference" not in run_bench(Config(train=base), seconds=0.01)  # the reference itself
+    auto = run_bench(Config(train=TrainConfig(**{**base.__dict__, "precision": "auto"})), seconds=0.01)
+    assert auto["host"]["precision_asked"] == "auto"  # "auto" resolved, and compared only when it is not fp32
+    assert ("speedup_vs_reference" in auto) == (auto["host"]["precision"] != "fp32")
     out = run_bench(Config(train=TrainConfig(**{**base.__dict__, "precision": "bf16", "fused_adam": True})),
                     seconds=0.01)
     assert (out["precision"], out["fused_adam"]) == ("bf16", True)
