@@ -114,7 +114,8 @@ class FusionPolicy:
         heuristic = np.argmax(scores, axis=1).astype(np.int64)
         move = heuristic.copy()
         rows = policy_moves(obs.mode) if self.world_moves_unused else np.ones(len(obs), dtype=bool)
-        if rows.any() and not (self.mode == "gated" and self.threshold == np.inf) and self.alpha != np.inf:
+        heuristic_limit = self.threshold == np.inf if self.mode == "gated" else self.alpha == np.inf
+        if rows.any() and not heuristic_limit:  # at its limit the mode is the heuristic: no network to run
             rl_seed = seed[rows] if np.ndim(seed) else seed
             q = self.qnet.acting_values(network_features(obs.rows(rows), self.observation_kind, self.cfg, rl_seed,
                                                     scores[rows]))

@@ -16,7 +16,6 @@ name, size and seeds, the time and the command; DIR/report.md is the table, gene
 
 from __future__ import annotations
 
-import hashlib
 import json
 import subprocess
 import sys
@@ -30,8 +29,8 @@ from tqdm import tqdm
 from core.config import POLICIES, Config, ConfigError
 from core.seeds import SET_SIZES, seed_set
 
-from .recipe import recipe_networks, recipe_paired
-from .stats import difference_ci, power
+from .recipe import recipe_difference, recipe_networks, recipe_paired
+from .stats import power
 from .sweep import Sweep
 
 REFERENCE = "heuristic"
@@ -80,10 +79,6 @@ def _number(arm: str, key: str, value: str) -> float:
         return float(value)
     except ValueError:
         raise ConfigError(f"arm {arm!r}: {key} = {value!r} is not a number") from None
-
-
-def sha256(path: str | Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def commit() -> dict:
@@ -138,6 +133,8 @@ def evaluate(cfg: Config, arms: list[Arm], set_name: str, episodes: int | None, 
     episodes_of = list(enumerate(seeds))
     jobs = [(cfg, a, i, p, tuple(chunk)) for a in arms for i, p in enumerate(nets[a.name])
             for chunk in _chunks(episodes_of, sweep.batch)]
+    from trainer.model_card import sha256  # here, not at import: the CLI imports this module for its parser
+
     # The code and the networks as the run starts (later commits may land while it flies).
     started, provenance = time.time(), commit()
     hashes = {p: sha256(p) for paths in nets.values() for p in paths if p}
@@ -210,9 +207,7 @@ def compare(summary: dict, on: str, off: str, other: dict | None = None) -> dict
         raise ValueError(f"{on} and {off} were not flown on the same seeds")
     a = np.asarray(summary["arms"][on]["burned_total_by_network"], dtype=np.float64)
     b = np.asarray(other["arms"][off]["burned_total_by_network"], dtype=np.float64)
-    return {"on": on, "off": off, "paired_mean": float(a.mean() - b.mean()), "ci95": difference_ci(a, b),
-            "networks_on": int(a.shape[0]), "networks_off": int(b.shape[0]),
-            "on_lower": int((a.mean(axis=0) < b.mean(axis=0)).sum()), "n": int(a.shape[1])}
+    return {"on": on, "off": off, **recipe_difference(a, b), "n": int(a.shape[1])}
 
 
 def report(summary: dict) -> str:

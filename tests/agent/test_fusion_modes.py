@@ -45,7 +45,7 @@ def test_score_with_alpha_zero_and_episode_with_lambda_one_fly_the_network(seed)
 
 def test_gated_takes_the_network_move_exactly_where_its_advantage_exceeds_the_threshold():
     qnet = _qnet(3)
-    gated = FusionPolicy(CFG, qnet, 1.0, 0.0, mode="gated", threshold=0.3)
+    gated = FusionPolicy(CFG, qnet, 1.0, 0.0, mode="gated", threshold=0.3, alpha=math.inf)  # alpha is score's
     took = 0
     for obs in _episode_observations(CFG, 0, 40):
         q = qnet.q_values(rl_features(obs, CFG.drones.payload, CFG.pheromone.cap))
