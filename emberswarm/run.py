@@ -19,6 +19,7 @@ import os
 import signal
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 from comms.link import merge_stats
@@ -67,16 +68,21 @@ def _peer_stats(logs: Path, ticks: int, drones: int) -> dict:
 
 
 class _Bar:
-    def __init__(self, total: int, quiet: bool) -> None:
+    def __init__(self, total: int, quiet: bool, mission: str) -> None:
         from tqdm import tqdm
+
+        from protocol import keys
+        from protocol.envelope import PayloadAuth
 
         self.bar = tqdm(total=total, desc="run", unit="tick", file=sys.stderr, disable=quiet)
         self.done = 0
         self.status: dict | None = None
+        self.auth, self.key = PayloadAuth.from_env(), keys.world_status(mission)  # the world seals its status
 
     def on_status(self, sample) -> None:
+        payload = self.auth.try_open(self.key, sample.payload.to_bytes(), senders={C.SYSID_WORLD})
         try:
-            self.status = json.loads(sample.payload.to_bytes())
+            self.status = json.loads(payload) if payload is not None else self.status
         except ValueError:
             pass
 
@@ -218,7 +224,7 @@ class _Mission:
         if args.train:
             self._start_trainer()
         self._start_agents()
-        self.bar = _Bar(self.cfg.world.ticks, self.quiet)
+        self.bar = _Bar(self.cfg.world.ticks, self.quiet, mission)
         self._status = self.session.declare_subscriber(keys.world_status(mission), self.bar.on_status)
         self.watch = _Watch(sup, self.out, self.bar, self.session, mission,
                             restart_agents=getattr(args, "restart_agents", False),
@@ -305,6 +311,7 @@ class _Mission:
         results = json.loads(summary_path.read_text())
         results.setdefault("distributed", {})["processes"] = {c.name: c.pid for c in sup.children}
         results["distributed"]["agent_stats"] = _agent_stats(out / "logs")
+        results["distributed"]["rejected_payloads"] = _rejected_payloads(results["distributed"], out)
         self.watch.check(after_end=True)
         self.watch.report(results)
         if getattr(self.args, "mavlink", None):
@@ -378,6 +385,19 @@ def _agent_stats(logs: Path) -> dict:
         total["transitions_sent"] += int(s.get("transitions_sent", 0))
         total["policy_version_max"] = max(total["policy_version_max"], int(s.get("policy_version", 0)))
     return total
+
+
+def _rejected_payloads(distributed: dict, out: Path) -> dict:
+    """The payloads refused by reason (protocol.envelope) over the mission's processes: the world's (in its
+    summary), every agent's (logs/agent-*.stats.json) and the trainer's (trainer_status.json)."""
+    total: Counter[str] = Counter(distributed.get("rejected_payloads", {}))
+    files = sorted((out / "logs").glob("agent-*.stats.json")) + [out / "trainer_status.json"]
+    for p in files:
+        try:
+            total.update(json.loads(p.read_text()).get("rejected_payloads", {}))
+        except (OSError, ValueError):
+            continue
+    return dict(sorted(total.items()))
 
 
 def _world_died(world: Child, rc: int, bar) -> int:

@@ -43,10 +43,12 @@ from core.observation import OBS_DIMS, Observations, observation_kind
 from protocol import constants as C
 from protocol import keys, messages, payloads
 from protocol.codec import Decoder, Encoder
+from protocol.envelope import PayloadAuth, Sealer
 from protocol.errors import ProtocolError
 from protocol.observation_codec import encode_action, observations_from_fields
 from protocol.runtime import Runtime
 from protocol.signing import SigningKey
+from protocol.world_config import ConfigReader, KeyMismatch
 
 # How long a drone without a policy file waits for a trainer to appear (it may still be importing torch).
 TRAINER_WAIT_S = 60.0
@@ -57,6 +59,8 @@ TRAINER_WAIT_S = 60.0
 # of a tick up to several hundred ms apart, and a missed batch changes the maps.
 GOSSIP_DEADLINE_SHARE = 0.8
 GOSSIP_WAIT_S = 1.0
+# A config reply sealed under another key (or none) this many tries in a row: this process holds the wrong key.
+KEY_MISMATCH_TRIES = 3
 
 
 @dataclass
@@ -64,6 +68,7 @@ class Drone:
     id: int
     enc: Encoder
     decoder: Decoder
+    sealer: Sealer  # its payloads (transitions, gossip batches) in their envelopes (protocol.envelope)
     pub: object = None
     sub: object = None
     peer_pub: object = None
@@ -73,6 +78,16 @@ class Drone:
 
 
 DOWN_ALLOWED = frozenset({C.MSG_OBSERVATION, 0})  # what a drone's down key carries: observations, heartbeats
+TRAINER = frozenset({C.SYSID_TRAINER})  # the only sender of weights
+
+
+def policy_version_refusal(current: int, version: int) -> tuple[str, str] | None:
+    """Why a policy of ``version`` may not replace the one flown at ``current`` (0: none yet), or None."""
+    if version > C.POLICY_VERSION_MAX:
+        return "version_range", f"policy version {version} > {C.POLICY_VERSION_MAX} (EMBER_ACTION's uint32)"
+    if current and version - current > C.POLICY_VERSION_STEP_MAX:
+        return "version_step", f"policy version {version} jumps more than {C.POLICY_VERSION_STEP_MAX} above {current}"
+    return None
 
 
 class WorldGone(Exception):
@@ -106,6 +121,9 @@ class AgentNode:
         # Mission secret from EMBERSWARM_SIGNING_KEY / _FILE; None leaves MAVLink signing off.
         self.signing_key = SigningKey.from_env()
         self.tick_decoder = Decoder(signing_key=self.signing_key)
+        self.auth = PayloadAuth(self.signing_key)  # the payloads beside the frames: protocol.envelope
+        self.policy_key = keys.trainer_policy(mission)
+        self.transitions_key = keys.trainer_transitions(mission)
         self.peer_decoder = Decoder(signing_key=self.signing_key)
         self.drones: list[Drone] = []
         self.experience = TransitionBuilder()  # each drone's chosen move, waiting for its reward
@@ -147,14 +165,39 @@ class AgentNode:
                 self.gossip_cv.notify_all()
 
     def _on_policy(self, sample) -> None:
+        """Weights only from the trainer's authenticated sender; the version is judged at the swap."""
+        try:
+            _, payload = self.auth.open(self.policy_key, sample.payload.to_bytes(), senders=TRAINER)
+        except ProtocolError as err:
+            self._refused(err)
+            return
         with self.policy_lock:
-            self.new_policy = sample.payload.to_bytes()
+            self.new_policy = payload
+
+    def _refused(self, err: ProtocolError) -> None:
+        """A payload refused (counted in ``auth.rejected`` by reason): logged the first time of each reason."""
+        if self.auth.rejected[err.reason] == 1:
+            self.log(f"refused a payload ({err}); further ones of this reason are counted, not logged")
+
+    def _refuse(self, reason: str, detail: str) -> None:
+        self.auth.count(reason)
+        self._refused(ProtocolError(reason, detail))
 
     def _on_peer(self, sample) -> None:
         """A gossip batch of another drone: checked (keys, MAVLink, signing) and kept for its tick."""
+        key = str(sample.key_expr)
         try:
-            sender = keys.parse(str(sample.key_expr)).id
-            frames, over = payloads.decode_gossip_batch(sample.payload.to_bytes())
+            sender = keys.parse(key).id
+        except ProtocolError as err:
+            self._count_rejected(err.reason)
+            return
+        try:
+            _, payload = self.auth.open(key, sample.payload.to_bytes(), senders=(sender,))
+        except ProtocolError as err:
+            self._refused(err)
+            return
+        try:
+            frames, over = payloads.decode_gossip_batch(payload)
         except ProtocolError as err:
             self._count_rejected(err.reason)
             return
@@ -196,13 +239,12 @@ class AgentNode:
                 raise TimeoutError(f"no world answered on {keys.world_join(self.mission)} "
                                    f"within {self.join_wait:.0f} s")
             nonce = random.getrandbits(64)
-            raw = rt.query(keys.world_join(self.mission),
-                              messages.join_request_frame(enc, nonce, C.ROLE_DRONE, req, f"agent-{req or 'any'}"))
-            if raw is None:
-                time.sleep(0.2)
-                continue
-            msg = dec.try_decode(raw, expected_sysid=C.SYSID_WORLD, allowed={C.MSG_JOIN_REPLY})
-            if msg is None or msg.nonce != nonce:
+            got = rt.replies(keys.world_join(self.mission),
+                             messages.join_request_frame(enc, nonce, C.ROLE_DRONE, req, f"agent-{req or 'any'}"))
+            # every reply is read: a second replier cannot hide the world's answer behind its own
+            msg = next((m for m in (dec.try_decode(raw, expected_sysid=C.SYSID_WORLD, allowed={C.MSG_JOIN_REPLY})
+                                    for raw in got) if m is not None and m.nonce == nonce), None)
+            if msg is None:
                 time.sleep(0.2)
                 continue
             if msg.status == C.JOIN_OK and msg.drone_id:
@@ -219,10 +261,19 @@ class AgentNode:
         raise KeyboardInterrupt
 
     def _fetch_config(self, rt: Runtime, wait_s: float = 30.0) -> dict:
-        conf = rt.ask(keys.world_config(self.mission), wait_s=wait_s, accept=json.loads, stop=self.stop_flag)
-        if conf is None:
-            raise TimeoutError("the world did not serve its config")
-        return conf
+        """The world's config (authenticated when the mission signs); KeyMismatch when the only replies, try
+        after try, are sealed under another key than ours (or we have none, or they are not sealed)."""
+        reader = ConfigReader(self.auth, self.mission)
+        deadline, refused = time.monotonic() + wait_s, 0
+        while not self.stop_flag.is_set() and time.monotonic() < deadline:
+            conf = rt.ask(reader.key, wait_s=min(1.0, max(deadline - time.monotonic(), 0.0)), payload=reader.request,
+                          accept_with=reader.accept, stop=self.stop_flag)
+            if conf is not None:
+                return conf
+            refused = refused + 1 if reader.mismatch else 0
+            if refused >= KEY_MISMATCH_TRIES:
+                raise KeyMismatch(f"refused by mission {self.mission!r}: {reader.mismatch}")
+        raise TimeoutError("the world did not serve its config")
 
     def _flush(self, d: Drone, version: int) -> None:
         if not d.buf:
@@ -233,7 +284,7 @@ class AgentNode:
                                  np.array([b[2] for b in d.buf], dtype=np.float32), nxt,
                                  np.zeros(len(d.buf), dtype=bool))
         try:
-            self.tr_pub.put(payloads.encode_transitions(t))
+            self.tr_pub.put(d.sealer.seal(self.transitions_key, payloads.encode_transitions(t)))
             self.stats["transitions_sent"] += len(d.buf)
         except ProtocolError as err:
             self.log(f"dropped transitions: {err}")
@@ -249,23 +300,25 @@ class AgentNode:
             if algo not in ("rl", "hg") or not self.trainer_alive.wait(TRAINER_WAIT_S):
                 raise
             self.log("no policy file: waiting for weights from the trainer")
+            from agent.learned import hg_policy, rl_policy
+            from agent.qnetwork import NumpyQNetwork
+
             deadline = time.monotonic() + 120
             while time.monotonic() < deadline and not self.stop_flag.is_set():
                 with self.policy_lock:
-                    raw = self.new_policy
-                if raw is not None:
-                    from agent.learned import hg_policy, rl_policy
-                    from agent.qnetwork import NumpyQNetwork
-
-                    version, tensors = payloads.decode_policy(raw)
-                    qnet = NumpyQNetwork.from_arrays(tensors)
-                    pol = rl_policy(cfg, qnet) if algo == "rl" else hg_policy(cfg, qnet)
-                    pol.policy_version = version
-                    with self.policy_lock:
-                        if self.new_policy is raw:
-                            self.new_policy = None
-                    return pol
-                time.sleep(0.2)
+                    raw, self.new_policy = self.new_policy, None
+                if raw is None:
+                    time.sleep(0.2)
+                    continue
+                version, tensors = payloads.decode_policy(raw)
+                why = policy_version_refusal(0, version)
+                if why is not None:
+                    self._refuse(*why)
+                    continue
+                qnet = NumpyQNetwork.from_arrays(tensors)
+                pol = rl_policy(cfg, qnet) if algo == "rl" else hg_policy(cfg, qnet)
+                pol.policy_version = version
+                return pol
             raise
 
     # ------------------------------------------------------------------ policy hot swap
@@ -283,7 +336,12 @@ class AgentNode:
             self.stats["rejected"]["policy"] = self.stats["rejected"].get("policy", 0) + 1
             self.log(f"rejected policy payload: {err}")
             return
-        if version <= getattr(self.policy, "policy_version", 0):
+        current = getattr(self.policy, "policy_version", 0)
+        if version <= current:
+            return
+        why = policy_version_refusal(current, version)
+        if why is not None:
+            self._refuse(*why)
             return
         if qnet.n_actions != self.policy.qnet.n_actions or qnet.obs_dim not in OBS_DIMS.values():
             self.log(f"rejected policy payload: {qnet.obs_dim} inputs and {qnet.n_actions} actions fit no "
@@ -375,7 +433,8 @@ class AgentNode:
         direct = len(ids) > 1
         self.drones = []
         for i in ids:
-            d = Drone(i, Encoder(i, C.COMP_AGENT, signing_key=self.signing_key), Decoder(signing_key=self.signing_key))
+            d = Drone(i, Encoder(i, C.COMP_AGENT, signing_key=self.signing_key), Decoder(signing_key=self.signing_key),
+                      self.auth.sealer(i))
             d.sub = rt.subscriber(keys.drone_down(self.mission, i), self._down_cb(i), direct=direct)
             d.token = rt.token(keys.alive_drone(self.mission, i))
             d.pub = rt.publisher(keys.drone_up(self.mission, i), congestion_control=block)
@@ -497,7 +556,8 @@ class AgentNode:
                 d = by_id[b.sender]
                 frames = [messages.map_gossip_frame(d.enc, r.tick, r.origin, r.hops, r.x, r.y, r.burning)
                           for r in b.reports]
-                d.peer_pub.put(payloads.encode_gossip_batch(frames, b.over_bandwidth))
+                d.peer_pub.put(d.sealer.seal(keys.drone_peer(self.mission, d.id),
+                                             payloads.encode_gossip_batch(frames, b.over_bandwidth)))
             with self.gossip_cv:
                 while (len(self.batches.get(s, {})) + len(obs) < self.live_drones and not self.ended.is_set()
                        and time.monotonic() < act_by):
@@ -529,6 +589,7 @@ class AgentNode:
             for k, v in dec.rejected.items():
                 rej[k] = rej.get(k, 0) + v
         out["rejected"] = rej
+        out["rejected_payloads"] = dict(sorted(self.auth.rejected.items()))
         if self.gossip is not None:
             out["link_peer"] = self.gossip.finish()
         out["cpu_total_s"] = time.process_time()

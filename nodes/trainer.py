@@ -21,9 +21,14 @@ import time
 from pathlib import Path
 
 from core.config import Config, from_dict
+from protocol import constants as C
 from protocol import keys, payloads
+from protocol.envelope import PayloadAuth
 from protocol.errors import ProtocolError
 from protocol.runtime import Runtime
+from protocol.world_config import ConfigReader
+
+DRONES = range(C.DRONE_ID_MIN, C.DRONE_ID_MAX + 1)  # the senders of transitions
 
 
 class TrainerNode:
@@ -47,17 +52,29 @@ class TrainerNode:
         self.received = 0
         self.drones_seen: set[int] = set()
         self.ticks_trained = 0.0
+        # the mission key seals the weights and opens the drones' transitions (protocol.envelope)
+        self.auth = PayloadAuth.from_env()
+        self.sealer = self.auth.sealer(C.SYSID_TRAINER)
+        self.transitions_key = keys.trainer_transitions(mission)
 
     def _on_transitions(self, sample) -> None:
-        self.inbox.put(sample.payload.to_bytes())
+        """Opened here, in arrival order (the replay check needs it); decoded by the training loop."""
+        try:
+            sender, payload = self.auth.open(self.transitions_key, sample.payload.to_bytes(), senders=DRONES)
+        except ProtocolError:
+            return  # counted by reason in auth.rejected
+        self.inbox.put((sender, payload))
 
     def _world_config(self, rt: Runtime) -> Config | None:
-        raw = rt.ask(keys.world_config(self.mission), wait_s=self.config_wait_s, retry_s=0.3, timeout=1.0,
-                     stop=self.stop_flag)
-        if raw is None:
+        reader = ConfigReader(self.auth, self.mission)
+        conf = rt.ask(reader.key, wait_s=self.config_wait_s, retry_s=0.3, timeout=1.0, stop=self.stop_flag,
+                      payload=reader.request, accept_with=reader.accept)
+        if conf is None:
+            if reader.mismatch:
+                self.log(f"world config refused: {reader.mismatch}")
             return None
         try:
-            return from_dict(json.loads(raw)["config"])
+            return from_dict(conf["config"])
         except (ValueError, KeyError) as err:
             self.log(f"world config unusable: {err}")
             return None
@@ -97,26 +114,17 @@ class TrainerNode:
             self.log(f"initial weights from {self.init_policy}")
         return dqn
 
-    def _drain(self, dqn, raw: bytes | None, budget: float) -> int:
-        """Add every queued transition batch (``raw`` first) to the replay, then train the ticks of experience
-        they hold (``train_every`` / ``updates_per_tick``) until ``budget`` (a monotonic time).  Returns the
-        transitions added."""
+    def _drain(self, dqn, item: tuple[int | None, bytes] | None, budget: float) -> int:
+        """Add every queued transition batch (``item`` = (sender, payload) first) to the replay, then train the
+        ticks of experience they hold (``train_every`` / ``updates_per_tick``) until ``budget`` (a monotonic
+        time).  Returns the transitions added."""
         batch = 0
-        while raw is not None:
+        while item is not None:
+            batch += self._add(dqn, *item)
             try:
-                t = payloads.decode_transitions(raw)
-                dqn.replay.add_batch(t.obs, t.action, t.reward, t.next_obs, t.done)
-                self.received += len(t)
-                batch += len(t)
-                self.drones_seen.add(t.drone_id)
-            except ProtocolError as err:
-                self.rejected[err.reason] = self.rejected.get(err.reason, 0) + 1
-            except ValueError:  # well-formed, but of another network's input width (e.g. sent before a swap)
-                self.rejected["obs_dim"] = self.rejected.get("obs_dim", 0) + 1
-            try:
-                raw = self.inbox.get_nowait()
+                item = self.inbox.get_nowait()
             except queue.Empty:
-                raw = None
+                item = None
         if batch:
             ticks = batch / max(len(self.drones_seen), 1)
             dqn.ticks += int(round(ticks))
@@ -128,11 +136,30 @@ class TrainerNode:
             self.ticks_trained = max(self.ticks_trained, todo - 1)  # drop what the budget cut off
         return batch
 
+    def _add(self, dqn, sender: int | None, raw: bytes) -> int:
+        """One transition batch into the replay: its size, or 0 when refused (counted by reason)."""
+        try:
+            t = payloads.decode_transitions(raw)
+        except ProtocolError as err:
+            self.rejected[err.reason] = self.rejected.get(err.reason, 0) + 1
+            return 0
+        if sender is not None and t.drone_id != sender:  # a drone sends its own transitions only
+            self.auth.count("wrong_sender")
+            return 0
+        try:
+            dqn.replay.add_batch(t.obs, t.action, t.reward, t.next_obs, t.done)
+        except ValueError:  # well-formed, but of another network's input width (e.g. sent before a swap)
+            self.rejected["obs_dim"] = self.rejected.get("obs_dim", 0) + 1
+            return 0
+        self.received += len(t)
+        self.drones_seen.add(t.drone_id)
+        return len(t)
+
     def _publish(self, pub, dqn) -> int:
         from trainer.qnet import policy_arrays
 
         version = dqn.updates + 1
-        pub.put(payloads.encode_policy(version, policy_arrays(dqn.online)))
+        pub.put(self.sealer.seal(self.policy_key, payloads.encode_policy(version, policy_arrays(dqn.online))))
         return version
 
     def _save(self, dqn) -> None:
@@ -141,7 +168,8 @@ class TrainerNode:
         dqn.checkpoint(self.out / "trainer.pt")
         dqn.save_policy(self.out / "policy.safetensors")
         status = {"updates": dqn.updates, "replay": len(dqn.replay), "received": self.received,
-                  "rejected": self.rejected, "version": dqn.updates + 1}
+                  "rejected": self.rejected, "rejected_payloads": dict(sorted(self.auth.rejected.items())),
+                  "version": dqn.updates + 1}
         (self.out / "trainer_status.json").write_text(json.dumps(status))
 
     def run(self) -> int:
@@ -149,7 +177,8 @@ class TrainerNode:
         with Runtime(self.mode, self.connect, self.listen, self.lease_ms) as rt:
             rt.token(keys.alive_trainer(m))
             rt.subscriber(keys.trainer_transitions(m), self._on_transitions)
-            pub = rt.publisher(keys.trainer_policy(m))
+            self.policy_key = keys.trainer_policy(m)
+            pub = rt.publisher(self.policy_key)
             cfg = self._world_config(rt) or self.cfg
             dqn = self._dqn(cfg)
             self.received = int(dqn.extra.get("received", 0))
@@ -159,10 +188,10 @@ class TrainerNode:
             self.log(f"training: publish every {tc.publish_every} updates, version {version} published")
             while not self.stop_flag.is_set():
                 try:
-                    raw = self.inbox.get(timeout=0.2)
+                    item = self.inbox.get(timeout=0.2)
                 except queue.Empty:
-                    raw = None
-                if self._drain(dqn, raw, time.monotonic() + 0.5):  # keep draining: never fall far behind
+                    item = None
+                if self._drain(dqn, item, time.monotonic() + 0.5):  # keep draining: never fall far behind
                     if dqn.updates - last_pub_updates >= tc.publish_every:
                         version = self._publish(pub, dqn)
                         last_pub_updates, last_pub_t = dqn.updates, time.monotonic()
@@ -176,10 +205,10 @@ class TrainerNode:
             # what arrived before the stop (e.g. a short mission that ended while this process started) is
             # learned from now, not dropped with the inbox
             try:
-                raw = self.inbox.get_nowait()
+                item = self.inbox.get_nowait()
             except queue.Empty:
-                raw = None
-            self._drain(dqn, raw, time.monotonic() + self.final_train_s)
+                item = None
+            self._drain(dqn, item, time.monotonic() + self.final_train_s)
             self._save(dqn)
             self.log(f"stopped: {dqn.updates} updates, {self.received} transitions received, "
                      f"checkpoint {self.out / 'trainer.pt'}")

@@ -40,8 +40,9 @@ from core.config import Config
 from core.counter_rng import episode_seed
 from core.observation import Observations, quantise_field
 from protocol import constants as C
-from protocol import gcs, keys, messages, payloads
+from protocol import gcs, keys, messages, payloads, world_config
 from protocol.codec import Decoder, Encoder
+from protocol.envelope import PayloadAuth
 from protocol.errors import ProtocolError
 from protocol.observation_codec import action_from_fields, encode_observations, pack_masks
 from protocol.runtime import Runtime
@@ -85,6 +86,9 @@ class WorldNode:
         # Mission secret from EMBERSWARM_SIGNING_KEY / _FILE; None leaves MAVLink signing off.
         self.signing_key = SigningKey.from_env()
         self.decoder = Decoder(signing_key=self.signing_key)
+        # the same key seals the world's payloads (status, snapshots, config replies): protocol.envelope
+        self.auth = PayloadAuth(self.signing_key)
+        self.sealer = self.auth.sealer(C.SYSID_WORLD)
         self.stats = Stats()
         self.started = False
         self.current_tick: int | None = None  # tick whose actions are being collected
@@ -206,13 +210,19 @@ class WorldNode:
         }).encode()
 
     def _on_config(self, query) -> None:
-        query.reply(query.key_expr, self.config_json())
+        request = query.payload.to_bytes() if query.payload is not None else None
+        query.reply(query.key_expr, world_config.seal_reply(self.sealer, str(query.key_expr), request,
+                                                            self.config_json()))
 
     # ------------------------------------------------------------------ outbound (the loop's thread)
     def _put(self, pub, data: bytes) -> None:
         pub.put(data)
         self.stats.messages_out += 1
         self.stats.bytes_out += len(data)
+
+    def _put_sealed(self, pub, key: str, payload: bytes) -> None:
+        """A payload (not a MAVLink frame) on ``key``: in its envelope when the mission signs."""
+        self._put(pub, self.sealer.seal(key, payload))
 
     def _send_events(self, state: WorldState, events: StepEvents, events_pub) -> None:
         """World events on world/events, each from the drone it is about: EMBER_PAYLOAD_DROP for every drop,
@@ -382,8 +392,8 @@ class WorldNode:
             self.down = {i: rt.publisher(keys.drone_down(m, i), congestion_control=block)
                          for i in range(1, self.n + 1)}
             tick_pub = rt.publisher(keys.world_tick(m), congestion_control=block)
-            status_pub = rt.publisher(keys.world_status(m))
-            snap_pub = rt.publisher(keys.world_snapshot(m))
+            status_key, snap_key = keys.world_status(m), keys.world_snapshot(m)
+            status_pub, snap_pub = rt.publisher(status_key), rt.publisher(snap_key)
             rt.queryable(keys.world_join(m), self._on_join)
             rt.queryable(keys.world_config(m), self._on_config)
             rt.token(keys.alive_world(m))
@@ -420,9 +430,9 @@ class WorldNode:
                           "missed": self.stats.missed_actions, "late": self.stats.late_actions,
                           "rejected": self.rejected_total(), "lost": self.stats.lost_drones,
                           "policy_version": self._max_policy_version(), "end": last}
-                self._put(status_pub, json.dumps(status).encode())
+                self._put_sealed(status_pub, status_key, json.dumps(status).encode())
                 if self.snapshot_every > 0 and (state.tick % self.snapshot_every == 0 or last):
-                    self._put(snap_pub, self._snapshot(state))
+                    self._put_sealed(snap_pub, snap_key, self._snapshot(state))
                 tick_times.append(time.perf_counter() - t0)
             elapsed = time.perf_counter() - t_start
             time.sleep(self.linger_s)  # let the end-of-mission frames reach everyone
@@ -450,7 +460,10 @@ class WorldNode:
                 "sync": self.sync, "mission": self.mission, "drones_configured": self.n,
                 "drones_alive_at_end": int(state.alive.sum()), "missed_actions": st.missed_actions,
                 "late_actions": st.late_actions, "rejected_frames": dict(sorted(rejected.items())),
-                "rejected_total": int(sum(rejected.values())), "lost_drones": st.lost_drones,
+                "rejected_total": int(sum(rejected.values())),
+                # payloads refused by this process (`emberswarm run` adds its agents' and trainer's)
+                "rejected_payloads": dict(sorted(self.auth.rejected.items())),
+                "payloads_signed": self.auth.enabled, "lost_drones": st.lost_drones,
                 "lost": list(st.lost), "rejoined": list(st.rejoined),
                 "joins": st.joins, "rejoins": st.rejoins, "join_timeouts": st.join_timeouts,
                 "absent_at_start": st.absent_at_start,

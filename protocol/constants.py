@@ -63,3 +63,9 @@ GRID_MIN = 8
 GRID_MAX = 4096
 MASK_BITS = 49  # 7 x 7
 MAX_MAVLINK_PAYLOAD = 255
+
+# A policy's version (the trainer's updates + 1) may rise by at most this much from one accepted policy to the
+# next: far above what a trainer learns between two of its publications (a few hundred updates a second at
+# most on the paper's network), far below a forger's 2**40 that would freeze every later real update.
+POLICY_VERSION_STEP_MAX = 1_000_000
+POLICY_VERSION_MAX = 2**32 - 1  # EMBER_ACTION.policy_version is a uint32: a higher version could not be flown

@@ -1,7 +1,8 @@
 """The Zenoh key space: every key expression of a mission is built (and parsed) here, nowhere else.
 
 :data:`KEYS` is the one table of it: each kind of key, its path under ``ember/<mission>/`` (``{id}`` = a drone
-or viewer id) and what it carries.  The builders, :func:`parse` and docs/PROTOCOL.md's table
+or viewer id), what it carries, who may publish on it, what authenticates it when the mission signs and what
+a forged sample gets (:func:`trust_table`).  The builders, :func:`parse` and docs/PROTOCOL.md's table
 (:func:`markdown_table`, checked by tests/protocol/test_keys.py) all read it; ``ember/<mission>/**`` is
 everything of one mission (recorders).
 
@@ -46,30 +47,72 @@ class Key(NamedTuple):
     kind: str
     path: str  # under ember/<mission>/; "{id}" is a drone (or viewer) id
     carries: str
+    role: str  # the one role that may publish (answer, declare) on it: one of ROLES (deploy/'s access control)
+    publisher: str  # that role's process, as the docs name it
+    auth: str  # what authenticates a sample when the mission signs: one of AUTHENTICATIONS
+    forged: str  # what a forged or replayed sample gets
 
 
+# How a key's samples are authenticated when the mission signs (docs/PROTOCOL.md, "Trust").
+MAVLINK_SIGNED = "MAVLink 2 signature"  # protocol.signing: every frame, per (system, component, link) timestamps
+ENVELOPE = "envelope"  # protocol.envelope: HMAC over key, sender, counter, timestamp and payload
+NONE_TOKEN = "none (a token carries no payload)"  # Zenoh liveliness; the router's access control in deploy/
+AUTHENTICATIONS = (MAVLINK_SIGNED, ENVELOPE, NONE_TOKEN)
+# The identities a router tells apart (protocol.acl): every agent process is a "drone" (the world hands ids out
+# at join, so the id a drone may use is bound by its MAVLink system id and envelope sender, not by the router).
+ROLES = ("drone", "world", "trainer", "gcs", "viewer")
+
+_REFUSED = "refused by the decoder and counted by reason (`rejected_frames`)"
+_SEALED = "refused and counted by reason (`rejected_payloads`)"
 KEYS = (
-    Key(DRONE_UP, "drone/{id}/up", "MAVLink frames drone -> world (EMBER_ACTION, HEARTBEAT, deposits, ...)"),
-    Key(DRONE_DOWN, "drone/{id}/down", "MAVLink frames world -> drone (EMBER_OBSERVATION, vehicle heartbeat, ...)"),
+    Key(DRONE_UP, "drone/{id}/up", "MAVLink frames drone -> world (EMBER_ACTION, HEARTBEAT, deposits, ...)",
+        "drone", "the agent of drone `<id>` (system `<id>`, component 191)", MAVLINK_SIGNED, _REFUSED),
+    Key(DRONE_DOWN, "drone/{id}/down", "MAVLink frames world -> drone (EMBER_OBSERVATION, vehicle heartbeat, ...)",
+        "world", "the world, as drone `<id>`'s vehicle (system `<id>`, component 1)", MAVLINK_SIGNED, _REFUSED),
     Key(DRONE_PEER, "drone/{id}/peer", "gossip batch payload (payloads.encode_gossip_batch): the EMBER_MAP_GOSSIP "
-        "frames drone `<id>` broadcasts to the other drones in one tick (link.mode = gossip)"),
-    Key(WORLD_TICK, "world/tick", "EMBER_TICK frames (the lockstep clock)"),
-    Key(WORLD_SNAPSHOT, "world/snapshot", "snapshot payload (payloads.encode_snapshot)"),
-    Key(WORLD_JOIN, "world/join", "queryable: EMBER_JOIN_REQUEST in, EMBER_JOIN_REPLY out"),
+        "frames drone `<id>` broadcasts to the other drones in one tick (link.mode = gossip)",
+        "drone", "the agent of drone `<id>` (envelope sender `<id>`; its frames signed too)", ENVELOPE,
+        _SEALED + "; the drones fly on the reports that came"),
+    Key(WORLD_TICK, "world/tick", "EMBER_TICK frames (the lockstep clock)", "world", "the world (system 251)",
+        MAVLINK_SIGNED, _REFUSED),
+    Key(WORLD_SNAPSHOT, "world/snapshot", "snapshot payload (payloads.encode_snapshot)", "world",
+        "the world (sender 251)", ENVELOPE,
+        _SEALED + " by the MAVLink bridge; recorders store what came and show it unchecked"),
+    Key(WORLD_JOIN, "world/join", "queryable: EMBER_JOIN_REQUEST in, EMBER_JOIN_REPLY out", "world",
+        "answered by the world (system 251) only", MAVLINK_SIGNED,
+        "refused (the reply must carry the request's nonce); every reply of a query is read, so a second "
+        "replier cannot hide the world's"),
     Key(WORLD_EVENTS, "world/events", "STATUSTEXT, EMBER_PAYLOAD_DROP, EMBER_FIRE_DETECTION; COMMAND_ACK of "
-        "ground-station commands (from the drone's system)"),
+        "ground-station commands (from the drone's system)", "world",
+        "the world (system 251, or as drone `<id>`'s vehicle)", MAVLINK_SIGNED,
+        "refused by the MAVLink bridge's decoder"),
     Key(WORLD_STATUS, "world/status", "JSON progress of the mission, one message per tick (tick, burning, burned, "
-        "payload, seen, rates, rejected frames)"),
+        "payload, seen, rates, rejected frames)", "world", "the world (sender 251)", ENVELOPE,
+        _SEALED + " by `run`'s progress bar and the MAVLink bridge"),
     Key(WORLD_CONFIG, "world/config", "queryable: the world's resolved config, algorithm, episode seed, sync and "
-        "deadline for actions, `deadline_ms` (JSON)"),
+        "deadline for actions, `deadline_ms` (JSON)", "world", "answered by the world (sender 251) only", ENVELOPE,
+        _SEALED + "; the reply is bound to the query's nonce and every reply is read, so drones fly the "
+        "world's config; a drone whose key is not the world's stops, naming both keys' fingerprints"),
     Key(WORLD_COMMAND, "world/command", "COMMAND_LONG frames of ground stations, as `emberswarm mavlink` received "
-        "them (signed with the mission key when the mission is signed); docs/MAVLINK.md"),
-    Key(TRAINER_TRANSITIONS, "trainer/transitions", "transitions payload (payloads.encode_transitions)"),
-    Key(TRAINER_POLICY, "trainer/policy", "policy payload (payloads.encode_policy)"),
-    Key(ALIVE_DRONE, "alive/drone/{id}", "liveliness token of a drone"),
-    Key(ALIVE_WORLD, "alive/world", "liveliness token of the world"),
-    Key(ALIVE_TRAINER, "alive/trainer", "liveliness token of the trainer"),
-    Key(ALIVE_VIEWER, "alive/viewer/{id}", "liveliness token of a recorder or viewer (id = any 1..250, its choice)"),
+        "them (signed with the mission key when the mission is signed); docs/MAVLINK.md", "gcs",
+        "`emberswarm mavlink` (the ground station's system)", MAVLINK_SIGNED, _REFUSED),
+    Key(TRAINER_TRANSITIONS, "trainer/transitions", "transitions payload (payloads.encode_transitions)", "drone",
+        "the agent of the drone the batch is of (sender = its drone id)", ENVELOPE,
+        _SEALED + " by the trainer: the replay buffer does not grow"),
+    Key(TRAINER_POLICY, "trainer/policy", "policy payload (payloads.encode_policy)", "trainer",
+        "the trainer (sender 252)", ENVELOPE,
+        _SEALED + " by every drone: no swap; a version more than `POLICY_VERSION_STEP_MAX` above the one flown "
+        "is refused too, so the trainer's next update is still taken"),
+    Key(ALIVE_DRONE, "alive/drone/{id}", "liveliness token of a drone", "drone", "the agent of drone `<id>`",
+        NONE_TOKEN, "the world ignores a token's arrival (a drone joins through world/join); only the real "
+        "agent's token leaving frees its drone"),
+    Key(ALIVE_WORLD, "alive/world", "liveliness token of the world", "world", "the world", NONE_TOKEN,
+        "a forged token that leaves makes the drones join again (same ids): a router's access control "
+        "(deploy/) keeps it out"),
+    Key(ALIVE_TRAINER, "alive/trainer", "liveliness token of the trainer", "trainer", "the trainer", NONE_TOKEN,
+        "drones stream their transitions (sealed) to a trainer that is not there: traffic, no effect on flight"),
+    Key(ALIVE_VIEWER, "alive/viewer/{id}", "liveliness token of a recorder or viewer (id = any 1..250, its choice)",
+        "viewer", "a recorder or viewer", NONE_TOKEN, "`run` waits for it at start only"),
 )
 _PATH = {k.kind: k.path for k in KEYS}
 _ID = "{id}"
@@ -87,6 +130,13 @@ def markdown_table() -> str:
     rows = [f"| `{template(k.kind)}` | {k.carries} |" for k in KEYS]
     return "\n".join(["| key | content |", "|---|---|", *rows,
                       f"| `{ROOT}/<mission>/**` | everything of one mission (recorders) |"])
+
+
+def trust_table() -> str:
+    """docs/PROTOCOL.md's table of who may publish on each key, what authenticates it, what a forgery gets."""
+    rows = [f"| `{template(k.kind)}` | {k.role}: {k.publisher} | {k.auth} | {k.forged} |" for k in KEYS]
+    return "\n".join(["| key | may publish (role: process) | authenticated by (signed mission) | a forged or "
+                      "replayed sample |", "|---|---|---|---|", *rows])
 
 
 class KeyInfo(NamedTuple):

@@ -96,26 +96,32 @@ class Runtime:
             pass
 
     # ------------------------------------------------------------------ asking
-    def query(self, key: str, payload: bytes | None = None, timeout: float = 2.0) -> bytes | None:
-        """The first good reply to one query, or None (no answer within ``timeout`` seconds)."""
-        kwargs: dict[str, Any] = {"timeout": timeout}
+    def replies(self, key: str, payload: bytes | None = None, timeout: float = 2.0) -> list[bytes]:
+        """Every good reply to one query, in arrival order.  No consolidation: Zenoh's default keeps one reply
+        per key expression, so a second replier on the key could hide the real one."""
+        kwargs: dict[str, Any] = {"timeout": timeout, "consolidation": zenoh.ConsolidationMode.NONE}
         if payload is not None:
             kwargs["payload"] = payload
-        for reply in self.session.get(key, **kwargs):
-            if reply.ok is not None:
-                return reply.ok.payload.to_bytes()
-        return None
+        return [reply.ok.payload.to_bytes() for reply in self.session.get(key, **kwargs) if reply.ok is not None]
+
+    def query(self, key: str, payload: bytes | None = None, timeout: float = 2.0) -> bytes | None:
+        """The first good reply to one query, or None (no answer within ``timeout`` seconds)."""
+        got = self.replies(key, payload, timeout)
+        return got[0] if got else None
 
     def ask(self, key: str, *, wait_s: float, accept: Callable[[bytes], T | None] = lambda raw: raw,
             payload: Callable[[], bytes] | None = None, retry_s: float = 0.2, timeout: float = 2.0,
-            stop: threading.Event | None = None) -> T | None:
+            stop: threading.Event | None = None, accept_with: Callable[[bytes, bytes], T | None] | None = None,
+            ) -> T | None:
         """Query ``key`` until a reply is accepted (``accept`` returns it, not None) or ``wait_s`` seconds
-        pass or ``stop`` is set; None then.  ``payload`` makes each try's request (e.g. a fresh nonce)."""
+        pass or ``stop`` is set; None then.  ``payload`` makes each try's request (e.g. a fresh nonce);
+        ``accept_with(request, reply)`` replaces ``accept`` where the reply must answer that request.  Every
+        reply of a try is offered, so a replier that answers first with junk cannot starve the real one."""
         deadline = time.monotonic() + wait_s
         while time.monotonic() < deadline and not (stop is not None and stop.is_set()):
-            raw = self.query(key, None if payload is None else payload(), min(timeout, max(wait_s, 0.1)))
-            if raw is not None:
-                got = accept(raw)
+            request = None if payload is None else payload()
+            for raw in self.replies(key, request, min(timeout, max(wait_s, 0.1))):
+                got = accept(raw) if accept_with is None else accept_with(request or b"", raw)
                 if got is not None:
                     return got
             time.sleep(retry_s)

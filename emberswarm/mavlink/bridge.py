@@ -20,12 +20,14 @@ from emberswarm.mavlink import DEFAULT_OUT, DEFAULT_RATE_HZ
 from protocol import constants as C
 from protocol import keys
 from protocol.codec import Decoder
+from protocol.envelope import PayloadAuth
 from protocol.errors import ProtocolError
 from protocol.framing import FrameReader
 from protocol.gcs import GeoOrigin, GroundView
 from protocol.gcs_services import params_from_config
 from protocol.payloads import decode_snapshot
 from protocol.session import declare_keys, undeclare_all
+from protocol.world_config import ConfigReader
 
 CONFIG_RETRY_S = 1.0
 # Observation frames wait in Zenoh's own ring buffer (no Python callback per frame) until the next interval
@@ -61,6 +63,9 @@ def geo_from_config(cfg: dict) -> GeoOrigin:
                      float(g["battery_full_v"]), float(g["battery_empty_v"]))
 
 
+WORLD = frozenset({C.SYSID_WORLD})
+
+
 class Bridge:
     """Zenoh → GroundView → MAVLink, at ``rate`` Hz; ``run()`` returns the stats."""
 
@@ -71,6 +76,9 @@ class Bridge:
         self.signing_key = signing_key
         self.decoder = Decoder()  # the world's frames (their signatures were checked by the drones)
         self.gcs_decoder = Decoder(signing_key=signing_key)  # what ground stations send
+        self.auth = PayloadAuth(signing_key)  # the world's status, snapshots and config (protocol.envelope)
+        self.config_reader = ConfigReader(self.auth, self.mission)
+        self.status_key, self.snapshot_key = keys.world_status(self.mission), keys.world_snapshot(self.mission)
         self.reader = FrameReader(is_stream(conn))  # TCP and serial deliver a byte stream, UDP whole datagrams
         self.view: GroundView | None = None
         self.q: queue.Queue = queue.Queue()
@@ -112,10 +120,18 @@ class Bridge:
         return self
 
     def _config(self) -> dict | None:
-        for reply in self.session.get(keys.world_config(self.mission), timeout=CONFIG_RETRY_S):
-            if reply.ok is not None:
-                return json.loads(reply.ok.payload.to_bytes())["config"]
+        reader = self.config_reader
+        request = reader.request()
+        for reply in self.session.get(reader.key, payload=request, timeout=CONFIG_RETRY_S,
+                                      consolidation=zenoh.ConsolidationMode.NONE):
+            conf = None if reply.ok is None else reader.accept(request, reply.ok.payload.to_bytes())
+            if conf is not None:
+                return conf["config"]
         return None
+
+    def _world_payload(self, key: str, sample) -> bytes | None:
+        """A payload of the world's (opened: authenticated when the mission signs), or None (counted)."""
+        return self.auth.try_open(key, sample.payload.to_bytes(), senders=WORLD)
 
     def _drain(self) -> None:
         while True:
@@ -160,9 +176,12 @@ class Bridge:
         sample = self._snapshots.try_recv() if self.view is not None else None
         if sample is None:
             return
+        payload = self._world_payload(self.snapshot_key, sample)
         try:
-            snap = decode_snapshot(sample.payload.to_bytes())
+            snap = decode_snapshot(payload) if payload is not None else None
         except ProtocolError:
+            snap = None
+        if snap is None:
             return
         self._observe()
         self.view.on_positions(int(snap.tick), snap.drone_id, snap.drone_xy)
@@ -211,8 +230,9 @@ class Bridge:
         self._observe()
         self._take_snapshot()
         status = self._status.try_recv()
-        if status is not None:
-            self.view.on_status(json.loads(status.payload.to_bytes()))
+        payload = None if status is None else self._world_payload(self.status_key, status)
+        if payload is not None:
+            self.view.on_status(json.loads(payload))
         now = float("inf") if last else time.monotonic()
         frames = self.view.interval(self.time_ms, now)
         for chunk in write_chunks(frames, None if self.reader.stream else DATAGRAM_BYTES):
@@ -285,7 +305,8 @@ class Bridge:
                 "observations_read": self.observations_read, "tick_period_ms": round(1e3 * self.tick_period_s, 2),
                 "vehicles": 0 if v is None else len(v.vehicles),
                 "lost": [] if v is None else sorted(i for i, x in v.vehicles.items() if x.lost),
-                "rejected": dict(self.gcs_decoder.rejected), "ignored": {} if v is None else dict(v.counts),
+                "rejected": dict(self.gcs_decoder.rejected), "rejected_payloads": dict(self.auth.rejected),
+                "ignored": {} if v is None else dict(v.counts),
                 "commands": {} if v is None else dict(v.commands), "last_tick": self.tick,
                 "cpu_s": round(time.process_time() - self._cpu0, 3), "wall_s": round(time.monotonic() - self._t0, 3)}
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from protocol import constants as C
 from protocol import keys
 from protocol.codec import Decoder, check_frame, mavlink
+from protocol.envelope import unwrap
 from protocol.errors import ProtocolError
 from protocol.payloads import Snapshot, decode_gossip_batch, decode_policy, decode_snapshot, decode_transitions
 
@@ -132,6 +133,13 @@ class WireDecoder:
         kind, _id = info
         self.counts[kind] += 1
         out = Decoded(kind)
+        if kind in PAYLOAD_KINDS or kind in JSON_KINDS:
+            # a signed mission's payloads come in their envelope (protocol.envelope): shown, not acted on, so
+            # read without the key (the recording keeps the envelope as sent)
+            try:
+                payload = unwrap(payload)
+            except ProtocolError as err:
+                return self._reject(out, key, err.reason, len(payload))
         if kind == keys.DRONE_UP:
             reason = check_frame(payload)  # drone up-links: their content no view shows
             if reason is not None:

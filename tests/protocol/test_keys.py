@@ -100,3 +100,25 @@ def test_each_and_mission_concrete_are_the_concrete_keys_of_their_kinds():
     kinds = {keys.parse(k).kind for k in every}
     assert kinds == {k.kind for k in keys.KEYS if not k.kind.startswith("alive_")}
     assert len(every) == len(set(every)) == 3 * 250 + len(kinds) - 3
+
+
+def test_every_key_names_its_publisher_role_and_authentication():
+    for k in keys.KEYS:
+        assert k.role in keys.ROLES, (k.kind, k.role)
+        assert k.publisher.strip() and k.forged.strip(), k.kind
+        assert k.auth in keys.AUTHENTICATIONS, (k.kind, k.auth)
+        assert (k.auth == keys.NONE_TOKEN) == k.kind.startswith("alive_"), k.kind
+
+
+def test_the_enveloped_keys_are_the_ones_that_carry_payloads():
+    """What the table says is sealed is what the readers unwrap (recording.wire's payload and JSON kinds)."""
+    from emberswarm.recording.wire import JSON_KINDS, MAVLINK_KINDS, PAYLOAD_KINDS
+
+    sealed = {k.kind for k in keys.KEYS if k.auth == keys.ENVELOPE}
+    assert sealed == set(PAYLOAD_KINDS) | set(JSON_KINDS)
+    assert {k.kind for k in keys.KEYS if k.auth == keys.MAVLINK_SIGNED} == set(MAVLINK_KINDS)
+
+
+def test_the_docs_trust_table_is_the_key_table():
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "PROTOCOL.md").read_text()
+    assert keys.trust_table() in doc, "docs/PROTOCOL.md's trust table is stale: print keys.trust_table()"

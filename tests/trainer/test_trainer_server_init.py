@@ -43,8 +43,8 @@ def test_a_guided_network_is_trained_on_guided_features_under_a_paper_scenario(t
         got = dqn.online(torch.from_numpy(x)).numpy()
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
     # a batch of the network's width is learned from; one of the scenario's width is counted, not fatal
-    assert server._drain(dqn, _batch(OBS_DIMS["guided"]), budget=0.0) == 4
-    assert server._drain(dqn, _batch(OBS_DIMS["paper"]), budget=0.0) == 0
+    assert server._drain(dqn, (None, _batch(OBS_DIMS["guided"])), budget=0.0) == 4
+    assert server._drain(dqn, (None, _batch(OBS_DIMS["paper"])), budget=0.0) == 0
     assert server.rejected == {"obs_dim": 1} and len(dqn.replay) == 4
 
 

@@ -1,0 +1,152 @@
+"""Issue 44 in-process: what the agent, trainer and world do with sealed, forged and replayed payloads (no Zenoh
+session, no processes; the callbacks are fed samples as Zenoh would)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from core.config import Config
+from nodes.agent import AgentNode
+from nodes.trainer import TrainerNode
+from nodes.world import WorldNode
+from protocol import constants as C
+from protocol import keys, payloads
+from protocol.envelope import PayloadAuth
+from protocol.signing import ENV_KEY, SigningKey
+from protocol.world_config import ConfigReader
+
+M = "t"
+
+
+class _Bytes:
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def to_bytes(self) -> bytes:
+        return self.data
+
+
+class _Sample:
+    def __init__(self, key: str, data: bytes) -> None:
+        self.key_expr, self.payload = key, _Bytes(data)
+
+
+class _Query:
+    def __init__(self, key: str, data: bytes | None) -> None:
+        self.key_expr, self.payload = key, None if data is None else _Bytes(data)
+        self.replies: list[bytes] = []
+
+    def reply(self, key, data: bytes) -> None:
+        self.replies.append(data)
+
+
+@pytest.fixture
+def mission_key(monkeypatch) -> SigningKey:
+    key = SigningKey.generate()
+    monkeypatch.setenv(ENV_KEY, key.to_hex())
+    return key
+
+
+def _shipped_tensors(sign: float = 1.0) -> dict[str, np.ndarray]:
+    from agent.learned import DEFAULT_MODEL
+    from agent.qnetwork import NumpyQNetwork
+
+    arrays = NumpyQNetwork.load(DEFAULT_MODEL).arrays()
+    return {k: (sign * v).astype(np.float32) for k, v in arrays.items()}
+
+
+def _agent() -> AgentNode:
+    from agent.factory import make_policy
+
+    node = AgentNode(mission=M, log=lambda msg: None)
+    node.policy = make_policy("hg", Config())
+    node.policy.policy_version = 100
+    return node
+
+
+def test_forged_policies_are_counted_and_never_flown(mission_key):
+    node = _agent()
+    key = keys.trainer_policy(M)
+    flown = node.policy.qnet
+    negated = payloads.encode_policy(2**40, _shipped_tensors(-1.0))  # the issue's forgery
+    forgeries = {
+        "unsigned": negated,
+        "wrong_key": PayloadAuth(SigningKey.generate()).sealer(C.SYSID_TRAINER).seal(key, negated),
+        "wrong_sender": PayloadAuth(mission_key).sealer(7).seal(key, negated),  # a drone's sender (an insider)
+        "bad_tag": PayloadAuth(mission_key).sealer(C.SYSID_TRAINER).seal(keys.world_status(M), negated),
+        "truncated": PayloadAuth(mission_key).sealer(C.SYSID_TRAINER).seal(key, negated)[:-1],
+    }
+    for data in forgeries.values():
+        node._on_policy(_Sample(key, data))
+        node._maybe_swap()
+    assert node.policy.qnet is flown and node.policy.policy_version == 100
+    assert dict(node.auth.rejected) == {reason: 1 for reason in forgeries}
+    # a key holder's huge versions are refused at the swap; the trainer's next real update is still taken
+    trainer = PayloadAuth(mission_key).sealer(C.SYSID_TRAINER)
+    jump = payloads.encode_policy(101 + C.POLICY_VERSION_STEP_MAX, _shipped_tensors(-1.0))
+    for data in (negated, jump):
+        node._on_policy(_Sample(key, trainer.seal(key, data)))
+        node._maybe_swap()
+    assert node.policy.qnet is flown and node.policy.policy_version == 100
+    assert node.auth.rejected["version_range"] == 1 and node.auth.rejected["version_step"] == 1
+    real = trainer.seal(key, payloads.encode_policy(150, _shipped_tensors()))
+    node._on_policy(_Sample(key, real))
+    node._maybe_swap()
+    assert node.policy.policy_version == 150 and node.stats["policy_swaps"] == 1
+    node._on_policy(_Sample(key, real))  # the same sample replayed
+    assert node.new_policy is None and node.auth.rejected["replay"] == 1
+
+
+def test_forged_and_replayed_transitions_never_reach_the_replay_buffer(mission_key, tmp_path):
+    cfg = Config()
+    cfg.train.hidden = [16, 8]
+    node = TrainerNode(tmp_path, cfg=cfg, mission=M, log=lambda msg: None)
+    dqn = node._dqn(cfg)
+    key = keys.trainer_transitions(M)
+
+    def batch(drone: int) -> bytes:
+        b, rng = 4, np.random.default_rng(drone)
+        obs = rng.random((b, dqn.obs_dim), dtype=np.float32)
+        return payloads.encode_transitions(payloads.Transitions(
+            drone, 1, obs, np.zeros(b, dtype=np.int64), np.ones(b, dtype=np.float32), obs, np.zeros(b, dtype=bool)))
+
+    drone3 = PayloadAuth(mission_key).sealer(3)
+    genuine = drone3.seal(key, batch(3))
+    for data in (batch(3), PayloadAuth(SigningKey.generate()).sealer(3).seal(key, batch(3)), genuine, genuine,
+                 drone3.seal(key, batch(5)), PayloadAuth(mission_key).sealer(C.SYSID_TRAINER).seal(key, batch(3))):
+        node._on_transitions(_Sample(key, data))
+    added = 0
+    while not node.inbox.empty():
+        added += node._drain(dqn, node.inbox.get_nowait(), budget=0.0)
+    assert added == 4 and len(dqn.replay) == 4  # the genuine batch, once
+    assert dict(node.auth.rejected) == {"unsigned": 1, "wrong_key": 1, "replay": 1, "wrong_sender": 2}
+
+
+def test_the_world_seals_its_config_for_the_query_and_a_drone_with_another_key_is_told(mission_key):
+    world = WorldNode(Config(), "heuristic", mission=M, log=lambda msg: None)
+    reader = ConfigReader(PayloadAuth(mission_key), M)
+    request = reader.request()
+    query = _Query(reader.key, request)
+    world._on_config(query)
+    assert reader.accept(request, query.replies[0])["algo"] == "heuristic"
+    assert reader.accept(reader.request(), query.replies[0]) is None  # replayed to another query
+    # a second replier without the key: its config is refused, the world's still taken
+    forged = json.dumps({"config": {}, "algo": "levy"}).encode()
+    assert reader.accept(request, forged) is None and reader.auth.rejected["unsigned"] == 1
+    wrong = ConfigReader(PayloadAuth(SigningKey.generate()), M)
+    assert wrong.accept(request, query.replies[0]) is None
+    assert world.auth.fingerprint in wrong.mismatch and wrong.auth.fingerprint in wrong.mismatch
+    keyless = ConfigReader(PayloadAuth(None), M)
+    assert keyless.accept(request, query.replies[0]) is None and "EMBERSWARM_SIGNING_KEY" in keyless.mismatch
+
+
+def test_policy_versions_rise_by_a_bounded_step_and_fit_the_action_frame():
+    from nodes.agent import policy_version_refusal
+
+    assert policy_version_refusal(0, 5) is None and policy_version_refusal(5, 5 + C.POLICY_VERSION_STEP_MAX) is None
+    assert policy_version_refusal(5, 6 + C.POLICY_VERSION_STEP_MAX)[0] == "version_step"
+    assert policy_version_refusal(0, 2**40)[0] == "version_range"  # the first policy of a drone with no file
+    assert policy_version_refusal(0, C.POLICY_VERSION_MAX) is None
