@@ -4,8 +4,9 @@
 #   docker-compose -f deploy/compose.yaml up --abort-on-container-exit --exit-code-from world
 #   (or, from deploy/: docker-compose up ...; Compose 1.29 and v2 both find compose.yaml by default)
 #
-# build.sh (through deploy/prepare.sh) also made runs/, the signing key deploy/secrets/signing.key (once;
-# kept) and deploy/.env, which Compose 1.28+ and v2 read from this folder: the containers run as the user
+# build.sh (through deploy/prepare.sh) also made runs/, the signing key deploy/secrets/signing.key, the router's
+# logins deploy/secrets/zenoh/ (one per role; keygen.sh --zenoh; both made once and kept) and deploy/.env,
+# which Compose 1.28+ and v2 read from this folder: the containers run as the user
 # who ran build.sh (EMBERSWARM_UID/GID; without deploy/.env, 10001), the owner of the key and of runs/.
 # Output: runs/<MISSION>/summary.json, final.npz, mission.mcap at the repository root (RUNS_DIR).
 # Live view: http://127.0.0.1:9090/?url=rerun%2Bhttp://127.0.0.1:9876/proxy
@@ -53,6 +54,8 @@ x-client-health: &client-health
 services:
   router:
     <<: *emberswarm
+    environment: {<<: *env, EMBERSWARM_ZENOH_CREDENTIALS: /run/secrets/zenoh_router}
+    secrets: [signing_key, zenoh_router]
     command: ["router", "--listen", "tcp/0.0.0.0:7447"]
     ports: ["${ROUTER_PUBLISH:-127.0.0.1:7447}:7447"]
     restart: unless-stopped
@@ -64,6 +67,8 @@ services:
 
   world:
     <<: *emberswarm
+    environment: {<<: *env, EMBERSWARM_ZENOH_CREDENTIALS: /run/secrets/zenoh_world}
+    secrets: [signing_key, zenoh_world]
     command: ["world", "--mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
               "--drones", "${DRONES:-50}", "--ticks", "${TICKS:-600}", "--grid", "${GRID:-300}",
               "--algo", "${ALGO:-heuristic}", "--seed", "${SEED:-0}", "--sync", "${SYNC:-lockstep}",
@@ -79,6 +84,8 @@ services:
 
   agent:
     <<: *emberswarm
+    environment: {<<: *env, EMBERSWARM_ZENOH_CREDENTIALS: /run/secrets/zenoh_drone}
+    secrets: [signing_key, zenoh_drone]
     command: ["agent", "--mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
               "--count", "${DRONES_PER_AGENT:-25}", "--lease-ms", "${LEASE_MS:-2000}", "--stay"]
     # N agent containers; no per-container id: the world hands ids out on join.
@@ -91,6 +98,8 @@ services:
 
   recorder:
     <<: *emberswarm
+    environment: {<<: *env, EMBERSWARM_ZENOH_CREDENTIALS: /run/secrets/zenoh_viewer}
+    secrets: [signing_key, zenoh_viewer]
     # Records until stopped (SIGTERM finishes the file); add --stop-at-end through RECORD_FLAGS to stop
     # after the mission's last tick instead.
     command: ["record", "--mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
@@ -108,6 +117,8 @@ services:
 
   viewer:
     <<: *emberswarm
+    environment: {<<: *env, EMBERSWARM_ZENOH_CREDENTIALS: /run/secrets/zenoh_viewer}
+    secrets: [signing_key, zenoh_viewer]
     command: ["view", "--mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
               "--web", "--bind", "0.0.0.0", "--port", "9090", "--grpc-port", "9876"]
     # the browser loads the viewer from 9090 and streams from the gRPC proxy on 9876
@@ -119,6 +130,8 @@ services:
 
   mavlink:
     <<: *emberswarm
+    environment: {<<: *env, EMBERSWARM_ZENOH_CREDENTIALS: /run/secrets/zenoh_gcs}
+    secrets: [signing_key, zenoh_gcs]
     # The drones as MAVLink vehicles (docs/MAVLINK.md) for a ground station on this host: it connects to
     # tcp:127.0.0.1:5760 (MAVProxy: --master tcp:127.0.0.1:5760), published on loopback only by default.
     command: ["mavlink", "--mode", "client", "--connect", "tcp/router:7447", "--mission", "${MISSION:-main}",
@@ -132,6 +145,8 @@ services:
 
   trainer:
     <<: *emberswarm
+    environment: {<<: *env, EMBERSWARM_ZENOH_CREDENTIALS: /run/secrets/zenoh_trainer}
+    secrets: [signing_key, zenoh_trainer]
     image: ${EMBERSWARM_TRAIN_IMAGE:-emberswarm:train}
     build:
       <<: *build
@@ -151,6 +166,21 @@ services:
 networks:
   swarm: {}
 
+# Each process logs in to the router as its role (EMBERSWARM_ZENOH_CREDENTIALS, protocol/acl.py), and the router
+# lets a role put, answer and declare tokens only on its own keys. ZENOH_CREDENTIALS_DIR (default ./secrets/zenoh,
+# made by keygen.sh --zenoh) holds one file per role and router.txt; empty files switch both off.
 secrets:
   signing_key:
     file: ${SIGNING_KEY_FILE:-./secrets/signing.key}
+  zenoh_router:
+    file: ${ZENOH_CREDENTIALS_DIR:-./secrets/zenoh}/router.txt
+  zenoh_world:
+    file: ${ZENOH_CREDENTIALS_DIR:-./secrets/zenoh}/world.txt
+  zenoh_drone:
+    file: ${ZENOH_CREDENTIALS_DIR:-./secrets/zenoh}/drone.txt
+  zenoh_trainer:
+    file: ${ZENOH_CREDENTIALS_DIR:-./secrets/zenoh}/trainer.txt
+  zenoh_gcs:
+    file: ${ZENOH_CREDENTIALS_DIR:-./secrets/zenoh}/gcs.txt
+  zenoh_viewer:
+    file: ${ZENOH_CREDENTIALS_DIR:-./secrets/zenoh}/viewer.txt

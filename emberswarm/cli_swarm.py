@@ -77,13 +77,17 @@ def _sync_flags(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_router(args) -> int:
+    from protocol.acl import ENV_CREDENTIALS, read_credentials
     from protocol.session import open_session
 
     stop = threading.Event()
     _on_stop(stop)
     listen = args.listen or ["tcp/0.0.0.0:7447"]
+    creds = os.environ.get(ENV_CREDENTIALS)
     with open_session("router", args.connect, listen):
         print(f"[router] listening on {listen}", flush=True)
+        if creds and read_credentials(creds):
+            print(f"[router] logins of {creds}; each role puts only on its own keys (protocol/acl.py)", flush=True)
         while not stop.wait(0.5):
             pass
     return 0

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 
 import zenoh
 
+from protocol.acl import ENV_CREDENTIALS, credentials_config
 from protocol.errors import ProtocolError
 
 MODES = ("peer", "client", "router")
@@ -71,6 +72,9 @@ def make_config(mode: str = "peer", connect: Sequence[str] | str = (), listen: S
         cfg.setdefault("transport", {})["shared_memory"] = {"enabled": bool(shared_memory)}
     if timestamping is not None:
         cfg["timestamping"] = {"enabled": bool(timestamping)}
+    creds = os.environ.get(ENV_CREDENTIALS)
+    if creds:  # a router's access control and its users, or this session's login (protocol.acl)
+        _merge(cfg, credentials_config(mode, creds))
     base = os.environ.get(ENV_ZENOH_CONFIG)
     try:
         if not base:
@@ -86,6 +90,14 @@ def make_config(mode: str = "peer", connect: Sequence[str] | str = (), listen: S
     except Exception as err:  # zenoh.ZError on values Zenoh rejects
         where = f" (with {base})" if base else ""
         raise ProtocolError("bad_config", f"zenoh rejected the config{where}: {err}") from None
+
+
+def _merge(into: dict, other: dict) -> None:
+    for key, value in other.items():
+        if isinstance(value, dict) and isinstance(into.get(key), dict):
+            _merge(into[key], value)
+        else:
+            into[key] = value
 
 
 def _leaves(tree: dict, prefix: str = ""):
