@@ -181,12 +181,12 @@ def _patch_bench(sub) -> None:
         from emberswarm.bench import cmd_bench
 
         bench = sub.add_parser("bench", help="benchmarks that print one JSON object")
-        bench.add_argument("what", choices=("distributed", "mavlink"))
+        bench.add_argument("what", choices=("distributed", "mavlink", "envelope"))
         bench.set_defaults(func=cmd_bench)
     else:
         for action in bench._actions:
             if action.dest == "what" and action.choices is not None:
-                action.choices = (*action.choices, "distributed", "mavlink")
+                action.choices = (*action.choices, "distributed", "mavlink", "envelope")
     bench.add_argument("--layouts", default="1,25",
                        help="bench distributed: drones per process, comma separated (1 = one process per drone)")
     bench.add_argument("--algo", choices=AGENT_ALGOS,
@@ -203,6 +203,9 @@ def _patch_bench(sub) -> None:
                        help="bench distributed: the recorder writes the wire only, as `run --record-raw-only`")
     bench.add_argument("--record-views", choices=RECORDER_VIEW_MODES,
                        help="bench distributed: when the recorder decodes its views, as `run --record-views`")
+    bench.add_argument("--envelope", action="store_true",
+                       help="bench distributed: signed missions with the payload envelope against the same without "
+                            "(MAVLink signing on in both)")
     bench.add_argument("--repeats", type=int, default=1,
                        help="bench distributed: missions per layout (and per with/without the recorder); "
                             "bench world --lattice-forest: episodes of the comparison; "

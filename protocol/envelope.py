@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import os
 import struct
 import threading
 import time
@@ -58,6 +59,9 @@ MAX_PAYLOAD_BYTES = 256 * 1024 * 1024 + 1024
 # Clocks of the mission's hosts may differ by this much, and a sample may wait this long in a queue: as the
 # first frame of a MAVLink signing stream (protocol.signing, new_stream_max_age_s).
 WINDOW_S = 60.0
+# Leaves payloads bare on a signed mission: only for `emberswarm bench distributed --envelope`, which pairs missions
+# with and without envelopes (MAVLink signing stays on); never set it for a mission.
+ENV_BENCH_OFF = "EMBERSWARM_BENCH_NO_ENVELOPE"
 _LABEL_PAYLOAD = b"emberswarm payload envelope v1"
 _LABEL_FINGERPRINT = b"emberswarm key fingerprint v1"
 
@@ -166,6 +170,8 @@ class PayloadAuth:
     Off (``key`` None: an unsigned mission) every payload passes as it is, as before envelopes existed."""
 
     def __init__(self, key: SigningKey | None, window_s: float = WINDOW_S) -> None:
+        if os.environ.get(ENV_BENCH_OFF) == "1":
+            key = None  # `bench distributed --envelope`'s arm without it; summary.json: payloads_signed false
         self.key = key
         self.window_ms = int(window_s * 1000)
         self._payload_key = None if key is None else derive_payload_key(key)

@@ -11,6 +11,7 @@
 - ``record`` (:mod:`.recording`): the MCAP recorder's throughput and its zero-drop check
 - ``distributed`` (:mod:`.distributed`): lockstep missions over Zenoh per process layout; the recorder's cost
 - ``mavlink`` (:mod:`.mavlink`): the ground-station bridge's cost and its command round trip
+- ``envelope`` (:mod:`.envelope`): sealing and opening each payload; the online trainer with and without it
 
 Timing lives here, not in pass/fail tests: each reports ratios against a baseline measured in the same run
 where it compares.  The modules are imported only for the bench asked for (torch only for ``trainer``).
@@ -108,6 +109,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from .mavlink import run_bench
 
         result = run_bench(args)
+    elif args.what == "envelope":
+        from .envelope import run_bench
+
+        result = run_bench(config_mod.load(args.config), repeats=args.repeats)
     else:
         raise ValueError(f"bench {args.what!r}: no such benchmark")
     print(json.dumps(result))

@@ -8,8 +8,26 @@ import json
 import time
 
 
-def _bench_mission(args, k: int, record: bool) -> dict:
-    """One lockstep mission of ``emberswarm bench distributed`` with ``k`` drones per process."""
+def _bench_mission(args, k: int, record: bool, envelope: bool | None = None) -> dict:
+    """One lockstep mission of ``emberswarm bench distributed`` with ``k`` drones per process; ``envelope`` True or
+    False: signed with a fresh key, with or without the payload envelope (None: as the environment says)."""
+    if envelope is not None:
+        import os
+
+        from protocol.envelope import ENV_BENCH_OFF
+        from protocol.signing import ENV_KEY, SigningKey
+
+        saved = {name: os.environ.get(name) for name in (ENV_KEY, ENV_BENCH_OFF)}
+        os.environ[ENV_KEY] = SigningKey.generate().to_hex()
+        os.environ[ENV_BENCH_OFF] = "0" if envelope else "1"
+        try:
+            return _bench_mission(args, k, record)
+        finally:
+            for name, value in saved.items():
+                if value is None:
+                    os.environ.pop(name, None)
+                else:
+                    os.environ[name] = value
     import tempfile
     from pathlib import Path
 
@@ -44,7 +62,7 @@ def _bench_mission(args, k: int, record: bool) -> dict:
             "drone_bytes_per_tick": round(d["drone_traffic"]["bytes_per_tick"], 1),
             "agent_cpu_ms_per_drone_tick": round(1000 * agents.get("cpu_mission_s", 0.0) / drones / ticks, 4),
             "world_cpu_s": round(d.get("cpu_s", 0.0), 2), "missed_actions": d["missed_actions"],
-            "wall_s": round(wall, 1)}
+            "payloads_signed": d.get("payloads_signed", False), "wall_s": round(wall, 1)}
         if record:
             row["recorder"] = _recorder_stats(Path(tmp))
         return row
@@ -80,6 +98,10 @@ def bench_distributed(args) -> dict:
 
     layouts = [int(v) for v in str(args.layouts).split(",") if v.strip()]
     repeats = max(1, int(getattr(args, "repeats", 1) or 1))
+    if getattr(args, "envelope", False):
+        if args.record:
+            raise SystemExit("emberswarm bench distributed: --envelope and --record each pair missions; use one")
+        return _bench_envelope(args, layouts, repeats)
     out: dict = {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "algo": args.algo,
                  "record": bool(args.record), "repeats": repeats, "layouts": []}
     for k in layouts:
@@ -111,5 +133,29 @@ def bench_distributed(args) -> dict:
                                                 for c, t in zip(recording_cpu, with_, strict=True)],
                 "ticks_per_s_without": without, "ticks_per_s_with": with_, **paired_drop_pct(without, with_),
                 "drop_pct_of_medians": round(100.0 * (1.0 - median(with_) / median(without)), 1) if pairs else None}
+        out["layouts"].append(row)
+    return out
+
+
+def _bench_envelope(args, layouts: list[int], repeats: int) -> dict:
+    """Per layout, ``repeats`` pairs of signed missions without and with the payload envelope (the order
+    alternating between repeats); ``envelope_cost`` is the paired drop in ticks/s."""
+    from emberswarm.experiments.comms import paired_drop_pct
+
+    out: dict = {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "algo": args.algo,
+                 "envelope": True, "repeats": repeats, "layouts": []}
+    for k in layouts:
+        runs: dict[bool, list[dict]] = {False: [], True: []}
+        for i in range(repeats):
+            for env in (False, True) if i % 2 == 0 else (True, False):
+                runs[env].append(_bench_mission(args, k, False, envelope=env))
+        both = [(a, b) for a, b in zip(runs[False], runs[True], strict=True) if "error" not in a and "error" not in b]
+        if not both:
+            out["layouts"].append(runs[True][0])
+            continue
+        without, with_ = [a["ticks_per_s"] for a, _ in both], [b["ticks_per_s"] for _, b in both]
+        row = sorted((b for _, b in both), key=lambda r: r["ticks_per_s"])[len(both) // 2]
+        row["envelope_cost"] = {"order": "alternating, repeat 0 without first", "ticks_per_s_without": without,
+                                "ticks_per_s_with": with_, **paired_drop_pct(without, with_)}
         out["layouts"].append(row)
     return out

@@ -420,6 +420,9 @@ def test_agents_yaml_joins_a_router_published_by_another_project(image, engine, 
     key_b = tmp_path / "b" / "signing.key"
     shutil.copy2(DEPLOY / "secrets" / "signing.key", key_b)
     b.env["SIGNING_KEY_FILE"] = str(key_b)
+    login_b = tmp_path / "b" / "drone.txt"  # and the drones' login to A's router
+    shutil.copy2(DEPLOY / "secrets" / "zenoh" / "drone.txt", login_b)
+    b.env["ZENOH_LOGIN_FILE"] = str(login_b)
     try:
         a.dc("up", "-d", "router", "world", "recorder", timeout=300)
         port = a.dc("port", "router", "7447").stdout.strip().rsplit(":", 1)[1]
@@ -435,6 +438,62 @@ def test_agents_yaml_joins_a_router_published_by_another_project(image, engine, 
              env=b.env, check=False, timeout=180)
         a.down()
     assert a.leftovers() == ([], []) and b.leftovers() == ([], [])
+
+
+# Run inside the image on the project's network: who the router lets put on trainer/policy, and a wrong password.
+_ACL_PROBE = """
+import json, os, time, zenoh
+from protocol.acl import ENV_CREDENTIALS
+from protocol.session import open_session
+def login(path):
+    os.environ[ENV_CREDENTIALS] = path
+    return open_session("client", connect=["tcp/router:7447"])
+key, got = "ember/{mission}/trainer/policy", []
+viewer = login("/z/viewer.txt")
+sub = viewer.declare_subscriber(key, lambda s: got.append(s.payload.to_bytes().decode()))
+drone, trainer = login("/z/drone.txt"), login("/z/trainer.txt")
+time.sleep(1.0)
+drone.put(key, b"from-drone")
+trainer.put(key, b"from-trainer")
+time.sleep(2.0)
+with open("/tmp/guess.txt", "w") as f:
+    f.write("trainer:guessed\\n")
+try:
+    login("/tmp/guess.txt").close()
+    refused = False
+except zenoh.ZError:
+    refused = True
+print(json.dumps({{"got": got, "wrong_password_refused": refused}}))
+for s in (drone, trainer, viewer):
+    s.close()
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_compose_router_refuses_the_wrong_identity_and_the_mission_flies(image, engine, tmp_path):
+    """Issue 44: the router of `up` (logins made by build.sh) drops a put of the drones' identity on the
+    trainer's key and refuses a wrong password, while the mission flies to its end."""
+    p = Project(engine, tmp_path, MISSION="acl", DRONES="4", AGENTS="2", DRONES_PER_AGENT="2", TICKS="150",
+                SYNC="realtime", HZ="10")
+    try:
+        p.dc("up", "-d", "router", "world", "agent", "recorder", timeout=300)
+        world = p.container("world")
+        p.wait_log(world, "starting with 4 of 4 drones", timeout=120)
+        probe = _run(["docker", "run", "--rm", "--network", f"{p.name}_swarm", "--user",
+                      f"{os.getuid()}:{os.getgid()}", "-v", f"{DEPLOY / 'secrets' / 'zenoh'}:/z:ro", "--entrypoint",
+                      "python", IMAGE, "-c", _ACL_PROBE.format(mission="acl")], timeout=120)
+        seen = json.loads(probe.stdout.strip().splitlines()[-1])
+        assert seen == {"got": ["from-trainer"], "wrong_password_refused": True}, probe.stdout + probe.stderr
+        rc = _run(["docker", "wait", world], timeout=300).stdout.strip()
+        assert rc == "0", p.logs(world)[-3000:]
+        assert "each role puts only on its own keys" in p.logs(p.container("router"))
+        summary = json.loads((p.runs / "acl" / "summary.json").read_text())
+        assert summary["episodes"][0]["ticks"] == 150 and summary["distributed"]["lost_drones"] == 0
+        assert summary["distributed"]["payloads_signed"] and summary["distributed"]["rejected_total"] == 0
+    finally:
+        p.down()
+    assert p.leftovers() == ([], [])
 
 
 SMALL_TRAIN = (Path(__file__).resolve().parents[1] / "small_train.toml").read_text()
@@ -479,9 +538,17 @@ def test_prepare_makes_compose_need_nothing_else(tmp_path):
     st = key.stat()
     assert (tmp_path / "runs").is_dir() and st.st_uid == os.getuid() and st.st_mode & 0o777 == 0o600
     assert re.fullmatch(r"[0-9a-f]{64}\n", key.read_text())
+    logins = dep / "secrets" / "zenoh"
+    from protocol.keys import ROLES
+
+    assert sorted(f.name for f in logins.iterdir()) == sorted([*(f"{r}.txt" for r in ROLES), "router.txt"])
+    assert all(f.stat().st_mode & 0o777 == 0o600 for f in logins.iterdir())
+    router = (logins / "router.txt").read_text()
+    assert router == "".join((logins / f"{r}.txt").read_text() for r in ROLES)  # the dictionary: every login
+    assert len({ln.split(":")[1] for ln in router.splitlines()}) == len(ROLES)  # a password of its own each
     first = key.read_text()
     _run(["sh", str(dep / "prepare.sh")], cwd=tmp_path)
-    assert key.read_text() == first  # generated once, kept for the next missions
+    assert key.read_text() == first and (logins / "router.txt").read_text() == router  # made once, kept
     env = {k: v for k, v in os.environ.items() if k not in ("EMBERSWARM_UID", "EMBERSWARM_GID", "SIGNING_KEY_FILE")}
     config = _run([*compose, "-f", str(dep / "compose.yaml"), "config"], env=env, cwd=tmp_path).stdout
     users = set(re.findall(r"user: '?([0-9]+:[0-9]+)'?", config))
