@@ -6,10 +6,13 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 
 import pytest
 from mcap.reader import make_reader
 
+from emberswarm.recording.wire import WireDecoder
+from protocol import envelope
 from protocol.session import free_port, loopback_endpoint
 from protocol.signing import SigningKey
 
@@ -39,12 +42,20 @@ def test_signed_mission_flies_and_every_drone_frame_is_signed(tmp_path):
     assert summary["distributed"]["rejected_total"] == 0, summary["distributed"]["rejected_frames"]
     assert summary["distributed"]["missed_actions"] == 0
     frames = 0
+    wire = WireDecoder()
+    shown: Counter = Counter()
     with (tmp_path / "mission.mcap").open("rb") as f:
         for _, channel, message in make_reader(f).iter_messages():
             if "/drone/" in channel.topic:
                 frames += 1
                 assert message.data[2] & 0x01, channel.topic  # MAVLink 2 incompat flag: signed
+            if channel.topic.endswith(("/world/status", "/world/snapshot", "/world/config")):
+                assert envelope.is_sealed(message.data), channel.topic  # stored as sent: in its envelope
+                shown.update(type(u).__name__ for u in wire.feed(channel.topic, message.data).updates)
     assert frames >= 3 * 20 * 2
+    # the replay still reads what is inside, without the key
+    assert shown["StatusUpdate"] >= 20 and shown["SnapshotUpdate"] >= 2 and shown["ConfigUpdate"] >= 1, shown
+    assert not wire.rejected, wire.rejected
 
 
 def test_a_drone_with_the_wrong_key_is_rejected_and_never_flies(tmp_path):
@@ -59,11 +70,15 @@ def test_a_drone_with_the_wrong_key_is_rejected_and_never_flies(tmp_path):
                          "--algo", "heuristic", "--out", str(out), "--start-timeout", "8", env=world_env, log=wlog)
             procs.append(world)
             time.sleep(1.0)
-            procs.append(_cli("agent", "--connect", ep, "--mission", "s", env=agent_env, log=alog))
+            agent = _cli("agent", "--connect", ep, "--mission", "s", env=agent_env, log=alog)
+            procs.append(agent)
+            # since issue 44 the impostor is refused before its first frame: it cannot open the world's sealed
+            # config reply, says so naming the key fingerprints and exits
+            assert agent.wait(60) == 1, (tmp_path / "agent.log").read_text()[-2000:]
             assert world.wait(120) == 0, (tmp_path / "world.log").read_text()[-2000:]
         finally:
             _kill(procs)
+    assert "fingerprint" in (tmp_path / "agent.log").read_text()
     summary = json.loads((out / "summary.json").read_text())
-    rejected = summary["distributed"]["rejected_frames"]
-    assert rejected.get("bad_signature", 0) >= 1, rejected
     assert summary["distributed"]["absent_at_start"] == 1  # the impostor never joined
+    assert summary["distributed"]["rejected_total"] == 0  # and never sent a frame to be refused
