@@ -311,7 +311,8 @@ class _Mission:
         results = json.loads(summary_path.read_text())
         results.setdefault("distributed", {})["processes"] = {c.name: c.pid for c in sup.children}
         results["distributed"]["agent_stats"] = _agent_stats(out / "logs")
-        results["distributed"]["rejected_payloads"] = _rejected_payloads(results["distributed"], out)
+        results["distributed"]["rejected_payloads"] = _rejected_payloads(results["distributed"], out,
+                                                                         self.bar.auth.rejected)
         self.watch.check(after_end=True)
         self.watch.report(results)
         if getattr(self.args, "mavlink", None):
@@ -387,10 +388,12 @@ def _agent_stats(logs: Path) -> dict:
     return total
 
 
-def _rejected_payloads(distributed: dict, out: Path) -> dict:
+def _rejected_payloads(distributed: dict, out: Path, launcher: Counter[str] | None = None) -> dict:
     """The payloads refused by reason (protocol.envelope) over the mission's processes: the world's (in its
-    summary), every agent's (logs/agent-*.stats.json) and the trainer's (trainer_status.json)."""
+    summary), every agent's (logs/agent-*.stats.json), the trainer's (trainer_status.json) and this launcher's
+    own (the status it reads for the progress bar)."""
     total: Counter[str] = Counter(distributed.get("rejected_payloads", {}))
+    total.update(launcher or {})
     files = sorted((out / "logs").glob("agent-*.stats.json")) + [out / "trainer_status.json"]
     for p in files:
         try:
