@@ -55,6 +55,7 @@ from world.state import WorldState
 from world.step import StepEvents
 
 UP_ALLOWED = frozenset({C.MSG_ACTION, 0})  # EMBER_ACTION, HEARTBEAT (msgid 0)
+SNAPSHOT_EVERY = 10  # a grid snapshot every this many ticks (`emberswarm world --snapshot-every`)
 COMMAND_ALLOWED = frozenset({messages.M.MAVLINK_MSG_ID_COMMAND_LONG, messages.M.MAVLINK_MSG_ID_COMMAND_INT,
                              messages.M.MAVLINK_MSG_ID_SET_MODE})
 
@@ -64,7 +65,7 @@ class WorldNode:
 
     def __init__(self, cfg: Config, algo: str, *, mission: str = "default", mode: str = "peer",
                  connect=(), listen=(), sync: str = "lockstep", hz: float = 10.0, deadline_ms: float = 1000.0,
-                 start_timeout: float = 120.0, out: str | Path | None = None, snapshot_every: int = 10,
+                 start_timeout: float = 120.0, out: str | Path | None = None, snapshot_every: int = SNAPSHOT_EVERY,
                  join_timeout: float = 10.0, lease_ms: int | None = None, linger_s: float = 0.5,
                  log=None) -> None:
         if sync not in ("lockstep", "realtime"):

@@ -140,6 +140,9 @@ def bench_distributed(args) -> dict:
 def _bench_envelope(args, layouts: list[int], repeats: int) -> dict:
     """Per layout, ``repeats`` pairs of signed missions without and with the payload envelope (the order
     alternating between repeats); ``envelope_cost`` is the paired drop in ticks/s."""
+    from statistics import median
+
+    from emberswarm.bench.envelope import world_seal_ms_per_tick
     from emberswarm.experiments.comms import paired_drop_pct
 
     out: dict = {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "algo": args.algo,
@@ -155,7 +158,17 @@ def _bench_envelope(args, layouts: list[int], repeats: int) -> dict:
             continue
         without, with_ = [a["ticks_per_s"] for a, _ in both], [b["ticks_per_s"] for _, b in both]
         row = sorted((b for _, b in both), key=lambda r: r["ticks_per_s"])[len(both) // 2]
+        # the end-to-end pairs are noisy on a small machine; the world's own sealing, timed in this process on
+        # payloads of this mission's size, is the envelope's share of the critical path's tick
+        seal = world_seal_ms_per_tick(args.grid, args.drones)
+        tick_ms = 1000.0 / median(without)
         row["envelope_cost"] = {"order": "alternating, repeat 0 without first", "ticks_per_s_without": without,
-                                "ticks_per_s_with": with_, **paired_drop_pct(without, with_)}
+                                "ticks_per_s_with": with_, **paired_drop_pct(without, with_),
+                                "payloads_signed_without": [a.get("payloads_signed") for a, _ in both],
+                                "payloads_signed_with": [b.get("payloads_signed") for _, b in both],
+                                "world_cpu_s_without": [a.get("world_cpu_s") for a, _ in both],
+                                "world_cpu_s_with": [b.get("world_cpu_s") for _, b in both],
+                                **seal, "tick_ms_without_median": round(tick_ms, 3),
+                                "world_seal_pct_of_tick": round(100.0 * seal["world_seal_ms_per_tick"] / tick_ms, 2)}
         out["layouts"].append(row)
     return out

@@ -5,7 +5,8 @@
   batch);
 - ``trainer_online``: the online trainer's throughput (transitions into the replay and the updates they are
   due, ``TrainerNode._on_transitions`` + ``_drain`` on the config's network) with sealed batches against bare
-  ones, in alternating rounds in this process; ``drop_pct`` is the paired drop.
+  ones, in alternating rounds in this process after a warm-up pair; ``drop_pct`` is the paired drop, and
+  ``envelope_share_pct`` the receiving callback's extra time when sealed as a share of a sealed round.
 
 The tick rate of whole missions with and without envelopes is `emberswarm bench distributed --envelope`.
 """
@@ -57,11 +58,12 @@ def _payloads(grid: int = 300, drones: int = 250) -> dict[str, tuple[str, bytes]
             "gossip": (keys.drone_peer(M, 7), gossip)}
 
 
-def seal_open_costs(repeats: int = 50) -> dict:
-    """Median microseconds to seal and to open each payload kind, and its bytes."""
+def seal_open_costs(repeats: int = 50, grid: int = 300, drones: int = 250) -> dict:
+    """Median microseconds to seal and to open each payload kind (a snapshot of ``grid`` and ``drones``), and
+    its bytes."""
     key = SigningKey.generate()
     out = {}
-    for kind, (k, payload) in _payloads().items():
+    for kind, (k, payload) in _payloads(grid, drones).items():
         sealer, opener = PayloadAuth(key).sealer(C.SYSID_WORLD), PayloadAuth(key)
         reps = max(3, repeats if len(payload) < 1_000_000 else repeats // 10)
         seal_s, open_s = [], []
@@ -75,6 +77,19 @@ def seal_open_costs(repeats: int = 50) -> dict:
         out[kind] = {"bytes": len(payload), "seal_us": round(1e6 * median(seal_s), 1),
                      "open_us": round(1e6 * median(open_s), 1)}
     return out
+
+
+def world_seal_ms_per_tick(grid: int, drones: int, repeats: int = 20) -> dict:
+    """The work the envelope adds to the world's tick: one status sealed every tick and one snapshot every
+    ``SNAPSHOT_EVERY`` ticks (nodes/world.py), measured here on payloads of this grid and swarm.  The world's
+    loop is the mission's critical path; an agent of a heuristic mission seals nothing."""
+    from nodes.world import SNAPSHOT_EVERY
+
+    costs = seal_open_costs(repeats, grid, drones)
+    per_tick_us = costs["status"]["seal_us"] + costs["snapshot"]["seal_us"] / SNAPSHOT_EVERY
+    return {"snapshot_bytes": costs["snapshot"]["bytes"], "snapshot_every": SNAPSHOT_EVERY,
+            "status_seal_us": costs["status"]["seal_us"], "snapshot_seal_us": costs["snapshot"]["seal_us"],
+            "world_seal_ms_per_tick": round(per_tick_us / 1000.0, 3)}
 
 
 def _batches(obs_dim: int, n: int, key: SigningKey | None) -> list[bytes]:
@@ -99,8 +114,9 @@ def trainer_online(cfg: Config, rounds: int = 3, batches: int = 200) -> dict:
 
     key = SigningKey.generate()
     rates: dict[bool, list[float]] = {False: [], True: []}
+    receiving: dict[bool, list[tuple[float, float]]] = {False: [], True: []}  # (receiving s, round s)
     with tempfile.TemporaryDirectory(prefix="ember-bench-envelope-") as tmp:
-        for r in range(rounds):
+        for r in range(-1, rounds):  # round -1 warms torch up (its first updates are slower) and is not kept
             for sealed in ((False, True) if r % 2 == 0 else (True, False)):
                 node = TrainerNode(tmp, cfg=cfg, mission=M, log=lambda msg: None)
                 node.auth = PayloadAuth(key if sealed else None)
@@ -110,24 +126,35 @@ def trainer_online(cfg: Config, rounds: int = 3, batches: int = 200) -> dict:
                 node.received = 0
                 feed = [SimpleNamespace(key_expr=keys.trainer_transitions(M), payload=SimpleNamespace(
                     to_bytes=lambda b=b: b)) for b in _batches(dqn.obs_dim, batches, key if sealed else None)]
+                receive_s = 0.0
                 t0 = time.perf_counter()
                 for sample in feed:
-                    node._on_transitions(sample)
+                    t1 = time.perf_counter()
+                    node._on_transitions(sample)  # where the envelope is opened
+                    receive_s += time.perf_counter() - t1
                     while not node.inbox.empty():
                         node._drain(dqn, node.inbox.get_nowait(), budget=float("inf"))
                 elapsed = time.perf_counter() - t0
                 if node.received != batches * BATCH:
                     raise RuntimeError(f"bench envelope: {node.received} transitions taken of {batches * BATCH} "
                                        f"(refused: {dict(node.auth.rejected)})")
-                rates[sealed].append(batches * BATCH / elapsed)
+                if r >= 0:
+                    rates[sealed].append(batches * BATCH / elapsed)
+                    receiving[sealed].append((receive_s, elapsed))
                 obs_dim = dqn.obs_dim
     from emberswarm.experiments.comms import paired_drop_pct
 
-    return {"order": "alternating, round 0 bare first", "batches_per_round": batches, "batch": BATCH,
+    return {"order": "alternating, round 0 bare first, after a warm-up pair not kept", "batches_per_round": batches, "batch": BATCH,
             "senders": SENDERS, "obs_dim": obs_dim, "hidden": list(cfg.train.hidden),
             "transitions_per_s_bare": [round(x, 1) for x in rates[False]],
             "transitions_per_s_sealed": [round(x, 1) for x in rates[True]],
-            **paired_drop_pct(rates[False], rates[True])}
+            **paired_drop_pct(rates[False], rates[True]),
+            # the receiving callback's own time, sealed minus bare, as a share of a sealed round: the envelope's
+            # work on the trainer, free of the training's round-to-round noise that the paired drop carries
+            "receive_ms_bare": [round(1000 * a, 2) for a, _ in receiving[False]],
+            "receive_ms_sealed": [round(1000 * a, 2) for a, _ in receiving[True]],
+            "envelope_share_pct": [round(100.0 * (a - b) / e, 3) for (a, e), (b, _)
+                                   in zip(receiving[True], receiving[False], strict=True)]}
 
 
 def run_bench(cfg: Config, repeats: int = 3) -> dict:

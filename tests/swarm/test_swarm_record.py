@@ -120,6 +120,18 @@ def test_bench_distributed_record_measures_with_and_without_in_one_run():
 
 
 @pytest.mark.slow
+def test_bench_distributed_envelope_pairs_signed_missions_with_and_without_it():
+    cmd = [sys.executable, "-m", "emberswarm.cli", "bench", "distributed", "--envelope", "--drones", "4", "--ticks",
+           "20", "--grid", "40", "--layouts", "2", "--repeats", "2"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    cost = json.loads(proc.stdout)["layouts"][0]["envelope_cost"]
+    assert len(cost["ticks_per_s_without"]) == len(cost["ticks_per_s_with"]) == len(cost["drop_pct"]) == 2
+    assert cost["payloads_signed_without"] == [False, False] and cost["payloads_signed_with"] == [True, True]
+    assert 0 < cost["world_seal_ms_per_tick"] < cost["tick_ms_without_median"]
+
+
+@pytest.mark.slow
 def test_children_of_a_sigkilled_run_stop_too(tmp_path, reaper, survivors):
     """Even a supervisor killed with SIGKILL leaves nothing behind: every child follows its parent."""
     import os
