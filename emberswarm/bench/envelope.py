@@ -144,8 +144,8 @@ def trainer_online(cfg: Config, rounds: int = 3, batches: int = 200) -> dict:
                 obs_dim = dqn.obs_dim
     from emberswarm.experiments.comms import paired_drop_pct
 
-    return {"order": "alternating, round 0 bare first, after a warm-up pair not kept", "batches_per_round": batches, "batch": BATCH,
-            "senders": SENDERS, "obs_dim": obs_dim, "hidden": list(cfg.train.hidden),
+    return {"order": "alternating, round 0 bare first, after a warm-up pair not kept", "batches_per_round": batches,
+            "batch": BATCH, "senders": SENDERS, "obs_dim": obs_dim, "hidden": list(cfg.train.hidden),
             "transitions_per_s_bare": [round(x, 1) for x in rates[False]],
             "transitions_per_s_sealed": [round(x, 1) for x in rates[True]],
             **paired_drop_pct(rates[False], rates[True]),
