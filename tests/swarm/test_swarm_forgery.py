@@ -5,10 +5,6 @@ bit for bit.  A drone process with another key is refused naming both keys' fing
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
 
@@ -22,21 +18,8 @@ from protocol.session import free_port, loopback_endpoint, open_session
 from protocol.signing import SigningKey
 
 pytestmark = pytest.mark.slow
-ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 M, DRONES, TICKS, GRID = "forge", 8, 40, 40
 FORGE_EVERY_S = 0.05
-
-
-def _cli(*args: str, env: dict, log) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "emberswarm.cli", *args], env=env, stdout=log,
-                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, process_group=0)
-
-
-def _kill(procs) -> None:
-    for p in procs:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait(10)
 
 
 class _Forger(threading.Thread):
@@ -75,40 +58,38 @@ class _Forger(threading.Thread):
                 h.undeclare()
 
 
-def _mission(tmp_path, name: str, key: SigningKey, forge: bool) -> tuple[dict, dict, np.lib.npyio.NpzFile]:
-    env = {**ENV, "EMBERSWARM_SIGNING_KEY": key.to_hex()}
+def _mission(tmp_path, cli, name: str, key: SigningKey, forge: bool) -> tuple[dict, dict, np.lib.npyio.NpzFile]:
+    env = {"EMBERSWARM_SIGNING_KEY": key.to_hex()}
     ep, forger_ep = loopback_endpoint(free_port()), loopback_endpoint(free_port())
     out = tmp_path / name
     forger = _Forger(forger_ep) if forge else None
-    procs = []
     with (tmp_path / f"{name}-world.log").open("ab") as wlog, (tmp_path / f"{name}-agent.log").open("ab") as alog:
         try:
             if forger is not None:
                 forger.start()
-            procs.append(_cli("world", "--listen", ep, "--mission", M, "--drones", str(DRONES), "--ticks",
-                              str(TICKS), "--grid", str(GRID), "--algo", "hg", "--out", str(out),
-                              "--start-timeout", "60", env=env, log=wlog))
+            world = cli("world", "--listen", ep, "--mission", M, "--drones", str(DRONES), "--ticks", str(TICKS),
+                        "--grid", str(GRID), "--algo", "hg", "--out", str(out), "--start-timeout", "60", env=env,
+                        log=wlog)
             time.sleep(1.0)
             connect = ["--connect", ep] + (["--connect", forger_ep] if forge else [])
-            procs.append(_cli("agent", *connect, "--mission", M, "--count", str(DRONES), "--stats",
-                              str(tmp_path / f"{name}-agent.json"), env=env, log=alog))
-            assert procs[0].wait(180) == 0, (tmp_path / f"{name}-world.log").read_text()[-3000:]
-            assert procs[1].wait(60) == 0, (tmp_path / f"{name}-agent.log").read_text()[-3000:]
+            agent = cli("agent", *connect, "--mission", M, "--count", str(DRONES), "--stats",
+                        str(tmp_path / f"{name}-agent.json"), env=env, log=alog)
+            assert world.wait(180) == 0, (tmp_path / f"{name}-world.log").read_text()[-3000:]
+            assert agent.wait(60) == 0, (tmp_path / f"{name}-agent.log").read_text()[-3000:]
         finally:
             if forger is not None:
                 forger.stop.set()
                 forger.join(10)
-            _kill(procs)
     if forger is not None:
         assert forger.sent > TICKS  # forgeries went out while the drones flew
     summary = json.loads((out / "summary.json").read_text())
     return summary, json.loads((tmp_path / f"{name}-agent.json").read_text()), np.load(out / "final.npz")
 
 
-def test_forged_weights_and_replies_change_nothing_and_are_counted(tmp_path):
+def test_forged_weights_and_replies_change_nothing_and_are_counted(tmp_path, cli):
     key = SigningKey.generate()
-    clean, clean_agent, clean_final = _mission(tmp_path, "clean", key, forge=False)
-    forged, agent, final = _mission(tmp_path, "forged", key, forge=True)
+    clean, clean_agent, clean_final = _mission(tmp_path, cli, "clean", key, forge=False)
+    forged, agent, final = _mission(tmp_path, cli, "forged", key, forge=True)
     assert forged["episodes"] == clean["episodes"]
     assert sorted(final.files) == sorted(clean_final.files)
     for name in final.files:
@@ -120,27 +101,21 @@ def test_forged_weights_and_replies_change_nothing_and_are_counted(tmp_path):
     assert clean_agent["rejected_payloads"] == {}
 
 
-def test_a_drone_process_with_another_key_is_refused_by_fingerprint_and_the_others_fly(tmp_path):
+def test_a_drone_process_with_another_key_is_refused_by_fingerprint_and_the_others_fly(tmp_path, cli):
     world_key, wrong_key = SigningKey.generate(), SigningKey.generate()
     ep = loopback_endpoint(free_port())
     out = tmp_path / "w"
-    env = {**ENV, "EMBERSWARM_SIGNING_KEY": world_key.to_hex()}
-    procs = []
+    env = {"EMBERSWARM_SIGNING_KEY": world_key.to_hex()}
     with (tmp_path / "world.log").open("ab") as wlog, (tmp_path / "good.log").open("ab") as glog, \
             (tmp_path / "bad.log").open("ab") as blog:
-        try:
-            procs.append(_cli("world", "--listen", ep, "--mission", M, "--drones", "2", "--ticks", "10", "--grid",
-                              str(GRID), "--algo", "heuristic", "--out", str(out), "--start-timeout", "20",
-                              env=env, log=wlog))
-            time.sleep(1.0)
-            bad = _cli("agent", "--connect", ep, "--mission", M, log=blog,
-                       env={**ENV, "EMBERSWARM_SIGNING_KEY": wrong_key.to_hex()})
-            procs.append(bad)
-            procs.append(_cli("agent", "--connect", ep, "--mission", M, "--count", "1", env=env, log=glog))
-            assert bad.wait(60) == 1
-            assert procs[0].wait(120) == 0, (tmp_path / "world.log").read_text()[-3000:]
-        finally:
-            _kill(procs)
+        world = cli("world", "--listen", ep, "--mission", M, "--drones", "2", "--ticks", "10", "--grid", str(GRID),
+                    "--algo", "heuristic", "--out", str(out), "--start-timeout", "20", env=env, log=wlog)
+        time.sleep(1.0)
+        bad = cli("agent", "--connect", ep, "--mission", M, log=blog,
+                  env={"EMBERSWARM_SIGNING_KEY": wrong_key.to_hex()})
+        cli("agent", "--connect", ep, "--mission", M, "--count", "1", env=env, log=glog)
+        assert bad.wait(60) == 1
+        assert world.wait(120) == 0, (tmp_path / "world.log").read_text()[-3000:]
     said = (tmp_path / "bad.log").read_text()
     assert envelope.fingerprint(world_key) in said and envelope.fingerprint(wrong_key) in said, said[-2000:]
     assert world_key.to_hex() not in said and wrong_key.to_hex() not in said

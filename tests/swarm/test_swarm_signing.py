@@ -2,7 +2,6 @@
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -18,18 +17,6 @@ from protocol.signing import SigningKey
 
 pytestmark = pytest.mark.slow
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-
-
-def _cli(*args: str, env: dict, log) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "emberswarm.cli", *args], env=env, stdout=log,
-                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, process_group=0)
-
-
-def _kill(procs) -> None:
-    for p in procs:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait(10)
 
 
 def test_signed_mission_flies_and_every_drone_frame_is_signed(tmp_path):
@@ -58,26 +45,20 @@ def test_signed_mission_flies_and_every_drone_frame_is_signed(tmp_path):
     assert not wire.rejected, wire.rejected
 
 
-def test_a_drone_with_the_wrong_key_is_rejected_and_never_flies(tmp_path):
+def test_a_drone_with_the_wrong_key_is_rejected_and_never_flies(tmp_path, cli):
     ep = loopback_endpoint(free_port())
-    world_env = {**ENV, "EMBERSWARM_SIGNING_KEY": SigningKey.generate().to_hex()}
-    agent_env = {**ENV, "EMBERSWARM_SIGNING_KEY": SigningKey.generate().to_hex()}
+    world_env = {"EMBERSWARM_SIGNING_KEY": SigningKey.generate().to_hex()}
+    agent_env = {"EMBERSWARM_SIGNING_KEY": SigningKey.generate().to_hex()}
     out = tmp_path / "world"
-    procs = []
     with (tmp_path / "world.log").open("ab") as wlog, (tmp_path / "agent.log").open("ab") as alog:
-        try:
-            world = _cli("world", "--listen", ep, "--mission", "s", "--drones", "1", "--ticks", "5", "--grid", "40",
-                         "--algo", "heuristic", "--out", str(out), "--start-timeout", "8", env=world_env, log=wlog)
-            procs.append(world)
-            time.sleep(1.0)
-            agent = _cli("agent", "--connect", ep, "--mission", "s", env=agent_env, log=alog)
-            procs.append(agent)
-            # since issue 44 the impostor is refused before its first frame: it cannot open the world's sealed
-            # config reply, says so naming the key fingerprints and exits
-            assert agent.wait(60) == 1, (tmp_path / "agent.log").read_text()[-2000:]
-            assert world.wait(120) == 0, (tmp_path / "world.log").read_text()[-2000:]
-        finally:
-            _kill(procs)
+        world = cli("world", "--listen", ep, "--mission", "s", "--drones", "1", "--ticks", "5", "--grid", "40",
+                    "--algo", "heuristic", "--out", str(out), "--start-timeout", "8", env=world_env, log=wlog)
+        time.sleep(1.0)
+        agent = cli("agent", "--connect", ep, "--mission", "s", env=agent_env, log=alog)
+        # since issue 44 the impostor is refused before its first frame: it cannot open the world's sealed
+        # config reply, says so naming the key fingerprints and exits
+        assert agent.wait(60) == 1, (tmp_path / "agent.log").read_text()[-2000:]
+        assert world.wait(120) == 0, (tmp_path / "world.log").read_text()[-2000:]
     assert "fingerprint" in (tmp_path / "agent.log").read_text()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["distributed"]["absent_at_start"] == 1  # the impostor never joined
