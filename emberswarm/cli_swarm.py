@@ -159,7 +159,8 @@ def cmd_mavlink(args) -> int:
     from emberswarm.mavlink.bridge import bridge
 
     stats = bridge(args.mission, args.out, connect=args.connect, listen=args.listen, mode=args.mode, rate=args.rate,
-                   duration=args.duration, until_end=args.until_end, lease_ms=args.lease_ms)
+                   duration=args.duration, until_end=args.until_end, lease_ms=args.lease_ms,
+                   status_text=args.status_text)
     print(json.dumps(stats), flush=True)
     return 0
 
@@ -230,10 +231,12 @@ def add_swarm_commands(sub) -> None:
     _net_flags(p)
     p.add_argument("--out", default=MAVLINK_OUT, metavar="URL",
                    help="pymavlink connection string: udpout:HOST:PORT (default: where a GCS listens), "
-                        "udpin:HOST:PORT, tcpin:HOST:PORT")
+                        "udpin:HOST:PORT, tcpin:HOST:PORT (any number of ground stations)")
     p.add_argument("--rate", type=_positive_float, default=MAVLINK_RATE_HZ, help="telemetry intervals per second")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--until-end", action="store_true", help="stop after the mission's last tick")
+    p.add_argument("--status-text", action="store_true",
+                   help="also send the world's 'tick N: burning B, burned D' STATUSTEXT each interval")
     p.set_defaults(func=cmd_mavlink)
 
     p = sub.add_parser("world", help="the world server of a distributed mission")
@@ -292,6 +295,8 @@ def add_swarm_commands(sub) -> None:
                         f"default {MAVLINK_OUT})")
     p.add_argument("--mavlink-rate", type=_positive_float, default=MAVLINK_RATE_HZ,
                    help="telemetry intervals per second")
+    p.add_argument("--mavlink-status-text", action="store_true",
+                   help="the bridge also sends the world's tick STATUSTEXT (`emberswarm mavlink --status-text`)")
     p.add_argument("--policy", help="policy.safetensors for rl/hg")
     p.add_argument("--mission", default="run")
     _sync_flags(p)

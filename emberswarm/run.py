@@ -218,7 +218,9 @@ class _Mission:
             print(f"emberswarm run: Rerun web viewer on {web_url()}", file=sys.stderr)
         if getattr(args, "mavlink", None):
             sup.spawn("mavlink", "mavlink", ["mavlink", *self.common, *self._listening(), "--out", args.mavlink,
-                                             "--until-end", "--rate", str(args.mavlink_rate)])
+                                             "--until-end", "--rate", str(args.mavlink_rate),
+                                             *(["--status-text"] if getattr(args, "mavlink_status_text", False)
+                                               else [])])
             print(f"emberswarm run: MAVLink vehicles on {args.mavlink} (a ground station listening there sees "
                   f"{self.cfg.drones.count} drones and the world, system {C.SYSID_WORLD})", file=sys.stderr)
         if args.train:

@@ -8,13 +8,17 @@ Conventions (docs/MAVLINK.md):
   copter (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA) whose custom mode is ArduCopter's: search AUTO,
   suppress GUIDED, return RTL, hold LOITER, lost (out of battery) LAND; the world is system 251, component 190, a GCS
   (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID), so no ground station takes it for a vehicle;
-* per interval and drone: HEARTBEAT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED (origin: the base cell),
-  SYS_STATUS and BATTERY_STATUS; per interval the world's HEARTBEAT and a STATUSTEXT with the tick, burning
-  and burned counts;
+* per interval and drone (STREAMED, each at its own rate, settable by SET_MESSAGE_INTERVAL): HEARTBEAT,
+  GLOBAL_POSITION_INT, LOCAL_POSITION_NED (origin: the base cell), SYS_STATUS, BATTERY_STATUS,
+  EXTENDED_SYS_STATE, GPS_RAW_INT, ATTITUDE and, at a low rate, HOME_POSITION; per interval the world's
+  HEARTBEAT (and, when asked, a STATUSTEXT with the tick, burning and burned counts);
 * STATUSTEXT on a drone's events: fire detected, payload empty, returning, lost, rejoined (a restarted
   agent's drone flies again: it reappears with its next observation);
-* commands: MAV_CMD_NAV_RETURN_TO_LAUNCH, and the modes AUTO (search), RTL (return) and LOITER (hold) by
-  MAV_CMD_DO_SET_MODE or SET_MODE, in COMMAND_LONG or COMMAND_INT, to one drone or (target system 0) to all.
+* commands: MAV_CMD_NAV_RETURN_TO_LAUNCH, and the modes AUTO (search), RTL (return) and LOITER, POSHOLD or
+  BRAKE (hold) by MAV_CMD_DO_SET_MODE or SET_MODE, in COMMAND_LONG or COMMAND_INT, to one drone or (target
+  system 0) to all; MAV_CMD_COMPONENT_ARM_DISARM answered as a flying autopilot does;
+* every frame is numbered when it is made, right before it is sent, by one encoder per (system, component):
+  telemetry, events, answers and the world's relayed COMMAND_ACKs alike, so a ground station counts no gap.
 """
 
 from __future__ import annotations
@@ -43,13 +47,18 @@ SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | 
 # failed, present or not, and MAVProxy reads a clear bit as "fence breach" even with no fence present.
 HEALTHY = SENSORS | M.MAV_SYS_STATUS_GEOFENCE
 # ArduCopter's flight modes (its custom_mode numbers), which ground stations name for an ArduPilot copter.
-COPTER_AUTO, COPTER_GUIDED, COPTER_LOITER, COPTER_RTL, COPTER_LAND = 3, 4, 5, 6, 9
+COPTER_AUTO, COPTER_GUIDED, COPTER_LOITER, COPTER_RTL, COPTER_LAND, COPTER_POSHOLD, COPTER_BRAKE = 3, 4, 5, 6, 9, 16, 17
 # The one table of modes (docs/MAVLINK.md, "Modes"): what each EMBER_MODE reads as in a ground station ...
 COPTER_MODE_OF = {MODE_SEARCH: COPTER_AUTO, MODE_SUPPRESS: COPTER_GUIDED, MODE_RETURN: COPTER_RTL,
                   MODE_LOST: COPTER_LAND, MODE_HOLD: COPTER_LOITER}
-# ... and the ones a ground station may set, as the world commands (world/commands.py) they are (MAVSDK's
-# action.hold() asks an ArduPilot copter for LOITER)
-SETTABLE_MODES = {COPTER_AUTO: "search", COPTER_RTL: "return", COPTER_LOITER: "hold"}
+# ... and the ones a ground station may set, as the world commands (world/commands.py) they are.  Three
+# copter modes stop a drone where it is, and clients pick different ones: MAVSDK 3's action.hold() asks for
+# LOITER, MAVSDK 4's for BRAKE, a pilot may ask POSHOLD.  A held drone's heartbeat shows the one it was asked.
+HOLDS = (COPTER_LOITER, COPTER_POSHOLD, COPTER_BRAKE)
+SETTABLE_MODES = {COPTER_AUTO: "search", COPTER_RTL: "return", **dict.fromkeys(HOLDS, "hold")}
+MODE_OF_COMMAND = {"rtl": MODE_RETURN, "return": MODE_RETURN, "search": MODE_SEARCH, "hold": MODE_HOLD}
+# MAV_CMD_COMPONENT_ARM_DISARM's param1: 1 arms, 0 disarms
+ARM, DISARM = 1, 0
 COMMAND_TYPES = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 COMMANDS = (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_DO_SET_MODE)  # what COMMAND_LONG / COMMAND_INT may ask
 # Requests answered here, with COMMAND_ACK ACCEPTED and the message asked for (protocol.gcs_services)
@@ -57,16 +66,30 @@ REQUESTS = {M.MAV_CMD_REQUEST_MESSAGE: None,  # param1 names the message (also M
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
             M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}
 # Telemetry whose rate a ground station may set (MAV_CMD_SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM); the
-# heartbeat keeps the bridge's rate, so that a drone is never taken for lost.
+# heartbeat keeps the bridge's rate, so that a drone is never taken for lost.  What MAVSDK and QGroundControl
+# read: EXTENDED_SYS_STATE for in_air, GPS_RAW_INT for the fix, ATTITUDE for the heading, HOME_POSITION for home.
 RATED = (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_SYS_STATUS,
-         M.MAVLINK_MSG_ID_BATTERY_STATUS)
+         M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_GPS_RAW_INT,
+         M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_HOME_POSITION)
 TELEMETRY = (M.MAVLINK_MSG_ID_HEARTBEAT, *RATED)  # what a drone sends each interval, in this order
+# The default interval of a message whose default is not the bridge's own rate: the home never moves, so it
+# comes once every few seconds, for a client that subscribes late (MAVSDK's home()).
+HOME_INTERVAL_S = 5.0
+DEFAULT_INTERVALS_S = {M.MAVLINK_MSG_ID_HOME_POSITION: HOME_INTERVAL_S}
 _LAYOUTS = {m: layout(m) for m in TELEMETRY}
 CUSTOM = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-# REQUEST_DATA_STREAM's legacy streams, as the messages above they hold
-STREAMS = {M.MAV_DATA_STREAM_ALL: RATED,
+# REQUEST_DATA_STREAM's legacy streams, as the messages above they hold (ArduPilot's grouping: ATTITUDE in
+# EXTRA1; the home is not streamed there, so it keeps its own rate)
+STREAMS = {M.MAV_DATA_STREAM_ALL: tuple(m for m in RATED if m != M.MAVLINK_MSG_ID_HOME_POSITION),
            M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
-           M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_BATTERY_STATUS)}
+           M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_BATTERY_STATUS,
+                                               M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_GPS_RAW_INT),
+           M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,)}
+# GPS_RAW_INT of a simulated receiver: a 3D fix, exact where the drone is; what a receiver reports as good
+# (HDOP / VDOP 1.0, in hundredths; 10 satellites) so that no client holds back for a poor fix
+GPS_DOP = 100
+GPS_SATELLITES = 10
+UNKNOWN_U16 = 0xFFFF  # GPS_RAW_INT's "unknown" for vel and cog
 OFF = math.inf  # the interval of a message switched off
 INTERVAL_SLACK_S = 0.0005  # a rated message due this much early still goes (the bridge's clock jitters)
 # The connect-time services (protocol.gcs_services) a drone answers, by message type
@@ -106,10 +129,9 @@ def targets(msg, drones) -> list[int]:
 
 
 def mode_names() -> str:
-    """The settable modes as a STATUSTEXT names them, within its 50 characters: ``AUTO 3, RTL 6, LOITER 5``
-    (search, return, hold: docs/MAVLINK.md's table)."""
-    names = {COPTER_AUTO: "AUTO", COPTER_RTL: "RTL", COPTER_LOITER: "LOITER"}
-    return ", ".join(f"{names[m]} {m}" for m in SETTABLE_MODES)
+    """The settable modes as a STATUSTEXT names them, within its 50 characters: ``AUTO 3, RTL 6, hold
+    5/16/17`` (search, return, hold as LOITER, POSHOLD or BRAKE: docs/MAVLINK.md's table)."""
+    return f"AUTO {COPTER_AUTO}, RTL {COPTER_RTL}, hold {'/'.join(map(str, HOLDS))}"
 
 
 def _cm_s(metres_per_s: np.ndarray) -> np.ndarray:
@@ -172,6 +194,11 @@ class Vehicle:
     vx_east: float = 0.0  # m/s over the last move (cells over ticks x GeoOrigin.tick_s)
     vy_north: float = 0.0
     lost: bool = False
+    yaw_rad: float = 0.0  # heading of the last move that went somewhere (0: north, +pi/2: east)
+    # A mode a ground station should see: the one a heartbeat has not shown yet and the drone has already left
+    # (an RTL from a few cells ends between two heartbeats), shown by the next heartbeat, once.
+    unshown: int | None = None
+    mode_shown: bool = False  # whether a heartbeat has shown ``mode``
 
 
 @dataclass
@@ -186,7 +213,13 @@ class GroundView:
     counts: dict[str, int] = field(default_factory=dict)  # ignored input, by reason
     commands: dict[str, int] = field(default_factory=dict)  # ground-station commands, by outcome
     _encoders: dict[int, Encoder] = field(default_factory=dict)
-    _pending: list[bytes] = field(default_factory=list)  # STATUSTEXTs of events, sent with the next interval
+    # STATUSTEXTs of events as (system, severity, text), framed when the next interval is sent (numbered then)
+    _pending: list[tuple[int, int, str]] = field(default_factory=list)
+    status_text: bool = False  # the world's "tick N: burning B, burned D" STATUSTEXT each interval
+    # the copter mode a held drone shows: the hold (HOLDS) it was last asked for
+    hold_modes: dict[int, int] = field(default_factory=dict)
+    # commands forwarded to the world, until its COMMAND_ACK: (drone, commanded id) -> copter mode asked
+    _forwarded: dict[tuple[int, int], int] = field(default_factory=dict)
     # seconds between two of each message that no ground station set a rate for: the bridge's 1 / --rate
     # (0: every interval)
     default_interval_s: float = 0.0
@@ -220,6 +253,7 @@ class GroundView:
             if new.tick < old.tick:
                 self.count("stale_observation")
                 return
+            new.yaw_rad = old.yaw_rad
             if old.lost:  # a restarted agent: the drone flies again, from the base (no velocity from the jump)
                 self._say(vid, M.MAV_SEVERITY_NOTICE, f"rejoined at ({new.x},{new.y})")
             else:  # over simulated time, not the world's clock (a lockstep mission ticks as fast as it can)
@@ -227,8 +261,22 @@ class GroundView:
                 if dt > 0:
                     new.vx_east = (new.x - old.x) * self.geo.cell_size_m / dt
                     new.vy_north = (new.y - old.y) * self.geo.cell_size_m / dt
+                if new.vx_east or new.vy_north:
+                    new.yaw_rad = math.atan2(new.vx_east, new.vy_north)
                 self._events(old, new)
+            self._carry_mode(old, new)
         self.vehicles[vid] = new
+
+    @staticmethod
+    def _carry_mode(old: Vehicle, new: Vehicle) -> None:
+        """What the heartbeats have shown, carried to a drone's newer state: a mode left before any heartbeat
+        showed it is still shown once (at most one such: the view lags the drone by one heartbeat at worst)."""
+        if new.mode == old.mode:
+            new.unshown, new.mode_shown = old.unshown, old.mode_shown
+        else:
+            new.unshown = old.unshown if old.unshown is not None else None if old.mode_shown else old.mode
+        if new.unshown == new.mode:
+            new.unshown = None
 
     def _events(self, old: Vehicle, new: Vehicle) -> None:
         if new.burning and not old.burning:
@@ -261,7 +309,29 @@ class GroundView:
         self.status = dict(status)
 
     def _say(self, sysid: int, severity: int, text: str) -> None:
-        self._pending.append(messages.statustext_frame(self.encoder(sysid), text[:50], severity))
+        self._pending.append((sysid, severity, text[:50]))
+
+    def relay(self, msg) -> bytes | None:
+        """A decoded COMMAND_ACK or STATUSTEXT of the world's (world/events), framed anew by the encoder of the
+        system it is from, when it is sent: the drones' sequence numbers stay one run.  An ACCEPTED mode
+        command is shown by at least one heartbeat, however soon the drone leaves the mode.  Other messages:
+        None."""
+        sysid, kind = msg.get_srcSystem(), msg.get_type()
+        enc = self.encoder(sysid)
+        if kind == "STATUSTEXT":
+            return messages.statustext_frame(enc, svc.text_field(msg.text), int(msg.severity))
+        if kind != "COMMAND_ACK":
+            return None
+        copter = self._forwarded.pop((sysid, int(msg.command)), None)
+        v = self.vehicles.get(sysid)
+        if copter is not None and v is not None and int(msg.result) == M.MAV_RESULT_ACCEPTED:
+            mode = MODE_OF_COMMAND[SETTABLE_MODES.get(copter, "rtl")]
+            if mode == MODE_HOLD:
+                self.hold_modes[sysid] = copter
+            if v.mode != mode:
+                v.unshown = mode
+        return enc.pack_fields(M.MAVLINK_MSG_ID_COMMAND_ACK, int(msg.command), int(msg.result), int(msg.progress),
+                               int(msg.result_param2), int(msg.target_system), int(msg.target_component))
 
     # ------------------------------------------------------------------------------------- commands
     def handle(self, msg, now_ns: int) -> tuple[list[bytes], bool]:
@@ -279,14 +349,11 @@ class GroundView:
         to = self._addressed(msg)
         if to is None:
             return [], False
-        out = []
+        out, known = [], True
         for drone in to:
             enc = self.encoder(drone)
             if kind.startswith("PARAM_"):
-                frames = svc.parameters(enc, self.params, msg)
-                if frames is None:
-                    self._counted("unknown_param")
-                    return [], False
+                frames, known = svc.parameters(enc, self.params, msg)  # unknown: PARAM_ERROR, and counted
             elif kind.startswith("MISSION_"):
                 frames = svc.mission(enc, msg)
             elif kind == "REQUEST_DATA_STREAM":  # legacy, and answered by nothing in the protocol
@@ -297,7 +364,7 @@ class GroundView:
             else:
                 frames = [svc.ftp_reply_frame(enc, msg)]
             out += frames
-        self._counted("answered")
+        self._counted("answered" if known else "unknown_param")
         return out, False
 
     def _live(self) -> list[int]:
@@ -329,6 +396,8 @@ class GroundView:
         cmd = None if msg.get_type() == "SET_MODE" else int(msg.command)
         if cmd in (M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_GET_MESSAGE_INTERVAL):
             return self._message_interval(msg, to)
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            return self._arm_disarm(msg, to)
         if cmd in REQUESTS:
             answers = [self._requested(msg, t) for t in to]
             if all(a is not None for a in answers):
@@ -345,7 +414,31 @@ class GroundView:
             return [f for t in to for f in (self.ack(msg, M.MAV_RESULT_DENIED, t), messages.statustext_frame(
                 self.encoder(t), text, M.MAV_SEVERITY_WARNING))], False
         self._counted("forwarded")
+        asked = COPTER_RTL if command_name(msg) == "rtl" else custom_mode(msg)
+        for t in to:
+            self._forwarded[(t, messages.commanded_id(msg))] = asked
         return [], True
+
+    def _arm_disarm(self, msg, to: list[int]) -> tuple[list[bytes], bool]:
+        """MAV_CMD_COMPONENT_ARM_DISARM, as an autopilot answers it: a flying drone is armed already (arm:
+        ACCEPTED, nothing changes) and may not be disarmed in the air (DENIED, with a STATUSTEXT saying why);
+        a lost drone has landed disarmed (disarm: ACCEPTED; arm: DENIED, its battery is empty)."""
+        want = whole_number(msg.param1)
+        out, denied = [], False
+        for t in to:
+            flying = self.vehicles[t].mode != MODE_LOST
+            if want not in (ARM, DISARM):
+                why = f"arm/disarm param1 {msg.param1}: 1 arms, 0 disarms"
+            elif (want == ARM) != flying:
+                why = "disarm denied: flying (RTL first)" if flying else "arm denied: landed, battery empty"
+            else:
+                why = None
+            out.append(self.ack(msg, M.MAV_RESULT_ACCEPTED if why is None else M.MAV_RESULT_DENIED, t))
+            if why is not None:
+                out.append(messages.statustext_frame(self.encoder(t), why[:50], M.MAV_SEVERITY_WARNING))
+                denied = True
+        self._counted("denied" if denied else "answered")
+        return out, False
 
     def _message_interval(self, msg, to: list[int]) -> tuple[list[bytes], bool]:
         """MAV_CMD_SET_MESSAGE_INTERVAL (param2 in us: -1 off, 0 the default) and GET_MESSAGE_INTERVAL, for the
@@ -373,9 +466,15 @@ class GroundView:
         else:
             self.rates[(drone, msgid)] = seconds
 
+    def interval_s(self, drone: int, msgid: int) -> float:
+        """Seconds between two of ``drone``'s ``msgid``: as a ground station set it, else the message's default
+        (DEFAULT_INTERVALS_S, or the bridge's own rate); OFF when switched off."""
+        default = DEFAULT_INTERVALS_S.get(msgid, self.default_interval_s)
+        return self.rates.get((drone, msgid), default)
+
     def interval_us(self, drone: int, msgid: int) -> int:
         """MESSAGE_INTERVAL's value: -1 when off, else the interval in us (the default when none was set)."""
-        seconds = self.rates.get((drone, msgid), self.default_interval_s)
+        seconds = self.interval_s(drone, msgid)
         return -1 if seconds == OFF else int(round(seconds * 1e6))
 
     def fastest_interval_s(self) -> float:
@@ -388,7 +487,7 @@ class GroundView:
         message keeps its own schedule, so its mean rate is the one asked for however the intervals fall."""
         if now_s is None:
             return True
-        seconds = self.rates.get((sysid, msgid), self.default_interval_s)
+        seconds = self.interval_s(sysid, msgid)
         if seconds == OFF:
             return False
         due = self._next_due.get((sysid, msgid), now_s)
@@ -420,46 +519,71 @@ class GroundView:
 
     # ---------------------------------------------------------------------------------------- output
     def interval(self, time_boot_ms: int, now_s: float | None = None) -> list[bytes]:
-        """One interval's frames: every live drone's telemetry, the world's heartbeat and status text, and the
-        STATUSTEXTs of the events since the last interval.  With the bridge's clock ``now_s``, each message
-        goes at the interval a ground station set for it (RATED), the others every ``default_interval_s`` (the
-        bridge's own rate, which its intervals may run faster than); None sends everything.  Only the frames
-        that go are built."""
+        """One interval's frames: every live drone's telemetry, the world's heartbeat (and status text, when
+        ``status_text``), and the STATUSTEXTs of the events since the last interval, framed in that order, so
+        each system's sequence numbers run in the order the frames go out.  With the bridge's clock ``now_s``,
+        each message goes at its interval (:meth:`interval_s`); None sends everything.  Only the frames that go
+        are built."""
         out = []
         live = [self.vehicles[vid] for vid in sorted(self.vehicles) if not self.vehicles[vid].lost]
         due = {m: [v for v in live if self._due(v.id, m, now_s)] for m in TELEMETRY}
-        # each message's payloads for all the vehicles it is due for at once; then framed vehicle by vehicle, in
-        # TELEMETRY's order, so that each drone's sequence numbers run as they would frame by frame
+        # each message's payloads for all the vehicles it is due for at once; then framed vehicle by vehicle
         built = {m: dict(zip((v.id for v in vs), self.telemetry_payloads(m, vs, time_boot_ms), strict=True))
                  for m, vs in due.items() if vs}
+        self._heartbeats_shown(due[M.MAVLINK_MSG_ID_HEARTBEAT])
         for v in live:
             enc = self.encoder(v.id)
             out += [enc.frame(_LAYOUTS[m], built[m][v.id]) for m in TELEMETRY if v.id in built.get(m, ())]
         if self._due(C.SYSID_WORLD, M.MAVLINK_MSG_ID_HEARTBEAT, now_s):
             world = self.encoder(C.SYSID_WORLD)
             out.append(messages.heartbeat_frame(world))
-            if self.status:
+            if self.status_text and self.status:
                 s = self.status
                 out.append(messages.statustext_frame(
                     world, f"tick {s.get('tick', 0)}: burning {s.get('burning', 0)}, burned {s.get('burned', 0)}"[:50],
                     M.MAV_SEVERITY_INFO))
-        out += self._pending
+        out += [messages.statustext_frame(self.encoder(sysid), text, severity)
+                for sysid, severity, text in self._pending]
         self._pending = []
         return out
+
+    def copter_mode(self, v: Vehicle) -> int:
+        """The ArduCopter mode ``v``'s next heartbeat shows: a mode it left unshown first, else its own."""
+        mode = v.mode if v.unshown is None else v.unshown
+        return self.hold_modes.get(v.id, COPTER_LOITER) if mode == MODE_HOLD else COPTER_MODE_OF.get(mode, COPTER_LAND)
+
+    @staticmethod
+    def _heartbeats_shown(vs: list[Vehicle]) -> None:
+        for v in vs:
+            if v.unshown is None:
+                v.mode_shown = True
+            v.unshown = None
 
     def telemetry_payloads(self, msgid: int, vs: list[Vehicle], time_boot_ms: int) -> list[bytes]:
         """The payloads of TELEMETRY message ``msgid`` of vehicles ``vs``, built as one numpy record per message
         (the whole swarm's telemetry goes through here each interval)."""
         g, n, lay = self.geo, len(vs), _LAYOUTS[msgid]
         lost = np.array([v.mode == MODE_LOST for v in vs], dtype=bool)
+        t = int(time_boot_ms) & 0xFFFFFFFF
         if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:  # an ArduPilot copter, ArduCopter's mode (COPTER_MODE_OF)
             return lay.payloads(
                 n, type=M.MAV_TYPE_QUADROTOR, autopilot=M.MAV_AUTOPILOT_ARDUPILOTMEGA,
                 base_mode=np.where(lost, CUSTOM, CUSTOM | M.MAV_MODE_FLAG_SAFETY_ARMED),
-                custom_mode=[COPTER_MODE_OF.get(v.mode, COPTER_LAND) for v in vs],
+                custom_mode=[self.copter_mode(v) for v in vs],
                 system_status=np.where(lost, M.MAV_STATE_CRITICAL, M.MAV_STATE_ACTIVE), mavlink_version=3)
-        t = int(time_boot_ms) & 0xFFFFFFFF
-        if msgid in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+        if msgid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:  # flying, or landed where its battery ran out
+            return lay.payloads(n, vtol_state=M.MAV_VTOL_STATE_UNDEFINED,
+                                landed_state=np.where(lost, M.MAV_LANDED_STATE_ON_GROUND, M.MAV_LANDED_STATE_IN_AIR))
+        if msgid == M.MAVLINK_MSG_ID_ATTITUDE:  # level, facing the way it last moved
+            return lay.payloads(n, time_boot_ms=t, yaw=[v.yaw_rad for v in vs])
+        alt_mm = int(round((g.base_alt_m + g.cruise_alt_m) * 1000))
+        if msgid == M.MAVLINK_MSG_ID_HOME_POSITION:  # the base cell, also LOCAL_POSITION_NED's origin
+            lat, lon = g.to_global(g.base_x, g.base_y)
+            return lay.payloads(n, latitude=int(round(lat * 1e7)), longitude=int(round(lon * 1e7)),
+                                altitude=int(round(g.base_alt_m * 1000)), q=[1.0, 0.0, 0.0, 0.0],
+                                time_usec=1000 * t)
+        if msgid in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                     M.MAVLINK_MSG_ID_GPS_RAW_INT):
             x = np.array([v.x for v in vs], dtype=np.int64)
             y = np.array([v.y for v in vs], dtype=np.int64)
             ve = np.array([v.vx_east for v in vs], dtype=np.float64)
@@ -468,12 +592,17 @@ class GroundView:
             if msgid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
                 return lay.payloads(n, time_boot_ms=t, x=north, y=east, z=-g.cruise_alt_m, vx=vn, vy=ve)
             lat, lon = g.to_global(x, y)
-            hdg = [int(round(math.degrees(math.atan2(v.vx_east, v.vy_north)) % 360 * 100)) % 36000
-                   if v.vx_east or v.vy_north else UNKNOWN_HEADING for v in vs]
+            moving = (ve != 0) | (vn != 0)
+            hdg = np.where(moving, np.rint(np.degrees(np.arctan2(ve, vn)) % 360 * 100) % 36000, UNKNOWN_HEADING)
+            if msgid == M.MAVLINK_MSG_ID_GPS_RAW_INT:
+                return lay.payloads(
+                    n, time_usec=1000 * t, fix_type=M.GPS_FIX_TYPE_3D_FIX, lat=np.rint(lat * 1e7),
+                    lon=np.rint(lon * 1e7), alt=alt_mm, eph=GPS_DOP, epv=GPS_DOP,
+                    vel=np.minimum(np.rint(np.hypot(ve, vn) * 100), UNKNOWN_U16 - 1),
+                    cog=np.where(moving, hdg, UNKNOWN_U16), satellites_visible=GPS_SATELLITES)
             return lay.payloads(
-                n, time_boot_ms=t, lat=np.rint(lat * 1e7), lon=np.rint(lon * 1e7),
-                alt=int(round((g.base_alt_m + g.cruise_alt_m) * 1000)), relative_alt=int(round(g.cruise_alt_m * 1000)),
-                vx=_cm_s(vn), vy=_cm_s(ve), hdg=hdg)
+                n, time_boot_ms=t, lat=np.rint(lat * 1e7), lon=np.rint(lon * 1e7), alt=alt_mm,
+                relative_alt=int(round(g.cruise_alt_m * 1000)), vx=_cm_s(vn), vy=_cm_s(ve), hdg=hdg)
         energy = np.array([v.energy for v in vs], dtype=np.int64)
         volts_mv = np.rint(1000 * g.volts(energy))
         if msgid == M.MAVLINK_MSG_ID_SYS_STATUS:

@@ -41,18 +41,14 @@ class Param:
 
 
 def params_from_config(cfg: dict) -> tuple[Param, ...]:
-    """The parameters of a resolved config (Config.to_dict()), in index order."""
+    """The parameters of a resolved config (Config.to_dict()), in index order, typed as ArduPilot types what
+    it sends: INT32 for whole numbers and flags (0 / 1), REAL32 for the rest (MAVSDK drops a UINT8)."""
     drones = cfg["drones"]
-    out = []
-    for name, key in PARAMS.items():
-        v = drones[key]
-        kind = M.MAV_PARAM_TYPE_UINT8 if isinstance(v, bool) else \
-            M.MAV_PARAM_TYPE_INT32 if isinstance(v, int) else M.MAV_PARAM_TYPE_REAL32
-        out.append(Param(name, float(v), kind))
-    return tuple(out)
+    return tuple(Param(name, float(drones[key]), M.MAV_PARAM_TYPE_INT32 if isinstance(drones[key], int)
+                       else M.MAV_PARAM_TYPE_REAL32) for name, key in PARAMS.items())
 
 
-def _text(field) -> str:
+def text_field(field) -> str:
     """A char[] field as pymavlink hands it over (str or bytes), without its NUL padding."""
     return (field.decode("ascii", "replace") if isinstance(field, bytes) else str(field)).split("\0", 1)[0]
 
@@ -67,17 +63,25 @@ def param_index(params: tuple[Param, ...], msg) -> int | None:
     index = int(getattr(msg, "param_index", -1))
     if index >= 0:
         return index if index < len(params) else None
-    name = _text(msg.param_id)
+    name = text_field(msg.param_id)
     return next((i for i, p in enumerate(params) if p.name == name), None)
 
 
-def parameters(enc: Encoder, params: tuple[Param, ...], msg) -> list[bytes] | None:
-    """PARAM_REQUEST_LIST: every PARAM_VALUE, each index once; PARAM_REQUEST_READ and PARAM_SET: the one named
-    (PARAM_SET leaves it as it is).  None for a parameter that does not exist."""
+def parameters(enc: Encoder, params: tuple[Param, ...], msg) -> tuple[list[bytes], bool]:
+    """(frames, whether the parameter exists).  PARAM_REQUEST_LIST: every PARAM_VALUE, each index once;
+    PARAM_REQUEST_READ and PARAM_SET: the one named (PARAM_SET leaves it as it is).  A parameter that does not
+    exist gets PARAM_ERROR DOES_NOT_EXIST with the request's name and index, as ArduPilot answers since it
+    adopted PARAM_ERROR (ArduPilot PR 31062; before it, and PX4 before its own, said nothing and let the
+    ground station time out)."""
     if msg.get_type() == "PARAM_REQUEST_LIST":
-        return [param_value_frame(enc, params, i) for i in range(len(params))]
+        return [param_value_frame(enc, params, i) for i in range(len(params))], True
     i = param_index(params, msg)
-    return None if i is None else [param_value_frame(enc, params, i)]
+    if i is not None:
+        return [param_value_frame(enc, params, i)], True
+    name = msg.param_id if isinstance(msg.param_id, bytes) else str(msg.param_id).encode("ascii", "replace")
+    return [enc.pack(M.MAVLink_param_error_message(msg.get_srcSystem(), msg.get_srcComponent(), name[:16],
+                                                   int(getattr(msg, "param_index", -1)),
+                                                   M.MAV_PARAM_ERROR_DOES_NOT_EXIST))], False
 
 
 def mission(enc: Encoder, msg) -> list[bytes]:

@@ -2,9 +2,10 @@
 
 Zenoh side: the drones' observation frames (``drone/*/down``), the world's ticks, status, config and events,
 and the drones' liveliness; commands go to ``world/command`` and their COMMAND_ACKs come back on
-``world/events``.  MAVLink side: a pymavlink connection string (``udpout:127.0.0.1:14550``, what a GCS
-listens on; ``udpin:…``, ``tcpin:…``).  What is sent is :class:`protocol.gcs.GroundView`'s; this file only
-moves bytes and keeps the clock.  docs/MAVLINK.md says what a ground station sees.
+``world/events``.  MAVLink side: a connection string (``udpout:127.0.0.1:14550``, what a GCS listens on;
+``udpin:…``; ``tcpin:…``, any number of ground stations: emberswarm.mavlink.links).  What is sent is
+:class:`protocol.gcs.GroundView`'s, each frame numbered as it goes out; this file only moves bytes and keeps
+the clock.  docs/MAVLINK.md says what a ground station sees.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import time
 import zenoh
 
 from emberswarm.mavlink import DEFAULT_OUT, DEFAULT_RATE_HZ
+from emberswarm.mavlink.links import open_link
 from protocol import constants as C
 from protocol import keys
 from protocol.codec import Decoder
@@ -43,9 +45,6 @@ OBS_WINDOW_MIN_S = 0.05
 # The loop's longest sleep: a command or its COMMAND_ACK waits at most this long in the bridge, each way
 # (20 ms made the round trip's p99 reach 2 ticks at 20 ticks/s; an idle turn costs some 10 us).
 POLL_S = 0.005
-# One read takes what the link has, up to this: pymavlink's recv() would otherwise ask its own parser how
-# many bytes it needs, and that parser is not fed here (a TCP read would then be one byte).
-RECV_BYTES = 65536
 # An interval's frames go out together: a byte stream (TCP, serial) in one write, UDP in datagrams of whole
 # frames up to this size (one Ethernet MTU less the IP and UDP headers, so none is fragmented).  Ground
 # stations parse a datagram as bytes, frame after frame (pymavlink, MAVSDK, QGroundControl); at 250 drones
@@ -67,19 +66,21 @@ WORLD = frozenset({C.SYSID_WORLD})
 
 
 class Bridge:
-    """Zenoh → GroundView → MAVLink, at ``rate`` Hz; ``run()`` returns the stats."""
+    """Zenoh → GroundView → MAVLink, at ``rate`` Hz; ``run()`` returns the stats.  ``link``: one of
+    emberswarm.mavlink.links; ``status_text``: also send the world's tick text each interval."""
 
-    def __init__(self, session, mission: str, conn, *, rate: float = DEFAULT_RATE_HZ, signing_key=None) -> None:
+    def __init__(self, session, mission: str, link, *, rate: float = DEFAULT_RATE_HZ, signing_key=None,
+                 status_text: bool = False) -> None:
         if not rate > 0:
             raise ValueError(f"rate must be > 0 Hz, got {rate!r}")
-        self.session, self.mission, self.conn, self.rate = session, keys.check_mission(mission), conn, float(rate)
-        self.signing_key = signing_key
+        self.session, self.mission, self.link, self.rate = session, keys.check_mission(mission), link, float(rate)
+        self.signing_key, self.status_text = signing_key, status_text
         self.decoder = Decoder()  # the world's frames (their signatures were checked by the drones)
         self.gcs_decoder = Decoder(signing_key=signing_key)  # what ground stations send
         self.auth = PayloadAuth(signing_key)  # the world's status, snapshots and config (protocol.envelope)
         self.config_reader = ConfigReader(self.auth, self.mission)
         self.status_key, self.snapshot_key = keys.world_status(self.mission), keys.world_snapshot(self.mission)
-        self.reader = FrameReader(is_stream(conn))  # TCP and serial deliver a byte stream, UDP whole datagrams
+        self.readers: dict[int, FrameReader] = {}  # each client's bytes cut into frames apart
         self.view: GroundView | None = None
         self.q: queue.Queue = queue.Queue()
         self.time_ms = 0  # the world's clock, from EMBER_TICK
@@ -149,10 +150,12 @@ class Bridge:
                 view.on_lost(int(k.rsplit("/", 1)[1]))
             return
         msg = self.decoder.try_decode(payload)
-        # world/events: its COMMAND_ACKs and STATUSTEXTs go on; the project's own EMBER_FIRE_DETECTION and
-        # EMBER_PAYLOAD_DROP stay on Zenoh (no ground station knows them; it reads them as STATUSTEXTs)
-        if msg is not None and msg.get_msgId() < C.MSG_ID_FIRST:
-            self.conn.write(payload)
+        # world/events: its COMMAND_ACKs and STATUSTEXTs go on, framed anew by each drone's own encoder (one run
+        # of sequence numbers); the project's own EMBER_FIRE_DETECTION and EMBER_PAYLOAD_DROP stay on Zenoh (no
+        # ground station knows them; it reads them as STATUSTEXTs)
+        frame = None if msg is None or view is None else view.relay(msg)
+        if frame is not None:
+            self.link.write(frame)
             self.sent += 1
 
     def _take_tick(self) -> None:
@@ -235,32 +238,41 @@ class Bridge:
             self.view.on_status(json.loads(payload))
         now = float("inf") if last else time.monotonic()
         frames = self.view.interval(self.time_ms, now)
-        for chunk in write_chunks(frames, None if self.reader.stream else DATAGRAM_BYTES):
-            self.conn.write(chunk)
+        for chunk in write_chunks(frames, None if self.link.stream else DATAGRAM_BYTES):
+            self.link.write(chunk)
         self.sent += len(frames)
         self.intervals += 1
 
     def _receive(self) -> None:
         """What ground stations sent, cut into frames (protocol.framing) and decoded; rejections counted by reason."""
         for _ in range(1000):  # bounded per loop turn: a flood cannot starve the telemetry
-            data = self.conn.recv(RECV_BYTES)
-            if not data:
+            got = self.link.poll()
+            for gone in self.readers.keys() - self.link.clients.keys():  # a client that left: its partial frame too
+                del self.readers[gone]
+            if not got:
                 return
-            self.received += 1
-            for frame in self.reader.feed(data):
-                if isinstance(frame, ProtocolError):
-                    self.gcs_decoder.rejected[frame.reason] += 1  # dropped while cutting the stream
-                    continue
-                try:
-                    msg = self.gcs_decoder.decode(frame)
-                except ProtocolError:
-                    continue  # counted in gcs_decoder.rejected
-                frames, forward = self.view.handle(msg, time.monotonic_ns())
-                if forward:
-                    self.command_pub.put(frame)  # as sent, signature and all: the world checks it again
-                for reply in frames:
-                    self.conn.write(reply)
-                    self.sent += 1
+            for client, data in got:
+                self._frames_of(client, data)
+
+    def _frames_of(self, client: int, data: bytes) -> None:
+        self.received += 1
+        reader = self.readers.get(client)
+        if reader is None:
+            reader = self.readers[client] = FrameReader(self.link.stream)
+        for frame in reader.feed(data):
+            if isinstance(frame, ProtocolError):
+                self.gcs_decoder.rejected[frame.reason] += 1  # dropped while cutting the stream
+                continue
+            try:
+                msg = self.gcs_decoder.decode(frame)
+            except ProtocolError:
+                continue  # counted in gcs_decoder.rejected
+            frames, forward = self.view.handle(msg, time.monotonic_ns())
+            if forward:
+                self.command_pub.put(frame)  # as sent, signature and all: the world checks it again
+            for reply in frames:  # to every client: each sees every frame of each drone's run
+                self.link.write(reply)
+                self.sent += 1
 
     def run(self, duration: float | None = None, until_end: bool = False, stop: threading.Event | None = None) -> dict:
         stop = stop or threading.Event()
@@ -275,7 +287,8 @@ class Bridge:
                     stop.wait(0.2)  # no world yet (a get without a queryable returns at once)
                     continue
                 self.view = GroundView(geo_from_config(cfg), signing_key=self.signing_key,
-                                       params=params_from_config(cfg), default_interval_s=1.0 / self.rate)
+                                       params=params_from_config(cfg), default_interval_s=1.0 / self.rate,
+                                       status_text=self.status_text)
             self._take_tick()  # before the liveliness changes: drones that leave after the end are not lost
             self._drain()
             self._receive()
@@ -308,7 +321,8 @@ class Bridge:
                 "rejected": dict(self.gcs_decoder.rejected), "rejected_payloads": dict(self.auth.rejected),
                 "ignored": {} if v is None else dict(v.counts),
                 "commands": {} if v is None else dict(v.commands), "last_tick": self.tick,
-                "cpu_s": round(time.process_time() - self._cpu0, 3), "wall_s": round(time.monotonic() - self._t0, 3)}
+                "cpu_s": round(time.process_time() - self._cpu0, 3), "wall_s": round(time.monotonic() - self._t0, 3),
+                **self.link.stats()}
 
     def close(self) -> None:
         self._listen_observations(False)
@@ -334,20 +348,11 @@ def write_chunks(frames: list[bytes], limit: int | None) -> list[bytes]:
     return chunks
 
 
-def is_stream(conn) -> bool:
-    """Whether a pymavlink connection delivers a byte stream (TCP, serial, files) rather than datagrams (UDP)."""
-    from pymavlink import mavutil
-
-    return not isinstance(conn, (mavutil.mavudp, mavutil.mavmcast))
-
-
 def bridge(mission: str, out: str = DEFAULT_OUT, *, connect=(), listen=(), mode: str = "peer",
            rate: float = DEFAULT_RATE_HZ, duration: float | None = None, until_end: bool = False,
-           lease_ms: int | None = None) -> dict:
+           lease_ms: int | None = None, status_text: bool = False) -> dict:
     """The ``emberswarm mavlink`` command: bridge until SIGINT/SIGTERM, ``duration`` or the mission's end."""
     import signal
-
-    from pymavlink import mavutil
 
     from protocol.session import open_session
     from protocol.signing import SigningKey
@@ -356,18 +361,18 @@ def bridge(mission: str, out: str = DEFAULT_OUT, *, connect=(), listen=(), mode:
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \
         if threading.current_thread() is threading.main_thread() else {}
     try:
-        conn = mavutil.mavlink_connection(out, source_system=C.SYSID_WORLD, source_component=C.COMP_SERVICE)
+        link = open_link(out, C.SYSID_WORLD, C.COMP_SERVICE)
     except Exception as err:
         raise SystemExit(f"emberswarm mavlink: cannot open {out!r}: {err}") from None
     session = open_session(mode, connect=connect, listen=listen, **({} if lease_ms is None else {"lease_ms": lease_ms}))
-    b = Bridge(session, mission, conn, rate=rate, signing_key=SigningKey.from_env())
+    b = Bridge(session, mission, link, rate=rate, signing_key=SigningKey.from_env(), status_text=status_text)
     try:
         b.start()
         stats = b.run(duration=duration, until_end=until_end, stop=stop)
     finally:
         b.close()
         session.close()
-        conn.close()
+        link.close()
         for s, h in old.items():
             signal.signal(s, h)
     stats["out"] = out

@@ -75,6 +75,9 @@ def test_each_drone_is_its_own_vehicle_and_the_world_is_system_251():
     batt = {m.get_srcSystem(): m.battery_remaining for m in msgs if m.get_type() in ("BATTERY_STATUS", "SYS_STATUS")}
     assert batt == {1: 75, 2: 75, 3: 75}
     texts = [m.text for m in msgs if m.get_type() == "STATUSTEXT" and m.get_srcSystem() == 251]
+    assert texts == []  # the world's tick text only when asked (`emberswarm mavlink --status-text`)
+    view.status_text = True
+    texts = [m.text for m in _decode_all(view.interval(600)) if m.get_type() == "STATUSTEXT"]
     assert texts == ["tick 5: burning 7, burned 30"]
     # the voltage of the battery model at 75 % (13.2 V empty, 16.8 V full), in SYS_STATUS and BATTERY_STATUS
     status = {m.get_srcSystem(): m for m in msgs if m.get_type() == "SYS_STATUS"}
@@ -171,7 +174,7 @@ def test_commands_are_forwarded_answered_or_counted():
     # a custom mode that cannot be set (ArduCopter's ALT_HOLD, our old number for return): DENIED, with the reason
     frames, fwd = view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, 2))
     ack, text = _decode_all(frames)
-    assert not fwd and ack.result == mavcommon.MAV_RESULT_DENIED and "only AUTO 3, RTL 6, LOITER 5" in text.text
+    assert not fwd and ack.result == mavcommon.MAV_RESULT_DENIED and "only AUTO 3, RTL 6, hold 5/16/17" in text.text
     for junk in (float("nan"), float("inf"), 2.5):  # a float field anyone can fill: never a crash
         frames, fwd = view.command(_command(3, mavcommon.MAV_CMD_DO_SET_MODE, junk))
         assert not fwd and _decode_all(frames)[0].result == mavcommon.MAV_RESULT_DENIED
@@ -191,7 +194,7 @@ def test_set_mode_command_int_and_the_whole_swarm():
     assert view.command(_set_mode(3, COPTER_RTL)) == ([], True)
     assert command_name(_command(3, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH, kind="int")) == "rtl"
     assert view.command(_command(0, mavcommon.MAV_CMD_NAV_RETURN_TO_LAUNCH, kind="int")) == ([], True)
-    frames, fwd = view.command(_set_mode(0, 17))  # BRAKE for all: each drone says no
+    frames, fwd = view.command(_set_mode(0, 2))  # ALT_HOLD for all: each drone says no
     msgs = _decode_all(frames)
     acks = [m for m in msgs if m.get_type() == "COMMAND_ACK"]
     assert not fwd and [a.get_srcSystem() for a in acks] == [1, 2, 3]
@@ -245,8 +248,16 @@ def test_read_by_name_or_index_and_a_set_answers_the_value_as_it_stays():
     (after_set,) = _decode_all(view.handle(_from_gcs(mavlink.MAVLink_param_set_message(
         3, 1, b"PAYLOAD", 99.0, mavcommon.MAV_PARAM_TYPE_INT32)), 0)[0])
     assert (after_set.param_id, after_set.param_value) == ("PAYLOAD", 12.0)  # read-only: unchanged
-    assert view.handle(_from_gcs(mavlink.MAVLink_param_request_read_message(3, 1, b"NOPE", -1)), 0) == ([], False)
-    assert view.commands == {"answered": 3, "unknown_param": 1}
+    # an unknown name or index: PARAM_ERROR DOES_NOT_EXIST, the request's name and index echoed (ArduPilot's)
+    for name, index in ((b"NOPE", -1), (b"", len(PARAMS))):
+        frames, fwd = view.handle(_from_gcs(mavlink.MAVLink_param_request_read_message(3, 1, name, index)), 0)
+        (err,) = _decode_all(frames)
+        assert not fwd and err.get_type() == "PARAM_ERROR" and err.error == mavcommon.MAV_PARAM_ERROR_DOES_NOT_EXIST
+        assert (err.param_id, err.param_index, err.target_system, err.get_srcSystem()) == (name.decode(), index, 255, 3)
+    (err,) = _decode_all(view.handle(_from_gcs(mavlink.MAVLink_param_set_message(
+        3, 1, b"NOPE", 1.0, mavcommon.MAV_PARAM_TYPE_REAL32)), 0)[0])
+    assert err.get_type() == "PARAM_ERROR" and err.param_id == "NOPE"
+    assert view.commands == {"answered": 3, "unknown_param": 3}
 
 
 def test_the_mission_is_empty_and_an_upload_is_refused():
@@ -332,7 +343,7 @@ def test_set_message_interval_changes_that_messages_rate_and_get_reads_it_back()
     assert [("SYS_STATUS" in (ts := _interval_types(view, math.inf)), "GLOBAL_POSITION_INT" in ts)] == [(False, True)]
     # a message the drones do not stream: UNSUPPORTED
     other = _from_gcs(mavlink.MAVLink_command_long_message(1, 1, mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                                           mavcommon.MAVLINK_MSG_ID_ATTITUDE, 1e5, 0, 0, 0, 0, 0))
+                                                           mavcommon.MAVLINK_MSG_ID_SCALED_IMU, 1e5, 0, 0, 0, 0, 0))
     assert _decode_all(view.handle(other, 0)[0])[0].result == mavcommon.MAV_RESULT_UNSUPPORTED
 
 
@@ -350,7 +361,7 @@ def test_request_data_stream_sets_the_rate_of_its_stream():
 
 
 def _telemetry_one_by_one(view: GroundView, v, time_boot_ms: int) -> list[bytes]:
-    """The code the batched interval replaced, kept as its reference: each of a vehicle's five frames packed on
+    """The code the batched interval replaced, kept as its reference: each of a vehicle's frames packed on
     its own from pymavlink's field order (Encoder.pack_fields, messages.*), with Python's own math."""
     from protocol.gcs import COPTER_LAND, COPTER_MODE_OF, HEALTHY, MODE_LOST, SENSORS, UNKNOWN_HEADING
 
@@ -382,6 +393,14 @@ def _telemetry_one_by_one(view: GroundView, v, time_boot_ms: int) -> list[bytes]
                         HEALTHY if v.mode != MODE_LOST else HEALTHY & ~M.MAV_SYS_STATUS_SENSOR_BATTERY, 0, volts_mv,
                         -1, battery, 0, 0, 0, 0, 0, 0),
         battery_frame(enc, v.energy, volts_mv),
+        enc.pack_fields(M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 0,
+                        M.MAV_LANDED_STATE_ON_GROUND if v.mode == MODE_LOST else M.MAV_LANDED_STATE_IN_AIR),
+        enc.pack_fields(M.MAVLINK_MSG_ID_GPS_RAW_INT, 1000 * t, M.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)),
+                        int(round(lon * 1e7)), int(round((g.base_alt_m + g.cruise_alt_m) * 1000)), 100, 100,
+                        min(int(round(speed * 100)), 0xFFFE), hdg if speed else 0xFFFF, 10, 0, 0, 0, 0, 0, 0),
+        enc.pack_fields(M.MAVLINK_MSG_ID_ATTITUDE, t, 0.0, 0.0, v.yaw_rad, 0.0, 0.0, 0.0),
+        enc.pack_fields(M.MAVLINK_MSG_ID_HOME_POSITION, int(round(g.base_lat * 1e7)), int(round(g.base_lon * 1e7)),
+                        int(round(g.base_alt_m * 1000)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 1000 * t),
     ]
 
 
@@ -397,11 +416,12 @@ def test_the_batched_telemetry_is_the_frame_by_frame_one_byte_for_byte():
         vehicles[vid] = Vehicle(
             vid, 7, int(rng.integers(0, 4096)), int(rng.integers(0, 4096)), int(rng.integers(0, C.MAX_MODE + 1)),
             int(rng.integers(0, 41)), int(rng.choice([0, 1, 50, 150, 9999, 10000, int(rng.integers(0, 10001))])), 0,
-            vx_east=speed * rng.choice([0.0, 1.0, -1.0]), vy_north=float(rng.normal() * 3) if vid % 3 else 0.0)
+            vx_east=speed * rng.choice([0.0, 1.0, -1.0]), vy_north=float(rng.normal() * 3) if vid % 3 else 0.0,
+            yaw_rad=float(rng.uniform(-math.pi, math.pi)))
     assert {v.mode for v in vehicles.values()} == set(range(C.MAX_MODE + 1))
     for t in (0, 123_456, 2**32 + 5):
         view = GroundView(GEO, vehicles=dict(vehicles))  # fresh encoders: sequence numbers from 0, as below
         got = view.interval(t)[:-1]  # the drones' telemetry, then the world's heartbeat
         want = [f for vid in sorted(vehicles) for f in _telemetry_one_by_one(view, vehicles[vid], t)]
-        assert len(got) == len(want) == 5 * 250
+        assert len(got) == len(want) == 9 * 250
         assert got == want

@@ -302,15 +302,15 @@ def test_a_signed_mission_rejects_an_unsigned_command(tmp_path, gcs, reaper):
     assert all(np.array_equal(final[k], plain[k]) for k in final)
 
 
-def test_bench_mavlink_intervals_count_five_frames_per_drone_and_the_worlds_two():
+def test_bench_mavlink_intervals_count_the_streams_per_drone_and_the_worlds_heartbeat():
     from emberswarm.bench.mavlink import intervals
+    from protocol.gcs import TELEMETRY
 
     rows = intervals(repeats=1)
     assert [r["drones"] for r in rows] == [50, 250]
     for r in rows:
-        # HEARTBEAT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, SYS_STATUS, BATTERY_STATUS; the world's
-        # HEARTBEAT and status text
-        assert r["frames_per_interval"] == 5 * r["drones"] + 2 and r["cpu_ms_per_interval"] > 0
+        # every stream of every drone (the bench's interval sends all: HOME_POSITION too); the world's HEARTBEAT
+        assert r["frames_per_interval"] == len(TELEMETRY) * r["drones"] + 1 and r["cpu_ms_per_interval"] > 0
     assert rows[1]["bytes_per_interval"] > 4 * rows[0]["bytes_per_interval"]
 
 
