@@ -9,11 +9,15 @@ STAMP   := $(VENV)/.installed
 # The ground-station clients the tests drive (MAVProxy, MAVSDK-Python) come without their declared dependencies:
 # MAVProxy lists its 3D map's vtk and opencv (about 250 MB) as required on Linux; its console needs none of them.
 GCS_CLIENTS := MAVProxy mavsdk grpcio pynmeagps defusedxml pyserial
+# Native MAVSDK 4 (no dependencies) takes the import name `mavsdk` of MAVSDK-Python 3 above: it goes apart, into
+# $(VENV)/mavsdk4, for the ground-station tests that run it as its own process (PYTHONPATH=$(VENV)/mavsdk4).
+MAVSDK4 := mavsdk==4.1.0
 
 $(STAMP): pyproject.toml constraints.txt Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q -c constraints.txt -e ".[dev,train,pettingzoo,ray,fast]"
 	$(BIN)/pip install -q -c constraints.txt --no-deps $(GCS_CLIENTS)
+	$(BIN)/pip install -q --no-deps --upgrade --target $(VENV)/mavsdk4 $(MAVSDK4)
 	touch $(STAMP)
 
 venv: $(STAMP)

@@ -72,6 +72,8 @@ RATED = (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_N
          M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_GPS_RAW_INT,
          M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_HOME_POSITION)
 TELEMETRY = (M.MAVLINK_MSG_ID_HEARTBEAT, *RATED)  # what a drone sends each interval, in this order
+# what MAV_CMD_REQUEST_MESSAGE may ask a drone for: any message it streams, and AUTOPILOT_VERSION
+REQUESTABLE = (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, *TELEMETRY)
 # The default interval of a message whose default is not the bridge's own rate: the home never moves, so it
 # comes once every few seconds, for a client that subscribes late (MAVSDK's home()).
 HOME_INTERVAL_S = 5.0
@@ -107,6 +109,14 @@ def command_name(msg) -> str | None:
     if msg.get_type() == "SET_MODE" or int(msg.command) == M.MAV_CMD_DO_SET_MODE:
         return SETTABLE_MODES.get(custom_mode(msg))
     return None
+
+
+def requested_id(msg) -> int | None:
+    """The message a request command (REQUESTS) asks for, when the drones send it (REQUESTABLE); else None."""
+    want = REQUESTS[int(msg.command)]
+    if want is None:  # MAV_CMD_REQUEST_MESSAGE: param1 is the message id
+        want = whole_number(msg.param1)
+    return want if want in REQUESTABLE else None
 
 
 def custom_mode(msg) -> int | None:
@@ -398,12 +408,9 @@ class GroundView:
             return self._message_interval(msg, to)
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
             return self._arm_disarm(msg, to)
-        if cmd in REQUESTS:
-            answers = [self._requested(msg, t) for t in to]
-            if all(a is not None for a in answers):
-                self._counted("answered")
-                return [f for t, a in zip(to, answers, strict=True) for f in (self.ack(msg, M.MAV_RESULT_ACCEPTED, t),
-                                                                              a)], False
+        if cmd in REQUESTS and (want := requested_id(msg)) is not None:
+            self._counted("answered")  # each drone's ACK, then the message, framed in the order they go out
+            return [f for t in to for f in (self.ack(msg, M.MAV_RESULT_ACCEPTED, t), self._requested(t, want))], False
         if cmd is not None and cmd not in COMMANDS:
             self._counted("unsupported")
             return [self.ack(msg, M.MAV_RESULT_UNSUPPORTED, t) for t in to], False
@@ -497,18 +504,14 @@ class GroundView:
         self._next_due[(sysid, msgid)] = due + seconds if due + seconds > now_s else now_s + seconds
         return True
 
-    def _requested(self, msg, drone: int) -> bytes | None:
-        """The message a request command asks ``drone`` for, or None when it is not one the drones send."""
-        want = REQUESTS[int(msg.command)]
-        if want is None:  # MAV_CMD_REQUEST_MESSAGE: param1 is the message id
-            want = whole_number(msg.param1)
+    def _requested(self, drone: int, msgid: int) -> bytes:
+        """``drone``'s message ``msgid`` (REQUESTABLE), framed now."""
         enc = self.encoder(drone)
-        if want == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+        if msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return svc.autopilot_version_frame(enc)
-        if want == M.MAVLINK_MSG_ID_HOME_POSITION:
-            lat, lon = self.geo.to_global(self.geo.base_x, self.geo.base_y)
-            return svc.home_position_frame(enc, lat, lon, self.geo.base_alt_m)
-        return None
+        v = self.vehicles[drone]
+        (payload,) = self.telemetry_payloads(msgid, [v], v.time_ms)
+        return enc.frame(_LAYOUTS[msgid], payload)
 
     def _counted(self, outcome: str) -> None:
         self.commands[outcome] = self.commands.get(outcome, 0) + 1

@@ -101,13 +101,6 @@ def autopilot_version_frame(enc: Encoder) -> bytes:
                                                         enc.sysid))
 
 
-def home_position_frame(enc: Encoder, lat: float, lon: float, alt_msl_m: float) -> bytes:
-    """HOME_POSITION: the base cell (also LOCAL_POSITION_NED's origin, so x = y = z = 0)."""
-    return enc.pack(M.MAVLink_home_position_message(int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                                    int(round(alt_msl_m * 1000)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
-                                                    0.0, 0.0, 0.0))
-
-
 def timesync_frame(enc: Encoder, msg, now_ns: int) -> bytes | None:
     """The answer to a TIMESYNC request (tc1 = 0): our clock in tc1, the request's ts1 echoed; None for an
     answer (tc1 != 0), which needs none."""

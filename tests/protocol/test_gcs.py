@@ -9,35 +9,19 @@ import struct
 
 import numpy as np
 import pytest
+from ground_station import GEO  # this folder is on sys.path
+from ground_station import decode_all as _decode_all
+from ground_station import from_gcs as _from_gcs
+from ground_station import observation as _obs
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavcommon
-from telemetry_frames import battery_frame, copter_heartbeat_frame  # this folder is on sys.path
+from telemetry_frames import battery_frame, copter_heartbeat_frame
 
 from core.config import Config, DroneConfig
 from protocol import constants as C
 from protocol.codec import Encoder, mavlink
-from protocol.gcs import COPTER_AUTO, COPTER_LOITER, COPTER_RTL, GeoOrigin, GroundView, command_name
+from protocol.gcs import COPTER_AUTO, COPTER_LOITER, COPTER_RTL, GroundView, command_name
 from protocol.gcs_services import FTP_HEADER, PARAMS, SWARM_WIDE, params_from_config
-
-GEO = GeoOrigin(base_lat=45.65, base_lon=25.60, base_alt_m=600.0, cruise_alt_m=30.0, cell_size_m=10.0, base_x=8,
-                base_y=8, tick_s=0.5, battery_full_v=16.8, battery_empty_v=13.2)
-
-
-def _decode_all(frames: list[bytes]) -> list:
-    mav = mavcommon.MAVLink(None)
-    out = []
-    for f in frames:
-        out += mav.parse_buffer(f) or []
-    return out
-
-
-def _obs(drone: int, tick: int, x: int, y: int, mode: int = 0, payload: int = 10, energy: int = 9000,
-         burning: int = 0):
-    msg = mavlink.MAVLink_ember_observation_message(tick, x, y, 64, [0] * 25, [0] * 25, 0, burning, 0, payload,
-                                                    energy, 0, mode, 0.0, [0] * 8)
-    enc = Encoder(drone, C.COMP_VEHICLE)
-    frame = enc.pack(msg)
-    return mavlink.MAVLink(None).decode(bytearray(frame))
 
 
 @pytest.mark.parametrize(("x", "y"), [(8, 8), (0, 0), (63, 17), (1000, 4000)])
@@ -214,10 +198,6 @@ def _view(default_interval_s: float = 0.0) -> GroundView:
     for d in (1, 2, 3):
         view.on_observation(_obs(d, 1, 10, 10), 100)
     return view
-
-
-def _from_gcs(msg):
-    return mavlink.MAVLink(None).decode(bytearray(Encoder(255, 190).pack(msg)))
 
 
 def test_every_per_drone_setting_is_a_parameter_with_a_name_a_ground_station_can_hold():

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -53,6 +54,7 @@ class Gcs(threading.Thread):
         self.acks: list[tuple[int, int, int]] = []
         self.params: dict[int, dict[int, tuple[str, int]]] = {}  # system -> index -> (name, count)
         self.texts: list[tuple[int, str]] = []
+        self.frames = 0  # every frame received (pymavlink counts the gaps in their sequence numbers: conn.mav_loss)
         self.stop = threading.Event()
         self.lock = threading.Lock()
 
@@ -63,6 +65,7 @@ class Gcs(threading.Thread):
                 continue
             t, s = m.get_type(), m.get_srcSystem()
             with self.lock:
+                self.frames += 1
                 self.types.add(t)
                 if t == "HEARTBEAT":
                     self.heartbeats[s] = self.heartbeats.get(s, 0) + 1
@@ -174,6 +177,9 @@ def test_a_ground_station_sees_every_drone_flies_an_rtl_and_bad_input_changes_no
     assert sum(bridge["rejected"].values()) == 4 and bridge["vehicles"] == DRONES
     # only the common dialect reaches a ground station: not the world's EMBER_FIRE_DETECTION / PAYLOAD_DROP
     assert not [t for t in gcs.types if t.startswith("UNKNOWN")], gcs.types
+    # one run of sequence numbers per (system, component) across telemetry, events, answers and the world's ACKs:
+    # pymavlink counts no frame lost (issue 45: 48-81 % before)
+    assert gcs.conn.mav_loss == 0 and gcs.frames > 100 * DRONES, (gcs.conn.mav_loss, gcs.frames)
     # it listened to the drones only around its intervals: far fewer frames than the world sent
     assert 0 < bridge["observations_read"] < 0.6 * TICKS * DRONES, bridge
     # the ground station's last positions are where the drones ended, through the geo origin
@@ -246,6 +252,7 @@ def test_over_tcp_a_ground_station_sees_every_drone_and_its_rtl_and_mode_rtl_are
     # bridge's intervals (5 Hz, the world ticking far faster): that it was flown is the summary and sim below
     assert {"AUTO", "RTL"} <= gcs.modes[2] and "AUTO" in gcs.modes[3]
     assert not gcs.modes[251] & {"AUTO", "RTL"}  # the world is no vehicle
+    assert gcs.conn.mav_loss == 0 and gcs.frames > 100 * DRONES, (gcs.conn.mav_loss, gcs.frames)
     summary = json.loads((run / "summary.json").read_text())
     assert [(c["drone"], c["command"]) for c in summary["commands"]] == [(3, "rtl"), (2, "return")]
     assert summary["mavlink"]["commands"] == {"forwarded": 2, "unknown_system": 1}
@@ -396,6 +403,10 @@ def _wait_far(watch: Gcs, system: int) -> float:
         return _from_base(watch.positions[system])
 
 
+# MAVProxy's `link`: "link 1 OK (1234 packets, 5678 bytes, 0.00s delay, 0 lost, 0.0% loss, rate:...)"
+LINK_LINE = re.compile(r"link \S+ OK \((?P<packets>\d+) packets, .*?(?P<lost>\d+) lost, (?P<loss>[\d.]+)% loss")
+
+
 class MavProxy:
     """MAVProxy's console on a pipe: the lines it printed, and commands typed into it."""
 
@@ -462,6 +473,8 @@ def test_mavproxy_detects_every_drone_and_its_mode_rtl_brings_one_home(tmp_path,
         before = "\n".join(mpx.lines).count(received)
         mpx.type("param fetch")
         mpx.wait(lambda lines: "\n".join(lines).count(received) > before, 30, f"the {len(PARAMS)} parameters again")
+        mpx.type("link")  # MAVProxy's link quality: the sequence gaps it counted since it connected
+        mpx.wait(lambda lines: any(LINK_LINE.search(ln) for ln in lines), 10, "its link line")
     finally:
         if mpx is not None:
             mpx.close()
@@ -471,6 +484,8 @@ def test_mavproxy_detects_every_drone_and_its_mode_rtl_brings_one_home(tmp_path,
         _stop_mission(mission)
     console = "\n".join(mpx.lines)
     assert "timed out" not in console and "fence breach" not in console, console
+    link = next(m for m in map(LINK_LINE.search, mpx.lines) if m)
+    assert int(link["packets"]) > 100 and (int(link["lost"]), float(link["loss"])) == (0, 0.0), link.group(0)
     assert "RTL" in watch.modes[3] and not [a for a in watch.acks if a[2] != mavutil.mavlink.MAV_RESULT_ACCEPTED]
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert [(c["drone"], c["command"]) for c in summary["commands"]] == [(3, "return")]
@@ -507,6 +522,18 @@ def test_mavsdk_attaches_to_a_drone_reads_its_position_and_returns_it(tmp_path, 
             async for pos in drone.telemetry.position():
                 seen["position"], seen["position_s"] = pos, time.monotonic() - t0
                 break
+            async for in_air in drone.telemetry.in_air():  # EXTENDED_SYS_STATE
+                if in_air:
+                    seen["in_air"] = in_air
+                    break
+            async for gps in drone.telemetry.gps_info():  # GPS_RAW_INT
+                seen["gps"] = gps
+                break
+            async for home in drone.telemetry.home():  # HOME_POSITION, streamed (subscribed well after connect)
+                seen["home"] = home
+                break
+            params = await drone.param.get_all_params()
+            seen["params"] = sorted(p.name for p in [*params.int_params, *params.float_params])
             async for pos in drone.telemetry.position():  # out far enough that a return shows
                 if _from_base((pos.latitude_deg, pos.longitude_deg)) >= RTL_FROM:
                     seen["far"] = _from_base((pos.latitude_deg, pos.longitude_deg))
@@ -522,6 +549,7 @@ def test_mavsdk_attaches_to_a_drone_reads_its_position_and_returns_it(tmp_path, 
                 if len(held) >= HOLD_POSITIONS:
                     break
             seen["held"] = held
+            await drone.action.arm()  # a flying drone is armed: ACCEPTED (MAVSDK 3 asks LOITER first: it holds)
             await drone.action.return_to_launch()
             async for mode in drone.telemetry.flight_mode():
                 if mode.name == "RETURN_TO_LAUNCH":
@@ -542,12 +570,96 @@ def test_mavsdk_attaches_to_a_drone_reads_its_position_and_returns_it(tmp_path, 
     print(f"\n[mavsdk {transport}] first position {seen['position_s']:.2f} s after connecting")
     assert seen["position_s"] <= 10 and pos.relative_altitude_m == pytest.approx(GEO.cruise_alt_m, abs=0.01)
     assert _from_base((pos.latitude_deg, pos.longitude_deg)) <= GRID
+    assert seen["in_air"] and seen["gps"].num_satellites > 0 and seen["gps"].fix_type.name == "FIX_3D"
+    home = seen["home"]
+    assert GEO.to_cell(home.latitude_deg, home.longitude_deg) == pytest.approx((GEO.base_x, GEO.base_y), abs=0.02)
+    assert seen["params"] == sorted(PARAMS)  # all 10: none typed UINT8, which MAVSDK drops
     assert seen["hold"] == "HOLD" and len(set(seen["held"])) == 1, seen["held"]  # held its cell
     assert seen["mode"] == "RETURN_TO_LAUNCH" and seen["home_bound"]
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     commands = [(c["drone"], c["command"]) for c in summary["commands"]]
-    # two commands, to one drone: MAVSDK attached to a vehicle, not to the world (system 251)
-    assert len(commands) == 2 and commands[0][0] == commands[1][0] and 1 <= commands[0][0] <= DRONES, commands
-    assert commands[0][1] == "hold" and commands[1][1] in ("return", "rtl"), commands
+    # to one drone: MAVSDK attached to a vehicle, not to the world (system 251); hold (and arm()'s own hold), RTL
+    assert len({d for d, _ in commands}) == 1 and 1 <= commands[0][0] <= DRONES, commands
+    assert [c for _, c in commands[:-1]] in (["hold"], ["hold", "hold"]), commands
+    assert commands[-1][1] in ("return", "rtl"), commands
     server = [r.getMessage() for r in caplog.records if r.name == "mavsdk_server"]
     assert server and not [m for m in server if "time" in m.lower() and "out" in m.lower()], server
+
+
+# Native MAVSDK 4 (the C++ library through its own binding) shares the import name `mavsdk` with MAVSDK-Python 3
+# above: `make venv` installs it apart, in .venv/mavsdk4, and the client runs as its own process.
+MAVSDK4 = os.path.join(os.path.dirname(os.path.dirname(sys.executable)), "mavsdk4")
+MAVSDK4_CLIENT = os.path.join(os.path.dirname(__file__), "mavsdk4_client.py")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("transport", ["udp", "tcp"])
+def test_native_mavsdk4_reads_the_whole_vehicle_holds_arms_and_returns_it(tmp_path, reaper, transport):
+    """MAVSDK 4.1: attaches to a drone; `in_air()` True, `gps_info()` a 3D fix, `home()` the base,
+    `get_all_params()` 10 / 10; `hold()` (BRAKE) succeeds and reads HOLD, `arm()` succeeds, `return_to_launch()`
+    succeeds and reads RETURN_TO_LAUNCH; the client process ends cleanly (it aborted on the denied BRAKE before)."""
+    assert os.path.isdir(MAVSDK4), "MAVSDK 4 is not installed in .venv/mavsdk4: run `make venv`"
+    port = _udp_port() if transport == "udp" else _tcp_port()
+    mission = _run(tmp_path / "run", port, reaper, mavlink="udpout" if transport == "udp" else "tcpin",
+                   flags=REALTIME)
+    try:
+        if transport == "tcp":
+            _bridge_up(transport, port)
+        url = f"udpin://127.0.0.1:{port}" if transport == "udp" else f"tcpout://127.0.0.1:{port}"
+        client = subprocess.run([sys.executable, MAVSDK4_CLIENT, url], capture_output=True, text=True, timeout=180,
+                                env={**os.environ, "PYTHONPATH": MAVSDK4})
+    finally:
+        _stop_mission(mission)
+    assert client.returncode == 0, client.stderr[-3000:]
+    got = json.loads(client.stdout.strip().splitlines()[-1])
+    assert got["attached"] and 1 <= got["system_id"] <= DRONES, got
+    assert got["in_air"] is True and got["gps"]["fix_type"] == "FIX_3D" and got["gps"]["num_satellites"] > 0
+    assert GEO.to_cell(*got["home"]) == pytest.approx((GEO.base_x, GEO.base_y), abs=0.02)
+    assert got["params"] == sorted(PARAMS)
+    assert (got["hold"], got["mode_after_hold"]) == ("SUCCESS", "HOLD"), got
+    assert got["arm"] == "SUCCESS" and got["armed"] is True, got
+    assert (got["rtl"], got["mode_after_rtl"]) == ("SUCCESS", "RETURN_TO_LAUNCH"), got
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    commands = [(c["drone"], c["command"]) for c in summary["commands"]]
+    assert commands[0] == (got["system_id"], "hold") and commands[-1][0] == got["system_id"], commands
+    assert commands[-1][1] in ("return", "rtl"), commands
+
+
+@pytest.mark.slow
+def test_two_tcp_ground_stations_each_see_every_drone_and_one_flies_on_after_the_other_leaves(tmp_path, reaper):
+    """`run --mavlink tcpin:…` with two ground stations at once: each gets every drone, the world and each
+    other's answers, with no sequence gap; one RTLs drone 3 and leaves, the other then sets drone 2 to RTL."""
+    port = _tcp_port()
+    flags = list(REALTIME)
+    flags[flags.index("--ticks") + 1] = "800"  # 40 s at 20 ticks/s: it ends by itself, and writes the bridge's stats
+    p = _run(tmp_path / "run", port, reaper, mavlink="tcpin", flags=flags)
+    first = _tcp_gcs(port, 90)
+    second = _tcp_gcs(port, 30)
+    everyone = set(range(1, DRONES + 1)) | {251}
+    try:
+        for g in (first, second):
+            g.wait(lambda g: everyone <= set(g.heartbeats), 90, "every drone and the world")
+        first.conn.mav.command_long_send(3, 1, mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0)
+        for g in (first, second):  # the answer goes to both: each sees every frame of drone 3
+            g.wait(lambda g: any(a[0] == 3 for a in g.acks), 30, "drone 3's COMMAND_ACK")
+        first.stop.set()
+        first.join(5)
+        first.conn.close()
+        with second.lock:
+            beats = second.heartbeats[2]
+        second.wait(lambda g: g.heartbeats[2] >= beats + 5, 30, "drone 2's heartbeats after the first one left")
+        second.conn.target_system = 2
+        second.conn.set_mode("RTL")
+        second.wait(lambda g: any(a[0] == 2 for a in g.acks), 30, "drone 2's COMMAND_ACK")
+        assert second.conn.mav_loss == 0 and first.conn.mav_loss == 0, (first.conn.mav_loss, second.conn.mav_loss)
+        _, err = p.communicate(timeout=240)
+    finally:
+        for g in (first, second):
+            g.stop.set()
+            g.join(5)
+            g.conn.close()
+        _stop_mission(p)
+    assert p.returncode == 0, err[-3000:]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert [(c["drone"], c["command"]) for c in summary["commands"]] == [(3, "rtl"), (2, "return")]
+    assert summary["mavlink"]["clients_accepted"] == 2 and summary["mavlink"]["clients_dropped_slow"] == 0
