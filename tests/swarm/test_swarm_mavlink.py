@@ -631,7 +631,7 @@ def test_two_tcp_ground_stations_each_see_every_drone_and_one_flies_on_after_the
     other's answers, with no sequence gap; one RTLs drone 3 and leaves, the other then sets drone 2 to RTL."""
     port = _tcp_port()
     flags = list(REALTIME)
-    flags[flags.index("--ticks") + 1] = "800"  # 40 s at 20 ticks/s: it ends by itself, and writes the bridge's stats
+    flags[flags.index("--ticks") + 1] = "500"  # 25 s at 20 ticks/s: it ends by itself, and writes the bridge's stats
     p = _run(tmp_path / "run", port, reaper, mavlink="tcpin", flags=flags)
     first = _tcp_gcs(port, 90)
     second = _tcp_gcs(port, 30)
