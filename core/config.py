@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from core.base import disc_cells, smallest_radius
+
 # The policies a drone can fly (agent.factory builds them), and `sim` may also fly none: declared once, here
 # in the numpy-free bottom layer, because the CLI lists them before any numpy is imported.
 POLICIES = ("heuristic", "levy", "rl", "hg")
@@ -111,7 +113,8 @@ class DroneConfig:
     return_when_empty: bool = param(True, "also return to base when the payload is used up")
     base_x: int = param(8, "base centre x (cells from the west edge)", lo=0, hi=4095)
     base_y: int = param(8, "base centre y (cells from the south edge)", lo=0, hi=4095)
-    base_radius: float = param(6.0, "base radius (cells); drones start, refuel and reload inside it",
+    base_radius: float = param(6.0, "base radius (cells); drones start, refuel and reload inside it; when not "
+                               "set and too small for drones.count, widened to the smallest that holds them",
                                lo=0.5, hi=4096)
 
 
@@ -581,7 +584,32 @@ def load(path: str | Path | None = None, overrides: dict | None = None) -> Confi
                 table[key] = {**table[key], **value}  # e.g. --link up.loss=... keeps [link.up] latency
             else:
                 table[key] = value
-    return from_dict(data)
+    cfg = from_dict(data)
+    if "base_radius" not in data.get("drones", {}):  # not chosen: wide enough for the swarm
+        cfg = fit_base_radius(cfg)
+    return cfg
+
+
+def fit_base_radius(cfg: Config) -> Config:
+    """``cfg`` with a base that holds its swarm: the smallest radius (core.base.smallest_radius) whose disc
+    holds a cell for each drone, where the one it has holds fewer; else ``cfg`` itself (no result of a
+    config that ran before changes: such a config stopped at the world's check instead)."""
+    d = cfg.drones
+    if len(disc_cells(d.base_x, d.base_y, d.base_radius, cfg.world.grid)[0]) >= d.count:
+        return cfg
+    wider = smallest_radius(d.base_x, d.base_y, cfg.world.grid, d.count)
+    return cfg if not math.isfinite(wider) else cfg.replace(drones={"base_radius": max(wider, d.base_radius)})
+
+
+def base_radius_note(cfg: Config) -> str | None:
+    """The one line a command says when load() widened the base (the default radius holds fewer cells than
+    the drones); None when it did not."""
+    d, default = cfg.drones, DroneConfig().base_radius
+    held = len(disc_cells(d.base_x, d.base_y, default, cfg.world.grid)[0])
+    if d.base_radius <= default or held >= d.count:
+        return None
+    return (f"drones.base_radius = {default} holds {held} cells, too few for {d.count} drones: using "
+            f"{d.base_radius:g}, the smallest radius that holds them (set drones.base_radius to choose one)")
 
 
 def reference_table() -> str:

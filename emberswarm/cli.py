@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -14,25 +13,22 @@ from core import config as config_mod
 from core.config import ALGOS, ConfigError
 from core.seeds import SEED_SETS
 
+from .atomic import write_json
 from .sweep import DEFAULT_BATCH, EXECUTORS, Sweep, check_batch
 
 SIM_ALGOS = ALGOS  # `sim --algo`: every policy, and none
 
 
-def _write_json(path: str | Path, data: dict) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
-
-
 def cmd_sim(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from agent.factory import make_policy
     from emberswarm.simulate import config_for_algo, run
-    from world.episode import save_state
+    from world.episode import final_arrays
 
     cfg = config_for_algo(config_mod.from_args(args), args.algo)
+    if (note := config_mod.base_radius_note(cfg)) is not None:
+        print(f"emberswarm sim: {note}", file=sys.stderr)
     policy = make_policy(args.algo, cfg, policy_path=args.policy)
     total = args.episodes * cfg.world.ticks
     bar = tqdm(total=total, desc=f"sim {args.algo}", unit="tick", file=sys.stderr, disable=args.quiet)
@@ -53,10 +49,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
     results, final = run(cfg, args.algo, policy, args.episodes, cfg.world.seed, on_tick=on_tick, commands=commands,
                          batch=args.batch)
     bar.close()
-    _write_json(args.out, results)
+    write_json(args.out, results)
     if args.save_state and final is not None:
         Path(args.save_state).parent.mkdir(parents=True, exist_ok=True)
-        save_state(args.save_state, final)
+        np.savez_compressed(args.save_state, **final_arrays(final))
     s = results["summary"]
     print(json.dumps({"algo": args.algo, "episodes": args.episodes,
                       "burned_per_interval_mean": [round(v, 1) for v in s["burned_per_interval_mean"]],

@@ -15,7 +15,6 @@ base.  A dead recorder is started again on a new file (``mission.<k>.mcap``; the
 from __future__ import annotations
 
 import json
-import os
 import signal
 import sys
 import time
@@ -23,6 +22,7 @@ from collections import Counter
 from pathlib import Path
 
 from comms.link import merge_stats
+from emberswarm.atomic import write_json
 from emberswarm.supervisor import Child, Interrupted, Supervisor, wait_for_exits, wait_for_recorder, wait_for_token
 from protocol import constants as C
 
@@ -110,10 +110,12 @@ class _Bar:
 
 def run_mission(args) -> int:
     """The body of `emberswarm run` (``args`` as parsed by cli_swarm); returns the exit code."""
-    from core.config import from_args
+    from core.config import base_radius_note, from_args
     from world.state import check_base_fits
 
     cfg = from_args(args)
+    if (note := base_radius_note(cfg)) is not None:
+        print(f"emberswarm run: {note}", file=sys.stderr)
     check_base_fits(cfg)  # a config error is printed here, in one line, before any process is spawned
     record_nice = _record_nice(args)
     missing = _missing_policy(args)
@@ -321,11 +323,14 @@ class _Mission:
             results["mavlink"] = _last_json_line(out / "logs" / "mavlink.log")
         if results.get("map_mode") == "gossip":  # the drones gossiped: their processes counted the peer link
             results["link"]["peer"] = _peer_stats(out / "logs", cfg.world.ticks, cfg.drones.count)
-        tmp = summary_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(results, indent=1))
-        os.replace(tmp, summary_path)
+        write_json(summary_path, results)
         if not getattr(self.args, "bench", False):
-            print(json.dumps(_headline(results, summary_path)))
+            print(json.dumps(_headline(results, summary_path)), flush=True)
+            if not self.quiet:  # then, for a person, the table (emberswarm.run_report)
+                from emberswarm import run_report
+
+                heuristic = None if results["algo"] == "heuristic" else run_report.heuristic_episode(cfg)
+                print(run_report.table(results, cfg, heuristic, str(summary_path)), file=sys.stderr)
         return 0
 
     def close(self) -> None:

@@ -1,5 +1,6 @@
-"""The statistics every experiment, recipe report and evaluation uses: paired bootstrap intervals, the
-recipe intervals of a crossed design, and the power of a seed set (issue 43).
+"""The statistics every experiment, recipe report, evaluation and bench uses: paired bootstrap intervals, the
+recipe intervals of a crossed design, the power of a seed set (issue 43), and the paired t interval of a few
+seeds or of a bench's pairs (a rate's paired drop).
 
 A recipe is K networks (training seeds), each flown on the same E episode seeds: the (K, E) table of
 burned cells is a *crossed* design, since seed j is the same fire for every network.  Its interval resamples
@@ -106,3 +107,25 @@ def power(paired_sd: float, sizes: list[int], alpha: float = 0.05, target_power:
     z = float(norm.ppf(1 - alpha / 2) + norm.ppf(target_power))
     return [{"seeds": n, "se": paired_sd / math.sqrt(n), "min_detectable_effect": z * paired_sd / math.sqrt(n)}
             for n in sizes]
+
+
+def paired_difference(a: list[float], b: list[float]) -> dict:
+    """Mean of the per-seed differences a - b with its 95 % t interval (few seeds: no bootstrap)."""
+    from scipy import stats
+
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+    half = float(stats.t.ppf(0.975, d.size - 1) * d.std(ddof=1) / np.sqrt(d.size)) if d.size > 1 else float("nan")
+    return {"mean": float(d.mean()), "ci95": [float(d.mean()) - half, float(d.mean()) + half], "n": int(d.size)}
+
+
+def paired_drop_pct(without: list[float], with_: list[float]) -> dict:
+    """The paired drop of a rate, 100 (1 - with / without) per pair, as the benches report it: the drops,
+    their median and mean with a 95 % t interval (None below 2 pairs)."""
+    from statistics import median
+
+    drops = [100.0 * (1.0 - b / a) for a, b in zip(without, with_, strict=True) if a > 0]
+    mean = paired_difference(drops, [0.0] * len(drops)) if len(drops) > 1 else None
+    return {"drop_pct": [round(v, 1) for v in drops],
+            "drop_pct_median": round(median(drops), 1) if drops else None,
+            "drop_pct_mean": None if mean is None else round(mean["mean"], 1),
+            "drop_pct_ci95": None if mean is None else [round(v, 1) for v in mean["ci95"]]}

@@ -16,7 +16,7 @@ between ticks; every EMBER_ACTION carries the version it was chosen with.
 The node owns its Zenoh runtime, publishers and subscribers (the ``_on_*`` callbacks run on Zenoh's threads
 and hand the loop what came through queues, events and ``gossip_cv``) and composes the pure parts of
 agent/: the policy (agent.factory), the transition builder (agent.experience) and, in gossip mode, the
-drones' own maps (agent.gossip).
+drones' own maps (comms.gossip, through comms.peer).
 
 Set ``OPENBLAS_NUM_THREADS=1`` / ``OMP_NUM_THREADS=1`` in the environment before numpy is imported (the
 ``emberswarm agent`` command and ``emberswarm run`` do).

@@ -49,7 +49,7 @@ from protocol.runtime import Runtime
 from protocol.signing import SigningKey
 from world.commands import apply_command
 from world.engine import Engine
-from world.episode import results_record, save_state
+from world.episode import final_arrays, results_record
 from world.membership import Slot, Stats, action_refusal, admit, reset_body
 from world.state import WorldState
 from world.step import StepEvents
@@ -379,7 +379,8 @@ class WorldNode:
         cfg = self.cfg
         # The tick engine of `emberswarm sim` (world.engine), with the map link applied here, where the map
         # messages cross this adapter: reports in from the drones, patches out in their observations.
-        # In gossip mode the drone processes gossip among themselves (agent.gossip) over drone/<id>/peer.
+        # In gossip mode the drone processes gossip among themselves (comms.gossip, through comms.peer) over
+        # drone/<id>/peer.
         engine = Engine(cfg, self.seed, signed=self.signing_key is not None, peer=False)
         state = self.state = engine.state
         block = zenoh.CongestionControl.BLOCK
@@ -484,6 +485,6 @@ class WorldNode:
             tmp = self.out / "summary.json.tmp"
             tmp.write_text(json.dumps(results, indent=1))
             os.replace(tmp, self.out / "summary.json")
-            save_state(self.out / "final.npz", state)
+            np.savez_compressed(self.out / "final.npz", **final_arrays(state))
             (self.out / "commands.jsonl").write_text("".join(json.dumps(c) + "\n" for c in self.commands))
         return results

@@ -89,3 +89,30 @@ def test_each_contract_catches_its_forbidden_import(tmp_path, module, line):
     assert r.returncode != 0 and "1 broken" in r.stdout, r.stdout[-2000:] + r.stderr[-2000:]
     clean = _lint(_tree(tmp_path / "clean", {}), _config(tmp_path), pythonpath=tmp_path / "clean" / "src")
     assert clean.returncode == 0, clean.stdout[-2000:] + clean.stderr[-2000:]
+
+
+# What reads or writes a file: no module of the pure world calls one (README: world/ does no I/O).
+FILE_CALLS = {"open", "read_text", "write_text", "read_bytes", "write_bytes", "savez", "savez_compressed", "save",
+              "load", "loadtxt", "savetxt", "tofile", "fromfile", "mkdir", "unlink"}
+FILE_MODULES = {"os", "shutil", "tempfile"}  # any call of theirs (os.replace, shutil.copy, ...)
+
+
+def _file_calls(source: str) -> list[tuple[int, str]]:
+    import ast
+
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Call):
+            attr = isinstance(node.func, ast.Attribute)
+            name = node.func.attr if attr else getattr(node.func, "id", None)
+            if name in FILE_CALLS or (attr and getattr(node.func.value, "id", None) in FILE_MODULES):
+                out.append((node.lineno, name))
+    return out
+
+
+def test_the_pure_world_reads_and_writes_no_file():
+    calls = {str(p.relative_to(ROOT)): c for p in sorted((ROOT / "world").rglob("*.py"))
+             if (c := _file_calls(p.read_text()))}
+    assert not calls, calls
+    assert _file_calls("import numpy as np\nnp.savez_compressed('f.npz', a=1)\n") == [(2, "savez_compressed")]
+    assert _file_calls("import os\nos.replace('a', 'b')\ncfg.replace(world={})\n") == [(2, "replace")]

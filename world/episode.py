@@ -3,7 +3,7 @@
 `emberswarm sim`, every experiment and `train`'s evaluations fly their episodes through
 :func:`run_episode`, or many at once through :func:`run_batch` (the same records, bit for bit); the world
 server, whose act stage is the Zenoh round trip, writes the same
-``results.json`` schema through :func:`results_record` and the same ``final.npz`` through :func:`save_state`.
+``results.json`` schema through :func:`results_record` and the same ``final.npz`` arrays through :func:`final_arrays`.
 """
 
 from __future__ import annotations
@@ -117,11 +117,12 @@ def results_record(cfg: Config, algo: str, records: list[dict], timing: dict) ->
     }
 
 
-def save_state(path, state: WorldState) -> None:
-    """The final world as ``final.npz`` (the CLI contract: array names and dtypes are fixed)."""
-    np.savez_compressed(
-        path, state=state.cells.astype(np.uint8), rho_fire=state.rho_fire.astype(np.float32),
-        rho_cov=state.rho_cov.astype(np.float32), seen=state.seen.astype(bool),
-        elevation=state.static.elevation, vegetation=state.static.vegetation,
-        drone_xy=np.stack([state.x, state.y], axis=1).astype(np.int64).reshape(-1, 2),
-        tick=np.int64(state.tick))
+def final_arrays(state: WorldState) -> dict[str, np.ndarray]:
+    """The final world as ``final.npz`` holds it (the CLI contract: array names and dtypes are fixed); the
+    file is written by the process that asked for it (``np.savez_compressed(path, **final_arrays(state))``:
+    `sim --save-state`, the world node), so world/ does no I/O."""
+    return {"state": state.cells.astype(np.uint8), "rho_fire": state.rho_fire.astype(np.float32),
+            "rho_cov": state.rho_cov.astype(np.float32), "seen": state.seen.astype(bool),
+            "elevation": state.static.elevation, "vegetation": state.static.vegetation,
+            "drone_xy": np.stack([state.x, state.y], axis=1).astype(np.int64).reshape(-1, 2),
+            "tick": np.int64(state.tick)}

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.actions import MODE_SEARCH
+from core.base import disc_cells
 from core.config import Config, ConfigError
 from core.counter_rng import STREAM_WORLD_INIT, generator
 
@@ -69,15 +70,9 @@ class WorldState:
 
 
 def base_cells(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
-    """Cells inside the circular base, nearest the centre first (ties by y, then x)."""
-    d, n = cfg.drones, cfg.world.grid
-    r = int(np.ceil(d.base_radius))
-    ys, xs = np.mgrid[d.base_y - r:d.base_y + r + 1, d.base_x - r:d.base_x + r + 1]
-    dist2 = (xs - d.base_x) ** 2 + (ys - d.base_y) ** 2
-    keep = (dist2 <= d.base_radius**2) & (xs >= 0) & (xs < n) & (ys >= 0) & (ys < n)
-    xs, ys, dist2 = xs[keep], ys[keep], dist2[keep]
-    order = np.lexsort((xs, ys, dist2))
-    return xs[order].astype(np.int64), ys[order].astype(np.int64)
+    """Cells inside the circular base, nearest the centre first (ties by y, then x): core.base.disc_cells."""
+    d = cfg.drones
+    return disc_cells(d.base_x, d.base_y, d.base_radius, cfg.world.grid)
 
 
 # A sweep flies each episode seed once per arm (the paper protocol: 10 arms), and an episode's static maps

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 
 # The scenario every bench but ``experiment`` runs unless told otherwise (``experiment`` passes on only what
 # was given, so that the protocol runs on its own scenario).
@@ -117,3 +118,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise ValueError(f"bench {args.what!r}: no such benchmark")
     print(json.dumps(result))
     return 0
+
+
+def cpu_share_pct(cpu_s: float | None, seconds: float) -> float | None:
+    """A helper process's CPU seconds (recorder, bridge) as a share of all the machine's cores over
+    ``seconds``.  Over the mission's ticking time (ticks / ticks_per_s) it is an upper bound on what the
+    helper took from a CPU-bound mission: its start-up and its wait for the first tick are charged too."""
+    if cpu_s is None or not seconds > 0:
+        return None
+    return round(100.0 * cpu_s / (seconds * (os.cpu_count() or 1)), 2)
+
+
+def ticking_s(ticks: int, ticks_per_s: float) -> float:
+    """How long a mission ticked (0 when its rate is unknown)."""
+    return ticks / ticks_per_s if ticks_per_s > 0 else 0.0

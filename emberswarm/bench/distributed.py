@@ -93,8 +93,9 @@ def bench_distributed(args) -> dict:
     args.algo = args.algo or "heuristic"
     from statistics import median
 
-    from emberswarm.experiments.comms import cpu_share_pct, paired_drop_pct, ticking_s
+    from emberswarm.bench import cpu_share_pct, ticking_s
     from emberswarm.run import recorder_views
+    from emberswarm.stats import paired_drop_pct
 
     layouts = [int(v) for v in str(args.layouts).split(",") if v.strip()]
     repeats = max(1, int(getattr(args, "repeats", 1) or 1))
@@ -143,7 +144,7 @@ def _bench_envelope(args, layouts: list[int], repeats: int) -> dict:
     from statistics import median
 
     from emberswarm.bench.envelope import world_seal_ms_per_tick
-    from emberswarm.experiments.comms import paired_drop_pct
+    from emberswarm.stats import paired_drop_pct
 
     out: dict = {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "algo": args.algo,
                  "envelope": True, "repeats": repeats, "layouts": []}

@@ -142,7 +142,7 @@ def trainer_online(cfg: Config, rounds: int = 3, batches: int = 200) -> dict:
                     rates[sealed].append(batches * BATCH / elapsed)
                     receiving[sealed].append((receive_s, elapsed))
                 obs_dim = dqn.obs_dim
-    from emberswarm.experiments.comms import paired_drop_pct
+    from emberswarm.stats import paired_drop_pct
 
     return {"order": "alternating, round 0 bare first, after a warm-up pair not kept", "batches_per_round": batches,
             "batch": BATCH, "senders": SENDERS, "obs_dim": obs_dim, "hidden": list(cfg.train.hidden),

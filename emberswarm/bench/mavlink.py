@@ -74,7 +74,8 @@ def _mission(args, mavlink_out: str | None, out: str, sync: str = "lockstep", hz
 
 
 def mission_cost(args) -> dict:
-    from emberswarm.experiments.comms import cpu_share_pct, paired_drop_pct, ticking_s
+    from emberswarm.bench import cpu_share_pct, ticking_s
+    from emberswarm.stats import paired_drop_pct
     from protocol.session import free_port
 
     pairs = []

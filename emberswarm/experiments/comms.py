@@ -9,8 +9,6 @@ per algorithm and stands for every loss and latency.  Writes DIR/summary.json an
 
 from __future__ import annotations
 
-import json
-import os
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -25,6 +23,8 @@ from core.config import Config, ConfigError
 from core.counter_rng import episode_seed
 from world.episode import run_batch
 
+from ..atomic import write_json
+from ..stats import paired_difference
 from ..sweep import Sweep
 
 MODES = ("shared", "gossip", "local")
@@ -78,13 +78,6 @@ def check_args(algos: list[str], modes: list[str], losses: list[float], latencie
             raise ConfigError(f"--latency: {v} must be >= 0 ticks")
 
 
-def write_summary(out: Path, summary: dict) -> None:
-    """DIR/summary.json, written whole or not at all: a reader never sees half a file."""
-    tmp = out / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, out / "summary.json")
-
-
 def run_comms(cfg: Config, out: str | Path, *, algos: list[str], modes: list[str], losses: list[float],
               latencies: list[int], episodes: int, base_seed: int, policy_path: str | None = None,
               sweep: Sweep | None = None, progress: bool = True, command: list[str] | None = None) -> dict:
@@ -120,7 +113,7 @@ def run_comms(cfg: Config, out: str | Path, *, algos: list[str], modes: list[str
         "cells": [_cell_summary(c, [results[c][k] for k in range(episodes)], seconds[c], cfg) for c in cells],
         "timing": {"wall_s": time.perf_counter() - t0, "workers": sweep.processes, "executor": sweep.executor},
     }
-    write_summary(out, summary)
+    write_json(out / "summary.json", summary)
     report(summary, out)
     return summary
 
@@ -164,42 +157,6 @@ def tables(summary: dict) -> str:
         lines.append("")
     lines += _paired_tables(summary)
     return "\n".join(lines)
-
-
-def paired_difference(a: list[float], b: list[float]) -> dict:
-    """Mean of the per-seed differences a - b with its 95 % t interval (few seeds: no bootstrap)."""
-    from scipy import stats
-
-    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
-    half = float(stats.t.ppf(0.975, d.size - 1) * d.std(ddof=1) / np.sqrt(d.size)) if d.size > 1 else float("nan")
-    return {"mean": float(d.mean()), "ci95": [float(d.mean()) - half, float(d.mean()) + half], "n": int(d.size)}
-
-
-def paired_drop_pct(without: list[float], with_: list[float]) -> dict:
-    """The paired drop of a rate, 100 (1 - with / without) per pair, as the benches report it: the drops,
-    their median and mean with a 95 % t interval (None below 2 pairs)."""
-    from statistics import median
-
-    drops = [100.0 * (1.0 - b / a) for a, b in zip(without, with_, strict=True) if a > 0]
-    mean = paired_difference(drops, [0.0] * len(drops)) if len(drops) > 1 else None
-    return {"drop_pct": [round(v, 1) for v in drops],
-            "drop_pct_median": round(median(drops), 1) if drops else None,
-            "drop_pct_mean": None if mean is None else round(mean["mean"], 1),
-            "drop_pct_ci95": None if mean is None else [round(v, 1) for v in mean["ci95"]]}
-
-
-def cpu_share_pct(cpu_s: float | None, seconds: float) -> float | None:
-    """A helper process's CPU seconds (recorder, bridge) as a share of all the machine's cores over
-    ``seconds``.  Over the mission's ticking time (ticks / ticks_per_s) it is an upper bound on what the
-    helper took from a CPU-bound mission: its start-up and its wait for the first tick are charged too."""
-    if cpu_s is None or not seconds > 0:
-        return None
-    return round(100.0 * cpu_s / (seconds * (os.cpu_count() or 1)), 2)
-
-
-def ticking_s(ticks: int, ticks_per_s: float) -> float:
-    """How long a mission ticked (0 when its rate is unknown)."""
-    return ticks / ticks_per_s if ticks_per_s > 0 else 0.0
 
 
 def _burned(cell: dict) -> list[float]:

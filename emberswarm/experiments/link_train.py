@@ -26,9 +26,10 @@ from core.counter_rng import episode_seed
 from trainer.model_card import sha256
 from world.episode import run_batch
 
+from ..atomic import write_json
 from ..recipe import recipe_networks, recipe_paired
+from ..stats import paired_difference
 from ..sweep import Sweep
-from .comms import paired_difference, write_summary
 
 HEURISTIC = "heuristic"
 CONDITIONS = ("link", "perfect")  # the scenario's link; the paper's perfect shared map
@@ -94,7 +95,7 @@ def run_link_train(cfg: Config, out: str | Path, arms: dict[str, str | None], ep
         "reference": first,
         "conditions": {c: {a: _arm_result(by_net[c], a, first) for a in arms} for c in CONDITIONS},
     }
-    write_summary(out, summary)
+    write_json(out / "summary.json", summary)
     (out / "tables.md").write_text(tables(summary))
     return summary
 

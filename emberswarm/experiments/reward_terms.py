@@ -29,8 +29,8 @@ from world.reward import TERMS, reward_terms
 from world.state import WorldState
 from world.step import StepEvents
 
+from ..atomic import write_json
 from ..sweep import Sweep
-from .comms import write_summary
 from .link_train import parse_arms as link_train_arms
 
 BUILT_IN = ("heuristic", "levy")
@@ -95,7 +95,7 @@ def run_reward_terms(cfg: Config, out: str | Path, arms: dict[str, str | None], 
             "return_mean": float(np.mean([e["return"] for e in eps])),
             "terms_mean": {t: float(np.mean([e["terms"][t] for e in eps])) for t in TERMS},
             "counts_mean": {c: float(np.mean([e["counts"][c] for e in eps])) for c in COUNTS}}
-    write_summary(out, summary)
+    write_json(out / "summary.json", summary)
     (out / "report.md").write_text(report(summary))
     return summary
 

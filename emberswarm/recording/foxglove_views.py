@@ -260,7 +260,7 @@ Metrics = _build_metrics_class()
 
 
 def metrics_schema() -> bytes:
-    """The FileDescriptorSet of emberswarm.Metrics (with google/protobuf/timestamp.proto)."""
+    """The FileDescriptorSet of the Metrics message, METRICS_NAME (with google/protobuf/timestamp.proto)."""
     fds = descriptor_pb2.FileDescriptorSet()
     Timestamp.DESCRIPTOR.file.CopyToProto(fds.file.add())
     fds.file.add().CopyFrom(metrics_file_descriptor())

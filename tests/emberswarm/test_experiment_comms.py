@@ -53,7 +53,7 @@ def test_comms_study_names_a_bad_argument(tmp_path):
 
 
 def test_paired_difference_is_the_mean_per_seed_difference_with_a_t_interval():
-    from emberswarm.experiments.comms import paired_difference
+    from emberswarm.stats import paired_difference
 
     d = paired_difference([3.0, 5.0, 7.0], [1.0, 1.0, 1.0])
     half = 4.302652729911275 * 2.0 / 3 ** 0.5  # t(0.975, 2) * sd / sqrt(n)

@@ -591,11 +591,14 @@ def test_run_with_train_checkpoints_and_agents_use_new_weights(tmp_path, procs):
     assert "stopped:" in (out / "logs" / "trainer.log").read_text()  # SIGTERM -> final checkpoint
 
 
-def test_run_with_a_swarm_too_big_for_its_base_says_why_and_spawns_nothing(tmp_path):
+def test_run_with_a_swarm_too_big_for_its_chosen_base_says_why_and_spawns_nothing(tmp_path):
+    """A base radius the scenario chose is kept (an unchosen one widens: tests/world/test_base_radius.py)."""
     out = tmp_path / "run"
+    scenario = tmp_path / "base.toml"
+    scenario.write_text("[drones]\nbase_radius = 6.0\n")
     r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "run", "--drones", "250", "--grid", "60",
-                        "--algo", "heuristic", "--out", str(out), "--quiet"], capture_output=True, text=True,
-                       timeout=60)
+                        "--config", str(scenario), "--algo", "heuristic", "--out", str(out), "--quiet"],
+                       capture_output=True, text=True, timeout=60)
     assert r.returncode == 2, r.stderr
     assert "config error: drones.count = 250 does not fit the base" in r.stderr
     assert not (out / "logs" / "pids.json").exists()
