@@ -301,7 +301,6 @@ class AgentNode:
                 raise
             self.log("no policy file: waiting for weights from the trainer")
             from agent.learned import hg_policy, rl_policy
-            from agent.qnetwork import NumpyQNetwork
 
             deadline = time.monotonic() + 120
             while time.monotonic() < deadline and not self.stop_flag.is_set():
@@ -310,16 +309,36 @@ class AgentNode:
                 if raw is None:
                     time.sleep(0.2)
                     continue
-                version, tensors = payloads.decode_policy(raw)
-                why = policy_version_refusal(0, version)
-                if why is not None:
-                    self._refuse(*why)
+                taken = self._decoded_policy(raw, None)
+                if taken is None:
                     continue
-                qnet = NumpyQNetwork.from_arrays(tensors)
+                version, qnet = taken
                 pol = rl_policy(cfg, qnet) if algo == "rl" else hg_policy(cfg, qnet)
                 pol.policy_version = version
                 return pol
             raise
+
+    def _decoded_policy(self, raw: bytes, current: int | None):
+        """(version, network) of an opened policy payload that may replace the policy flown at version
+        ``current`` (None: none flown yet, any version within range); None when it may not: malformed (counted
+        in stats, logged), not newer (ignored) or out of range or step (counted by reason).  The one place a
+        policy payload is decoded and judged, for the first policy and every swap."""
+        from agent.qnetwork import NumpyQNetwork
+
+        try:
+            version, tensors = payloads.decode_policy(raw)
+            qnet = NumpyQNetwork.from_arrays(tensors)
+        except (ProtocolError, ValueError) as err:
+            self.stats["rejected"]["policy"] = self.stats["rejected"].get("policy", 0) + 1
+            self.log(f"rejected policy payload: {err}")
+            return None
+        if current is not None and version <= current:
+            return None
+        why = policy_version_refusal(current or 0, version)
+        if why is not None:
+            self._refuse(*why)
+            return None
+        return version, qnet
 
     # ------------------------------------------------------------------ policy hot swap
     def _maybe_swap(self) -> None:
@@ -327,22 +346,10 @@ class AgentNode:
             raw, self.new_policy = self.new_policy, None
         if raw is None or not hasattr(self.policy, "qnet"):
             return
-        try:
-            version, tensors = payloads.decode_policy(raw)
-            from agent.qnetwork import NumpyQNetwork
-
-            qnet = NumpyQNetwork.from_arrays(tensors)
-        except (ProtocolError, ValueError) as err:
-            self.stats["rejected"]["policy"] = self.stats["rejected"].get("policy", 0) + 1
-            self.log(f"rejected policy payload: {err}")
+        taken = self._decoded_policy(raw, getattr(self.policy, "policy_version", 0))
+        if taken is None:
             return
-        current = getattr(self.policy, "policy_version", 0)
-        if version <= current:
-            return
-        why = policy_version_refusal(current, version)
-        if why is not None:
-            self._refuse(*why)
-            return
+        version, qnet = taken
         if qnet.n_actions != self.policy.qnet.n_actions or qnet.obs_dim not in OBS_DIMS.values():
             self.log(f"rejected policy payload: {qnet.obs_dim} inputs and {qnet.n_actions} actions fit no "
                      f"observation kind {OBS_DIMS} with {self.policy.qnet.n_actions} actions")

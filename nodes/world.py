@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from core.actions import MODE_LOST, STAY, Actions
+from core.actions import MODE_LOST, Actions
 from core.config import Config
 from core.counter_rng import episode_seed
 from core.observation import Observations, quantise_field
@@ -277,9 +277,9 @@ class WorldNode:
         self.stats.missed_actions += len(expected - set(got))
         actions = Actions.stay(self.n)
         alive = self.state.alive
-        for d, (move, drop) in got.items():
+        for d, (move, drop) in got.items():  # in range: checked once, where it entered (Decoder.decode_fields)
             if alive[d - 1]:
-                actions.move[d - 1] = move if move <= STAY else STAY
+                actions.move[d - 1] = move
                 actions.drop[d - 1] = drop
         return actions
 

@@ -353,3 +353,16 @@ def test_decode_fields_takes_decodes_checks_and_gives_its_reasons(kwargs, reason
             by_fields.decode_fields(frame, **kwargs)
         assert a.value.reason == b.value.reason == reason
         assert by_fields.rejected == by_message.rejected == {reason: 1}
+
+
+def test_decode_fields_refuses_a_move_out_of_range_so_the_world_trusts_what_it_gives():
+    """The world node takes a drone's move as decode_fields gives it (no clamp after it: issue 46's one check
+    per boundary), so a move above STAY must never come out of it."""
+    from core.actions import STAY
+
+    msg = M.MAVLink_ember_action_message(5, STAY + 1, 0, 2)
+    frame = Encoder(7, C.COMP_AGENT).pack(msg, validate=False)
+    dec = Decoder()
+    with pytest.raises(ProtocolError, match="out_of_range"):
+        dec.decode_fields(frame, expected_sysid=7, allowed={C.MSG_ACTION})
+    assert dec.rejected == {"out_of_range": 1}

@@ -100,6 +100,25 @@ def test_forged_policies_are_counted_and_never_flown(mission_key):
     assert node.new_policy is None and node.auth.rejected["replay"] == 1
 
 
+def test_the_first_policy_and_a_swap_are_judged_by_one_decoder(mission_key):
+    """The agent that waits for its first weights (no policy file) and the one that swaps judge a payload the
+    same way (AgentNode._decoded_policy): malformed is counted and survived, out of range refused; the first
+    policy may have any version in range, a swap only a newer one within the step."""
+    node = _agent()
+    good = payloads.encode_policy(7, _shipped_tensors())
+    for current in (None, 100):
+        assert node._decoded_policy(b"not a policy", current) is None
+        assert node._decoded_policy(payloads.encode_policy(C.POLICY_VERSION_MAX + 1, _shipped_tensors()),
+                                    current) is None
+    assert node.stats["rejected"]["policy"] == 2 and node.auth.rejected["version_range"] == 2
+    version, qnet = node._decoded_policy(good, None)
+    assert version == 7 and qnet.n_actions == node.policy.qnet.n_actions
+    assert node._decoded_policy(good, 100) is None  # not newer: ignored, not counted
+    assert node._decoded_policy(good, 6)[0] == 7
+    assert node._decoded_policy(payloads.encode_policy(7 + C.POLICY_VERSION_STEP_MAX, _shipped_tensors()), 6) is None
+    assert node.auth.rejected["version_step"] == 1
+
+
 def test_forged_and_replayed_transitions_never_reach_the_replay_buffer(mission_key, tmp_path):
     cfg = Config()
     cfg.train.hidden = [16, 8]
