@@ -16,7 +16,7 @@ between ticks; every EMBER_ACTION carries the version it was chosen with.
 The node owns its Zenoh runtime, publishers and subscribers (the ``_on_*`` callbacks run on Zenoh's threads
 and hand the loop what came through queues, events and ``gossip_cv``) and composes the pure parts of
 agent/: the policy (agent.factory), the transition builder (agent.experience) and, in gossip mode, the
-drones' own maps (comms.gossip, through comms.peer).
+drones' own maps (comms.gossip, through comms.peer); its weights from the trainer are nodes.policy_swap's job.
 
 Set ``OPENBLAS_NUM_THREADS=1`` / ``OMP_NUM_THREADS=1`` in the environment before numpy is imported (the
 ``emberswarm agent`` command and ``emberswarm run`` do).
@@ -39,7 +39,7 @@ from agent.experience import TransitionBuilder
 from agent.learned import input_kind, network_features
 from comms.peer import Batch, GossipPeer, Report
 from core.config import from_dict
-from core.observation import OBS_DIMS, Observations, observation_kind
+from core.observation import Observations
 from protocol import constants as C
 from protocol import keys, messages, payloads
 from protocol.codec import Decoder, Encoder
@@ -50,8 +50,8 @@ from protocol.runtime import Runtime
 from protocol.signing import SigningKey
 from protocol.world_config import ConfigReader, KeyMismatch
 
-# How long a drone without a policy file waits for a trainer to appear (it may still be importing torch).
-TRAINER_WAIT_S = 60.0
+from .policy_swap import PolicySwap
+
 # In gossip mode (link.mode = gossip) a drone acts when the rest of its group and every other drone's gossip of
 # the tick have come, or at the latest this long after the tick's first observation: in lockstep a share of the
 # world's deadline for actions (an action after it is missed, and the world goes on without it), in realtime a
@@ -78,16 +78,6 @@ class Drone:
 
 
 DOWN_ALLOWED = frozenset({C.MSG_OBSERVATION, 0})  # what a drone's down key carries: observations, heartbeats
-TRAINER = frozenset({C.SYSID_TRAINER})  # the only sender of weights
-
-
-def policy_version_refusal(current: int, version: int) -> tuple[str, str] | None:
-    """Why a policy of ``version`` may not replace the one flown at ``current`` (0: none yet), or None."""
-    if version > C.POLICY_VERSION_MAX:
-        return "version_range", f"policy version {version} > {C.POLICY_VERSION_MAX} (EMBER_ACTION's uint32)"
-    if current and version - current > C.POLICY_VERSION_STEP_MAX:
-        return "version_step", f"policy version {version} jumps more than {C.POLICY_VERSION_STEP_MAX} above {current}"
-    return None
 
 
 class WorldGone(Exception):
@@ -113,16 +103,12 @@ class AgentNode:
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()  # (drone id, frame) from every drone's down key
         self.world_alive = threading.Event()
         self.world_gone = threading.Event()
-        self.trainer_alive = threading.Event()
         self.ended = threading.Event()
         self.stop_flag = threading.Event()
-        self.new_policy: bytes | None = None
-        self.policy_lock = threading.Lock()
         # Mission secret from EMBERSWARM_SIGNING_KEY / _FILE; None leaves MAVLink signing off.
         self.signing_key = SigningKey.from_env()
         self.tick_decoder = Decoder(signing_key=self.signing_key)
         self.auth = PayloadAuth(self.signing_key)  # the payloads beside the frames: protocol.envelope
-        self.policy_key = keys.trainer_policy(mission)
         self.transitions_key = keys.trainer_transitions(mission)
         self.peer_decoder = Decoder(signing_key=self.signing_key)
         self.drones: list[Drone] = []
@@ -136,6 +122,8 @@ class AgentNode:
         self.cfg = None
         self.stats = {"ticks": 0, "actions": 0, "transitions_sent": 0, "policy_swaps": 0, "rejected": {},
                       "joins": 0, "cpu_mission_s": 0.0}
+        # the weights: only the trainer's, judged once, swapped between ticks (nodes.policy_swap)
+        self.policies = PolicySwap(self.auth, keys.trainer_policy(mission), self.stats, self.log, self._refused)
         self._cpu0: float | None = None
 
 
@@ -149,9 +137,6 @@ class AgentNode:
             self.world_gone.set()
             self.inbox.put(None)
 
-    def _on_trainer_alive(self, sample) -> None:
-        (self.trainer_alive.set if sample.kind == zenoh.SampleKind.PUT else self.trainer_alive.clear)()
-
     def _on_tick(self, sample) -> None:
         msg = self.tick_decoder.try_decode(sample.payload.to_bytes(), expected_sysid=C.SYSID_WORLD,
                                            allowed={C.MSG_TICK})
@@ -164,24 +149,10 @@ class AgentNode:
             with self.gossip_cv:
                 self.gossip_cv.notify_all()
 
-    def _on_policy(self, sample) -> None:
-        """Weights only from the trainer's authenticated sender; the version is judged at the swap."""
-        try:
-            _, payload = self.auth.open(self.policy_key, sample.payload.to_bytes(), senders=TRAINER)
-        except ProtocolError as err:
-            self._refused(err)
-            return
-        with self.policy_lock:
-            self.new_policy = payload
-
     def _refused(self, err: ProtocolError) -> None:
         """A payload refused (counted in ``auth.rejected`` by reason): logged the first time of each reason."""
         if self.auth.rejected[err.reason] == 1:
             self.log(f"refused a payload ({err}); further ones of this reason are counted, not logged")
-
-    def _refuse(self, reason: str, detail: str) -> None:
-        self.auth.count(reason)
-        self._refused(ProtocolError(reason, detail))
 
     def _on_peer(self, sample) -> None:
         """A gossip batch of another drone: checked (keys, MAVLink, signing) and kept for its tick."""
@@ -290,92 +261,15 @@ class AgentNode:
             self.log(f"dropped transitions: {err}")
         d.buf = []
 
-    # ------------------------------------------------------------------ the policy
-    def _make_policy(self, cfg, algo: str):
-        from agent.factory import make_policy
-
-        try:
-            return make_policy(algo, cfg, policy_path=self.policy_path)
-        except FileNotFoundError:
-            if algo not in ("rl", "hg") or not self.trainer_alive.wait(TRAINER_WAIT_S):
-                raise
-            self.log("no policy file: waiting for weights from the trainer")
-            from agent.learned import hg_policy, rl_policy
-
-            deadline = time.monotonic() + 120
-            while time.monotonic() < deadline and not self.stop_flag.is_set():
-                with self.policy_lock:
-                    raw, self.new_policy = self.new_policy, None
-                if raw is None:
-                    time.sleep(0.2)
-                    continue
-                taken = self._decoded_policy(raw, None)
-                if taken is None:
-                    continue
-                version, qnet = taken
-                pol = rl_policy(cfg, qnet) if algo == "rl" else hg_policy(cfg, qnet)
-                pol.policy_version = version
-                return pol
-            raise
-
-    def _decoded_policy(self, raw: bytes, current: int | None):
-        """(version, network) of an opened policy payload that may replace the policy flown at version
-        ``current`` (None: none flown yet, any version within range); None when it may not: malformed (counted
-        in stats, logged), not newer (ignored) or out of range or step (counted by reason).  The one place a
-        policy payload is decoded and judged, for the first policy and every swap."""
-        from agent.qnetwork import NumpyQNetwork
-
-        try:
-            version, tensors = payloads.decode_policy(raw)
-            qnet = NumpyQNetwork.from_arrays(tensors)
-        except (ProtocolError, ValueError) as err:
-            self.stats["rejected"]["policy"] = self.stats["rejected"].get("policy", 0) + 1
-            self.log(f"rejected policy payload: {err}")
-            return None
-        if current is not None and version <= current:
-            return None
-        why = policy_version_refusal(current or 0, version)
-        if why is not None:
-            self._refuse(*why)
-            return None
-        return version, qnet
-
-    # ------------------------------------------------------------------ policy hot swap
-    def _maybe_swap(self) -> None:
-        with self.policy_lock:
-            raw, self.new_policy = self.new_policy, None
-        if raw is None or not hasattr(self.policy, "qnet"):
-            return
-        taken = self._decoded_policy(raw, getattr(self.policy, "policy_version", 0))
-        if taken is None:
-            return
-        version, qnet = taken
-        if qnet.n_actions != self.policy.qnet.n_actions or qnet.obs_dim not in OBS_DIMS.values():
-            self.log(f"rejected policy payload: {qnet.obs_dim} inputs and {qnet.n_actions} actions fit no "
-                     f"observation kind {OBS_DIMS} with {self.policy.qnet.n_actions} actions")
-            return
-        if qnet.obs_dim != self.policy.qnet.obs_dim:
-            # the trainer trains another input than the network flown so far (e.g. the shipped network reads
-            # "guided" features, a fresh trainer the scenario's observation.kind): the transitions in flight
-            # hold the old features, which the trainer cannot learn from
-            self.log(f"the trainer's network reads {observation_kind(qnet.obs_dim)!r} features, not "
-                     f"{observation_kind(self.policy.qnet.obs_dim)!r}: transitions in flight dropped")
-            for d in self.drones:
-                d.buf.clear()
-            self.experience.clear()
-        self.policy.qnet = qnet
-        self.policy.policy_version = version
-        self.stats["policy_swaps"] += 1
-
     # ------------------------------------------------------------------ the mission
     def run(self) -> int:
         m = self.mission
         with Runtime(self.mode, self.connect, self.listen, self.lease_ms) as rt:
             try:
                 rt.alive_subscriber(keys.alive_world(m), self._on_world_alive)
-                rt.alive_subscriber(keys.alive_trainer(m), self._on_trainer_alive)
+                rt.alive_subscriber(keys.alive_trainer(m), self.policies.on_trainer_alive)
                 rt.subscriber(keys.world_tick(m), self._on_tick)
-                rt.subscriber(keys.trainer_policy(m), self._on_policy)
+                rt.subscriber(keys.trainer_policy(m), self.policies.on_policy)
                 self.tr_pub = rt.publisher(keys.trainer_transitions(m))
                 while not self.stop_flag.is_set():
                     try:
@@ -417,7 +311,8 @@ class AgentNode:
             # which a trainer still starting (torch, its config) can take longer than that to publish.
             early = self._fetch_config(rt, wait_s=self.join_wait)
             self._algo = self.algo_arg or early["algo"]
-            self.policy = self._make_policy(from_dict(early["config"]), self._algo)
+            self.policy = self.policies.first_policy(from_dict(early["config"]), self._algo, self.policy_path,
+                                                     self.stop_flag)
         ids = [self._join_one(rt, r) for r in self.requested]
         self.stats["joins"] += len(ids)
         self.stats["ids"] = ids
@@ -427,7 +322,7 @@ class AgentNode:
         algo = self.algo_arg or conf["algo"]
         seed = int(conf["episode_seed"])
         if self.policy is None or getattr(self, "_algo", None) != algo:
-            self.policy = self._make_policy(cfg, algo)
+            self.policy = self.policies.first_policy(cfg, algo, self.policy_path, self.stop_flag)
             self._algo = algo
         self.policy.reset()
         self.ended.clear()
@@ -529,7 +424,7 @@ class AgentNode:
         gossip mode after the others' gossip, waited for until the monotonic time ``act_by``)."""
         if self._cpu0 is None:
             self._cpu0 = time.process_time()
-        self._maybe_swap()
+        self.policies.maybe_swap(self.policy, self._drop_transitions_in_flight)
         ids = sorted(group)
         obs = observations_from_fields(ids, [group[i] for i in ids])
         if self.gossip is not None:
@@ -542,7 +437,7 @@ class AgentNode:
         self.stats["ticks"] += 1
         self.stats["actions"] += len(ids)
         self.stats["policy_version"] = version
-        if self.trainer_alive.is_set():
+        if self.policies.trainer_alive.is_set():
             # the features of the network flown (what the trainer learns), else the scenario's
             feats = network_features(obs, input_kind(self.cfg, getattr(self.policy, "qnet", None)), self.cfg, seed)
             done = self.experience.close(obs, feats)
@@ -578,10 +473,16 @@ class AgentNode:
                 g.receive(b)
         return g.advance(obs)
 
+    def _drop_transitions_in_flight(self) -> None:
+        """The trainer's new network reads other features: what the drones hold was built on the old ones."""
+        for d in self.drones:
+            d.buf.clear()
+        self.experience.clear()
+
     def _flush_all(self, final: bool = False) -> None:
         version = int(getattr(self.policy, "policy_version", 0))
         for d in self.drones:
-            if self.trainer_alive.is_set():
+            if self.policies.trainer_alive.is_set():
                 self._flush(d, version)
         self.experience.clear()
 

@@ -80,42 +80,42 @@ def test_forged_policies_are_counted_and_never_flown(mission_key):
         "truncated": PayloadAuth(mission_key).sealer(C.SYSID_TRAINER).seal(key, negated)[:-1],
     }
     for data in forgeries.values():
-        node._on_policy(_Sample(key, data))
-        node._maybe_swap()
+        node.policies.on_policy(_Sample(key, data))
+        node.policies.maybe_swap(node.policy, node._drop_transitions_in_flight)
     assert node.policy.qnet is flown and node.policy.policy_version == 100
     assert dict(node.auth.rejected) == {reason: 1 for reason in forgeries}
     # a key holder's huge versions are refused at the swap; the trainer's next real update is still taken
     trainer = PayloadAuth(mission_key).sealer(C.SYSID_TRAINER)
     jump = payloads.encode_policy(101 + C.POLICY_VERSION_STEP_MAX, _shipped_tensors(-1.0))
     for data in (negated, jump):
-        node._on_policy(_Sample(key, trainer.seal(key, data)))
-        node._maybe_swap()
+        node.policies.on_policy(_Sample(key, trainer.seal(key, data)))
+        node.policies.maybe_swap(node.policy, node._drop_transitions_in_flight)
     assert node.policy.qnet is flown and node.policy.policy_version == 100
     assert node.auth.rejected["version_range"] == 1 and node.auth.rejected["version_step"] == 1
     real = trainer.seal(key, payloads.encode_policy(150, _shipped_tensors()))
-    node._on_policy(_Sample(key, real))
-    node._maybe_swap()
+    node.policies.on_policy(_Sample(key, real))
+    node.policies.maybe_swap(node.policy, node._drop_transitions_in_flight)
     assert node.policy.policy_version == 150 and node.stats["policy_swaps"] == 1
-    node._on_policy(_Sample(key, real))  # the same sample replayed
-    assert node.new_policy is None and node.auth.rejected["replay"] == 1
+    node.policies.on_policy(_Sample(key, real))  # the same sample replayed
+    assert node.policies.newest is None and node.auth.rejected["replay"] == 1
 
 
 def test_the_first_policy_and_a_swap_are_judged_by_one_decoder(mission_key):
     """The agent that waits for its first weights (no policy file) and the one that swaps judge a payload the
-    same way (AgentNode._decoded_policy): malformed is counted and survived, out of range refused; the first
+    same way (nodes.policy_swap.PolicySwap.decoded): malformed is counted and survived, out of range refused; the first
     policy may have any version in range, a swap only a newer one within the step."""
     node = _agent()
     good = payloads.encode_policy(7, _shipped_tensors())
     for current in (None, 100):
-        assert node._decoded_policy(b"not a policy", current) is None
-        assert node._decoded_policy(payloads.encode_policy(C.POLICY_VERSION_MAX + 1, _shipped_tensors()),
+        assert node.policies.decoded(b"not a policy", current) is None
+        assert node.policies.decoded(payloads.encode_policy(C.POLICY_VERSION_MAX + 1, _shipped_tensors()),
                                     current) is None
     assert node.stats["rejected"]["policy"] == 2 and node.auth.rejected["version_range"] == 2
-    version, qnet = node._decoded_policy(good, None)
+    version, qnet = node.policies.decoded(good, None)
     assert version == 7 and qnet.n_actions == node.policy.qnet.n_actions
-    assert node._decoded_policy(good, 100) is None  # not newer: ignored, not counted
-    assert node._decoded_policy(good, 6)[0] == 7
-    assert node._decoded_policy(payloads.encode_policy(7 + C.POLICY_VERSION_STEP_MAX, _shipped_tensors()), 6) is None
+    assert node.policies.decoded(good, 100) is None  # not newer: ignored, not counted
+    assert node.policies.decoded(good, 6)[0] == 7
+    assert node.policies.decoded(payloads.encode_policy(7 + C.POLICY_VERSION_STEP_MAX, _shipped_tensors()), 6) is None
     assert node.auth.rejected["version_step"] == 1
 
 
@@ -163,7 +163,7 @@ def test_the_world_seals_its_config_for_the_query_and_a_drone_with_another_key_i
 
 
 def test_policy_versions_rise_by_a_bounded_step_and_fit_the_action_frame():
-    from nodes.agent import policy_version_refusal
+    from nodes.policy_swap import policy_version_refusal
 
     assert policy_version_refusal(0, 5) is None and policy_version_refusal(5, 5 + C.POLICY_VERSION_STEP_MAX) is None
     assert policy_version_refusal(5, 6 + C.POLICY_VERSION_STEP_MAX)[0] == "version_step"
