@@ -1,21 +1,35 @@
-"""The drones' base on the grid: the cells of a disc around the base cell, clipped to the grid (pure numpy).
+"""The drones' base on the grid: the cells of a disc around the base cell, clipped to the grid.
 
 The world places, refuels and reloads drones on these cells (world.state.base_cells); the config widens an
-unchosen radius until the disc holds the swarm (core.config.fit_base_radius).
+unchosen radius until the disc holds the swarm (core.config.fit_base_radius).  Counting is pure Python, so
+core.config stays numpy-free (the agent command pins BLAS threads before numpy loads); only the world's list of
+the cells uses numpy.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
-
 RADIUS_STEP = 0.01  # a widened radius is rounded up to this: its square then still holds its boundary cells
 
 
-def disc_cells(cx: int, cy: int, radius: float, grid: int) -> tuple[np.ndarray, np.ndarray]:
-    """(xs, ys) of the cells within ``radius`` of (cx, cy) on a ``grid`` x ``grid`` map, nearest the centre
-    first (ties by y, then x)."""
+def _squared_distances(cx: int, cy: int, r: int, grid: int) -> list[int]:
+    """dx^2 + dy^2 of every grid cell within the square window of half-side ``r`` around (cx, cy)."""
+    xs = range(max(cx - r, 0), min(cx + r + 1, grid))
+    return [(x - cx) ** 2 + (y - cy) ** 2 for y in range(max(cy - r, 0), min(cy + r + 1, grid)) for x in xs]
+
+
+def disc_count(cx: int, cy: int, radius: float, grid: int) -> int:
+    """How many cells of a ``grid`` x ``grid`` map lie within ``radius`` of (cx, cy)."""
+    limit = radius**2
+    return sum(d2 <= limit for d2 in _squared_distances(cx, cy, math.ceil(radius), grid))
+
+
+def disc_cells(cx: int, cy: int, radius: float, grid: int):
+    """(xs, ys) of the cells within ``radius`` of (cx, cy) on a ``grid`` x ``grid`` map, as int64 arrays,
+    nearest the centre first (ties by y, then x)."""
+    import numpy as np
+
     r = int(np.ceil(radius))
     ys, xs = np.mgrid[cy - r:cy + r + 1, cx - r:cx + r + 1]
     dist2 = (xs - cx) ** 2 + (ys - cy) ** 2
@@ -30,9 +44,9 @@ def smallest_radius(cx: int, cy: int, grid: int, count: int) -> float:
     grid; inf when the grid has fewer cells."""
     if count > grid * grid:
         return math.inf
+    if count <= 1:
+        return 0.0
     # every cell of the answer lies in this window: a quarter disc of side w already holds count cells
-    w = math.isqrt(max(count, 1)) + 1
-    r = int(math.ceil(w * math.sqrt(2))) + 1
-    ys, xs = np.mgrid[max(cy - r, 0):min(cy + r + 1, grid), max(cx - r, 0):min(cx + r + 1, grid)]
-    dist2 = np.sort(((xs - cx) ** 2 + (ys - cy) ** 2).ravel())
-    return math.ceil(math.sqrt(float(dist2[count - 1])) / RADIUS_STEP) * RADIUS_STEP if count > 0 else 0.0
+    w = math.isqrt(count) + 1
+    d2 = sorted(_squared_distances(cx, cy, math.ceil(w * math.sqrt(2)) + 1, grid))[count - 1]
+    return math.ceil(math.sqrt(d2) / RADIUS_STEP) * RADIUS_STEP

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core.base import disc_cells, smallest_radius
+from core.base import disc_count, smallest_radius
 
 # The policies a drone can fly (agent.factory builds them), and `sim` may also fly none: declared once, here
 # in the numpy-free bottom layer, because the CLI lists them before any numpy is imported.
@@ -595,7 +595,7 @@ def fit_base_radius(cfg: Config) -> Config:
     holds a cell for each drone, where the one it has holds fewer; else ``cfg`` itself (no result of a
     config that ran before changes: such a config stopped at the world's check instead)."""
     d = cfg.drones
-    if len(disc_cells(d.base_x, d.base_y, d.base_radius, cfg.world.grid)[0]) >= d.count:
+    if disc_count(d.base_x, d.base_y, d.base_radius, cfg.world.grid) >= d.count:
         return cfg
     wider = smallest_radius(d.base_x, d.base_y, cfg.world.grid, d.count)
     return cfg if not math.isfinite(wider) else cfg.replace(drones={"base_radius": max(wider, d.base_radius)})
@@ -605,7 +605,7 @@ def base_radius_note(cfg: Config) -> str | None:
     """The one line a command says when load() widened the base (the default radius holds fewer cells than
     the drones); None when it did not."""
     d, default = cfg.drones, DroneConfig().base_radius
-    held = len(disc_cells(d.base_x, d.base_y, default, cfg.world.grid)[0])
+    held = disc_count(d.base_x, d.base_y, default, cfg.world.grid)
     if d.base_radius <= default or held >= d.count:
         return None
     return (f"drones.base_radius = {default} holds {held} cells, too few for {d.count} drones: using "

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.base import RADIUS_STEP, disc_cells, smallest_radius
+from core.base import RADIUS_STEP, disc_cells, disc_count, smallest_radius
 from core.config import ConfigError, DroneConfig, base_radius_note, load
 from world.state import base_cells, init_state
 
@@ -18,7 +18,8 @@ def test_the_smallest_radius_holds_the_count_and_a_step_less_does_not(grid, data
     cx, cy = data.draw(st.integers(0, grid - 1)), data.draw(st.integers(0, grid - 1))  # corners clip the disc
     count = data.draw(st.integers(1, min(grid * grid, 400)))
     r = smallest_radius(cx, cy, grid, count)
-    assert len(disc_cells(cx, cy, r, grid)[0]) >= count
+    cells = len(disc_cells(cx, cy, r, grid)[0])
+    assert cells >= count and disc_count(cx, cy, r, grid) == cells  # the count is the world's list's length
     if count > 1:  # one cell is the base cell itself, radius 0
         assert len(disc_cells(cx, cy, r - RADIUS_STEP, grid)[0]) < count
 
@@ -44,3 +45,14 @@ def test_a_swarm_that_fits_and_a_chosen_radius_are_left_alone(tmp_path):
     assert cfg.drones.base_radius == 6.0 and base_radius_note(cfg) is None
     with pytest.raises(ConfigError, match="drones.base_radius = 6.0 holds 113 cells"):
         init_state(cfg, 0)
+
+
+def test_the_config_stays_numpy_free():
+    """core.config counts the base in pure Python: `emberswarm agent` pins BLAS threads before numpy loads."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from core.config import load; load(None, {'drones': {'count': 250}, 'world': {'grid': 1000}});"
+            " print('numpy' in sys.modules)")
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          timeout=60).stdout.strip() == "False"
