@@ -590,6 +590,7 @@ def test_mavsdk_attaches_to_a_drone_reads_its_position_and_returns_it(tmp_path, 
 # above: `make venv` installs it apart, in .venv/mavsdk4, and the client runs as its own process.
 MAVSDK4 = os.path.join(os.path.dirname(os.path.dirname(sys.executable)), "mavsdk4")
 MAVSDK4_CLIENT = os.path.join(os.path.dirname(__file__), "mavsdk4_client.py")
+MAVSDK_COMPLAINT = re.compile(r"\|\s*(Warn|Error)\b|time(d)? ?out", re.IGNORECASE)
 
 
 @pytest.mark.slow
@@ -597,7 +598,8 @@ MAVSDK4_CLIENT = os.path.join(os.path.dirname(__file__), "mavsdk4_client.py")
 def test_native_mavsdk4_reads_the_whole_vehicle_holds_arms_and_returns_it(tmp_path, reaper, transport):
     """MAVSDK 4.1: attaches to a drone; `in_air()` True, `gps_info()` a 3D fix, `home()` the base,
     `get_all_params()` 10 / 10; `hold()` (BRAKE) succeeds and reads HOLD, `arm()` succeeds, `return_to_launch()`
-    succeeds and reads RETURN_TO_LAUNCH; the client process ends cleanly (it aborted on the denied BRAKE before)."""
+    succeeds and reads RETURN_TO_LAUNCH; the client process ends cleanly (it aborted on the denied BRAKE before)
+    and MAVSDK logs no warning, error or timeout."""
     assert os.path.isdir(MAVSDK4), "MAVSDK 4 is not installed in .venv/mavsdk4: run `make venv`"
     port = _udp_port() if transport == "udp" else _tcp_port()
     mission = _run(tmp_path / "run", port, reaper, mavlink="udpout" if transport == "udp" else "tcpin",
@@ -611,6 +613,9 @@ def test_native_mavsdk4_reads_the_whole_vehicle_holds_arms_and_returns_it(tmp_pa
     finally:
         _stop_mission(mission)
     assert client.returncode == 0, client.stderr[-3000:]
+    # MAVSDK's own log (stderr: "[hh:mm:ss|Level] ..."): nothing it asked went unanswered or was refused
+    complaints = [ln for ln in client.stderr.splitlines() if MAVSDK_COMPLAINT.search(ln)]
+    assert not complaints, complaints
     got = json.loads(client.stdout.strip().splitlines()[-1])
     assert got["attached"] and 1 <= got["system_id"] <= DRONES, got
     assert got["in_air"] is True and got["gps"]["fix_type"] == "FIX_3D" and got["gps"]["num_satellites"] > 0
