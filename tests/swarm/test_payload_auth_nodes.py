@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from zenoh_fakes import Query, Sample  # this folder is on sys.path
 
 from core.config import Config
 from nodes.agent import AgentNode
@@ -19,28 +20,6 @@ from protocol.signing import ENV_KEY, SigningKey
 from protocol.world_config import ConfigReader
 
 M = "t"
-
-
-class _Bytes:
-    def __init__(self, data: bytes) -> None:
-        self.data = data
-
-    def to_bytes(self) -> bytes:
-        return self.data
-
-
-class _Sample:
-    def __init__(self, key: str, data: bytes) -> None:
-        self.key_expr, self.payload = key, _Bytes(data)
-
-
-class _Query:
-    def __init__(self, key: str, data: bytes | None) -> None:
-        self.key_expr, self.payload = key, None if data is None else _Bytes(data)
-        self.replies: list[bytes] = []
-
-    def reply(self, key, data: bytes) -> None:
-        self.replies.append(data)
 
 
 @pytest.fixture
@@ -80,7 +59,7 @@ def test_forged_policies_are_counted_and_never_flown(mission_key):
         "truncated": PayloadAuth(mission_key).sealer(C.SYSID_TRAINER).seal(key, negated)[:-1],
     }
     for data in forgeries.values():
-        node.policies.on_policy(_Sample(key, data))
+        node.policies.on_policy(Sample(key, data))
         node.policies.maybe_swap(node.policy, node._drop_transitions_in_flight)
     assert node.policy.qnet is flown and node.policy.policy_version == 100
     assert dict(node.auth.rejected) == {reason: 1 for reason in forgeries}
@@ -88,15 +67,15 @@ def test_forged_policies_are_counted_and_never_flown(mission_key):
     trainer = PayloadAuth(mission_key).sealer(C.SYSID_TRAINER)
     jump = payloads.encode_policy(101 + C.POLICY_VERSION_STEP_MAX, _shipped_tensors(-1.0))
     for data in (negated, jump):
-        node.policies.on_policy(_Sample(key, trainer.seal(key, data)))
+        node.policies.on_policy(Sample(key, trainer.seal(key, data)))
         node.policies.maybe_swap(node.policy, node._drop_transitions_in_flight)
     assert node.policy.qnet is flown and node.policy.policy_version == 100
     assert node.auth.rejected["version_range"] == 1 and node.auth.rejected["version_step"] == 1
     real = trainer.seal(key, payloads.encode_policy(150, _shipped_tensors()))
-    node.policies.on_policy(_Sample(key, real))
+    node.policies.on_policy(Sample(key, real))
     node.policies.maybe_swap(node.policy, node._drop_transitions_in_flight)
     assert node.policy.policy_version == 150 and node.stats["policy_swaps"] == 1
-    node.policies.on_policy(_Sample(key, real))  # the same sample replayed
+    node.policies.on_policy(Sample(key, real))  # the same sample replayed
     assert node.policies.newest is None and node.auth.rejected["replay"] == 1
 
 
@@ -136,7 +115,7 @@ def test_forged_and_replayed_transitions_never_reach_the_replay_buffer(mission_k
     genuine = drone3.seal(key, batch(3))
     for data in (batch(3), PayloadAuth(SigningKey.generate()).sealer(3).seal(key, batch(3)), genuine, genuine,
                  drone3.seal(key, batch(5)), PayloadAuth(mission_key).sealer(C.SYSID_TRAINER).seal(key, batch(3))):
-        node._on_transitions(_Sample(key, data))
+        node._on_transitions(Sample(key, data))
     added = 0
     while not node.inbox.empty():
         added += node._drain(dqn, node.inbox.get_nowait(), budget=0.0)
@@ -148,7 +127,7 @@ def test_the_world_seals_its_config_for_the_query_and_a_drone_with_another_key_i
     world = WorldNode(Config(), "heuristic", mission=M, log=lambda msg: None)
     reader = ConfigReader(PayloadAuth(mission_key), M)
     request = reader.request()
-    query = _Query(reader.key, request)
+    query = Query(reader.key, request)
     world._on_config(query)
     assert reader.accept(request, query.replies[0])["algo"] == "heuristic"
     assert reader.accept(reader.request(), query.replies[0]) is None  # replayed to another query

@@ -105,13 +105,18 @@ def _thread_nices(pid: int) -> dict[int, int]:
     return {int(t): _nice(pid, int(t)) for t in os.listdir(f"/proc/{pid}/task")}
 
 
-@pytest.mark.slow
-def test_bench_distributed_record_measures_with_and_without_in_one_run():
-    cmd = [sys.executable, "-m", "emberswarm.cli", "bench", "distributed", "--drones", "4", "--ticks", "20",
-           "--grid", "40", "--layouts", "2", "--record", "--repeats", "2"]
+def _bench_distributed(flag: str) -> dict:
+    """`bench distributed FLAG` of 2 pairs of small missions (4 drones, 20 ticks, 2 a process): its one layout's row."""
+    cmd = [sys.executable, "-m", "emberswarm.cli", "bench", "distributed", flag, "--drones", "4", "--ticks", "20",
+           "--grid", "40", "--layouts", "2", "--repeats", "2"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    row = json.loads(proc.stdout)["layouts"][0]
+    return json.loads(proc.stdout)["layouts"][0]
+
+
+@pytest.mark.slow
+def test_bench_distributed_record_measures_with_and_without_in_one_run():
+    row = _bench_distributed("--record")
     cost = row["record_cost"]
     assert len(cost["ticks_per_s_without"]) == len(cost["ticks_per_s_with"]) == len(cost["drop_pct"]) == 2
     assert row["ticks_per_s"] in cost["ticks_per_s_with"]
@@ -121,11 +126,7 @@ def test_bench_distributed_record_measures_with_and_without_in_one_run():
 
 @pytest.mark.slow
 def test_bench_distributed_envelope_pairs_signed_missions_with_and_without_it():
-    cmd = [sys.executable, "-m", "emberswarm.cli", "bench", "distributed", "--envelope", "--drones", "4", "--ticks",
-           "20", "--grid", "40", "--layouts", "2", "--repeats", "2"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    cost = json.loads(proc.stdout)["layouts"][0]["envelope_cost"]
+    cost = _bench_distributed("--envelope")["envelope_cost"]
     assert len(cost["ticks_per_s_without"]) == len(cost["ticks_per_s_with"]) == len(cost["drop_pct"]) == 2
     assert cost["payloads_signed_without"] == [False, False] and cost["payloads_signed_with"] == [True, True]
     assert 0 < cost["world_seal_ms_per_tick"] < cost["tick_ms_without_median"]

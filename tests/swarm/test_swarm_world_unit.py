@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import zenoh
+from zenoh_fakes import Query, Sample  # this folder is on sys.path
 
 from core import config
 from core.actions import MODE_LOST
@@ -14,36 +15,14 @@ from protocol.observation_codec import encode_action
 from world.state import init_state
 
 
-class _Bytes:
-    def __init__(self, data: bytes) -> None:
-        self.data = data
-
-    def to_bytes(self) -> bytes:
-        return self.data
-
-
-class _Query:
-    def __init__(self, data: bytes | None) -> None:
-        self.payload = None if data is None else _Bytes(data)
-        self.key_expr = "ember/t/world/join"
-        self.replies: list[bytes] = []
-
-    def reply(self, key, data: bytes) -> None:
-        self.replies.append(data)
-
-
-class _Sample:
-    def __init__(self, key: str, data: bytes = b"", kind=zenoh.SampleKind.PUT) -> None:
-        self.key_expr, self.payload, self.kind = key, _Bytes(data), kind
-
-
 def _server(drones: int = 3) -> WorldNode:
     cfg = config.load(None, {"world": {"grid": 40, "ticks": 10}, "drones": {"count": drones}})
     return WorldNode(cfg, "heuristic", mission="t", log=lambda m: None)
 
 
 def _join(srv: WorldNode, requested: int = 0, role: int = 1):
-    q = _Query(messages.join_request_frame(Encoder(C.SYSID_UNASSIGNED, C.COMP_AGENT), 42, role, requested, "x"))
+    request = messages.join_request_frame(Encoder(C.SYSID_UNASSIGNED, C.COMP_AGENT), 42, role, requested, "x")
+    q = Query(keys.world_join("t"), request)
     srv._on_join(q)
     return Decoder().decode(q.replies[0], expected_sysid=C.SYSID_WORLD)
 
@@ -63,15 +42,15 @@ def test_a_lost_drone_frees_its_id_and_cell_and_a_rejoin_starts_at_the_base():
         _join(srv)
     state = srv.state = init_state(srv.cfg, srv.seed)
     for d in (1, 2, 3):
-        srv._on_up(_Sample(keys.drone_up("t", d), messages.heartbeat_frame(Encoder(d, C.COMP_AGENT))))
+        srv._on_up(Sample(keys.drone_up("t", d), messages.heartbeat_frame(Encoder(d, C.COMP_AGENT))))
     srv._apply_membership(state)
     srv.started = True
     state.x[1], state.y[1], state.payload[1], state.battery[1] = 20, 20, 0, 0.3
-    srv._on_alive(_Sample(keys.alive_drone("t", 2), kind=zenoh.SampleKind.DELETE))
+    srv._on_alive(Sample(keys.alive_drone("t", 2), kind=zenoh.SampleKind.DELETE))
     srv._apply_membership(state)
     assert not state.alive[1] and state.mode[1] == MODE_LOST and srv.stats.lost_drones == 1
     assert _join(srv).drone_id == 2
-    srv._on_up(_Sample(keys.drone_up("t", 2), messages.heartbeat_frame(Encoder(2, C.COMP_AGENT))))
+    srv._on_up(Sample(keys.drone_up("t", 2), messages.heartbeat_frame(Encoder(2, C.COMP_AGENT))))
     srv._apply_membership(state)
     assert state.alive[1] and state.payload[1] == srv.cfg.drones.payload and state.battery[1] == 1.0
     assert (state.x[1], state.y[1]) != (20, 20)
@@ -85,16 +64,16 @@ def test_bad_frames_are_counted_per_reason_and_never_raise():
     _join(srv)
     srv.current_tick, srv.expected = 4, {1}
     up = keys.drone_up("t", 1)
-    srv._on_up(_Sample(up, b"\x01garbage"))
-    srv._on_up(_Sample(up, encode_action(4, 0, 0, 0, Encoder(2, C.COMP_AGENT))))
-    srv._on_up(_Sample("ember/t/drone/01/up", b""))
-    srv._on_up(_Sample(keys.drone_up("t", 2), encode_action(4, 0, 0, 0, Encoder(2, C.COMP_AGENT))))
-    srv._on_up(_Sample(up, encode_action(3, 0, 0, 0, Encoder(1, C.COMP_AGENT))))
-    srv._on_up(_Sample(up, encode_action(5, 0, 0, 0, Encoder(1, C.COMP_AGENT))))
-    srv._on_up(_Sample(up, encode_action(4, 2, 1, 7, Encoder(1, C.COMP_AGENT))))
-    srv._on_up(_Sample(up, encode_action(4, 3, 0, 7, Encoder(1, C.COMP_AGENT))))
-    srv._on_join(_Query(b"\xfd\x00"))
-    srv._on_join(_Query(None))
+    srv._on_up(Sample(up, b"\x01garbage"))
+    srv._on_up(Sample(up, encode_action(4, 0, 0, 0, Encoder(2, C.COMP_AGENT))))
+    srv._on_up(Sample("ember/t/drone/01/up", b""))
+    srv._on_up(Sample(keys.drone_up("t", 2), encode_action(4, 0, 0, 0, Encoder(2, C.COMP_AGENT))))
+    srv._on_up(Sample(up, encode_action(3, 0, 0, 0, Encoder(1, C.COMP_AGENT))))
+    srv._on_up(Sample(up, encode_action(5, 0, 0, 0, Encoder(1, C.COMP_AGENT))))
+    srv._on_up(Sample(up, encode_action(4, 2, 1, 7, Encoder(1, C.COMP_AGENT))))
+    srv._on_up(Sample(up, encode_action(4, 3, 0, 7, Encoder(1, C.COMP_AGENT))))
+    srv._on_join(Query(keys.world_join("t"), b"\xfd\x00"))
+    srv._on_join(Query(keys.world_join("t"), None))
     assert srv.actions == {1: (2, True)}
     rej = dict(srv.decoder.rejected) | dict(srv.stats.rejected)
     for reason in ("bad_magic", "sysid_mismatch", "bad_key", "unknown_id", "stale_tick", "future_tick",
@@ -113,7 +92,7 @@ def test_a_command_to_system_0_is_applied_to_every_flying_drone_and_acknowledged
               gcs.pack(messages.M.MAVLink_command_int_message(3, 1, 0, messages.M.MAV_CMD_DO_SET_MODE, 0, 0, 1, 3,
                                                               0, 0, 0, 0, 0))]  # AUTO (3) for drone 3
     for f in frames:
-        srv._on_command(_Sample("ember/t/world/command", f))
+        srv._on_command(Sample("ember/t/world/command", f))
     sent = []
     srv._put = lambda pub, data: sent.append(data)
     srv._apply_commands(state, None)
