@@ -37,7 +37,8 @@ M = mavlink
 EARTH_RADIUS_M = 6_371_008.8  # mean Earth radius (IUGG): a local equirectangular map, metre-exact over km
 MODE_SEARCH, MODE_SUPPRESS, MODE_RETURN, MODE_LOST, MODE_HOLD = (
     M.EMBER_MODE_SEARCH, M.EMBER_MODE_SUPPRESS, M.EMBER_MODE_RETURN, M.EMBER_MODE_LOST, M.EMBER_MODE_HOLD)
-UNKNOWN_HEADING = 65535  # GLOBAL_POSITION_INT.hdg "unknown"
+UNKNOWN_U16 = 0xFFFF  # MAVLink's "unknown" of a uint16 field: GPS_RAW_INT's vel and cog ...
+UNKNOWN_HEADING = UNKNOWN_U16  # ... and GLOBAL_POSITION_INT's hdg
 BROADCAST = 0  # target system 0: every drone
 # SYS_STATUS: what a simulated copter has, all present, enabled and healthy (the battery not once it is lost).
 SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
@@ -56,7 +57,7 @@ COPTER_MODE_OF = {MODE_SEARCH: COPTER_AUTO, MODE_SUPPRESS: COPTER_GUIDED, MODE_R
 # LOITER, MAVSDK 4's for BRAKE, a pilot may ask POSHOLD.  A held drone's heartbeat shows the one it was asked.
 HOLDS = (COPTER_LOITER, COPTER_POSHOLD, COPTER_BRAKE)
 SETTABLE_MODES = {COPTER_AUTO: "search", COPTER_RTL: "return", **dict.fromkeys(HOLDS, "hold")}
-MODE_OF_COMMAND = {"rtl": MODE_RETURN, "return": MODE_RETURN, "search": MODE_SEARCH, "hold": MODE_HOLD}
+MODE_OF_COMMAND = {"return": MODE_RETURN, "search": MODE_SEARCH, "hold": MODE_HOLD}  # a settable mode's
 # MAV_CMD_COMPONENT_ARM_DISARM's param1: 1 arms, 0 disarms
 ARM, DISARM = 1, 0
 COMMAND_TYPES = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
@@ -91,7 +92,6 @@ STREAMS = {M.MAV_DATA_STREAM_ALL: tuple(m for m in RATED if m != M.MAVLINK_MSG_I
 # (HDOP / VDOP 1.0, in hundredths; 10 satellites) so that no client holds back for a poor fix
 GPS_DOP = 100
 GPS_SATELLITES = 10
-UNKNOWN_U16 = 0xFFFF  # GPS_RAW_INT's "unknown" for vel and cog
 OFF = math.inf  # the interval of a message switched off
 INTERVAL_SLACK_S = 0.0005  # a rated message due this much early still goes (the bridge's clock jitters)
 # The connect-time services (protocol.gcs_services) a drone answers, by message type
@@ -335,7 +335,7 @@ class GroundView:
         copter = self._forwarded.pop((sysid, int(msg.command)), None)
         v = self.vehicles.get(sysid)
         if copter is not None and v is not None and int(msg.result) == M.MAV_RESULT_ACCEPTED:
-            mode = MODE_OF_COMMAND[SETTABLE_MODES.get(copter, "rtl")]
+            mode = MODE_OF_COMMAND[SETTABLE_MODES[copter]]  # NAV_RETURN_TO_LAUNCH was kept as COPTER_RTL
             if mode == MODE_HOLD:
                 self.hold_modes[sysid] = copter
             if v.mode != mode:
@@ -602,7 +602,7 @@ class GroundView:
                     n, time_usec=1000 * t, fix_type=M.GPS_FIX_TYPE_3D_FIX, lat=np.rint(lat * 1e7),
                     lon=np.rint(lon * 1e7), alt=alt_mm, eph=GPS_DOP, epv=GPS_DOP,
                     vel=np.minimum(np.rint(np.hypot(ve, vn) * 100), UNKNOWN_U16 - 1),
-                    cog=np.where(moving, hdg, UNKNOWN_U16), satellites_visible=GPS_SATELLITES)
+                    cog=hdg, satellites_visible=GPS_SATELLITES)
             return lay.payloads(
                 n, time_boot_ms=t, lat=np.rint(lat * 1e7), lon=np.rint(lon * 1e7), alt=alt_mm,
                 relative_alt=int(round(g.cruise_alt_m * 1000)), vx=_cm_s(vn), vy=_cm_s(ve), hdg=hdg)

@@ -29,7 +29,7 @@ from protocol.gcs import GeoOrigin, GroundView
 from protocol.gcs_services import params_from_config
 from protocol.payloads import decode_snapshot
 from protocol.session import declare_keys, undeclare_all
-from protocol.world_config import ConfigReader
+from protocol.world_config import WORLD, ConfigReader
 
 CONFIG_RETRY_S = 1.0
 # Observation frames wait in Zenoh's own ring buffer (no Python callback per frame) until the next interval
@@ -60,9 +60,6 @@ def geo_from_config(cfg: dict) -> GeoOrigin:
     return GeoOrigin(float(g["base_lat"]), float(g["base_lon"]), float(g["base_alt_m"]), float(g["cruise_alt_m"]),
                      float(cfg["terrain"]["cell_size_m"]), int(d["base_x"]), int(d["base_y"]), float(g["tick_s"]),
                      float(g["battery_full_v"]), float(g["battery_empty_v"]))
-
-
-WORLD = frozenset({C.SYSID_WORLD})
 
 
 class Bridge:

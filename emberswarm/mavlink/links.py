@@ -102,7 +102,7 @@ class TcpServer:
         return got
 
     def write(self, data: bytes) -> None:
-        self._accept()  # a station that just connected gets this write too
+        """``data`` to every client accepted so far (:meth:`poll` accepts, every loop turn of the bridge)."""
         for out in self.backlog.values():
             out += data
         self._flush()
@@ -131,8 +131,8 @@ class TcpServer:
                 "clients_dropped_slow": self.dropped_slow}
 
     def close(self) -> None:
+        self._flush()  # what can still go without waiting
         for client in list(self.clients):
-            self._flush()
             self._drop(client)
         self.sock.close()
 
