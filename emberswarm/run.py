@@ -378,14 +378,22 @@ def _record_nice(args) -> int:
     return nice
 
 
+def _read_stats(paths) -> list[dict]:
+    """The stats files the children wrote (JSON), each that could be read; a missing or half-written one is
+    left out."""
+    out = []
+    for p in paths:
+        try:
+            out.append(json.loads(Path(p).read_text()))
+        except (OSError, ValueError):
+            continue
+    return out
+
+
 def _agent_stats(logs: Path) -> dict:
     total = {"processes": 0, "drones": 0, "cpu_mission_s": 0.0, "actions": 0, "transitions_sent": 0,
              "policy_version_max": 0}
-    for p in sorted(logs.glob("agent-*.stats.json")):
-        try:
-            s = json.loads(p.read_text())
-        except (OSError, ValueError):
-            continue
+    for s in _read_stats(sorted(logs.glob("agent-*.stats.json"))):
         total["processes"] += 1
         total["drones"] += int(s.get("drones", 0))
         total["cpu_mission_s"] += float(s.get("cpu_mission_s", 0.0))
@@ -401,12 +409,8 @@ def _rejected_payloads(distributed: dict, out: Path, launcher: Counter[str] | No
     own (the status it reads for the progress bar)."""
     total: Counter[str] = Counter(distributed.get("rejected_payloads", {}))
     total.update(launcher or {})
-    files = sorted((out / "logs").glob("agent-*.stats.json")) + [out / "trainer_status.json"]
-    for p in files:
-        try:
-            total.update(json.loads(p.read_text()).get("rejected_payloads", {}))
-        except (OSError, ValueError):
-            continue
+    for s in _read_stats(sorted((out / "logs").glob("agent-*.stats.json")) + [out / "trainer_status.json"]):
+        total.update(s.get("rejected_payloads", {}))
     return dict(sorted(total.items()))
 
 

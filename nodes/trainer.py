@@ -55,7 +55,7 @@ class TrainerNode:
         # the mission key seals the weights and opens the drones' transitions (protocol.envelope)
         self.auth = PayloadAuth.from_env()
         self.sealer = self.auth.sealer(C.SYSID_TRAINER)
-        self.transitions_key = keys.trainer_transitions(mission)
+        self.transitions_key, self.policy_key = keys.trainer_transitions(mission), keys.trainer_policy(mission)
 
     def _on_transitions(self, sample) -> None:
         """Opened here, in arrival order (the replay check needs it); decoded by the training loop."""
@@ -177,7 +177,6 @@ class TrainerNode:
         with Runtime(self.mode, self.connect, self.listen, self.lease_ms) as rt:
             rt.token(keys.alive_trainer(m))
             rt.subscriber(keys.trainer_transitions(m), self._on_transitions)
-            self.policy_key = keys.trainer_policy(m)
             pub = rt.publisher(self.policy_key)
             cfg = self._world_config(rt) or self.cfg
             dqn = self._dqn(cfg)

@@ -11,23 +11,16 @@ import time
 def _bench_mission(args, k: int, record: bool, envelope: bool | None = None) -> dict:
     """One lockstep mission of ``emberswarm bench distributed`` with ``k`` drones per process; ``envelope`` True or
     False: signed with a fresh key, with or without the payload envelope (None: as the environment says)."""
-    if envelope is not None:
+    if envelope is not None:  # the mission's processes read both from the environment (restored after)
         import os
+        from unittest import mock
 
         from protocol.envelope import ENV_BENCH_OFF
         from protocol.signing import ENV_KEY, SigningKey
 
-        saved = {name: os.environ.get(name) for name in (ENV_KEY, ENV_BENCH_OFF)}
-        os.environ[ENV_KEY] = SigningKey.generate().to_hex()
-        os.environ[ENV_BENCH_OFF] = "0" if envelope else "1"
-        try:
+        with mock.patch.dict(os.environ, {ENV_KEY: SigningKey.generate().to_hex(),
+                                          ENV_BENCH_OFF: "0" if envelope else "1"}):
             return _bench_mission(args, k, record)
-        finally:
-            for name, value in saved.items():
-                if value is None:
-                    os.environ.pop(name, None)
-                else:
-                    os.environ[name] = value
     import tempfile
     from pathlib import Path
 
