@@ -102,6 +102,7 @@ COPY agent /src/agent
 COPY trainer /src/trainer
 COPY protocol /src/protocol
 COPY comms /src/comms
+COPY recording /src/recording
 COPY nodes /src/nodes
 RUN set -eu; \
     rm -rf /src/protocol/_generated; \
@@ -111,8 +112,8 @@ RUN set -eu; \
     cd / && /opt/emberswarm/bin/python -m protocol.dialect >/dev/null; \
     /opt/emberswarm/bin/python -c "import protocol.codec, nodes.world, nodes.agent, emberswarm.cli"; \
     SP=/opt/emberswarm/lib/python3.11/site-packages; \
-    /opt/emberswarm/bin/python -m compileall -q $SP/core $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol $SP/comms $SP/nodes >/dev/null; \
-    chmod -R a+rX $SP/core $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol $SP/comms $SP/nodes; \
+    /opt/emberswarm/bin/python -m compileall -q $SP/core $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol $SP/comms $SP/recording $SP/nodes >/dev/null; \
+    chmod -R a+rX $SP/core $SP/emberswarm $SP/world $SP/agent $SP/trainer $SP/protocol $SP/comms $SP/recording $SP/nodes; \
     rm -rf /tmp/matplotlib /home/ember/.cache /home/ember/.config
 # (chmod: mkstemp wrote the dialect 0600; rm: what the imports above wrote as root under the user's HOME and
 # MPLCONFIGDIR, which the user must own)

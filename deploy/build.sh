@@ -113,7 +113,7 @@ SERVER=""
 cleanup() { rm -f "$CTX"; if [ -n "$SERVER" ]; then kill "$SERVER" 2>/dev/null || true; fi; }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
-FILES="pyproject.toml constraints.txt README.md core emberswarm world agent trainer protocol comms nodes scenarios deploy/Dockerfile deploy/healthcheck.sh"
+FILES="pyproject.toml constraints.txt README.md core emberswarm world agent trainer protocol comms recording nodes scenarios deploy/Dockerfile deploy/healthcheck.sh"
 if [ "$DOWNLOAD" != 0 ] && ls deploy/wheels/*.whl >/dev/null 2>&1; then FILES="$FILES deploy/wheels"; fi
 # Deterministic tar (sorted names, fixed owner and mtime): its hash says whether anything changed.
 # deploy/wheels/train is a leftover of checkouts whose build sent torch's wheels in the context.

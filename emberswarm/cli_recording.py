@@ -40,7 +40,7 @@ def _viewer_out(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from emberswarm.recording.mcap_recorder import add_views, record, recover
+    from recording.mcap_recorder import add_views, record, recover
 
     px = {} if args.view_max_px is None else {"view_max_px": args.view_max_px}
     if args.recover and args.add_views:
@@ -58,7 +58,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from emberswarm.recording.live import view
+    from recording.live import view
 
     stats = view(args.mission, connect=args.connect, listen=args.listen, mode=args.zenoh_mode, save=args.save,
                  web=args.web, port=args.port, grpc_port=args.grpc_port, bind=args.bind, duration=args.duration,
@@ -68,7 +68,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from emberswarm.recording.replay import replay
+    from recording.replay import replay
 
     stats = replay(args.file, save=args.save, web=args.web, port=args.port, grpc_port=args.grpc_port,
                    bind=args.bind, hold=args.duration)

@@ -15,9 +15,9 @@ import threading
 
 from core.config import POLICIES
 from emberswarm.cli_recording import view_max_px_arg
-from emberswarm.mavlink import DEFAULT_OUT as MAVLINK_OUT
-from emberswarm.mavlink import DEFAULT_RATE_HZ as MAVLINK_RATE_HZ
-from emberswarm.recording import RECORDER_SCHEDS, RECORDER_VIEW_MODES
+from protocol.gcs_links import DEFAULT_OUT as MAVLINK_OUT
+from protocol.gcs_links import DEFAULT_RATE_HZ as MAVLINK_RATE_HZ
+from recording import RECORDER_SCHEDS, RECORDER_VIEW_MODES
 
 SYNC_MODES = ("lockstep", "realtime")
 AGENT_ALGOS = POLICIES  # what a drone process can fly
@@ -156,7 +156,7 @@ def cmd_trainer(args) -> int:
 
 
 def cmd_mavlink(args) -> int:
-    from emberswarm.mavlink.bridge import bridge
+    from nodes.bridge import bridge
 
     stats = bridge(args.mission, args.out, connect=args.connect, listen=args.listen, mode=args.mode, rate=args.rate,
                    duration=args.duration, until_end=args.until_end, lease_ms=args.lease_ms,

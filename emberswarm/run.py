@@ -211,7 +211,7 @@ class _Mission:
         if not args.no_record:
             self._start_recorder(record_nice)
         if args.view:
-            from emberswarm.recording import web_url
+            from recording import web_url
 
             viewer = sup.spawn("viewer", "viewer", ["view", *self.common, *self._listening(), "--web", "--until-end"])
             # the drones join once it is subscribed, so the live view starts with the mission's first tick
@@ -358,7 +358,7 @@ def _last_json_line(log: Path) -> dict:
 
 
 def _record_sched_args(args) -> list[str]:
-    from emberswarm.recording import RECORDER_SCHEDS
+    from recording import RECORDER_SCHEDS
 
     sched = getattr(args, "record_sched", None) or RECORDER_SCHED
     if sched not in RECORDER_SCHEDS:

@@ -1,6 +1,6 @@
 """What a ground station sees of a mission, in MAVLink's common dialect (pure: no I/O).
 
-`emberswarm mavlink` (emberswarm/mavlink/bridge.py) feeds :class:`GroundView` with the drones' observation
+`emberswarm mavlink` (nodes/bridge.py) feeds :class:`GroundView` with the drones' observation
 frames and the world's status, and sends what :meth:`GroundView.interval` returns over UDP or TCP.
 Conventions (docs/MAVLINK.md):
 

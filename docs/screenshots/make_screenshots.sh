@@ -10,8 +10,8 @@ mkdir -p "$OUT"
     --out "$OUT/run" --quiet
 .venv/bin/python - "$OUT" <<'PY'
 import sys
-from emberswarm.recording.replay import wire_samples
-from emberswarm.recording.rerun_sink import RerunSink, blueprint, new_recording
+from recording.replay import wire_samples
+from recording.rerun_sink import RerunSink, blueprint, new_recording
 out = sys.argv[1]
 rec = new_recording(None)
 rec.save(f"{out}/tick120.rrd", default_blueprint=blueprint())

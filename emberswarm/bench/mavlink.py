@@ -36,7 +36,7 @@ def _observation(drone: int, tick: int):
 
 def intervals(repeats: int = 20) -> list[dict]:
     from core.config import Config
-    from emberswarm.mavlink.bridge import geo_from_config
+    from nodes.bridge import geo_from_config
 
     geo = geo_from_config(Config().to_dict())  # the default [geo] origin
     rows = []

@@ -23,11 +23,11 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-from emberswarm.recording.mcap_recorder import LiveRecorder, McapRecorder
 from protocol import constants as C
 from protocol import keys
 from protocol.codec import Encoder
 from protocol.observation_codec import encode_action
+from recording.mcap_recorder import LiveRecorder, McapRecorder
 
 
 def _action_frames(n: int, mission: str, drones: int = 50) -> list[tuple[str, bytes]]:
@@ -59,8 +59,8 @@ def _snapshot_views(grids=(300, 1000), repeats: int = 5) -> list[dict]:
     """Best-of-``repeats`` CPU time of ``foxglove_views.snapshot_views`` on a synthetic mid-mission snapshot."""
     import numpy as np
 
-    from emberswarm.recording import foxglove_views as fv
     from protocol.payloads import Snapshot
+    from recording import foxglove_views as fv
 
     rows = []
     for n in grids:
@@ -97,8 +97,8 @@ def _publish_main(endpoint: str, what: str, n: int, mission: str) -> None:
     """Child process: connect, wait for the recorder's subscriber, publish, print {"published": {...}}."""
     import sys
 
-    from emberswarm.recording.synthetic import mission_frames, publish, wait_matching
     from protocol.session import open_session
+    from recording.synthetic import mission_frames, publish, wait_matching
 
     with open_session("peer", connect=[endpoint], listen=[]) as s:
         if not wait_matching(s, keys.world_tick(mission), 20.0):

@@ -6,7 +6,7 @@ from __future__ import annotations
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from emberswarm.mavlink.bridge import DATAGRAM_BYTES, write_chunks
+from nodes.bridge import DATAGRAM_BYTES, write_chunks
 from protocol import constants as C
 from protocol.codec import Decoder, Encoder, mavlink
 from protocol.framing import FrameReader

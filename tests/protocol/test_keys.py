@@ -112,7 +112,7 @@ def test_every_key_names_its_publisher_role_and_authentication():
 
 def test_the_enveloped_keys_are_the_ones_that_carry_payloads():
     """What the table says is sealed is what the readers unwrap (recording.wire's payload and JSON kinds)."""
-    from emberswarm.recording.wire import JSON_KINDS, MAVLINK_KINDS, PAYLOAD_KINDS
+    from recording.wire import JSON_KINDS, MAVLINK_KINDS, PAYLOAD_KINDS
 
     sealed = {k.kind for k in keys.KEYS if k.auth == keys.ENVELOPE}
     assert sealed == set(PAYLOAD_KINDS) | set(JSON_KINDS)

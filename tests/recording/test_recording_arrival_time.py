@@ -7,10 +7,10 @@ import time
 
 from mcap.reader import make_reader
 
-from emberswarm.recording.mcap_recorder import LiveRecorder, McapRecorder
-from emberswarm.recording.synthetic import mission_frames, publish, wait_matching
 from protocol import keys
 from protocol.session import free_port, loopback_endpoint, open_session
+from recording.mcap_recorder import LiveRecorder, McapRecorder
+from recording.synthetic import mission_frames, publish, wait_matching
 
 MISSION = "arrival"
 HZ = 10.0

@@ -14,9 +14,9 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from emberswarm.recording.synthetic import mission_frames, publish, wait_matching
 from protocol import keys
 from protocol.session import free_port, loopback_endpoint, open_session
+from recording.synthetic import mission_frames, publish, wait_matching
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[2]
@@ -157,7 +157,7 @@ def test_the_web_viewer_server_dies_with_a_sigkilled_viewer(tmp_path, reaper, su
     """The `rerun --serve-web` child follows its viewer even when the viewer cannot clean up (SIGKILL):
     nothing of `view` (or of `run --view`) is left listening."""
     port, grpc = free_port(), free_port()
-    script = ("import sys, time\nfrom emberswarm.recording.live import RerunOutput\n"
+    script = ("import sys, time\nfrom recording.live import RerunOutput\n"
               f"out = RerunOutput(web=True, port={port}, grpc_port={grpc}).__enter__()\n"
               "print(out.proc.pid, flush=True)\ntime.sleep(600)\n")
     viewer = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
@@ -181,7 +181,7 @@ def test_run_view_prints_the_url_that_opens_the_stream_and_the_view_starts_with_
 
     from rerun.chunk import RrdReader
 
-    from emberswarm.recording import web_url
+    from recording import web_url
 
     ticks = 60
     run = subprocess.Popen([sys.executable, "-m", "emberswarm.cli", "run", "--algo", "heuristic", "--drones", "2",
@@ -230,8 +230,8 @@ def test_run_view_prints_the_url_that_opens_the_stream_and_the_view_starts_with_
 def test_the_last_ticks_drones_are_logged_when_the_mission_ends_not_only_at_close(tmp_path):
     """At close, a live web viewer's server may stop before it passed the last chunks on (the view then
     lacked the last tick under load): the sink logs the last tick's drones as soon as the end is seen."""
-    from emberswarm.recording.live import RerunOutput
-    from emberswarm.recording.rerun_sink import RerunSink
+    from recording.live import RerunOutput
+    from recording.rerun_sink import RerunSink
 
     ticks = 6
     with RerunOutput(save=tmp_path / "v.rrd") as out:

@@ -14,8 +14,9 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from emberswarm.recording import foxglove_views as fv
-from emberswarm.recording.mcap_recorder import (
+from protocol import keys
+from recording import foxglove_views as fv
+from recording.mcap_recorder import (
     ATTACHMENT_PREFIX,
     MAVLINK_ENCODING,
     MAVLINK_SCHEMA_ENCODING,
@@ -24,8 +25,7 @@ from emberswarm.recording.mcap_recorder import (
     add_views,
     recover,
 )
-from emberswarm.recording.synthetic import mission_frames
-from protocol import keys
+from recording.synthetic import mission_frames
 
 MISSION = "rec-test"
 
@@ -201,9 +201,9 @@ def test_large_grids_are_block_reduced_in_the_views_and_keep_every_cell_raw(tmp_
     burned), Grid cell size k; a single burning cell stays visible; the raw snapshot keeps every cell."""
     import numpy as np
 
-    from emberswarm.recording.foxglove_views import CELL_COLORS
     from protocol import keys
     from protocol.payloads import decode_snapshot, encode_snapshot
+    from recording.foxglove_views import CELL_COLORS
 
     snap = _snapshot(grid)
     raw = encode_snapshot(snap)

@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 from rerun.chunk import RrdReader
 
-from emberswarm.recording.mcap_recorder import McapRecorder
-from emberswarm.recording.replay import replay, wire_samples
-from emberswarm.recording.synthetic import mission_frames
+from recording.mcap_recorder import McapRecorder
+from recording.replay import replay, wire_samples
+from recording.synthetic import mission_frames
 
 MISSION = "rr-test"
 RERUN = str(Path(sys.executable).with_name("rerun"))
@@ -178,7 +178,7 @@ def test_drones_are_sized_to_the_grid_and_heat_maps_have_a_fixed_value_range(tmp
     its colour-map range, 0 to its maximum (an all-zero field: 0 to 1), instead of the viewer's guess."""
     import numpy as np
 
-    from emberswarm.recording.rerun_sink import drone_radius, heat_range
+    from recording.rerun_sink import drone_radius, heat_range
 
     assert drone_radius(300) == 3.0 and drone_radius(24) == 0.6 and drone_radius(None) == 0.6
     assert heat_range(np.zeros((4, 4), np.uint16)) == (0.0, 1.0)

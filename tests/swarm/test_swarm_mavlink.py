@@ -19,7 +19,7 @@ import pytest
 from pymavlink import mavutil
 
 from core.config import Config
-from emberswarm.mavlink.bridge import geo_from_config
+from nodes.bridge import geo_from_config
 from protocol.gcs_services import PARAMS
 
 TICKS, DRONES, GRID, SEED = 1500, 4, 60, 5

@@ -10,10 +10,10 @@ from collections import Counter
 import pytest
 from mcap.reader import make_reader
 
-from emberswarm.recording.wire import WireDecoder
 from protocol import envelope
 from protocol.session import free_port, loopback_endpoint
 from protocol.signing import SigningKey
+from recording.wire import WireDecoder
 
 pytestmark = pytest.mark.slow
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}

@@ -3,7 +3,7 @@
 Zenoh side: the drones' observation frames (``drone/*/down``), the world's ticks, status, config and events,
 and the drones' liveliness; commands go to ``world/command`` and their COMMAND_ACKs come back on
 ``world/events``.  MAVLink side: a connection string (``udpout:127.0.0.1:14550``, what a GCS listens on;
-``udpin:…``; ``tcpin:…``, any number of ground stations: emberswarm.mavlink.links).  What is sent is
+``udpin:…``; ``tcpin:…``, any number of ground stations: protocol.gcs_links).  What is sent is
 :class:`protocol.gcs.GroundView`'s, each frame numbered as it goes out; this file only moves bytes and keeps
 the clock.  docs/MAVLINK.md says what a ground station sees.
 """
@@ -17,8 +17,6 @@ import time
 
 import zenoh
 
-from emberswarm.mavlink import DEFAULT_OUT, DEFAULT_RATE_HZ
-from emberswarm.mavlink.links import open_link
 from protocol import constants as C
 from protocol import keys
 from protocol.codec import Decoder
@@ -26,6 +24,7 @@ from protocol.envelope import PayloadAuth
 from protocol.errors import ProtocolError
 from protocol.framing import FrameReader
 from protocol.gcs import GeoOrigin, GroundView
+from protocol.gcs_links import DEFAULT_OUT, DEFAULT_RATE_HZ, open_link
 from protocol.gcs_services import params_from_config
 from protocol.payloads import decode_snapshot
 from protocol.session import declare_keys, undeclare_all
@@ -64,7 +63,7 @@ def geo_from_config(cfg: dict) -> GeoOrigin:
 
 class Bridge:
     """Zenoh → GroundView → MAVLink, at ``rate`` Hz; ``run()`` returns the stats.  ``link``: one of
-    emberswarm.mavlink.links; ``status_text``: also send the world's tick text each interval."""
+    protocol.gcs_links; ``status_text``: also send the world's tick text each interval."""
 
     def __init__(self, session, mission: str, link, *, rate: float = DEFAULT_RATE_HZ, signing_key=None,
                  status_text: bool = False) -> None:

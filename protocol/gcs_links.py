@@ -22,6 +22,11 @@ BACKLOG_BYTES = 4 << 20
 LISTEN_BACKLOG = 16  # connections the kernel queues before the bridge accepts them
 TCPIN = "tcpin:"
 
+# The bridge's defaults, here with no imports, so that the CLI can name them in its flags without loading numpy
+# or zenoh (the agent command pins BLAS threads before numpy loads).
+DEFAULT_OUT = "udpout:127.0.0.1:14550"  # where a ground station listens by default (QGroundControl's port)
+DEFAULT_RATE_HZ = 2.0  # telemetry intervals per second
+
 
 class PymavlinkLink:
     """One pymavlink connection (UDP, TCP client, serial) as one client, id 0."""

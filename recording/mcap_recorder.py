@@ -96,11 +96,11 @@ PAYLOAD_SPECS = {
 
 
 def _pkg_version() -> str:
-    try:
-        from emberswarm import __version__
+    from importlib.metadata import PackageNotFoundError, version
 
-        return __version__
-    except Exception:  # pragma: no cover
+    try:
+        return version("emberswarm")  # the installed distribution's (pyproject.toml), with no import of the face
+    except PackageNotFoundError:  # pragma: no cover
         return "unknown"
 
 
