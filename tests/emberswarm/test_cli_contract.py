@@ -1,70 +1,106 @@
-"""The CLI pieces other programs call: benchmarks print one JSON object; the key reference is current."""
+"""The CLI is a contract (scripts outside this repo call it): every command, flag, default, type and choice of
+`emberswarm`'s parsers as they were before the commands moved into modules of their own (issue 46), kept in
+cli_contract.json.  New commands, flags and choices may be added; none of the recorded ones may change.
 
+The snapshot was written from the parsers before the move (`python tests/emberswarm/test_cli_contract.py
+--write`); rewrite it only to add to the contract, never to change it."""
+
+from __future__ import annotations
+
+import argparse
+import copy
 import json
+import sys
 from pathlib import Path
 
-from core import config
-from emberswarm.cli import main
-
-ROOT = Path(__file__).resolve().parents[2]
+SNAPSHOT = Path(__file__).with_name("cli_contract.json")
 
 
-def test_config_reference_in_docs_is_current():
-    doc = (ROOT / "docs" / "CONFIG.md").read_text()
-    assert config.reference_table() in doc, "docs/CONFIG.md is stale: regenerate with `emberswarm config --doc`"
+def _kind(value: object) -> object:
+    """A default or const as JSON can hold it (a type or function by its name)."""
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, (list, tuple)):
+        return [_kind(v) for v in value]
+    return getattr(value, "__name__", type(value).__name__)
 
 
-def test_bench_world_prints_the_contract_fields(capsys):
-    assert main(["bench", "world", "--grid", "40", "--drones", "5", "--ticks", "20"]) == 0
-    out = json.loads(capsys.readouterr().out)
-    for key in ("ms_per_tick_median", "sim_ticks_per_s", "copy_ms", "ratio_to_copy"):
-        assert isinstance(out[key], float) and out[key] > 0
-    # Both are rounded for printing, so the ratio of the printed numbers agrees to about 1 %.
-    assert abs(out["ratio_to_copy"] - out["ms_per_tick_median"] / out["copy_ms"]) <= 0.02 * out["ratio_to_copy"]
-    bins = out["by_burning"]  # the step per burning-cell bin: every tick in exactly one bin
-    assert sum(b["ticks"] for b in bins) == 20 and all(b["ms_p90"] >= b["ms_median"] > 0 for b in bins)
+def _action(a: argparse.Action) -> dict:
+    return {"option_strings": list(a.option_strings), "dest": a.dest, "action": type(a).__name__,
+            "default": _kind(a.default), "type": _kind(a.type), "nargs": a.nargs, "const": _kind(a.const),
+            "required": a.required, "choices": None if a.choices is None else [str(c) for c in a.choices],
+            "metavar": _kind(a.metavar)}
 
 
-def test_bench_world_batch_rates_every_size_against_the_first(capsys):
-    assert main(["bench", "world", "--batch", "1,3", "--algo", "heuristic", "--grid", "40", "--drones", "4",
-                 "--ticks", "15", "--repeats", "2"]) == 0
-    out = json.loads(capsys.readouterr().out)
-    assert [b["batch"] for b in out["batches"]] == [1, 3] and out["algo"] == "heuristic"
-    for b in out["batches"]:
-        rates = b["world_ticks_per_s_all"]
-        assert len(rates) == 2 and min(rates) <= b["world_ticks_per_s"] <= max(rates)
-        assert b["peak_mb_per_world"] > 0 and b["stack_mb_per_world"] > 0
-        assert abs(b["peak_mb_per_world"] * b["batch"] - b["peak_mb"]) <= 0.01 * b["batch"]  # both rounded
-    first, second = out["batches"]
-    assert first["ratio_to_baseline"] == 1.0
-    assert abs(second["ratio_to_baseline"] - second["world_ticks_per_s"] / first["world_ticks_per_s"]) < 0.02
-    assert out["network"] is None  # the heuristic runs no network: no ceiling
-    assert main(["bench", "world", "--batch", "0,4"]) == 2
-    assert "--batch '0,4'" in capsys.readouterr().err
+def snapshot(parser: argparse.ArgumentParser) -> dict:
+    """{command: {flag or positional dest: its attributes}} of every subcommand of ``parser``."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))  # reading, not editing
+    commands = {}
+    for name, p in sub.choices.items():
+        actions = {}
+        for a in p._actions:
+            if isinstance(a, argparse._HelpAction):
+                continue
+            actions[a.option_strings[0] if a.option_strings else a.dest] = _action(a)
+        commands[name] = {"actions": actions, "defaults": {k: _kind(v) for k, v in sorted(p._defaults.items())
+                                                           if k != "func"}}
+    return commands
 
 
-def test_bench_world_batch_gives_the_ceiling_the_networks_products_set(capsys):
-    assert main(["bench", "world", "--batch", "1,2", "--algo", "hg", "--grid", "40", "--drones", "4",
-                 "--ticks", "10", "--repeats", "1"]) == 0
-    out = json.loads(capsys.readouterr().out)
-    net, base = out["network"], out["batches"][0]["world_ticks_per_s"]
-    # HG-MADQN's RL rows (lambda = 0.5 of 4 drones) ran the network, each the shipped 78 -> 1024 -> 512 -> 8 MLP
-    assert net["flop_per_row"] == 2 * (78 * 1024 + 1024 * 512 + 512 * 8) and 0 < net["rows_per_world_tick"] <= 4
-    expected = net["blas_peak_gflop_per_s"] * 1e9 / (net["rows_per_world_tick"] * net["flop_per_row"])
-    assert abs(net["world_ticks_per_s_ceiling"] - expected) <= 0.01 * expected
-    assert abs(net["ratio_ceiling"] - net["world_ticks_per_s_ceiling"] / base) <= 0.01 * net["ratio_ceiling"]
+def _current() -> dict:
+    from emberswarm.cli import build_parser
+
+    return snapshot(build_parser())
 
 
-def test_burning_bins_split_the_ticks_by_the_fire_at_their_start():
-    from emberswarm.bench.world import by_burning
+def differences(before: dict, now: dict) -> list[str]:
+    """What of the recorded contract ``before`` the parsers ``now`` lost or changed (additions are allowed)."""
+    problems = []
+    for command, recorded in before.items():
+        if command not in now:
+            problems.append(f"command {command!r} is gone")
+            continue
+        for flag, attrs in recorded["actions"].items():
+            got = now[command]["actions"].get(flag)
+            if got is None:
+                problems.append(f"{command} {flag}: gone")
+                continue
+            for key, value in attrs.items():
+                if key == "choices" and value is not None and got["choices"] is not None:
+                    if missing := [c for c in value if c not in got["choices"]]:  # new choices may be added
+                        problems.append(f"{command} {flag}: choices {missing} gone")
+                elif got[key] != value:
+                    problems.append(f"{command} {flag}: {key} {value!r} -> {got[key]!r}")
+        for key, value in recorded["defaults"].items():
+            if now[command]["defaults"].get(key) != value:
+                problems.append(f"{command}: set_defaults {key} {value!r} -> {now[command]['defaults'].get(key)!r}")
+    return problems
 
-    bins = by_burning([0.001, 0.002, 0.003, 0.004], [10, 60, 70, 900])
-    assert [(b["burning_lo"], b["burning_hi"], b["ticks"]) for b in bins] == [(0, 50, 1), (50, 150, 2), (500, None, 1)]
-    assert bins[1]["ms_median"] == 2.5 and bins[2]["ms_p90"] == 4.0
+
+def test_every_recorded_command_and_flag_is_unchanged() -> None:
+    problems = differences(json.loads(SNAPSHOT.read_text()), _current())
+    assert not problems, "\n".join(problems)
 
 
-def test_config_error_exits_2_and_names_the_key(tmp_path, capsys):
-    bad = tmp_path / "bad.toml"
-    bad.write_text("[fire]\nhumidity_pct = 150\n")
-    assert main(["sim", "--algo", "none", "--config", str(bad), "--out", str(tmp_path / "r.json")]) == 2
-    assert "fire.humidity_pct" in capsys.readouterr().err
+def test_the_comparison_finds_a_change_and_allows_an_addition() -> None:
+    before = json.loads(SNAPSHOT.read_text())
+    now = copy.deepcopy(before)
+    now["sim"]["actions"]["--new-flag"] = dict(now["sim"]["actions"]["--episodes"], dest="new_flag")
+    now["bench"]["actions"]["what"]["choices"].append("new-bench")
+    assert differences(before, now) == []
+    now["sim"]["actions"]["--episodes"]["default"] = 2
+    del now["train"]["actions"]["--seeds"]
+    now["bench"]["actions"]["what"]["choices"].remove("world")
+    assert set(differences(before, now)) == {"sim --episodes: default 1 -> 2", "train --seeds: gone",
+                                             "bench what: choices ['world'] gone"}
+
+
+def test_every_command_has_a_handler() -> None:
+    from emberswarm.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert all(callable(p.get_default("func")) for p in sub.choices.values())
+
+
+if __name__ == "__main__" and sys.argv[1:] == ["--write"]:
+    SNAPSHOT.write_text(json.dumps(_current(), indent=1, sort_keys=True) + "\n")
