@@ -25,9 +25,25 @@ def _kind(value: object) -> object:
     return getattr(value, "__name__", type(value).__name__)
 
 
+PROBES = ("2", "0.5", "0", "-1", "x")  # what a flag's own converter makes of these is its type
+
+
+def _type(convert: object) -> object:
+    """A builtin type by its name; a converter of the project's by what it returns or refuses for PROBES."""
+    if convert is None or convert in (int, float, str):
+        return _kind(convert)
+    seen = {}
+    for text in PROBES:
+        try:
+            seen[text] = convert(text)
+        except (ValueError, argparse.ArgumentTypeError):
+            seen[text] = "refused"
+    return seen
+
+
 def _action(a: argparse.Action) -> dict:
     return {"option_strings": list(a.option_strings), "dest": a.dest, "action": type(a).__name__,
-            "default": _kind(a.default), "type": _kind(a.type), "nargs": a.nargs, "const": _kind(a.const),
+            "default": _kind(a.default), "type": _type(a.type), "nargs": a.nargs, "const": _kind(a.const),
             "required": a.required, "choices": None if a.choices is None else [str(c) for c in a.choices],
             "metavar": _kind(a.metavar)}
 
