@@ -42,9 +42,3 @@ class Actions:
     @staticmethod
     def stay(n: int) -> Actions:
         return Actions(np.full(n, STAY, dtype=np.int64), np.zeros(n, dtype=bool))
-
-    def validate(self, n: int) -> None:
-        if self.move.shape != (n,) or self.drop.shape != (n,):
-            raise ValueError(f"actions must have shape ({n},), got move {self.move.shape}, drop {self.drop.shape}")
-        if self.move.size and (self.move.min() < 0 or self.move.max() > STAY):
-            raise ValueError(f"move ids must be in 0..{STAY}, got {self.move.min()}..{self.move.max()}")

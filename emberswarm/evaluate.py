@@ -26,10 +26,15 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from agent.factory import make_policy
+from agent.learned import DEFAULT_MODEL, DEFAULT_RL_MODEL
 from core.config import POLICIES, Config, ConfigError
 from core.seeds import SET_SIZES, seed_set
+from trainer.model_card import sha256  # here, not at import: the CLI imports this module for its parser
+from world.episode import run_batch
 
 from .recipe import recipe_difference, recipe_networks, recipe_paired
+from .simulate import config_for_algo
 from .stats import power
 from .sweep import Sweep
 
@@ -48,8 +53,6 @@ class Arm:
     overrides: dict = field(default_factory=dict)  # section -> {key: value}
 
     def config(self, cfg: Config) -> Config:
-        from .simulate import config_for_algo
-
         return config_for_algo(cfg.replace(**self.overrides) if self.overrides else cfg, self.algo)
 
 
@@ -92,9 +95,6 @@ def commit() -> dict:
 
 def _fly(args: tuple) -> list[tuple[str, int, int, dict]]:
     """One batch of one arm and network: (arm, network, episode, record) per episode."""
-    from agent.factory import make_policy
-    from world.episode import run_batch
-
     cfg, arm, net_index, net_path, jobs = args
     c = arm.config(cfg)
     policy = make_policy(arm.algo, c, policy_path=net_path)
@@ -107,8 +107,6 @@ def networks_of(arm: Arm) -> list[str | None]:
     if arm.algo not in ("rl", "hg"):
         return [None]
     if arm.path is None:
-        from agent.learned import DEFAULT_MODEL, DEFAULT_RL_MODEL
-
         return [str(DEFAULT_RL_MODEL if arm.algo == "rl" else DEFAULT_MODEL)]
     return [str(p) for p in recipe_networks(arm.path)]
 
@@ -133,7 +131,6 @@ def evaluate(cfg: Config, arms: list[Arm], set_name: str, episodes: int | None, 
     episodes_of = list(enumerate(seeds))
     jobs = [(cfg, a, i, p, tuple(chunk)) for a in arms for i, p in enumerate(nets[a.name])
             for chunk in _chunks(episodes_of, sweep.batch)]
-    from trainer.model_card import sha256  # here, not at import: the CLI imports this module for its parser
 
     # The code and the networks as the run starts (later commits may land while it flies).
     started, provenance = time.time(), commit()
@@ -234,35 +231,3 @@ def report(summary: dict) -> str:
                   "| seeds | SE | smallest effect |", "|---|---|---|"]
         lines += [f"| {r['seeds']} | {r['se']:.0f} | {r['min_detectable_effect']:.0f} |" for r in summary["power"]]
     return "\n".join(lines) + "\n"
-
-
-def add_parser(sub, scenario_flags, sweep_flags, batch_flag) -> None:
-    """The `evaluate` subcommand: its flags and its handler, declared here."""
-    p = sub.add_parser("evaluate", help="fly policies and recipes on a named seed set, paired against the heuristic")
-    p.add_argument("arms", nargs="+", metavar="NAME=ALGO[:PATH][,key=value...]",
-                   help="an arm: ALGO of heuristic, levy, rl, hg; PATH a policy file or a recipe folder; keys lambda, "
-                        "mode, threshold, alpha, epsilon (the heuristic is always flown as the reference)")
-    p.add_argument("--seed-set", required=True, choices=sorted(SET_SIZES),
-                   help="the seeds (core.seeds): validation (choices), final_test (the final table, once), test "
-                        "(spent, history), paper")
-    p.add_argument("--episodes", type=int, help="the first N seeds of the set (default: all of them)")
-    scenario_flags(p)
-    sweep_flags(p)
-    batch_flag(p)
-    p.add_argument("--out", required=True, help="folder: summary.json and report.md")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_evaluate)
-
-
-def cmd_evaluate(args) -> int:
-    from core import config as config_mod
-
-    from .cli import _sweep
-
-    cfg = config_mod.from_args(args)
-    arms = [parse_arm(t) for t in args.arms]
-    summary = evaluate(cfg, arms, args.seed_set, args.episodes, args.out, _sweep(args), not args.quiet,
-                       args.command_line)
-    print(report(summary), end="")
-    return 0
-

@@ -22,7 +22,7 @@ from pettingzoo import ParallelEnv
 from agent.learned import input_kind, network_features
 from agent.policy import drop_decision
 from core import config as config_mod
-from core.actions import N_MOVES, Actions
+from core.actions import N_MOVES, STAY, Actions
 from core.counter_rng import episode_seed
 from core.observation import GUIDED_SCORES, OBS_DIMS, RHO_FEATURES, RHO_QUANTUM
 from world.engine import Engine
@@ -66,6 +66,10 @@ class EmberSwarmParallelEnv(ParallelEnv):
 
     def step(self, actions: dict):
         move = np.array([int(actions.get(a, 0)) for a in self.possible_agents], dtype=np.int64)
+        # the one check of a move from outside (the world's step trusts its actions; a drone's are checked
+        # by the decoder where they enter the world process)
+        if bad := [(a, m) for a, m in zip(self.possible_agents, move.tolist(), strict=True) if not 0 <= m <= STAY]:
+            raise ValueError(f"{bad[0][0]}: move {bad[0][1]} is not in 0..{STAY}")
         r = self.cfg.drones.suppress_radius
         events = self._engine.tick(lambda obs: Actions(move, drop_decision(obs, r)), obs=self._last_obs).events
         observations, self._last_obs = self._observations()

@@ -21,10 +21,20 @@ import time
 from collections import Counter
 from pathlib import Path
 
+from tqdm import tqdm
+
+from agent.learned import DEFAULT_MODEL, DEFAULT_RL_MODEL
 from comms.link import merge_stats
+from core.config import base_radius_note, from_args
+from emberswarm import run_report
 from emberswarm.atomic import write_json
 from emberswarm.supervisor import Child, Interrupted, Supervisor, wait_for_exits, wait_for_recorder, wait_for_token
 from protocol import constants as C
+from protocol import keys
+from protocol.envelope import PayloadAuth
+from protocol.session import free_port, loopback_endpoint, open_session
+from recording import RECORDER_SCHEDS, web_url
+from world.state import check_base_fits
 
 # The recorder runs at the lowest CPU priority: on a machine as busy as the mission makes it, it writes in
 # the idle gaps of the lockstep (and after the last tick) instead of taking cycles from the world and the
@@ -69,11 +79,6 @@ def _peer_stats(logs: Path, ticks: int, drones: int) -> dict:
 
 class _Bar:
     def __init__(self, total: int, quiet: bool, mission: str) -> None:
-        from tqdm import tqdm
-
-        from protocol import keys
-        from protocol.envelope import PayloadAuth
-
         self.bar = tqdm(total=total, desc="run", unit="tick", file=sys.stderr, disable=quiet)
         self.done = 0
         self.status: dict | None = None
@@ -109,10 +114,7 @@ class _Bar:
 
 
 def run_mission(args) -> int:
-    """The body of `emberswarm run` (``args`` as parsed by cli_swarm); returns the exit code."""
-    from core.config import base_radius_note, from_args
-    from world.state import check_base_fits
-
+    """The body of `emberswarm run` (``args`` as parsed by emberswarm/commands/run.py); returns the exit code."""
     cfg = from_args(args)
     if (note := base_radius_note(cfg)) is not None:
         print(f"emberswarm run: {note}", file=sys.stderr)
@@ -157,7 +159,6 @@ def _missing_policy(args) -> str | None:
     """The error line when ``--algo rl|hg`` has no network to fly (no --policy, no --train, none shipped)."""
     if args.algo not in ("rl", "hg") or args.train or args.policy is not None:
         return None
-    from agent.learned import DEFAULT_MODEL, DEFAULT_RL_MODEL
 
     shipped = DEFAULT_RL_MODEL if args.algo == "rl" else DEFAULT_MODEL
     if shipped.exists():
@@ -169,8 +170,6 @@ class _Mission:
     """One `run`: its processes in the order they must come up, the wait for the world, the summary."""
 
     def __init__(self, args, cfg, out: Path, sup: Supervisor) -> None:
-        from protocol.session import free_port, loopback_endpoint
-
         self.args, self.cfg, self.out, self.sup = args, cfg, out, sup
         self.quiet = getattr(args, "quiet", False)
         self.endpoint = loopback_endpoint(free_port())
@@ -188,8 +187,6 @@ class _Mission:
         self._status = None  # its subscriber to the world's status (the progress bar)
 
     def _listening(self) -> list[str]:
-        from protocol.session import free_port, loopback_endpoint
-
         self.listeners.append(loopback_endpoint(free_port()))
         return ["--listen", self.listeners[-1]]
 
@@ -199,9 +196,6 @@ class _Mission:
 
     def start(self, record_nice: int) -> None:
         """The world, then every listener (each up before the drones join), then the drone processes."""
-        from protocol import keys
-        from protocol.session import open_session
-
         args, sup, mission = self.args, self.sup, self.args.mission
         sup.spawn("world", "world", ["world", "--listen", self.endpoint, "--mission", mission, "--out", str(self.out),
                                      "--algo", args.algo, "--sync", args.sync, "--hz", str(args.hz),
@@ -211,8 +205,6 @@ class _Mission:
         if not args.no_record:
             self._start_recorder(record_nice)
         if args.view:
-            from recording import web_url
-
             viewer = sup.spawn("viewer", "viewer", ["view", *self.common, *self._listening(), "--web", "--until-end"])
             # the drones join once it is subscribed, so the live view starts with the mission's first tick
             wait_for_token(self.session, keys.alive_viewer(mission, 1 + viewer.pid % 250), viewer, "viewer",
@@ -246,15 +238,11 @@ class _Mission:
         wait_for_recorder(self.session, args.mission, self.sup.children[-1], timeout=30.0, world=self.world)
 
     def _start_trainer(self) -> None:
-        from protocol import keys
-
         args = self.args
         trainer_args = ["trainer", *self.common, *self._listening(), "--out", str(self.out),
                         *(["--config", args.config] if args.config else [])]
         init = args.policy
         if init is None:
-            from agent.learned import DEFAULT_MODEL
-
             init = str(DEFAULT_MODEL) if DEFAULT_MODEL.exists() else None
         if init:
             trainer_args += ["--init-policy", init]
@@ -327,8 +315,6 @@ class _Mission:
         if not getattr(self.args, "bench", False):
             print(json.dumps(_headline(results, summary_path)), flush=True)
             if not self.quiet:  # then, for a person, the table (emberswarm.run_report)
-                from emberswarm import run_report
-
                 heuristic = None if results["algo"] == "heuristic" else run_report.heuristic_episode(cfg)
                 print(run_report.table(results, cfg, heuristic, str(summary_path)), file=sys.stderr)
         return 0
@@ -358,8 +344,6 @@ def _last_json_line(log: Path) -> dict:
 
 
 def _record_sched_args(args) -> list[str]:
-    from recording import RECORDER_SCHEDS
-
     sched = getattr(args, "record_sched", None) or RECORDER_SCHED
     if sched not in RECORDER_SCHEDS:
         raise SystemExit(f"emberswarm run: --record-sched {sched!r} is not one of {', '.join(RECORDER_SCHEDS)}")
@@ -431,7 +415,6 @@ class _Watch:
     recorder  restarted on DIR/mission.<k>.mcap; the gap (ticks without a recorder) is logged
     viewer    logged; the mission goes on
     A child that exits 0 has finished (agents and recorder do so at the end of the mission)."""
-
     def __init__(self, sup: Supervisor, out: Path, bar: _Bar, session, mission: str, *, restart_agents: bool,
                  max_restarts: int) -> None:
         self.sup, self.out, self.bar, self.session, self.mission = sup, out, bar, session, mission

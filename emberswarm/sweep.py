@@ -30,7 +30,8 @@ EXECUTORS = ("local", "ray")
 ONE_THREAD_ENV = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
 RAY_CONNECT_TIMEOUT_S = 5.0  # an address that does not answer this fast is reported, not waited on
 # Episodes a job flies at once (--batch): between the sizes `emberswarm bench world --batch` measured for HG-MADQN
-# on 300x300 with 50 drones (README: 4 gives 1.65x B = 1, 16 gives 2.18x), at about 8 MB of memory a world.
+# on 300x300 with 50 drones (docs/PERFORMANCE.md: 4 gives 1.65x B = 1, 16 gives 2.18x), at about 8 MB of memory
+# a world.
 DEFAULT_BATCH = 8
 
 

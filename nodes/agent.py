@@ -15,8 +15,9 @@ between ticks; every EMBER_ACTION carries the version it was chosen with.
 
 The node owns its Zenoh runtime, publishers and subscribers (the ``_on_*`` callbacks run on Zenoh's threads
 and hand the loop what came through queues, events and ``gossip_cv``) and composes the pure parts of
-agent/: the policy (agent.factory), the transition builder (agent.experience) and, in gossip mode, the
-drones' own maps (comms.gossip, through comms.peer); its weights from the trainer are nodes.policy_swap's job.
+agent/: the policy (agent.factory) and the transition builder (agent.experience).  Its other jobs have a module
+each: joining and the config (nodes.membership), the weights from the trainer (nodes.policy_swap) and, in
+gossip mode, the exchange with the other drones and their own maps (nodes.peer_gossip, over comms.peer).
 
 Set ``OPENBLAS_NUM_THREADS=1`` / ``OMP_NUM_THREADS=1`` in the environment before numpy is imported (the
 ``emberswarm agent`` command and ``emberswarm run`` do).
@@ -27,7 +28,6 @@ from __future__ import annotations
 import json
 import os
 import queue
-import random
 import threading
 import time
 from dataclasses import dataclass, field
@@ -37,9 +37,7 @@ import zenoh
 
 from agent.experience import TransitionBuilder
 from agent.learned import input_kind, network_features
-from comms.peer import Batch, GossipPeer, Report
 from core.config import from_dict
-from core.observation import Observations
 from protocol import constants as C
 from protocol import keys, messages, payloads
 from protocol.codec import Decoder, Encoder
@@ -48,19 +46,10 @@ from protocol.errors import ProtocolError
 from protocol.observation_codec import encode_action, observations_from_fields
 from protocol.runtime import Runtime
 from protocol.signing import SigningKey
-from protocol.world_config import ConfigReader, KeyMismatch
 
+from .membership import Membership
+from .peer_gossip import PeerGossip
 from .policy_swap import PolicySwap
-
-# In gossip mode (link.mode = gossip) a drone acts when the rest of its group and every other drone's gossip of
-# the tick have come, or at the latest this long after the tick's first observation: in lockstep a share of the
-# world's deadline for actions (an action after it is missed, and the world goes on without it), in realtime a
-# fixed wait.  Only a drone that is gone should make the others wait it out: a busy machine delivers the gossip
-# of a tick up to several hundred ms apart, and a missed batch changes the maps.
-GOSSIP_DEADLINE_SHARE = 0.8
-GOSSIP_WAIT_S = 1.0
-# A config reply sealed under another key (or none) this many tries in a row: this process holds the wrong key.
-KEY_MISMATCH_TRIES = 3
 
 
 @dataclass
@@ -71,7 +60,6 @@ class Drone:
     sealer: Sealer  # its payloads (transitions, gossip batches) in their envelopes (protocol.envelope)
     pub: object = None
     sub: object = None
-    peer_pub: object = None
     token: object = None
     last_tick: int = -1
     buf: list = field(default_factory=list)  # pending transitions
@@ -95,7 +83,6 @@ class AgentNode:
         keys.check_mission(mission)
         self.mission, self.mode, self.connect, self.listen = mission, mode, list(connect), list(listen)
         self.requested = list(ids) if ids else [0] * count
-        self.strict_ids = bool(ids)
         self.algo_arg, self.policy_path, self.stay = algo, policy_path, stay
         self.batch, self.group_timeout, self.join_wait, self.lease_ms = batch, group_timeout, join_wait, lease_ms
         self.stats_path = stats_path
@@ -110,13 +97,11 @@ class AgentNode:
         self.tick_decoder = Decoder(signing_key=self.signing_key)
         self.auth = PayloadAuth(self.signing_key)  # the payloads beside the frames: protocol.envelope
         self.transitions_key = keys.trainer_transitions(mission)
-        self.peer_decoder = Decoder(signing_key=self.signing_key)
         self.drones: list[Drone] = []
         self.experience = TransitionBuilder()  # each drone's chosen move, waiting for its reward
-        self.gossip: GossipPeer | None = None
-        self.gossip_wait = GOSSIP_WAIT_S  # seconds from a tick's first observation to act by (gossip mode)
-        self.gossip_cv = threading.Condition()
-        self.batches: dict[int, dict[int, Batch]] = {}  # send tick -> sender -> batch (link.mode = gossip)
+        self.membership = Membership(mission, self.signing_key, self.auth, self.stop_flag, strict_ids=bool(ids),
+                                     join_wait=join_wait, log=self.log)
+        self.gossip = PeerGossip(mission, self.signing_key, self.auth, self._count_rejected, self._refused)
         self.live_drones = 0  # live drones of the last tick (EMBER_TICK)
         self.policy = None
         self.cfg = None
@@ -146,48 +131,12 @@ class AgentNode:
         if msg.flags & C.TICK_EPISODE_END:
             self.ended.set()
             self.inbox.put(None)
-            with self.gossip_cv:
-                self.gossip_cv.notify_all()
+            self.gossip.wake()
 
     def _refused(self, err: ProtocolError) -> None:
         """A payload refused (counted in ``auth.rejected`` by reason): logged the first time of each reason."""
         if self.auth.rejected[err.reason] == 1:
             self.log(f"refused a payload ({err}); further ones of this reason are counted, not logged")
-
-    def _on_peer(self, sample) -> None:
-        """A gossip batch of another drone: checked (keys, MAVLink, signing) and kept for its tick."""
-        key = str(sample.key_expr)
-        try:
-            sender = keys.parse(key).id
-        except ProtocolError as err:
-            self._count_rejected(err.reason)
-            return
-        try:
-            _, payload = self.auth.open(key, sample.payload.to_bytes(), senders=(sender,))
-        except ProtocolError as err:
-            self._refused(err)
-            return
-        try:
-            frames, over = payloads.decode_gossip_batch(payload)
-        except ProtocolError as err:
-            self._count_rejected(err.reason)
-            return
-        if self.gossip is None or sender in self.gossip.row or not frames:
-            return
-        reports = []
-        with self.gossip_cv:  # Zenoh may call back from several threads; the decoder keeps replay state
-            for f in frames:
-                msg = self.peer_decoder.try_decode(f, expected_sysid=sender, expected_compid=C.COMP_AGENT,
-                                                   allowed={C.MSG_MAP_GOSSIP})
-                if msg is None:
-                    return  # counted by the decoder
-                reports.append(Report(int(msg.origin), int(msg.tick), int(msg.hops), int(msg.x), int(msg.y),
-                                      int(msg.burning)))
-            if reports[0].origin != sender or reports[0].hops != 0:
-                self._count_rejected("bad_gossip")
-                return
-            self.batches.setdefault(reports[0].tick, {})[sender] = Batch(sender, reports, over)
-            self.gossip_cv.notify_all()
 
     def _count_rejected(self, reason: str) -> None:
         self.stats["rejected"][reason] = self.stats["rejected"].get(reason, 0) + 1
@@ -197,55 +146,7 @@ class AgentNode:
             self.inbox.put((drone_id, sample.payload.to_bytes()))
         return cb
 
-    # ------------------------------------------------------------------ joining
-    def _join_one(self, rt: Runtime, requested: int) -> int:
-        # Every joining process signs as the same "unassigned" system: its own link id keeps the replay
-        # check of one requester from refusing another one's older clock.
-        enc = Encoder(C.SYSID_UNASSIGNED, C.COMP_AGENT, signing_key=self.signing_key, link_id=os.getpid() % 256)
-        dec = Decoder(signing_key=self.signing_key)
-        deadline = time.monotonic() + self.join_wait
-        req = requested
-        while not self.stop_flag.is_set():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"no world answered on {keys.world_join(self.mission)} "
-                                   f"within {self.join_wait:.0f} s")
-            nonce = random.getrandbits(64)
-            got = rt.replies(keys.world_join(self.mission),
-                             messages.join_request_frame(enc, nonce, C.ROLE_DRONE, req, f"agent-{req or 'any'}"))
-            # every reply is read: a second replier cannot hide the world's answer behind its own
-            msg = next((m for m in (dec.try_decode(raw, expected_sysid=C.SYSID_WORLD, allowed={C.MSG_JOIN_REPLY})
-                                    for raw in got) if m is not None and m.nonce == nonce), None)
-            if msg is None:
-                time.sleep(0.2)
-                continue
-            if msg.status == C.JOIN_OK and msg.drone_id:
-                return int(msg.drone_id)
-            status = C.JOIN_STATUS_NAMES.get(msg.status, str(msg.status))
-            if msg.status == C.JOIN_ID_TAKEN and not self.strict_ids:
-                req = 0  # our old id is gone: take any free one
-                continue
-            if msg.status in (C.JOIN_FULL, C.JOIN_ID_TAKEN):
-                self.log(f"join refused ({status}); retrying")
-                time.sleep(1.0)
-                continue
-            raise RuntimeError(f"join refused: {status}")
-        raise KeyboardInterrupt
-
-    def _fetch_config(self, rt: Runtime, wait_s: float = 30.0) -> dict:
-        """The world's config (authenticated when the mission signs); KeyMismatch when the only replies, try
-        after try, are sealed under another key than ours (or we have none, or they are not sealed)."""
-        reader = ConfigReader(self.auth, self.mission)
-        deadline, refused = time.monotonic() + wait_s, 0
-        while not self.stop_flag.is_set() and time.monotonic() < deadline:
-            conf = rt.ask(reader.key, wait_s=min(1.0, max(deadline - time.monotonic(), 0.0)), payload=reader.request,
-                          accept_with=reader.accept, stop=self.stop_flag)
-            if conf is not None:
-                return conf
-            refused = refused + 1 if reader.mismatch else 0
-            if refused >= KEY_MISMATCH_TRIES:
-                raise KeyMismatch(f"refused by mission {self.mission!r}: {reader.mismatch}")
-        raise TimeoutError("the world did not serve its config")
-
+    # ------------------------------------------------------------------ transitions
     def _flush(self, d: Drone, version: int) -> None:
         if not d.buf:
             return
@@ -293,7 +194,7 @@ class AgentNode:
 
     def _leave(self, rt: Runtime) -> None:
         for d in self.drones:
-            for h in (d.sub, d.token, d.pub, d.peer_pub):
+            for h in (d.sub, d.token, d.pub):
                 if h is not None:
                     rt.release(h)
         self.requested = [d.id for d in self.drones] or self.requested
@@ -309,15 +210,15 @@ class AgentNode:
             # The first policy is built before joining: the world frees a joined drone that sends nothing within
             # its join timeout (10 s), and a drone with no policy file waits here for the trainer's first weights,
             # which a trainer still starting (torch, its config) can take longer than that to publish.
-            early = self._fetch_config(rt, wait_s=self.join_wait)
+            early = self.membership.config(rt, wait_s=self.join_wait)
             self._algo = self.algo_arg or early["algo"]
             self.policy = self.policies.first_policy(from_dict(early["config"]), self._algo, self.policy_path,
                                                      self.stop_flag)
-        ids = [self._join_one(rt, r) for r in self.requested]
+        ids = [self.membership.join(rt, r) for r in self.requested]
         self.stats["joins"] += len(ids)
         self.stats["ids"] = ids
         self._write_stats()
-        conf = self._fetch_config(rt)
+        conf = self.membership.config(rt)
         cfg = self.cfg = from_dict(conf["config"])
         algo = self.algo_arg or conf["algo"]
         seed = int(conf["episode_seed"])
@@ -342,20 +243,7 @@ class AgentNode:
             d.pub = rt.publisher(keys.drone_up(self.mission, i), congestion_control=block)
             self.drones.append(d)
         by_id = {d.id: d for d in self.drones}
-        peer_sub = None
-        self.gossip = None
-        with self.gossip_cv:
-            self.batches = {}
-        if cfg.link.mode == "gossip":
-            self.gossip = GossipPeer(cfg, seed, ids, int(conf["drones"]), signed=self.signing_key is not None)
-            self.gossip_wait = (GOSSIP_DEADLINE_SHARE * float(conf["deadline_ms"]) / 1000.0
-                                if conf.get("sync") == "lockstep" and "deadline_ms" in conf else GOSSIP_WAIT_S)
-            if cfg.link.peer.get("smoke", cfg.link.smoke) > 0:
-                self.log("peer smoke is applied in-process only: drones do not know the fire grid")
-            for d in self.drones:
-                d.peer_pub = rt.publisher(keys.drone_peer(self.mission, d.id), congestion_control=block)
-            rt.declare_keys(keys.each(self.mission, keys.DRONE_PEER, int(conf["drones"])))  # cheap routes
-            peer_sub = rt.subscriber(keys.drones_peer(self.mission), self._on_peer)
+        self.gossip.start(rt, cfg, seed, ids, conf, self.log)
         for d in self.drones:
             d.pub.put(messages.heartbeat_frame(d.enc))
         self.log(f"flying drones {ids} with {algo} (mission {self.mission!r}, seed {seed})")
@@ -366,8 +254,7 @@ class AgentNode:
                 # read once a mission, not once a tick: under load process_time() took 0.3-0.6 ms a call here
                 # (the CPU time of every thread of the process), ~5 % of a 50-drone process's time
                 self.stats["cpu_mission_s"] = time.process_time() - self._cpu0
-            if peer_sub is not None:
-                rt.release(peer_sub)
+            self.gossip.stop(rt)
 
     def _fly(self, by_id: dict[int, Drone], seed: int) -> None:
         pending: dict[int, dict[int, object]] = {}  # tick -> drone id -> its checked EMBER_OBSERVATION's fields
@@ -402,15 +289,15 @@ class AgentNode:
             for tick in sorted(pending):
                 group = pending[tick]
                 newer = any(t > tick for t in pending)
-                if self.gossip is None:
+                if self.gossip.peer is None:
                     complete, wait = len(group) == k, self.group_timeout
                 else:
                     # Gossip needs the whole group: every drone of ours that flew the last tick (a drone the
                     # world lost sends nothing more); a busy machine may deliver them tens of ms apart.
                     expected = sum(1 for i, d in by_id.items() if i in group or d.last_tick == tick - 1)
-                    complete, wait = len(group) >= expected, self.gossip_wait
+                    complete, wait = len(group) >= expected, self.gossip.wait_s
                 if complete or newer or now - first_seen[tick] >= wait:
-                    self._act(tick, group, by_id, seed, act_by=first_seen[tick] + self.gossip_wait)
+                    self._act(tick, group, by_id, seed, act_by=first_seen[tick] + self.gossip.wait_s)
                     del pending[tick]
                     del first_seen[tick]
             if now - last_hb > 1.0:
@@ -427,8 +314,9 @@ class AgentNode:
         self.policies.maybe_swap(self.policy, self._drop_transitions_in_flight)
         ids = sorted(group)
         obs = observations_from_fields(ids, [group[i] for i in ids])
-        if self.gossip is not None:
-            obs = self._gossip(obs, by_id, act_by)
+        if self.gossip.peer is not None:
+            obs = self.gossip.exchange(obs, {i: (d.enc, d.sealer) for i, d in by_id.items()}, self.live_drones,
+                                       self.ended, act_by)
         actions = self.policy.act(obs, seed)
         version = int(getattr(self.policy, "policy_version", 0))
         for i, move, drop in zip(ids, actions.move.tolist(), actions.drop.tolist(), strict=True):
@@ -450,29 +338,6 @@ class AgentNode:
         else:
             self.experience.clear()
 
-    def _gossip(self, obs: Observations, by_id: dict[int, Drone], act_by: float) -> Observations:
-        """Broadcast our drones' reports of the last tick, take everyone's, and read our own maps."""
-        g, s = self.gossip, obs.tick - 1
-        if s > g.last_tick:  # not a late part of a group already gossiped
-            for b in g.outgoing(obs):
-                d = by_id[b.sender]
-                frames = [messages.map_gossip_frame(d.enc, r.tick, r.origin, r.hops, r.x, r.y, r.burning)
-                          for r in b.reports]
-                d.peer_pub.put(d.sealer.seal(keys.drone_peer(self.mission, d.id),
-                                             payloads.encode_gossip_batch(frames, b.over_bandwidth)))
-            with self.gossip_cv:
-                while (len(self.batches.get(s, {})) + len(obs) < self.live_drones and not self.ended.is_set()
-                       and time.monotonic() < act_by):
-                    self.gossip_cv.wait(max(act_by - time.monotonic(), 0.001))
-                got = self.batches.pop(s, {})
-                stale = [t for t in self.batches if t < s]
-                for t in stale:
-                    self._count_rejected("late_gossip")
-                    del self.batches[t]
-            for b in got.values():
-                g.receive(b)
-        return g.advance(obs)
-
     def _drop_transitions_in_flight(self) -> None:
         """The trainer's new network reads other features: what the drones hold was built on the old ones."""
         for d in self.drones:
@@ -493,13 +358,13 @@ class AgentNode:
             return
         out = dict(self.stats)
         rej: dict = dict(self.stats["rejected"])
-        for dec in [d.decoder for d in self.drones] + [self.peer_decoder]:
+        for dec in [d.decoder for d in self.drones] + [self.gossip.decoder]:
             for k, v in dec.rejected.items():
                 rej[k] = rej.get(k, 0) + v
         out["rejected"] = rej
         out["rejected_payloads"] = dict(sorted(self.auth.rejected.items()))
-        if self.gossip is not None:
-            out["link_peer"] = self.gossip.finish()
+        if self.gossip.peer is not None:
+            out["link_peer"] = self.gossip.peer.finish()
         out["cpu_total_s"] = time.process_time()
         out["drones"] = len(self.requested)
         tmp = f"{self.stats_path}.tmp"

@@ -14,6 +14,7 @@ import json
 import queue
 import threading
 import time
+from collections.abc import Sequence
 
 import zenoh
 
@@ -27,8 +28,11 @@ from protocol.gcs import GeoOrigin, GroundView
 from protocol.gcs_links import DEFAULT_OUT, DEFAULT_RATE_HZ, open_link
 from protocol.gcs_services import params_from_config
 from protocol.payloads import decode_snapshot
-from protocol.session import declare_keys, undeclare_all
+from protocol.runtime import Runtime
+from protocol.signing import SigningKey
 from protocol.world_config import WORLD, ConfigReader
+
+from .signals import stop_on_signals
 
 CONFIG_RETRY_S = 1.0
 # Observation frames wait in Zenoh's own ring buffer (no Python callback per frame) until the next interval
@@ -61,16 +65,24 @@ def geo_from_config(cfg: dict) -> GeoOrigin:
                      float(g["battery_full_v"]), float(g["battery_empty_v"]))
 
 
-class Bridge:
-    """Zenoh → GroundView → MAVLink, at ``rate`` Hz; ``run()`` returns the stats.  ``link``: one of
-    protocol.gcs_links; ``status_text``: also send the world's tick text each interval."""
+class BridgeNode:
+    """Zenoh → GroundView → MAVLink, at ``rate`` Hz, until SIGINT/SIGTERM (or ``stop_flag``), ``duration``
+    seconds or (``until_end``) the mission's end; ``run()`` returns the stats.  ``out``: the MAVLink side, a
+    connection string of protocol.gcs_links.open_link; ``status_text``: also send the world's tick text each
+    interval.  The mission's signing key is the environment's (protocol.signing.SigningKey.from_env)."""
 
-    def __init__(self, session, mission: str, link, *, rate: float = DEFAULT_RATE_HZ, signing_key=None,
-                 status_text: bool = False) -> None:
+    def __init__(self, mission: str, out: str = DEFAULT_OUT, *, connect: Sequence[str] = (),
+                 listen: Sequence[str] = (), mode: str = "peer", rate: float = DEFAULT_RATE_HZ,
+                 lease_ms: int | None = None, status_text: bool = False) -> None:
         if not rate > 0:
             raise ValueError(f"rate must be > 0 Hz, got {rate!r}")
-        self.session, self.mission, self.link, self.rate = session, keys.check_mission(mission), link, float(rate)
-        self.signing_key, self.status_text = signing_key, status_text
+        self.mission, self.out, self.rate = keys.check_mission(mission), out, float(rate)
+        self.connect, self.listen, self.mode, self.lease_ms = list(connect), list(listen), mode, lease_ms
+        self.signing_key = signing_key = SigningKey.from_env()
+        self.status_text = status_text
+        self.stop_flag = threading.Event()
+        self.rt: Runtime | None = None  # while run() runs
+        self.link = None  # protocol.gcs_links' link, while run() runs
         self.decoder = Decoder()  # the world's frames (their signatures were checked by the drones)
         self.gcs_decoder = Decoder(signing_key=signing_key)  # what ground stations send
         self.auth = PayloadAuth(signing_key)  # the world's status, snapshots and config (protocol.envelope)
@@ -88,8 +100,6 @@ class Bridge:
         self.intervals = 0
         self.received = 0
         self.observations_read = 0  # observation frames taken from Zenoh (only in the windows before intervals)
-        self._subs: list = []
-        self._declared: list = []  # the drones' down keys, declared while the bridge listens (protocol.session)
         # A ground station sees one observation per drone and interval, so only the newest is decoded (at 50
         # drones and 130 ticks/s the others are 6500 frames/s); the ring holds them without calling Python.
         self._observations = self._ticks = self._status = self._snapshots = None  # Zenoh rings: newest counts
@@ -98,30 +108,28 @@ class Bridge:
         self.tick_period_s = 0.0  # the world's ticks as they arrive here, mean period since the first
 
     # ------------------------------------------------------------------------------------------ zenoh
-    def start(self) -> Bridge:
-        m = self.mission
+    def _declare(self) -> None:
+        """Everything the bridge publishes and subscribes to for the whole run (released with its runtime)."""
+        rt, m = self.rt, self.mission
         put = self.q.put
-        self.command_pub = self.session.declare_publisher(keys.world_command(m))
-        self._declared = declare_keys(self.session, keys.each(m, keys.DRONE_DOWN))  # cheap routes, held (see there)
+        self.command_pub = rt.publisher(keys.world_command(m))
+        rt.declare_keys(keys.each(m, keys.DRONE_DOWN))  # cheap routes, see protocol.session.declare_keys
         # the world's status (JSON, every tick) and snapshots (every few ticks): only the newest of each is
         # read, once per interval, from a one-slot ring
-        self._status = self.session.declare_subscriber(keys.world_status(m), zenoh.handlers.RingChannel(1))
-        self._snapshots = self.session.declare_subscriber(keys.world_snapshot(m), zenoh.handlers.RingChannel(1))
+        self._status = rt.subscriber(keys.world_status(m), zenoh.handlers.RingChannel(1))
+        self._snapshots = rt.subscriber(keys.world_snapshot(m), zenoh.handlers.RingChannel(1))
         # the world's clock: the newest EMBER_TICK per loop turn (the last one carries EPISODE_END)
-        self._ticks = self.session.declare_subscriber(keys.world_tick(m), zenoh.handlers.RingChannel(1))
-        self._subs += [self._status, self._snapshots, self._ticks]
-        self._subs.append(self.session.declare_subscriber(keys.world_events(m), lambda s: put((
-            str(s.key_expr), s.payload.to_bytes()))))
-        self._subs.append(self.session.liveliness().declare_subscriber(
-            keys.alive_drones(m), lambda s: put(("__alive__", f"{s.key_expr} {s.kind}".encode())), history=False))
-        return self
+        self._ticks = rt.subscriber(keys.world_tick(m), zenoh.handlers.RingChannel(1))
+        rt.subscriber(keys.world_events(m), lambda s: put((str(s.key_expr), s.payload.to_bytes())))
+        rt.alive_subscriber(keys.alive_drones(m), lambda s: put(("__alive__", f"{s.key_expr} {s.kind}".encode())),
+                            history=False)
 
     def _config(self) -> dict | None:
+        """One try at the world's resolved config (its ``world/config`` queryable), or None."""
         reader = self.config_reader
         request = reader.request()
-        for reply in self.session.get(reader.key, payload=request, timeout=CONFIG_RETRY_S,
-                                      consolidation=zenoh.ConsolidationMode.NONE):
-            conf = None if reply.ok is None else reader.accept(request, reply.ok.payload.to_bytes())
+        for raw in self.rt.replies(reader.key, request, CONFIG_RETRY_S):
+            conf = reader.accept(request, raw)
             if conf is not None:
                 return conf["config"]
         return None
@@ -200,10 +208,10 @@ class Bridge:
 
     def _listen_observations(self, on: bool) -> None:
         if on and self._observations is None:
-            self._observations = self.session.declare_subscriber(keys.drones_down(self.mission),
-                                                                 zenoh.handlers.RingChannel(OBS_RING))
+            ring = zenoh.handlers.RingChannel(OBS_RING)
+            self._observations = self.rt.subscriber(keys.drones_down(self.mission), ring)
         elif not on and self._observations is not None:
-            self._observations.undeclare()
+            self.rt.release(self._observations)
             self._observations = None
 
     def _observe(self) -> None:
@@ -270,8 +278,26 @@ class Bridge:
                 self.link.write(reply)
                 self.sent += 1
 
-    def run(self, duration: float | None = None, until_end: bool = False, stop: threading.Event | None = None) -> dict:
-        stop = stop or threading.Event()
+    def run(self, duration: float | None = None, until_end: bool = False) -> dict:
+        """Open the MAVLink link and the Zenoh runtime, bridge until the stop; the stats (``out`` added)."""
+        with stop_on_signals(self.stop_flag):
+            try:
+                self.link = open_link(self.out, C.SYSID_WORLD, C.COMP_SERVICE)
+            except Exception as err:
+                raise SystemExit(f"emberswarm mavlink: cannot open {self.out!r}: {err}") from None
+            try:
+                with Runtime(self.mode, self.connect, self.listen, self.lease_ms) as rt:
+                    self.rt = rt
+                    self._declare()
+                    stats = self._bridge(duration, until_end)
+            finally:
+                self.rt = None
+                self.link.close()
+        stats["out"] = self.out
+        return stats
+
+    def _bridge(self, duration: float | None, until_end: bool) -> dict:
+        stop = self.stop_flag
         t0 = self._t0 = time.monotonic()
         self._cpu0 = time.process_time()  # this process's CPU (its Zenoh threads too) from here on
         next_send = t0
@@ -320,12 +346,6 @@ class Bridge:
                 "cpu_s": round(time.process_time() - self._cpu0, 3), "wall_s": round(time.monotonic() - self._t0, 3),
                 **self.link.stats()}
 
-    def close(self) -> None:
-        self._listen_observations(False)
-        undeclare_all([*self._subs, self.command_pub])
-        self._subs.clear()
-        self._declared.clear()
-
 
 def write_chunks(frames: list[bytes], limit: int | None) -> list[bytes]:
     """``frames`` joined into writes: all in one (``limit`` None), else runs of whole frames of at most
@@ -347,29 +367,8 @@ def write_chunks(frames: list[bytes], limit: int | None) -> list[bytes]:
 def bridge(mission: str, out: str = DEFAULT_OUT, *, connect=(), listen=(), mode: str = "peer",
            rate: float = DEFAULT_RATE_HZ, duration: float | None = None, until_end: bool = False,
            lease_ms: int | None = None, status_text: bool = False) -> dict:
-    """The ``emberswarm mavlink`` command: bridge until SIGINT/SIGTERM, ``duration`` or the mission's end."""
-    import signal
-
-    from protocol.session import open_session
-    from protocol.signing import SigningKey
-
-    stop = threading.Event()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \
-        if threading.current_thread() is threading.main_thread() else {}
-    try:
-        link = open_link(out, C.SYSID_WORLD, C.COMP_SERVICE)
-    except Exception as err:
-        raise SystemExit(f"emberswarm mavlink: cannot open {out!r}: {err}") from None
-    session = open_session(mode, connect=connect, listen=listen, **({} if lease_ms is None else {"lease_ms": lease_ms}))
-    b = Bridge(session, mission, link, rate=rate, signing_key=SigningKey.from_env(), status_text=status_text)
-    try:
-        b.start()
-        stats = b.run(duration=duration, until_end=until_end, stop=stop)
-    finally:
-        b.close()
-        session.close()
-        link.close()
-        for s, h in old.items():
-            signal.signal(s, h)
-    stats["out"] = out
-    return stats
+    """The ``emberswarm mavlink`` command: :class:`BridgeNode` until SIGINT/SIGTERM, ``duration`` or the
+    mission's end."""
+    node = BridgeNode(mission, out, connect=connect, listen=listen, mode=mode, rate=rate, lease_ms=lease_ms,
+                      status_text=status_text)
+    return node.run(duration=duration, until_end=until_end)

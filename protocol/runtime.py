@@ -1,4 +1,4 @@
-"""One way for every process of a mission (world, agent, trainer) to be on Zenoh.
+"""One way for every process of a mission (world, agent, trainer, recorder, viewer, bridge) to be on Zenoh.
 
 A :class:`Runtime` opens the session (protocol.session), declares what the process publishes, subscribes
 to, answers and its liveliness tokens, asks with retries, and shuts down: on any exit of its ``with``
@@ -30,15 +30,18 @@ class Runtime:
     """A Zenoh session and the handles declared on it, released together (a context manager)."""
 
     def __init__(self, mode: str = "peer", connect: Sequence[str] = (), listen: Sequence[str] = (),
-                 lease_ms: int | None = None) -> None:
+                 lease_ms: int | None = None, **session_options: Any) -> None:
+        """``session_options``: the other settings of protocol.session.make_config, e.g. ``timestamping=True``
+        (the recorder's: each sample stamped as it arrives)."""
         self.mode, self.connect, self.listen, self.lease_ms = mode, list(connect), list(listen), lease_ms
+        self.session_options = session_options
         self.session: zenoh.Session | None = None
         self.handles: list[Any] = []
         self.key_exprs: dict[str, zenoh.KeyExpr] = {}  # declared keys, held until the session closes
 
     def __enter__(self) -> Runtime:
         kwargs = {} if self.lease_ms is None else {"lease_ms": self.lease_ms}
-        self.session = open_session(self.mode, self.connect, self.listen, **kwargs)
+        self.session = open_session(self.mode, self.connect, self.listen, **kwargs, **self.session_options)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -56,12 +59,14 @@ class Runtime:
         self.handles.append(handle)
         return handle
 
-    def subscriber(self, key: str, callback: Callable, *, direct: bool = False, **kwargs: Any):
+    def subscriber(self, key: str, callback: Callable | Any, *, direct: bool = False, **kwargs: Any):
         """A subscriber whose ``callback`` runs for each sample.  By default zenoh-python runs it on a Python
         thread of this subscriber's own; ``direct`` runs it on Zenoh's network thread instead, for a quick
         callback that only hands the sample on (it must never block or call Zenoh).  Measured with 50
         subscribers in one process, one sample each in turn: a thread of its own per subscriber costs ~10 us
-        more CPU per sample than ``direct`` with a SimpleQueue."""
+        more CPU per sample than ``direct`` with a SimpleQueue.  ``callback`` may also be a Zenoh channel
+        (``zenoh.handlers.FifoChannel(n)``, ``RingChannel(n)``): the samples wait there, with no Python call
+        per sample, until the subscriber's ``try_recv`` takes them."""
         if direct:
             callback = zenoh.handlers.Callback(callback, indirect=False)
         return self._keep(self.session.declare_subscriber(key, callback, **kwargs))

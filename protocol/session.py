@@ -128,17 +128,6 @@ def declare_keys(session: zenoh.Session, names: Sequence[str]) -> list[zenoh.Key
     return [session.declare_keyexpr(name) for name in names]
 
 
-def undeclare_all(handles: list) -> None:
-    """Undeclare subscribers, publishers, queryables or tokens, best effort (a closed session has dropped
-    them already), and empty the list."""
-    for h in handles:
-        try:
-            h.undeclare()
-        except Exception:
-            pass
-    handles.clear()
-
-
 def free_port(host: str = "127.0.0.1") -> int:
     """An unused TCP port on ``host`` (for tests and single-host runs; racy by nature, retry on failure)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:

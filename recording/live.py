@@ -1,4 +1,4 @@
-"""``emberswarm view``: a mission live in Rerun, and the Rerun outputs shared with ``emberswarm replay``.
+"""Where the Rerun logging of ``emberswarm view`` (nodes/viewer.py) and ``emberswarm replay`` goes.
 
 Outputs: ``--save FILE.rrd`` (no viewer), ``--web`` (a ``rerun --serve-web`` child bound to 127.0.0.1 unless
 ``--bind`` says otherwise; the SDK's own web server listens on every interface, so it is not used), or a
@@ -7,21 +7,16 @@ native viewer (``rr.spawn``).  The child viewer is stopped with the command.
 
 from __future__ import annotations
 
-import os
-import queue
 import shutil
 import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
-from protocol import keys
-
 from . import web_url
-from .rerun_sink import RerunSink, blueprint, new_recording
+from .rerun_sink import blueprint, new_recording
 
 
 def _rerun_exe() -> str:
@@ -122,84 +117,3 @@ class RerunOutput:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-class _Stop:
-    """SIGINT / SIGTERM set an event (main thread only)."""
-
-    def __init__(self) -> None:
-        self.event = threading.Event()
-        self._old: dict = {}
-
-    def __enter__(self) -> threading.Event:
-        if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
-                self._old[s] = signal.signal(s, lambda *_: self.event.set())
-        return self.event
-
-    def __exit__(self, *exc) -> None:
-        for s, h in self._old.items():
-            signal.signal(s, h)
-
-
-def view(mission: str, *, connect=(), listen=(), mode: str = "peer", save=None, web: bool = False,
-         port: int = 9090, grpc_port: int = 9876, bind: str = "127.0.0.1", duration: float | None = None,
-         until_end: bool = False, max_queue: int = 200_000, on_ready=None) -> dict:
-    """Subscribe to ``ember/<mission>/**`` and feed the :class:`RerunSink` until SIGINT/SIGTERM,
-    ``duration`` seconds or (``until_end``) the mission's last tick.  The Zenoh callback only queues
-    samples (at most ``max_queue``; more are dropped and shown as metrics/dropped/viewer)."""
-    from protocol.session import declare_keys, open_session
-
-    q: queue.Queue = queue.Queue(maxsize=max_queue)
-    lags_ms: list[float] = []
-    t0 = time.monotonic()
-    with _Stop() as stop, RerunOutput(save=save, web=web, port=port, grpc_port=grpc_port, bind=bind) as out:
-        sink = RerunSink(out.rec)
-
-        def on_sample(sample) -> None:
-            try:
-                q.put_nowait((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
-            except queue.Full:
-                sink.dropped += 1
-
-        session = open_session(mode, connect=connect, listen=listen)
-        try:
-            declared = declare_keys(session, keys.mission_concrete(mission))  # cheap routes, held while subscribed
-            sub = session.declare_subscriber(keys.mission_all(mission), on_sample)
-            # presence of a subscribed viewer: `emberswarm run --view` waits for it before the drones join
-            token = session.liveliness().declare_token(keys.alive_viewer(mission, 1 + os.getpid() % 250))
-            if on_ready is not None:
-                on_ready(out)
-            end_at = None
-            while not stop.is_set():
-                now = time.monotonic()
-                if duration is not None and now - t0 >= duration:
-                    break
-                if end_at is not None and now >= end_at:
-                    break
-                try:
-                    key, payload, ns = q.get(timeout=0.1)
-                except queue.Empty:
-                    continue
-                sink.handle(key, payload, ns)
-                lags_ms.append((time.time_ns() - ns) / 1e6)  # receive -> logged to Rerun
-                if until_end and sink.end_seen and end_at is None:
-                    end_at = time.monotonic() + 0.5  # the frames published after the last tick
-            sub.undeclare()
-            declared.clear()
-            token.undeclare()
-            while True:  # what is already queued
-                try:
-                    sink.handle(*q.get_nowait())
-                except queue.Empty:
-                    break
-        finally:
-            session.close()
-        sink.close()
-        stats = sink.stats()
-    stats["wall_s"] = round(time.monotonic() - t0, 3)
-    if lags_ms:  # how far behind the mission the view ran: from a sample's arrival to its log call
-        lags_ms.sort()
-        stats["lag_ms"] = {"p50": round(lags_ms[len(lags_ms) // 2], 1),
-                           "p99": round(lags_ms[int(0.99 * (len(lags_ms) - 1))], 1), "max": round(lags_ms[-1], 1)}
-    return stats

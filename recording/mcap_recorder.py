@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
-import os
 import queue
 import threading
 import time
 from collections import Counter, OrderedDict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
@@ -54,6 +54,9 @@ from .wire import (
     TickUpdate,
     WireDecoder,
 )
+
+if TYPE_CHECKING:  # zenoh is imported only where a live session exists
+    from protocol.runtime import Runtime
 
 PROFILE = "emberswarm"
 MAVLINK_ENCODING = "mavlink2"
@@ -358,21 +361,22 @@ def _check_view_max_px(v: int) -> int:
 
 # ---------------------------------------------------------------------------------------------- live
 class LiveRecorder:
-    """Subscribe to ``ember/<mission>/**`` on a Zenoh session and record into an :class:`McapRecorder`.
+    """Subscribe to ``ember/<mission>/**`` through a protocol.runtime.Runtime and record into an
+    :class:`McapRecorder`.
 
     The mission's samples wait in a Zenoh FIFO channel until the one writer thread takes them.  Zenoh's
     receive threads fill it without taking Python's GIL; a Python callback per sample cost the recorder an
     eighth to a quarter more CPU in missions, twice as much in a flood (docs/RECORDING.md).  Log time =
     receive time: the timestamp a sample got on entering a session with timestamping on (the recorder's, see
-    :func:`record`, or the first router on its way), else the time the writer took it.  A writer that runs
+    nodes/recorder.py, or the first router on its way), else the time the writer took it.  A writer that runs
     behind (``record --nice``) catches up later and drops nothing; should it fall ``FIFO_CAPACITY`` samples
     behind, Zenoh's receive threads wait for it.
     Also asks the ``world/config`` queryable for the resolved config until it answers (every 2 s), and
     records liveliness changes (``alive/**``) as ``/events`` logs; these few go through a Python queue."""
 
-    def __init__(self, session, recorder: McapRecorder, *, stop_at_end: bool = False,
+    def __init__(self, rt: Runtime, recorder: McapRecorder, *, stop_at_end: bool = False,
                  capacity: int = FIFO_CAPACITY) -> None:
-        self.session = session
+        self.rt = rt
         self.rec = recorder
         self.mission = recorder.mission
         self.capacity = int(capacity)
@@ -381,8 +385,7 @@ class LiveRecorder:
         self.ended = threading.Event()
         self._stop = threading.Event()
         self._fifo = None
-        self._declared: list = []  # the mission's keys, declared for as long as the FIFO subscriber lives
-        self._subs: list = []
+        self._alive = None
         self._writer = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
         self._config = threading.Thread(target=self._ask_config, name="mcap-config", daemon=True)
         self.error: BaseException | None = None
@@ -394,15 +397,12 @@ class LiveRecorder:
     def start(self) -> LiveRecorder:
         import zenoh
 
-        from protocol.session import declare_keys
-
-        self._declared = declare_keys(self.session, keys.mission_concrete(self.mission))  # cheap routes, see there
-        self._fifo = self.session.declare_subscriber(keys.mission_all(self.mission),
-                                                     zenoh.handlers.FifoChannel(self.capacity))
+        rt = self.rt
+        rt.declare_keys(keys.mission_concrete(self.mission))  # cheap routes, see protocol.session.declare_keys
+        self._fifo = rt.subscriber(keys.mission_all(self.mission), zenoh.handlers.FifoChannel(self.capacity))
         self._writer.start()
         try:
-            self._subs.append(self.session.liveliness().declare_subscriber(keys.alive_all(self.mission),
-                                                                           self._on_alive, history=True))
+            self._alive = rt.alive_subscriber(keys.alive_all(self.mission), self._on_alive)
         except Exception:  # pragma: no cover - liveliness unsupported by the session
             pass
         self._config.start()
@@ -412,12 +412,12 @@ class LiveRecorder:
         key = keys.world_config(self.mission)
         while not self._stop.is_set():
             try:
-                for reply in self.session.get(key, timeout=1.0):
-                    if reply.ok is not None:
-                        self.q.put((key, reply.ok.payload.to_bytes(), time.time_ns()))
-                        return
-            except Exception:
-                pass
+                got = self.rt.query(key, timeout=1.0)
+            except Exception:  # e.g. the session closed under the query (stop)
+                got = None
+            if got is not None:
+                self.q.put((key, got, time.time_ns()))
+                return
             self._stop.wait(2.0)
 
     def _run(self) -> None:
@@ -461,99 +461,19 @@ class LiveRecorder:
 
     def stop(self) -> dict:
         """Undeclare, drain the queue, finish the file; returns the recorder's stats."""
-        from protocol.session import undeclare_all  # zenoh only where a live session exists
-
         self._stop.set()
-        undeclare_all(self._subs)
+        if self._alive is not None:
+            self.rt.release(self._alive)
         self.q.put(None)
         # No timeout: the file is closed only after the writer wrote every queued sample (a recorder at low
         # priority may hold a backlog at the end of a mission); a stuck one is SIGKILLed by whoever runs it.
         self._writer.join()
         if self._fifo is not None:
-            undeclare_all([self._fifo])
-        self._declared.clear()
+            self.rt.release(self._fifo)
         self.rec.close()
         if self.error is not None:
             raise self.error
         return self.rec.stats()
-
-
-def _lower_priority(nice: int, idle: bool = False) -> None:
-    """Lower the CPU priority of the whole process by ``nice``, and with ``idle`` put it under Linux's
-    SCHED_IDLE policy: the threads it has (Linux schedules each thread on its own; an import may have
-    started one) and, inherited, the ones it starts after, Zenoh's receive threads too.
-
-    Why SCHED_IDLE on top of nice 19: a nice-19 thread still keeps its core for up to a wakeup granularity
-    (milliseconds) when a mission thread wakes, and a lockstep tick is a chain of such wakeups; a
-    SCHED_IDLE thread is preempted at once by any normal one.  docs/RECORDING.md has the measured costs."""
-    target = min(os.getpriority(os.PRIO_PROCESS, 0) + int(nice), 19)
-    try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:  # no /proc: the calling thread only
-        tids = [0]
-    for tid in tids:
-        try:
-            if nice:
-                os.setpriority(os.PRIO_PROCESS, tid, target)
-            if idle and hasattr(os, "SCHED_IDLE"):
-                os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
-        except OSError:  # the thread has ended
-            pass
-
-
-def record(mission: str, out: str | Path, *, connect=(), listen=(), mode: str = "peer", duration: float | None = None,
-           stop_at_end: bool = False, views: bool = True, nice: int = 0, sched_idle: bool = False, on_ready=None,
-           view_max_px: int = fv.VIEW_MAX_PX, views_after: bool = False) -> dict:
-    """The ``emberswarm record`` command: record until SIGINT/SIGTERM, ``duration`` or the end of the mission.
-
-    ``views_after``: write the wire only while recording and the decoded views in one pass over the
-    finished file after it stops (:func:`add_views`), so the mission does not pay for the decoding.  A
-    recorder killed during that pass leaves the wire-only file (and ``OUT.views.tmp``)."""
-    import signal
-
-    from protocol.session import open_session
-
-    stop = threading.Event()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \
-        if threading.current_thread() is threading.main_thread() else {}
-    t0, cpu0 = time.monotonic(), time.process_time()
-    if nice or sched_idle:
-        _lower_priority(nice, sched_idle)
-    # timestamping: each sample is stamped as it arrives, the log time even when the writer runs behind
-    session = open_session(mode, connect=connect, listen=listen, timestamping=True)
-    try:
-        rec = McapRecorder(out, mission, views=views and not views_after, view_max_px=view_max_px,
-                           extra_metadata={"connect": ",".join(connect) if connect else "", "pid": str(os.getpid())})
-        live = LiveRecorder(session, rec, stop_at_end=stop_at_end).start()
-        # Presence of a subscribed recorder: `emberswarm run` waits for it before the drones join,
-        # so the file holds the mission from its first message.
-        token = session.liveliness().declare_token(keys.alive_viewer(mission, 1 + os.getpid() % 250))
-        if on_ready is not None:
-            on_ready()
-        try:
-            while not stop.is_set():
-                if duration is not None and time.monotonic() - t0 >= duration:
-                    break
-                if live.ended.wait(0.1):
-                    time.sleep(0.5)  # let the last frames of the mission in
-                    break
-        finally:
-            stats = live.stop()
-            token.undeclare()
-    finally:
-        session.close()
-        for s, h in old.items():
-            signal.signal(s, h)
-    stats["recording_cpu_s"] = round(time.process_time() - cpu0, 3)
-    if views and views_after:
-        tmp = Path(str(out) + ".views.tmp")
-        stats["views_after"] = add_views(out, tmp, view_max_px=view_max_px)
-        os.replace(tmp, out)
-        stats.update(messages=stats["views_after"]["messages"], bytes=stats["views_after"]["bytes"],
-                     channels=stats["views_after"]["channels"])
-    stats["wall_s"] = round(time.monotonic() - t0, 3)
-    stats["cpu_s"] = round(time.process_time() - cpu0, 3)  # all its threads (Zenoh's and the writer's too)
-    return stats
 
 
 # ---------------------------------------------------------------------------------------------- add views

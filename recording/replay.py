@@ -6,6 +6,7 @@ Reads the raw wire channels (topics ``ember/<mission>/...``) in log-time order a
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -15,7 +16,7 @@ from mcap.reader import make_reader
 from protocol import keys
 from protocol.errors import ProtocolError
 
-from .live import RerunOutput, _Stop
+from .live import RerunOutput
 from .rerun_sink import RerunSink
 
 
@@ -42,10 +43,13 @@ def wire_samples(path: str | Path) -> Iterator[tuple[str, bytes, int]]:
 
 
 def replay(path: str | Path, *, save=None, web: bool = False, port: int = 9090, grpc_port: int = 9876,
-           bind: str = "127.0.0.1", hold: float | None = None, on_ready=None) -> dict:
-    """Log the recording; with ``web``, keep serving until SIGINT/SIGTERM (or ``hold`` seconds)."""
+           bind: str = "127.0.0.1", hold: float | None = None, on_ready=None,
+           stop: threading.Event | None = None) -> dict:
+    """Log the recording; with ``web``, keep serving until ``stop`` is set (the command sets it on SIGINT /
+    SIGTERM) or ``hold`` seconds pass."""
     t0 = time.monotonic()
-    with _Stop() as stop, RerunOutput(save=save, web=web, port=port, grpc_port=grpc_port, bind=bind) as out:
+    stop = threading.Event() if stop is None else stop
+    with RerunOutput(save=save, web=web, port=port, grpc_port=grpc_port, bind=bind) as out:
         sink = RerunSink(out.rec)
         for key, data, ns in wire_samples(path):
             sink.handle(key, data, ns)

@@ -81,7 +81,7 @@ def _config(tmp_path: Path) -> Path:
     ("trainer.dqn", "import emberswarm"),
     ("trainer.train", "import nodes.trainer"),
     ("emberswarm.supervisor", "import emberswarm.run"),  # the process supervisor importing the mission above it
-    ("emberswarm.sweep", "import emberswarm.cli_recording"),  # a library module importing a CLI module
+    ("emberswarm.sweep", "import emberswarm.commands.record"),  # a library module importing a command
 ])
 def test_each_contract_catches_its_forbidden_import(tmp_path, module, line):
     src = _tree(tmp_path, {module: line})

@@ -86,7 +86,6 @@ def step_worlds(w: Worlds, actions: Actions, seeds: Sequence[int],
     nn = n * n
     if len(seeds) != nb:
         raise ValueError(f"{nb} worlds need {nb} seeds, got {len(seeds)}")
-    actions.validate(nb * nd)
     offset = w.cell_offset()
     cells_flat = w.cells.reshape(-1)
     x, y, alive = w.x.reshape(-1), w.y.reshape(-1), w.alive.reshape(-1)

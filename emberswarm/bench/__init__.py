@@ -20,7 +20,6 @@ where it compares.  The modules are imported only for the bench asked for (torch
 from __future__ import annotations
 
 import argparse
-import json
 import os
 
 # The scenario every bench but ``experiment`` runs unless told otherwise (``experiment`` passes on only what
@@ -41,83 +40,12 @@ def batch_sizes(text: str) -> list[int]:
     return sizes
 
 
-def cmd_bench(args: argparse.Namespace) -> int:
-    """Run the bench ``args.what`` with the flags of `emberswarm bench` and print its JSON object."""
+def bench_config(args: argparse.Namespace):
+    """The scenario of ``--config`` with the bench's --grid, --ticks and --drones."""
     from core import config as config_mod
 
-    if args.what != "experiment":
-        for name, default in BENCH_SCENARIO.items():
-            if getattr(args, name, None) is None:
-                setattr(args, name, default)
-
-    if args.what == "world":
-        from .world import _git_commit, compare_reference, lattice_forest_factory, run_bench
-
-        cfg = config_mod.load(args.config, {"world": {"grid": args.grid, "ticks": args.ticks},
-                                            "drones": {"count": args.drones}})
-        if args.batch:
-            from .batch import run_batch_bench
-
-            result = run_batch_bench(cfg, batch_sizes(args.batch), algo=args.algo or "hg", repeats=args.repeats,
-                                     policy_path=args.policy)
-        else:
-            result = run_bench(cfg)
-        if args.lattice_forest and not args.batch:
-            result["lattice_forest"] = {
-                "reference": "github.com/rhaksar/simulators LatticeForest", "path": str(args.lattice_forest),
-                "commit": _git_commit(args.lattice_forest),
-                **compare_reference(cfg, lattice_forest_factory(args.lattice_forest), repeats=args.repeats)}
-    elif args.what == "maps":
-        from .maps import run_bench
-
-        cfg = config_mod.load(args.config, {"world": {"grid": args.grid, "ticks": args.ticks},
-                                            "drones": {"count": args.drones}})
-        result = run_bench(cfg, link=args.link or "loss=0.5", repeats=args.repeats)
-    elif args.what == "experiment":
-        from .experiment import run_bench
-
-        flags = ["--episodes", str(args.episodes), "--workers", str(args.workers)]
-        for flag, value in (("--config", args.config), ("--grid", args.grid), ("--drones", args.drones),
-                            ("--ticks", args.ticks)):
-            if value is not None:
-                flags += [flag, str(value)]
-        result = run_bench(args.against or "HEAD~1", flags, repeats=args.repeats)
-    elif args.what == "protocol":
-        from .protocol import run_bench
-
-        result = run_bench()
-    elif args.what == "record":
-        from .recording import run_bench
-
-        result = run_bench(messages=args.messages, zenoh=not args.no_zenoh)
-    elif args.what == "trainer":
-        from .trainer import run_bench, run_loop_bench
-
-        cfg = config_mod.load(args.config)
-        result = (run_loop_bench(cfg, args.loop_ticks, device=args.device) if args.loop_ticks
-                  else run_bench(cfg, device=args.device))
-    elif args.what == "collect":
-        from .collect import run_collect_bench
-
-        overrides = {"world": {"grid": args.grid, "ticks": args.ticks}, "drones": {"count": args.drones}}
-        result = run_collect_bench(args.config, overrides, batch_sizes(args.batch or "1,4,16"),
-                                   repeats=args.repeats, against=args.against)
-    elif args.what == "distributed":
-        from .distributed import bench_distributed
-
-        result = bench_distributed(args)
-    elif args.what == "mavlink":
-        from .mavlink import run_bench
-
-        result = run_bench(args)
-    elif args.what == "envelope":
-        from .envelope import run_bench
-
-        result = run_bench(config_mod.load(args.config), repeats=args.repeats)
-    else:
-        raise ValueError(f"bench {args.what!r}: no such benchmark")
-    print(json.dumps(result))
-    return 0
+    return config_mod.load(args.config, {"world": {"grid": args.grid, "ticks": args.ticks},
+                                         "drones": {"count": args.drones}})
 
 
 def cpu_share_pct(cpu_s: float | None, seconds: float) -> float | None:

@@ -34,6 +34,8 @@ import numpy as np
 from core.config import ConfigError
 from core.threads import one_blas_thread
 
+from ..flags import CONFIG, DRONES, GRID, TICKS, flag
+from . import batch_sizes
 from .ceiling import blas_peak_gflop_per_s, network_ceiling
 from .experiment import REPO, _export
 
@@ -146,3 +148,20 @@ def run_collect_bench(config: str | None, overrides: dict, sizes: list[int], rep
         ceiling = out["network"]["transitions_per_s_ceiling"]
         out["against"]["ratio_ceiling"] = None if ceiling is None else round(ceiling / before_rate, 2)
     return out
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (
+    CONFIG, GRID, DRONES, TICKS,
+    flag("--batch", metavar="B,B,...",
+         help="transitions per second of train's collection of B episodes at once (default 1,4,16)"),
+    flag("--repeats", type=int, default=1, help="rounds of each batch size"),
+    flag("--against", metavar="REF", help="also time that commit's one-episode collection (default: none)"),
+)
+
+
+def command(args) -> dict:
+    """`emberswarm bench collect`: train's collection of B episodes at once, against B = 1 (and a commit's)."""
+    overrides = {"world": {"grid": args.grid, "ticks": args.ticks}, "drones": {"count": args.drones}}
+    return run_collect_bench(args.config, overrides, batch_sizes(args.batch or "1,4,16"), repeats=args.repeats,
+                             against=args.against)

@@ -5,26 +5,33 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import tempfile
 import time
+from pathlib import Path
+from statistics import median
+from unittest import mock
+
+from core.config import POLICIES
+from emberswarm.bench import cpu_share_pct, ticking_s
+from emberswarm.bench.envelope import world_seal_ms_per_tick
+from emberswarm.run import recorder_views, run_mission
+from emberswarm.stats import paired_drop_pct
+from protocol.envelope import ENV_BENCH_OFF
+from protocol.signing import ENV_KEY, SigningKey
+from recording import RECORDER_SCHEDS, RECORDER_VIEW_MODES
+
+from ..flags import CONFIG, DRONES, GRID, TICKS, flag, view_max_px
 
 
 def _bench_mission(args, k: int, record: bool, envelope: bool | None = None) -> dict:
     """One lockstep mission of ``emberswarm bench distributed`` with ``k`` drones per process; ``envelope`` True or
     False: signed with a fresh key, with or without the payload envelope (None: as the environment says)."""
     if envelope is not None:  # the mission's processes read both from the environment (restored after)
-        import os
-        from unittest import mock
-
-        from protocol.envelope import ENV_BENCH_OFF
-        from protocol.signing import ENV_KEY, SigningKey
-
         with mock.patch.dict(os.environ, {ENV_KEY: SigningKey.generate().to_hex(),
                                           ENV_BENCH_OFF: "0" if envelope else "1"}):
             return _bench_mission(args, k, record)
-    import tempfile
-    from pathlib import Path
 
-    from emberswarm.run import run_mission
 
     with tempfile.TemporaryDirectory(prefix="ember-bench-") as tmp:
         ns = argparse.Namespace(
@@ -84,11 +91,7 @@ def bench_distributed(args) -> dict:
     the drop), and ``record_cost`` gives the paired drop in ticks/s and the recorder's CPU share of the
     machine; the layout's other fields are the median repeat with the recorder."""
     args.algo = args.algo or "heuristic"
-    from statistics import median
 
-    from emberswarm.bench import cpu_share_pct, ticking_s
-    from emberswarm.run import recorder_views
-    from emberswarm.stats import paired_drop_pct
 
     layouts = [int(v) for v in str(args.layouts).split(",") if v.strip()]
     repeats = max(1, int(getattr(args, "repeats", 1) or 1))
@@ -134,11 +137,6 @@ def bench_distributed(args) -> dict:
 def _bench_envelope(args, layouts: list[int], repeats: int) -> dict:
     """Per layout, ``repeats`` pairs of signed missions without and with the payload envelope (the order
     alternating between repeats); ``envelope_cost`` is the paired drop in ticks/s."""
-    from statistics import median
-
-    from emberswarm.bench.envelope import world_seal_ms_per_tick
-    from emberswarm.stats import paired_drop_pct
-
     out: dict = {"drones": args.drones, "ticks": args.ticks, "grid": args.grid, "algo": args.algo,
                  "envelope": True, "repeats": repeats, "layouts": []}
     for k in layouts:
@@ -166,3 +164,29 @@ def _bench_envelope(args, layouts: list[int], repeats: int) -> dict:
                                 "world_seal_pct_of_tick": round(100.0 * seal["world_seal_ms_per_tick"] / tick_ms, 2)}
         out["layouts"].append(row)
     return out
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (
+    CONFIG, GRID, DRONES, TICKS,
+    flag("--layouts", default="1,25", help="drones per process, comma separated (1 = one process per drone)"),
+    flag("--algo", choices=POLICIES, help="policy (default heuristic)"),
+    flag("--record", action="store_true", help="also record to MCAP as `run` does, against the same mission without"),
+    flag("--record-nice", type=int, metavar="N", help="the recorder's nice, as `run --record-nice` (default 19)"),
+    flag("--record-sched", choices=RECORDER_SCHEDS,
+         help="the recorder's scheduling, as `run --record-sched` (default normal)"),
+    flag("--record-view-max-px", type=view_max_px, metavar="N",
+         help="the recorder's widest view, as `run --record-view-max-px`"),
+    flag("--record-raw-only", action="store_true",
+         help="the recorder writes the wire only, as `run --record-raw-only`"),
+    flag("--record-views", choices=RECORDER_VIEW_MODES,
+         help="when the recorder decodes its views, as `run --record-views`"),
+    flag("--envelope", action="store_true",
+         help="signed missions with the payload envelope against the same without (MAVLink signing on in both)"),
+    flag("--repeats", type=int, default=1, help="missions per layout (and per with/without the recorder)"),
+)
+
+
+def command(args) -> dict:
+    """`emberswarm bench distributed`: lockstep missions over Zenoh per process layout; the recorder's cost."""
+    return bench_distributed(args)

@@ -17,16 +17,24 @@ import json
 import tempfile
 import time
 from statistics import median
+from types import SimpleNamespace
 
 import numpy as np
 
+from agent.learned import DEFAULT_MODEL
+from agent.qnetwork import NumpyQNetwork
+from core import config as config_mod
 from core.config import Config
 from core.observation import OBS_DIMS
+from emberswarm.stats import paired_drop_pct
+from nodes.world import SNAPSHOT_EVERY
 from protocol import constants as C
 from protocol import keys, messages, payloads
 from protocol.codec import Encoder
 from protocol.envelope import PayloadAuth
 from protocol.signing import SigningKey
+
+from ..flags import CONFIG, flag
 
 M = "bench"
 SENDERS = 50  # drones streaming transitions
@@ -35,9 +43,6 @@ BATCH = 32  # the agent's default transitions per batch
 
 def _payloads(grid: int = 300, drones: int = 250) -> dict[str, tuple[str, bytes]]:
     """Each payload kind's key and a payload of a mission's size."""
-    from agent.learned import DEFAULT_MODEL
-    from agent.qnetwork import NumpyQNetwork
-
     rng = np.random.default_rng(0)
     status = json.dumps({"tick": 123, "ticks": 600, "burning": 412, "burned": 3021, "payload": 77, "seen": 0.41,
                          "drones": drones, "ticks_per_s": 12.5, "missed": 0, "late": 0, "rejected": 0, "lost": 0,
@@ -83,8 +88,6 @@ def world_seal_ms_per_tick(grid: int, drones: int, repeats: int = 20) -> dict:
     """The work the envelope adds to the world's tick: one status sealed every tick and one snapshot every
     ``SNAPSHOT_EVERY`` ticks (nodes/world.py), measured here on payloads of this grid and swarm.  The world's
     loop is the mission's critical path; an agent of a heuristic mission seals nothing."""
-    from nodes.world import SNAPSHOT_EVERY
-
     costs = seal_open_costs(repeats, grid, drones)
     per_tick_us = costs["status"]["seal_us"] + costs["snapshot"]["seal_us"] / SNAPSHOT_EVERY
     return {"snapshot_bytes": costs["snapshot"]["bytes"], "snapshot_every": SNAPSHOT_EVERY,
@@ -108,8 +111,6 @@ def _batches(obs_dim: int, n: int, key: SigningKey | None) -> list[bytes]:
 
 def trainer_online(cfg: Config, rounds: int = 3, batches: int = 200) -> dict:
     """Transitions per second through the online trainer, sealed against bare, ``rounds`` alternating pairs."""
-    from types import SimpleNamespace
-
     from nodes.trainer import TrainerNode
 
     key = SigningKey.generate()
@@ -142,7 +143,6 @@ def trainer_online(cfg: Config, rounds: int = 3, batches: int = 200) -> dict:
                     rates[sealed].append(batches * BATCH / elapsed)
                     receiving[sealed].append((receive_s, elapsed))
                 obs_dim = dqn.obs_dim
-    from emberswarm.stats import paired_drop_pct
 
     return {"order": "alternating, round 0 bare first, after a warm-up pair not kept", "batches_per_round": batches,
             "batch": BATCH, "senders": SENDERS, "obs_dim": obs_dim, "hidden": list(cfg.train.hidden),
@@ -159,3 +159,12 @@ def trainer_online(cfg: Config, rounds: int = 3, batches: int = 200) -> dict:
 
 def run_bench(cfg: Config, repeats: int = 3) -> dict:
     return {"seal_open": seal_open_costs(), "trainer_online": trainer_online(cfg, rounds=max(2, repeats))}
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (CONFIG, flag("--repeats", type=int, default=1, help="rounds of the online trainer with and without it"))
+
+
+def command(args) -> dict:
+    """`emberswarm bench envelope`: sealing and opening each payload; the online trainer with and without it."""
+    return run_bench(config_mod.load(args.config), repeats=args.repeats)

@@ -22,6 +22,8 @@ import numpy as np
 
 from core.config import ConfigError
 
+from ..flags import CONFIG, DRONES, GRID, TICKS, flag
+
 REPO = Path(__file__).resolve().parents[2]
 # What `experiment paper` needs from a tree: its code, the shipped networks and the scenarios.
 TREE = ("core", "world", "agent", "trainer", "protocol", "comms", "nodes", "emberswarm", "models", "scenarios",
@@ -84,3 +86,25 @@ def run_bench(against: str, flags: list[str], repeats: int = 1) -> dict:
         "identical": all(s == first for s in summaries["this"] + summaries["before"]),
         "seconds": {name: [round(s, 2) for s in v] for name, v in seconds.items()},
     }
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FILL_SCENARIO = False  # passes on only the scenario flags given, so that the protocol runs on its own scenario
+FLAGS = (
+    flag("--against", metavar="REF",
+         help="the earlier commit to time `experiment paper` against (git ref; default HEAD~1)"),
+    flag("--episodes", type=int, default=20, help="episodes per arm"),
+    flag("--workers", type=int, default=2, help="worker processes of each run"),
+    CONFIG, GRID, DRONES, TICKS,
+    flag("--repeats", type=int, default=1, help="timed runs of each checkout"),
+)
+
+
+def command(args) -> dict:
+    """`emberswarm bench experiment`: the paper protocol's wall time, this checkout against an earlier one."""
+    flags = ["--episodes", str(args.episodes), "--workers", str(args.workers)]
+    for name, value in (("--config", args.config), ("--grid", args.grid), ("--drones", args.drones),
+                        ("--ticks", args.ticks)):
+        if value is not None:
+            flags += [name, str(value)]
+    return run_bench(args.against or "HEAD~1", flags, repeats=args.repeats)

@@ -17,6 +17,9 @@ from core import pheromone
 from core.config import Config, ConfigError, parse_link_spec
 from world.engine import Engine
 
+from ..flags import CONFIG, DRONES, GRID, TICKS, flag
+from . import bench_config
+
 
 def _episode(cfg: Config, seed: int) -> tuple[float, str]:
     """(seconds, digest) of one heuristic episode."""
@@ -66,3 +69,16 @@ def run_bench(cfg: Config, link: str = "loss=0.5", repeats: int = 2, seed: int =
         "identical": len(digests["numba"] | digests["numpy"]) == 1,
         "seconds": {name: [round(s, 3) for s in t] for name, t in times.items()},
     }
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (
+    CONFIG, GRID, DRONES, TICKS,
+    flag("--link", metavar="SPEC", help="the link the drones' maps fly under (default loss=0.5)"),
+    flag("--repeats", type=int, default=1, help="rounds of one episode on each kernel"),
+)
+
+
+def command(args) -> dict:
+    """`emberswarm bench maps`: the drones' own maps under a degraded link, compiled kernel against numpy."""
+    return run_bench(bench_config(args), link=args.link or "loss=0.5", repeats=args.repeats)

@@ -15,15 +15,25 @@
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import tempfile
 import threading
 import time
 from pathlib import Path
 
+from core.config import Config
+from emberswarm.bench import cpu_share_pct, ticking_s
+from emberswarm.run import run_mission
+from emberswarm.stats import paired_drop_pct
+from nodes.bridge import geo_from_config
 from protocol import constants as C
 from protocol.codec import Encoder, mavlink
 from protocol.gcs import COPTER_AUTO, GroundView
+from protocol.gcs_links import DEFAULT_RATE_HZ
+from protocol.session import free_port
+
+from ..flags import CONFIG, DRONES, GRID, TICKS, flag, positive_float
 
 INTERVAL_DRONES = (50, 250)
 
@@ -35,9 +45,6 @@ def _observation(drone: int, tick: int):
 
 
 def intervals(repeats: int = 20) -> list[dict]:
-    from core.config import Config
-    from nodes.bridge import geo_from_config
-
     geo = geo_from_config(Config().to_dict())  # the default [geo] origin
     rows = []
     for n in INTERVAL_DRONES:
@@ -57,9 +64,7 @@ def intervals(repeats: int = 20) -> list[dict]:
 
 def _mission(args, mavlink_out: str | None, out: str, sync: str = "lockstep", hz: float = 10.0,
              drones: int | None = None) -> dict:
-    import json
 
-    from emberswarm.run import run_mission
 
     ns = argparse.Namespace(
         config=args.config, drones=drones or args.drones, ticks=args.ticks, grid=args.grid, seed=0,
@@ -74,10 +79,6 @@ def _mission(args, mavlink_out: str | None, out: str, sync: str = "lockstep", hz
 
 
 def mission_cost(args) -> dict:
-    from emberswarm.bench import cpu_share_pct, ticking_s
-    from emberswarm.stats import paired_drop_pct
-    from protocol.session import free_port
-
     pairs = []
     for i in range(max(1, args.repeats)):
         row = {}
@@ -102,7 +103,6 @@ def mission_cost(args) -> dict:
 def round_trip(args, hz: float = 20.0, drones: int = 10, commands: int = 40) -> dict:
     from pymavlink import mavutil
 
-    from protocol.session import free_port
 
     port = free_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190,
@@ -162,3 +162,16 @@ def round_trip(args, hz: float = 20.0, drones: int = 10, commands: int = 40) -> 
 
 def run_bench(args) -> dict:
     return {"intervals": intervals(), "mission_cost": mission_cost(args), "round_trip": round_trip(args)}
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (
+    CONFIG, GRID, DRONES, TICKS,
+    flag("--rate", type=positive_float, default=DEFAULT_RATE_HZ, help="the bridge's telemetry rate"),
+    flag("--repeats", type=int, default=1, help="mission pairs without/with the bridge"),
+)
+
+
+def command(args) -> dict:
+    """`emberswarm bench mavlink`: the ground-station bridge's cost and its command round trip."""
+    return run_bench(args)

@@ -106,3 +106,12 @@ def run_bench(seconds: float = 1.0) -> dict:
         "target_roundtrips_per_s": 50_000,
     }
     return result
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = ()
+
+
+def command(args) -> dict:
+    """`emberswarm bench protocol`: MAVLink encode / decode / sign of the project's messages."""
+    return run_bench()

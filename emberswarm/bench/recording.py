@@ -21,13 +21,21 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 from mcap.reader import make_reader
 
 from protocol import constants as C
 from protocol import keys
 from protocol.codec import Encoder
 from protocol.observation_codec import encode_action
+from protocol.payloads import Snapshot
+from protocol.runtime import Runtime
+from protocol.session import free_port, loopback_endpoint, open_session
+from recording import foxglove_views as fv
 from recording.mcap_recorder import LiveRecorder, McapRecorder
+from recording.synthetic import mission_frames, publish, wait_matching
+
+from ..flags import flag
 
 
 def _action_frames(n: int, mission: str, drones: int = 50) -> list[tuple[str, bytes]]:
@@ -57,11 +65,6 @@ def _inprocess(n: int, views: bool, tmp: Path) -> dict:
 
 def _snapshot_views(grids=(300, 1000), repeats: int = 5) -> list[dict]:
     """Best-of-``repeats`` CPU time of ``foxglove_views.snapshot_views`` on a synthetic mid-mission snapshot."""
-    import numpy as np
-
-    from protocol.payloads import Snapshot
-    from recording import foxglove_views as fv
-
     rows = []
     for n in grids:
         rng = np.random.default_rng(n)
@@ -95,11 +98,6 @@ def _publisher(endpoint: str, what: str, n: int, mission: str) -> subprocess.Pop
 
 def _publish_main(endpoint: str, what: str, n: int, mission: str) -> None:
     """Child process: connect, wait for the recorder's subscriber, publish, print {"published": {...}}."""
-    import sys
-
-    from protocol.session import open_session
-    from recording.synthetic import mission_frames, publish, wait_matching
-
     with open_session("peer", connect=[endpoint], listen=[]) as s:
         if not wait_matching(s, keys.world_tick(mission), 20.0):
             print(json.dumps({"error": "no subscriber"}), flush=True)
@@ -121,47 +119,44 @@ def _publish_main(endpoint: str, what: str, n: int, mission: str) -> None:
 
 
 def _over_zenoh(what: str, n: int, tmp: Path, timeout: float = 120.0) -> dict:
-    from protocol.session import free_port, loopback_endpoint, open_session
-
     mission = "bench"
     port = free_port()
     ep = loopback_endpoint(port)
     path = tmp / f"zenoh_{what}.mcap"
-    session = open_session("peer", listen=[ep], timestamping=True)  # as `record` opens it
-    proc = None
-    try:
-        rec = McapRecorder(path, mission, views=True)
-        live = LiveRecorder(session, rec).start()
-        proc = _publisher(ep, what, n, mission)
-        c0, t0 = time.process_time(), time.perf_counter()
-        line = proc.stdout.readline()
-        info = json.loads(line) if line.startswith("{") else {"error": "publisher: " + line}
-        want = sum(info.get("published", {}).values())
-        # wait until everything arrived and is written (or nothing more comes for 2 s)
-        first = last = None
-        seen, still = -1, time.monotonic()
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            n = sum(rec.counts.get(k, 0) for k in info.get("published", {}))
-            now = time.perf_counter()
-            if n and first is None:
-                first = now
-            if n != seen:
-                seen, still, last = n, time.monotonic(), now
-            if n >= want or time.monotonic() - still > 2.0:
-                break
-            time.sleep(0.01)
-        wall = time.perf_counter() - t0
-        cpu = time.process_time() - c0
-        proc.stdin.write("done\n")
-        proc.stdin.flush()
-        proc.wait(timeout=30)
-        stats = live.stop()
-    finally:
-        if proc is not None and proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        session.close()
+    with Runtime("peer", listen=[ep], timestamping=True) as rt:  # as nodes/recorder.py opens it
+        proc = None
+        try:
+            rec = McapRecorder(path, mission, views=True)
+            live = LiveRecorder(rt, rec).start()
+            proc = _publisher(ep, what, n, mission)
+            c0, t0 = time.process_time(), time.perf_counter()
+            line = proc.stdout.readline()
+            info = json.loads(line) if line.startswith("{") else {"error": "publisher: " + line}
+            want = sum(info.get("published", {}).values())
+            # wait until everything arrived and is written (or nothing more comes for 2 s)
+            first = last = None
+            seen, still = -1, time.monotonic()
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline:
+                n = sum(rec.counts.get(k, 0) for k in info.get("published", {}))
+                now = time.perf_counter()
+                if n and first is None:
+                    first = now
+                if n != seen:
+                    seen, still, last = n, time.monotonic(), now
+                if n >= want or time.monotonic() - still > 2.0:
+                    break
+                time.sleep(0.01)
+            wall = time.perf_counter() - t0
+            cpu = time.process_time() - c0
+            proc.stdin.write("done\n")
+            proc.stdin.flush()
+            proc.wait(timeout=30)
+            stats = live.stop()
+        finally:
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
     if "published" not in info:
         return {"error": info.get("error")}
     pub = info["published"]
@@ -191,3 +186,15 @@ def run_bench(messages: int = 100_000, size: int = 40, zenoh: bool = True, missi
             out["zenoh_flood"] = _over_zenoh("flood", messages, tmp)
             out["zenoh_mission"] = _over_zenoh("mission", mission_ticks, tmp)
     return out
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (
+    flag("--messages", type=int, default=100_000, help="small messages for the throughput run"),
+    flag("--no-zenoh", action="store_true", help="skip the over-Zenoh runs"),
+)
+
+
+def command(args) -> dict:
+    """`emberswarm bench record`: the MCAP recorder's throughput and its zero-drop check."""
+    return run_bench(messages=args.messages, zenoh=not args.no_zenoh)

@@ -11,12 +11,11 @@ import platform
 import time
 
 import numpy as np
-import torch
 
 from core.config import Config, TrainConfig
 from core.observation import OBS_DIMS
-from trainer.dqn import DQN, resolve_device
-from trainer.host import host_record, resolve_precision
+
+from ..flags import CONFIG, flag
 
 REFERENCE_ROUNDS = 3  # alternating rounds of (reference, config) when the config's arithmetic is not the reference's
 
@@ -40,6 +39,12 @@ def run_bench(cfg: Config | TrainConfig, device: str = "cpu", seconds: float = 2
     :class:`TrainConfig` (drone count = the default :class:`DroneConfig`'s).  ``seconds`` is the
     measuring time of each part.
     """
+    # torch only when this bench runs: the bench parser imports this module for its flags
+    import torch
+
+    from trainer.dqn import DQN, resolve_device
+    from trainer.host import host_record, resolve_precision
+
     full = cfg if isinstance(cfg, Config) else Config(train=cfg)
     asked = full.train.precision
     tc = dataclasses.replace(full.train, precision=resolve_precision(asked, resolve_device(device)))  # "auto" resolved
@@ -134,3 +139,21 @@ def run_loop_bench(cfg: Config, ticks: int, device: str = "cpu", seed: int = 1, 
     loop_ms = 1000.0 * wall / max(dqn.updates, 1)
     return {"bench": bare, "loop_ticks": ticks, "loop_updates": dqn.updates, "loop_wall_s": wall,
             "loop_ms_per_update": loop_ms, "ratio_to_bench": loop_ms / bare["update_ms"]}
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (
+    CONFIG,
+    flag("--device", default="cpu"),
+    flag("--loop-ticks", type=int, help="also time one training episode of this many ticks (one update per tick) "
+                                        "and report its cost per update against the bench's"),
+)
+
+
+def command(args) -> dict:
+    """`emberswarm bench trainer`: a DQN update and the numpy forward pass; the training loop's cost per update."""
+    from core import config as config_mod
+
+    cfg = config_mod.load(args.config)
+    return (run_loop_bench(cfg, args.loop_ticks, device=args.device) if args.loop_ticks
+            else run_bench(cfg, device=args.device))

@@ -14,12 +14,15 @@ from typing import Protocol
 import numpy as np
 
 from agent.heuristic import HeuristicPolicy
-from core.config import Config
+from core.config import POLICIES, Config
 from world.engine import warm_kernels
 from world.fire import BURNING
 from world.sensing import observe
 from world.state import init_state
 from world.step import step
+
+from ..flags import CONFIG, DRONES, GRID, TICKS, flag
+from . import batch_sizes, bench_config
 
 BURNING_BINS = (0, 50, 150, 300, 500)  # lower edges of the burning-cell bins; the last is open
 
@@ -190,3 +193,35 @@ def _compare_bins(ours_s: list[float], ours_b: list[int], ref_s: list[float], re
                     "ref_ticks": f["ticks"] if f else 0, "ref_ms_median": f["ms_median"] if f else None,
                     "ratio": round(f["ms_median"] / o["ms_median"], 2) if o and f else None})
     return out
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (
+    CONFIG, GRID, DRONES, TICKS,
+    flag("--lattice-forest", metavar="PATH",
+         help="also time rhaksar/simulators' LatticeForest (a checkout at PATH) in alternation with the step, per "
+              "burning-cell bin (--repeats episodes)"),
+    flag("--batch", metavar="B,B,...",
+         help="world-ticks per second of batches of B episodes (e.g. 1,4,16,64; the first is the baseline), "
+              "interleaved over --repeats rounds, with memory per world"),
+    flag("--policy", help="--batch: policy.safetensors for --algo rl/hg (default: the shipped model)"),
+    flag("--algo", choices=POLICIES, help="--batch: policy (default hg)"),
+    flag("--repeats", type=int, default=1, help="--lattice-forest: episodes of the comparison; --batch: rounds"),
+)
+
+
+def command(args) -> dict:
+    """`emberswarm bench world`: the step against its reference; with --batch, batches of worlds."""
+    cfg = bench_config(args)
+    if args.batch:
+        from .batch import run_batch_bench
+
+        return run_batch_bench(cfg, batch_sizes(args.batch), algo=args.algo or "hg", repeats=args.repeats,
+                               policy_path=args.policy)
+    result = run_bench(cfg)
+    if args.lattice_forest:
+        result["lattice_forest"] = {
+            "reference": "github.com/rhaksar/simulators LatticeForest", "path": str(args.lattice_forest),
+            "commit": _git_commit(args.lattice_forest),
+            **compare_reference(cfg, lattice_forest_factory(args.lattice_forest), repeats=args.repeats)}
+    return result

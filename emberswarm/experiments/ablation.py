@@ -21,11 +21,12 @@ from tqdm import tqdm
 
 from agent.heuristic import HeuristicPolicy
 from agent.learned import hg_policy, load_qnet
-from core.config import Config
+from core.config import Config, ConfigError
 from core.counter_rng import episode_seed
 from trainer.model_card import sha256
 from world.episode import run_batch
 
+from ..flags import flag, sweep_of
 from ..recipe import recipe_difference, recipe_networks
 from ..sweep import Sweep
 from .sensing import sensing_reading
@@ -119,3 +120,19 @@ def table(summary: dict) -> str:
         lines.append(f"| {r['what']} | {r['mean_on']:.0f} | {r['mean_off']:.0f} | {r['paired_mean']:+.0f} | "
                      f"[{lo:+.0f}, {hi:+.0f}] | {r['on_lower']}/{r['n']} |")
     return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (
+    flag("--policies", help="folder of the trained networks (docs/RESULTS.md, Ablations)"),
+    flag("--episodes", type=int, help="episodes per row (default 20)"),
+)
+
+
+def command(cfg: Config, args) -> dict:
+    """`emberswarm experiment ablation`: each row against HG-MADQN, paired, and the line it prints."""
+    if args.policies is None:
+        raise ConfigError("experiment ablation needs --policies DIR (hg_ours, obs_paper, reward_paper, paper_dqn)")
+    summary = run_ablation(cfg, args.out, args.policies, episodes=args.episodes or 20, base_seed=cfg.world.seed,
+                           sweep=sweep_of(args), progress=not args.quiet, command=args.command_line)
+    return {"out": str(args.out), "rows": {k: round(v["paired_mean"], 1) for k, v in summary["rows"].items()}}

@@ -9,6 +9,7 @@ per algorithm and stands for every loss and latency.  Writes DIR/summary.json an
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -24,6 +25,7 @@ from core.counter_rng import episode_seed
 from world.episode import run_batch
 
 from ..atomic import write_json
+from ..flags import csv_list, flag, sweep_of
 from ..stats import paired_difference
 from ..sweep import Sweep
 
@@ -288,3 +290,28 @@ def plot(summary: dict, out: Path) -> None:
     fig.tight_layout()
     fig.savefig(out / "traffic.png", dpi=120)
     plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (
+    flag("--episodes", type=int, help="episodes per cell (default 10)"),
+    flag("--algos", default="heuristic,hg", help="algorithms (heuristic, levy, rl, hg)"),
+    flag("--modes", default="shared,gossip,local", help="map modes"),
+    flag("--loss", default="0,0.2,0.5,0.8", help="loss probabilities (link.loss)"),
+    flag("--latency", default="0,10", help="latencies in ticks (link.latency)"),
+    flag("--replot", action="store_true", help="redraw figures and tables from DIR/summary.json"),
+    flag("--policy", help="policy.safetensors for rl and hg (default: the shipped models)"),
+)
+
+
+def command(cfg: Config, args) -> dict:
+    """`emberswarm experiment comms`: the link study (or --replot), and the line it prints."""
+    if args.replot:
+        report(json.loads((Path(args.out) / "summary.json").read_text()), args.out)
+        return {"out": str(args.out), "replotted": True}
+    summary = run_comms(
+        cfg, args.out, algos=csv_list(args.algos, str, "--algos"), modes=csv_list(args.modes, str, "--modes"),
+        losses=csv_list(args.loss, float, "--loss"), latencies=csv_list(args.latency, int, "--latency"),
+        episodes=args.episodes or 10, base_seed=cfg.world.seed, policy_path=args.policy, sweep=sweep_of(args),
+        progress=not args.quiet, command=args.command_line)
+    return {"out": str(args.out), "cells": len(summary["cells"]), "wall_s": round(summary["timing"]["wall_s"], 1)}

@@ -13,6 +13,7 @@ seed, and its differences also get the recipe's interval, which resamples networ
 
 from __future__ import annotations
 
+import json
 import sys
 from dataclasses import fields
 from pathlib import Path
@@ -27,6 +28,7 @@ from trainer.model_card import sha256
 from world.episode import run_batch
 
 from ..atomic import write_json
+from ..flags import flag, sweep_of
 from ..recipe import recipe_networks, recipe_paired
 from ..stats import paired_difference
 from ..sweep import Sweep
@@ -165,3 +167,27 @@ def _cell(cond: dict, arm: str, base: str, reference: str) -> str:
     recipe = cond[arm].get("recipe_minus_reference" if base == reference else "recipe_minus_heuristic")
     d = recipe or paired_difference(cond[arm]["burned"], cond[base]["burned"])
     return f"{mean} ({d['mean']:+.0f} [{d['ci95'][0]:+.0f}, {d['ci95'][1]:+.0f}]{RECIPE_MARK if recipe else ''})"
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (
+    flag("--arms", help="NAME=POLICY.safetensors, NAME=DIR (a recipe's networks, as --policies reads them) or "
+                        "heuristic; the first is the reference (docs/COMMS.md, Training under the link)"),
+    flag("--episodes", type=int, help="episodes per arm and condition (default 10)"),
+    flag("--replot", action="store_true", help="redraw the tables from DIR/summary.json"),
+)
+
+
+def command(cfg: Config, args) -> dict:
+    """`emberswarm experiment link-train`: policies trained under a link, flown under it; the line it prints."""
+    if args.replot:
+        summary = json.loads((Path(args.out) / "summary.json").read_text())
+        (Path(args.out) / "tables.md").write_text(tables(summary))
+        return {"out": str(args.out), "replotted": True}
+    if args.arms is None:
+        raise ConfigError("experiment link-train needs --arms NAME=POLICY.safetensors,... (at least two)")
+    summary = run_link_train(cfg, args.out, parse_arms(args.arms), episodes=args.episodes or 10,
+                             base_seed=cfg.world.seed, sweep=sweep_of(args), progress=not args.quiet,
+                             command=args.command_line)
+    return {"out": str(args.out), "burned_mean": {
+        c: {a: round(v["burned_mean"], 1) for a, v in arms.items()} for c, arms in summary["conditions"].items()}}

@@ -21,10 +21,10 @@ from tqdm import tqdm
 
 from agent.heuristic import HeuristicPolicy
 from agent.qnetwork import NumpyQNetwork
-from core.config import Config
+from core.config import Config, ConfigError
 from core.observation import OBS_DIMS
-from trainer.dqn import DQN
-from trainer.train import burned, evaluate, evaluation_seeds, train
+
+from ..flags import flag
 
 ONLINE_FIELDS = ("mission", "transitions", "updates", "eval_burned_hg", "eval_burned_rl", "eval_burned_heuristic")
 MISSION_SEED = 5_000_000  # mission k flies --seed MISSION_SEED + k (its episode 0): not an evaluation seed
@@ -32,6 +32,10 @@ MISSION_SEED = 5_000_000  # mission k flies --seed MISSION_SEED + k (its episode
 
 def run_online(cfg: Config, config_path: str, out: str | Path, missions: int, drones_per_process: int = 2,
                seed: int = 0, progress: bool = True) -> dict:
+    # torch only when the experiment runs: the experiment parser imports this module for its flags
+    from trainer.dqn import DQN
+    from trainer.train import burned, evaluate, evaluation_seeds, train
+
     out = Path(out)
     live = out / "online"
     live.mkdir(parents=True, exist_ok=True)
@@ -100,3 +104,16 @@ def plot(summary: dict, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (flag("--missions", type=int, default=6, help="consecutive `run --train` missions"),)
+
+
+def command(cfg: Config, args) -> dict:
+    """`emberswarm experiment online`: the distributed trainer's learning curve, and the line it prints."""
+    if args.config is None:
+        raise ConfigError("experiment online needs --config FILE (the run and the trainer read the same scenario)")
+    summary = run_online(cfg, args.config, args.out, missions=args.missions, seed=cfg.world.seed,
+                         progress=not args.quiet)
+    return {"out": str(args.out), "online": [round(r["eval_burned_rl"], 1) for r in summary["online"]]}

@@ -20,10 +20,11 @@ from agent.factory import make_policy
 from agent.learned import hg_policy, load_qnet
 from core.config import POLICIES, Config, ConfigError
 from core.counter_rng import episode_seed
-from core.seeds import seed_set
+from core.seeds import SEED_SETS, seed_set
 from world.episode import run_batch, run_episode
 from world.metrics import summarise
 
+from ..flags import csv_list, flag, sweep_of
 from ..recipe import recipe_networks, recipe_paired
 from ..simulate import config_for_algo
 from ..stats import bootstrap_ci
@@ -438,3 +439,36 @@ def figures(summary: dict, shots: dict, cfg: Config, out: Path) -> None:
         fig.suptitle("Pheromone fields of one HG-MADQN episode (cf. Fig. 9); dots are drones")
         fig.savefig(out / "fig9_pheromone_snapshots.png", dpi=110)
         plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (
+    flag("--arms", help="only these arms of the protocol, e.g. hg,lambda_0.25,lambda_0.75 (the heuristic and Lévy "
+                        "always fly)"),
+    flag("--policies", help="a recipe's networks for the hg arms (DIR/*.safetensors or DIR/*/policy.safetensors)"),
+    flag("--rl-policies", help="a recipe's networks for the rl arm (as --policies)"),
+    flag("--seed-set", choices=SEED_SETS, default="paper",
+         help="the episode seeds (core.seeds): paper (episode_seed(--seed, k)), validation (every choice is made on "
+              "it) or test (the final numbers, once)"),
+    flag("--episodes", type=int, help="episodes per arm (default 20)"),
+    flag("--replot", action="store_true", help="redraw figures and tables from DIR/summary.json"),
+    flag("--policy", help="policy.safetensors for hg (default: models/hg-madqn.safetensors)"),
+    flag("--rl-policy", help="policy.safetensors for the rl arm (default: models/madqn.safetensors)"),
+)
+
+
+def command(cfg: Config, args) -> dict:
+    """`emberswarm experiment paper`: the protocol (or --replot), and the line it prints."""
+    if args.replot:
+        replot(args.out)
+        return {"out": str(args.out), "replotted": True}
+    if args.policy and args.policies:
+        raise ConfigError("experiment paper takes --policy FILE or --policies DIR (a recipe), not both")
+    if args.rl_policy and args.rl_policies:
+        raise ConfigError("experiment paper takes --rl-policy FILE or --rl-policies DIR (a recipe), not both")
+    summary = run_paper(cfg, args.out, args.episodes or 20, cfg.world.seed, policy_path=args.policy or args.policies,
+                        sweep=sweep_of(args), progress=not args.quiet,
+                        rl_policy_path=args.rl_policy or args.rl_policies, command=args.command_line,
+                        seed_set_name=args.seed_set,
+                        only_arms=csv_list(args.arms, str, "--arms") if args.arms else None)
+    return {"out": str(args.out), "arms": {a: v["summary"]["success_rate"] for a, v in summary["arms"].items()}}

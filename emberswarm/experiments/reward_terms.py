@@ -30,6 +30,7 @@ from world.state import WorldState
 from world.step import StepEvents
 
 from ..atomic import write_json
+from ..flags import flag, sweep_of
 from ..sweep import Sweep
 from .link_train import parse_arms as link_train_arms
 
@@ -114,3 +115,18 @@ def report(summary: dict) -> str:
     for arm, a in arms.items():
         lines.append(f"| {arm} | " + " | ".join(f"{a['counts_mean'][c]:.1f}" for c in COUNTS) + " |")
     return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (
+    flag("--arms", help="heuristic, levy or NAME=POLICY.safetensors (flown as pure RL)"),
+    flag("--episodes", type=int, help="training episodes per arm (default 2)"),
+)
+
+
+def command(cfg: Config, args) -> dict:
+    """`emberswarm experiment reward-terms`: each policy's return split into the reward's terms; its line."""
+    summary = run_reward_terms(cfg, args.out, parse_arms(args.arms or "heuristic"), episodes=args.episodes or 2,
+                               train_seed=cfg.world.seed, sweep=sweep_of(args), progress=not args.quiet,
+                               command=args.command_line)
+    return {"out": str(args.out), "return": {a: round(v["return_mean"], 2) for a, v in summary["arms"].items()}}

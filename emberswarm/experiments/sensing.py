@@ -32,6 +32,7 @@ from core.config import Config
 from core.counter_rng import episode_seed
 from world.episode import run_batch
 
+from ..flags import flag, sweep_of
 from ..sweep import Sweep
 
 FIG7 = {51: 0.18, 151: 0.78, 351: 0.96}  # the paper's coverage points (tick: seen fraction)
@@ -127,3 +128,15 @@ def plot(summary: dict, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------- the command
+FLAGS = (flag("--episodes", type=int, help="episodes per radius (default 4)"),)
+
+
+def command(cfg: Config, args) -> dict:
+    """`emberswarm experiment sensing`: the seen footprint calibrated on Fig. 7, and the line it prints."""
+    summary = run_sensing(cfg, args.out, episodes=args.episodes or 4,
+                          base_seed=CALIBRATION_SEED if args.seed is None else cfg.world.seed,
+                          sweep=sweep_of(args), progress=not args.quiet, command=args.command_line)
+    return {"out": str(args.out), "chosen": summary["chosen"]}

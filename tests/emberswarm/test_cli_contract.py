@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -116,6 +117,15 @@ def test_every_command_has_a_handler() -> None:
 
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     assert all(callable(p.get_default("func")) for p in sub.choices.values())
+
+
+def test_the_agent_command_loads_no_numpy_before_it_pins_blas() -> None:
+    """`emberswarm agent` builds its parser (and the list of every command) without numpy, zenoh or torch: its
+    handler sets OPENBLAS_NUM_THREADS=1 first, which numpy reads only when it loads."""
+    code = ("import sys; from emberswarm.cli import build_parser; build_parser(['agent']).parse_args(['agent']); "
+            "print(sorted(m for m in ('numpy', 'zenoh', 'torch') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
+    assert out.stdout.strip() == "[]", out.stdout
 
 
 if __name__ == "__main__" and sys.argv[1:] == ["--write"]:

@@ -25,6 +25,16 @@ def test_spaces_names_and_truncation():
     assert all(np.isfinite(v) for v in rew.values())
 
 
+def test_a_move_out_of_range_is_refused_naming_its_agent():
+    env = parallel_env(grid=40, drones=3, ticks=5)
+    env.reset(seed=1)
+    with pytest.raises(ValueError, match=r"drone_2: move 9 is not in 0\.\.8"):
+        env.step({"drone_0": 0, "drone_1": 8, "drone_2": 9})
+    with pytest.raises(ValueError, match="drone_0: move -1"):
+        env.step({"drone_0": -1})
+    env.step({"drone_0": 0, "drone_1": 8, "drone_2": 7})  # STAY (8) and every move are taken
+
+
 def test_the_link_of_the_scenario_applies_to_the_env():
     from core.config import load, parse_link_spec
 

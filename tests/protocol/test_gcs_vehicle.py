@@ -172,7 +172,7 @@ def test_a_mode_left_before_a_heartbeat_is_shown_by_the_next_one():
 # ------------------------------------------------------------------------------------------- streams
 def _count(view: GroundView, start: float, seconds: float, drone: int = 1) -> Counter:
     """Messages of ``drone`` over ``seconds`` of the bridge's loop from its clock at ``start``: intervals at its
-    period, which follows the fastest rate a ground station asked for (nodes.bridge.Bridge._period)."""
+    period, which follows the fastest rate a ground station asked for (nodes.bridge.BridgeNode._period)."""
     period = min(1.0 / BRIDGE_HZ, max(1.0 / 50, view.fastest_interval_s()))
     got: Counter = Counter()
     for k in range(int(round(seconds / period))):

@@ -8,6 +8,7 @@ import time
 from mcap.reader import make_reader
 
 from protocol import keys
+from protocol.runtime import Runtime
 from protocol.session import free_port, loopback_endpoint, open_session
 from recording.mcap_recorder import LiveRecorder, McapRecorder
 from recording.synthetic import mission_frames, publish, wait_matching
@@ -34,8 +35,8 @@ def test_log_time_is_the_arrival_not_the_moment_the_writer_takes_the_sample(tmp_
                                  events=False))
     pub = open_session("peer", listen=[ep])
     try:
-        with open_session("peer", connect=[ep], timestamping=True) as session:
-            live = StalledRecorder(session, McapRecorder(tmp_path / "r.mcap", MISSION))
+        with Runtime("peer", connect=[ep], timestamping=True) as rt:
+            live = StalledRecorder(rt, McapRecorder(tmp_path / "r.mcap", MISSION))
             live.start()
             try:
                 assert wait_matching(pub, keys.world_tick(MISSION), 10)

@@ -45,7 +45,7 @@ def pub_session():
 
 def cli(procs, *args) -> subprocess.Popen:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    p = subprocess.Popen([sys.executable, "-m", "emberswarm.cli_recording", *args], cwd=ROOT, env=env,
+    p = subprocess.Popen([sys.executable, "-m", "emberswarm.cli", *args], cwd=ROOT, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     procs.append(p)
     return p
@@ -98,7 +98,7 @@ def test_sigkill_then_recover(procs, pub_session, tmp_path):
     killed = time.monotonic()
     p.wait(timeout=10)
     fixed = tmp_path / "fixed.mcap"
-    r = subprocess.run([sys.executable, "-m", "emberswarm.cli_recording", "record", "--recover", str(out),
+    r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "record", "--recover", str(out),
                         "--out", str(fixed)], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     got = channel_data(fixed)  # the seeking reader: a valid, finished file

@@ -74,7 +74,7 @@ def test_replay_save_verifies_and_holds_views(recording, tmp_path):
 
 def test_replay_cli_save(recording, tmp_path):
     out = tmp_path / "cli.rrd"
-    r = subprocess.run([sys.executable, "-m", "emberswarm.cli_recording", "replay", str(recording), "--save", str(out)],
+    r = subprocess.run([sys.executable, "-m", "emberswarm.cli", "replay", str(recording), "--save", str(out)],
                        capture_output=True, text=True, timeout=120, cwd=Path(__file__).resolve().parents[2])
     assert r.returncode == 0, r.stderr
     check_views(out, ticks=12, snapshots=4)
