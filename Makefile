@@ -4,7 +4,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: run test test-fast lint venv
+.PHONY: run test test-fast lint venv docs
 
 # The ground-station clients the tests drive (MAVProxy, MAVSDK-Python) come without their declared dependencies:
 # MAVProxy lists its 3D map's vtk and opencv (about 250 MB) as required on Linux; its console needs none of them.
@@ -40,3 +40,7 @@ test: $(STAMP)
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
+
+# docs/PERFORMANCE.md and README.md's performance table, generated from docs/performance.toml and the bench JSONs.
+docs: $(STAMP)
+	$(BIN)/python docs/performance.py
