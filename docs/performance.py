@@ -43,6 +43,8 @@ FUNCTIONS = {
     "atleast": lambda t, *a: sum(x >= t for x in _flat(a)), "atmost": lambda t, *a: sum(x <= t for x in _flat(a)),
 }
 CALL = re.compile(r"^(\w+)\((.*)\)$")
+COMPARISON = re.compile(r"^(\w+)\s*(<=|>=|<|>)\s*(-?\d+(?:\.\d+)?)$")
+COMPARE = {"<=": lambda a, b: a <= b, ">=": lambda a, b: a >= b, "<": lambda a, b: a < b, ">": lambda a, b: a > b}
 NUMBER = re.compile(r"^-?\d+(\.\d+)?$")
 
 
@@ -134,8 +136,31 @@ def _data_link(m: dict, from_docs: bool) -> str:
     return f"[JSON]({path})"
 
 
-def _target(row: dict, m: dict) -> str:
-    return row["target"] + (f": {m['verdict']}" if m.get("verdict") else "") if row.get("target") else ""
+def holds(m: dict, root: Path, cache: dict) -> bool:
+    """Whether a measurement meets its ``check``: comparisons of its values joined by ``and``."""
+    values = _values(m, root, cache)
+    result = True
+    for part in m["check"].split(" and "):
+        match = COMPARISON.match(part.strip())
+        if match is None:
+            raise ValueError(f"check {m['check']!r}: {part!r} is not NAME <=|>=|<|> NUMBER")
+        name, op, number = match.groups()
+        result &= COMPARE[op](values[name], float(number))
+    return result
+
+
+def verdict(m: dict, root: Path, cache: dict) -> str:
+    """Met or missed, computed from the JSON where the measurement has a check; else its text."""
+    if "check" not in m:
+        return m.get("verdict", "")
+    return ("met" if holds(m, root, cache) else "**missed**") + m.get("verdict_note", "")
+
+
+def _target(row: dict, m: dict, root: Path, cache: dict) -> str:
+    if not row.get("target"):
+        return ""
+    said = verdict(m, root, cache)
+    return row["target"] + (f": {said}" if said else "")
 
 
 def readme_table(reg: dict, root: Path, cache: dict | None = None) -> str:
@@ -148,7 +173,7 @@ def readme_table(reg: dict, root: Path, cache: dict | None = None) -> str:
         m = latest(row)
         data = _data_link(m, False) if "json" in m else f"no JSON: [see](docs/PERFORMANCE.md#{slug(row['name'])})"
         lines.append(f"| {_cell(row.get('short', row['name']))} | {_cell(figure(m, root, cache))} | "
-                     f"{_cell(_target(row, m))} | {data} |")
+                     f"{_cell(_target(row, m, root, cache))} | {data} |")
     return "\n".join([*lines, END])
 
 
@@ -160,7 +185,8 @@ def performance_doc(reg: dict, root: Path, cache: dict | None = None) -> str:
     for row in reg["row"]:
         m = latest(row)
         fig = figure(m, root, cache) + ("" if "json" in m else " (no JSON)")
-        out.append(f"| [{_cell(row['name'])}](#{slug(row['name'])}) | {_cell(fig)} | {_cell(_target(row, m))} |")
+        out.append(f"| [{_cell(row['name'])}](#{slug(row['name'])}) | {_cell(fig)} | "
+                   f"{_cell(_target(row, m, root, cache))} |")
     for row in reg["row"]:
         out += ["", f"## {row['name']}", ""]
         if row.get("target"):
@@ -181,7 +207,7 @@ def performance_doc(reg: dict, root: Path, cache: dict | None = None) -> str:
             if m.get("command"):
                 more += ("; " if more else "") + f"`{m['command']}`"
             out.append(f"| {m.get('date', '')} | {_cell(tree)} | {_cell(figure(m, root, cache))} | "
-                       f"{_cell(m.get('verdict', ''))} | {data} | {_cell(more)} |")
+                       f"{_cell(verdict(m, root, cache))} | {data} | {_cell(more)} |")
     if reg.get("outro"):
         out += ["", reg["outro"].strip()]
     return "\n".join(out) + "\n"
@@ -201,7 +227,7 @@ def generate(root: Path) -> dict[Path, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m emberswarm.performance_doc", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python docs/performance.py", description=__doc__.split("\n\n")[0])
     p.add_argument("--check", action="store_true", help="write nothing; exit 1 naming each stale file")
     p.add_argument("--root", type=Path, default=ROOT, help="the repository (default: this checkout)")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
@@ -216,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
             path.write_text(text)
             print(f"wrote {rel}")
     for rel in stale:
-        print(f"{rel} is not what `python -m emberswarm.performance_doc` generates: run it (make docs)",
+        print(f"{rel} is not what `python docs/performance.py` generates: run it (make docs)",
               file=sys.stderr)
     return 1 if stale else 0
 

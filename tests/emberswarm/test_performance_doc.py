@@ -101,7 +101,8 @@ def test_check_fails_on_an_edited_json_or_a_hand_edited_doc(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "docs/PERFORMANCE.md" in err and "README.md is not" in err
     assert pd.main(["--root", str(root)]) == 0  # regenerate: now current again
-    assert "9.99 ms" in (root / "README.md").read_text()
+    row = next(line for line in (root / "README.md").read_text().splitlines() if "9.99 ms" in line)
+    assert "≤ 1.0 ms: **missed**" in row  # the verdict is the check's, read from the same JSON
     assert pd.main(["--check", "--root", str(root)]) == 0
     doc = root / "docs/PERFORMANCE.md"
     doc.write_text(doc.read_text().replace("9.99 ms", "0.50 ms", 1))
@@ -129,6 +130,18 @@ def test_every_registry_entry_resolves_and_reads_its_figure_from_its_json(tmp_pa
     with pytest.raises(KeyError, match="no_such_field"):
         pd.resolve("no_such_field", ROOT / "docs/results/bench_world/bench_world_600.json", {})
     assert pd.resolve("max(by_burning.*.ticks)", ROOT / "docs/results/bench_world/bench_world_600.json", {}) == 229
+
+
+def test_a_verdict_is_computed_from_its_check():
+    m = {"json": "docs/results/bench_world/bench_world_600.json", "values": {"median": "ms_per_tick_median"}}
+    median = pd._values(m, ROOT, {})["median"]
+    assert pd.verdict({**m, "check": f"median <= {median + 0.01:.3f}"}, ROOT, {}) == "met"
+    assert pd.verdict({**m, "check": f"median < {median - 0.01:.3f}", "verdict_note": ", once"}, ROOT, {}) == \
+        "**missed**, once"
+    assert pd.verdict({**m, "check": "median >= 0 and median > 1000000"}, ROOT, {}) == "**missed**"  # both must hold
+    with pytest.raises(ValueError, match="is not NAME"):
+        pd.verdict({**m, "check": "median == 1"}, ROOT, {})
+    assert pd.verdict({**m, "verdict": "borderline"}, ROOT, {}) == "borderline"  # no check: its text
 
 
 def test_the_readme_stays_one_screen():
