@@ -23,6 +23,11 @@ from protocol.errors import ProtocolError
 
 MODES = ("peer", "client", "router")
 LOOPBACK_LISTEN = "tcp/127.0.0.1:0"
+# A client (a drone, the world or a tool reaching a mission through a router) waits this long for its router,
+# retrying from every 0.1 s to every 1 s: processes of a mission start in any order, on any host.  Zenoh's own
+# default for a client is to fail at once, so an agent started a moment before its router exited.
+CLIENT_CONNECT_TIMEOUT_MS = 30_000
+CLIENT_CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
 _ENDPOINT_RE = re.compile(r"(tcp|udp|tls|quic|ws|unixsock-stream)/[^\s#]+(#[^\s]*)?")
 
 
@@ -43,13 +48,15 @@ ENV_ZENOH_CONFIG = "EMBERSWARM_ZENOH_CONFIG"
 
 def make_config(mode: str = "peer", connect: Sequence[str] | str = (), listen: Sequence[str] | str = (),
                 multicast: bool = False, *, lease_ms: int | None = None,
-                shared_memory: bool | None = None, timestamping: bool | None = None) -> zenoh.Config:
+                shared_memory: bool | None = None, timestamping: bool | None = None,
+                connect_timeout_ms: int = CLIENT_CONNECT_TIMEOUT_MS) -> zenoh.Config:
     """A ``zenoh.Config``; with no arguments: peer on loopback, ephemeral port, no multicast scouting.
 
     ``lease_ms`` shortens the transport lease (how fast a frozen peer is declared gone; Zenoh's default
     is 10 s); ``shared_memory`` switches Zenoh's shared-memory transport on/off (default: Zenoh's);
     ``timestamping`` on stamps every sample that enters the session without a timestamp with its arrival
-    time (Zenoh's default: on for routers only).
+    time (Zenoh's default: on for routers only).  ``connect_timeout_ms``: how long a client waits for its
+    router before zenoh.open fails (peers and routers never wait: they retry in the background).
     """
     if mode not in MODES:
         raise ProtocolError("bad_config", f"zenoh mode {mode!r} must be one of {MODES}")
@@ -62,6 +69,8 @@ def make_config(mode: str = "peer", connect: Sequence[str] | str = (), listen: S
         "scouting": {"multicast": {"enabled": bool(multicast)}},
         "connect": {"endpoints": connect_l},
     }
+    if mode == "client":
+        cfg["connect"].update(timeout_ms=int(connect_timeout_ms), retry=CLIENT_CONNECT_RETRY)
     if listen_l:
         cfg["listen"] = {"endpoints": listen_l}
     if lease_ms is not None:
@@ -100,10 +109,14 @@ def _merge(into: dict, other: dict) -> None:
             into[key] = value
 
 
+# Set as one value over a site config: Zenoh has no default under it to set a leaf of
+WHOLE_VALUES = {"connect/retry"}
+
+
 def _leaves(tree: dict, prefix: str = ""):
     for key, value in tree.items():
         path = f"{prefix}{key}"
-        if isinstance(value, dict):
+        if isinstance(value, dict) and path not in WHOLE_VALUES:
             yield from _leaves(value, path + "/")
         else:
             yield path, value

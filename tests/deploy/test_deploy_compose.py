@@ -447,7 +447,7 @@ from protocol.acl import ENV_CREDENTIALS
 from protocol.session import open_session
 def login(path):
     os.environ[ENV_CREDENTIALS] = path
-    return open_session("client", connect=["tcp/router:7447"])
+    return open_session("client", connect=["tcp/router:7447"], connect_timeout_ms=3000)  # the router is up
 key, got = "ember/{mission}/trainer/policy", []
 viewer = login("/z/viewer.txt")
 sub = viewer.declare_subscriber(key, lambda s: got.append(s.payload.to_bytes().decode()))

@@ -44,6 +44,9 @@ def test_credentials_files_are_checked(tmp_path):
     assert acl.credentials_config("router", empty) == {}
 
 
+REFUSED_AFTER_MS = 1500
+
+
 @pytest.fixture
 def router(tmp_path, monkeypatch):
     """A router with every role's password; ``login(role, password=None)`` opens a client session as it."""
@@ -58,7 +61,8 @@ def router(tmp_path, monkeypatch):
         creds = tmp_path / f"{role}-{len(sessions)}.txt"
         creds.write_text(f"{role}:{password or passwords[role]}\n")
         monkeypatch.setenv(acl.ENV_CREDENTIALS, str(creds))
-        sessions.append(open_session("client", connect=[ep]))
+        # the router is up: a client refused at its door fails after this, not after the wait for a router
+        sessions.append(open_session("client", connect=[ep], connect_timeout_ms=REFUSED_AFTER_MS))
         return sessions[-1]
 
     try:

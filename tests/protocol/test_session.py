@@ -53,7 +53,7 @@ def test_pubsub_roundtrip_over_loopback():
 def test_site_config_file_is_the_base_of_every_session(tmp_path, monkeypatch):
     import json as _json
 
-    from protocol.session import ENV_ZENOH_CONFIG, make_config
+    from protocol.session import CLIENT_CONNECT_TIMEOUT_MS, ENV_ZENOH_CONFIG, make_config
 
     site = tmp_path / "zenoh.json5"
     site.write_text('{ transport: { auth: { usrpwd: { user: "drone", password: "secret" } } } }')
@@ -63,6 +63,7 @@ def test_site_config_file_is_the_base_of_every_session(tmp_path, monkeypatch):
     assert _json.loads(cfg.get_json("transport/link/tx/lease")) == 2000
     assert _json.loads(cfg.get_json("mode")) == "client"
     assert _json.loads(cfg.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
+    assert _json.loads(cfg.get_json("connect/timeout_ms")) == CLIENT_CONNECT_TIMEOUT_MS  # ours, over the site's
 
 
 def test_a_wildcard_subscriber_with_declared_keys_still_hears_keys_it_did_not_declare():
@@ -85,3 +86,28 @@ def test_a_wildcard_subscriber_with_declared_keys_still_hears_keys_it_did_not_de
                 got.add(str(sample.key_expr))
         assert got == want
         sub.undeclare()
+
+
+def test_a_client_started_before_its_router_waits_for_it_and_gives_up_after_its_timeout():
+    """Processes start in any order: a client whose router comes up 0.5 s later connects; with no router at
+    all it fails once its connect timeout has passed (Zenoh's default for a client: fail at once)."""
+    import threading
+
+    from protocol.session import free_port, loopback_endpoint, open_session
+
+    endpoint = loopback_endpoint(free_port())
+    routers = []
+    late = threading.Timer(0.5, lambda: routers.append(open_session("router", listen=[endpoint])))
+    late.start()
+    try:
+        t0 = time.monotonic()
+        with open_session("client", connect=[endpoint], connect_timeout_ms=10_000):
+            assert 0.4 < time.monotonic() - t0 < 10
+    finally:
+        late.join()
+        for r in routers:
+            r.close()
+    t0 = time.monotonic()
+    with pytest.raises(zenoh.ZError, match="Unable to connect"):
+        open_session("client", connect=[loopback_endpoint(free_port())], connect_timeout_ms=600)
+    assert 0.5 < time.monotonic() - t0 < 5
