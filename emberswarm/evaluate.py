@@ -30,7 +30,7 @@ from agent.factory import make_policy
 from agent.learned import DEFAULT_MODEL, DEFAULT_RL_MODEL
 from core.config import POLICIES, Config, ConfigError
 from core.seeds import SET_SIZES, seed_set
-from trainer.model_card import sha256  # here, not at import: the CLI imports this module for its parser
+from trainer.model_card import sha256
 from world.episode import run_batch
 
 from .recipe import recipe_difference, recipe_networks, recipe_paired

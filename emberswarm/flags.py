@@ -2,8 +2,9 @@
 
 A command with sub-choices (``experiment WHICH``, ``bench WHAT``) gathers the flags its choices declare with
 :func:`merge`: a flag two choices share must mean the same to both (type, default, choices), and its help
-names each of them.  This module imports only the standard library and core's numpy-free config, so that any
-command's parser can be built before numpy loads (the agent command pins BLAS threads first).
+names each of them.  This module imports only the standard library, core's config and emberswarm.sweep (none
+of them numpy), so that any command's parser can be built before numpy loads (the agent command pins BLAS
+threads first).
 """
 
 from __future__ import annotations

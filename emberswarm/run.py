@@ -415,6 +415,7 @@ class _Watch:
     recorder  restarted on DIR/mission.<k>.mcap; the gap (ticks without a recorder) is logged
     viewer    logged; the mission goes on
     A child that exits 0 has finished (agents and recorder do so at the end of the mission)."""
+
     def __init__(self, sup: Supervisor, out: Path, bar: _Bar, session, mission: str, *, restart_agents: bool,
                  max_restarts: int) -> None:
         self.sup, self.out, self.bar, self.session, self.mission = sup, out, bar, session, mission

@@ -315,8 +315,7 @@ class AgentNode:
         ids = sorted(group)
         obs = observations_from_fields(ids, [group[i] for i in ids])
         if self.gossip.peer is not None:
-            obs = self.gossip.exchange(obs, {i: (d.enc, d.sealer) for i, d in by_id.items()}, self.live_drones,
-                                       self.ended, act_by)
+            obs = self.gossip.exchange(obs, by_id, self.live_drones, self.ended, act_by)
         actions = self.policy.act(obs, seed)
         version = int(getattr(self.policy, "policy_version", 0))
         for i, move, drop in zip(ids, actions.move.tolist(), actions.drop.tolist(), strict=True):

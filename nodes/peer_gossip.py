@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Protocol
 
 import zenoh
 
@@ -33,6 +34,13 @@ from protocol.signing import SigningKey
 # apart, and a missed batch changes the maps.
 GOSSIP_DEADLINE_SHARE = 0.8
 GOSSIP_WAIT_S = 1.0
+
+
+class OwnDrone(Protocol):
+    """One of this process's drones, as the gossip needs it (nodes.agent.Drone)."""
+
+    enc: Encoder  # its MAVLink encoder
+    sealer: Sealer  # its payload envelope
 
 
 class PeerGossip:
@@ -115,18 +123,18 @@ class PeerGossip:
             self.batches.setdefault(reports[0].tick, {})[sender] = Batch(sender, reports, over)
             self.cv.notify_all()
 
-    def exchange(self, obs: Observations, drones: dict[int, tuple[Encoder, Sealer]], live_drones: int,
+    def exchange(self, obs: Observations, drones: Mapping[int, OwnDrone], live_drones: int,
                  ended: threading.Event, act_by: float) -> Observations:
         """Broadcast our drones' reports of the last tick, take everyone's (until ``act_by``, monotonic), and
-        read our own maps.  ``drones``: each of ours by id, its MAVLink encoder and payload sealer."""
+        read our own maps.  ``drones``: each of ours by id."""
         g, s = self.peer, obs.tick - 1
         if s > g.last_tick:  # not a late part of a group already gossiped
             for b in g.outgoing(obs):
-                enc, sealer = drones[b.sender]
-                frames = [messages.map_gossip_frame(enc, r.tick, r.origin, r.hops, r.x, r.y, r.burning)
+                d = drones[b.sender]
+                frames = [messages.map_gossip_frame(d.enc, r.tick, r.origin, r.hops, r.x, r.y, r.burning)
                           for r in b.reports]
-                key = keys.drone_peer(self.mission, b.sender)
-                self.publishers[b.sender].put(sealer.seal(key, payloads.encode_gossip_batch(frames, b.over_bandwidth)))
+                batch = payloads.encode_gossip_batch(frames, b.over_bandwidth)
+                self.publishers[b.sender].put(d.sealer.seal(keys.drone_peer(self.mission, b.sender), batch))
             with self.cv:
                 while (len(self.batches.get(s, {})) + len(obs) < live_drones and not ended.is_set()
                        and time.monotonic() < act_by):

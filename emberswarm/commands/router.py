@@ -5,17 +5,18 @@ from __future__ import annotations
 import argparse
 import os
 import threading
+from dataclasses import replace
 
 from nodes.signals import stop_on_signals
 from protocol.acl import ENV_CREDENTIALS, read_credentials
 from protocol.session import open_session
 
-from ..flags import CONNECT, Flag, add_flags, flag
+from ..flags import CONNECT, add_flags, flag
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_flags(p, [flag("--listen", action="append", default=[], metavar="E", help="default tcp/0.0.0.0:7447"),
-                  Flag(CONNECT.names, "other routers", CONNECT.kwargs)])
+                  replace(CONNECT, help="other routers")])
 
 
 def run(args: argparse.Namespace) -> int:
